@@ -1,0 +1,168 @@
+//! Planar geometry: oriented rectangles, circles, closest points, overlaps and ray casts.
+
+use crate::types::Pose2;
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+
+/// An oriented rectangle: pose of its centre and half extents along its own x and y axes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct OrientedRect {
+    /// Centre and orientation.
+    pub pose: Pose2,
+    /// Half extent along the rectangle's x axis.
+    pub half_x: f64,
+    /// Half extent along the rectangle's y axis.
+    pub half_y: f64,
+}
+
+/// Closest point of a rectangle's boundary to a point, in the rectangle's frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoundaryPoint {
+    /// The boundary point, rectangle frame.
+    pub point: Vector2<f64>,
+    /// Whether the query point is inside the rectangle.
+    pub inside: bool,
+}
+
+impl OrientedRect {
+    /// A rectangle.
+    pub fn new(pose: Pose2, half_x: f64, half_y: f64) -> Self {
+        OrientedRect { pose, half_x, half_y }
+    }
+
+    /// The four corners in the world frame, counter-clockwise.
+    pub fn corners(&self) -> [Vector2<f64>; 4] {
+        let (hx, hy) = (self.half_x, self.half_y);
+        [(hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy)].map(|(x, y)| self.pose.transform_point(Vector2::new(x, y)))
+    }
+
+    /// Closest boundary point to `p_local` (a point in the rectangle's frame).
+    pub fn closest_boundary_point_local(&self, p_local: Vector2<f64>) -> BoundaryPoint {
+        let (hx, hy) = (self.half_x, self.half_y);
+        let inside = p_local.x.abs() <= hx && p_local.y.abs() <= hy;
+        if !inside {
+            return BoundaryPoint { point: Vector2::new(p_local.x.clamp(-hx, hx), p_local.y.clamp(-hy, hy)), inside };
+        }
+        // Inside: project onto the nearest face.
+        let dx = hx - p_local.x.abs();
+        let dy = hy - p_local.y.abs();
+        let point = if dx <= dy {
+            Vector2::new(hx.copysign(p_local.x), p_local.y)
+        } else {
+            Vector2::new(p_local.x, hy.copysign(p_local.y))
+        };
+        BoundaryPoint { point, inside }
+    }
+
+    /// Whether a world point lies inside (or on) the rectangle.
+    pub fn contains(&self, p: Vector2<f64>) -> bool {
+        let l = self.pose.inverse_transform_point(p);
+        l.x.abs() <= self.half_x && l.y.abs() <= self.half_y
+    }
+
+    /// Distance along a ray (origin, unit direction, world frame) to the rectangle, if hit at a
+    /// distance ≥ 0 (slab method in the rectangle's frame). A ray starting inside hits at 0.
+    pub fn ray_distance(&self, origin: Vector2<f64>, dir: Vector2<f64>) -> Option<f64> {
+        let o = self.pose.inverse_transform_point(origin);
+        let d = self.pose.inverse_rotate(dir);
+        let mut t_min = f64::NEG_INFINITY;
+        let mut t_max = f64::INFINITY;
+        for (oi, di, h) in [(o.x, d.x, self.half_x), (o.y, d.y, self.half_y)] {
+            if di.abs() < 1e-15 {
+                if oi.abs() > h {
+                    return None;
+                }
+            } else {
+                let t1 = (-h - oi) / di;
+                let t2 = (h - oi) / di;
+                t_min = t_min.max(t1.min(t2));
+                t_max = t_max.min(t1.max(t2));
+            }
+        }
+        if t_max < t_min || t_max < 0.0 {
+            return None;
+        }
+        Some(t_min.max(0.0))
+    }
+
+    /// Whether two rectangles overlap (separating axis theorem).
+    pub fn overlaps(&self, other: &OrientedRect) -> bool {
+        let a = self.corners();
+        let b = other.corners();
+        let axes = [
+            self.pose.rotate(Vector2::x()),
+            self.pose.rotate(Vector2::y()),
+            other.pose.rotate(Vector2::x()),
+            other.pose.rotate(Vector2::y()),
+        ];
+        axes.iter().all(|axis| {
+            let (amin, amax) = project(&a, axis);
+            let (bmin, bmax) = project(&b, axis);
+            amax >= bmin && bmax >= amin
+        })
+    }
+
+    /// Whether a circle (world centre, radius) overlaps the rectangle.
+    pub fn overlaps_circle(&self, centre: Vector2<f64>, radius: f64) -> bool {
+        let l = self.pose.inverse_transform_point(centre);
+        let q = Vector2::new(l.x.clamp(-self.half_x, self.half_x), l.y.clamp(-self.half_y, self.half_y));
+        (l - q).norm() <= radius
+    }
+}
+
+fn project(pts: &[Vector2<f64>; 4], axis: &Vector2<f64>) -> (f64, f64) {
+    pts.iter().map(|p| p.dot(axis)).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+}
+
+/// Pose after moving for `dt` with a constant body-frame twist (vx, vy, ω) of the frame's origin:
+/// the exact SE(2) exponential.
+pub fn integrate_body_twist(pose: &Pose2, vx: f64, vy: f64, omega: f64, dt: f64) -> Pose2 {
+    let th = omega * dt;
+    let (dx, dy) = if th.abs() < 1e-9 {
+        (vx * dt - 0.5 * vy * omega * dt * dt, vy * dt + 0.5 * vx * omega * dt * dt)
+    } else {
+        let (s, c) = th.sin_cos();
+        ((s * vx - (1.0 - c) * vy) / omega, ((1.0 - c) * vx + s * vy) / omega)
+    };
+    let d = pose.rotate(Vector2::new(dx, dy));
+    Pose2::new(pose.x + d.x, pose.y + d.y, crate::types::wrap_angle(pose.theta + th))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ray_hits_the_near_face() {
+        let r = OrientedRect::new(Pose2::new(5.0, 0.0, 0.0), 1.0, 1.0);
+        let d = r.ray_distance(Vector2::zeros(), Vector2::x()).unwrap_or(f64::NAN);
+        assert!((d - 4.0).abs() < 1e-12);
+        assert!(r.ray_distance(Vector2::zeros(), -Vector2::x()).is_none());
+        assert!(r.ray_distance(Vector2::zeros(), Vector2::y()).is_none());
+    }
+
+    #[test]
+    fn overlap_and_containment() {
+        let a = OrientedRect::new(Pose2::new(0.0, 0.0, 0.0), 1.0, 0.5);
+        let b = OrientedRect::new(Pose2::new(1.6, 0.0, 0.785), 0.5, 0.5);
+        let c = OrientedRect::new(Pose2::new(3.0, 0.0, 0.0), 0.5, 0.5);
+        assert!(a.overlaps(&b) && !a.overlaps(&c));
+        assert!(a.contains(Vector2::new(0.9, 0.4)) && !a.contains(Vector2::new(1.1, 0.0)));
+        assert!(a.overlaps_circle(Vector2::new(1.5, 0.0), 0.6) && !a.overlaps_circle(Vector2::new(1.5, 0.0), 0.4));
+    }
+
+    #[test]
+    fn closest_boundary_point_inside_and_out() {
+        let r = OrientedRect::new(Pose2::default(), 0.16, 0.24);
+        let out = r.closest_boundary_point_local(Vector2::new(-0.5, 0.1));
+        assert!(!out.inside && out.point == Vector2::new(-0.16, 0.1));
+        let inside = r.closest_boundary_point_local(Vector2::new(-0.15, 0.0));
+        assert!(inside.inside && inside.point == Vector2::new(-0.16, 0.0));
+    }
+
+    #[test]
+    fn twist_integration_matches_a_circle() {
+        let p = integrate_body_twist(&Pose2::default(), 1.0, 0.0, 1.0, std::f64::consts::PI);
+        assert!(p.x.abs() < 1e-12 && (p.y - 2.0).abs() < 1e-12);
+    }
+}

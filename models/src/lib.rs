@@ -1,0 +1,16 @@
+//! The models of the pushing stack, as a library with no I/O.
+//!
+//! - [`types`]: poses, twists, robot and object states.
+//! - [`kinematics`]: the non-holonomic robot (Eq 3.1), RK4, velocity and acceleration limits.
+//! - [`frames`]: world <-> object frame transforms (Eq 3.10–3.15).
+//! - [`geometry`]: rectangles, circles, closest points, ray casts.
+//! - [`quasistatic`]: the analytical quasi-static pushing model (ellipsoidal limit surface and
+//!   the motion cone of Lynch et al.).
+
+pub mod frames;
+pub mod geometry;
+pub mod kinematics;
+pub mod quasistatic;
+pub mod types;
+
+pub use types::{wrap_angle, ObjectState, Pose2, RobotState, UnicycleCommand};

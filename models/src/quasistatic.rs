@@ -1,0 +1,180 @@
+//! The analytical quasi-static pushing model: an ellipsoidal limit surface for the object on the
+//! floor and a point contact with Coulomb friction (the motion cone of Lynch, Maekawa and Tanie,
+//! 1992). Everything here is in the object's frame with the origin at the centre of friction.
+
+use nalgebra::Vector2;
+
+/// Object twist about the centre of friction, object axes: (vx, vy, ω).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ObjectTwist {
+    /// Velocity of the centre of friction along the object's x axis, m/s.
+    pub vx: f64,
+    /// Velocity of the centre of friction along the object's y axis, m/s.
+    pub vy: f64,
+    /// Yaw rate, rad/s.
+    pub omega: f64,
+}
+
+impl ObjectTwist {
+    /// Zero twist: the object at rest.
+    pub const ZERO: ObjectTwist = ObjectTwist { vx: 0.0, vy: 0.0, omega: 0.0 };
+
+    fn scaled(self, s: f64) -> ObjectTwist {
+        ObjectTwist { vx: self.vx * s, vy: self.vy * s, omega: self.omega * s }
+    }
+
+    /// Velocity of the object's material point at `r` (relative to the centre of friction).
+    pub fn point_velocity(&self, r: Vector2<f64>) -> Vector2<f64> {
+        Vector2::new(self.vx - self.omega * r.y, self.vy + self.omega * r.x)
+    }
+}
+
+/// How the contact behaves this instant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ContactMode {
+    /// Pusher velocity inside the motion cone: no slip at the contact.
+    Sticking,
+    /// Slipping along the edge of the friction cone that turns the pusher counter-clockwise
+    /// relative to the normal.
+    SlidingLeft,
+    /// Slipping along the other edge.
+    SlidingRight,
+    /// The pusher moves away from (or along) the surface: no force, the object rests.
+    Separating,
+}
+
+impl ContactMode {
+    /// Name used on the wire (`ContactInfo.mode`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ContactMode::Sticking => "sticking",
+            ContactMode::SlidingLeft | ContactMode::SlidingRight => "sliding",
+            ContactMode::Separating => "separating",
+        }
+    }
+}
+
+/// Limit-surface constant c = m_max / f_max of the ellipsoidal approximation.
+///
+/// With uniform pressure over the footprint, f_max = μ m g and m_max = μ m g · mean|r|, so
+/// c = mean|r| over the footprint about the centre of friction; the floor friction cancels.
+pub fn limit_surface_c(half_x: f64, half_y: f64, centre_of_friction: Vector2<f64>) -> f64 {
+    mean_distance_over_rect(half_x, half_y, centre_of_friction)
+}
+
+/// Mean distance from `p` over a rectangle [-hx, hx] × [-hy, hy], by the midpoint rule on a
+/// 200 × 200 grid (error well below 1e-5 m for the thesis box). No closed form is needed here:
+/// it is computed once per episode.
+pub fn mean_distance_over_rect(half_x: f64, half_y: f64, p: Vector2<f64>) -> f64 {
+    const N: usize = 200;
+    let (dx, dy) = (2.0 * half_x / N as f64, 2.0 * half_y / N as f64);
+    let mut sum = 0.0;
+    for i in 0..N {
+        let x = -half_x + (i as f64 + 0.5) * dx - p.x;
+        for j in 0..N {
+            let y = -half_y + (j as f64 + 0.5) * dy - p.y;
+            sum += (x * x + y * y).sqrt();
+        }
+    }
+    sum / (N * N) as f64
+}
+
+/// Twist produced by a force `f` applied at `r` under the ellipsoidal limit surface:
+/// V ∝ ∇H(f, m) ∝ (f_x, f_y, m / c²), with m = r × f. The scale is arbitrary (quasi-static).
+pub fn twist_for_force(r: Vector2<f64>, f: Vector2<f64>, c: f64) -> ObjectTwist {
+    let m = r.x * f.y - r.y * f.x;
+    ObjectTwist { vx: f.x, vy: f.y, omega: m / (c * c) }
+}
+
+/// Sticking contact at r = (x_c, y_c) with pusher velocity v_p (Lynch et al. 1992):
+/// v_x = ((c² + x_c²) v_px + x_c y_c v_py) / d, v_y = (x_c y_c v_px + (c² + y_c²) v_py) / d,
+/// ω = (x_c v_y − y_c v_x) / c², with d = c² + x_c² + y_c².
+pub fn sticking_twist(r: Vector2<f64>, v_p: Vector2<f64>, c: f64) -> ObjectTwist {
+    let c2 = c * c;
+    let d = c2 + r.x * r.x + r.y * r.y;
+    let vx = ((c2 + r.x * r.x) * v_p.x + r.x * r.y * v_p.y) / d;
+    let vy = (r.x * r.y * v_p.x + (c2 + r.y * r.y) * v_p.y) / d;
+    ObjectTwist { vx, vy, omega: (r.x * vy - r.y * vx) / c2 }
+}
+
+/// The object's twist when a point pusher touching it at `r` with inward unit normal `n` moves
+/// with velocity `v_p`, friction coefficient `mu` at the contact.
+///
+/// Inside the motion cone the contact sticks ([`sticking_twist`]); outside, the object moves with
+/// the twist of the violated friction-cone edge, scaled so that the normal velocity of the contact
+/// point matches the pusher's; a non-positive normal velocity separates.
+pub fn pushed_object_twist(r: Vector2<f64>, n: Vector2<f64>, mu: f64, v_p: Vector2<f64>, c: f64) -> (ObjectTwist, ContactMode) {
+    let v_n = v_p.dot(&n);
+    if v_n <= 0.0 {
+        return (ObjectTwist::ZERO, ContactMode::Separating);
+    }
+    let t = Vector2::new(-n.y, n.x);
+    let edge_left = twist_for_force(r, n + mu * t, c);
+    let edge_right = twist_for_force(r, n - mu * t, c);
+    let angle_from_normal = |v: Vector2<f64>| (n.x * v.y - n.y * v.x).atan2(v.dot(&n));
+    let a_left = angle_from_normal(edge_left.point_velocity(r));
+    let a_right = angle_from_normal(edge_right.point_velocity(r));
+    let a_p = angle_from_normal(v_p);
+    let (lo, hi) = (a_left.min(a_right), a_left.max(a_right));
+    if (lo..=hi).contains(&a_p) {
+        return (sticking_twist(r, v_p, c), ContactMode::Sticking);
+    }
+    // Outside the cone: slide along the nearer edge (the one on the side of v_p).
+    let (edge, mode) = if a_p > hi {
+        if a_left >= a_right { (edge_left, ContactMode::SlidingLeft) } else { (edge_right, ContactMode::SlidingRight) }
+    } else if a_left <= a_right {
+        (edge_left, ContactMode::SlidingLeft)
+    } else {
+        (edge_right, ContactMode::SlidingRight)
+    };
+    let edge_n = edge.point_velocity(r).dot(&n);
+    if edge_n <= 1e-15 {
+        return (ObjectTwist::ZERO, ContactMode::Separating);
+    }
+    (edge.scaled(v_n / edge_n), mode)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const C: f64 = 0.155;
+
+    #[test]
+    fn thesis_box_limit_surface() {
+        // DESIGN.md reference: c ≈ 0.155 m for the 0.48 × 0.32 footprint.
+        let c = limit_surface_c(0.16, 0.24, Vector2::zeros());
+        assert!((c - 0.155).abs() < 0.002, "c = {c}");
+    }
+
+    #[test]
+    fn sticking_contact_point_moves_with_the_pusher() {
+        let r = Vector2::new(-0.16, 0.07);
+        let v_p = Vector2::new(0.3, 0.02);
+        let tw = sticking_twist(r, v_p, C);
+        assert!((tw.point_velocity(r) - v_p).norm() < 1e-12);
+    }
+
+    #[test]
+    fn centred_push_translates() {
+        let (tw, mode) = pushed_object_twist(Vector2::new(-0.16, 0.0), Vector2::x(), 0.4, Vector2::new(0.3, 0.0), C);
+        assert_eq!(mode, ContactMode::Sticking);
+        assert_eq!(tw, ObjectTwist { vx: 0.3, vy: 0.0, omega: 0.0 });
+    }
+
+    #[test]
+    fn sliding_keeps_the_normal_velocity() {
+        // Pushing steeply sideways on the back face slides.
+        let r = Vector2::new(-0.16, 0.0);
+        let v_p = Vector2::new(0.1, 0.3);
+        let (tw, mode) = pushed_object_twist(r, Vector2::x(), 0.4, v_p, C);
+        assert_ne!(mode, ContactMode::Sticking);
+        assert!((tw.point_velocity(r).x - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn pulling_separates() {
+        let (tw, mode) = pushed_object_twist(Vector2::new(-0.16, 0.1), Vector2::x(), 0.4, Vector2::new(-0.1, 0.0), C);
+        assert_eq!((tw, mode), (ObjectTwist::ZERO, ContactMode::Separating));
+    }
+}

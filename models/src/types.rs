@@ -1,0 +1,162 @@
+//! Named types for poses, twists and states. All SI, angles in radians, world frame unless a
+//! function says otherwise.
+
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+
+/// Wraps an angle to (-π, π].
+pub fn wrap_angle(a: f64) -> f64 {
+    let two_pi = std::f64::consts::TAU;
+    let mut r = (a + std::f64::consts::PI).rem_euclid(two_pi) - std::f64::consts::PI;
+    if r <= -std::f64::consts::PI {
+        r += two_pi;
+    }
+    r
+}
+
+/// Planar pose (x, y, θ).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Pose2 {
+    /// x, metres.
+    pub x: f64,
+    /// y, metres.
+    pub y: f64,
+    /// Heading, radians.
+    pub theta: f64,
+}
+
+impl Pose2 {
+    /// A pose.
+    pub const fn new(x: f64, y: f64, theta: f64) -> Self {
+        Pose2 { x, y, theta }
+    }
+
+    /// Position as a vector.
+    pub fn position(&self) -> Vector2<f64> {
+        Vector2::new(self.x, self.y)
+    }
+
+    /// Maps a point given in this pose's frame to the parent frame.
+    pub fn transform_point(&self, p: Vector2<f64>) -> Vector2<f64> {
+        let (s, c) = self.theta.sin_cos();
+        Vector2::new(self.x + c * p.x - s * p.y, self.y + s * p.x + c * p.y)
+    }
+
+    /// Maps a point given in the parent frame into this pose's frame.
+    pub fn inverse_transform_point(&self, p: Vector2<f64>) -> Vector2<f64> {
+        let (s, c) = self.theta.sin_cos();
+        let d = p - self.position();
+        Vector2::new(c * d.x + s * d.y, -s * d.x + c * d.y)
+    }
+
+    /// Rotates a vector from this pose's frame to the parent frame.
+    pub fn rotate(&self, v: Vector2<f64>) -> Vector2<f64> {
+        let (s, c) = self.theta.sin_cos();
+        Vector2::new(c * v.x - s * v.y, s * v.x + c * v.y)
+    }
+
+    /// Rotates a vector from the parent frame into this pose's frame.
+    pub fn inverse_rotate(&self, v: Vector2<f64>) -> Vector2<f64> {
+        let (s, c) = self.theta.sin_cos();
+        Vector2::new(c * v.x + s * v.y, -s * v.x + c * v.y)
+    }
+
+    /// Distance between the positions of two poses.
+    pub fn distance(&self, other: &Pose2) -> f64 {
+        (self.position() - other.position()).norm()
+    }
+}
+
+/// Velocity command of the unicycle: forward speed and yaw rate.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct UnicycleCommand {
+    /// Forward speed, m/s.
+    pub v: f64,
+    /// Yaw rate, rad/s.
+    pub omega: f64,
+}
+
+impl UnicycleCommand {
+    /// A command.
+    pub const fn new(v: f64, omega: f64) -> Self {
+        UnicycleCommand { v, omega }
+    }
+    /// The stop command.
+    pub const STOP: UnicycleCommand = UnicycleCommand { v: 0.0, omega: 0.0 };
+}
+
+/// Robot state x_r = [x, y, θ, v, ω] (Eq 3.1).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct RobotState {
+    /// Pose in the world frame.
+    pub pose: Pose2,
+    /// Forward speed, m/s.
+    pub v: f64,
+    /// Yaw rate, rad/s.
+    pub omega: f64,
+}
+
+impl RobotState {
+    /// A robot at rest at `pose`.
+    pub const fn at_rest(pose: Pose2) -> Self {
+        RobotState { pose, v: 0.0, omega: 0.0 }
+    }
+
+    /// World-frame velocity of the robot centre.
+    pub fn world_velocity(&self) -> Vector2<f64> {
+        let (s, c) = self.pose.theta.sin_cos();
+        Vector2::new(self.v * c, self.v * s)
+    }
+
+    /// World-frame velocity of a point `p` (world coordinates) rigidly attached to the robot.
+    pub fn point_velocity(&self, p: Vector2<f64>) -> Vector2<f64> {
+        let r = p - self.pose.position();
+        self.world_velocity() + Vector2::new(-self.omega * r.y, self.omega * r.x)
+    }
+}
+
+/// Object state x_o = [x, y, θ, vx, vy, ω], velocities in the world frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ObjectState {
+    /// Pose in the world frame.
+    pub pose: Pose2,
+    /// World-frame x velocity, m/s.
+    pub vx: f64,
+    /// World-frame y velocity, m/s.
+    pub vy: f64,
+    /// Yaw rate, rad/s.
+    pub omega: f64,
+}
+
+impl ObjectState {
+    /// An object at rest at `pose`.
+    pub const fn at_rest(pose: Pose2) -> Self {
+        ObjectState { pose, vx: 0.0, vy: 0.0, omega: 0.0 }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    #[test]
+    fn wrap_angle_stays_in_range() {
+        for k in -20..=20 {
+            let a = k as f64 * 0.77;
+            let w = wrap_angle(a);
+            assert!(w > -PI && w <= PI, "{a} -> {w}");
+            assert!(((a - w) / (2.0 * PI)).fract().abs() < 1e-9 || ((a - w) / (2.0 * PI)).fract().abs() > 1.0 - 1e-9);
+        }
+        assert_eq!(wrap_angle(PI), PI);
+        assert_eq!(wrap_angle(-PI), PI);
+    }
+
+    #[test]
+    fn transforms_invert() {
+        let p = Pose2::new(1.0, -2.0, 0.7);
+        let q = Vector2::new(0.3, 0.4);
+        let back = p.inverse_transform_point(p.transform_point(q));
+        assert!((back - q).norm() < 1e-12);
+    }
+}

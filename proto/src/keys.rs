@@ -1,0 +1,185 @@
+//! The one place that writes Zenoh key expressions. Nothing else builds a key by hand.
+//!
+//! Robot streams live under `push/<robot>/<stream>`, the inference queryable under
+//! `push/model/<model>/rollout`, liveliness tokens under `push/<robot>/alive/<service>`.
+
+use thiserror::Error;
+
+/// Root of every key of the stack.
+pub const ROOT: &str = "push";
+
+/// Default robot name.
+pub const DEFAULT_ROBOT: &str = "husky0";
+
+/// A robot's streams.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Stream {
+    /// Robot + object state (`PushState`).
+    State,
+    /// Velocity commands (`VelocityCommand`).
+    CmdVel,
+    /// LiDAR scans (`LaserScan`).
+    Scan,
+    /// Pushing corridor (`Corridor`).
+    Corridor,
+    /// Goal for the object (`Goal`).
+    Goal,
+    /// Controller diagnostics (`ControllerDiagnostics`).
+    MppiDiag,
+    /// Episode events (`EpisodeEvent`).
+    Events,
+    /// Simulator reset queryable (`ResetRequest` -> `ResetReply`).
+    SimReset,
+}
+
+impl Stream {
+    /// Every stream, for tools that list them.
+    pub const ALL: [Stream; 8] = [
+        Stream::State,
+        Stream::CmdVel,
+        Stream::Scan,
+        Stream::Corridor,
+        Stream::Goal,
+        Stream::MppiDiag,
+        Stream::Events,
+        Stream::SimReset,
+    ];
+
+    /// The suffix after `push/<robot>/`.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Stream::State => "state",
+            Stream::CmdVel => "cmd_vel",
+            Stream::Scan => "scan",
+            Stream::Corridor => "corridor",
+            Stream::Goal => "goal",
+            Stream::MppiDiag => "mppi/diag",
+            Stream::Events => "events",
+            Stream::SimReset => "sim/reset",
+        }
+    }
+
+    /// Fully qualified protobuf type carried on the stream.
+    pub fn message_type(self) -> &'static str {
+        match self {
+            Stream::State => "push.v1.PushState",
+            Stream::CmdVel => "push.v1.VelocityCommand",
+            Stream::Scan => "push.v1.LaserScan",
+            Stream::Corridor => "push.v1.Corridor",
+            Stream::Goal => "push.v1.Goal",
+            Stream::MppiDiag => "push.v1.ControllerDiagnostics",
+            Stream::Events => "push.v1.EpisodeEvent",
+            Stream::SimReset => "push.v1.ResetRequest",
+        }
+    }
+}
+
+/// A name that cannot be one chunk of a key expression.
+#[derive(Debug, Error, PartialEq, Eq)]
+#[error("invalid {what} name {name:?}: use letters, digits, '_' or '-' (no '/', '*', '$', '?', '#')")]
+pub struct InvalidName {
+    /// "robot", "service" or "model".
+    pub what: &'static str,
+    /// The rejected name.
+    pub name: String,
+}
+
+/// Checks that `name` is a single, non-wildcard key chunk.
+pub fn check_name(what: &'static str, name: &str) -> Result<(), InvalidName> {
+    let ok = !name.is_empty()
+        && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.');
+    if ok {
+        Ok(())
+    } else {
+        Err(InvalidName { what, name: name.to_string() })
+    }
+}
+
+/// `push/<robot>`
+pub fn robot_prefix(robot: &str) -> String {
+    format!("{ROOT}/{robot}")
+}
+
+/// `push/<robot>/**`: everything a robot publishes (the logger's default).
+pub fn robot_all(robot: &str) -> String {
+    format!("{ROOT}/{robot}/**")
+}
+
+/// `push/<robot>/<stream>`
+pub fn stream(robot: &str, stream: Stream) -> String {
+    format!("{ROOT}/{robot}/{}", stream.suffix())
+}
+
+/// `push/<robot>/alive/<service>`: the liveliness token of a running service.
+pub fn alive(robot: &str, service: &str) -> String {
+    format!("{ROOT}/{robot}/alive/{service}")
+}
+
+/// `push/*/alive/**`: every liveliness token of every robot.
+pub fn alive_all() -> String {
+    format!("{ROOT}/*/alive/**")
+}
+
+/// `push/**`: every key of the stack.
+pub fn everything() -> String {
+    format!("{ROOT}/**")
+}
+
+/// `push/model/<model>/rollout`: the inference queryable.
+pub fn model_rollout(model: &str) -> String {
+    format!("{ROOT}/model/{model}/rollout")
+}
+
+/// `push/model/<model>/info`: the model description queryable.
+pub fn model_info(model: &str) -> String {
+    format!("{ROOT}/model/{model}/info")
+}
+
+/// Parses a liveliness key `push/<robot>/alive/<service>` into `(robot, service)`.
+pub fn parse_alive(key: &str) -> Option<(&str, &str)> {
+    let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?;
+    let (robot, rest) = rest.split_once('/')?;
+    let service = rest.strip_prefix("alive/")?;
+    if robot.is_empty() || service.is_empty() {
+        return None;
+    }
+    Some((robot, service))
+}
+
+/// The stream a key belongs to, if it is one of a robot's streams.
+pub fn parse_stream(key: &str) -> Option<(&str, Stream)> {
+    let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?;
+    let (robot, suffix) = rest.split_once('/')?;
+    Stream::ALL.iter().find(|s| s.suffix() == suffix).map(|s| (robot, *s))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_follow_the_design() {
+        assert_eq!(stream("husky0", Stream::State), "push/husky0/state");
+        assert_eq!(stream("husky0", Stream::CmdVel), "push/husky0/cmd_vel");
+        assert_eq!(stream("husky0", Stream::MppiDiag), "push/husky0/mppi/diag");
+        assert_eq!(alive("husky0", "sim"), "push/husky0/alive/sim");
+        assert_eq!(model_rollout("box"), "push/model/box/rollout");
+    }
+
+    #[test]
+    fn parse_round_trips() {
+        assert_eq!(parse_alive("push/husky0/alive/sim"), Some(("husky0", "sim")));
+        assert_eq!(parse_alive("push/husky0/state"), None);
+        for s in Stream::ALL {
+            assert_eq!(parse_stream(&stream("r1", s)), Some(("r1", s)));
+        }
+    }
+
+    #[test]
+    fn names_are_checked() {
+        assert!(check_name("robot", "husky0").is_ok());
+        for bad in ["", "a/b", "*", "a*", "$x", "a b"] {
+            assert!(check_name("robot", bad).is_err(), "{bad}");
+        }
+    }
+}

@@ -1,0 +1,39 @@
+//! The pushing simulator (stands in for robot, mocap and LiDAR).
+//!
+//! - [`world`]: world files (TOML over the embedded default world).
+//! - [`physics`]: the quasi-static simulator itself, pure and deterministic for a seed.
+//! - [`clock`]: lockstep and real-time drivers.
+//! - [`service`]: the Zenoh service around them.
+
+pub mod clock;
+pub mod physics;
+pub mod service;
+pub mod world;
+
+pub use clock::ClockKind;
+pub use physics::{Simulator, Snapshot};
+pub use world::WorldConfig;
+
+/// Arguments of the simulator service (`push-sim` and `pushctl sim`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct SimArgs {
+    /// World file (TOML, overlaid on the default world). Default: the embedded default world.
+    #[arg(long)]
+    pub world: Option<std::path::PathBuf>,
+    /// Seed of the first episode (friction, pressure distribution, sensor noise).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Clock: real time (120 Hz state) or lockstep (one step per command).
+    #[arg(long, value_enum, default_value = "realtime")]
+    pub clock: ClockKind,
+}
+
+/// Runs the simulator service with these arguments on an already started node until Ctrl-C or
+/// SIGTERM.
+pub async fn run_service(node: &push_proto::node::Node, args: &SimArgs) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let world = WorldConfig::load_or_default(args.world.as_deref()).context("loading the world")?;
+    let sim = Simulator::new(world, args.seed);
+    service::run(node, sim, args.clock, push_proto::node::shutdown_signal()).await.context("simulator service")?;
+    Ok(())
+}

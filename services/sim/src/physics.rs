@@ -1,0 +1,428 @@
+//! The pushing simulator: Husky unicycle (Eq 3.1, RK4, limits), round bumper, the thesis box on an
+//! ellipsoidal limit surface, point contact with Coulomb friction (sticking, sliding, separation),
+//! substeps inside each control step, per-episode variability from a seed, rectangular obstacles
+//! and a 2D LiDAR. No I/O: the service, the CLI, tests and benchmarks all step this struct.
+
+use crate::world::WorldConfig;
+use nalgebra::Vector2;
+use push_models::geometry::{integrate_body_twist, OrientedRect};
+use push_models::kinematics::step_robot;
+use push_models::quasistatic::{limit_surface_c, pushed_object_twist, ContactMode};
+use push_models::{wrap_angle, ObjectState, Pose2, RobotState, UnicycleCommand};
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+use rand_pcg::Pcg64Mcg;
+
+/// Standard gravity, m/s².
+pub const GRAVITY: f64 = 9.80665;
+
+/// The hidden per-episode parameters (DESIGN.md: the stochasticity the ensemble must learn).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeParams {
+    /// Bumper–box friction coefficient μ_c.
+    pub contact_friction: f64,
+    /// Centre of friction in the object frame, m.
+    pub centre_of_friction: Vector2<f64>,
+    /// Limit-surface constant c = m_max / f_max, m (after the per-episode scale).
+    pub c: f64,
+    /// Floor friction μ.
+    pub floor_friction: f64,
+    /// f_max = μ m g, N.
+    pub f_max: f64,
+    /// m_max = c f_max, N·m.
+    pub m_max: f64,
+}
+
+fn uniform(rng: &mut Pcg64Mcg, r: [f64; 2]) -> f64 {
+    if r[1] > r[0] {
+        rng.random_range(r[0]..=r[1])
+    } else {
+        r[0]
+    }
+}
+
+impl EpisodeParams {
+    /// Draws the parameters of one episode from the world's variability ranges.
+    pub fn draw(world: &WorldConfig, seed: u64) -> Self {
+        let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x5eed_0f_f1c7);
+        let v = &world.variability;
+        let contact_friction = uniform(&mut rng, v.contact_friction);
+        let cof = Vector2::new(
+            uniform(&mut rng, [-v.cof_offset, v.cof_offset]),
+            uniform(&mut rng, [-v.cof_offset, v.cof_offset]),
+        );
+        let c_scale = uniform(&mut rng, v.c_scale);
+        let floor_friction = uniform(&mut rng, v.floor_friction);
+        let c = c_scale * limit_surface_c(world.object.half_x(), world.object.half_y(), cof);
+        let f_max = floor_friction * world.object.mass * GRAVITY;
+        EpisodeParams { contact_friction, centre_of_friction: cof, c, floor_friction, f_max, m_max: c * f_max }
+    }
+}
+
+/// Where the bumper touches the box, and how.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Contact {
+    /// Gap between bumper circle and box (negative: penetration), m.
+    pub gap: f64,
+    /// Closest point on the box boundary, world frame.
+    pub point: Vector2<f64>,
+    /// Angle of that point seen from the robot, robot frame (0 = straight ahead).
+    pub bumper_angle: f64,
+    /// Mode of the last substep.
+    pub mode: ContactMode,
+}
+
+/// Contact as reported: on the bumper, touching outside the bumper arc, or apart.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ContactStatus {
+    /// Touching within the bumper's arc.
+    OnBumper,
+    /// Touching, but outside the ±35° arc (Eq 4.14).
+    OffBumper,
+    /// Not touching.
+    Separated,
+}
+
+/// Something that happened during a step.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SimEvent {
+    /// The box came onto the bumper.
+    ContactMade,
+    /// The box left the bumper: `"separated"` or `"off_bumper"`.
+    ContactLost {
+        /// Why.
+        reason: &'static str,
+    },
+    /// Robot or box started touching an obstacle.
+    Collision {
+        /// `"robot"` or `"object"`.
+        body: &'static str,
+        /// Index into the world's obstacles.
+        obstacle: usize,
+    },
+}
+
+/// The full state at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Snapshot {
+    /// Simulated time since the episode started, s.
+    pub time: f64,
+    /// Robot.
+    pub robot: RobotState,
+    /// Box.
+    pub object: ObjectState,
+    /// Contact geometry.
+    pub contact: Contact,
+    /// Reported contact status.
+    pub status: ContactStatus,
+}
+
+/// One LiDAR scan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scan {
+    /// Simulated time, s.
+    pub time: f64,
+    /// Sensor pose, world frame.
+    pub pose: Pose2,
+    /// Angle of the first beam relative to the heading, rad.
+    pub angle_min: f64,
+    /// Angle between beams, rad.
+    pub angle_increment: f64,
+    /// Ranges, m (+inf: no return).
+    pub ranges: Vec<f32>,
+}
+
+/// The simulator.
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    world: WorldConfig,
+    params: EpisodeParams,
+    seed: u64,
+    episode: u64,
+    step_index: u64,
+    robot: RobotState,
+    object: ObjectState,
+    contact: Contact,
+    status: ContactStatus,
+    collisions: Vec<[bool; 2]>,
+    lidar_rng: Pcg64Mcg,
+    noise_rng: Pcg64Mcg,
+}
+
+impl Simulator {
+    /// A simulator for `world`, episode parameters drawn from `seed`, at the world's start poses.
+    pub fn new(world: WorldConfig, seed: u64) -> Self {
+        let start = (world.start.robot, world.start.object);
+        let mut sim = Simulator {
+            params: EpisodeParams::draw(&world, seed),
+            collisions: vec![[false; 2]; world.obstacles.len()],
+            world,
+            seed,
+            episode: 0,
+            step_index: 0,
+            robot: RobotState::default(),
+            object: ObjectState::default(),
+            contact: Contact { gap: f64::INFINITY, point: Vector2::zeros(), bumper_angle: 0.0, mode: ContactMode::Separating },
+            status: ContactStatus::Separated,
+            lidar_rng: Pcg64Mcg::seed_from_u64(seed ^ 0x11da_5),
+            noise_rng: Pcg64Mcg::seed_from_u64(seed ^ 0x0153),
+        };
+        sim.place(start.0, start.1);
+        sim
+    }
+
+    /// Starts a new episode: parameters from `seed`, robot and box at the given poses (or the
+    /// world's start poses), both at rest.
+    pub fn reset(&mut self, seed: u64, start: Option<(Pose2, Pose2)>) {
+        let (r, o) = start.unwrap_or((self.world.start.robot, self.world.start.object));
+        self.seed = seed;
+        self.params = EpisodeParams::draw(&self.world, seed);
+        self.lidar_rng = Pcg64Mcg::seed_from_u64(seed ^ 0x11da_5);
+        self.noise_rng = Pcg64Mcg::seed_from_u64(seed ^ 0x0153);
+        self.episode += 1;
+        self.step_index = 0;
+        self.place(r, o);
+    }
+
+    fn place(&mut self, robot: Pose2, object: Pose2) {
+        self.robot = RobotState::at_rest(Pose2::new(robot.x, robot.y, wrap_angle(robot.theta)));
+        self.object = ObjectState::at_rest(Pose2::new(object.x, object.y, wrap_angle(object.theta)));
+        self.contact = self.measure_contact(ContactMode::Separating);
+        self.status = self.classify(&self.contact);
+        self.collisions = self.current_collisions();
+    }
+
+    /// The world.
+    pub fn world(&self) -> &WorldConfig {
+        &self.world
+    }
+
+    /// This episode's hidden parameters.
+    pub fn params(&self) -> &EpisodeParams {
+        &self.params
+    }
+
+    /// Episode counter (0 for the first, +1 on every reset).
+    pub fn episode(&self) -> u64 {
+        self.episode
+    }
+
+    /// Seed of the current episode.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// Control steps taken in this episode.
+    pub fn step_index(&self) -> u64 {
+        self.step_index
+    }
+
+    /// Simulated time since the episode started, s.
+    pub fn time(&self) -> f64 {
+        self.step_index as f64 * self.world.physics.control_dt
+    }
+
+    /// The current state.
+    pub fn snapshot(&self) -> Snapshot {
+        self.snapshot_at(self.time())
+    }
+
+    fn snapshot_at(&self, time: f64) -> Snapshot {
+        Snapshot { time, robot: self.robot, object: self.object, contact: self.contact, status: self.status }
+    }
+
+    /// The box as a rectangle.
+    pub fn object_rect(&self) -> OrientedRect {
+        OrientedRect::new(self.object.pose, self.world.object.half_x(), self.world.object.half_y())
+    }
+
+    /// The robot's footprint.
+    pub fn robot_rect(&self) -> OrientedRect {
+        OrientedRect::new(self.robot.pose, self.world.robot.length / 2.0, self.world.robot.width / 2.0)
+    }
+
+    /// Gap and closest point between the bumper circle and the box.
+    fn measure_contact(&self, mode: ContactMode) -> Contact {
+        let rect = self.object_rect();
+        let local = rect.pose.inverse_transform_point(self.robot.pose.position());
+        let b = rect.closest_boundary_point_local(local);
+        let point = rect.pose.transform_point(b.point);
+        let dist = (point - self.robot.pose.position()).norm();
+        let radius = self.world.robot.bumper_radius();
+        let gap = if b.inside { -(radius + dist) } else { dist - radius };
+        let rel = self.robot.pose.inverse_transform_point(point);
+        Contact { gap, point, bumper_angle: rel.y.atan2(rel.x), mode }
+    }
+
+    fn classify(&self, c: &Contact) -> ContactStatus {
+        if c.gap > self.world.physics.contact_report_tolerance {
+            ContactStatus::Separated
+        } else if c.bumper_angle.abs() > self.world.robot.bumper_half_angle_deg.to_radians() {
+            ContactStatus::OffBumper
+        } else {
+            ContactStatus::OnBumper
+        }
+    }
+
+    fn current_collisions(&self) -> Vec<[bool; 2]> {
+        let robot = self.robot_rect();
+        let object = self.object_rect();
+        self.world.obstacles.iter().map(|o| {
+            let r = o.rect();
+            [robot.overlaps(&r), object.overlaps(&r)]
+        }).collect()
+    }
+
+    /// One substep of `dt`: the robot tracks the command (Eq 3.1, RK4), the bumper pushes the box
+    /// through the contact (motion cone on the ellipsoidal limit surface), residual penetration is
+    /// removed along the contact normal.
+    fn substep(&mut self, cmd: UnicycleCommand, dt: f64) {
+        let before = self.robot;
+        let after = step_robot(&before, cmd, &self.world.robot.limits, dt);
+        let c = self.measure_contact(ContactMode::Separating);
+        let object_before = self.object;
+        let mut mode = ContactMode::Separating;
+        if c.gap <= 1e-6 {
+            // Displacement of the robot's material point at the contact over the substep.
+            let q_after = after.pose.transform_point(before.pose.inverse_transform_point(c.point));
+            let v_p_world = (q_after - c.point) / dt;
+            let normal_world = (c.point - before.pose.position()).normalize();
+            let o = self.object.pose;
+            let cof = self.params.centre_of_friction;
+            let r = o.inverse_transform_point(c.point) - cof;
+            let n = o.inverse_rotate(normal_world);
+            let v_p = o.inverse_rotate(v_p_world);
+            let (tw, m) = pushed_object_twist(r, n, self.params.contact_friction, v_p, self.params.c);
+            mode = m;
+            if m != ContactMode::Separating {
+                // Twist about the centre of friction -> velocity of the box centre (body frame).
+                let vx = tw.vx + tw.omega * cof.y;
+                let vy = tw.vy - tw.omega * cof.x;
+                self.object.pose = integrate_body_twist(&o, vx, vy, tw.omega, dt);
+            }
+        }
+        self.robot = after;
+        let mut contact = self.measure_contact(mode);
+        if contact.gap < 0.0 {
+            let normal = (contact.point - self.robot.pose.position()).normalize();
+            self.object.pose.x -= contact.gap * normal.x;
+            self.object.pose.y -= contact.gap * normal.y;
+            contact = self.measure_contact(mode);
+        }
+        self.object.vx = (self.object.pose.x - object_before.pose.x) / dt;
+        self.object.vy = (self.object.pose.y - object_before.pose.y) / dt;
+        self.object.omega = wrap_angle(self.object.pose.theta - object_before.pose.theta) / dt;
+        self.contact = contact;
+    }
+
+    /// Advances one control step with `cmd` held; returns the events of the step.
+    pub fn step(&mut self, cmd: UnicycleCommand) -> Vec<SimEvent> {
+        self.step_inner(cmd, None)
+    }
+
+    /// Like [`step`](Self::step), also appending the state after every substep to `substeps`
+    /// (the 120 Hz stream of the real-time clock).
+    pub fn step_recording(&mut self, cmd: UnicycleCommand, substeps: &mut Vec<Snapshot>) -> Vec<SimEvent> {
+        self.step_inner(cmd, Some(substeps))
+    }
+
+    fn step_inner(&mut self, cmd: UnicycleCommand, mut record: Option<&mut Vec<Snapshot>>) -> Vec<SimEvent> {
+        let n = self.world.physics.substeps;
+        let dt = self.world.physics.substep_dt();
+        let t0 = self.time();
+        for i in 0..n {
+            self.substep(cmd, dt);
+            if let Some(rec) = record.as_deref_mut() {
+                let status = self.classify(&self.contact);
+                rec.push(Snapshot { status, ..self.snapshot_at(t0 + (i + 1) as f64 * dt) });
+            }
+        }
+        self.step_index += 1;
+        let mut events = Vec::new();
+        let status = self.classify(&self.contact);
+        match (self.status, status) {
+            (ContactStatus::OnBumper, ContactStatus::Separated) => events.push(SimEvent::ContactLost { reason: "separated" }),
+            (ContactStatus::OnBumper, ContactStatus::OffBumper) => events.push(SimEvent::ContactLost { reason: "off_bumper" }),
+            (ContactStatus::Separated | ContactStatus::OffBumper, ContactStatus::OnBumper) => events.push(SimEvent::ContactMade),
+            _ => {}
+        }
+        self.status = status;
+        let now = self.current_collisions();
+        for (i, (was, is)) in self.collisions.iter().zip(&now).enumerate() {
+            for (k, body) in ["robot", "object"].into_iter().enumerate() {
+                if is[k] && !was[k] {
+                    events.push(SimEvent::Collision { body, obstacle: i });
+                }
+            }
+        }
+        self.collisions = now;
+        events
+    }
+
+    /// Whether a scan is due after the current step (LiDAR rate relative to the control rate).
+    pub fn scan_due(&self) -> bool {
+        let every = (1.0 / (self.world.lidar.rate_hz * self.world.physics.control_dt)).round().max(1.0) as u64;
+        self.step_index % every == 0
+    }
+
+    /// Ray-casts the LiDAR from the robot's pose against the obstacles (and the box, when the
+    /// world says it is seen). Noise comes from its own seeded stream and never touches the physics.
+    pub fn scan(&mut self) -> Scan {
+        let l = &self.world.lidar;
+        let fov = l.fov_deg.to_radians();
+        let beams = l.beams as usize;
+        let full_circle = (fov - std::f64::consts::TAU).abs() < 1e-9;
+        let increment = if beams > 1 { if full_circle { fov / beams as f64 } else { fov / (beams - 1) as f64 } } else { 0.0 };
+        let angle_min = if full_circle { -std::f64::consts::PI } else { -fov / 2.0 };
+        let pose = self.robot.pose;
+        let origin = pose.position();
+        let mut targets: Vec<OrientedRect> = self.world.obstacles.iter().map(|o| o.rect()).collect();
+        if l.sees_object {
+            targets.push(self.object_rect());
+        }
+        let noise = Normal::new(0.0, l.noise_std.max(0.0)).ok();
+        let mut ranges = Vec::with_capacity(beams);
+        for i in 0..beams {
+            let a = pose.theta + angle_min + i as f64 * increment;
+            let dir = Vector2::new(a.cos(), a.sin());
+            let hit = targets.iter().filter_map(|t| t.ray_distance(origin, dir)).fold(f64::INFINITY, f64::min);
+            let r = if hit.is_finite() && hit <= l.range_max {
+                let noisy = match (&noise, l.noise_std > 0.0) {
+                    (Some(n), true) => hit + n.sample(&mut self.lidar_rng),
+                    _ => hit,
+                };
+                noisy.clamp(l.range_min, l.range_max) as f32
+            } else {
+                f32::INFINITY
+            };
+            ranges.push(r);
+        }
+        Scan { time: self.time(), pose, angle_min, angle_increment: increment, ranges }
+    }
+
+    /// A snapshot with the world's mocap-like noise applied (identity when the noise is off).
+    /// Noise comes from its own seeded stream and never touches the physics.
+    pub fn observe(&mut self, s: &Snapshot) -> Snapshot {
+        let n = &self.world.state_noise;
+        if n.position_std <= 0.0 && n.angle_std <= 0.0 {
+            return *s;
+        }
+        let mut out = *s;
+        let g = |std: f64, rng: &mut Pcg64Mcg| Normal::new(0.0, std).map(|d| d.sample(rng)).unwrap_or(0.0);
+        out.robot.pose.x += g(n.position_std, &mut self.noise_rng);
+        out.robot.pose.y += g(n.position_std, &mut self.noise_rng);
+        out.robot.pose.theta = wrap_angle(out.robot.pose.theta + g(n.angle_std, &mut self.noise_rng));
+        out.object.pose.x += g(n.position_std, &mut self.noise_rng);
+        out.object.pose.y += g(n.position_std, &mut self.noise_rng);
+        out.object.pose.theta = wrap_angle(out.object.pose.theta + g(n.angle_std, &mut self.noise_rng));
+        out
+    }
+}
+
+/// Robot pose that puts the robot's bumper in contact behind the box's pushed face, with the
+/// robot at lateral offset `y_in_object` in the object frame and heading `robot_theta`.
+pub fn robot_pose_in_contact(world: &WorldConfig, object: Pose2, y_in_object: f64, robot_theta: f64) -> Pose2 {
+    let back = -(world.object.half_x() + world.robot.bumper_radius());
+    let p = object.transform_point(Vector2::new(back, y_in_object));
+    Pose2::new(p.x, p.y, robot_theta)
+}
