@@ -19,3 +19,6 @@ pub mod node;
 pub mod validate;
 
 pub use validate::{Validate, ValidationError};
+
+/// The Zenoh crate the runtime is built on, re-exported so every crate uses the same version.
+pub use zenoh;

@@ -96,6 +96,13 @@ pub fn encoding_of<M: Named>() -> Encoding {
     Encoding::APPLICATION_PROTOBUF.with_schema(M::FULL_NAME)
 }
 
+/// The message type named by an encoding made with [`encoding_of`] (`None` for other encodings).
+pub fn message_type_of(encoding: &Encoding) -> Option<String> {
+    let text = encoding.to_string();
+    let (mime, schema) = text.split_once(';')?;
+    (mime == "application/protobuf" && !schema.is_empty()).then(|| schema.to_string())
+}
+
 /// How the mesh is joined. Flattened into every service's and `pushctl`'s arguments.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct MeshArgs {
@@ -190,6 +197,29 @@ impl MeshArgs {
         keys::check_name("robot", &self.robot)?;
         let config = self.zenoh_config()?;
         zenoh::open(config).await.map_err(zerr("open"))
+    }
+}
+
+impl MeshArgs {
+    /// Opens a session, retrying while the endpoints it connects to are not up yet (a client
+    /// started together with the service it talks to), for at most `timeout`.
+    pub async fn open_with_retry(&self, timeout: Duration) -> Result<Session, NodeError> {
+        let start = std::time::Instant::now();
+        // Wait for TCP endpoints to accept first, so Zenoh does not log a failed connect per try.
+        for ep in &self.connect {
+            let Some(addr) = ep.strip_prefix("tcp/") else { continue };
+            while start.elapsed() < timeout && tokio::net::TcpStream::connect(addr).await.is_err() {
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        }
+        loop {
+            match self.open().await {
+                Ok(s) => return Ok(s),
+                Err(e @ (NodeError::Config(_) | NodeError::Name(_))) => return Err(e),
+                Err(e) if start.elapsed() >= timeout => return Err(e),
+                Err(_) => tokio::time::sleep(Duration::from_millis(100)).await,
+            }
+        }
     }
 }
 
@@ -333,17 +363,34 @@ impl<M: prost::Message + Default + Validate + Named> TypedSubscriber<M> {
     pub async fn recv(&self) -> Option<Received<M>> {
         loop {
             let sample = self.inner.recv_async().await.ok()?;
-            if sample.kind() != SampleKind::Put {
-                continue;
+            if let Some(r) = self.accept(sample) {
+                return Some(r);
             }
-            let received_ns = now_ns();
-            let key = sample.key_expr().as_str().to_string();
-            match decode_checked::<M>(&sample.payload().to_bytes()) {
-                Ok(msg) => return Some(Received { key, msg, received_ns }),
-                Err(e) => {
-                    let n = self.dropped.fetch_add(1, Ordering::Relaxed) + 1;
-                    tracing::warn!(%key, error = %e, dropped = n, "dropped message");
-                }
+        }
+    }
+
+    /// The next valid message already queued, without waiting; `None` when the queue is empty.
+    pub fn try_recv(&self) -> Option<Received<M>> {
+        while let Ok(Some(sample)) = self.inner.try_recv() {
+            if let Some(r) = self.accept(sample) {
+                return Some(r);
+            }
+        }
+        None
+    }
+
+    fn accept(&self, sample: zenoh::sample::Sample) -> Option<Received<M>> {
+        if sample.kind() != SampleKind::Put {
+            return None;
+        }
+        let received_ns = now_ns();
+        let key = sample.key_expr().as_str().to_string();
+        match decode_checked::<M>(&sample.payload().to_bytes()) {
+            Ok(msg) => Some(Received { key, msg, received_ns }),
+            Err(e) => {
+                let n = self.dropped.fetch_add(1, Ordering::Relaxed) + 1;
+                tracing::warn!(%key, error = %e, dropped = n, "dropped message");
+                None
             }
         }
     }
@@ -531,4 +578,27 @@ pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
     let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+}
+
+/// A free TCP endpoint on 127.0.0.1 (the port is released before returning; tests and the demo
+/// use it to give each mesh its own listener).
+pub fn free_loopback_endpoint() -> Result<String, NodeError> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0")
+        .map_err(|e| NodeError::Config(format!("cannot bind a loopback port: {e}")))?;
+    let port = listener.local_addr().map_err(|e| NodeError::Config(e.to_string()))?.port();
+    Ok(format!("tcp/127.0.0.1:{port}"))
+}
+
+/// Waits until `push/<robot>/alive/<service>` is on the mesh; `false` after `timeout`.
+pub async fn wait_for_service(session: &Session, robot: &str, service: &str, timeout: Duration) -> bool {
+    let start = std::time::Instant::now();
+    while start.elapsed() < timeout {
+        if let Ok(alive) = list_alive(session, Duration::from_millis(300)).await {
+            if alive.iter().any(|a| a.robot == robot && a.service == service) {
+                return true;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    false
 }

@@ -1,0 +1,84 @@
+//! Helpers for the cross-service tests: start `pushctl` services as real processes on a loopback
+//! mesh (explicit endpoints, multicast scouting off) and join that mesh as a client.
+
+use push_proto::node::{free_loopback_endpoint, MeshArgs};
+use push_proto::zenoh::Session;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+/// The `pushctl` binary of this build (`target/<profile>/pushctl`), or `$PUSHCTL_BIN`.
+pub fn pushctl() -> PathBuf {
+    if let Some(p) = std::env::var_os("PUSHCTL_BIN") {
+        return PathBuf::from(p);
+    }
+    let exe = std::env::current_exe().unwrap_or_else(|e| panic!("current_exe: {e}"));
+    // target/<profile>/deps/<test> -> target/<profile>/pushctl
+    let dir = exe.parent().and_then(|d| d.parent()).unwrap_or_else(|| panic!("no target dir above {}", exe.display()));
+    let bin = dir.join("pushctl");
+    assert!(bin.exists(), "{} not found: build it first (cargo build --release --workspace)", bin.display());
+    bin
+}
+
+/// A child process that is killed when dropped.
+pub struct Service {
+    /// The process.
+    pub child: Child,
+}
+
+impl Service {
+    /// Starts `pushctl <args>`.
+    pub fn start(args: &[String]) -> Service {
+        let child = Command::new(pushctl())
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting pushctl {args:?}: {e}"));
+        Service { child }
+    }
+
+    /// Sends SIGKILL and waits.
+    pub fn kill9(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// Sends SIGTERM and waits up to `timeout` for the exit status.
+    pub fn terminate(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
+        let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
+        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+        let start = std::time::Instant::now();
+        while start.elapsed() < timeout {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return Some(status);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        None
+    }
+}
+
+impl Drop for Service {
+    fn drop(&mut self) {
+        self.kill9();
+    }
+}
+
+/// A fresh loopback endpoint.
+pub fn endpoint() -> String {
+    free_loopback_endpoint().unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// Mesh flags for a service that listens on `ep`.
+pub fn listen_flags(robot: &str, ep: &str) -> Vec<String> {
+    MeshArgs::loopback(robot, "peer", &[ep.to_string()], &[]).to_flags()
+}
+
+/// Joins the mesh at `ep` as a client (retrying while it comes up).
+pub async fn client(robot: &str, ep: &str) -> Session {
+    MeshArgs::loopback(robot, "client", &[], &[ep.to_string()])
+        .open_with_retry(Duration::from_secs(20))
+        .await
+        .unwrap_or_else(|e| panic!("joining {ep}: {e}"))
+}

@@ -1,0 +1,219 @@
+//! `pushctl bench ...`: the benchmarks whose figures go in the notes.
+//!
+//! - `bench sim`: simulator control steps per second in lockstep, no network, one core.
+//! - `bench mesh`: latency of the 120 Hz state stream over Zenoh on loopback.
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use push_models::{Pose2, UnicycleCommand};
+use push_proto::msg;
+use push_proto::node::{free_loopback_endpoint, now_ns, MeshArgs, Qos, Sequencer, TypedPublisher, TypedSubscriber};
+use push_sim::physics::robot_pose_in_contact;
+use push_sim::{Simulator, WorldConfig};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Arguments of `pushctl bench`.
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    pub which: BenchKind,
+}
+
+/// The benchmarks.
+#[derive(Debug, clap::Subcommand)]
+pub enum BenchKind {
+    /// Simulator speed in lockstep without network (one core).
+    Sim {
+        /// Control steps to run.
+        #[arg(long, default_value_t = 200_000)]
+        steps: u64,
+        /// World file (default world when omitted).
+        #[arg(long)]
+        world: Option<PathBuf>,
+        /// Output folder for bench.json.
+        #[arg(long, default_value = "out/bench/sim")]
+        out: PathBuf,
+    },
+    /// Latency of the state stream over Zenoh on loopback (two sessions, TCP).
+    Mesh {
+        /// Publication rate, Hz.
+        #[arg(long, default_value_t = 120.0)]
+        rate: f64,
+        /// Duration, seconds (after a 1 s warm-up).
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Output folder for bench.json.
+        #[arg(long, default_value = "out/bench/mesh")]
+        out: PathBuf,
+    },
+}
+
+fn write_json<T: Serialize>(out: &Path, value: &T) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let path = out.join("bench.json");
+    let text = serde_json::to_string_pretty(value)?;
+    std::fs::write(&path, &text).with_context(|| format!("writing {}", path.display()))?;
+    println!("{text}\nwritten to {}", path.display());
+    Ok(())
+}
+
+fn progress(len: u64, what: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_message(what.to_string());
+    bar
+}
+
+#[derive(Debug, Serialize)]
+struct SimBench {
+    world: String,
+    steps: u64,
+    substeps_per_step: u32,
+    physics_only: SimRate,
+    with_lidar: SimRate,
+}
+
+#[derive(Debug, Serialize)]
+struct SimRate {
+    seconds: f64,
+    steps_per_s: f64,
+    realtime_factor: f64,
+}
+
+/// Runs `steps` control steps of varied pushes with an episode reset every 300 steps.
+fn time_sim(world: &WorldConfig, steps: u64, lidar: bool, bar: &ProgressBar) -> SimRate {
+    let mut sim = Simulator::new(world.clone(), 0);
+    let start = Instant::now();
+    let mut checksum = 0.0;
+    for k in 0..steps {
+        if k % 300 == 0 {
+            let object = Pose2::new(0.0, 0.0, ((k / 300) as f64 * 0.37).sin() * 0.5);
+            let robot = robot_pose_in_contact(world, object, ((k / 300) as f64 * 0.91).sin() * 0.2, object.theta);
+            sim.reset(k / 300, Some((robot, object)));
+        }
+        let phase = (k % 300) as f64 * 0.05;
+        sim.step(UnicycleCommand::new(0.3 + 0.15 * phase.sin(), 0.3 * (0.7 * phase).cos()));
+        if lidar && sim.scan_due() {
+            checksum += sim.scan().ranges[0].min(1.0) as f64;
+        }
+        checksum += sim.snapshot().object.pose.x;
+        if k % 10_000 == 0 {
+            bar.set_position(k);
+        }
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    std::hint::black_box(checksum);
+    let steps_per_s = steps as f64 / seconds;
+    SimRate { seconds, steps_per_s, realtime_factor: steps_per_s * world.physics.control_dt }
+}
+
+#[derive(Debug, Serialize)]
+struct MeshBench {
+    transport: String,
+    rate_hz: f64,
+    published: u64,
+    received: u64,
+    payload_bytes: usize,
+    latency_us_p50: f64,
+    latency_us_p99: f64,
+    latency_us_max: f64,
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let idx = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[idx.min(sorted.len() - 1)]
+}
+
+async fn bench_mesh(rate: f64, seconds: f64) -> Result<MeshBench> {
+    let endpoint = free_loopback_endpoint()?;
+    let robot = push_proto::keys::DEFAULT_ROBOT;
+    let pub_session = MeshArgs::loopback(robot, "peer", &[endpoint.clone()], &[]).open().await?;
+    let sub_session = MeshArgs::loopback(robot, "client", &[], &[endpoint.clone()]).open().await?;
+    let key = push_proto::keys::stream("bench", push_proto::keys::Stream::State);
+    let publisher: TypedPublisher<msg::PushState> = TypedPublisher::declare(&pub_session, key.clone(), Qos::State).await?;
+    let subscriber: TypedSubscriber<msg::PushState> = TypedSubscriber::declare(&sub_session, key).await?;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let warmup = rate as u64;
+    let total = warmup + (rate * seconds) as u64;
+    let bar = progress(total, "mesh latency");
+    let collector = tokio::spawn(async move {
+        let mut lat = Vec::new();
+        while let Some(r) = subscriber.recv_timeout(Duration::from_secs(2)).await {
+            let seq = r.msg.header.as_ref().map_or(0, |h| h.seq);
+            let stamp = r.msg.header.as_ref().map_or(0, |h| h.stamp_ns);
+            if seq >= warmup {
+                lat.push(r.received_ns.saturating_sub(stamp) as f64 / 1e3);
+            }
+            if seq + 1 >= total {
+                break;
+            }
+        }
+        lat
+    });
+    let mut seq = Sequencer::default();
+    let mut ticker = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
+    let world = WorldConfig::default_world();
+    let sim = Simulator::new(world, 0);
+    let snap = sim.snapshot();
+    let mut payload = 0;
+    for k in 0..total {
+        ticker.tick().await;
+        let header = seq.header(now_ns(), "world");
+        let m = push_sim::service::push_state_msg(&snap, 0, header);
+        payload = prost::Message::encoded_len(&m);
+        publisher.put(&m).await?;
+        if k % 60 == 0 {
+            bar.set_position(k);
+        }
+    }
+    bar.finish_and_clear();
+    let mut lat = collector.await.context("latency collector")?;
+    lat.sort_by(|a, b| a.total_cmp(b));
+    let received = lat.len() as u64;
+    let _ = sub_session.close().await;
+    let _ = pub_session.close().await;
+    Ok(MeshBench {
+        transport: format!("zenoh tcp loopback ({endpoint}), peer publisher -> client subscriber, two sessions in one process"),
+        rate_hz: rate,
+        published: total - warmup,
+        received,
+        payload_bytes: payload,
+        latency_us_p50: percentile(&lat, 0.5),
+        latency_us_p99: percentile(&lat, 0.99),
+        latency_us_max: lat.last().copied().unwrap_or(f64::NAN),
+    })
+}
+
+/// `pushctl bench`
+pub async fn run(_mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
+    match &args.which {
+        BenchKind::Sim { steps, world, out } => {
+            let w = WorldConfig::load_or_default(world.as_deref())?;
+            let bar = progress(steps * 2, "simulator");
+            let physics_only = time_sim(&w, *steps, false, &bar);
+            let with_lidar = time_sim(&w, *steps, true, &bar);
+            bar.finish_and_clear();
+            let result = SimBench {
+                world: world.as_ref().map_or("default".into(), |p| p.display().to_string()),
+                steps: *steps,
+                substeps_per_step: w.physics.substeps,
+                physics_only,
+                with_lidar,
+            };
+            write_json(out, &result)
+        }
+        BenchKind::Mesh { rate, seconds, out } => {
+            let result = bench_mesh(*rate, *seconds).await?;
+            write_json(out, &result)
+        }
+    }
+}

@@ -1,0 +1,50 @@
+//! `pushctl`: the one command users type.
+
+mod bench;
+mod demo;
+mod launch;
+mod topics;
+
+use clap::{Parser, Subcommand};
+use push_proto::node::{init_tracing, MeshArgs, Node};
+
+#[derive(Parser)]
+#[command(name = "pushctl", version, about = "Zenoh-networked object pushing with a non-holonomic robot")]
+struct Cli {
+    #[command(flatten)]
+    mesh: MeshArgs,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the pushing simulator service.
+    Sim(push_sim::SimArgs),
+    /// Start a set of services from a launch file, each as its own process, on one mesh.
+    Launch(launch::LaunchArgs),
+    /// List the live services (liveliness) and the streams on the mesh with their rates.
+    Topics(topics::TopicsArgs),
+    /// The demo: the simulator service and a scripted push over a loopback mesh.
+    Demo(demo::DemoArgs),
+    /// Benchmarks (simulator speed, mesh latency).
+    Bench(bench::BenchArgs),
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    init_tracing();
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Sim(args) => {
+            let node = Node::start(&cli.mesh, "sim").await?;
+            let result = push_sim::run_service(&node, &args).await;
+            node.close().await?;
+            result
+        }
+        Command::Launch(args) => launch::run(&cli.mesh, &args).await,
+        Command::Topics(args) => topics::run(&cli.mesh, &args).await,
+        Command::Demo(args) => demo::run(&cli.mesh, &args).await,
+        Command::Bench(args) => bench::run(&cli.mesh, &args).await,
+    }
+}
