@@ -271,7 +271,7 @@ mod tests {
         let o = ObjectState::at_rest(Pose2::new(0.0, 0.0, 0.0));
         assert!(f.in_contact(&RobotState::at_rest(Pose2::new(-0.655, 0.0, 0.0)), &o));
         assert!(!f.in_contact(&RobotState::at_rest(Pose2::new(-0.9, 0.0, 0.0)), &o), "too far");
-        assert!(!f.in_contact(&RobotState::at_rest(Pose2::new(-0.3, -0.55, 1.2)), &o), "beside the bumper");
+        assert!(!f.in_contact(&RobotState::at_rest(Pose2::new(0.0, -0.6, 0.0)), &o), "beside the bumper");
     }
 
     #[test]

@@ -63,26 +63,7 @@ impl OrientedRect {
     /// Distance along a ray (origin, unit direction, world frame) to the rectangle, if hit at a
     /// distance ≥ 0 (slab method in the rectangle's frame). A ray starting inside hits at 0.
     pub fn ray_distance(&self, origin: Vector2<f64>, dir: Vector2<f64>) -> Option<f64> {
-        let o = self.pose.inverse_transform_point(origin);
-        let d = self.pose.inverse_rotate(dir);
-        let mut t_min = f64::NEG_INFINITY;
-        let mut t_max = f64::INFINITY;
-        for (oi, di, h) in [(o.x, d.x, self.half_x), (o.y, d.y, self.half_y)] {
-            if di.abs() < 1e-15 {
-                if oi.abs() > h {
-                    return None;
-                }
-            } else {
-                let t1 = (-h - oi) / di;
-                let t2 = (h - oi) / di;
-                t_min = t_min.max(t1.min(t2));
-                t_max = t_max.min(t1.max(t2));
-            }
-        }
-        if t_max < t_min || t_max < 0.0 {
-            return None;
-        }
-        Some(t_min.max(0.0))
+        slab(self.pose.inverse_transform_point(origin), self.pose.inverse_rotate(dir), self.half_x, self.half_y)
     }
 
     /// Whether two rectangles overlap (separating axis theorem).
@@ -108,6 +89,69 @@ impl OrientedRect {
         let q = Vector2::new(l.x.clamp(-self.half_x, self.half_x), l.y.clamp(-self.half_y, self.half_y));
         (l - q).norm() <= radius
     }
+}
+
+/// A rectangle prepared for casting many rays from one origin (a LiDAR scan): the origin is
+/// moved into the rectangle's frame once, each ray then costs one rotation and a slab test.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RayTarget {
+    to_centre: Vector2<f64>,
+    radius: f64,
+    cos: f64,
+    sin: f64,
+    origin: Vector2<f64>,
+    half_x: f64,
+    half_y: f64,
+}
+
+impl RayTarget {
+    /// Prepares `rect` for rays from `origin` (world frame).
+    pub fn new(rect: &OrientedRect, origin: Vector2<f64>) -> Self {
+        let (sin, cos) = rect.pose.theta.sin_cos();
+        RayTarget {
+            to_centre: rect.pose.position() - origin,
+            radius: rect.half_x.hypot(rect.half_y),
+            cos,
+            sin,
+            origin: rect.pose.inverse_transform_point(origin),
+            half_x: rect.half_x,
+            half_y: rect.half_y,
+        }
+    }
+
+    /// Distance along the unit world direction `dir` to the rectangle, as [`OrientedRect::ray_distance`].
+    pub fn distance(&self, dir: Vector2<f64>) -> Option<f64> {
+        // Cheap reject: the ray misses the rectangle's bounding circle.
+        let along = self.to_centre.dot(&dir);
+        let across = self.to_centre.x * dir.y - self.to_centre.y * dir.x;
+        if across.abs() > self.radius || along < -self.radius {
+            return None;
+        }
+        let d = Vector2::new(self.cos * dir.x + self.sin * dir.y, -self.sin * dir.x + self.cos * dir.y);
+        slab(self.origin, d, self.half_x, self.half_y)
+    }
+}
+
+/// Slab test of a ray (local origin `o`, direction `d`) against [-hx, hx] × [-hy, hy].
+fn slab(o: Vector2<f64>, d: Vector2<f64>, hx: f64, hy: f64) -> Option<f64> {
+    let mut t_min = f64::NEG_INFINITY;
+    let mut t_max = f64::INFINITY;
+    for (oi, di, h) in [(o.x, d.x, hx), (o.y, d.y, hy)] {
+        if di.abs() < 1e-15 {
+            if oi.abs() > h {
+                return None;
+            }
+        } else {
+            let t1 = (-h - oi) / di;
+            let t2 = (h - oi) / di;
+            t_min = t_min.max(t1.min(t2));
+            t_max = t_max.min(t1.max(t2));
+        }
+    }
+    if t_max < t_min || t_max < 0.0 {
+        return None;
+    }
+    Some(t_min.max(0.0))
 }
 
 fn project(pts: &[Vector2<f64>; 4], axis: &Vector2<f64>) -> (f64, f64) {

@@ -12,7 +12,6 @@ pub mod msg {
     include!(concat!(env!("OUT_DIR"), "/push.v1.rs"));
 }
 
-pub mod convert;
 pub mod descriptor;
 pub mod keys;
 pub mod node;

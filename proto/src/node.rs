@@ -406,6 +406,51 @@ impl<M: prost::Message + Default + Validate + Named> TypedSubscriber<M> {
     }
 }
 
+/// A subscriber that hands each valid message to a callback on Zenoh's receive thread (no
+/// channel hop: the lowest latency, for "keep the latest value" consumers and measurements).
+/// The callback must be quick; bad payloads are logged, counted and dropped as in
+/// [`TypedSubscriber`].
+pub struct CallbackSubscriber {
+    _inner: zenoh::pubsub::Subscriber<()>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl CallbackSubscriber {
+    /// Declares a callback subscriber on `key`.
+    pub async fn declare<M, F>(session: &Session, key: String, on_message: F) -> Result<Self, NodeError>
+    where
+        M: prost::Message + Default + Validate + Named,
+        F: Fn(Received<M>) + Send + Sync + 'static,
+    {
+        let dropped = Arc::new(AtomicU64::new(0));
+        let counter = dropped.clone();
+        let inner = session
+            .declare_subscriber(key)
+            .callback(move |sample| {
+                if sample.kind() != SampleKind::Put {
+                    return;
+                }
+                let received_ns = now_ns();
+                let key = sample.key_expr().as_str().to_string();
+                match decode_checked::<M>(&sample.payload().to_bytes()) {
+                    Ok(msg) => on_message(Received { key, msg, received_ns }),
+                    Err(e) => {
+                        let n = counter.fetch_add(1, Ordering::Relaxed) + 1;
+                        tracing::warn!(%key, error = %e, dropped = n, "dropped message");
+                    }
+                }
+            })
+            .await
+            .map_err(zerr("declare subscriber"))?;
+        Ok(CallbackSubscriber { _inner: inner, dropped })
+    }
+
+    /// Messages dropped so far because they did not decode or validate.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+}
+
 /// A query that arrived at a [`TypedQueryable`], with its decoded request.
 pub struct TypedQuery<Req> {
     query: zenoh::query::Query,

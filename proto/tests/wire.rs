@@ -134,7 +134,9 @@ fn garbage_does_not_decode() {
 #[test]
 fn invalid_content_is_rejected() {
     let mut s = push_state();
-    s.robot.as_mut().map(|r| r.x = f64::NAN);
+    if let Some(r) = s.robot.as_mut() {
+        r.x = f64::NAN;
+    }
     assert_eq!(s.validate(), Err(ValidationError::NonFinite("robot")));
     let mut s = push_state();
     s.header = None;

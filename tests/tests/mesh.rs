@@ -1,7 +1,7 @@
 //! Two processes on loopback: the simulator service publishes state, a client sends commands,
 //! the box moves; liveliness shows the simulator and goes away when it is killed.
 
-use push_proto::convert::push_state_from_msg;
+use push_models::convert::push_state_from_msg;
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
 use push_proto::node::{list_alive, now_ns, query, wait_for_service, Qos, Sequencer, TypedPublisher, TypedSubscriber};

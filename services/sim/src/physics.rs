@@ -5,7 +5,7 @@
 
 use crate::world::WorldConfig;
 use nalgebra::Vector2;
-use push_models::geometry::{integrate_body_twist, OrientedRect};
+use push_models::geometry::{integrate_body_twist, OrientedRect, RayTarget};
 use push_models::kinematics::step_robot;
 use push_models::quasistatic::{limit_surface_c, pushed_object_twist, ContactMode};
 use push_models::{wrap_angle, ObjectState, Pose2, RobotState, UnicycleCommand};
@@ -44,7 +44,7 @@ fn uniform(rng: &mut Pcg64Mcg, r: [f64; 2]) -> f64 {
 impl EpisodeParams {
     /// Draws the parameters of one episode from the world's variability ranges.
     pub fn draw(world: &WorldConfig, seed: u64) -> Self {
-        let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x5eed_0f_f1c7);
+        let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x005e_ed0f_f1c7);
         let v = &world.variability;
         let contact_friction = uniform(&mut rng, v.contact_friction);
         let cof = Vector2::new(
@@ -164,7 +164,7 @@ impl Simulator {
             object: ObjectState::default(),
             contact: Contact { gap: f64::INFINITY, point: Vector2::zeros(), bumper_angle: 0.0, mode: ContactMode::Separating },
             status: ContactStatus::Separated,
-            lidar_rng: Pcg64Mcg::seed_from_u64(seed ^ 0x11da_5),
+            lidar_rng: Pcg64Mcg::seed_from_u64(seed ^ 0x0001_1da5),
             noise_rng: Pcg64Mcg::seed_from_u64(seed ^ 0x0153),
         };
         sim.place(start.0, start.1);
@@ -177,7 +177,7 @@ impl Simulator {
         let (r, o) = start.unwrap_or((self.world.start.robot, self.world.start.object));
         self.seed = seed;
         self.params = EpisodeParams::draw(&self.world, seed);
-        self.lidar_rng = Pcg64Mcg::seed_from_u64(seed ^ 0x11da_5);
+        self.lidar_rng = Pcg64Mcg::seed_from_u64(seed ^ 0x0001_1da5);
         self.noise_rng = Pcg64Mcg::seed_from_u64(seed ^ 0x0153);
         self.episode += 1;
         self.step_index = 0;
@@ -362,7 +362,7 @@ impl Simulator {
     /// Whether a scan is due after the current step (LiDAR rate relative to the control rate).
     pub fn scan_due(&self) -> bool {
         let every = (1.0 / (self.world.lidar.rate_hz * self.world.physics.control_dt)).round().max(1.0) as u64;
-        self.step_index % every == 0
+        self.step_index.is_multiple_of(every)
     }
 
     /// Ray-casts the LiDAR from the robot's pose against the obstacles (and the box, when the
@@ -376,16 +376,18 @@ impl Simulator {
         let angle_min = if full_circle { -std::f64::consts::PI } else { -fov / 2.0 };
         let pose = self.robot.pose;
         let origin = pose.position();
-        let mut targets: Vec<OrientedRect> = self.world.obstacles.iter().map(|o| o.rect()).collect();
+        let mut targets: Vec<RayTarget> = self.world.obstacles.iter().map(|o| RayTarget::new(&o.rect(), origin)).collect();
         if l.sees_object {
-            targets.push(self.object_rect());
+            targets.push(RayTarget::new(&self.object_rect(), origin));
         }
         let noise = Normal::new(0.0, l.noise_std.max(0.0)).ok();
         let mut ranges = Vec::with_capacity(beams);
-        for i in 0..beams {
-            let a = pose.theta + angle_min + i as f64 * increment;
-            let dir = Vector2::new(a.cos(), a.sin());
-            let hit = targets.iter().filter_map(|t| t.ray_distance(origin, dir)).fold(f64::INFINITY, f64::min);
+        // Beam directions by repeated rotation (one sin/cos per scan, not per beam).
+        let (step_sin, step_cos) = increment.sin_cos();
+        let a0 = pose.theta + angle_min;
+        let mut dir = Vector2::new(a0.cos(), a0.sin());
+        for _ in 0..beams {
+            let hit = targets.iter().filter_map(|t| t.distance(dir)).fold(f64::INFINITY, f64::min);
             let r = if hit.is_finite() && hit <= l.range_max {
                 let noisy = match (&noise, l.noise_std > 0.0) {
                     (Some(n), true) => hit + n.sample(&mut self.lidar_rng),
@@ -396,6 +398,7 @@ impl Simulator {
                 f32::INFINITY
             };
             ranges.push(r);
+            dir = Vector2::new(step_cos * dir.x - step_sin * dir.y, step_sin * dir.x + step_cos * dir.y);
         }
         Scan { time: self.time(), pose, angle_min, angle_increment: increment, ranges }
     }

@@ -4,7 +4,7 @@
 
 use crate::clock::{ClockKind, RealtimeDriver};
 use crate::physics::{ContactStatus, Scan, SimEvent, Simulator, Snapshot};
-use push_proto::convert::{command_from_msg, object_to_msg, pose_from_msg, pose_to_msg, robot_to_msg};
+use push_models::convert::{command_from_msg, object_to_msg, pose_from_msg, pose_to_msg, robot_to_msg};
 use push_proto::keys::Stream;
 use push_proto::msg;
 use push_proto::node::{now_ns, Node, NodeError, Qos, Sequencer, TypedPublisher, TypedQueryable, TypedSubscriber};

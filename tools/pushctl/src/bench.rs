@@ -7,7 +7,7 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use push_models::{Pose2, UnicycleCommand};
 use push_proto::msg;
-use push_proto::node::{free_loopback_endpoint, now_ns, MeshArgs, Qos, Sequencer, TypedPublisher, TypedSubscriber};
+use push_proto::node::{free_loopback_endpoint, now_ns, CallbackSubscriber, MeshArgs, Qos, Received, Sequencer, TypedPublisher};
 use push_sim::physics::robot_pose_in_contact;
 use push_sim::{Simulator, WorldConfig};
 use serde::Serialize;
@@ -133,32 +133,41 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[idx.min(sorted.len() - 1)]
 }
 
-async fn bench_mesh(rate: f64, seconds: f64) -> Result<MeshBench> {
+async fn bench_mesh(base: &MeshArgs, rate: f64, seconds: f64) -> Result<MeshBench> {
     let endpoint = free_loopback_endpoint()?;
     let robot = push_proto::keys::DEFAULT_ROBOT;
-    let pub_session = MeshArgs::loopback(robot, "peer", &[endpoint.clone()], &[]).open().await?;
-    let sub_session = MeshArgs::loopback(robot, "client", &[], &[endpoint.clone()]).open().await?;
+    // Explicit loopback endpoints; a --zenoh-config given to pushctl applies to both sessions.
+    let with_config = |mut m: MeshArgs| {
+        m.zenoh_config = base.zenoh_config.clone();
+        m
+    };
+    let pub_session = with_config(MeshArgs::loopback(robot, "peer", &[endpoint.clone()], &[])).open().await?;
+    let sub_session = with_config(MeshArgs::loopback(robot, "client", &[], &[endpoint.clone()])).open_with_retry(Duration::from_secs(5)).await?;
     let key = push_proto::keys::stream("bench", push_proto::keys::Stream::State);
     let publisher: TypedPublisher<msg::PushState> = TypedPublisher::declare(&pub_session, key.clone(), Qos::State).await?;
-    let subscriber: TypedSubscriber<msg::PushState> = TypedSubscriber::declare(&sub_session, key).await?;
-    tokio::time::sleep(Duration::from_millis(500)).await;
     let warmup = rate as u64;
     let total = warmup + (rate * seconds) as u64;
-    let bar = progress(total, "mesh latency");
-    let collector = tokio::spawn(async move {
-        let mut lat = Vec::new();
-        while let Some(r) = subscriber.recv_timeout(Duration::from_secs(2)).await {
-            let seq = r.msg.header.as_ref().map_or(0, |h| h.seq);
-            let stamp = r.msg.header.as_ref().map_or(0, |h| h.stamp_ns);
-            if seq >= warmup {
-                lat.push(r.received_ns.saturating_sub(stamp) as f64 / 1e3);
-            }
-            if seq + 1 >= total {
-                break;
+    let latencies = std::sync::Arc::new(std::sync::Mutex::new(Vec::with_capacity(total as usize)));
+    let (done_tx, done_rx) = tokio::sync::oneshot::channel::<()>();
+    let done_tx = std::sync::Mutex::new(Some(done_tx));
+    let sink = latencies.clone();
+    let _subscriber = CallbackSubscriber::declare(&sub_session, key, move |r: Received<msg::PushState>| {
+        let seq = r.msg.header.as_ref().map_or(0, |h| h.seq);
+        let stamp = r.msg.header.as_ref().map_or(0, |h| h.stamp_ns);
+        if seq >= warmup {
+            if let Ok(mut l) = sink.lock() {
+                l.push(r.received_ns.saturating_sub(stamp) as f64 / 1e3);
             }
         }
-        lat
-    });
+        if seq + 1 >= total {
+            if let Some(tx) = done_tx.lock().ok().and_then(|mut t| t.take()) {
+                let _ = tx.send(());
+            }
+        }
+    })
+    .await?;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let bar = progress(total, "mesh latency");
     let mut seq = Sequencer::default();
     let mut ticker = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
     let world = WorldConfig::default_world();
@@ -176,13 +185,14 @@ async fn bench_mesh(rate: f64, seconds: f64) -> Result<MeshBench> {
         }
     }
     bar.finish_and_clear();
-    let mut lat = collector.await.context("latency collector")?;
+    let _ = tokio::time::timeout(Duration::from_secs(2), done_rx).await;
+    let mut lat = latencies.lock().map(|l| l.clone()).unwrap_or_default();
     lat.sort_by(|a, b| a.total_cmp(b));
     let received = lat.len() as u64;
     let _ = sub_session.close().await;
     let _ = pub_session.close().await;
     Ok(MeshBench {
-        transport: format!("zenoh tcp loopback ({endpoint}), peer publisher -> client subscriber, two sessions in one process"),
+        transport: format!("zenoh tcp loopback ({endpoint}), peer publisher -> client callback subscriber, two sessions in one process"),
         rate_hz: rate,
         published: total - warmup,
         received,
@@ -194,7 +204,7 @@ async fn bench_mesh(rate: f64, seconds: f64) -> Result<MeshBench> {
 }
 
 /// `pushctl bench`
-pub async fn run(_mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
+pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
     match &args.which {
         BenchKind::Sim { steps, world, out } => {
             let w = WorldConfig::load_or_default(world.as_deref())?;
@@ -212,7 +222,7 @@ pub async fn run(_mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
             write_json(out, &result)
         }
         BenchKind::Mesh { rate, seconds, out } => {
-            let result = bench_mesh(*rate, *seconds).await?;
+            let result = bench_mesh(mesh, *rate, *seconds).await?;
             write_json(out, &result)
         }
     }

@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use push_models::{Pose2, UnicycleCommand};
-use push_proto::convert::{command_to_msg, push_state_from_msg};
+use push_models::convert::{command_to_msg, push_state_from_msg};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
 use push_proto::node::{free_loopback_endpoint, now_ns, wait_for_service, MeshArgs, Qos, Sequencer, TypedPublisher, TypedSubscriber};

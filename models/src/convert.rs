@@ -1,7 +1,7 @@
 //! Conversions between the wire types and the model types of `push-models`.
 
-use crate::msg;
-use push_models::{ObjectState, Pose2, RobotState, UnicycleCommand};
+use crate::types::{ObjectState, Pose2, RobotState, UnicycleCommand};
+use push_proto::msg;
 
 /// Wire pose from a model pose.
 pub fn pose_to_msg(p: &Pose2) -> msg::Pose2D {
