@@ -11,10 +11,15 @@
 
 pub mod convert;
 pub mod dataset;
+pub mod ensemble;
+pub mod evaluation;
 pub mod frames;
 pub mod geometry;
 pub mod kinematics;
+pub mod network;
 pub mod quasistatic;
+pub mod recording;
+pub mod rollout;
 pub mod types;
 
 pub use types::{wrap_angle, ObjectState, Pose2, RobotState, UnicycleCommand};

@@ -15,6 +15,7 @@ pub mod msg {
 pub mod descriptor;
 pub mod keys;
 pub mod node;
+pub mod record;
 pub mod validate;
 
 pub use validate::{Validate, ValidationError};

@@ -6,7 +6,9 @@
 //! - [`service`]: the Zenoh service around them.
 
 pub mod clock;
+pub mod datagen;
 pub mod physics;
+pub mod replay;
 pub mod service;
 pub mod world;
 

@@ -184,6 +184,14 @@ impl Simulator {
         self.place(r, o);
     }
 
+    /// Starts a new episode from a full robot state (pose and velocities) and an object pose at
+    /// rest: for replaying recorded start states.
+    pub fn reset_to_state(&mut self, seed: u64, robot: RobotState, object: Pose2) {
+        self.reset(seed, Some((robot.pose, object)));
+        self.robot.v = robot.v;
+        self.robot.omega = robot.omega;
+    }
+
     fn place(&mut self, robot: Pose2, object: Pose2) {
         self.robot = RobotState::at_rest(Pose2::new(robot.x, robot.y, wrap_angle(robot.theta)));
         self.object = ObjectState::at_rest(Pose2::new(object.x, object.y, wrap_angle(object.theta)));

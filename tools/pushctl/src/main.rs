@@ -1,8 +1,11 @@
 //! `pushctl`: the one command users type.
 
 mod bench;
+mod data;
 mod demo;
 mod launch;
+mod model;
+mod plot;
 mod topics;
 
 use clap::{Parser, Subcommand};
@@ -27,6 +30,13 @@ enum Command {
     Topics(topics::TopicsArgs),
     /// The demo: the simulator service and a scripted push over a loopback mesh.
     Demo(demo::DemoArgs),
+    /// Collect a pushing dataset in the simulator (Sec 3.3.1) as MCAP.
+    Datagen(data::DatagenArgs),
+    /// Train the probabilistic ensemble on a dataset or logger recording.
+    Train(model::TrainArgs),
+    /// Model tools (evaluation).
+    #[command(subcommand)]
+    Model(model::ModelCommand),
     /// Benchmarks (simulator speed, mesh latency).
     Bench(bench::BenchArgs),
 }
@@ -45,6 +55,9 @@ async fn main() -> anyhow::Result<()> {
         Command::Launch(args) => launch::run(&cli.mesh, &args).await,
         Command::Topics(args) => topics::run(&cli.mesh, &args).await,
         Command::Demo(args) => demo::run(&cli.mesh, &args).await,
+        Command::Datagen(args) => data::datagen(&cli.mesh.robot, &args),
+        Command::Train(args) => model::run_train(&args),
+        Command::Model(model::ModelCommand::Eval(args)) => model::run_eval(&args),
         Command::Bench(args) => bench::run(&cli.mesh, &args).await,
     }
 }

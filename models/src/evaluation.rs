@@ -1,0 +1,62 @@
+//! Open-loop multi-step error of a predictor on held-out trajectories (Figure 5.1): from every
+//! start sample, predict the object's pose for up to `horizon` steps under the recorded commands
+//! and compare with the recorded poses.
+
+use crate::dataset::{angle_error, Sample, Trajectory};
+use crate::ensemble::Ensemble;
+use crate::kinematics::RobotLimits;
+use crate::rollout::{rollout, RolloutSpec};
+use crate::types::{Pose2, UnicycleCommand};
+use serde::{Deserialize, Serialize};
+
+/// Mean error after `step` steps.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StepError {
+    /// Steps ahead.
+    pub step: usize,
+    /// Mean position error, mm.
+    pub position_error_mm: f64,
+    /// Mean angle error, degrees.
+    pub angle_error_deg: f64,
+    /// Windows averaged.
+    pub count: usize,
+}
+
+/// Errors per step of `predict(start, commands) -> poses after each command`.
+pub fn open_loop_errors(segments: &[Trajectory], horizon: usize, mut predict: impl FnMut(&Sample, &[UnicycleCommand]) -> Vec<Pose2>) -> Vec<StepError> {
+    let mut sum_pos = vec![0.0; horizon];
+    let mut sum_ang = vec![0.0; horizon];
+    let mut count = vec![0usize; horizon];
+    for seg in segments {
+        let n = seg.samples.len();
+        for start in 0..n.saturating_sub(1) {
+            let steps = horizon.min(n - 1 - start);
+            let commands: Vec<UnicycleCommand> = seg.samples[start..start + steps].iter().map(|s| s.command).collect();
+            let poses = predict(&seg.samples[start], &commands);
+            for (j, p) in poses.iter().take(steps).enumerate() {
+                let truth = seg.samples[start + j + 1].object.pose;
+                sum_pos[j] += p.distance(&truth) * 1e3;
+                sum_ang[j] += angle_error(p.theta, truth.theta).to_degrees();
+                count[j] += 1;
+            }
+        }
+    }
+    (0..horizon)
+        .map(|j| StepError {
+            step: j + 1,
+            position_error_mm: sum_pos[j] / count[j].max(1) as f64,
+            angle_error_deg: sum_ang[j] / count[j].max(1) as f64,
+            count: count[j],
+        })
+        .collect()
+}
+
+/// The ensemble as an open-loop predictor: robot by kinematics, object by the ensemble mean.
+pub fn ensemble_predictor<'a>(ensemble: &'a Ensemble, dt: f64, substeps: usize, limits: RobotLimits) -> impl FnMut(&Sample, &[UnicycleCommand]) -> Vec<Pose2> + 'a {
+    move |start, commands| {
+        let spec = RolloutSpec { samples: 1, horizon: commands.len(), dt, substeps, limits };
+        let controls: Vec<f32> = commands.iter().flat_map(|c| [c.v as f32, c.omega as f32]).collect();
+        let out = rollout(ensemble, &start.robot, &start.object, &controls, &spec);
+        out.object_mean.chunks_exact(3).map(|p| Pose2::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect()
+    }
+}

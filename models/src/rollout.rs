@@ -1,0 +1,99 @@
+//! Batched rollouts through the ensemble (Sec 4.1.1): K control sequences of T steps from one
+//! start state; the robot is propagated with the kinematics (Eq 3.1, RK4, the simulator's substeps
+//! and limits), the object with the ensemble mean (Eq 3.13–3.15), the variance of each step's
+//! prediction is reported beside it. The model server and in-process controllers call the same code.
+
+use crate::dataset::{delta_from_output, input_features, INPUT_DIM, OUTPUT_DIM};
+use crate::ensemble::{Ensemble, PredictScratch};
+use crate::frames::{apply_world_delta, object_delta_to_world};
+use crate::kinematics::{step_robot, RobotLimits};
+use crate::types::{ObjectState, RobotState, UnicycleCommand};
+use rayon::prelude::*;
+
+/// Shape and physics of a rollout.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RolloutSpec {
+    /// Samples K.
+    pub samples: usize,
+    /// Horizon T.
+    pub horizon: usize,
+    /// Control period, s.
+    pub dt: f64,
+    /// Kinematic substeps per control period (the simulator's 12).
+    pub substeps: usize,
+    /// Robot limits.
+    pub limits: RobotLimits,
+}
+
+/// Rows per parallel chunk: fixed, so results do not depend on the thread count.
+const CHUNK: usize = 128;
+
+/// Rollout result, each K × T × 3 row-major [k][t][x, y, θ] (state after step t).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RolloutOutput {
+    /// Object mean poses.
+    pub object_mean: Vec<f32>,
+    /// Variance of each step's predicted (x, y, θ) change, world axes.
+    pub object_var: Vec<f32>,
+    /// Robot poses.
+    pub robot: Vec<f32>,
+}
+
+fn rollout_chunk(ensemble: &Ensemble, robot0: &RobotState, object0: &ObjectState, controls: &[f32], spec: &RolloutSpec, k: usize) -> RolloutOutput {
+    let t_len = spec.horizon;
+    let mut robots = vec![*robot0; k];
+    let mut objects = vec![*object0; k];
+    let mut out = RolloutOutput { object_mean: vec![0.0; k * t_len * 3], object_var: vec![0.0; k * t_len * 3], robot: vec![0.0; k * t_len * 3] };
+    let mut inputs = vec![0.0f32; k * INPUT_DIM];
+    let (mut mean, mut var) = (Vec::new(), Vec::new());
+    let mut buf = PredictScratch::default();
+    let sub_dt = spec.dt / spec.substeps.max(1) as f64;
+    for t in 0..t_len {
+        for i in 0..k {
+            let c = &controls[(i * t_len + t) * 2..(i * t_len + t) * 2 + 2];
+            let cmd = spec.limits.clamp_command(UnicycleCommand::new(c[0] as f64, c[1] as f64));
+            inputs[i * INPUT_DIM..(i + 1) * INPUT_DIM].copy_from_slice(&input_features(&robots[i], &objects[i], &cmd));
+        }
+        ensemble.predict_batch(&inputs, k, &mut buf, &mut mean, &mut var);
+        for i in 0..k {
+            let c = &controls[(i * t_len + t) * 2..(i * t_len + t) * 2 + 2];
+            let cmd = UnicycleCommand::new(c[0] as f64, c[1] as f64);
+            let th = objects[i].pose.theta;
+            let d = object_delta_to_world(&delta_from_output(&mean[i * OUTPUT_DIM..(i + 1) * OUTPUT_DIM]), th);
+            objects[i] = apply_world_delta(&objects[i], &d);
+            for _ in 0..spec.substeps.max(1) {
+                robots[i] = step_robot(&robots[i], cmd, &spec.limits, sub_dt);
+            }
+            let o = (i * t_len + t) * 3;
+            let v = &var[i * OUTPUT_DIM..];
+            let (s, c2) = th.sin_cos();
+            out.object_mean[o] = objects[i].pose.x as f32;
+            out.object_mean[o + 1] = objects[i].pose.y as f32;
+            out.object_mean[o + 2] = objects[i].pose.theta as f32;
+            out.object_var[o] = (c2 * c2) as f32 * v[0] + (s * s) as f32 * v[1];
+            out.object_var[o + 1] = (s * s) as f32 * v[0] + (c2 * c2) as f32 * v[1];
+            out.object_var[o + 2] = v[2];
+            out.robot[o] = robots[i].pose.x as f32;
+            out.robot[o + 1] = robots[i].pose.y as f32;
+            out.robot[o + 2] = robots[i].pose.theta as f32;
+        }
+    }
+    out
+}
+
+/// Rolls out `spec.samples` control sequences (`controls`: K × T × 2 [v, ω]) from the start state,
+/// in parallel chunks of fixed size (deterministic for any thread count).
+pub fn rollout(ensemble: &Ensemble, robot0: &RobotState, object0: &ObjectState, controls: &[f32], spec: &RolloutSpec) -> RolloutOutput {
+    let per_sample = spec.horizon * 2;
+    let chunks: Vec<RolloutOutput> = controls[..spec.samples * per_sample]
+        .par_chunks(CHUNK * per_sample)
+        .map(|c| rollout_chunk(ensemble, robot0, object0, c, spec, c.len() / per_sample))
+        .collect();
+    let mut out = RolloutOutput::default();
+    for c in chunks {
+        out.object_mean.extend(c.object_mean);
+        out.object_var.extend(c.object_var);
+        out.robot.extend(c.robot);
+    }
+    out
+}

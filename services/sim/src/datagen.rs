@@ -1,0 +1,162 @@
+//! Data collection in the simulator (Sec 3.3.1): the box at a random pose (Table 3.1), the robot
+//! in contact behind it, driven towards (0, 0) by a go-to-point controller until contact is lost;
+//! robot state, object state and command every 0.1 s.
+//!
+//! Deviation from Table 3.1, on purpose: the box's push direction is drawn around the direction
+//! *towards* the goal (atan2(−y_o, −x_o) ± 30°), not atan2(y_o, x_o); with the robot behind the box
+//! and driving to (0, 0), the table's angle would point the push away from the goal and contact
+//! would be lost at once.
+
+use crate::physics::{robot_pose_in_contact, ContactStatus, SimEvent};
+use crate::{Simulator, WorldConfig};
+use push_models::dataset::{Sample, Trajectory};
+use push_models::{wrap_angle, Pose2, UnicycleCommand};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Settings of the collection protocol.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct DatagenConfig {
+    /// Trajectories to collect (thesis: 422).
+    pub trajectories: usize,
+    /// Master seed: trajectory i uses seed + i for its world parameters and initial conditions.
+    pub seed: u64,
+    /// Workspace half extents ws (Table 3.1), m.
+    pub workspace: [f64; 2],
+    /// Boxes closer than this to the goal are redrawn, m.
+    pub min_goal_distance: f64,
+    /// Goal of the go-to-point controller (the robot's, not the box's).
+    pub goal: [f64; 2],
+    /// Range of the controller's cruise speed, m/s.
+    pub speed: [f64; 2],
+    /// Range of the controller's heading gain, 1/s.
+    pub heading_gain: [f64; 2],
+    /// Bound on the per-step random yaw-rate perturbation, rad/s (excites the dynamics).
+    pub omega_noise: f64,
+    /// Longest trajectory, control steps.
+    pub max_steps: usize,
+}
+
+impl Default for DatagenConfig {
+    fn default() -> Self {
+        DatagenConfig {
+            trajectories: 422,
+            seed: 0,
+            workspace: [1.5, 1.5],
+            min_goal_distance: 0.8,
+            goal: [0.0, 0.0],
+            speed: [0.15, 0.5],
+            heading_gain: [0.8, 2.5],
+            omega_noise: 0.1,
+            max_steps: 20,
+        }
+    }
+}
+
+/// Why a trajectory ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+pub enum EndReason {
+    /// The box left the bumper (separated).
+    Separated,
+    /// The box slid outside the bumper's arc.
+    OffBumper,
+    /// The robot reached the goal.
+    GoalReached,
+    /// `max_steps` passed.
+    MaxSteps,
+}
+
+/// What a collection run produced.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct DatagenSummary {
+    /// Trajectories.
+    pub trajectories: usize,
+    /// Samples (all of them, including each trajectory's last, out-of-contact one).
+    pub samples: usize,
+    /// Trajectories per end reason.
+    pub end_reasons: BTreeMap<String, usize>,
+}
+
+fn uniform(rng: &mut Pcg64Mcg, r: [f64; 2]) -> f64 {
+    if r[1] > r[0] { rng.random_range(r[0]..=r[1]) } else { r[0] }
+}
+
+/// The go-to-point controller: turn towards the goal, slow down while the heading error is large.
+pub fn go_to_point(robot: &Pose2, goal: [f64; 2], speed: f64, heading_gain: f64) -> UnicycleCommand {
+    let error = wrap_angle((goal[1] - robot.y).atan2(goal[0] - robot.x) - robot.theta);
+    UnicycleCommand::new(speed * error.cos().max(0.0), heading_gain * error)
+}
+
+/// Collects trajectory `index` of a run.
+pub fn collect_trajectory(world: &WorldConfig, cfg: &DatagenConfig, index: usize) -> (Trajectory, EndReason) {
+    let seed = cfg.seed.wrapping_add(index as u64);
+    let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0xda7a_9e4e_0000_0001);
+    let (x, y) = loop {
+        let x = uniform(&mut rng, [-cfg.workspace[0], cfg.workspace[0]]);
+        let y = uniform(&mut rng, [-cfg.workspace[1], cfg.workspace[1]]);
+        if (x - cfg.goal[0]).hypot(y - cfg.goal[1]) >= cfg.min_goal_distance {
+            break (x, y);
+        }
+    };
+    let towards_goal = (cfg.goal[1] - y).atan2(cfg.goal[0] - x);
+    let theta_o = wrap_angle(towards_goal + uniform(&mut rng, [-30f64.to_radians(), 30f64.to_radians()]));
+    let theta_r = wrap_angle(theta_o + uniform(&mut rng, [-5f64.to_radians(), 5f64.to_radians()]));
+    let half_face = world.object.half_y();
+    let y_r = uniform(&mut rng, [-half_face, half_face]);
+    let object = Pose2::new(x, y, theta_o);
+    let robot = robot_pose_in_contact(world, object, y_r, theta_r);
+    let speed = uniform(&mut rng, cfg.speed);
+    let gain = uniform(&mut rng, cfg.heading_gain);
+    let mut sim = Simulator::new(world.clone(), seed);
+    sim.reset(seed, Some((robot, object)));
+    let dt = world.physics.control_dt;
+    let mut samples = Vec::new();
+    let mut reason = EndReason::MaxSteps;
+    for k in 0..cfg.max_steps {
+        let s = sim.snapshot();
+        let mut cmd = go_to_point(&s.robot.pose, cfg.goal, speed, gain);
+        cmd.omega += uniform(&mut rng, [-cfg.omega_noise, cfg.omega_noise]);
+        let cmd = world.robot.limits.clamp_command(cmd);
+        samples.push(Sample { t: k as f64 * dt, robot: s.robot, object: s.object, command: cmd });
+        let events = sim.step(cmd);
+        let after = sim.snapshot();
+        let lost = events.iter().find_map(|e| match e {
+            SimEvent::ContactLost { reason } => Some(*reason),
+            _ => None,
+        });
+        let done = if let Some(r) = lost {
+            reason = if r == "off_bumper" { EndReason::OffBumper } else { EndReason::Separated };
+            true
+        } else if after.status != ContactStatus::OnBumper {
+            reason = EndReason::Separated;
+            true
+        } else if (after.robot.pose.x - cfg.goal[0]).hypot(after.robot.pose.y - cfg.goal[1]) < 0.1 {
+            reason = EndReason::GoalReached;
+            true
+        } else {
+            false
+        };
+        if done || k + 1 == cfg.max_steps {
+            samples.push(Sample { t: (k + 1) as f64 * dt, robot: after.robot, object: after.object, command: UnicycleCommand::STOP });
+            break;
+        }
+    }
+    (Trajectory { id: index as u64, samples }, reason)
+}
+
+/// Collects a whole run; `progress` is called after each trajectory.
+pub fn collect(world: &WorldConfig, cfg: &DatagenConfig, mut progress: impl FnMut(usize)) -> (Vec<Trajectory>, DatagenSummary) {
+    let mut summary = DatagenSummary::default();
+    let mut out = Vec::with_capacity(cfg.trajectories);
+    for i in 0..cfg.trajectories {
+        let (t, reason) = collect_trajectory(world, cfg, i);
+        summary.samples += t.samples.len();
+        *summary.end_reasons.entry(format!("{reason:?}")).or_default() += 1;
+        out.push(t);
+        progress(i + 1);
+    }
+    summary.trajectories = out.len();
+    (out, summary)
+}

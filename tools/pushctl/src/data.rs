@@ -1,0 +1,55 @@
+//! `pushctl datagen`: the thesis's data collection in the simulator, written as an MCAP dataset.
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use push_models::recording::write_dataset;
+use push_sim::datagen::{collect, DatagenConfig};
+use push_sim::WorldConfig;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+/// Arguments of `pushctl datagen`.
+#[derive(Debug, clap::Args)]
+pub struct DatagenArgs {
+    /// Trajectories to collect.
+    #[arg(long, default_value_t = 422)]
+    pub trajectories: usize,
+    /// Master seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// World file (default world when omitted).
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+    /// Output MCAP file.
+    #[arg(long, default_value = "out/data/sim.mcap")]
+    pub out: PathBuf,
+}
+
+/// A progress bar for `n` items.
+pub fn bar(n: u64, what: &str) -> ProgressBar {
+    let b = ProgressBar::new(n);
+    b.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({eta})").unwrap_or_else(|_| ProgressStyle::default_bar()).progress_chars("=> "));
+    b.set_message(what.to_string());
+    b
+}
+
+/// `pushctl datagen`
+pub fn datagen(robot: &str, args: &DatagenArgs) -> Result<()> {
+    let world = WorldConfig::load_or_default(args.world.as_deref())?;
+    let cfg = DatagenConfig { trajectories: args.trajectories, seed: args.seed, ..DatagenConfig::default() };
+    let progress = bar(cfg.trajectories as u64, "collecting");
+    let (trajectories, summary) = collect(&world, &cfg, |i| progress.set_position(i as u64));
+    progress.finish_and_clear();
+    if let Some(dir) = args.out.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let mut meta = BTreeMap::new();
+    meta.insert("generator".into(), "pushctl datagen".into());
+    meta.insert("version".into(), env!("CARGO_PKG_VERSION").into());
+    meta.insert("world".into(), args.world.as_ref().map_or("default".into(), |p| p.display().to_string()));
+    meta.insert("config".into(), serde_json::to_string(&cfg)?);
+    write_dataset(&args.out, robot, &trajectories, meta).with_context(|| format!("writing {}", args.out.display()))?;
+    println!("{}", serde_json::to_string_pretty(&summary)?);
+    println!("dataset written to {}", args.out.display());
+    Ok(())
+}

@@ -1,0 +1,294 @@
+//! `pushctl train` and `pushctl model eval`: learn the object dynamics from a dataset (or a logger
+//! recording) and measure the model against the prediction floor and the baselines.
+
+use crate::data::bar;
+use crate::plot::{color_name, line_plot, Series, BLUE, GREEN, GREY, RED};
+use anyhow::{bail, Context, Result};
+use push_models::dataset::{preprocess, split_by_trajectory, transitions, ContactFilter, Split, Trajectory, VelocityFilter};
+use push_models::ensemble::{load, save, train, ModelCard, TrainConfig, FEATURES, FORMAT_VERSION};
+use push_models::evaluation::{ensemble_predictor, open_loop_errors, StepError};
+use push_models::recording::read_trajectories;
+use push_sim::replay::{analytical_predictor, floor_spread};
+use push_sim::WorldConfig;
+use serde::Serialize;
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Preprocessing and split options shared by train and eval.
+#[derive(Debug, Clone, clap::Args)]
+pub struct DataOptions {
+    /// Dataset or logger recording (MCAP).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Contact slack ε of Eq 3.16–3.17, m.
+    #[arg(long, default_value_t = 0.05)]
+    pub epsilon: f64,
+    /// Velocity outlier threshold, m/s.
+    #[arg(long, default_value_t = 1.0)]
+    pub max_linear: f64,
+    /// Yaw-rate outlier threshold, rad/s.
+    #[arg(long, default_value_t = 2.0)]
+    pub max_angular: f64,
+    /// Seed of the 70/10/20 split by trajectory.
+    #[arg(long, default_value_t = 0)]
+    pub split_seed: u64,
+}
+
+/// Arguments of `pushctl train`.
+#[derive(Debug, clap::Args)]
+pub struct TrainArgs {
+    #[command(flatten)]
+    pub data: DataOptions,
+    /// Output model directory.
+    #[arg(long, default_value = "out/models/sim-box")]
+    pub out: PathBuf,
+    /// Model name.
+    #[arg(long, default_value = "sim-box")]
+    pub name: String,
+    /// Members M.
+    #[arg(long, default_value_t = 3)]
+    pub members: usize,
+    /// Hidden widths, comma separated.
+    #[arg(long, value_delimiter = ',', default_value = "128,128,128,128")]
+    pub hidden: Vec<usize>,
+    /// Learning rate.
+    #[arg(long, default_value_t = 5e-4)]
+    pub lr: f64,
+    /// Batch size.
+    #[arg(long, default_value_t = 64)]
+    pub batch_size: usize,
+    /// Epoch limit.
+    #[arg(long, default_value_t = 300)]
+    pub max_epochs: usize,
+    /// Early-stopping patience, epochs.
+    #[arg(long, default_value_t = 25)]
+    pub patience: usize,
+    /// Training seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// Arguments of `pushctl model eval`.
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// Model directory.
+    pub dir: PathBuf,
+    #[command(flatten)]
+    pub data: DataOptions,
+    /// Output folder (eval.json, eval.md, eval.png).
+    #[arg(long, default_value = "out/eval")]
+    pub out: PathBuf,
+    /// Steps ahead.
+    #[arg(long, default_value_t = 20)]
+    pub horizon: usize,
+    /// Parameter draws per window for the floor.
+    #[arg(long, default_value_t = 16)]
+    pub floor_draws: usize,
+    /// World the data came from (for the floor and the analytical baseline).
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+}
+
+/// `pushctl model ...`
+#[derive(Debug, clap::Subcommand)]
+pub enum ModelCommand {
+    /// Open-loop multi-step error on the test split, with the floor and baselines.
+    Eval(EvalArgs),
+}
+
+fn sha256_file(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(format!("{:x}", Sha256::digest(&bytes)))
+}
+
+/// Reads, filters and splits a dataset; prints what was dropped and why.
+pub fn load_split(opts: &DataOptions) -> Result<(Split, BTreeMap<String, serde_json::Value>)> {
+    let raw = read_trajectories(&opts.data, 0.1, 0.25).with_context(|| format!("reading {}", opts.data.display()))?;
+    let contact = ContactFilter { epsilon: opts.epsilon, ..ContactFilter::default() };
+    let velocity = VelocityFilter { max_linear: opts.max_linear, max_angular: opts.max_angular };
+    let (segments, report) = preprocess(&raw, &contact, &velocity);
+    eprintln!(
+        "{}: {} trajectories, {} samples; dropped {} out of contact (Eq 3.16-3.17, eps {} m), {} velocity outliers; {} samples kept in {} segments",
+        opts.data.display(),
+        raw.len(),
+        report.samples_in,
+        report.out_of_contact,
+        opts.epsilon,
+        report.velocity_outliers,
+        report.kept,
+        report.segments
+    );
+    let split = split_by_trajectory(segments, 0.7, 0.1, opts.split_seed);
+    let mut info = BTreeMap::new();
+    info.insert("path".into(), serde_json::json!(opts.data.display().to_string()));
+    info.insert("sha256".into(), serde_json::json!(sha256_file(&opts.data)?));
+    info.insert("trajectories".into(), serde_json::json!(raw.len()));
+    info.insert("filter".into(), serde_json::to_value(report)?);
+    info.insert("contact_filter".into(), serde_json::to_value(contact)?);
+    info.insert("velocity_filter".into(), serde_json::to_value(velocity)?);
+    info.insert("split".into(), serde_json::json!({"train": 0.7, "validation": 0.1, "test": 0.2, "seed": opts.split_seed, "by": "trajectory"}));
+    Ok((split, info))
+}
+
+fn count_transitions(t: &[Trajectory]) -> usize {
+    t.iter().map(|s| s.samples.len().saturating_sub(1)).sum()
+}
+
+/// `pushctl train`
+pub fn run_train(args: &TrainArgs) -> Result<()> {
+    let (split, mut dataset) = load_split(&args.data)?;
+    let (x, y) = transitions(&split.train);
+    let (xv, yv) = transitions(&split.validation);
+    eprintln!("train {} / validation {} / test {} transitions", x.len(), xv.len(), count_transitions(&split.test));
+    let cfg = TrainConfig {
+        members: args.members,
+        hidden: args.hidden.clone(),
+        learning_rate: args.lr,
+        batch_size: args.batch_size,
+        max_epochs: args.max_epochs,
+        patience: args.patience,
+        seed: args.seed,
+        ..TrainConfig::default()
+    };
+    let progress = bar((cfg.members * cfg.max_epochs) as u64, "training");
+    let (ensemble, log) = train(&cfg, &x, &y, &xv, &yv, |m, epoch, nll| {
+        progress.set_position((m * cfg.max_epochs + epoch) as u64);
+        progress.set_message(format!("member {m} val NLL {nll:.3}"));
+    })?;
+    progress.finish_and_clear();
+    let world = WorldConfig::default_world();
+    let errors = open_loop_errors(&split.test, 20, ensemble_predictor(&ensemble, 0.1, world.physics.substeps as usize, world.robot.limits));
+    dataset.insert("train_transitions".into(), serde_json::json!(x.len()));
+    dataset.insert("validation_transitions".into(), serde_json::json!(xv.len()));
+    dataset.insert("test_transitions".into(), serde_json::json!(count_transitions(&split.test)));
+    let mut metrics = BTreeMap::new();
+    metrics.insert("best_validation_nll".into(), serde_json::json!(log.best_validation_nll));
+    metrics.insert("best_epoch".into(), serde_json::json!(log.best_epoch));
+    metrics.insert("test_open_loop".into(), serde_json::to_value(&errors)?);
+    let card = ModelCard {
+        name: args.name.clone(),
+        format_version: FORMAT_VERSION,
+        features: FEATURES.into(),
+        input_dim: push_models::dataset::INPUT_DIM,
+        output_dim: push_models::dataset::OUTPUT_DIM,
+        hidden: cfg.hidden.clone(),
+        activation: "relu".into(),
+        members: cfg.members,
+        dt: 0.1,
+        input_normalizer: ensemble.input_norm.clone(),
+        output_normalizer: ensemble.output_norm.clone(),
+        hyperparameters: cfg,
+        dataset,
+        metrics,
+    };
+    save(&args.out, &ensemble, &card)?;
+    if let Some(e) = errors.last() {
+        println!("test split, {} steps: {:.1} mm, {:.2} deg ({} windows)", e.step, e.position_error_mm, e.angle_error_deg, e.count);
+    }
+    println!("best validation NLL per member {:?} at epochs {:?}", log.best_validation_nll, log.best_epoch);
+    println!("model written to {}", args.out.display());
+    Ok(())
+}
+
+#[derive(Debug, Serialize)]
+struct Steps {
+    steps: Vec<StepError>,
+}
+
+#[derive(Debug, Serialize)]
+struct EvalReport {
+    model: String,
+    horizon: usize,
+    world: String,
+    steps: Vec<StepError>,
+    floor: Steps,
+    baselines: BTreeMap<String, Steps>,
+}
+
+/// `pushctl model eval`
+pub fn run_eval(args: &EvalArgs) -> Result<()> {
+    let (ensemble, card) = load(&args.dir).with_context(|| format!("loading model {}", args.dir.display()))?;
+    let (split, _) = load_split(&args.data)?;
+    if split.test.is_empty() {
+        bail!("the test split is empty");
+    }
+    let world = WorldConfig::load_or_default(args.world.as_deref())?;
+    let substeps = world.physics.substeps as usize;
+    let steps = open_loop_errors(&split.test, args.horizon, ensemble_predictor(&ensemble, card.dt, substeps, world.robot.limits));
+    let analytical = open_loop_errors(&split.test, args.horizon, analytical_predictor(&world));
+    // Floor: spread of replays under fresh hidden parameters around their mean, per step.
+    let mut sum = vec![(0.0, 0.0); args.horizon];
+    let mut count = vec![0usize; args.horizon];
+    let windows: usize = split.test.iter().map(|s| s.samples.len().saturating_sub(1)).sum();
+    let progress = bar(windows as u64, "floor");
+    let mut w = 0u64;
+    for seg in &split.test {
+        for start in 0..seg.samples.len().saturating_sub(1) {
+            let n = args.horizon.min(seg.samples.len() - 1 - start);
+            let commands: Vec<_> = seg.samples[start..start + n].iter().map(|s| s.command).collect();
+            for (j, (p, a)) in floor_spread(&world, args.floor_draws, 1_000_003 + w, &seg.samples[start], &commands).into_iter().enumerate() {
+                sum[j].0 += p * 1e3;
+                sum[j].1 += a.to_degrees();
+                count[j] += 1;
+            }
+            w += 1;
+            progress.set_position(w);
+        }
+    }
+    progress.finish_and_clear();
+    let floor: Vec<StepError> = (0..args.horizon)
+        .map(|j| StepError { step: j + 1, position_error_mm: sum[j].0 / count[j].max(1) as f64, angle_error_deg: sum[j].1 / count[j].max(1) as f64, count: count[j] })
+        .collect();
+    let mut baselines = BTreeMap::new();
+    baselines.insert("analytical".to_string(), Steps { steps: analytical.clone() });
+    let report = EvalReport {
+        model: card.name.clone(),
+        horizon: args.horizon,
+        world: args.world.as_ref().map_or("default".into(), |p| p.display().to_string()),
+        steps: steps.clone(),
+        floor: Steps { steps: floor.clone() },
+        baselines,
+    };
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::write(args.out.join("eval.json"), serde_json::to_string_pretty(&report)?)?;
+    let series = |e: &[StepError], color, name| Series { points: e.iter().map(|s| (s.step as f64, s.position_error_mm)).collect(), color, name };
+    let plotted = [series(&steps, RED, "model"), series(&floor, GREY, "floor"), series(&analytical, BLUE, "analytical")];
+    let y_max = plotted.iter().flat_map(|s| s.points.iter().map(|p| p.1)).fold(1.0, f64::max) * 1.1;
+    line_plot(&args.out.join("eval.png"), &plotted, (0.0, args.horizon as f64), y_max, 5.0)?;
+    let mut md = format!("# Model evaluation: {}\n\nOpen-loop error on the test split ({} world).\n\n", card.name, report.world);
+    md += &format!(
+        "eval.png: position error (mm, y from 0 to {y_max:.1}, grid every 5 mm) against steps ahead (x from 0 to {}). Lines: {}.\n\n",
+        args.horizon,
+        plotted.iter().map(|s| format!("{} = {}", color_name(&s.color), s.name)).collect::<Vec<_>>().join(", ")
+    );
+    md += "| step | model mm | model deg | floor mm | floor deg | analytical mm | analytical deg | windows |\n|---|---|---|---|---|---|---|---|\n";
+    for j in 0..args.horizon {
+        md += &format!(
+            "| {} | {:.2} | {:.3} | {:.2} | {:.3} | {:.2} | {:.3} | {} |\n",
+            j + 1,
+            steps[j].position_error_mm,
+            steps[j].angle_error_deg,
+            floor[j].position_error_mm,
+            floor[j].angle_error_deg,
+            analytical[j].position_error_mm,
+            analytical[j].angle_error_deg,
+            steps[j].count
+        );
+    }
+    std::fs::write(args.out.join("eval.md"), &md)?;
+    let _ = GREEN;
+    if let (Some(m), Some(f)) = (steps.last(), floor.last()) {
+        println!(
+            "{} steps: model {:.1} mm / {:.2} deg, floor {:.1} mm / {:.2} deg (ratio {:.2}); written to {}",
+            m.step,
+            m.position_error_mm,
+            m.angle_error_deg,
+            f.position_error_mm,
+            f.angle_error_deg,
+            m.position_error_mm / f.position_error_mm.max(1e-9),
+            args.out.display()
+        );
+    }
+    Ok(())
+}
