@@ -132,3 +132,40 @@ mod tests {
         assert!((back.vx - to.vx).abs() < 1e-12 && (back.omega - to.omega).abs() < 1e-12);
     }
 }
+
+#[cfg(test)]
+mod round_trip_tests {
+    use super::*;
+    use crate::types::Pose2;
+
+    #[test]
+    fn eq_3_14_by_hand() {
+        // θ_o = 90°: an object-frame step of (0.01, 0.002) is (−0.002, 0.01) in the world.
+        let d = ObjectDelta { dx: 0.01, dy: 0.002, dtheta: 0.05, dvx: 0.1, dvy: 0.0, domega: 0.2 };
+        let w = object_delta_to_world(&d, std::f64::consts::FRAC_PI_2);
+        assert!((w.dx + 0.002).abs() < 1e-12 && (w.dy - 0.01).abs() < 1e-12);
+        assert!(w.dvx.abs() < 1e-12 && (w.dvy - 0.1).abs() < 1e-12);
+        assert_eq!((w.dtheta, w.domega), (0.05, 0.2));
+    }
+
+    #[test]
+    fn world_object_world_is_exact_for_random_states() {
+        // SplitMix64 stream: fixed seed, no RNG dependency in this module.
+        let mut s = 12345u64;
+        let mut r = || {
+            s = s.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = s;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            ((z ^ (z >> 31)) as f64 / u64::MAX as f64) * 2.0 - 1.0
+        };
+        for _ in 0..1000 {
+            let from = ObjectState { pose: Pose2::new(5.0 * r(), 5.0 * r(), 3.1 * r()), vx: r(), vy: r(), omega: r() };
+            let to = ObjectState { pose: Pose2::new(from.pose.x + 0.05 * r(), from.pose.y + 0.05 * r(), crate::wrap_angle(from.pose.theta + 0.2 * r())), vx: r(), vy: r(), omega: r() };
+            let back = apply_world_delta(&from, &object_delta_to_world(&object_delta_in_object_frame(&from, &to), from.pose.theta));
+            assert!((back.pose.x - to.pose.x).abs() < 1e-9 && (back.pose.y - to.pose.y).abs() < 1e-9);
+            assert!(crate::wrap_angle(back.pose.theta - to.pose.theta).abs() < 1e-9);
+            assert!((back.vx - to.vx).abs() < 1e-9 && (back.vy - to.vy).abs() < 1e-9 && (back.omega - to.omega).abs() < 1e-9);
+        }
+    }
+}

@@ -507,6 +507,24 @@ impl<Req: prost::Message + Default + Validate + Named> TypedQueryable<Req> {
         }
     }
 
+    /// The next query with a valid request already waiting, without blocking (for batching).
+    pub fn try_recv(&self) -> Option<TypedQuery<Req>> {
+        while let Ok(Some(query)) = self.inner.try_recv() {
+            let bytes = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+            match decode_checked::<Req>(&bytes) {
+                Ok(request) => return Some(TypedQuery { query, request }),
+                Err(e) => {
+                    self.rejected.fetch_add(1, Ordering::Relaxed);
+                    tracing::warn!(key = %query.key_expr(), error = %e, "rejected query");
+                    if let Err(e) = zenoh::Wait::wait(query.reply_err(e.to_string())) {
+                        tracing::warn!(error = %e, "could not send error reply");
+                    }
+                }
+            }
+        }
+        None
+    }
+
     /// Queries rejected so far.
     pub fn rejected(&self) -> u64 {
         self.rejected.load(Ordering::Relaxed)

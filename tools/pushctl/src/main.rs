@@ -58,6 +58,7 @@ async fn main() -> anyhow::Result<()> {
         Command::Datagen(args) => data::datagen(&cli.mesh.robot, &args),
         Command::Train(args) => model::run_train(&args),
         Command::Model(model::ModelCommand::Eval(args)) => model::run_eval(&args),
+        Command::Model(model::ModelCommand::Serve(args)) => push_model_server::run(&cli.mesh, &args).await,
         Command::Bench(args) => bench::run(&cli.mesh, &args).await,
     }
 }

@@ -95,6 +95,8 @@ pub struct EvalArgs {
 pub enum ModelCommand {
     /// Open-loop multi-step error on the test split, with the floor and baselines.
     Eval(EvalArgs),
+    /// Serve a model's rollouts on the mesh (the model server).
+    Serve(push_model_server::ServeArgs),
 }
 
 fn sha256_file(path: &Path) -> Result<String> {

@@ -1,0 +1,145 @@
+//! The model server: loads a model directory and serves `push/model/<name>/rollout` (one query per
+//! control cycle: start state + K×T controls → robot poses, object means and variances for every
+//! sample and step) and `push/model/<name>/info`. Queries that arrive together are served as one
+//! parallel batch. A malformed query gets an error reply that says what is wrong; the server keeps
+//! serving. The rollout itself is [`push_models::rollout`], the same code controllers call
+//! in-process.
+
+use push_models::convert::{object_from_msg, robot_from_msg};
+use push_models::ensemble::{Ensemble, ModelCard};
+use push_models::kinematics::RobotLimits;
+use push_models::rollout::{rollout, RolloutSpec};
+use push_proto::keys;
+use push_proto::msg;
+use push_proto::node::{now_ns, Node, NodeError, TypedQuery, TypedQueryable};
+use rayon::prelude::*;
+use std::future::Future;
+use std::time::Instant;
+
+/// Largest K × T a query may ask for (bounded memory: 2048 × 50).
+pub const MAX_SAMPLE_STEPS: u64 = 2048 * 50;
+
+/// A loaded model ready to serve.
+pub struct ModelService {
+    /// The ensemble.
+    pub ensemble: Ensemble,
+    /// Its description.
+    pub card: ModelCard,
+    /// Kinematic substeps per step (the simulator's).
+    pub substeps: usize,
+    /// Robot limits for the kinematics.
+    pub limits: RobotLimits,
+}
+
+impl ModelService {
+    /// Serves one request: the reply, or an error text naming what is wrong.
+    pub fn handle(&self, req: &msg::RolloutRequest) -> Result<msg::RolloutReply, String> {
+        if !req.model.is_empty() && req.model != self.card.name {
+            return Err(format!("unknown model {:?}: this server serves {:?}", req.model, self.card.name));
+        }
+        if (req.dt - self.card.dt).abs() > 1e-9 {
+            return Err(format!("dt {} does not match the model's control period {}", req.dt, self.card.dt));
+        }
+        if req.samples as u64 * req.horizon as u64 > MAX_SAMPLE_STEPS {
+            return Err(format!("K x T = {} x {} exceeds the limit of {MAX_SAMPLE_STEPS}", req.samples, req.horizon));
+        }
+        let (robot, object) = match (&req.robot, &req.object) {
+            (Some(r), Some(o)) => (robot_from_msg(r), object_from_msg(o)),
+            _ => return Err("missing start state".into()),
+        };
+        let spec = RolloutSpec { samples: req.samples as usize, horizon: req.horizon as usize, dt: req.dt, substeps: self.substeps, limits: self.limits };
+        let start = Instant::now();
+        let out = rollout(&self.ensemble, &robot, &object, &req.controls, &spec);
+        Ok(msg::RolloutReply {
+            header: Some(msg::Header { stamp_ns: now_ns(), seq: req.header.as_ref().map_or(0, |h| h.seq), frame_id: "world".into() }),
+            model: self.card.name.clone(),
+            samples: req.samples,
+            horizon: req.horizon,
+            object_mean: out.object_mean,
+            object_var: out.object_var,
+            robot: out.robot,
+            compute_ms: start.elapsed().as_secs_f64() * 1e3,
+            error: String::new(),
+        })
+    }
+
+    /// The model's description on the wire.
+    pub fn info(&self) -> msg::ModelInfo {
+        msg::ModelInfo {
+            header: Some(msg::Header { stamp_ns: now_ns(), seq: 0, frame_id: String::new() }),
+            name: self.card.name.clone(),
+            members: self.card.members as u32,
+            input_dim: self.card.input_dim as u32,
+            output_dim: self.card.output_dim as u32,
+            hidden: self.card.hidden.iter().map(|h| *h as u32).collect(),
+            activation: self.card.activation.clone(),
+            dataset_hash: self.card.dataset.get("sha256").and_then(|v| v.as_str()).unwrap_or_default().to_string(),
+            metrics_json: serde_json::to_string(&self.card.metrics).unwrap_or_default(),
+        }
+    }
+}
+
+/// Serves until `shutdown` resolves.
+pub async fn serve(node: &Node, service: ModelService, shutdown: impl Future<Output = ()>) -> Result<(), NodeError> {
+    keys::check_name("model", &service.card.name)?;
+    let rollouts: TypedQueryable<msg::RolloutRequest> = TypedQueryable::declare(node.session(), keys::model_rollout(&service.card.name)).await?;
+    let infos: TypedQueryable<msg::Header> = TypedQueryable::declare(node.session(), keys::model_info(&service.card.name)).await?;
+    tracing::info!(model = %service.card.name, "model server ready");
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            _ = &mut shutdown => return Ok(()),
+            q = rollouts.recv() => {
+                let Some(first) = q else { return Ok(()) };
+                // Batch: everything already waiting is served together, in parallel.
+                let mut batch: Vec<TypedQuery<msg::RolloutRequest>> = vec![first];
+                while let Some(q) = rollouts.try_recv() {
+                    batch.push(q);
+                }
+                let results: Vec<Result<msg::RolloutReply, String>> =
+                    tokio::task::block_in_place(|| batch.par_iter().map(|q| service.handle(&q.request)).collect());
+                for (q, r) in batch.iter().zip(results) {
+                    let sent = match r {
+                        Ok(reply) => q.reply(&reply).await,
+                        Err(e) => {
+                            tracing::warn!(error = %e, "rollout query refused");
+                            q.reply_error(&e).await
+                        }
+                    };
+                    if let Err(e) = sent {
+                        tracing::warn!(error = %e, "could not send a reply");
+                    }
+                }
+            }
+            q = infos.recv() => {
+                let Some(q) = q else { return Ok(()) };
+                if let Err(e) = q.reply(&service.info()).await {
+                    tracing::warn!(error = %e, "could not send model info");
+                }
+            }
+        }
+    }
+}
+
+/// Arguments of the model server (`push-model-server`, `pushctl model serve`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct ServeArgs {
+    /// Model directory (model.json + weights.safetensors).
+    #[arg(default_value = "models/trained/sim-box")]
+    pub dir: std::path::PathBuf,
+    /// World whose robot limits and substeps the kinematics use (default world when omitted).
+    #[arg(long)]
+    pub world: Option<std::path::PathBuf>,
+}
+
+/// Loads the model and serves it until Ctrl-C or SIGTERM.
+pub async fn run(mesh: &push_proto::node::MeshArgs, args: &ServeArgs) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let (ensemble, card) = push_models::ensemble::load(&args.dir).with_context(|| format!("loading model {}", args.dir.display()))?;
+    let world = push_sim::WorldConfig::load_or_default(args.world.as_deref()).context("loading the world")?;
+    let service = ModelService { ensemble, card, substeps: world.physics.substeps as usize, limits: world.robot.limits };
+    let node = Node::start(mesh, "model-server").await?;
+    let result = serve(&node, service, push_proto::node::shutdown_signal()).await;
+    node.close().await?;
+    Ok(result?)
+}
