@@ -90,6 +90,12 @@ pub fn tracking_action(state: &RobotState, cmd: UnicycleCommand, limits: &RobotL
 pub fn step_robot(state: &RobotState, cmd: UnicycleCommand, limits: &RobotLimits, dt: f64) -> RobotState {
     let target = limits.clamp_command(cmd);
     let u = tracking_action(state, cmd, limits, dt);
+    if u.a == 0.0 && u.xi == 0.0 {
+        // Velocities already at the command: Eq 3.1 with constant v, ω has the exact arc solution
+        // (what RK4 approximates), at a fraction of the cost.
+        let pose = crate::geometry::integrate_body_twist(&state.pose, state.v, 0.0, state.omega, dt);
+        return RobotState { pose, v: state.v, omega: state.omega };
+    }
     let mut next = rk4_step(state, u, dt);
     if (next.v - target.v).abs() < 1e-12 {
         next.v = target.v;

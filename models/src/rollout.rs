@@ -25,8 +25,8 @@ pub struct RolloutSpec {
     pub limits: RobotLimits,
 }
 
-/// Rows per parallel chunk: fixed, so results do not depend on the thread count.
-const CHUNK: usize = 128;
+/// Smallest number of rows per parallel chunk.
+const MIN_CHUNK: usize = 32;
 
 /// Rollout result, each K × T × 3 row-major [k][t][x, y, θ] (state after step t).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -82,11 +82,14 @@ fn rollout_chunk(ensemble: &Ensemble, robot0: &RobotState, object0: &ObjectState
 }
 
 /// Rolls out `spec.samples` control sequences (`controls`: K × T × 2 [v, ω]) from the start state,
-/// in parallel chunks of fixed size (deterministic for any thread count).
+/// split evenly over the worker threads. Each sample's result depends only on its own controls
+/// (every row of a batched product is computed the same way), so the split does not change it.
 pub fn rollout(ensemble: &Ensemble, robot0: &RobotState, object0: &ObjectState, controls: &[f32], spec: &RolloutSpec) -> RolloutOutput {
     let per_sample = spec.horizon * 2;
+    let threads = rayon::current_num_threads().max(1);
+    let chunk = spec.samples.div_ceil(threads).max(MIN_CHUNK);
     let chunks: Vec<RolloutOutput> = controls[..spec.samples * per_sample]
-        .par_chunks(CHUNK * per_sample)
+        .par_chunks(chunk * per_sample)
         .map(|c| rollout_chunk(ensemble, robot0, object0, c, spec, c.len() / per_sample))
         .collect();
     let mut out = RolloutOutput::default();
@@ -96,4 +99,34 @@ pub fn rollout(ensemble: &Ensemble, robot0: &RobotState, object0: &ObjectState, 
         out.robot.extend(c.robot);
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::network::{Dense, Member, Normalizer};
+    use crate::types::Pose2;
+
+    fn tiny_ensemble() -> Ensemble {
+        let layer = |i: usize, o: usize, s: f32| Dense { inputs: i, outputs: o, weight: (0..i * o).map(|k| ((k * 37 % 11) as f32 - 5.0) * s).collect(), bias: vec![0.01; o] };
+        let member = Member { layers: vec![layer(INPUT_DIM, 16, 0.05), layer(16, 2 * OUTPUT_DIM, 0.02)], max_logvar: vec![0.5; OUTPUT_DIM], min_logvar: vec![-10.0; OUTPUT_DIM] };
+        let norm = |d: usize| Normalizer { mean: vec![0.0; d], std: vec![1.0; d] };
+        Ensemble { members: vec![member.clone(), member], input_norm: norm(INPUT_DIM), output_norm: Normalizer { mean: vec![0.0; OUTPUT_DIM], std: vec![0.01; OUTPUT_DIM] } }
+    }
+
+    #[test]
+    fn a_sample_does_not_depend_on_the_batch_it_is_in() {
+        let e = tiny_ensemble();
+        let robot = RobotState { pose: Pose2::new(-0.655, 0.0, 0.0), v: 0.1, omega: 0.0 };
+        let object = ObjectState::at_rest(Pose2::new(0.0, 0.0, 0.0));
+        let (k, t) = (200, 5);
+        let controls: Vec<f32> = (0..k * t).flat_map(|i| [0.05 + (i % 13) as f32 * 0.03, ((i % 5) as f32 - 2.0) * 0.1]).collect();
+        let spec = RolloutSpec { samples: k, horizon: t, dt: 0.1, substeps: 12, limits: RobotLimits::default() };
+        let all = rollout(&e, &robot, &object, &controls, &spec);
+        for i in [0, 57, 199] {
+            let one = rollout(&e, &robot, &object, &controls[i * t * 2..(i + 1) * t * 2], &RolloutSpec { samples: 1, ..spec });
+            assert_eq!(&all.object_mean[i * t * 3..(i + 1) * t * 3], &one.object_mean[..], "sample {i}");
+            assert_eq!(&all.robot[i * t * 3..(i + 1) * t * 3], &one.robot[..]);
+        }
+    }
 }

@@ -36,6 +36,18 @@ pub enum BenchKind {
         #[arg(long, default_value = "out/bench/sim")]
         out: PathBuf,
     },
+    /// Ensemble rollout speed, in-process and through the model server on loopback.
+    Model {
+        /// Model directory.
+        #[arg(long, default_value = "models/trained/sim-box")]
+        model: PathBuf,
+        /// Repetitions per case.
+        #[arg(long, default_value_t = 30)]
+        reps: usize,
+        /// Output folder for bench.json.
+        #[arg(long, default_value = "out/bench/model")]
+        out: PathBuf,
+    },
     /// Latency of the state stream over Zenoh on loopback (two sessions, TCP).
     Mesh {
         /// Publication rate, Hz.
@@ -221,9 +233,144 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
             };
             write_json(out, &result)
         }
+        BenchKind::Model { model, reps, out } => {
+            let result = bench_model(model, *reps).await?;
+            write_json(out, &result)
+        }
         BenchKind::Mesh { rate, seconds, out } => {
             let result = bench_mesh(mesh, *rate, *seconds).await?;
             write_json(out, &result)
         }
     }
+}
+
+#[derive(Debug, Serialize)]
+struct ModelCase {
+    k: usize,
+    t: usize,
+    members: usize,
+    mode: &'static str,
+    ms_p50: f64,
+    ms_p99: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct ModelBench {
+    sgemm_gflops: f64,
+    sgemm_note: &'static str,
+    ensemble_gflops: f64,
+    ensemble_note: &'static str,
+    cases: Vec<ModelCase>,
+}
+
+fn p50_p99(mut v: Vec<f64>) -> (f64, f64) {
+    v.sort_by(|a, b| a.total_cmp(b));
+    (percentile(&v, 0.5), percentile(&v, 0.99))
+}
+
+/// sgemm throughput of the same kernel the inference uses, one 1024³ product per core at once.
+fn sgemm_peak() -> f64 {
+    use rayon::prelude::*;
+    let n = 1024;
+    let threads = rayon::current_num_threads().max(1);
+    let a = vec![0.5f32; n * n];
+    let b = vec![0.25f32; n * n];
+    let mut best = 0.0f64;
+    for _ in 0..3 {
+        let start = Instant::now();
+        (0..threads).into_par_iter().for_each(|_| {
+            let mut c = vec![0.0f32; n * n];
+            push_models::network::sgemm_checked(n, n, n, &a, &b, &mut c);
+            std::hint::black_box(&c);
+        });
+        let s = start.elapsed().as_secs_f64();
+        best = best.max(2.0 * (n * n * n * threads) as f64 / s / 1e9);
+    }
+    best
+}
+
+fn rollout_request(k: usize, t: usize) -> (push_models::RobotState, push_models::ObjectState, Vec<f32>) {
+    let robot = push_models::RobotState { pose: Pose2::new(-0.655, 0.0, 0.0), v: 0.2, omega: 0.0 };
+    let object = push_models::ObjectState { pose: Pose2::new(0.0, 0.0, 0.0), vx: 0.2, vy: 0.0, omega: 0.0 };
+    let controls = (0..k * t).flat_map(|i| [0.3f32, 0.2 * ((i % 7) as f32 / 7.0 - 0.5)]).collect();
+    (robot, object, controls)
+}
+
+async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
+    use push_models::rollout::{rollout, RolloutSpec};
+    let (ensemble, card) = push_models::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
+    let world = WorldConfig::default_world();
+    let members = ensemble.members.len();
+    let sgemm = sgemm_peak();
+    let mut cases = Vec::new();
+    let mut ensemble_gflops = 0.0;
+    let bar = progress((3 * reps * 2) as u64, "model bench");
+    for &k in &[150usize, 1024, 2048] {
+        let t = 20;
+        let (robot, object, controls) = rollout_request(k, t);
+        let spec = RolloutSpec { samples: k, horizon: t, dt: card.dt, substeps: world.physics.substeps as usize, limits: world.robot.limits };
+        let _ = rollout(&ensemble, &robot, &object, &controls, &spec);
+        let mut times = Vec::new();
+        for _ in 0..reps {
+            let start = Instant::now();
+            std::hint::black_box(rollout(&ensemble, &robot, &object, &controls, &spec));
+            times.push(start.elapsed().as_secs_f64() * 1e3);
+            bar.inc(1);
+        }
+        let (p50, p99) = p50_p99(times);
+        if k == 1024 {
+            // Network FLOPs only (2 per multiply-add), at the median time of the whole rollout.
+            ensemble_gflops = 2.0 * (ensemble.macs_per_sample_member() * members * k * t) as f64 / (p50 / 1e3) / 1e9;
+        }
+        cases.push(ModelCase { k, t, members, mode: "in-process", ms_p50: p50, ms_p99: p99 });
+    }
+    // Remote: the model server on one loopback session, the client on another.
+    let endpoint = free_loopback_endpoint()?;
+    let server_mesh = MeshArgs::loopback("bench", "peer", std::slice::from_ref(&endpoint), &[]);
+    let node = push_proto::node::Node::start(&server_mesh, "model-server").await?;
+    let service = push_model_server::ModelService { ensemble: ensemble.clone(), card: card.clone(), substeps: world.physics.substeps as usize, limits: world.robot.limits };
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(async move {
+        let r = push_model_server::serve(&node, service, async { let _ = stop_rx.await; }).await;
+        let _ = node.close().await;
+        r
+    });
+    let client = MeshArgs::loopback("bench", "client", &[], std::slice::from_ref(&endpoint)).open_with_retry(Duration::from_secs(5)).await?;
+    let key = push_proto::keys::model_rollout(&card.name);
+    for &k in &[150usize, 1024, 2048] {
+        let t = 20;
+        let (robot, object, controls) = rollout_request(k, t);
+        let h = Some(msg::Header::default());
+        let req = msg::RolloutRequest {
+            header: h.clone(),
+            model: card.name.clone(),
+            robot: Some(push_models::convert::robot_to_msg(&robot, msg::Header::default())),
+            object: Some(push_models::convert::object_to_msg(&object, msg::Header::default())),
+            samples: k as u32,
+            horizon: t as u32,
+            dt: card.dt,
+            controls,
+        };
+        let _: msg::RolloutReply = push_proto::node::query(&client, &key, &req, Duration::from_secs(5)).await?;
+        let mut times = Vec::new();
+        for _ in 0..reps {
+            let start = Instant::now();
+            let _: msg::RolloutReply = push_proto::node::query(&client, &key, &req, Duration::from_secs(5)).await?;
+            times.push(start.elapsed().as_secs_f64() * 1e3);
+            bar.inc(1);
+        }
+        let (p50, p99) = p50_p99(times);
+        cases.push(ModelCase { k, t, members, mode: "remote", ms_p50: p50, ms_p99: p99 });
+    }
+    bar.finish_and_clear();
+    let _ = stop_tx.send(());
+    let _ = server.await;
+    let _ = client.close().await;
+    Ok(ModelBench {
+        sgemm_gflops: sgemm,
+        sgemm_note: "matrixmultiply sgemm 1024^3, one product per rayon thread at once (the kernel the inference uses)",
+        ensemble_gflops,
+        ensemble_note: "network FLOPs of the K=1024, T=20 rollout divided by its median wall time (includes kinematics and features)",
+        cases,
+    })
 }
