@@ -1,0 +1,229 @@
+//! The MPPI controller (Sec 4.1): K sampled control sequences over horizon T with Gaussian noise
+//! (Eq 4.4), rollouts through a dynamics backend, importance weights with temperature λ (Eq 4.7,
+//! minimum cost subtracted before exponentiating), warm start by shifting, clamping to the limits
+//! with the clamped noise used in the update. Deterministic for a seed.
+
+use crate::costs::{running_terms, terminal_cost, CostWeights, StepState, RUNNING, TERMS};
+use push_models::kinematics::RobotLimits;
+use push_models::rollout::{RolloutOutput, RolloutSpec};
+use push_models::{ObjectState, RobotState, UnicycleCommand};
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+use rand_pcg::Pcg64Mcg;
+use serde::{Deserialize, Serialize};
+
+/// MPPI settings (thesis defaults for simulation).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MppiConfig {
+    /// Samples K.
+    pub samples: usize,
+    /// Horizon T.
+    pub horizon: usize,
+    /// Temperature λ.
+    pub lambda: f64,
+    /// Sampling variances Σ = (Σv, Σω) (Eq 4.4).
+    pub sigma: [f64; 2],
+    /// Control period, s.
+    pub dt: f64,
+    /// Cost weights.
+    pub weights: CostWeights,
+    /// Seed of the sampling noise.
+    pub seed: u64,
+}
+
+impl Default for MppiConfig {
+    fn default() -> Self {
+        MppiConfig { samples: 150, horizon: 20, lambda: 2.0, sigma: [0.1, 2.0], dt: 0.1, weights: CostWeights::default(), seed: 0 }
+    }
+}
+
+/// Per-term statistics of one cycle (mean / min / max over samples, and on the chosen sequence).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TermStats {
+    /// Term name.
+    pub name: &'static str,
+    /// Mean over samples.
+    pub mean: f64,
+    /// Minimum.
+    pub min: f64,
+    /// Maximum.
+    pub max: f64,
+    /// Value on the weighted-best (lowest-cost) sample.
+    pub best: f64,
+}
+
+/// What one cycle decided, for the command and the diagnostics.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct CycleReport {
+    /// The command to execute.
+    pub command: UnicycleCommand,
+    /// Lowest sample cost.
+    pub min_cost: f64,
+    /// Effective sample size 1 / Σ w².
+    pub effective_samples: f64,
+    /// Per-term statistics, [`TERMS`] order.
+    pub terms: Vec<TermStats>,
+    /// Index of the lowest-cost sample.
+    pub best_sample: usize,
+}
+
+/// The controller state between cycles.
+#[derive(Debug, Clone)]
+pub struct Mppi {
+    config: MppiConfig,
+    limits: RobotLimits,
+    nominal: Vec<[f64; 2]>,
+    rng: Pcg64Mcg,
+    noise: Vec<f64>,
+    controls: Vec<f32>,
+    costs: Vec<f64>,
+    terms: Vec<[f64; RUNNING + 1]>,
+}
+
+impl Mppi {
+    /// A controller at rest (zero nominal sequence).
+    pub fn new(config: MppiConfig, limits: RobotLimits) -> Self {
+        let n = config.samples * config.horizon;
+        Mppi {
+            config,
+            limits,
+            nominal: vec![[0.0, 0.0]; config.horizon],
+            rng: Pcg64Mcg::seed_from_u64(config.seed ^ 0x6d70_7069),
+            noise: vec![0.0; n * 2],
+            controls: vec![0.0; n * 2],
+            costs: vec![0.0; config.samples],
+            terms: vec![[0.0; RUNNING + 1]; config.samples],
+        }
+    }
+
+    /// Settings.
+    pub fn config(&self) -> &MppiConfig {
+        &self.config
+    }
+
+    /// Rollout shape for a backend.
+    pub fn spec(&self, substeps: usize) -> RolloutSpec {
+        RolloutSpec { samples: self.config.samples, horizon: self.config.horizon, dt: self.config.dt, substeps, limits: self.limits }
+    }
+
+    /// Clears the warm start (new episode).
+    pub fn reset(&mut self) {
+        self.nominal.iter_mut().for_each(|u| *u = [0.0, 0.0]);
+    }
+
+    /// Draws the K × T perturbed, clamped control sequences (Eq 4.4) and returns them
+    /// (K × T × 2, [v, ω]); the clamped noise is kept for [`update`](Self::update).
+    pub fn sample(&mut self) -> &[f32] {
+        let (k, t) = (self.config.samples, self.config.horizon);
+        let std = [self.config.sigma[0].max(0.0).sqrt(), self.config.sigma[1].max(0.0).sqrt()];
+        for i in 0..k {
+            for j in 0..t {
+                let o = (i * t + j) * 2;
+                // Sample 0 is the nominal sequence itself (no noise), so a good plan is never lost.
+                let (dv, dw): (f64, f64) = if i == 0 {
+                    (0.0, 0.0)
+                } else {
+                    {
+                    let a: f64 = StandardNormal.sample(&mut self.rng);
+                    let b: f64 = StandardNormal.sample(&mut self.rng);
+                    (std[0] * a, std[1] * b)
+                }
+                };
+                let u = self.limits.clamp_command(UnicycleCommand::new(self.nominal[j][0] + dv, self.nominal[j][1] + dw));
+                self.noise[o] = u.v - self.nominal[j][0];
+                self.noise[o + 1] = u.omega - self.nominal[j][1];
+                self.controls[o] = u.v as f32;
+                self.controls[o + 1] = u.omega as f32;
+            }
+        }
+        &self.controls
+    }
+
+    /// The controls of the last [`sample`](Self::sample).
+    pub fn sampled(&self) -> &[f32] {
+        &self.controls
+    }
+
+    /// Scores the rollouts of the sampled controls, updates the sequence (Eq 4.7), shifts it for
+    /// the next cycle and returns the command to execute now.
+    pub fn update(&mut self, start_object: &ObjectState, rollout: &RolloutOutput, goal: [f64; 2]) -> CycleReport {
+        let (k, t) = (self.config.samples, self.config.horizon);
+        let w = self.config.weights;
+        for i in 0..k {
+            let mut sum = [0.0; RUNNING + 1];
+            let mut prev = [start_object.pose.x, start_object.pose.y, start_object.pose.theta];
+            for j in 0..t {
+                let o = (i * t + j) * 3;
+                let at = |v: &[f32]| [v[o] as f64, v[o + 1] as f64, v[o + 2] as f64];
+                let object = at(&rollout.object_mean);
+                let s = StepState {
+                    robot: at(&rollout.robot),
+                    command: [self.controls[(i * t + j) * 2] as f64, self.controls[(i * t + j) * 2 + 1] as f64],
+                    object,
+                    object_prev: prev,
+                    variance: (rollout.object_var[o] + rollout.object_var[o + 1]) as f64,
+                };
+                for (acc, v) in sum.iter_mut().zip(running_terms(&w, &s, goal)) {
+                    *acc += v;
+                }
+                prev = object;
+            }
+            sum[RUNNING] = terminal_cost(&w, prev, goal);
+            self.terms[i] = sum;
+            self.costs[i] = sum.iter().sum();
+        }
+        let (best, min_cost) = self.costs.iter().copied().enumerate().fold((0, f64::INFINITY), |a, (i, c)| if c < a.1 { (i, c) } else { a });
+        let lambda = self.config.lambda.max(1e-9);
+        let mut weights: Vec<f64> = self.costs.iter().map(|c| (-(c - min_cost) / lambda).exp()).collect();
+        let total: f64 = weights.iter().sum();
+        weights.iter_mut().for_each(|x| *x /= total);
+        let effective_samples = 1.0 / weights.iter().map(|x| x * x).sum::<f64>();
+        for j in 0..t {
+            let (mut dv, mut dw) = (0.0, 0.0);
+            for (i, wi) in weights.iter().enumerate() {
+                dv += wi * self.noise[(i * t + j) * 2];
+                dw += wi * self.noise[(i * t + j) * 2 + 1];
+            }
+            let u = self.limits.clamp_command(UnicycleCommand::new(self.nominal[j][0] + dv, self.nominal[j][1] + dw));
+            self.nominal[j] = [u.v, u.omega];
+        }
+        let command = UnicycleCommand::new(self.nominal[0][0], self.nominal[0][1]);
+        // Warm start: shift by one step, repeat the last control.
+        self.nominal.rotate_left(1);
+        if let Some(last) = self.nominal.len().checked_sub(2).map(|i| self.nominal[i]) {
+            if let Some(end) = self.nominal.last_mut() {
+                *end = last;
+            }
+        }
+        let terms = (0..=RUNNING)
+            .map(|n| {
+                let vals = self.terms.iter().map(|t| t[n]);
+                let (mut mn, mut mx, mut sum) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
+                for v in vals {
+                    mn = mn.min(v);
+                    mx = mx.max(v);
+                    sum += v;
+                }
+                TermStats { name: TERMS[n], mean: sum / k as f64, min: mn, max: mx, best: self.terms[best][n] }
+            })
+            .collect();
+        CycleReport { command, min_cost, effective_samples, terms, best_sample: best }
+    }
+}
+
+/// Runs `sample → rollout → update` with an in-process backend.
+pub fn plan_in_process(
+    mppi: &mut Mppi,
+    ensemble: &push_models::ensemble::Ensemble,
+    robot: &RobotState,
+    object: &ObjectState,
+    goal: [f64; 2],
+    substeps: usize,
+) -> (CycleReport, RolloutOutput) {
+    let spec = mppi.spec(substeps);
+    let controls = mppi.sample().to_vec();
+    let out = push_models::rollout::rollout(ensemble, robot, object, &controls, &spec);
+    let report = mppi.update(object, &out, goal);
+    (report, out)
+}

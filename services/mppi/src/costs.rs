@@ -1,0 +1,167 @@
+//! The cost terms of the pushing MPPI (Eq 4.8–4.15), each a small unit with its weight, listed in
+//! one place ([`CostWeights`], [`TERMS`]) so the diagnostics can report per-term statistics.
+
+use push_models::wrap_angle;
+use serde::{Deserialize, Serialize};
+
+/// One predicted step of one sample, as the costs see it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepState {
+    /// Robot pose after the step (x, y, θ).
+    pub robot: [f64; 3],
+    /// Commanded velocities of the step (v, ω).
+    pub command: [f64; 2],
+    /// Object pose after the step.
+    pub object: [f64; 3],
+    /// Object pose before the step.
+    pub object_prev: [f64; 3],
+    /// Predicted variance of the step's (x, y) change, summed.
+    pub variance: f64,
+}
+
+/// Weights C1..C8 (Eq 4.9–4.15) and the geometry the penalties use.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CostWeights {
+    /// C1: v².
+    pub velocity_linear: f64,
+    /// C2: ω².
+    pub velocity_angular: f64,
+    /// C3: ensemble variance.
+    pub variance: f64,
+    /// C4: object angle to the goal direction.
+    pub angle_to_goal: f64,
+    /// C5: overshoot penalty.
+    pub overshoot: f64,
+    /// C6: contact point off the bumper.
+    pub contact: f64,
+    /// C7: robot–object angle beyond the bumper.
+    pub bumper_angle: f64,
+    /// C8: terminal distance.
+    pub terminal: f64,
+    /// Radius within which moving away from the goal is overshoot (Eq 4.12: 1 m).
+    pub overshoot_radius: f64,
+    /// W_husky, m (Eq 4.13).
+    pub robot_width: f64,
+    /// Bumper half angle, degrees (Eq 4.14: 35°).
+    pub bumper_half_angle_deg: f64,
+}
+
+impl Default for CostWeights {
+    fn default() -> Self {
+        CostWeights {
+            velocity_linear: 0.1,
+            velocity_angular: 0.1,
+            variance: 1000.0,
+            angle_to_goal: 0.5,
+            overshoot: 5.0,
+            contact: 20.0,
+            bumper_angle: 20.0,
+            terminal: 20.0,
+            overshoot_radius: 1.0,
+            robot_width: 0.67,
+            bumper_half_angle_deg: 35.0,
+        }
+    }
+}
+
+/// Names of the terms, in the order [`running_terms`] returns them, then the terminal cost.
+pub const TERMS: [&str; 8] = ["velocity", "variance", "angle_to_goal", "overshoot", "contact", "bumper_angle", "terminal", "total"];
+
+/// Number of running terms.
+pub const RUNNING: usize = 6;
+
+/// Eq 4.9: C1 v² + C2 ω².
+pub fn velocity_cost(w: &CostWeights, s: &StepState) -> f64 {
+    w.velocity_linear * s.command[0].powi(2) + w.velocity_angular * s.command[1].powi(2)
+}
+
+/// Eq 4.10: C3 σ̂².
+pub fn variance_cost(w: &CostWeights, s: &StepState) -> f64 {
+    w.variance * s.variance
+}
+
+/// Eq 4.11: C4 |θ_o − atan2(y_g − y_o, x_g − x_o)|.
+pub fn angle_to_goal_cost(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> f64 {
+    let towards = (goal[1] - s.object[1]).atan2(goal[0] - s.object[0]);
+    w.angle_to_goal * wrap_angle(s.object[2] - towards).abs()
+}
+
+/// Eq 4.12: C5 when the object is within `overshoot_radius` of the goal and moves away from it.
+pub fn overshoot_cost(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> f64 {
+    let d = (s.object[0] - goal[0]).hypot(s.object[1] - goal[1]);
+    let d_prev = (s.object_prev[0] - goal[0]).hypot(s.object_prev[1] - goal[1]);
+    if d - d_prev > 0.0 && d < w.overshoot_radius { w.overshoot } else { 0.0 }
+}
+
+/// Eq 4.13: C6 when the object's lateral offset in the robot frame exceeds W_husky / 2.
+pub fn contact_cost(w: &CostWeights, s: &StepState) -> f64 {
+    let (sin, cos) = s.robot[2].sin_cos();
+    let lateral = -(s.object[0] - s.robot[0]) * sin + (s.object[1] - s.robot[1]) * cos;
+    if lateral.abs() > w.robot_width / 2.0 { w.contact } else { 0.0 }
+}
+
+/// Eq 4.14: C7 when |θ_r − θ_o| exceeds the bumper's half angle.
+pub fn bumper_angle_cost(w: &CostWeights, s: &StepState) -> f64 {
+    if wrap_angle(s.robot[2] - s.object[2]).abs() > w.bumper_half_angle_deg.to_radians() { w.bumper_angle } else { 0.0 }
+}
+
+/// Eq 4.15: C8 ‖p_o,T − p_o,g‖.
+pub fn terminal_cost(w: &CostWeights, object: [f64; 3], goal: [f64; 2]) -> f64 {
+    w.terminal * (object[0] - goal[0]).hypot(object[1] - goal[1])
+}
+
+/// The running terms of Eq 4.8 for one step, in [`TERMS`] order.
+pub fn running_terms(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> [f64; RUNNING] {
+    [
+        velocity_cost(w, s),
+        variance_cost(w, s),
+        angle_to_goal_cost(w, s, goal),
+        overshoot_cost(w, s, goal),
+        contact_cost(w, s),
+        bumper_angle_cost(w, s),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(object: [f64; 3], prev: [f64; 3]) -> StepState {
+        StepState { robot: [object[0] - 0.655, object[1], object[2]], command: [0.3, 0.1], object, object_prev: prev, variance: 1e-4 }
+    }
+
+    #[test]
+    fn overshoot_only_fires_inside_the_radius_and_moving_away() {
+        let w = CostWeights::default();
+        let goal = [3.0, 0.0];
+        assert_eq!(overshoot_cost(&w, &state([3.1, 0.0, 0.0], [3.05, 0.0, 0.0]), goal), w.overshoot, "past the goal, moving away");
+        assert_eq!(overshoot_cost(&w, &state([2.95, 0.0, 0.0], [2.9, 0.0, 0.0]), goal), 0.0, "approaching");
+        assert_eq!(overshoot_cost(&w, &state([1.5, 0.0, 0.0], [1.6, 0.0, 0.0]), goal), 0.0, "moving away but outside 1 m");
+    }
+
+    #[test]
+    fn contact_and_bumper_penalties() {
+        let w = CostWeights::default();
+        let mut s = state([1.0, 0.0, 0.0], [0.99, 0.0, 0.0]);
+        assert_eq!(contact_cost(&w, &s), 0.0);
+        assert_eq!(bumper_angle_cost(&w, &s), 0.0);
+        s.object[1] = 0.4; // 0.4 m to the left of the robot: off the bumper
+        assert_eq!(contact_cost(&w, &s), w.contact);
+        s.object[2] = 0.7; // 40° between robot and box
+        assert_eq!(bumper_angle_cost(&w, &s), w.bumper_angle);
+    }
+
+    #[test]
+    fn angle_velocity_and_terminal_costs() {
+        let w = CostWeights::default();
+        let goal = [3.0, 0.0];
+        let aligned = state([1.0, 0.0, 0.0], [0.99, 0.0, 0.0]);
+        assert!(angle_to_goal_cost(&w, &aligned, goal).abs() < 1e-12);
+        let turned = state([1.0, 0.0, 0.5], [0.99, 0.0, 0.5]);
+        assert!((angle_to_goal_cost(&w, &turned, goal) - 0.5 * w.angle_to_goal).abs() < 1e-12);
+        assert!((velocity_cost(&w, &aligned) - (0.1 * 0.09 + 0.1 * 0.01)).abs() < 1e-12);
+        assert!((terminal_cost(&w, [2.0, 0.0, 0.0], goal) - w.terminal).abs() < 1e-12);
+        assert!((variance_cost(&w, &aligned) - 0.1).abs() < 1e-12);
+    }
+}
