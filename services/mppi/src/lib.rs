@@ -9,3 +9,63 @@ pub mod costs;
 pub mod episode;
 
 pub use controller::{Mppi, MppiConfig};
+pub mod service;
+
+/// Arguments of the MPPI service (`pushctl mppi`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct MppiArgs {
+    /// Goal of the object, "X,Y" (also settable on push/<robot>/goal).
+    #[arg(long, value_parser = parse_goal)]
+    pub goal: Option<[f64; 2]>,
+    /// Model name served on the mesh; omit to roll out in-process only.
+    #[arg(long)]
+    pub remote_model: Option<String>,
+    /// Model directory for in-process rollouts (and the fallback).
+    #[arg(long, default_value = "models/trained/sim-box")]
+    pub model: std::path::PathBuf,
+    /// Samples K.
+    #[arg(long, default_value_t = 150)]
+    pub samples: usize,
+    /// Horizon T.
+    #[arg(long, default_value_t = 20)]
+    pub horizon: usize,
+    /// Seed of the sampling noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// World (robot limits and substeps of the kinematics).
+    #[arg(long)]
+    pub world_limits: Option<std::path::PathBuf>,
+}
+
+/// Parses "X,Y".
+pub fn parse_goal(s: &str) -> Result<[f64; 2], String> {
+    let (x, y) = s.split_once(',').ok_or_else(|| format!("goal {s:?}: expected X,Y"))?;
+    let p = |v: &str| v.trim().parse::<f64>().map_err(|e| format!("goal {s:?}: {e}"));
+    let g = [p(x)?, p(y)?];
+    if g.iter().all(|v| v.is_finite()) { Ok(g) } else { Err(format!("goal {s:?}: not finite")) }
+}
+
+/// Runs the service with these arguments until Ctrl-C or SIGTERM.
+pub async fn run_service(node: &push_proto::node::Node, args: &MppiArgs, limits: push_models::kinematics::RobotLimits, substeps: usize) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let ensemble = match push_models::ensemble::load(&args.model) {
+        Ok((e, _)) => Some(e),
+        Err(e) if args.remote_model.is_some() => {
+            tracing::warn!(error = %e, "no in-process model: no fallback if the model server stops");
+            None
+        }
+        Err(e) => return Err(e).with_context(|| format!("loading {}", args.model.display())),
+    };
+    let cfg = service::ServiceConfig {
+        mppi: MppiConfig { samples: args.samples, horizon: args.horizon, seed: args.seed, ..MppiConfig::default() },
+        rules: episode::EpisodeRules::default(),
+        remote_model: args.remote_model.clone(),
+        goal: args.goal,
+        state_timeout: 0.25,
+        substeps,
+        limits,
+    };
+    let stats = service::run(node, cfg, ensemble, push_proto::node::shutdown_signal()).await?;
+    tracing::info!(?stats, "mppi stopped");
+    Ok(())
+}

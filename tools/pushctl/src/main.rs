@@ -24,6 +24,8 @@ struct Cli {
 enum Command {
     /// Run the pushing simulator service.
     Sim(push_sim::SimArgs),
+    /// Run the MPPI pushing controller service.
+    Mppi(push_mppi::MppiArgs),
     /// Start a set of services from a launch file, each as its own process, on one mesh.
     Launch(launch::LaunchArgs),
     /// List the live services (liveliness) and the streams on the mesh with their rates.
@@ -49,6 +51,13 @@ async fn main() -> anyhow::Result<()> {
         Command::Sim(args) => {
             let node = Node::start(&cli.mesh, "sim").await?;
             let result = push_sim::run_service(&node, &args).await;
+            node.close().await?;
+            result
+        }
+        Command::Mppi(args) => {
+            let world = push_sim::WorldConfig::load_or_default(args.world_limits.as_deref())?;
+            let node = Node::start(&cli.mesh, "mppi").await?;
+            let result = push_mppi::run_service(&node, &args, world.robot.limits, world.physics.substeps as usize).await;
             node.close().await?;
             result
         }

@@ -63,3 +63,67 @@ pub fn line_plot(path: &Path, series: &[Series], x_range: (f64, f64), y_max: f64
     root.present().map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
     Ok(())
 }
+
+/// What a trajectory plot shows (Figure 5.3): robot path (blue), box path (red), the goal (green),
+/// box outlines (grey) every `outline_every` poses, obstacles (black). Axes equally scaled.
+pub struct TrajectoryPlot<'a> {
+    /// Robot poses.
+    pub robot: &'a [push_models::Pose2],
+    /// Box poses.
+    pub object: &'a [push_models::Pose2],
+    /// Goal.
+    pub goal: [f64; 2],
+    /// Box half extents (x, y).
+    pub box_half: [f64; 2],
+    /// Outline period in poses.
+    pub outline_every: usize,
+    /// Obstacles as rectangles.
+    pub obstacles: &'a [push_models::geometry::OrientedRect],
+}
+
+/// Draws a [`TrajectoryPlot`] to a PNG.
+pub fn trajectory_plot(path: &Path, p: &TrajectoryPlot) -> Result<()> {
+    let pts = p.robot.iter().chain(p.object).map(|q| (q.x, q.y)).chain(std::iter::once((p.goal[0], p.goal[1])));
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for (x, y) in pts {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    let pad = 0.6;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let half = ((x1 - x0).max((y1 - y0) * 1.6) / 2.0 + pad).max(1.0);
+    let (w, h) = (960u32, 600u32);
+    let half_y = half * h as f64 / w as f64;
+    let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("plot: {e}"))?;
+    let mut chart = ChartBuilder::on(&root).margin(10).build_cartesian_2d(cx - half..cx + half, cy - half_y..cy + half_y).map_err(|e| anyhow!("plot: {e}"))?;
+    let e = |e| anyhow!("plot: {e:?}");
+    // 1 m grid.
+    let mut g = (cx - half).floor();
+    while g <= cx + half {
+        chart.draw_series(LineSeries::new(vec![(g, cy - half_y), (g, cy + half_y)], RGBColor(230, 230, 230))).map_err(e)?;
+        g += 1.0;
+    }
+    let mut g = (cy - half_y).floor();
+    while g <= cy + half_y {
+        chart.draw_series(LineSeries::new(vec![(cx - half, g), (cx + half, g)], RGBColor(230, 230, 230))).map_err(e)?;
+        g += 1.0;
+    }
+    for o in p.obstacles {
+        let c: Vec<(f64, f64)> = o.corners().iter().map(|v| (v.x, v.y)).collect();
+        chart.draw_series(std::iter::once(Polygon::new(c, BLACK.filled()))).map_err(e)?;
+    }
+    for q in p.object.iter().step_by(p.outline_every.max(1)) {
+        let r = push_models::geometry::OrientedRect::new(*q, p.box_half[0], p.box_half[1]);
+        let mut c: Vec<(f64, f64)> = r.corners().iter().map(|v| (v.x, v.y)).collect();
+        c.push(c[0]);
+        chart.draw_series(LineSeries::new(c, GREY.stroke_width(1))).map_err(e)?;
+    }
+    chart.draw_series(LineSeries::new(p.robot.iter().map(|q| (q.x, q.y)), BLUE.stroke_width(2))).map_err(e)?;
+    chart.draw_series(LineSeries::new(p.object.iter().map(|q| (q.x, q.y)), RED.stroke_width(3))).map_err(e)?;
+    chart.draw_series(std::iter::once(Circle::new((p.goal[0], p.goal[1]), 8, GREEN.filled()))).map_err(e)?;
+    root.present().map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
+    Ok(())
+}

@@ -1,0 +1,240 @@
+//! The MPPI controller as a Zenoh service: at 10 Hz on the latest state, one rollout query per
+//! cycle to the model server (or in-process when none is configured, and as the fallback when the
+//! server does not answer within the cycle), the command at real-time priority and diagnostics
+//! beside it. Stale state (older than `state_timeout`) stops the robot; missed deadlines are counted.
+
+use crate::controller::{CycleReport, Mppi};
+use crate::episode::{EpisodeEnd, EpisodeRules, EpisodeTracker};
+use crate::MppiConfig;
+use push_models::convert::{command_to_msg, object_to_msg, push_state_from_msg, robot_to_msg};
+use push_models::ensemble::Ensemble;
+use push_models::kinematics::RobotLimits;
+use push_models::rollout::{rollout, RolloutOutput};
+use push_models::{ObjectState, RobotState, UnicycleCommand};
+use push_proto::keys::{self, Stream};
+use push_proto::msg;
+use push_proto::node::{now_ns, query, CallbackSubscriber, Node, NodeError, Qos, Received, Sequencer, TypedPublisher};
+use std::future::Future;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Settings of the service.
+#[derive(Debug, Clone)]
+pub struct ServiceConfig {
+    /// Controller.
+    pub mppi: MppiConfig,
+    /// Episode rules.
+    pub rules: EpisodeRules,
+    /// Model name on the mesh (`push/model/<name>/rollout`); `None`: in-process only.
+    pub remote_model: Option<String>,
+    /// Initial goal (also settable on `push/<robot>/goal`).
+    pub goal: Option<[f64; 2]>,
+    /// State older than this stops the robot, s.
+    pub state_timeout: f64,
+    /// Kinematic substeps per step.
+    pub substeps: usize,
+    /// Robot limits.
+    pub limits: RobotLimits,
+}
+
+/// Where this cycle's rollouts came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RolloutSource {
+    /// The model server.
+    Remote,
+    /// In-process.
+    Local,
+}
+
+/// Counters the service keeps.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ServiceStats {
+    /// Control cycles run.
+    pub cycles: u64,
+    /// Cycles that took longer than the control period.
+    pub missed_deadlines: u64,
+    /// Cycles served by the in-process fallback after a remote failure.
+    pub fallbacks: u64,
+    /// Cycles that stopped the robot because the state was stale or missing.
+    pub stale_stops: u64,
+}
+
+async fn remote_rollout(node: &Node, model: &str, mppi: &Mppi, robot: &RobotState, object: &ObjectState, timeout: Duration) -> Result<RolloutOutput, NodeError> {
+    let cfg = mppi.config();
+    let h = msg::Header { stamp_ns: now_ns(), seq: 0, frame_id: "world".into() };
+    let req = msg::RolloutRequest {
+        header: Some(h.clone()),
+        model: model.to_string(),
+        robot: Some(robot_to_msg(robot, h.clone())),
+        object: Some(object_to_msg(object, h)),
+        samples: cfg.samples as u32,
+        horizon: cfg.horizon as u32,
+        dt: cfg.dt,
+        controls: mppi.sampled().to_vec(),
+    };
+    let reply: msg::RolloutReply = query(node.session(), &keys::model_rollout(model), &req, timeout).await?;
+    Ok(RolloutOutput { object_mean: reply.object_mean, object_var: reply.object_var, robot: reply.robot })
+}
+
+fn diagnostics(report: &CycleReport, out: &RolloutOutput, mppi: &Mppi, header: msg::Header, cycle_ms: f64, stats: &ServiceStats, source: RolloutSource) -> msg::ControllerDiagnostics {
+    let (k, t) = (mppi.config().samples, mppi.config().horizon);
+    let traj = |i: usize| msg::Trajectory2D {
+        robot: (0..t).map(|j| { let o = (i * t + j) * 3; msg::Pose2D { x: out.robot[o] as f64, y: out.robot[o + 1] as f64, theta: out.robot[o + 2] as f64 } }).collect(),
+        object: (0..t).map(|j| { let o = (i * t + j) * 3; msg::Pose2D { x: out.object_mean[o] as f64, y: out.object_mean[o + 1] as f64, theta: out.object_mean[o + 2] as f64 } }).collect(),
+        cost: 0.0,
+        weight: 0.0,
+    };
+    let w = mppi.config().weights;
+    let weight_of = |name: &str| match name {
+        "velocity" => w.velocity_linear,
+        "variance" => w.variance,
+        "angle_to_goal" => w.angle_to_goal,
+        "overshoot" => w.overshoot,
+        "contact" => w.contact,
+        "bumper_angle" => w.bumper_angle,
+        "terminal" => w.terminal,
+        _ => 1.0,
+    };
+    msg::ControllerDiagnostics {
+        header: Some(header.clone()),
+        controller: "mppi".into(),
+        chosen: Some(traj(report.best_sample)),
+        samples: (0..k).step_by((k / 8).max(1)).map(traj).collect(),
+        costs: report.terms.iter().map(|s| msg::CostTermStats { name: s.name.into(), weight: weight_of(s.name), mean: s.mean, min: s.min, max: s.max, chosen: s.best }).collect(),
+        cycle_ms,
+        missed_deadlines: stats.missed_deadlines,
+        min_cost: report.min_cost,
+        effective_samples: report.effective_samples,
+        command: Some(command_to_msg(&report.command, header)),
+        rollout_source: match source { RolloutSource::Remote => "remote", RolloutSource::Local => "local" }.into(),
+    }
+}
+
+/// Runs the controller until `shutdown` resolves. `ensemble` is the in-process model (required
+/// when `remote_model` is `None`; the fallback otherwise).
+pub async fn run(node: &Node, cfg: ServiceConfig, ensemble: Option<Ensemble>, shutdown: impl Future<Output = ()>) -> Result<ServiceStats, NodeError> {
+    let latest: Arc<Mutex<Option<Received<msg::PushState>>>> = Arc::new(Mutex::new(None));
+    let sink = latest.clone();
+    let _states = CallbackSubscriber::declare(node.session(), node.key(Stream::State), move |r: Received<msg::PushState>| {
+        if let Ok(mut l) = sink.lock() {
+            *l = Some(r);
+        }
+    })
+    .await?;
+    let goal_slot: Arc<Mutex<Option<[f64; 2]>>> = Arc::new(Mutex::new(cfg.goal));
+    let goal_sink = goal_slot.clone();
+    let _goals = CallbackSubscriber::declare(node.session(), node.key(Stream::Goal), move |g: Received<msg::Goal>| {
+        if let Ok(mut s) = goal_sink.lock() {
+            *s = Some([g.msg.x, g.msg.y]);
+        }
+    })
+    .await?;
+    let cmd_pub: TypedPublisher<msg::VelocityCommand> = TypedPublisher::declare(node.session(), node.key(Stream::CmdVel), Qos::Control).await?;
+    let diag_pub: TypedPublisher<msg::ControllerDiagnostics> = TypedPublisher::declare(node.session(), node.key(Stream::MppiDiag), Qos::Bulk).await?;
+    let event_pub: TypedPublisher<msg::EpisodeEvent> = TypedPublisher::declare(node.session(), node.key(Stream::Events), Qos::Reliable).await?;
+    let mut mppi = Mppi::new(cfg.mppi, cfg.limits);
+    let mut tracker = EpisodeTracker::new(cfg.rules);
+    let mut stats = ServiceStats::default();
+    let (mut cmd_seq, mut diag_seq, mut ev_seq) = (Sequencer::default(), Sequencer::default(), Sequencer::default());
+    let period = Duration::from_secs_f64(cfg.mppi.dt);
+    let mut ticker = tokio::time::interval(period);
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut episode: Option<u64> = None;
+    let mut goal_seen: Option<[f64; 2]> = None;
+    let mut ended: Option<EpisodeEnd> = None;
+    let mut episode_t0 = 0.0;
+    let mut remote_down_until = 0u64;
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            _ = &mut shutdown => {
+                let _ = cmd_pub.put(&command_to_msg(&UnicycleCommand::STOP, cmd_seq.header(now_ns(), "robot"))).await;
+                return Ok(stats);
+            }
+            _ = ticker.tick() => {}
+        }
+        let start = Instant::now();
+        stats.cycles += 1;
+        let state = latest.lock().ok().and_then(|l| l.clone());
+        let goal = goal_slot.lock().ok().and_then(|g| *g);
+        let fresh = state.as_ref().filter(|s| now_ns().saturating_sub(s.received_ns) as f64 * 1e-9 <= cfg.state_timeout);
+        let (Some(s), Some(goal)) = (fresh, goal) else {
+            if state.is_some() {
+                stats.stale_stops += 1;
+            }
+            cmd_pub.put(&command_to_msg(&UnicycleCommand::STOP, cmd_seq.header(now_ns(), "robot"))).await?;
+            continue;
+        };
+        let Some((robot, object)) = push_state_from_msg(&s.msg) else { continue };
+        if episode != Some(s.msg.episode) || goal_seen != Some(goal) {
+            episode = Some(s.msg.episode);
+            goal_seen = Some(goal);
+            mppi.reset();
+            tracker = EpisodeTracker::new(cfg.rules);
+            ended = None;
+            episode_t0 = s.msg.header.as_ref().map_or(0, |h| h.stamp_ns) as f64 * 1e-9;
+        }
+        let t = s.msg.header.as_ref().map_or(0, |h| h.stamp_ns) as f64 * 1e-9;
+        let distance = (object.pose.x - goal[0]).hypot(object.pose.y - goal[1]);
+        if ended.is_none() {
+            if let Some(end) = tracker.observe(distance, t - episode_t0) {
+                ended = Some(end);
+                let kind = if end == EpisodeEnd::Timeout { msg::EventKind::Timeout } else { msg::EventKind::GoalReached };
+                let ev = msg::EpisodeEvent {
+                    header: Some(ev_seq.header(now_ns(), "world")),
+                    kind: kind as i32,
+                    episode: s.msg.episode,
+                    reason: format!("{end:?}").to_lowercase(),
+                    detail: format!("object {distance:.3} m from the goal ({:.2}, {:.2})", goal[0], goal[1]),
+                    robot: Some(msg::Pose2D { x: robot.pose.x, y: robot.pose.y, theta: robot.pose.theta }),
+                    object: Some(msg::Pose2D { x: object.pose.x, y: object.pose.y, theta: object.pose.theta }),
+                };
+                event_pub.put(&ev).await?;
+            }
+        }
+        if ended.is_some() {
+            cmd_pub.put(&command_to_msg(&UnicycleCommand::STOP, cmd_seq.header(now_ns(), "robot"))).await?;
+            continue;
+        }
+        mppi.sample();
+        let budget = period.mul_f64(0.7).saturating_sub(start.elapsed());
+        let mut source = RolloutSource::Local;
+        let mut out = None;
+        if let Some(model) = &cfg.remote_model {
+            if stats.cycles >= remote_down_until {
+                match remote_rollout(node, model, &mppi, &robot, &object, budget).await {
+                    Ok(o) => {
+                        out = Some(o);
+                        source = RolloutSource::Remote;
+                    }
+                    Err(e) => {
+                        tracing::warn!(error = %e, "model server did not answer; in-process rollouts for this cycle");
+                        stats.fallbacks += 1;
+                        remote_down_until = stats.cycles + 10;
+                    }
+                }
+            }
+        }
+        let out = match (out, &ensemble) {
+            (Some(o), _) => o,
+            (None, Some(e)) => {
+                let spec = mppi.spec(cfg.substeps);
+                tokio::task::block_in_place(|| rollout(e, &robot, &object, mppi.sampled(), &spec))
+            }
+            (None, None) => {
+                // No model at all this cycle: stop safely and try again next cycle.
+                cmd_pub.put(&command_to_msg(&UnicycleCommand::STOP, cmd_seq.header(now_ns(), "robot"))).await?;
+                continue;
+            }
+        };
+        let report = mppi.update(&object, &out, goal);
+        cmd_pub.put(&command_to_msg(&report.command, cmd_seq.header(now_ns(), "robot"))).await?;
+        let cycle_ms = start.elapsed().as_secs_f64() * 1e3;
+        if start.elapsed() > period {
+            stats.missed_deadlines += 1;
+        }
+        let d = diagnostics(&report, &out, &mppi, diag_seq.header(now_ns(), "world"), cycle_ms, &stats, source);
+        diag_pub.put(&d).await?;
+    }
+}
+
