@@ -212,6 +212,39 @@ impl Mppi {
     }
 }
 
+/// What every pushing controller offers, so the evaluation harness and the services swap them
+/// without special cases.
+pub trait Controller: Send {
+    /// Method name, as in results.
+    fn name(&self) -> &'static str;
+    /// Forget everything episode-specific.
+    fn reset(&mut self);
+    /// The command for this control step.
+    fn command(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) -> UnicycleCommand;
+}
+
+/// MPPI with an in-process ensemble as a [`Controller`].
+pub struct MppiController<'a> {
+    /// The controller.
+    pub mppi: Mppi,
+    /// The model.
+    pub ensemble: &'a push_models::ensemble::Ensemble,
+    /// Kinematic substeps.
+    pub substeps: usize,
+}
+
+impl Controller for MppiController<'_> {
+    fn name(&self) -> &'static str {
+        "mppi"
+    }
+    fn reset(&mut self) {
+        self.mppi.reset();
+    }
+    fn command(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) -> UnicycleCommand {
+        plan_in_process(&mut self.mppi, self.ensemble, robot, object, goal, self.substeps).0.command
+    }
+}
+
 /// Runs `sample → rollout → update` with an in-process backend.
 pub fn plan_in_process(
     mppi: &mut Mppi,

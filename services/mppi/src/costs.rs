@@ -21,7 +21,7 @@ pub struct StepState {
 
 /// Weights C1..C8 (Eq 4.9–4.15) and the geometry the penalties use.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct CostWeights {
     /// C1: v².
     pub velocity_linear: f64,
@@ -41,6 +41,9 @@ pub struct CostWeights {
     pub terminal: f64,
     /// Radius within which moving away from the goal is overshoot (Eq 4.12: 1 m).
     pub overshoot_radius: f64,
+    /// Increase of the distance (per step) below which it is not counted as moving away, m: keeps
+    /// the model's small predicted drift of a resting box from firing the penalty.
+    pub overshoot_deadband: f64,
     /// W_husky, m (Eq 4.13).
     pub robot_width: f64,
     /// Bumper half angle, degrees (Eq 4.14: 35°).
@@ -59,6 +62,7 @@ impl Default for CostWeights {
             bumper_angle: 20.0,
             terminal: 20.0,
             overshoot_radius: 1.0,
+            overshoot_deadband: 0.002,
             robot_width: 0.67,
             bumper_half_angle_deg: 35.0,
         }
@@ -87,11 +91,12 @@ pub fn angle_to_goal_cost(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> f64
     w.angle_to_goal * wrap_angle(s.object[2] - towards).abs()
 }
 
-/// Eq 4.12: C5 when the object is within `overshoot_radius` of the goal and moves away from it.
+/// Eq 4.12: C5 when the object is within `overshoot_radius` of the goal and moves away from it
+/// (by more than the deadband).
 pub fn overshoot_cost(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> f64 {
     let d = (s.object[0] - goal[0]).hypot(s.object[1] - goal[1]);
     let d_prev = (s.object_prev[0] - goal[0]).hypot(s.object_prev[1] - goal[1]);
-    if d - d_prev > 0.0 && d < w.overshoot_radius { w.overshoot } else { 0.0 }
+    if d - d_prev > w.overshoot_deadband && d < w.overshoot_radius { w.overshoot } else { 0.0 }
 }
 
 /// Eq 4.13: C6 when the object's lateral offset in the robot frame exceeds W_husky / 2.

@@ -2,11 +2,13 @@
 //!
 //! - [`costs`]: the cost terms Eq 4.8–4.15, one function each.
 //! - [`controller`]: sampling, importance weighting, warm start.
+//! - [`krivic`]: the Krivic et al. baseline behind the same [`controller::Controller`] trait.
 //! - [`episode`]: when a push is done (goal reached, stalled near the goal, time limit).
 
 pub mod controller;
 pub mod costs;
 pub mod episode;
+pub mod krivic;
 
 pub use controller::{Mppi, MppiConfig};
 pub mod service;

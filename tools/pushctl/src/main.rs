@@ -3,6 +3,7 @@
 mod bench;
 mod data;
 mod demo;
+mod eval;
 mod launch;
 mod model;
 mod plot;
@@ -39,6 +40,8 @@ enum Command {
     /// Model tools (evaluation).
     #[command(subcommand)]
     Model(model::ModelCommand),
+    /// Run a benchmark suite (Table 5.2) for one or more methods, lockstep, all cores.
+    Eval(eval::EvalArgs),
     /// Benchmarks (simulator speed, mesh latency).
     Bench(bench::BenchArgs),
 }
@@ -68,6 +71,7 @@ async fn main() -> anyhow::Result<()> {
         Command::Train(args) => model::run_train(&args),
         Command::Model(model::ModelCommand::Eval(args)) => model::run_eval(&args),
         Command::Model(model::ModelCommand::Serve(args)) => push_model_server::run(&cli.mesh, &args).await,
+        Command::Eval(args) => eval::run(&args),
         Command::Bench(args) => bench::run(&cli.mesh, &args).await,
     }
 }

@@ -79,11 +79,15 @@ pub struct TrajectoryPlot<'a> {
     pub outline_every: usize,
     /// Obstacles as rectangles.
     pub obstacles: &'a [push_models::geometry::OrientedRect],
+    /// More box paths (other runs), drawn thinner.
+    pub extra_objects: &'a [Vec<push_models::Pose2>],
+    /// More robot paths (other runs), drawn thinner.
+    pub extra_robots: &'a [Vec<push_models::Pose2>],
 }
 
 /// Draws a [`TrajectoryPlot`] to a PNG.
 pub fn trajectory_plot(path: &Path, p: &TrajectoryPlot) -> Result<()> {
-    let pts = p.robot.iter().chain(p.object).map(|q| (q.x, q.y)).chain(std::iter::once((p.goal[0], p.goal[1])));
+    let pts = p.robot.iter().chain(p.object).chain(p.extra_objects.iter().flatten()).chain(p.extra_robots.iter().flatten()).map(|q| (q.x, q.y)).chain(std::iter::once((p.goal[0], p.goal[1])));
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for (x, y) in pts {
         x0 = x0.min(x);
@@ -120,6 +124,12 @@ pub fn trajectory_plot(path: &Path, p: &TrajectoryPlot) -> Result<()> {
         let mut c: Vec<(f64, f64)> = r.corners().iter().map(|v| (v.x, v.y)).collect();
         c.push(c[0]);
         chart.draw_series(LineSeries::new(c, GREY.stroke_width(1))).map_err(e)?;
+    }
+    for r in p.extra_robots {
+        chart.draw_series(LineSeries::new(r.iter().map(|q| (q.x, q.y)), RGBColor(150, 180, 235).stroke_width(1))).map_err(e)?;
+    }
+    for o in p.extra_objects {
+        chart.draw_series(LineSeries::new(o.iter().map(|q| (q.x, q.y)), RGBColor(235, 140, 140).stroke_width(1))).map_err(e)?;
     }
     chart.draw_series(LineSeries::new(p.robot.iter().map(|q| (q.x, q.y)), BLUE.stroke_width(2))).map_err(e)?;
     chart.draw_series(LineSeries::new(p.object.iter().map(|q| (q.x, q.y)), RED.stroke_width(3))).map_err(e)?;

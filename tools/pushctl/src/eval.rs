@@ -1,0 +1,390 @@
+//! `pushctl eval`: the benchmark suites (Table 5.2) run in lockstep, in-process, all cores; the same
+//! seeds for every method. Writes results.json, results.md and one trajectory plot per goal and
+//! method.
+
+use crate::plot::{trajectory_plot, TrajectoryPlot};
+use anyhow::{bail, Context, Result};
+use push_models::ensemble::load;
+use push_models::{wrap_angle, Pose2};
+use push_mppi::controller::{Controller, MppiController};
+use push_mppi::krivic::{Krivic, KrivicConfig};
+use push_mppi::episode::{EpisodeEnd, EpisodeRules, EpisodeTracker};
+use push_mppi::{Mppi, MppiConfig};
+use push_sim::physics::{robot_pose_in_contact, ContactStatus, SimEvent};
+use push_sim::{Simulator, WorldConfig};
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Built-in suites.
+const BUILTIN: &[(&str, &str)] = &[("table-5.2", include_str!("../suites/table-5.2.toml"))];
+
+/// A suite file.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Suite {
+    /// Name.
+    pub name: String,
+    /// Runs per goal.
+    pub runs: usize,
+    /// First seed; run i uses seed + i for every goal and method.
+    pub seed: u64,
+    /// Time limit, s.
+    pub time_limit: f64,
+    /// Success thresholds, m; the first is the headline.
+    pub thresholds: Vec<f64>,
+    /// Goals of the object.
+    pub goals: Vec<[f64; 2]>,
+    /// Initial-condition ranges.
+    pub initial: Initial,
+    /// World file (default world when absent).
+    #[serde(default)]
+    pub world: Option<PathBuf>,
+}
+
+/// Table 4.2 ranges.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Initial {
+    /// Object position.
+    pub object: [f64; 2],
+    /// Object heading range, degrees.
+    pub theta_o_deg: [f64; 2],
+    /// Robot heading relative to the object, degrees.
+    pub theta_r_deg: [f64; 2],
+    /// Robot offset along the pushed face, m.
+    pub y_r: [f64; 2],
+}
+
+/// Arguments of `pushctl eval`.
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// Suite name (table-5.2) or a suite file.
+    #[arg(long, default_value = "table-5.2")]
+    pub suite: String,
+    /// Methods, comma separated (mppi, krivic).
+    #[arg(long, value_delimiter = ',', default_value = "mppi")]
+    pub methods: Vec<String>,
+    /// Runs per goal (overrides the suite's).
+    #[arg(long)]
+    pub runs: Option<usize>,
+    /// Model directory for MPPI.
+    #[arg(long, default_value = "models/trained/sim-box")]
+    pub model: PathBuf,
+    /// MPPI samples K.
+    #[arg(long, default_value_t = 150)]
+    pub samples: usize,
+    /// MPPI temperature λ.
+    #[arg(long, default_value_t = MppiConfig::default().lambda)]
+    pub lambda: f64,
+    /// MPPI sampling variances Σv,Σω.
+    #[arg(long, value_delimiter = ',', default_values_t = MppiConfig::default().sigma)]
+    pub sigma: Vec<f64>,
+    /// MPPI cost weights as a TOML file (fields of CostWeights; defaults for missing ones).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long, default_value = "out/eval-suite")]
+    pub out: PathBuf,
+}
+
+/// One run's record.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunRecord {
+    /// Goal.
+    pub goal: [f64; 2],
+    /// Method.
+    pub method: String,
+    /// Run index.
+    pub run: usize,
+    /// Seed (world parameters, initial conditions, controller noise).
+    pub seed: u64,
+    /// Success at the headline threshold.
+    pub success: bool,
+    /// Success at each threshold.
+    pub success_at: Vec<bool>,
+    /// How it ended: reached, stalled, timeout, contact_lost.
+    pub outcome: String,
+    /// Final distance of the object to the goal, m.
+    pub accuracy_m: f64,
+    /// Time to the end, s.
+    pub time_s: f64,
+    /// Object path length, m.
+    pub path_object_m: f64,
+    /// Robot path length, m.
+    pub path_robot_m: f64,
+    #[serde(skip)]
+    robot_path: Vec<Pose2>,
+    #[serde(skip)]
+    object_path: Vec<Pose2>,
+}
+
+/// Mean and standard deviation.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Stat {
+    /// Mean.
+    pub mean: f64,
+    /// Standard deviation.
+    pub std: f64,
+}
+
+fn stat(v: &[f64]) -> Stat {
+    let n = v.len().max(1) as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    Stat { mean, std: (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt() }
+}
+
+/// Aggregate per goal and method.
+#[derive(Debug, Clone, Serialize)]
+pub struct Aggregate {
+    /// Goal.
+    pub goal: [f64; 2],
+    /// Method.
+    pub method: String,
+    /// Runs.
+    pub runs: usize,
+    /// Success rate at the headline threshold.
+    pub success_rate: f64,
+    /// Success rate at every threshold.
+    pub success_rate_at: Vec<f64>,
+    /// Final distance.
+    pub accuracy_m: Stat,
+    /// Time.
+    pub time_s: Stat,
+    /// Object path length.
+    pub path_object_m: Stat,
+    /// Robot path length.
+    pub path_robot_m: Stat,
+}
+
+#[derive(Debug, Serialize)]
+struct Results {
+    suite: String,
+    threshold_m: f64,
+    thresholds_m: Vec<f64>,
+    world: String,
+    results: Vec<Aggregate>,
+    runs: Vec<RunRecord>,
+}
+
+/// Loads a built-in suite by name or a suite file by path.
+pub fn load_suite(name: &str) -> Result<Suite> {
+    let text = match BUILTIN.iter().find(|(n, _)| *n == name) {
+        Some((_, t)) => t.to_string(),
+        None => std::fs::read_to_string(name).with_context(|| format!("suite {name:?} is neither built in ({}) nor a readable file", BUILTIN.iter().map(|b| b.0).collect::<Vec<_>>().join(", ")))?,
+    };
+    let suite: Suite = toml::from_str(&text).with_context(|| format!("suite {name}"))?;
+    if suite.goals.is_empty() || suite.thresholds.is_empty() || suite.runs == 0 {
+        bail!("suite {name}: needs goals, thresholds and runs > 0");
+    }
+    Ok(suite)
+}
+
+/// Initial poses of run `seed` (Table 4.2): object at the suite's position with a random heading,
+/// robot in contact behind it at a random offset and relative heading.
+pub fn initial_poses(world: &WorldConfig, init: &Initial, seed: u64) -> (Pose2, Pose2) {
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed ^ 0x1a17_1a1c);
+    let mut u = |r: [f64; 2]| if r[1] > r[0] { rng.random_range(r[0]..=r[1]) } else { r[0] };
+    let theta_o = u(init.theta_o_deg).to_radians();
+    let theta_r = wrap_angle(theta_o + u(init.theta_r_deg).to_radians());
+    let y_r = u(init.y_r);
+    let object = Pose2::new(init.object[0], init.object[1], theta_o);
+    (robot_pose_in_contact(world, object, y_r, theta_r), object)
+}
+
+/// One closed-loop episode in lockstep with any controller (the services' controller code,
+/// in-process). Ends when the episode rules say so or contact is lost.
+pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usize, controller: &mut dyn Controller) -> RunRecord {
+    let seed = suite.seed + run as u64;
+    let (robot0, object0) = initial_poses(world, &suite.initial, seed);
+    let mut sim = Simulator::new(world.clone(), seed);
+    sim.reset(seed, Some((robot0, object0)));
+    controller.reset();
+    let rules = EpisodeRules { time_limit: suite.time_limit, ..EpisodeRules::default() };
+    let mut tracker = EpisodeTracker::new(rules);
+    let (mut robot_path, mut object_path) = (vec![robot0], vec![object0]);
+    let outcome;
+    loop {
+        let s = sim.snapshot();
+        let d = (s.object.pose.x - goal[0]).hypot(s.object.pose.y - goal[1]);
+        if let Some(end) = tracker.observe(d, s.time) {
+            outcome = match end { EpisodeEnd::Reached => "reached", EpisodeEnd::Stalled => "stalled", EpisodeEnd::Timeout => "timeout" }.to_string();
+            break;
+        }
+        let command = controller.command(&s.robot, &s.object, goal);
+        let events = sim.step(command);
+        let after = sim.snapshot();
+        robot_path.push(after.robot.pose);
+        object_path.push(after.object.pose);
+        if events.iter().any(|e| matches!(e, SimEvent::ContactLost { .. })) {
+            outcome = "contact_lost".to_string();
+            break;
+        }
+    }
+    finish(suite, goal, controller.name(), run, seed, outcome, sim.snapshot().status, robot_path, object_path, sim.time())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn finish(
+    suite: &Suite,
+    goal: [f64; 2],
+    method: &str,
+    run: usize,
+    seed: u64,
+    outcome: String,
+    status: ContactStatus,
+    robot_path: Vec<Pose2>,
+    object_path: Vec<Pose2>,
+    time: f64,
+) -> RunRecord {
+    let last = object_path.last().copied().unwrap_or_default();
+    let accuracy = (last.x - goal[0]).hypot(last.y - goal[1]);
+    let ok = outcome != "contact_lost" && outcome != "timeout" && status == ContactStatus::OnBumper;
+    let success_at: Vec<bool> = suite.thresholds.iter().map(|t| ok && accuracy < *t).collect();
+    let length = |p: &[Pose2]| p.windows(2).map(|w| w[0].distance(&w[1])).sum::<f64>();
+    RunRecord {
+        goal,
+        method: method.into(),
+        run,
+        seed,
+        success: success_at[0],
+        success_at,
+        outcome,
+        accuracy_m: accuracy,
+        time_s: time,
+        path_object_m: length(&object_path),
+        path_robot_m: length(&robot_path),
+        robot_path,
+        object_path,
+    }
+}
+
+fn aggregate(suite: &Suite, goal: [f64; 2], method: &str, runs: &[&RunRecord]) -> Aggregate {
+    let n = runs.len().max(1) as f64;
+    let f = |g: fn(&RunRecord) -> f64| stat(&runs.iter().map(|r| g(r)).collect::<Vec<_>>());
+    Aggregate {
+        goal,
+        method: method.into(),
+        runs: runs.len(),
+        success_rate: runs.iter().filter(|r| r.success).count() as f64 / n,
+        success_rate_at: (0..suite.thresholds.len()).map(|i| runs.iter().filter(|r| r.success_at[i]).count() as f64 / n).collect(),
+        accuracy_m: f(|r| r.accuracy_m),
+        time_s: f(|r| r.time_s),
+        path_object_m: f(|r| r.path_object_m),
+        path_robot_m: f(|r| r.path_robot_m),
+    }
+}
+
+/// `pushctl eval`
+pub fn run(args: &EvalArgs) -> Result<()> {
+    let mut suite = load_suite(&args.suite)?;
+    if let Some(r) = args.runs {
+        suite.runs = r;
+    }
+    let world = WorldConfig::load_or_default(suite.world.as_deref())?;
+    let ensemble = if args.methods.iter().any(|m| m == "mppi") { Some(load(&args.model).with_context(|| format!("loading {}", args.model.display()))?.0) } else { None };
+    for m in &args.methods {
+        if !matches!(m.as_str(), "mppi" | "krivic") {
+            bail!("unknown method {m:?}: expected mppi or krivic");
+        }
+    }
+    if args.sigma.len() != 2 {
+        bail!("--sigma takes two values: Σv,Σω");
+    }
+    let weights: push_mppi::costs::CostWeights = match &args.weights {
+        Some(p) => toml::from_str(&std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?).with_context(|| format!("weights {}", p.display()))?,
+        None => push_mppi::costs::CostWeights::default(),
+    };
+    let jobs: Vec<(String, [f64; 2], usize)> = args.methods.iter().flat_map(|m| suite.goals.iter().flat_map(move |g| (0..suite.runs).map(move |r| (m.clone(), *g, r)))).collect();
+    let bar = crate::data::bar(jobs.len() as u64, "episodes");
+    let runs: Vec<RunRecord> = jobs
+        .par_iter()
+        .map(|(m, g, r)| {
+            let seed = suite.seed + *r as u64;
+            let rec = match (m.as_str(), ensemble.as_ref()) {
+                ("mppi", Some(e)) => {
+                    let cfg = MppiConfig { samples: args.samples, seed, lambda: args.lambda, sigma: [args.sigma[0], args.sigma[1]], weights, ..MppiConfig::default() };
+                    let mppi = Mppi::new(cfg, world.robot.limits);
+                    run_episode(&world, &suite, *g, *r, &mut MppiController { mppi, ensemble: e, substeps: world.physics.substeps as usize })
+                }
+                _ => run_episode(&world, &suite, *g, *r, &mut Krivic::new(KrivicConfig::default(), world.robot.limits)),
+            };
+            bar.inc(1);
+            rec
+        })
+        .collect();
+    bar.finish_and_clear();
+    let mut results = Vec::new();
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    for m in &args.methods {
+        for g in &suite.goals {
+            let these: Vec<&RunRecord> = runs.iter().filter(|r| &r.method == m && r.goal == *g).collect();
+            results.push(aggregate(&suite, *g, m, &these));
+            plot_goal(&args.out.join(format!("{}_{}_{}.png", m, g[0], g[1])), &these, &world, *g)?;
+        }
+    }
+    let report = Results {
+        suite: suite.name.clone(),
+        threshold_m: suite.thresholds[0],
+        thresholds_m: suite.thresholds.clone(),
+        world: suite.world.as_ref().map_or("default".into(), |p| p.display().to_string()),
+        results: results.clone(),
+        runs,
+    };
+    std::fs::write(args.out.join("results.json"), serde_json::to_string_pretty(&report)?)?;
+    let md = markdown(&suite, &results);
+    std::fs::write(args.out.join("results.md"), &md)?;
+    println!("{md}");
+    println!("written to {}", args.out.display());
+    Ok(())
+}
+
+fn plot_goal(path: &Path, runs: &[&RunRecord], world: &WorldConfig, goal: [f64; 2]) -> Result<()> {
+    // Every run's box path (red) and robot path (blue); box outlines of the first run (grey).
+    let first = runs.first();
+    let others: Vec<Vec<Pose2>> = runs.iter().skip(1).map(|r| r.object_path.clone()).collect();
+    let other_robots: Vec<Vec<Pose2>> = runs.iter().skip(1).map(|r| r.robot_path.clone()).collect();
+    trajectory_plot(
+        path,
+        &TrajectoryPlot {
+            robot: first.map_or(&[][..], |r| &r.robot_path[..]),
+            object: first.map_or(&[][..], |r| &r.object_path[..]),
+            goal,
+            box_half: [world.object.half_x(), world.object.half_y()],
+            outline_every: 10,
+            obstacles: &[],
+            extra_objects: &others,
+            extra_robots: &other_robots,
+        },
+    )
+}
+
+fn markdown(suite: &Suite, results: &[Aggregate]) -> String {
+    let mut md = format!("# {} ({} runs per goal, default world unless stated)\n\n", suite.name, suite.runs);
+    md += &format!(
+        "| goal | method | success @{} m | success @{} m | accuracy [m] | time [s] | object path [m] | robot path [m] |\n|---|---|---|---|---|---|---|---|\n",
+        suite.thresholds[0],
+        suite.thresholds.get(1).copied().unwrap_or(suite.thresholds[0])
+    );
+    for a in results {
+        md += &format!(
+            "| ({}, {}) | {} | {:.2} | {:.2} | {:.3} ± {:.3} | {:.1} ± {:.1} | {:.2} ± {:.2} | {:.2} ± {:.2} |\n",
+            a.goal[0],
+            a.goal[1],
+            a.method,
+            a.success_rate_at[0],
+            a.success_rate_at.get(1).copied().unwrap_or(a.success_rate_at[0]),
+            a.accuracy_m.mean,
+            a.accuracy_m.std,
+            a.time_s.mean,
+            a.time_s.std,
+            a.path_object_m.mean,
+            a.path_object_m.std,
+            a.path_robot_m.mean,
+            a.path_robot_m.std
+        );
+    }
+    md += "\nPlots: `<method>_<gx>_<gy>.png`, box paths of every run (red), box outlines of the first run (grey), goal (green).\n";
+    md
+}
