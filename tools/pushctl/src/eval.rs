@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// Built-in suites.
-const BUILTIN: &[(&str, &str)] = &[("table-5.2", include_str!("../suites/table-5.2.toml"))];
+const BUILTIN: &[(&str, &str)] = &[("table-5.2", include_str!("../suites/table-5.2.toml")), ("smoke", include_str!("../suites/smoke.toml"))];
 
 /// A suite file.
 #[derive(Debug, Clone, Deserialize, Serialize)]

@@ -1,0 +1,37 @@
+//! `pushctl eval` end to end on the smoke suite: both methods, the results layout users script
+//! against, and a push that reaches its short goal.
+
+use push_tests::pushctl;
+
+#[test]
+fn eval_writes_results_for_both_methods() {
+    let out = std::env::temp_dir().join(format!("push-eval-{}", std::process::id()));
+    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
+    let status = std::process::Command::new(pushctl())
+        .args(["eval", "--suite", "smoke", "--methods", "mppi,krivic", "--model", model, "--out"])
+        .arg(&out)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(status.success());
+    let text = std::fs::read_to_string(out.join("results.json")).unwrap_or_else(|e| panic!("{e}"));
+    let r: serde_json::Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(r["suite"], "smoke");
+    assert_eq!(r["threshold_m"], 1.0);
+    let results = r["results"].as_array().cloned().unwrap_or_default();
+    assert_eq!(results.len(), 2);
+    for m in &results {
+        for key in ["success_rate", "runs"] {
+            assert!(m[key].is_number(), "{key} in {m}");
+        }
+        for key in ["accuracy_m", "time_s", "path_object_m", "path_robot_m"] {
+            assert!(m[key]["mean"].is_number() && m[key]["std"].is_number(), "{key} in {m}");
+        }
+    }
+    let mppi = results.iter().find(|m| m["method"] == "mppi").unwrap_or_else(|| panic!("no mppi row"));
+    assert_eq!(mppi["success_rate"], 1.0, "{mppi}");
+    assert!(mppi["accuracy_m"]["mean"].as_f64().unwrap_or(1.0) < 0.1);
+    assert_eq!(r["runs"].as_array().map(|a| a.len()), Some(2));
+    assert!(out.join("results.md").exists() && out.join("mppi_1.5_0.png").exists());
+    let _ = std::fs::remove_dir_all(&out);
+}
