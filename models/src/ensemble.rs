@@ -74,6 +74,10 @@ pub struct TrainConfig {
     pub logvar_penalty: f64,
     /// Seed: initial weights, bootstrap and batch order.
     pub seed: u64,
+    /// Train the mean head with a plain MSE loss (the deterministic-network baseline); the
+    /// variance head is then untrained and its variance meaningless.
+    #[serde(default)]
+    pub deterministic: bool,
 }
 
 impl Default for TrainConfig {
@@ -90,6 +94,7 @@ impl Default for TrainConfig {
             max_logvar: 0.5,
             logvar_penalty: 0.01,
             seed: 0,
+            deterministic: false,
         }
     }
 }
@@ -238,9 +243,13 @@ impl TrainMember {
         Ok((mean, lv))
     }
 
-    /// Gaussian NLL (Eq 3.3, up to constants), averaged, plus the bound penalty.
-    fn loss(&self, x: &Tensor, y: &Tensor, penalty: f64) -> Result<Tensor, ModelError> {
+    /// Gaussian NLL (Eq 3.3, up to constants), averaged, plus the bound penalty; or the MSE of
+    /// the mean for a deterministic network.
+    fn loss(&self, x: &Tensor, y: &Tensor, penalty: f64, deterministic: bool) -> Result<Tensor, ModelError> {
         let (mean, lv) = self.forward(x)?;
+        if deterministic {
+            return Ok((mean - y)?.sqr()?.mean_all()?);
+        }
         let nll = ((mean - y)?.sqr()? * lv.neg()?.exp()?)?.add(&lv)?.mean_all()?;
         let bound = (self.max_logvar.as_tensor().sum_all()? - self.min_logvar.as_tensor().sum_all()?)?;
         Ok((nll + (bound * penalty)?)?)
@@ -357,11 +366,10 @@ pub fn train(
                 let by: Vec<f32> = batch.iter().flat_map(|&i| yn[i * OUTPUT_DIM..(i + 1) * OUTPUT_DIM].iter().copied()).collect();
                 let bx = Tensor::from_vec(bx, (batch.len(), INPUT_DIM), &dev)?;
                 let by = Tensor::from_vec(by, (batch.len(), OUTPUT_DIM), &dev)?;
-                let loss = tm.loss(&bx, &by, cfg.logvar_penalty)?;
+                let loss = tm.loss(&bx, &by, cfg.logvar_penalty, cfg.deterministic)?;
                 opt.backward_step(&loss)?;
             }
-            let (mean, lv) = tm.forward(&xv)?;
-            let val = ((mean - &yv)?.sqr()? * lv.neg()?.exp()?)?.add(&lv)?.mean_all()?.to_scalar::<f32>()? as f64;
+            let val = tm.loss(&xv, &yv, 0.0, cfg.deterministic)?.to_scalar::<f32>()? as f64;
             history.push(val);
             progress(m, epoch, val);
             if val < best.0 {

@@ -48,6 +48,18 @@ pub enum BenchKind {
         #[arg(long, default_value = "out/bench/model")]
         out: PathBuf,
     },
+    /// MPPI control cycle (sampling, rollout, costs, weights) in-process and through the model server.
+    Mppi {
+        /// Model directory.
+        #[arg(long, default_value = "models/trained/sim-box")]
+        model: PathBuf,
+        /// Repetitions per case.
+        #[arg(long, default_value_t = 20)]
+        reps: usize,
+        /// Output folder for bench.json.
+        #[arg(long, default_value = "out/bench/mppi")]
+        out: PathBuf,
+    },
     /// Latency of the state stream over Zenoh on loopback (two sessions, TCP).
     Mesh {
         /// Publication rate, Hz.
@@ -237,6 +249,10 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
             let result = bench_model(model, *reps).await?;
             write_json(out, &result)
         }
+        BenchKind::Mppi { model, reps, out } => {
+            let result = bench_mppi(model, *reps).await?;
+            write_json(out, &result)
+        }
         BenchKind::Mesh { rate, seconds, out } => {
             let result = bench_mesh(mesh, *rate, *seconds).await?;
             write_json(out, &result)
@@ -325,17 +341,8 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
         cases.push(ModelCase { k, t, members, mode: "in-process", ms_p50: p50, ms_p99: p99 });
     }
     // Remote: the model server on one loopback session, the client on another.
-    let endpoint = free_loopback_endpoint()?;
-    let server_mesh = MeshArgs::loopback("bench", "peer", std::slice::from_ref(&endpoint), &[]);
-    let node = push_proto::node::Node::start(&server_mesh, "model-server").await?;
-    let service = push_model_server::ModelService { ensemble: ensemble.clone(), card: card.clone(), substeps: world.physics.substeps as usize, limits: world.robot.limits };
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(async move {
-        let r = push_model_server::serve(&node, service, async { let _ = stop_rx.await; }).await;
-        let _ = node.close().await;
-        r
-    });
-    let client = MeshArgs::loopback("bench", "client", &[], std::slice::from_ref(&endpoint)).open_with_retry(Duration::from_secs(5)).await?;
+    let remote = LoopbackModelServer::start(&ensemble, &card, &world).await?;
+    let client = &remote.client;
     let key = push_proto::keys::model_rollout(&card.name);
     for &k in &[150usize, 1024, 2048] {
         let t = 20;
@@ -351,11 +358,11 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
             dt: card.dt,
             controls,
         };
-        let _: msg::RolloutReply = push_proto::node::query(&client, &key, &req, Duration::from_secs(5)).await?;
+        let _: msg::RolloutReply = push_proto::node::query(client, &key, &req, Duration::from_secs(5)).await?;
         let mut times = Vec::new();
         for _ in 0..reps {
             let start = Instant::now();
-            let _: msg::RolloutReply = push_proto::node::query(&client, &key, &req, Duration::from_secs(5)).await?;
+            let _: msg::RolloutReply = push_proto::node::query(client, &key, &req, Duration::from_secs(5)).await?;
             times.push(start.elapsed().as_secs_f64() * 1e3);
             bar.inc(1);
         }
@@ -363,9 +370,7 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
         cases.push(ModelCase { k, t, members, mode: "remote", ms_p50: p50, ms_p99: p99 });
     }
     bar.finish_and_clear();
-    let _ = stop_tx.send(());
-    let _ = server.await;
-    let _ = client.close().await;
+    remote.stop().await;
     Ok(ModelBench {
         sgemm_gflops: sgemm,
         sgemm_note: "matrixmultiply sgemm 1024^3, one product per rayon thread at once (the kernel the inference uses)",
@@ -373,4 +378,102 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
         ensemble_note: "network FLOPs of the K=1024, T=20 rollout divided by its median wall time (includes kinematics and features)",
         cases,
     })
+}
+
+#[derive(Debug, Serialize)]
+struct MppiBench {
+    note: &'static str,
+    cases: Vec<ModelCase>,
+}
+
+async fn bench_mppi(dir: &Path, reps: usize) -> Result<MppiBench> {
+    use push_mppi::{Mppi, MppiConfig};
+    let (ensemble, card) = push_models::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
+    let world = WorldConfig::default_world();
+    let substeps = world.physics.substeps as usize;
+    let members = ensemble.members.len();
+    let (robot, object, _) = rollout_request(1, 1);
+    let goal = [3.0, 0.0];
+    let ks = [150usize, 512, 1024, 2048];
+    let bar = progress((ks.len() * reps * 2) as u64, "mppi bench");
+    let mut cases = Vec::new();
+    for &k in &ks {
+        let mut mppi = Mppi::new(MppiConfig { samples: k, ..MppiConfig::default() }, world.robot.limits);
+        let _ = push_mppi::controller::plan_in_process(&mut mppi, &ensemble, &robot, &object, goal, substeps);
+        let mut times = Vec::new();
+        for _ in 0..reps {
+            let start = Instant::now();
+            std::hint::black_box(push_mppi::controller::plan_in_process(&mut mppi, &ensemble, &robot, &object, goal, substeps));
+            times.push(start.elapsed().as_secs_f64() * 1e3);
+            bar.inc(1);
+        }
+        let (p50, p99) = p50_p99(times);
+        cases.push(ModelCase { k, t: 20, members, mode: "in-process", ms_p50: p50, ms_p99: p99 });
+    }
+    let remote = LoopbackModelServer::start(&ensemble, &card, &world).await?;
+    let client = &remote.client;
+    let key = push_proto::keys::model_rollout(&card.name);
+    for &k in &ks {
+        let mut mppi = Mppi::new(MppiConfig { samples: k, ..MppiConfig::default() }, world.robot.limits);
+        let mut times = Vec::new();
+        for i in 0..=reps {
+            let start = Instant::now();
+            let controls = mppi.sample().to_vec();
+            let req = msg::RolloutRequest {
+                header: Some(msg::Header::default()),
+                model: card.name.clone(),
+                robot: Some(push_models::convert::robot_to_msg(&robot, msg::Header::default())),
+                object: Some(push_models::convert::object_to_msg(&object, msg::Header::default())),
+                samples: k as u32,
+                horizon: 20,
+                dt: card.dt,
+                controls,
+            };
+            let reply: msg::RolloutReply = push_proto::node::query(client, &key, &req, Duration::from_secs(5)).await?;
+            let out = push_models::rollout::RolloutOutput { object_mean: reply.object_mean, object_var: reply.object_var, robot: reply.robot };
+            std::hint::black_box(mppi.update(&object, &out, goal));
+            if i > 0 {
+                times.push(start.elapsed().as_secs_f64() * 1e3);
+                bar.inc(1);
+            }
+        }
+        let (p50, p99) = p50_p99(times);
+        cases.push(ModelCase { k, t: 20, members, mode: "remote", ms_p50: p50, ms_p99: p99 });
+    }
+    bar.finish_and_clear();
+    remote.stop().await;
+    Ok(MppiBench { note: "one full control cycle: sampling, rollout (in-process or one query to the model server on loopback), costs, weights, update", cases })
+}
+
+/// A model server on its own loopback session inside this process, and a client session joined
+/// to it: the "remote" case of the benchmarks.
+struct LoopbackModelServer {
+    client: push_proto::zenoh::Session,
+    stop: tokio::sync::oneshot::Sender<()>,
+    server: tokio::task::JoinHandle<Result<(), push_proto::node::NodeError>>,
+}
+
+impl LoopbackModelServer {
+    async fn start(ensemble: &push_models::ensemble::Ensemble, card: &push_models::ensemble::ModelCard, world: &WorldConfig) -> Result<Self> {
+        let endpoint = free_loopback_endpoint()?;
+        let node = push_proto::node::Node::start(&MeshArgs::loopback("bench", "peer", std::slice::from_ref(&endpoint), &[]), "model-server").await?;
+        let service = push_model_server::ModelService { ensemble: ensemble.clone(), card: card.clone(), substeps: world.physics.substeps as usize, limits: world.robot.limits };
+        let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(async move {
+            let r = push_model_server::serve(&node, service, async {
+                let _ = stop_rx.await;
+            })
+            .await;
+            let _ = node.close().await;
+            r
+        });
+        let client = MeshArgs::loopback("bench", "client", &[], std::slice::from_ref(&endpoint)).open_with_retry(Duration::from_secs(5)).await?;
+        Ok(LoopbackModelServer { client, stop, server })
+    }
+
+    async fn stop(self) {
+        let _ = self.stop.send(());
+        let _ = self.server.await;
+        let _ = self.client.close().await;
+    }
 }

@@ -67,6 +67,9 @@ pub struct TrainArgs {
     /// Training seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Train a deterministic network (MSE of the mean): the baseline of `model eval`.
+    #[arg(long)]
+    pub deterministic: bool,
 }
 
 /// Arguments of `pushctl model eval`.
@@ -85,6 +88,9 @@ pub struct EvalArgs {
     /// Parameter draws per window for the floor.
     #[arg(long, default_value_t = 16)]
     pub floor_draws: usize,
+    /// Deterministic-network baseline (a model trained with `--deterministic`), if present.
+    #[arg(long, default_value = "models/trained/sim-box-deterministic")]
+    pub deterministic: PathBuf,
     /// World the data came from (for the floor and the analytical baseline).
     #[arg(long)]
     pub world: Option<PathBuf>,
@@ -151,6 +157,7 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
         max_epochs: args.max_epochs,
         patience: args.patience,
         seed: args.seed,
+        deterministic: args.deterministic,
         ..TrainConfig::default()
     };
     let progress = bar((cfg.members * cfg.max_epochs) as u64, "training");
@@ -244,6 +251,15 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         .collect();
     let mut baselines = BTreeMap::new();
     baselines.insert("analytical".to_string(), Steps { steps: analytical.clone() });
+    let deterministic = if args.deterministic.join("model.json").exists() {
+        let (det, det_card) = load(&args.deterministic).with_context(|| format!("loading {}", args.deterministic.display()))?;
+        let e = open_loop_errors(&split.test, args.horizon, ensemble_predictor(&det, det_card.dt, substeps, world.robot.limits));
+        baselines.insert("deterministic".to_string(), Steps { steps: e.clone() });
+        Some(e)
+    } else {
+        eprintln!("no deterministic baseline at {} (train one with --deterministic --members 1)", args.deterministic.display());
+        None
+    };
     let report = EvalReport {
         model: card.name.clone(),
         horizon: args.horizon,
@@ -255,7 +271,10 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     std::fs::write(args.out.join("eval.json"), serde_json::to_string_pretty(&report)?)?;
     let series = |e: &[StepError], color, name| Series { points: e.iter().map(|s| (s.step as f64, s.position_error_mm)).collect(), color, name };
-    let plotted = [series(&steps, RED, "model"), series(&floor, GREY, "floor"), series(&analytical, BLUE, "analytical")];
+    let mut plotted = vec![series(&steps, RED, "model"), series(&floor, GREY, "floor"), series(&analytical, BLUE, "analytical")];
+    if let Some(d) = &deterministic {
+        plotted.push(series(d, GREEN, "deterministic"));
+    }
     let y_max = plotted.iter().flat_map(|s| s.points.iter().map(|p| p.1)).fold(1.0, f64::max) * 1.1;
     line_plot(&args.out.join("eval.png"), &plotted, (0.0, args.horizon as f64), y_max, 5.0)?;
     let mut md = format!("# Model evaluation: {}\n\nOpen-loop error on the test split ({} world).\n\n", card.name, report.world);
@@ -264,10 +283,10 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         args.horizon,
         plotted.iter().map(|s| format!("{} = {}", color_name(&s.color), s.name)).collect::<Vec<_>>().join(", ")
     );
-    md += "| step | model mm | model deg | floor mm | floor deg | analytical mm | analytical deg | windows |\n|---|---|---|---|---|---|---|---|\n";
+    md += "| step | model mm | model deg | floor mm | floor deg | analytical mm | analytical deg | deterministic mm | deterministic deg | windows |\n|---|---|---|---|---|---|---|---|---|---|\n";
     for j in 0..args.horizon {
         md += &format!(
-            "| {} | {:.2} | {:.3} | {:.2} | {:.3} | {:.2} | {:.3} | {} |\n",
+            "| {} | {:.2} | {:.3} | {:.2} | {:.3} | {:.2} | {:.3} | {} | {} | {} |\n",
             j + 1,
             steps[j].position_error_mm,
             steps[j].angle_error_deg,
@@ -275,11 +294,12 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
             floor[j].angle_error_deg,
             analytical[j].position_error_mm,
             analytical[j].angle_error_deg,
+            deterministic.as_ref().map_or("-".into(), |d| format!("{:.2}", d[j].position_error_mm)),
+            deterministic.as_ref().map_or("-".into(), |d| format!("{:.3}", d[j].angle_error_deg)),
             steps[j].count
         );
     }
     std::fs::write(args.out.join("eval.md"), &md)?;
-    let _ = GREEN;
     if let (Some(m), Some(f)) = (steps.last(), floor.last()) {
         println!(
             "{} steps: model {:.1} mm / {:.2} deg, floor {:.1} mm / {:.2} deg (ratio {:.2}); written to {}",
