@@ -294,7 +294,7 @@ pub fn candle_member_forward(member: &Member, x: &[f32], n: usize) -> Result<Mem
 /// Per-epoch record of training.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainingLog {
-    /// Validation NLL per epoch, per member.
+    /// Validation loss per epoch, per member (Gaussian NLL; MSE for a deterministic network).
     pub validation_nll: Vec<Vec<f64>>,
     /// Epoch whose weights were kept, per member.
     pub best_epoch: Vec<usize>,

@@ -195,7 +195,7 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
     if let Some(e) = errors.last() {
         println!("test split, {} steps: {:.1} mm, {:.2} deg ({} windows)", e.step, e.position_error_mm, e.angle_error_deg, e.count);
     }
-    println!("best validation NLL per member {:?} at epochs {:?}", log.best_validation_nll, log.best_epoch);
+    println!("best validation {} per member {:?} at epochs {:?}", if args.deterministic { "MSE" } else { "NLL" }, log.best_validation_nll, log.best_epoch);
     println!("model written to {}", args.out.display());
     Ok(())
 }
