@@ -75,6 +75,9 @@ pub struct EvalArgs {
     /// MPPI samples K.
     #[arg(long, default_value_t = 150)]
     pub samples: usize,
+    /// MPPI horizon T.
+    #[arg(long, default_value_t = MppiConfig::default().horizon)]
+    pub horizon: usize,
     /// MPPI temperature λ.
     #[arg(long, default_value_t = MppiConfig::default().lambda)]
     pub lambda: f64,
@@ -304,7 +307,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             let seed = suite.seed + *r as u64;
             let rec = match (m.as_str(), ensemble.as_ref()) {
                 ("mppi", Some(e)) => {
-                    let cfg = MppiConfig { samples: args.samples, seed, lambda: args.lambda, sigma: [args.sigma[0], args.sigma[1]], weights, ..MppiConfig::default() };
+                    let cfg = MppiConfig { samples: args.samples, horizon: args.horizon, seed, lambda: args.lambda, sigma: [args.sigma[0], args.sigma[1]], weights, ..MppiConfig::default() };
                     let mppi = Mppi::new(cfg, world.robot.limits);
                     run_episode(&world, &suite, *g, *r, &mut MppiController { mppi, ensemble: e, substeps: world.physics.substeps as usize })
                 }
