@@ -125,7 +125,7 @@ impl Member {
                 }
             }
         }
-        let input: &[f32] = if last % 2 == 0 { a } else { b };
+        let input: &[f32] = if last.is_multiple_of(2) { a } else { b };
         out.mean.clear();
         out.logvar.clear();
         for row in input.chunks_exact(2 * d) {

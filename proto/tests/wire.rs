@@ -181,7 +181,7 @@ async fn subscriber_drops_bad_payloads_and_keeps_going() {
         Ok(e) => e,
         Err(e) => panic!("{e}"),
     };
-    let a = MeshArgs::loopback("t", "peer", &[ep.clone()], &[]).open().await.unwrap_or_else(|e| panic!("{e}"));
+    let a = MeshArgs::loopback("t", "peer", std::slice::from_ref(&ep), &[]).open().await.unwrap_or_else(|e| panic!("{e}"));
     let b = MeshArgs::loopback("t", "client", &[], &[ep]).open_with_retry(Duration::from_secs(5)).await.unwrap_or_else(|e| panic!("{e}"));
     let key = push_proto::keys::stream("t", push_proto::keys::Stream::CmdVel);
     let sub: TypedSubscriber<VelocityCommand> = TypedSubscriber::declare(&b, key.clone()).await.unwrap_or_else(|e| panic!("{e}"));

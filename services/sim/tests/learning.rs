@@ -51,9 +51,9 @@ fn training_lowers_validation_nll_and_beats_no_change() {
     let (mut mse_model, mut mse_zero) = (0.0, 0.0);
     for (xi, yi) in x.iter().zip(y) {
         let p = t.ensemble.predict(xi);
-        for j in 0..3 {
-            mse_model += ((p.mean[j] - yi[j]) as f64).powi(2);
-            mse_zero += (yi[j] as f64).powi(2);
+        for (m, truth) in p.mean.iter().zip(yi).take(3) {
+            mse_model += ((m - truth) as f64).powi(2);
+            mse_zero += (*truth as f64).powi(2);
         }
     }
     assert!(mse_model < 0.2 * mse_zero, "model {mse_model} vs no-change {mse_zero}");

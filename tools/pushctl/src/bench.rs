@@ -165,8 +165,8 @@ async fn bench_mesh(base: &MeshArgs, rate: f64, seconds: f64) -> Result<MeshBenc
         m.zenoh_config = base.zenoh_config.clone();
         m
     };
-    let pub_session = with_config(MeshArgs::loopback(robot, "peer", &[endpoint.clone()], &[])).open().await?;
-    let sub_session = with_config(MeshArgs::loopback(robot, "client", &[], &[endpoint.clone()])).open_with_retry(Duration::from_secs(5)).await?;
+    let pub_session = with_config(MeshArgs::loopback(robot, "peer", std::slice::from_ref(&endpoint), &[])).open().await?;
+    let sub_session = with_config(MeshArgs::loopback(robot, "client", &[], std::slice::from_ref(&endpoint))).open_with_retry(Duration::from_secs(5)).await?;
     let key = push_proto::keys::stream("bench", push_proto::keys::Stream::State);
     let publisher: TypedPublisher<msg::PushState> = TypedPublisher::declare(&pub_session, key.clone(), Qos::State).await?;
     let warmup = rate as u64;

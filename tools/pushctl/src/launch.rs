@@ -87,10 +87,10 @@ fn terminate(r: &Running) {
 pub async fn run(cli_mesh: &MeshArgs, args: &LaunchArgs) -> Result<()> {
     let file = load(&args.file)?;
     let robot = if cli_mesh.robot != push_proto::keys::DEFAULT_ROBOT { cli_mesh.robot.clone() } else { file.mesh.robot.clone() };
-    let mut router_mesh = MeshArgs::loopback(&robot, "router", &[file.mesh.listen.clone()], &[]);
+    let mut router_mesh = MeshArgs::loopback(&robot, "router", std::slice::from_ref(&file.mesh.listen), &[]);
     router_mesh.zenoh_config = cli_mesh.zenoh_config.clone();
     let router = router_mesh.open().await.with_context(|| format!("starting the router on {}", file.mesh.listen))?;
-    let child_mesh = MeshArgs::loopback(&robot, "client", &[], &[file.mesh.listen.clone()]);
+    let child_mesh = MeshArgs::loopback(&robot, "client", &[], std::slice::from_ref(&file.mesh.listen));
     let exe = std::env::current_exe().context("locating the pushctl executable")?;
     let mut running = Vec::new();
     for s in &file.services {
