@@ -22,4 +22,4 @@ pub mod recording;
 pub mod rollout;
 pub mod types;
 
-pub use types::{wrap_angle, ObjectState, Pose2, RobotState, UnicycleCommand};
+pub use types::{path_length, wrap_angle, ObjectState, Pose2, RobotState, UnicycleCommand};

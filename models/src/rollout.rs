@@ -48,16 +48,16 @@ fn rollout_chunk(ensemble: &Ensemble, robot0: &RobotState, object0: &ObjectState
     let (mut mean, mut var) = (Vec::new(), Vec::new());
     let mut buf = PredictScratch::default();
     let sub_dt = spec.dt / spec.substeps.max(1) as f64;
+    let mut commands = vec![UnicycleCommand::STOP; k];
     for t in 0..t_len {
         for i in 0..k {
             let c = &controls[(i * t_len + t) * 2..(i * t_len + t) * 2 + 2];
-            let cmd = spec.limits.clamp_command(UnicycleCommand::new(c[0] as f64, c[1] as f64));
-            inputs[i * INPUT_DIM..(i + 1) * INPUT_DIM].copy_from_slice(&input_features(&robots[i], &objects[i], &cmd));
+            commands[i] = spec.limits.clamp_command(UnicycleCommand::new(c[0] as f64, c[1] as f64));
+            inputs[i * INPUT_DIM..(i + 1) * INPUT_DIM].copy_from_slice(&input_features(&robots[i], &objects[i], &commands[i]));
         }
         ensemble.predict_batch(&inputs, k, &mut buf, &mut mean, &mut var);
         for i in 0..k {
-            let c = &controls[(i * t_len + t) * 2..(i * t_len + t) * 2 + 2];
-            let cmd = UnicycleCommand::new(c[0] as f64, c[1] as f64);
+            let cmd = commands[i];
             let th = objects[i].pose.theta;
             let d = object_delta_to_world(&delta_from_output(&mean[i * OUTPUT_DIM..(i + 1) * OUTPUT_DIM]), th);
             objects[i] = apply_world_delta(&objects[i], &d);

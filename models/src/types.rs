@@ -67,6 +67,11 @@ impl Pose2 {
     }
 }
 
+/// Length of a path through the positions of `poses`, m.
+pub fn path_length(poses: &[Pose2]) -> f64 {
+    poses.windows(2).map(|w| w[0].distance(&w[1])).sum()
+}
+
 /// Velocity command of the unicycle: forward speed and yaw rate.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct UnicycleCommand {

@@ -493,16 +493,8 @@ impl<Req: prost::Message + Default + Validate + Named> TypedQueryable<Req> {
     pub async fn recv(&self) -> Option<TypedQuery<Req>> {
         loop {
             let query = self.inner.recv_async().await.ok()?;
-            let bytes = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-            match decode_checked::<Req>(&bytes) {
-                Ok(request) => return Some(TypedQuery { query, request }),
-                Err(e) => {
-                    let n = self.rejected.fetch_add(1, Ordering::Relaxed) + 1;
-                    tracing::warn!(key = %query.key_expr(), error = %e, rejected = n, "rejected query");
-                    if let Err(e) = query.reply_err(e.to_string()).await {
-                        tracing::warn!(error = %e, "could not send error reply");
-                    }
-                }
+            if let Some(q) = self.accept(query) {
+                return Some(q);
             }
         }
     }
@@ -510,19 +502,28 @@ impl<Req: prost::Message + Default + Validate + Named> TypedQueryable<Req> {
     /// The next query with a valid request already waiting, without blocking (for batching).
     pub fn try_recv(&self) -> Option<TypedQuery<Req>> {
         while let Ok(Some(query)) = self.inner.try_recv() {
-            let bytes = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-            match decode_checked::<Req>(&bytes) {
-                Ok(request) => return Some(TypedQuery { query, request }),
-                Err(e) => {
-                    self.rejected.fetch_add(1, Ordering::Relaxed);
-                    tracing::warn!(key = %query.key_expr(), error = %e, "rejected query");
-                    if let Err(e) = zenoh::Wait::wait(query.reply_err(e.to_string())) {
-                        tracing::warn!(error = %e, "could not send error reply");
-                    }
-                }
+            if let Some(q) = self.accept(query) {
+                return Some(q);
             }
         }
         None
+    }
+
+    /// Decodes and validates a query's payload; a bad one gets an error reply (sent at once) and
+    /// is counted.
+    fn accept(&self, query: zenoh::query::Query) -> Option<TypedQuery<Req>> {
+        let bytes = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+        match decode_checked::<Req>(&bytes) {
+            Ok(request) => Some(TypedQuery { query, request }),
+            Err(e) => {
+                let n = self.rejected.fetch_add(1, Ordering::Relaxed) + 1;
+                tracing::warn!(key = %query.key_expr(), error = %e, rejected = n, "rejected query");
+                if let Err(e) = zenoh::Wait::wait(query.reply_err(e.to_string())) {
+                    tracing::warn!(error = %e, "could not send error reply");
+                }
+                None
+            }
+        }
     }
 
     /// Queries rejected so far.

@@ -7,11 +7,11 @@
 //! and driving to (0, 0), the table's angle would point the push away from the goal and contact
 //! would be lost at once.
 
-use crate::physics::{robot_pose_in_contact, ContactStatus, SimEvent};
+use crate::physics::{robot_pose_in_contact, uniform, ContactStatus, SimEvent};
 use crate::{Simulator, WorldConfig};
 use push_models::dataset::{Sample, Trajectory};
 use push_models::{wrap_angle, Pose2, UnicycleCommand};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -77,10 +77,6 @@ pub struct DatagenSummary {
     pub samples: usize,
     /// Trajectories per end reason.
     pub end_reasons: BTreeMap<String, usize>,
-}
-
-fn uniform(rng: &mut Pcg64Mcg, r: [f64; 2]) -> f64 {
-    if r[1] > r[0] { rng.random_range(r[0]..=r[1]) } else { r[0] }
 }
 
 /// The go-to-point controller: turn towards the goal, slow down while the heading error is large.

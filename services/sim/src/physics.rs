@@ -33,7 +33,8 @@ pub struct EpisodeParams {
     pub m_max: f64,
 }
 
-fn uniform(rng: &mut Pcg64Mcg, r: [f64; 2]) -> f64 {
+/// A uniform draw from [min, max]; `min` itself when the range is empty (variability off).
+pub fn uniform(rng: &mut Pcg64Mcg, r: [f64; 2]) -> f64 {
     if r[1] > r[0] {
         rng.random_range(r[0]..=r[1])
     } else {

@@ -4,7 +4,7 @@
 //! - `bench mesh`: latency of the 120 Hz state stream over Zenoh on loopback.
 
 use anyhow::{Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use push_models::{Pose2, UnicycleCommand};
 use push_proto::msg;
 use push_proto::node::{free_loopback_endpoint, now_ns, CallbackSubscriber, MeshArgs, Qos, Received, Sequencer, TypedPublisher};
@@ -81,17 +81,6 @@ fn write_json<T: Serialize>(out: &Path, value: &T) -> Result<()> {
     std::fs::write(&path, &text).with_context(|| format!("writing {}", path.display()))?;
     println!("{text}\nwritten to {}", path.display());
     Ok(())
-}
-
-fn progress(len: u64, what: &str) -> ProgressBar {
-    let bar = ProgressBar::new(len);
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({eta})")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    bar.set_message(what.to_string());
-    bar
 }
 
 #[derive(Debug, Serialize)]
@@ -191,7 +180,7 @@ async fn bench_mesh(base: &MeshArgs, rate: f64, seconds: f64) -> Result<MeshBenc
     })
     .await?;
     tokio::time::sleep(Duration::from_millis(500)).await;
-    let bar = progress(total, "mesh latency");
+    let bar = crate::data::bar(total, "mesh latency");
     let mut seq = Sequencer::default();
     let mut ticker = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
     let world = WorldConfig::default_world();
@@ -232,7 +221,7 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
     match &args.which {
         BenchKind::Sim { steps, world, out } => {
             let w = WorldConfig::load_or_default(world.as_deref())?;
-            let bar = progress(steps * 2, "simulator");
+            let bar = crate::data::bar(steps * 2, "simulator");
             let physics_only = time_sim(&w, *steps, false, &bar);
             let with_lidar = time_sim(&w, *steps, true, &bar);
             bar.finish_and_clear();
@@ -320,7 +309,7 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
     let sgemm = sgemm_peak();
     let mut cases = Vec::new();
     let mut ensemble_gflops = 0.0;
-    let bar = progress((3 * reps * 2) as u64, "model bench");
+    let bar = crate::data::bar((3 * reps * 2) as u64, "model bench");
     for &k in &[150usize, 1024, 2048] {
         let t = 20;
         let (robot, object, controls) = rollout_request(k, t);
@@ -395,7 +384,7 @@ async fn bench_mppi(dir: &Path, reps: usize) -> Result<MppiBench> {
     let (robot, object, _) = rollout_request(1, 1);
     let goal = [3.0, 0.0];
     let ks = [150usize, 512, 1024, 2048];
-    let bar = progress((ks.len() * reps * 2) as u64, "mppi bench");
+    let bar = crate::data::bar((ks.len() * reps * 2) as u64, "mppi bench");
     let mut cases = Vec::new();
     for &k in &ks {
         let mut mppi = Mppi::new(MppiConfig { samples: k, ..MppiConfig::default() }, world.robot.limits);

@@ -145,7 +145,6 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     let _ = router.close().await;
     let (Some(first), Some(last)) = (object_path.first().copied(), object_path.last().copied()) else { bail!("no state received") };
     let accuracy = (last.x - args.goal[0]).hypot(last.y - args.goal[1]);
-    let length = |p: &[Pose2]| p.windows(2).map(|w| w[0].distance(&w[1])).sum::<f64>();
     let result = DemoResult {
         goal: args.goal,
         success: end != "timeout" && lost == 0 && accuracy < 0.2,
@@ -156,8 +155,8 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         world: args.world.as_ref().map_or("default".into(), |p| p.display().to_string()),
         object_start: first,
         object_end: last,
-        path_object_m: length(&object_path),
-        path_robot_m: length(&robot_path),
+        path_object_m: push_models::path_length(&object_path),
+        path_robot_m: push_models::path_length(&robot_path),
         contact_lost_events: lost,
         states_received: n_states,
     };

@@ -12,7 +12,7 @@ use push_mppi::episode::{EpisodeEnd, EpisodeRules, EpisodeTracker};
 use push_mppi::{Mppi, MppiConfig};
 use push_sim::physics::{robot_pose_in_contact, ContactStatus, SimEvent};
 use push_sim::{Simulator, WorldConfig};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -188,7 +188,7 @@ pub fn load_suite(name: &str) -> Result<Suite> {
 /// robot in contact behind it at a random offset and relative heading.
 pub fn initial_poses(world: &WorldConfig, init: &Initial, seed: u64) -> (Pose2, Pose2) {
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed ^ 0x1a17_1a1c);
-    let mut u = |r: [f64; 2]| if r[1] > r[0] { rng.random_range(r[0]..=r[1]) } else { r[0] };
+    let mut u = |r: [f64; 2]| push_sim::physics::uniform(&mut rng, r);
     let theta_o = u(init.theta_o_deg).to_radians();
     let theta_r = wrap_angle(theta_o + u(init.theta_r_deg).to_radians());
     let y_r = u(init.y_r);
@@ -245,7 +245,6 @@ fn finish(
     let accuracy = (last.x - goal[0]).hypot(last.y - goal[1]);
     let ok = outcome != "contact_lost" && outcome != "timeout" && status == ContactStatus::OnBumper;
     let success_at: Vec<bool> = suite.thresholds.iter().map(|t| ok && accuracy < *t).collect();
-    let length = |p: &[Pose2]| p.windows(2).map(|w| w[0].distance(&w[1])).sum::<f64>();
     RunRecord {
         goal,
         method: method.into(),
@@ -256,8 +255,8 @@ fn finish(
         outcome,
         accuracy_m: accuracy,
         time_s: time,
-        path_object_m: length(&object_path),
-        path_robot_m: length(&robot_path),
+        path_object_m: push_models::path_length(&object_path),
+        path_robot_m: push_models::path_length(&robot_path),
         robot_path,
         object_path,
     }
