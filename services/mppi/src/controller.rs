@@ -12,9 +12,13 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-/// MPPI settings (thesis defaults for simulation).
+/// MPPI settings. The thesis's simulation settings (Sec 5.1.2) with two changes that Table 5.2 in
+/// our simulator needs (see the cost weights too): horizon 30 instead of 20 (a 2 s horizon does not
+/// see that a box pushed at a wide arc misses the goal) and time-correlated sampling noise
+/// (ρ = 0.8: white noise clamped to the velocity bounds never samples the sustained turn in place
+/// that re-aligns the robot behind the box).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct MppiConfig {
     /// Samples K.
     pub samples: usize,
@@ -24,6 +28,10 @@ pub struct MppiConfig {
     pub lambda: f64,
     /// Sampling variances Σ = (Σv, Σω) (Eq 4.4).
     pub sigma: [f64; 2],
+    /// Correlation of the sampling noise between consecutive steps, in [0, 1): each step's noise
+    /// is `ρ δ_{t-1} + sqrt(1 − ρ²) ε_t`, so the marginal variance stays Σ. 0 is the white noise
+    /// of Eq 4.4.
+    pub noise_correlation: f64,
     /// Control period, s.
     pub dt: f64,
     /// Cost weights.
@@ -34,7 +42,29 @@ pub struct MppiConfig {
 
 impl Default for MppiConfig {
     fn default() -> Self {
-        MppiConfig { samples: 150, horizon: 20, lambda: 2.0, sigma: [0.1, 2.0], dt: 0.1, weights: CostWeights::default(), seed: 0 }
+        MppiConfig { samples: 150, horizon: 30, lambda: 2.0, sigma: [0.1, 2.0], noise_correlation: 0.8, dt: 0.1, weights: CostWeights::default(), seed: 0 }
+    }
+}
+
+impl MppiConfig {
+    /// Checks the settings a file or a flag can get wrong.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.samples == 0 || self.horizon == 0 {
+            return Err(format!("samples ({}) and horizon ({}) must be > 0", self.samples, self.horizon));
+        }
+        if self.lambda.is_nan() || self.lambda <= 0.0 {
+            return Err(format!("lambda ({}) must be > 0", self.lambda));
+        }
+        if !self.sigma.iter().all(|s| s.is_finite() && *s >= 0.0) {
+            return Err(format!("sigma {:?} must be finite and >= 0", self.sigma));
+        }
+        if !(0.0..1.0).contains(&self.noise_correlation) {
+            return Err(format!("noise_correlation ({}) must be in [0, 1)", self.noise_correlation));
+        }
+        if self.dt.is_nan() || self.dt <= 0.0 {
+            return Err(format!("dt ({}) must be > 0", self.dt));
+        }
+        Ok(())
     }
 }
 
@@ -117,18 +147,20 @@ impl Mppi {
     pub fn sample(&mut self) -> &[f32] {
         let (k, t) = (self.config.samples, self.config.horizon);
         let std = [self.config.sigma[0].max(0.0).sqrt(), self.config.sigma[1].max(0.0).sqrt()];
+        let rho = self.config.noise_correlation.clamp(0.0, 0.999);
+        let fresh = (1.0 - rho * rho).sqrt();
         for i in 0..k {
+            let mut eps = [0.0f64; 2];
             for j in 0..t {
                 let o = (i * t + j) * 2;
                 // Sample 0 is the nominal sequence itself (no noise), so a good plan is never lost.
                 let (dv, dw): (f64, f64) = if i == 0 {
                     (0.0, 0.0)
                 } else {
-                    {
                     let a: f64 = StandardNormal.sample(&mut self.rng);
                     let b: f64 = StandardNormal.sample(&mut self.rng);
-                    (std[0] * a, std[1] * b)
-                }
+                    eps = if j == 0 { [a, b] } else { [rho * eps[0] + fresh * a, rho * eps[1] + fresh * b] };
+                    (std[0] * eps[0], std[1] * eps[1])
                 };
                 let u = self.limits.clamp_command(UnicycleCommand::new(self.nominal[j][0] + dv, self.nominal[j][1] + dw));
                 self.noise[o] = u.v - self.nominal[j][0];
@@ -163,6 +195,7 @@ impl Mppi {
                     object,
                     object_prev: prev,
                     variance: (rollout.object_var[o] + rollout.object_var[o + 1]) as f64,
+                    start: [start_object.pose.x, start_object.pose.y],
                 };
                 for (acc, v) in sum.iter_mut().zip(running_terms(&w, &s, goal)) {
                     *acc += v;

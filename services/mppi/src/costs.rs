@@ -17,6 +17,8 @@ pub struct StepState {
     pub object_prev: [f64; 3],
     /// Predicted variance of the step's (x, y) change, summed.
     pub variance: f64,
+    /// Object position at the start of the horizon.
+    pub start: [f64; 2],
 }
 
 /// Weights C1..C8 (Eq 4.9–4.15) and the geometry the penalties use.
@@ -31,6 +33,14 @@ pub struct CostWeights {
     pub variance: f64,
     /// C4: object angle to the goal direction.
     pub angle_to_goal: f64,
+    /// Extension: within this distance of the goal C4 fades linearly to zero, m (0: never). Close to
+    /// the goal the bearing swings with every centimetre of lateral offset, and a full-weight C4
+    /// makes the final approach crawl.
+    pub angle_fade_radius: f64,
+    /// Extension: measure C4 against the bearing from the object's position at the start of the
+    /// horizon instead of at each step. Per-step bearings swing as a laterally offset box nears
+    /// the goal, and then standing still is cheaper than pushing on.
+    pub angle_from_start: bool,
     /// C5: overshoot penalty.
     pub overshoot: f64,
     /// C6: contact point off the bumper.
@@ -39,6 +49,14 @@ pub struct CostWeights {
     pub bumper_angle: f64,
     /// C8: terminal distance.
     pub terminal: f64,
+    /// Extension (not in the thesis): ‖p_o,t − p_g‖ per step. With only the terminal distance
+    /// (Eq 4.15) every sequence that ends at the goal costs the same once the goal is within the
+    /// horizon, so the slowest one wins and the final approach crawls; this term prefers arriving
+    /// early.
+    pub distance: f64,
+    /// Extension (not in the thesis): |θ_r − θ_o| per step, a soft version of C7 that keeps the
+    /// push direction near the face normal, from where the robot can still steer the box.
+    pub alignment: f64,
     /// Radius within which moving away from the goal is overshoot (Eq 4.12: 1 m).
     pub overshoot_radius: f64,
     /// Increase of the distance (per step) below which it is not counted as moving away, m: keeps
@@ -56,11 +74,15 @@ impl Default for CostWeights {
             velocity_linear: 0.1,
             velocity_angular: 0.1,
             variance: 1000.0,
-            angle_to_goal: 0.5,
+            angle_to_goal: 5.0,
+            angle_fade_radius: 0.6,
+            angle_from_start: true,
             overshoot: 5.0,
             contact: 20.0,
             bumper_angle: 20.0,
             terminal: 20.0,
+            distance: 1.0,
+            alignment: 0.0,
             overshoot_radius: 1.0,
             overshoot_deadband: 0.002,
             robot_width: 0.67,
@@ -70,10 +92,10 @@ impl Default for CostWeights {
 }
 
 /// Names of the terms, in the order [`running_terms`] returns them, then the terminal cost.
-pub const TERMS: [&str; 8] = ["velocity", "variance", "angle_to_goal", "overshoot", "contact", "bumper_angle", "terminal", "total"];
+pub const TERMS: [&str; 10] = ["velocity", "variance", "angle_to_goal", "overshoot", "contact", "bumper_angle", "distance", "alignment", "terminal", "total"];
 
 /// Number of running terms.
-pub const RUNNING: usize = 6;
+pub const RUNNING: usize = 8;
 
 /// Eq 4.9: C1 v² + C2 ω².
 pub fn velocity_cost(w: &CostWeights, s: &StepState) -> f64 {
@@ -85,10 +107,12 @@ pub fn variance_cost(w: &CostWeights, s: &StepState) -> f64 {
     w.variance * s.variance
 }
 
-/// Eq 4.11: C4 |θ_o − atan2(y_g − y_o, x_g − x_o)|.
+/// Eq 4.11: C4 |θ_o − atan2(y_g − y_o, x_g − x_o)|, faded near the goal (`angle_fade_radius`).
 pub fn angle_to_goal_cost(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> f64 {
-    let towards = (goal[1] - s.object[1]).atan2(goal[0] - s.object[0]);
-    w.angle_to_goal * wrap_angle(s.object[2] - towards).abs()
+    let (dx, dy) = (goal[0] - s.object[0], goal[1] - s.object[1]);
+    let fade = if w.angle_fade_radius > 0.0 { (dx.hypot(dy) / w.angle_fade_radius).min(1.0) } else { 1.0 };
+    let bearing = if w.angle_from_start { (goal[1] - s.start[1]).atan2(goal[0] - s.start[0]) } else { dy.atan2(dx) };
+    w.angle_to_goal * fade * wrap_angle(s.object[2] - bearing).abs()
 }
 
 /// Eq 4.12: C5 when the object is within `overshoot_radius` of the goal and moves away from it
@@ -111,6 +135,16 @@ pub fn bumper_angle_cost(w: &CostWeights, s: &StepState) -> f64 {
     if wrap_angle(s.robot[2] - s.object[2]).abs() > w.bumper_half_angle_deg.to_radians() { w.bumper_angle } else { 0.0 }
 }
 
+/// Extension: C_dist ‖p_o,t − p_g‖ on every step (the running form of Eq 4.15).
+pub fn distance_cost(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> f64 {
+    w.distance * (s.object[0] - goal[0]).hypot(s.object[1] - goal[1])
+}
+
+/// Extension: C_align |θ_r − θ_o|, the continuous counterpart of Eq 4.14.
+pub fn alignment_cost(w: &CostWeights, s: &StepState) -> f64 {
+    w.alignment * wrap_angle(s.robot[2] - s.object[2]).abs()
+}
+
 /// Eq 4.15: C8 ‖p_o,T − p_o,g‖.
 pub fn terminal_cost(w: &CostWeights, object: [f64; 3], goal: [f64; 2]) -> f64 {
     w.terminal * (object[0] - goal[0]).hypot(object[1] - goal[1])
@@ -125,6 +159,8 @@ pub fn running_terms(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> [f64; RU
         overshoot_cost(w, s, goal),
         contact_cost(w, s),
         bumper_angle_cost(w, s),
+        distance_cost(w, s, goal),
+        alignment_cost(w, s),
     ]
 }
 
@@ -133,7 +169,7 @@ mod tests {
     use super::*;
 
     fn state(object: [f64; 3], prev: [f64; 3]) -> StepState {
-        StepState { robot: [object[0] - 0.655, object[1], object[2]], command: [0.3, 0.1], object, object_prev: prev, variance: 1e-4 }
+        StepState { robot: [object[0] - 0.655, object[1], object[2]], command: [0.3, 0.1], object, object_prev: prev, variance: 1e-4, start: [prev[0], prev[1]] }
     }
 
     #[test]

@@ -25,12 +25,16 @@ pub struct MppiArgs {
     /// Model directory for in-process rollouts (and the fallback).
     #[arg(long, default_value = "models/trained/sim-box")]
     pub model: std::path::PathBuf,
-    /// Samples K.
-    #[arg(long, default_value_t = 150)]
-    pub samples: usize,
-    /// Horizon T.
-    #[arg(long, default_value_t = 20)]
-    pub horizon: usize,
+    /// MPPI settings as a TOML file (fields of `MppiConfig`, with a `[weights]` table of
+    /// `CostWeights`; defaults for what is missing).
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
+    /// Samples K (overrides the config).
+    #[arg(long)]
+    pub samples: Option<usize>,
+    /// Horizon T (overrides the config).
+    #[arg(long)]
+    pub horizon: Option<usize>,
     /// Seed of the sampling noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -47,6 +51,30 @@ pub fn parse_goal(s: &str) -> Result<[f64; 2], String> {
     if g.iter().all(|v| v.is_finite()) { Ok(g) } else { Err(format!("goal {s:?}: not finite")) }
 }
 
+/// Reads an MPPI settings file (TOML of [`MppiConfig`]; missing fields keep their defaults).
+pub fn load_config(path: &std::path::Path) -> anyhow::Result<MppiConfig> {
+    use anyhow::Context;
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    toml::from_str(&text).with_context(|| format!("MPPI settings {}", path.display()))
+}
+
+/// The MPPI settings the arguments describe: the file (or the defaults), then the overrides.
+pub fn config_from_args(args: &MppiArgs) -> anyhow::Result<MppiConfig> {
+    let mut cfg = match &args.config {
+        Some(p) => load_config(p)?,
+        None => MppiConfig::default(),
+    };
+    if let Some(k) = args.samples {
+        cfg.samples = k;
+    }
+    if let Some(t) = args.horizon {
+        cfg.horizon = t;
+    }
+    cfg.seed = args.seed;
+    cfg.validate().map_err(|e| anyhow::anyhow!("MPPI settings: {e}"))?;
+    Ok(cfg)
+}
+
 /// Runs the service with these arguments until Ctrl-C or SIGTERM.
 pub async fn run_service(node: &push_proto::node::Node, args: &MppiArgs, limits: push_models::kinematics::RobotLimits, substeps: usize) -> anyhow::Result<()> {
     use anyhow::Context;
@@ -59,7 +87,7 @@ pub async fn run_service(node: &push_proto::node::Node, args: &MppiArgs, limits:
         Err(e) => return Err(e).with_context(|| format!("loading {}", args.model.display())),
     };
     let cfg = service::ServiceConfig {
-        mppi: MppiConfig { samples: args.samples, horizon: args.horizon, seed: args.seed, ..MppiConfig::default() },
+        mppi: config_from_args(args)?,
         rules: episode::EpisodeRules::default(),
         remote_model: args.remote_model.clone(),
         goal: args.goal,

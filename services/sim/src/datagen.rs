@@ -2,6 +2,13 @@
 //! in contact behind it, driven towards (0, 0) by a go-to-point controller until contact is lost;
 //! robot state, object state and command every 0.1 s.
 //!
+//! Deviation from the thesis, on purpose: the thesis drove the robot with an MPPI navigator, whose
+//! noisy samples vary speed and turn rate; a plain go-to-point controller never stops or turns in
+//! place, and a model trained on it extrapolates badly exactly where a pushing controller needs it
+//! (re-aligning behind the box before pushing on). So the command is a sequence of short segments,
+//! each either the go-to-point controller at a random fraction of its cruise speed, a turn in place,
+//! or a random constant (v, ω) ([`DatagenConfig::segment_modes`]).
+//!
 //! Deviation from Table 3.1, on purpose: the box's push direction is drawn around the direction
 //! *towards* the goal (atan2(−y_o, −x_o) ± 30°), not atan2(y_o, x_o); with the robot behind the box
 //! and driving to (0, 0), the table's angle would point the push away from the goal and contact
@@ -37,6 +44,36 @@ pub struct DatagenConfig {
     pub omega_noise: f64,
     /// Longest trajectory, control steps.
     pub max_steps: usize,
+    /// Length range of a command segment, control steps.
+    pub segment_steps: [usize; 2],
+    /// Relative weights of the segment modes: go-to-point, turn in place, random constant (v, ω).
+    pub segment_modes: [f64; 3],
+}
+
+/// How one command segment drives the robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Segment {
+    /// The go-to-point controller at this fraction of the cruise speed.
+    GoToPoint(f64),
+    /// Turn in place at this rate.
+    Turn(f64),
+    /// A constant command.
+    Constant(UnicycleCommand),
+}
+
+fn draw_segment(rng: &mut Pcg64Mcg, cfg: &DatagenConfig, world: &WorldConfig) -> (Segment, usize) {
+    let lim = world.robot.limits;
+    let total: f64 = cfg.segment_modes.iter().map(|w| w.max(0.0)).sum();
+    let pick = uniform(rng, [0.0, total.max(1e-12)]);
+    let steps = uniform(rng, [cfg.segment_steps[0] as f64, cfg.segment_steps[1] as f64 + 1.0]).floor().max(1.0) as usize;
+    let seg = if pick < cfg.segment_modes[0].max(0.0) {
+        Segment::GoToPoint(uniform(rng, [0.3, 1.0]))
+    } else if pick < cfg.segment_modes[0].max(0.0) + cfg.segment_modes[1].max(0.0) {
+        Segment::Turn(uniform(rng, [-lim.omega_max, lim.omega_max]))
+    } else {
+        Segment::Constant(UnicycleCommand::new(uniform(rng, [lim.v_min, lim.v_max]), uniform(rng, [-lim.omega_max, lim.omega_max])))
+    };
+    (seg, steps)
 }
 
 impl Default for DatagenConfig {
@@ -51,6 +88,8 @@ impl Default for DatagenConfig {
             heading_gain: [0.8, 2.5],
             omega_noise: 0.1,
             max_steps: 20,
+            segment_steps: [3, 8],
+            segment_modes: [0.6, 0.2, 0.2],
         }
     }
 }
@@ -110,9 +149,18 @@ pub fn collect_trajectory(world: &WorldConfig, cfg: &DatagenConfig, index: usize
     let dt = world.physics.control_dt;
     let mut samples = Vec::new();
     let mut reason = EndReason::MaxSteps;
+    let (mut segment, mut left) = draw_segment(&mut rng, cfg, world);
     for k in 0..cfg.max_steps {
+        if left == 0 {
+            (segment, left) = draw_segment(&mut rng, cfg, world);
+        }
+        left -= 1;
         let s = sim.snapshot();
-        let mut cmd = go_to_point(&s.robot.pose, cfg.goal, speed, gain);
+        let mut cmd = match segment {
+            Segment::GoToPoint(f) => go_to_point(&s.robot.pose, cfg.goal, speed * f, gain),
+            Segment::Turn(w) => UnicycleCommand::new(0.0, w),
+            Segment::Constant(c) => c,
+        };
         cmd.omega += uniform(&mut rng, [-cfg.omega_noise, cfg.omega_noise]);
         let cmd = world.robot.limits.clamp_command(cmd);
         samples.push(Sample { t: k as f64 * dt, robot: s.robot, object: s.object, command: cmd });

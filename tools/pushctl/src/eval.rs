@@ -5,7 +5,7 @@
 use crate::plot::{trajectory_plot, TrajectoryPlot};
 use anyhow::{bail, Context, Result};
 use push_models::ensemble::load;
-use push_models::{wrap_angle, Pose2};
+use push_models::{wrap_angle, Pose2, UnicycleCommand};
 use push_mppi::controller::{Controller, MppiController};
 use push_mppi::krivic::{Krivic, KrivicConfig};
 use push_mppi::episode::{EpisodeEnd, EpisodeRules, EpisodeTracker};
@@ -72,24 +72,36 @@ pub struct EvalArgs {
     /// Model directory for MPPI.
     #[arg(long, default_value = "models/trained/sim-box")]
     pub model: PathBuf,
+    /// MPPI settings as a TOML file (fields of MppiConfig with a [weights] table; defaults for
+    /// what is missing). The flags below override it.
+    #[arg(long)]
+    pub mppi_config: Option<PathBuf>,
     /// MPPI samples K.
-    #[arg(long, default_value_t = 150)]
-    pub samples: usize,
+    #[arg(long)]
+    pub samples: Option<usize>,
     /// MPPI horizon T.
-    #[arg(long, default_value_t = MppiConfig::default().horizon)]
-    pub horizon: usize,
+    #[arg(long)]
+    pub horizon: Option<usize>,
     /// MPPI temperature λ.
-    #[arg(long, default_value_t = MppiConfig::default().lambda)]
-    pub lambda: f64,
+    #[arg(long)]
+    pub lambda: Option<f64>,
     /// MPPI sampling variances Σv,Σω.
-    #[arg(long, value_delimiter = ',', default_values_t = MppiConfig::default().sigma)]
-    pub sigma: Vec<f64>,
-    /// MPPI cost weights as a TOML file (fields of CostWeights; defaults for missing ones).
+    #[arg(long, value_delimiter = ',')]
+    pub sigma: Option<Vec<f64>>,
+    /// Correlation of MPPI's sampling noise between steps (0: white, Eq 4.4).
+    #[arg(long)]
+    pub correlation: Option<f64>,
+    /// MPPI cost weights as a TOML file (fields of CostWeights; defaults for missing ones);
+    /// replaces the config's [weights].
     #[arg(long)]
     pub weights: Option<PathBuf>,
     /// Output folder.
     #[arg(long, default_value = "out/eval-suite")]
     pub out: PathBuf,
+    /// Also write every run's per-step trace (poses, command, contact offset) as CSV under
+    /// OUT/traces/.
+    #[arg(long)]
+    pub traces: bool,
 }
 
 /// One run's record.
@@ -121,6 +133,8 @@ pub struct RunRecord {
     robot_path: Vec<Pose2>,
     #[serde(skip)]
     object_path: Vec<Pose2>,
+    #[serde(skip)]
+    commands: Vec<UnicycleCommand>,
 }
 
 /// Mean and standard deviation.
@@ -167,6 +181,8 @@ struct Results {
     threshold_m: f64,
     thresholds_m: Vec<f64>,
     world: String,
+    /// The MPPI settings every MPPI run used (seed aside: run i uses suite seed + i).
+    mppi: Option<MppiConfig>,
     results: Vec<Aggregate>,
     runs: Vec<RunRecord>,
 }
@@ -207,6 +223,7 @@ pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usiz
     let rules = EpisodeRules { time_limit: suite.time_limit, ..EpisodeRules::default() };
     let mut tracker = EpisodeTracker::new(rules);
     let (mut robot_path, mut object_path) = (vec![robot0], vec![object0]);
+    let mut commands = Vec::new();
     let outcome;
     loop {
         let s = sim.snapshot();
@@ -216,6 +233,7 @@ pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usiz
             break;
         }
         let command = controller.command(&s.robot, &s.object, goal);
+        commands.push(command);
         let events = sim.step(command);
         let after = sim.snapshot();
         robot_path.push(after.robot.pose);
@@ -225,7 +243,7 @@ pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usiz
             break;
         }
     }
-    finish(suite, goal, controller.name(), run, seed, outcome, sim.snapshot().status, robot_path, object_path, sim.time())
+    finish(suite, goal, controller.name(), run, seed, outcome, sim.snapshot().status, robot_path, object_path, commands, sim.time())
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -239,6 +257,7 @@ fn finish(
     status: ContactStatus,
     robot_path: Vec<Pose2>,
     object_path: Vec<Pose2>,
+    commands: Vec<UnicycleCommand>,
     time: f64,
 ) -> RunRecord {
     let last = object_path.last().copied().unwrap_or_default();
@@ -259,7 +278,35 @@ fn finish(
         path_robot_m: push_models::path_length(&robot_path),
         robot_path,
         object_path,
+        commands,
     }
+}
+
+/// Per-step CSV of one run: time, robot and object poses, the command that followed, the robot's
+/// offset along the pushed face and its heading relative to the object.
+fn write_trace(path: &Path, run: &RunRecord, dt: f64) -> Result<()> {
+    let mut out = String::from("t,robot_x,robot_y,robot_theta,object_x,object_y,object_theta,v,omega,y_r,theta_r_rel\n");
+    for (i, (r, o)) in run.robot_path.iter().zip(&run.object_path).enumerate() {
+        let c = run.commands.get(i).copied().unwrap_or_default();
+        let (s, co) = o.theta.sin_cos();
+        let y_r = -(r.x - o.x) * s + (r.y - o.y) * co;
+        let rel = wrap_angle(r.theta - o.theta);
+        out.push_str(&format!(
+            "{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4}\n",
+            i as f64 * dt,
+            r.x,
+            r.y,
+            r.theta,
+            o.x,
+            o.y,
+            o.theta,
+            c.v,
+            c.omega,
+            y_r,
+            rel
+        ));
+    }
+    std::fs::write(path, out).with_context(|| format!("writing {}", path.display()))
 }
 
 fn aggregate(suite: &Suite, goal: [f64; 2], method: &str, runs: &[&RunRecord]) -> Aggregate {
@@ -278,6 +325,28 @@ fn aggregate(suite: &Suite, goal: [f64; 2], method: &str, runs: &[&RunRecord]) -
     }
 }
 
+/// The MPPI settings of an evaluation: the file (or the defaults), then the flags.
+fn mppi_settings(args: &EvalArgs) -> Result<MppiConfig> {
+    let mut cfg = match &args.mppi_config {
+        Some(p) => push_mppi::load_config(p)?,
+        None => MppiConfig::default(),
+    };
+    if let Some(p) = &args.weights {
+        let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+        cfg.weights = toml::from_str(&text).with_context(|| format!("weights {}", p.display()))?;
+    }
+    cfg.samples = args.samples.unwrap_or(cfg.samples);
+    cfg.horizon = args.horizon.unwrap_or(cfg.horizon);
+    cfg.lambda = args.lambda.unwrap_or(cfg.lambda);
+    cfg.noise_correlation = args.correlation.unwrap_or(cfg.noise_correlation);
+    if let Some(s) = &args.sigma {
+        let [sv, sw] = s[..] else { bail!("--sigma takes two values: Σv,Σω") };
+        cfg.sigma = [sv, sw];
+    }
+    cfg.validate().map_err(|e| anyhow::anyhow!("MPPI settings: {e}"))?;
+    Ok(cfg)
+}
+
 /// `pushctl eval`
 pub fn run(args: &EvalArgs) -> Result<()> {
     let mut suite = load_suite(&args.suite)?;
@@ -291,13 +360,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             bail!("unknown method {m:?}: expected mppi or krivic");
         }
     }
-    if args.sigma.len() != 2 {
-        bail!("--sigma takes two values: Σv,Σω");
-    }
-    let weights: push_mppi::costs::CostWeights = match &args.weights {
-        Some(p) => toml::from_str(&std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?).with_context(|| format!("weights {}", p.display()))?,
-        None => push_mppi::costs::CostWeights::default(),
-    };
+    let base = mppi_settings(args)?;
     let jobs: Vec<(String, [f64; 2], usize)> = args.methods.iter().flat_map(|m| suite.goals.iter().flat_map(move |g| (0..suite.runs).map(move |r| (m.clone(), *g, r)))).collect();
     let bar = crate::data::bar(jobs.len() as u64, "episodes");
     let runs: Vec<RunRecord> = jobs
@@ -306,7 +369,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             let seed = suite.seed + *r as u64;
             let rec = match (m.as_str(), ensemble.as_ref()) {
                 ("mppi", Some(e)) => {
-                    let cfg = MppiConfig { samples: args.samples, horizon: args.horizon, seed, lambda: args.lambda, sigma: [args.sigma[0], args.sigma[1]], weights, ..MppiConfig::default() };
+                    let cfg = MppiConfig { seed, ..base };
                     let mppi = Mppi::new(cfg, world.robot.limits);
                     run_episode(&world, &suite, *g, *r, &mut MppiController { mppi, ensemble: e, substeps: world.physics.substeps as usize })
                 }
@@ -326,11 +389,19 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             plot_goal(&args.out.join(format!("{}_{}_{}.png", m, g[0], g[1])), &these, &world, *g)?;
         }
     }
+    if args.traces {
+        let dir = args.out.join("traces");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        for r in &runs {
+            write_trace(&dir.join(format!("{}_{}_{}_{}.csv", r.method, r.goal[0], r.goal[1], r.run)), r, world.physics.control_dt)?;
+        }
+    }
     let report = Results {
         suite: suite.name.clone(),
         threshold_m: suite.thresholds[0],
         thresholds_m: suite.thresholds.clone(),
         world: suite.world.as_ref().map_or("default".into(), |p| p.display().to_string()),
+        mppi: args.methods.iter().any(|m| m == "mppi").then_some(base),
         results: results.clone(),
         runs,
     };
