@@ -12,11 +12,13 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-/// MPPI settings. The thesis's simulation settings (Sec 5.1.2) with two changes that Table 5.2 in
-/// our simulator needs (see the cost weights too): horizon 30 instead of 20 (a 2 s horizon does not
-/// see that a box pushed at a wide arc misses the goal) and time-correlated sampling noise
-/// (ρ = 0.8: white noise clamped to the velocity bounds never samples the sustained turn in place
-/// that re-aligns the robot behind the box).
+/// MPPI settings. The thesis's simulation settings (Sec 5.1.2: λ 2, Σ (0.1, 2.0)) with three
+/// changes that Table 5.2 in our simulator needs (see the cost weights too): horizon 30 instead of
+/// 20 (a 2 s horizon does not see that a box pushed on a wide arc misses the goal), K = 512 instead
+/// of 150 (sharp turns to a close goal need the denser sampling; the cycle still takes well under
+/// the 100 ms period here), and time-correlated sampling noise (ρ = 0.8: white noise clamped to the
+/// velocity bounds never samples the sustained turn in place that re-aligns the robot behind the
+/// box).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MppiConfig {
@@ -42,7 +44,7 @@ pub struct MppiConfig {
 
 impl Default for MppiConfig {
     fn default() -> Self {
-        MppiConfig { samples: 150, horizon: 30, lambda: 2.0, sigma: [0.1, 2.0], noise_correlation: 0.8, dt: 0.1, weights: CostWeights::default(), seed: 0 }
+        MppiConfig { samples: 512, horizon: 30, lambda: 2.0, sigma: [0.1, 2.0], noise_correlation: 0.8, dt: 0.1, weights: CostWeights::default(), seed: 0 }
     }
 }
 
@@ -137,9 +139,11 @@ impl Mppi {
         RolloutSpec { samples: self.config.samples, horizon: self.config.horizon, dt: self.config.dt, substeps, limits: self.limits }
     }
 
-    /// Clears the warm start (new episode).
+    /// Clears the warm start and restarts the noise stream from the seed (new episode), so an
+    /// episode's commands depend on its seed and states only, not on what ran before it.
     pub fn reset(&mut self) {
         self.nominal.iter_mut().for_each(|u| *u = [0.0, 0.0]);
+        self.rng = Pcg64Mcg::seed_from_u64(self.config.seed ^ 0x6d70_7069);
     }
 
     /// Draws the K × T perturbed, clamped control sequences (Eq 4.4) and returns them
@@ -279,14 +283,7 @@ impl Controller for MppiController<'_> {
 }
 
 /// Runs `sample → rollout → update` with an in-process backend.
-pub fn plan_in_process(
-    mppi: &mut Mppi,
-    ensemble: &push_models::ensemble::Ensemble,
-    robot: &RobotState,
-    object: &ObjectState,
-    goal: [f64; 2],
-    substeps: usize,
-) -> (CycleReport, RolloutOutput) {
+pub fn plan_in_process(mppi: &mut Mppi, ensemble: &push_models::ensemble::Ensemble, robot: &RobotState, object: &ObjectState, goal: [f64; 2], substeps: usize) -> (CycleReport, RolloutOutput) {
     let spec = mppi.spec(substeps);
     let controls = mppi.sample().to_vec();
     let out = push_models::rollout::rollout(ensemble, robot, object, &controls, &spec);

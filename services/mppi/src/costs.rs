@@ -91,6 +91,24 @@ impl Default for CostWeights {
     }
 }
 
+impl CostWeights {
+    /// The weight of a term of [`TERMS`] by name (1 for the total; the velocity term reports C1).
+    pub fn weight_of(&self, term: &str) -> f64 {
+        match term {
+            "velocity" => self.velocity_linear,
+            "variance" => self.variance,
+            "angle_to_goal" => self.angle_to_goal,
+            "overshoot" => self.overshoot,
+            "contact" => self.contact,
+            "bumper_angle" => self.bumper_angle,
+            "distance" => self.distance,
+            "alignment" => self.alignment,
+            "terminal" => self.terminal,
+            _ => 1.0,
+        }
+    }
+}
+
 /// Names of the terms, in the order [`running_terms`] returns them, then the terminal cost.
 pub const TERMS: [&str; 10] = ["velocity", "variance", "angle_to_goal", "overshoot", "contact", "bumper_angle", "distance", "alignment", "terminal", "total"];
 
@@ -120,19 +138,31 @@ pub fn angle_to_goal_cost(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> f64
 pub fn overshoot_cost(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> f64 {
     let d = (s.object[0] - goal[0]).hypot(s.object[1] - goal[1]);
     let d_prev = (s.object_prev[0] - goal[0]).hypot(s.object_prev[1] - goal[1]);
-    if d - d_prev > w.overshoot_deadband && d < w.overshoot_radius { w.overshoot } else { 0.0 }
+    if d - d_prev > w.overshoot_deadband && d < w.overshoot_radius {
+        w.overshoot
+    } else {
+        0.0
+    }
 }
 
 /// Eq 4.13: C6 when the object's lateral offset in the robot frame exceeds W_husky / 2.
 pub fn contact_cost(w: &CostWeights, s: &StepState) -> f64 {
     let (sin, cos) = s.robot[2].sin_cos();
     let lateral = -(s.object[0] - s.robot[0]) * sin + (s.object[1] - s.robot[1]) * cos;
-    if lateral.abs() > w.robot_width / 2.0 { w.contact } else { 0.0 }
+    if lateral.abs() > w.robot_width / 2.0 {
+        w.contact
+    } else {
+        0.0
+    }
 }
 
 /// Eq 4.14: C7 when |θ_r − θ_o| exceeds the bumper's half angle.
 pub fn bumper_angle_cost(w: &CostWeights, s: &StepState) -> f64 {
-    if wrap_angle(s.robot[2] - s.object[2]).abs() > w.bumper_half_angle_deg.to_radians() { w.bumper_angle } else { 0.0 }
+    if wrap_angle(s.robot[2] - s.object[2]).abs() > w.bumper_half_angle_deg.to_radians() {
+        w.bumper_angle
+    } else {
+        0.0
+    }
 }
 
 /// Extension: C_dist ‖p_o,t − p_g‖ on every step (the running form of Eq 4.15).
@@ -152,16 +182,7 @@ pub fn terminal_cost(w: &CostWeights, object: [f64; 3], goal: [f64; 2]) -> f64 {
 
 /// The running terms of Eq 4.8 for one step, in [`TERMS`] order.
 pub fn running_terms(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> [f64; RUNNING] {
-    [
-        velocity_cost(w, s),
-        variance_cost(w, s),
-        angle_to_goal_cost(w, s, goal),
-        overshoot_cost(w, s, goal),
-        contact_cost(w, s),
-        bumper_angle_cost(w, s),
-        distance_cost(w, s, goal),
-        alignment_cost(w, s),
-    ]
+    [velocity_cost(w, s), variance_cost(w, s), angle_to_goal_cost(w, s, goal), overshoot_cost(w, s, goal), contact_cost(w, s), bumper_angle_cost(w, s), distance_cost(w, s, goal), alignment_cost(w, s)]
 }
 
 #[cfg(test)]
@@ -204,5 +225,30 @@ mod tests {
         assert!((velocity_cost(&w, &aligned) - (0.1 * 0.09 + 0.1 * 0.01)).abs() < 1e-12);
         assert!((terminal_cost(&w, [2.0, 0.0, 0.0], goal) - w.terminal).abs() < 1e-12);
         assert!((variance_cost(&w, &aligned) - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn extension_terms() {
+        let goal = [3.0, 0.0];
+        let w = CostWeights { alignment: 2.0, ..CostWeights::default() };
+        let mut s = state([1.0, 0.0, 0.0], [0.99, 0.0, 0.0]);
+        assert!((distance_cost(&w, &s, goal) - 2.0 * w.distance).abs() < 1e-12, "2 m from the goal");
+        assert_eq!(alignment_cost(&w, &s), 0.0, "robot behind the box, aligned");
+        s.robot[2] = 0.25;
+        assert!((alignment_cost(&w, &s) - 0.5).abs() < 1e-12);
+        // C4 from the horizon start: a box that drifted sideways but still points where the goal
+        // was from the start costs nothing; per-step bearings would charge it.
+        let mut drifted = state([2.0, 0.5, 0.0], [1.99, 0.5, 0.0]);
+        drifted.start = [1.0, 0.0];
+        let per_step = CostWeights { angle_from_start: false, angle_fade_radius: 0.0, ..CostWeights::default() };
+        let from_start = CostWeights { angle_from_start: true, angle_fade_radius: 0.0, ..CostWeights::default() };
+        assert!(angle_to_goal_cost(&per_step, &drifted, goal) > 0.1);
+        assert!(angle_to_goal_cost(&from_start, &drifted, goal).abs() < 1e-12);
+        // The fade: half the weight at half the fade radius, nothing at the goal.
+        let faded = CostWeights { angle_from_start: false, angle_fade_radius: 0.6, ..CostWeights::default() };
+        let near = state([2.7, 0.0, 0.5], [2.69, 0.0, 0.5]);
+        assert!((angle_to_goal_cost(&faded, &near, goal) - 0.5 * faded.angle_to_goal * 0.5).abs() < 1e-9);
+        assert_eq!(angle_to_goal_cost(&faded, &state([3.0, 0.0, 0.5], [3.0, 0.0, 0.5]), goal), 0.0);
+        assert_eq!(w.weight_of("distance"), w.distance);
     }
 }

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 /// Gains and prior.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct KrivicConfig {
     /// Pushing speed at full activation, m/s.
     pub speed: f64,
@@ -76,7 +76,11 @@ pub fn inverse_bessel_ratio(r: f64) -> f64 {
     }
     for _ in 0..100 {
         let mid = 0.5 * (lo + hi);
-        if bessel_ratio(mid) < r { lo = mid } else { hi = mid }
+        if bessel_ratio(mid) < r {
+            lo = mid
+        } else {
+            hi = mid
+        }
     }
     0.5 * (lo + hi)
 }

@@ -48,7 +48,11 @@ pub fn parse_goal(s: &str) -> Result<[f64; 2], String> {
     let (x, y) = s.split_once(',').ok_or_else(|| format!("goal {s:?}: expected X,Y"))?;
     let p = |v: &str| v.trim().parse::<f64>().map_err(|e| format!("goal {s:?}: {e}"));
     let g = [p(x)?, p(y)?];
-    if g.iter().all(|v| v.is_finite()) { Ok(g) } else { Err(format!("goal {s:?}: not finite")) }
+    if g.iter().all(|v| v.is_finite()) {
+        Ok(g)
+    } else {
+        Err(format!("goal {s:?}: not finite"))
+    }
 }
 
 /// Reads an MPPI settings file (TOML of [`MppiConfig`]; missing fields keep their defaults).

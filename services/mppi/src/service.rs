@@ -2,6 +2,11 @@
 //! cycle to the model server (or in-process when none is configured, and as the fallback when the
 //! server does not answer within the cycle), the command at real-time priority and diagnostics
 //! beside it. Stale state (older than `state_timeout`) stops the robot; missed deadlines are counted.
+//!
+//! A cycle plans only on a state it has not planned on before, and sends nothing while it has no
+//! goal or after the episode ended (one stop command on the way out; the base's own command timeout
+//! does the rest). That keeps a lockstep simulator, which steps once per command, in step with the
+//! controller: one command per state, the same sequence as the in-process evaluation.
 
 use crate::controller::{CycleReport, Mppi};
 use crate::episode::{EpisodeEnd, EpisodeRules, EpisodeTracker};
@@ -79,34 +84,38 @@ async fn remote_rollout(node: &Node, model: &str, mppi: &Mppi, robot: &RobotStat
 fn diagnostics(report: &CycleReport, out: &RolloutOutput, mppi: &Mppi, header: msg::Header, cycle_ms: f64, stats: &ServiceStats, source: RolloutSource) -> msg::ControllerDiagnostics {
     let (k, t) = (mppi.config().samples, mppi.config().horizon);
     let traj = |i: usize| msg::Trajectory2D {
-        robot: (0..t).map(|j| { let o = (i * t + j) * 3; msg::Pose2D { x: out.robot[o] as f64, y: out.robot[o + 1] as f64, theta: out.robot[o + 2] as f64 } }).collect(),
-        object: (0..t).map(|j| { let o = (i * t + j) * 3; msg::Pose2D { x: out.object_mean[o] as f64, y: out.object_mean[o + 1] as f64, theta: out.object_mean[o + 2] as f64 } }).collect(),
+        robot: (0..t)
+            .map(|j| {
+                let o = (i * t + j) * 3;
+                msg::Pose2D { x: out.robot[o] as f64, y: out.robot[o + 1] as f64, theta: out.robot[o + 2] as f64 }
+            })
+            .collect(),
+        object: (0..t)
+            .map(|j| {
+                let o = (i * t + j) * 3;
+                msg::Pose2D { x: out.object_mean[o] as f64, y: out.object_mean[o + 1] as f64, theta: out.object_mean[o + 2] as f64 }
+            })
+            .collect(),
         cost: 0.0,
         weight: 0.0,
     };
     let w = mppi.config().weights;
-    let weight_of = |name: &str| match name {
-        "velocity" => w.velocity_linear,
-        "variance" => w.variance,
-        "angle_to_goal" => w.angle_to_goal,
-        "overshoot" => w.overshoot,
-        "contact" => w.contact,
-        "bumper_angle" => w.bumper_angle,
-        "terminal" => w.terminal,
-        _ => 1.0,
-    };
     msg::ControllerDiagnostics {
         header: Some(header.clone()),
         controller: "mppi".into(),
         chosen: Some(traj(report.best_sample)),
         samples: (0..k).step_by((k / 8).max(1)).map(traj).collect(),
-        costs: report.terms.iter().map(|s| msg::CostTermStats { name: s.name.into(), weight: weight_of(s.name), mean: s.mean, min: s.min, max: s.max, chosen: s.best }).collect(),
+        costs: report.terms.iter().map(|s| msg::CostTermStats { name: s.name.into(), weight: w.weight_of(s.name), mean: s.mean, min: s.min, max: s.max, chosen: s.best }).collect(),
         cycle_ms,
         missed_deadlines: stats.missed_deadlines,
         min_cost: report.min_cost,
         effective_samples: report.effective_samples,
         command: Some(command_to_msg(&report.command, header)),
-        rollout_source: match source { RolloutSource::Remote => "remote", RolloutSource::Local => "local" }.into(),
+        rollout_source: match source {
+            RolloutSource::Remote => "remote",
+            RolloutSource::Local => "local",
+        }
+        .into(),
     }
 }
 
@@ -144,6 +153,7 @@ pub async fn run(node: &Node, cfg: ServiceConfig, ensemble: Option<Ensemble>, sh
     let mut ended: Option<EpisodeEnd> = None;
     let mut episode_t0 = 0.0;
     let mut remote_down_until = 0u64;
+    let mut last_planned: Option<(u64, u64)> = None;
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
@@ -158,14 +168,22 @@ pub async fn run(node: &Node, cfg: ServiceConfig, ensemble: Option<Ensemble>, sh
         let state = latest.lock().ok().and_then(|l| l.clone());
         let goal = goal_slot.lock().ok().and_then(|g| *g);
         let fresh = state.as_ref().filter(|s| now_ns().saturating_sub(s.received_ns) as f64 * 1e-9 <= cfg.state_timeout);
-        let (Some(s), Some(goal)) = (fresh, goal) else {
+        let Some(goal) = goal else { continue };
+        let Some(s) = fresh else {
             if state.is_some() {
                 stats.stale_stops += 1;
             }
             cmd_pub.put(&command_to_msg(&UnicycleCommand::STOP, cmd_seq.header(now_ns(), "robot"))).await?;
             continue;
         };
-        let Some((robot, object)) = push_state_from_msg(&s.msg) else { continue };
+        let id = (s.msg.episode, s.received_ns);
+        if last_planned == Some(id) {
+            continue;
+        }
+        last_planned = Some(id);
+        let Some((robot, object)) = push_state_from_msg(&s.msg) else {
+            continue;
+        };
         if episode != Some(s.msg.episode) || goal_seen != Some(goal) {
             episode = Some(s.msg.episode);
             goal_seen = Some(goal);
@@ -190,10 +208,10 @@ pub async fn run(node: &Node, cfg: ServiceConfig, ensemble: Option<Ensemble>, sh
                     object: Some(msg::Pose2D { x: object.pose.x, y: object.pose.y, theta: object.pose.theta }),
                 };
                 event_pub.put(&ev).await?;
+                cmd_pub.put(&command_to_msg(&UnicycleCommand::STOP, cmd_seq.header(now_ns(), "robot"))).await?;
             }
         }
         if ended.is_some() {
-            cmd_pub.put(&command_to_msg(&UnicycleCommand::STOP, cmd_seq.header(now_ns(), "robot"))).await?;
             continue;
         }
         mppi.sample();
@@ -237,4 +255,3 @@ pub async fn run(node: &Node, cfg: ServiceConfig, ensemble: Option<Ensemble>, sh
         diag_pub.put(&d).await?;
     }
 }
-

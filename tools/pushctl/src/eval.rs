@@ -7,8 +7,8 @@ use anyhow::{bail, Context, Result};
 use push_models::ensemble::load;
 use push_models::{wrap_angle, Pose2, UnicycleCommand};
 use push_mppi::controller::{Controller, MppiController};
-use push_mppi::krivic::{Krivic, KrivicConfig};
 use push_mppi::episode::{EpisodeEnd, EpisodeRules, EpisodeTracker};
+use push_mppi::krivic::{Krivic, KrivicConfig};
 use push_mppi::{Mppi, MppiConfig};
 use push_sim::physics::{robot_pose_in_contact, ContactStatus, SimEvent};
 use push_sim::{Simulator, WorldConfig};
@@ -95,9 +95,16 @@ pub struct EvalArgs {
     /// replaces the config's [weights].
     #[arg(long)]
     pub weights: Option<PathBuf>,
+    /// Krivic et al. settings as a TOML file (fields of KrivicConfig; defaults for what is missing).
+    #[arg(long)]
+    pub krivic_config: Option<PathBuf>,
     /// Output folder.
     #[arg(long, default_value = "out/eval-suite")]
     pub out: PathBuf,
+    /// Drive MPPI runs through the services over a loopback Zenoh mesh (simulator in lockstep,
+    /// MPPI service) instead of in-process; one run at a time, at the controller's 10 Hz.
+    #[arg(long)]
+    pub mesh: bool,
     /// Also write every run's per-step trace (poses, command, contact offset) as CSV under
     /// OUT/traces/.
     #[arg(long)]
@@ -183,6 +190,8 @@ struct Results {
     world: String,
     /// The MPPI settings every MPPI run used (seed aside: run i uses suite seed + i).
     mppi: Option<MppiConfig>,
+    /// The Krivic et al. settings.
+    krivic: Option<KrivicConfig>,
     results: Vec<Aggregate>,
     runs: Vec<RunRecord>,
 }
@@ -229,7 +238,12 @@ pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usiz
         let s = sim.snapshot();
         let d = (s.object.pose.x - goal[0]).hypot(s.object.pose.y - goal[1]);
         if let Some(end) = tracker.observe(d, s.time) {
-            outcome = match end { EpisodeEnd::Reached => "reached", EpisodeEnd::Stalled => "stalled", EpisodeEnd::Timeout => "timeout" }.to_string();
+            outcome = match end {
+                EpisodeEnd::Reached => "reached",
+                EpisodeEnd::Stalled => "stalled",
+                EpisodeEnd::Timeout => "timeout",
+            }
+            .to_string();
             break;
         }
         let command = controller.command(&s.robot, &s.object, goal);
@@ -247,7 +261,7 @@ pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usiz
 }
 
 #[allow(clippy::too_many_arguments)]
-fn finish(
+pub(crate) fn finish(
     suite: &Suite,
     goal: [f64; 2],
     method: &str,
@@ -291,20 +305,7 @@ fn write_trace(path: &Path, run: &RunRecord, dt: f64) -> Result<()> {
         let (s, co) = o.theta.sin_cos();
         let y_r = -(r.x - o.x) * s + (r.y - o.y) * co;
         let rel = wrap_angle(r.theta - o.theta);
-        out.push_str(&format!(
-            "{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4}\n",
-            i as f64 * dt,
-            r.x,
-            r.y,
-            r.theta,
-            o.x,
-            o.y,
-            o.theta,
-            c.v,
-            c.omega,
-            y_r,
-            rel
-        ));
+        out.push_str(&format!("{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4}\n", i as f64 * dt, r.x, r.y, r.theta, o.x, o.y, o.theta, c.v, c.omega, y_r, rel));
     }
     std::fs::write(path, out).with_context(|| format!("writing {}", path.display()))
 }
@@ -361,24 +362,44 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
     }
     let base = mppi_settings(args)?;
+    let krivic: KrivicConfig = match &args.krivic_config {
+        Some(p) => toml::from_str(&std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?).with_context(|| format!("Krivic settings {}", p.display()))?,
+        None => KrivicConfig::default(),
+    };
     let jobs: Vec<(String, [f64; 2], usize)> = args.methods.iter().flat_map(|m| suite.goals.iter().flat_map(move |g| (0..suite.runs).map(move |r| (m.clone(), *g, r)))).collect();
     let bar = crate::data::bar(jobs.len() as u64, "episodes");
-    let runs: Vec<RunRecord> = jobs
-        .par_iter()
-        .map(|(m, g, r)| {
-            let seed = suite.seed + *r as u64;
-            let rec = match (m.as_str(), ensemble.as_ref()) {
-                ("mppi", Some(e)) => {
-                    let cfg = MppiConfig { seed, ..base };
-                    let mppi = Mppi::new(cfg, world.robot.limits);
-                    run_episode(&world, &suite, *g, *r, &mut MppiController { mppi, ensemble: e, substeps: world.physics.substeps as usize })
-                }
-                _ => run_episode(&world, &suite, *g, *r, &mut Krivic::new(KrivicConfig::default(), world.robot.limits)),
-            };
+    if args.mesh {
+        if let Some(m) = args.methods.iter().find(|m| *m != "mppi") {
+            bail!("--mesh drives the MPPI service only, not {m:?}");
+        }
+    }
+    let runs: Vec<RunRecord> = if args.mesh {
+        let ensemble = ensemble.as_ref().context("no model loaded")?;
+        let mut runs = Vec::new();
+        for (_, g, r) in &jobs {
+            let rec = tokio::task::block_in_place(|| tokio::runtime::Handle::current().block_on(crate::eval_mesh::run_episode_mesh(&world, &suite, *g, *r, base, ensemble)))
+                .with_context(|| format!("run {r} to ({}, {}) over the mesh", g[0], g[1]))?;
             bar.inc(1);
-            rec
-        })
-        .collect();
+            runs.push(rec);
+        }
+        runs
+    } else {
+        jobs.par_iter()
+            .map(|(m, g, r)| {
+                let seed = suite.seed + *r as u64;
+                let rec = match (m.as_str(), ensemble.as_ref()) {
+                    ("mppi", Some(e)) => {
+                        let cfg = MppiConfig { seed, ..base };
+                        let mppi = Mppi::new(cfg, world.robot.limits);
+                        run_episode(&world, &suite, *g, *r, &mut MppiController { mppi, ensemble: e, substeps: world.physics.substeps as usize })
+                    }
+                    _ => run_episode(&world, &suite, *g, *r, &mut Krivic::new(krivic, world.robot.limits)),
+                };
+                bar.inc(1);
+                rec
+            })
+            .collect()
+    };
     bar.finish_and_clear();
     let mut results = Vec::new();
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
@@ -402,6 +423,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         thresholds_m: suite.thresholds.clone(),
         world: suite.world.as_ref().map_or("default".into(), |p| p.display().to_string()),
         mppi: args.methods.iter().any(|m| m == "mppi").then_some(base),
+        krivic: args.methods.iter().any(|m| m == "krivic").then_some(krivic),
         results: results.clone(),
         runs,
     };

@@ -4,6 +4,7 @@ mod bench;
 mod data;
 mod demo;
 mod eval;
+mod eval_mesh;
 mod launch;
 mod model;
 mod plot;
