@@ -56,6 +56,9 @@ pub enum BenchKind {
         /// Repetitions per case.
         #[arg(long, default_value_t = 20)]
         reps: usize,
+        /// Horizons T (20: the thesis's and the case; 30: the controller's default).
+        #[arg(long, value_delimiter = ',', default_values_t = [20usize, 30])]
+        horizons: Vec<usize>,
         /// Output folder for bench.json.
         #[arg(long, default_value = "out/bench/mppi")]
         out: PathBuf,
@@ -238,8 +241,11 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
             let result = bench_model(model, *reps).await?;
             write_json(out, &result)
         }
-        BenchKind::Mppi { model, reps, out } => {
-            let result = bench_mppi(model, *reps).await?;
+        BenchKind::Mppi { model, reps, horizons, out } => {
+            if horizons.is_empty() || horizons.contains(&0) {
+                anyhow::bail!("--horizons needs values > 0");
+            }
+            let result = bench_mppi(model, *reps, horizons).await?;
             write_json(out, &result)
         }
         BenchKind::Mesh { rate, seconds, out } => {
@@ -375,7 +381,7 @@ struct MppiBench {
     cases: Vec<ModelCase>,
 }
 
-async fn bench_mppi(dir: &Path, reps: usize) -> Result<MppiBench> {
+async fn bench_mppi(dir: &Path, reps: usize, horizons: &[usize]) -> Result<MppiBench> {
     use push_mppi::{Mppi, MppiConfig};
     let (ensemble, card) = push_models::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
     let world = WorldConfig::default_world();
@@ -384,10 +390,11 @@ async fn bench_mppi(dir: &Path, reps: usize) -> Result<MppiBench> {
     let (robot, object, _) = rollout_request(1, 1);
     let goal = [3.0, 0.0];
     let ks = [150usize, 512, 1024, 2048];
-    let bar = crate::data::bar((ks.len() * reps * 2) as u64, "mppi bench");
+    let bar = crate::data::bar((ks.len() * horizons.len() * reps * 2) as u64, "mppi bench");
     let mut cases = Vec::new();
-    for &k in &ks {
-        let mut mppi = Mppi::new(MppiConfig { samples: k, ..MppiConfig::default() }, world.robot.limits);
+    let grid: Vec<(usize, usize)> = horizons.iter().flat_map(|&t| ks.iter().map(move |&k| (k, t))).collect();
+    for &(k, t) in &grid {
+        let mut mppi = Mppi::new(MppiConfig { samples: k, horizon: t, ..MppiConfig::default() }, world.robot.limits);
         let _ = push_mppi::controller::plan_in_process(&mut mppi, &ensemble, &robot, &object, goal, substeps);
         let mut times = Vec::new();
         for _ in 0..reps {
@@ -397,13 +404,13 @@ async fn bench_mppi(dir: &Path, reps: usize) -> Result<MppiBench> {
             bar.inc(1);
         }
         let (p50, p99) = p50_p99(times);
-        cases.push(ModelCase { k, t: 20, members, mode: "in-process", ms_p50: p50, ms_p99: p99 });
+        cases.push(ModelCase { k, t, members, mode: "in-process", ms_p50: p50, ms_p99: p99 });
     }
     let remote = LoopbackModelServer::start(&ensemble, &card, &world).await?;
     let client = &remote.client;
     let key = push_proto::keys::model_rollout(&card.name);
-    for &k in &ks {
-        let mut mppi = Mppi::new(MppiConfig { samples: k, ..MppiConfig::default() }, world.robot.limits);
+    for &(k, t) in &grid {
+        let mut mppi = Mppi::new(MppiConfig { samples: k, horizon: t, ..MppiConfig::default() }, world.robot.limits);
         let mut times = Vec::new();
         for i in 0..=reps {
             let start = Instant::now();
@@ -414,7 +421,7 @@ async fn bench_mppi(dir: &Path, reps: usize) -> Result<MppiBench> {
                 robot: Some(push_models::convert::robot_to_msg(&robot, msg::Header::default())),
                 object: Some(push_models::convert::object_to_msg(&object, msg::Header::default())),
                 samples: k as u32,
-                horizon: 20,
+                horizon: t as u32,
                 dt: card.dt,
                 controls,
             };
@@ -427,7 +434,7 @@ async fn bench_mppi(dir: &Path, reps: usize) -> Result<MppiBench> {
             }
         }
         let (p50, p99) = p50_p99(times);
-        cases.push(ModelCase { k, t: 20, members, mode: "remote", ms_p50: p50, ms_p99: p99 });
+        cases.push(ModelCase { k, t, members, mode: "remote", ms_p50: p50, ms_p99: p99 });
     }
     bar.finish_and_clear();
     remote.stop().await;
