@@ -118,6 +118,12 @@ impl<W: Write + Seek> McapRecorder<W> {
         self.messages
     }
 
+    /// Ends the current chunk and flushes it to the file: everything written so far survives a
+    /// crash from here on (the reader recovers it without the summary).
+    pub fn flush(&mut self) -> Result<(), RecordError> {
+        self.writer.flush().map_err(|e| RecordError::Mcap { path: self.path.clone(), detail: e.to_string() })
+    }
+
     /// Writes the summary and closes the file.
     pub fn finish(mut self) -> Result<(), RecordError> {
         self.writer.finish().map_err(|e| RecordError::Mcap { path: self.path.clone(), detail: e.to_string() })?;
@@ -142,6 +148,17 @@ pub struct RecordedMessage {
     pub data: Vec<u8>,
 }
 
+fn recorded(m: mcap::Message<'_>) -> RecordedMessage {
+    RecordedMessage {
+        topic: m.channel.topic.clone(),
+        schema: m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
+        log_time: m.log_time,
+        publish_time: m.publish_time,
+        sequence: m.sequence,
+        data: m.data.into_owned(),
+    }
+}
+
 /// Reads every message of an MCAP file, in file order.
 pub fn read_messages(path: &Path) -> Result<Vec<RecordedMessage>, RecordError> {
     let p = path.display().to_string();
@@ -149,15 +166,34 @@ pub fn read_messages(path: &Path) -> Result<Vec<RecordedMessage>, RecordError> {
     let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordError::Mcap { path: p.clone(), detail: e.to_string() })?;
     let mut out = Vec::new();
     for m in stream {
-        let m = m.map_err(|e| RecordError::Mcap { path: p.clone(), detail: e.to_string() })?;
-        out.push(RecordedMessage {
-            topic: m.channel.topic.clone(),
-            schema: m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
-            log_time: m.log_time,
-            publish_time: m.publish_time,
-            sequence: m.sequence,
-            data: m.data.into_owned(),
-        });
+        out.push(recorded(m.map_err(|e| RecordError::Mcap { path: p.clone(), detail: e.to_string() })?));
     }
     Ok(out)
+}
+
+/// What a lenient read of a possibly cut-off file found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recovered {
+    /// Every message of the complete chunks, in file order.
+    pub messages: Vec<RecordedMessage>,
+    /// Why reading stopped before the end of a well-formed file (`None`: the file was whole).
+    pub stopped: Option<String>,
+}
+
+/// Reads the messages of an MCAP file whose recording may have been cut off (no summary, no end
+/// magic, a half-written last chunk): everything up to the first damaged record.
+pub fn recover_messages(bytes: &[u8]) -> Recovered {
+    let options = mcap::read::Options::IgnoreEndMagic.into();
+    let stream = match mcap::MessageStream::new_with_options(bytes, options) {
+        Ok(s) => s,
+        Err(e) => return Recovered { messages: Vec::new(), stopped: Some(e.to_string()) },
+    };
+    let mut messages = Vec::new();
+    for m in stream {
+        match m {
+            Ok(m) => messages.push(recorded(m)),
+            Err(e) => return Recovered { messages, stopped: Some(e.to_string()) },
+        }
+    }
+    Recovered { messages, stopped: None }
 }

@@ -53,6 +53,8 @@ struct DemoResult {
     path_robot_m: f64,
     contact_lost_events: u64,
     states_received: u64,
+    /// The logger's recording of the whole demo (MCAP).
+    recording: String,
 }
 
 /// `pushctl demo`
@@ -74,7 +76,10 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     if let Some(w) = &args.world {
         sim_cmd.extend(["--world".into(), w.display().to_string()]);
     }
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let recording = args.out.join("recording.mcap");
     let services: Vec<(&str, Vec<String>)> = vec![
+        ("logger", vec!["log".into(), "record".into(), "--out".into(), recording.display().to_string()]),
         ("model-server", vec!["model".into(), "serve".into(), model.clone()]),
         ("mppi", vec!["mppi".into(), "--goal".into(), goal, "--remote-model".into(), "sim-box".into(), "--model".into(), model, "--seed".into(), seed]),
         ("sim", sim_cmd),
@@ -159,6 +164,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         path_robot_m: push_models::path_length(&robot_path),
         contact_lost_events: lost,
         states_received: n_states,
+        recording: recording.display().to_string(),
     };
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     std::fs::write(args.out.join("result.json"), serde_json::to_string_pretty(&result)?)?;
@@ -167,6 +173,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         &args.out.join("trajectory.png"),
         &TrajectoryPlot { robot: &robot_path, object: &object_path, goal: args.goal, box_half: [world.object.half_x(), world.object.half_y()], outline_every: 10, obstacles: &[], extra_objects: &[], extra_robots: &[] },
     )?;
+    println!("recording: {} (pushctl log info / pushctl replay)", recording.display());
     println!(
         "{}: box at ({:.3}, {:.3}), {:.3} m from the goal after {:.1} s; result in {}",
         if result.success { "success" } else { "failure" },

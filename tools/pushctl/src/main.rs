@@ -6,6 +6,7 @@ mod demo;
 mod eval;
 mod eval_mesh;
 mod launch;
+mod log;
 mod model;
 mod plot;
 mod topics;
@@ -45,6 +46,11 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Benchmarks (simulator speed, mesh latency).
     Bench(bench::BenchArgs),
+    /// Recordings: record the mesh (the logger), inspect, recover a cut-off file.
+    #[command(subcommand)]
+    Log(log::LogCommand),
+    /// Publish a recording back into the mesh with its recorded timing.
+    Replay(log::ReplayArgs),
 }
 
 #[tokio::main]
@@ -74,5 +80,7 @@ async fn main() -> anyhow::Result<()> {
         Command::Model(model::ModelCommand::Serve(args)) => push_model_server::run(&cli.mesh, &args).await,
         Command::Eval(args) => eval::run(&args),
         Command::Bench(args) => bench::run(&cli.mesh, &args).await,
+        Command::Log(cmd) => log::run(&cli.mesh, &cmd).await,
+        Command::Replay(args) => log::run_replay(&cli.mesh, &args).await.map(|_| ()),
     }
 }
