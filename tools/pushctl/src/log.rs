@@ -240,14 +240,15 @@ pub async fn replay(session: &push_proto::zenoh::Session, messages: &[RecordedMe
                 std::hint::spin_loop();
             }
         }
-        if !publishers.contains_key(&(m.topic.clone(), m.schema.clone())) {
-            let encoding = if m.schema.is_empty() { Encoding::ZENOH_BYTES } else { Encoding::APPLICATION_PROTOBUF.with_schema(m.schema.clone()) };
-            let p = session.declare_publisher(m.topic.clone()).encoding(encoding).await.map_err(|e| anyhow::anyhow!("declaring a publisher on {}: {e}", m.topic))?;
-            publishers.insert((m.topic.clone(), m.schema.clone()), p);
-        }
-        if let Some(p) = publishers.get(&(m.topic.clone(), m.schema.clone())) {
-            p.put(m.data.clone()).await.map_err(|e| anyhow::anyhow!("publishing on {}: {e}", m.topic))?;
-        }
+        let key = (m.topic.clone(), m.schema.clone());
+        let p = match publishers.entry(key) {
+            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::hash_map::Entry::Vacant(v) => {
+                let encoding = if m.schema.is_empty() { Encoding::ZENOH_BYTES } else { Encoding::APPLICATION_PROTOBUF.with_schema(m.schema.clone()) };
+                v.insert(session.declare_publisher(m.topic.clone()).encoding(encoding).await.map_err(|e| anyhow::anyhow!("declaring a publisher on {}: {e}", m.topic))?)
+            }
+        };
+        p.put(m.data.clone()).await.map_err(|e| anyhow::anyhow!("publishing on {}: {e}", m.topic))?;
         bar.inc(1);
     }
     Ok(messages.len() as u64)
