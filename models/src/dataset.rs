@@ -198,6 +198,23 @@ pub struct Split {
     pub test: Vec<Trajectory>,
 }
 
+/// Cuts every trajectory into consecutive pieces of at most `steps` samples, each with its own id
+/// (ids renumbered from 0), so a recording of a few long pushes (a lab session, the logger's
+/// recording of a demo) still splits into train, validation and test by piece. Pieces shorter
+/// than two samples carry no transition and are dropped.
+pub fn chunk_trajectories(trajectories: &[Trajectory], steps: usize) -> Vec<Trajectory> {
+    let steps = steps.max(2);
+    let mut out = Vec::new();
+    for t in trajectories {
+        for piece in t.samples.chunks(steps) {
+            if piece.len() >= 2 {
+                out.push(Trajectory { id: out.len() as u64, samples: piece.to_vec() });
+            }
+        }
+    }
+    out
+}
+
 /// Splits by trajectory id: every segment of one recorded trajectory lands in the same split.
 pub fn split_by_trajectory(trajectories: Vec<Trajectory>, train: f64, validation: f64, seed: u64) -> Split {
     let mut ids: Vec<u64> = trajectories.iter().map(|t| t.id).collect();
@@ -303,5 +320,15 @@ mod tests {
         assert!((x[10] - 0.3).abs() < 1e-6 && x[11].abs() < 1e-6);
         let y = target_delta(&t.samples[0].object, &t.samples[1].object);
         assert!((y[0] - 0.03).abs() < 1e-6 && y[1].abs() < 1e-6);
+    }
+
+    #[test]
+    fn chunks_keep_every_sample_in_order_with_new_ids() {
+        let t = vec![traj(7, 45), traj(9, 21)];
+        let pieces = chunk_trajectories(&t, 20);
+        // 45 -> 20 + 20 + 5; 21 -> 20 + one sample, which carries no transition and is dropped.
+        assert_eq!(pieces.iter().map(|p| p.samples.len()).collect::<Vec<_>>(), vec![20, 20, 5, 20]);
+        assert_eq!(pieces.iter().map(|p| p.id).collect::<Vec<_>>(), vec![0, 1, 2, 3]);
+        assert_eq!(pieces[1].samples[0], t[0].samples[20]);
     }
 }

@@ -86,3 +86,30 @@ async fn a_killed_logger_loses_at_most_about_one_second() {
     let _ = session.close().await;
     let _ = std::fs::remove_file(&file);
 }
+
+#[test]
+fn the_demo_records_itself_and_its_recording_trains_a_model() {
+    let dir = std::env::temp_dir().join(format!("push-demo-rec-{}", std::process::id()));
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(push_tests::pushctl()).args(args).stderr(std::process::Stdio::null()).output().unwrap_or_else(|e| panic!("{e}"));
+        assert!(out.status.success(), "pushctl {args:?} failed");
+        String::from_utf8_lossy(&out.stdout).to_string()
+    };
+    let d = dir.display().to_string();
+    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
+    let stdout = run(&["demo", "--goal", "1.5,0", "--model", model, "--out", &d]);
+    let recording = dir.join("recording.mcap");
+    assert!(stdout.contains(&recording.display().to_string()), "the demo prints its recording's path: {stdout}");
+    let info: serde_json::Value = serde_json::from_str(&run(&["log", "info", "--json", &recording.display().to_string()])).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(info["has_summary"], true);
+    let channels = info["channels"].as_array().cloned().unwrap_or_default();
+    for (topic, schema) in [("push/husky0/state", "push.v1.PushState"), ("push/husky0/cmd_vel", "push.v1.VelocityCommand"), ("push/husky0/mppi/diag", "push.v1.ControllerDiagnostics")] {
+        assert!(channels.iter().any(|c| c["topic"] == topic && c["schema"] == schema && c["messages"].as_u64().unwrap_or(0) > 10), "{topic} in {channels:?}");
+    }
+    let m = dir.join("model").display().to_string();
+    run(&["train", "--data", &recording.display().to_string(), "--members", "1", "--hidden", "16,16", "--max-epochs", "5", "--batch-size", "16", "--out", &m]);
+    let card: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("model/model.json")).unwrap_or_else(|e| panic!("{e}"))).unwrap_or_else(|e| panic!("{e}"));
+    assert!(card["dataset"]["train_transitions"].as_u64().unwrap_or(0) > 20, "{}", card["dataset"]);
+    assert!(dir.join("model/weights.safetensors").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

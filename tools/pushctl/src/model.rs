@@ -33,6 +33,11 @@ pub struct DataOptions {
     /// Seed of the 70/10/20 split by trajectory.
     #[arg(long, default_value_t = 0)]
     pub split_seed: u64,
+    /// Cut trajectories into pieces of this many samples before the split (0: only when the data
+    /// has fewer than 10 trajectories, into about ten pieces of 5 to 20 samples, as a recording of
+    /// a few long pushes needs).
+    #[arg(long, default_value_t = 0)]
+    pub chunk_steps: usize,
 }
 
 /// Arguments of `pushctl train`.
@@ -127,8 +132,25 @@ pub fn load_split(opts: &DataOptions) -> Result<(Split, BTreeMap<String, serde_j
         report.kept,
         report.segments
     );
+    let ids = segments.iter().map(|t| t.id).collect::<std::collections::BTreeSet<_>>().len();
+    let samples: usize = segments.iter().map(|t| t.samples.len()).sum();
+    let chunk = match opts.chunk_steps {
+        // At least ten pieces, so that validation and test get some.
+        0 if ids < 10 => Some((samples / 10).clamp(5, 20)),
+        0 => None,
+        n => Some(n),
+    };
+    let segments = match chunk {
+        Some(n) => {
+            let pieces = push_models::dataset::chunk_trajectories(&segments, n);
+            eprintln!("{ids} trajectories cut into {} pieces of at most {n} samples for the split", pieces.len());
+            pieces
+        }
+        None => segments,
+    };
     let split = split_by_trajectory(segments, 0.7, 0.1, opts.split_seed);
     let mut info = BTreeMap::new();
+    info.insert("chunk_steps".into(), serde_json::json!(chunk));
     info.insert("path".into(), serde_json::json!(opts.data.display().to_string()));
     info.insert("sha256".into(), serde_json::json!(sha256_file(&opts.data)?));
     info.insert("trajectories".into(), serde_json::json!(raw.len()));
