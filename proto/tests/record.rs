@@ -12,7 +12,10 @@ fn header(seq: u64, stamp_ns: u64) -> Option<msg::Header> {
 
 /// Writes `batches` batches of mixed messages, flushing after each; returns the expected
 /// (topic, schema, bytes, log_time) in order and the file length after each flush.
-fn write(path: &std::path::Path, batches: usize) -> (Vec<(String, String, Vec<u8>, u64)>, Vec<u64>) {
+/// (topic, schema, payload, log time) of each message written.
+type Expected = Vec<(String, String, Vec<u8>, u64)>;
+
+fn write(path: &std::path::Path, batches: usize) -> (Expected, Vec<u64>) {
     let mut rec = McapRecorder::create(path).unwrap_or_else(|e| panic!("{e}"));
     let mut expected = Vec::new();
     let mut flushed_at = Vec::new();

@@ -63,6 +63,18 @@ pub enum BenchKind {
         #[arg(long, default_value = "out/bench/mppi")]
         out: PathBuf,
     },
+    /// Logger throughput and CPU, and replay timing (logger and replay as their own processes).
+    Logger {
+        /// Messages of the throughput case.
+        #[arg(long, default_value_t = 300_000)]
+        messages: u64,
+        /// Seconds of the stack-traffic and replay cases.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Output folder for bench.json (and the recordings).
+        #[arg(long, default_value = "out/bench/logger")]
+        out: PathBuf,
+    },
     /// Latency of the state stream over Zenoh on loopback (two sessions, TCP).
     Mesh {
         /// Publication rate, Hz.
@@ -246,6 +258,13 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
                 anyhow::bail!("--horizons needs values > 0");
             }
             let result = bench_mppi(model, *reps, horizons).await?;
+            write_json(out, &result)
+        }
+        BenchKind::Logger { messages, seconds, out } => {
+            if *messages == 0 || !(seconds.is_finite() && *seconds > 0.0) {
+                anyhow::bail!("--messages and --seconds must be > 0");
+            }
+            let result = crate::bench_logger::bench_logger(out, *messages, *seconds).await?;
             write_json(out, &result)
         }
         BenchKind::Mesh { rate, seconds, out } => {

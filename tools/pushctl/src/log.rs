@@ -224,7 +224,7 @@ pub fn select(messages: Vec<RecordedMessage>, args: &ReplayArgs) -> Result<(Vec<
 }
 
 /// Publishes the selected messages with the recorded spacing divided by `speed` (`None`: as fast
-/// as possible). The last millisecond before each message is spun, not slept, for sub-ms timing.
+/// as possible). The last 2 ms before each message are spun, not slept, for sub-ms timing.
 pub async fn replay(session: &push_proto::zenoh::Session, messages: &[RecordedMessage], speed: Option<f64>, bar: &indicatif::ProgressBar) -> Result<u64> {
     use push_proto::zenoh::bytes::Encoding;
     let mut publishers = std::collections::HashMap::new();
@@ -233,7 +233,7 @@ pub async fn replay(session: &push_proto::zenoh::Session, messages: &[RecordedMe
     for m in messages {
         if let Some(s) = speed {
             let target = t0 + Duration::from_secs_f64((m.log_time - first) as f64 * 1e-9 / s);
-            if let Some(coarse) = target.checked_sub(Duration::from_millis(1)) {
+            if let Some(coarse) = target.checked_sub(Duration::from_millis(2)) {
                 tokio::time::sleep_until(coarse).await;
             }
             while tokio::time::Instant::now() < target {

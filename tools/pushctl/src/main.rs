@@ -1,6 +1,7 @@
 //! `pushctl`: the one command users type.
 
 mod bench;
+mod bench_logger;
 mod data;
 mod demo;
 mod eval;
