@@ -1,6 +1,7 @@
 //! `pushctl eval`: the benchmark suites (Table 5.2) run in lockstep, in-process, all cores; the same
 //! seeds for every method. Writes results.json, results.md and one trajectory plot per goal and
-//! method.
+//! method (and per-step CSV traces with `--traces`). `--mesh` drives the same episodes through the
+//! services instead (`eval_mesh.rs`).
 
 use crate::plot::{trajectory_plot, TrajectoryPlot};
 use anyhow::{bail, Context, Result};
