@@ -91,7 +91,20 @@ async fn drive(session: &push_proto::zenoh::Session, world: &WorldConfig, suite:
     let pose = |p: Pose2| Some(msg::Pose2D { x: p.x, y: p.y, theta: p.theta });
     let mut seq = Sequencer::default();
     let reset = msg::ResetRequest { header: Some(seq.header(0, "world")), seed, has_start: true, robot: pose(start.0), object: pose(start.1) };
-    let reply: msg::ResetReply = query(session, &keys::stream(ROBOT, Stream::SimReset), &reset, Duration::from_secs(5)).await?;
+    // The liveliness token comes up with the node, the reset queryable a moment later: retry
+    // (bounded) until the simulator answers.
+    let mut tries = 0;
+    let reply: msg::ResetReply = loop {
+        match query(session, &keys::stream(ROBOT, Stream::SimReset), &reset, Duration::from_secs(5)).await {
+            Ok(r) => break r,
+            Err(e) if tries < 50 => {
+                tries += 1;
+                tracing::debug!(error = %e, tries, "simulator reset not answered yet");
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            Err(e) => return Err(e).context("resetting the simulator"),
+        }
+    };
     if !reply.error.is_empty() {
         bail!("reset refused: {}", reply.error);
     }
