@@ -1,5 +1,6 @@
 //! Conversions between the wire types and the model types of `push-models`.
 
+use crate::rollout::{RolloutOutput, RolloutSpec};
 use crate::types::{ObjectState, Pose2, RobotState, UnicycleCommand};
 use push_proto::msg;
 
@@ -63,4 +64,24 @@ pub fn command_to_msg(c: &UnicycleCommand, header: msg::Header) -> msg::Velocity
 /// Robot and object of a validated `PushState` (validation guarantees both are present).
 pub fn push_state_from_msg(s: &msg::PushState) -> Option<(RobotState, ObjectState)> {
     Some((robot_from_msg(s.robot.as_ref()?), object_from_msg(s.object.as_ref()?)))
+}
+
+/// The rollout query of one control cycle (DESIGN: one query per cycle, never one per step): the
+/// start states, the K × T × 2 controls and the shape of `spec`, every part stamped with `header`.
+pub fn rollout_request_to_msg(header: msg::Header, model: &str, robot: &RobotState, object: &ObjectState, spec: &RolloutSpec, controls: Vec<f32>) -> msg::RolloutRequest {
+    msg::RolloutRequest {
+        header: Some(header.clone()),
+        model: model.to_string(),
+        robot: Some(robot_to_msg(robot, header.clone())),
+        object: Some(object_to_msg(object, header)),
+        samples: spec.samples as u32,
+        horizon: spec.horizon as u32,
+        dt: spec.dt,
+        controls,
+    }
+}
+
+/// The rollouts a model server answered with.
+pub fn rollout_output_from_msg(reply: msg::RolloutReply) -> RolloutOutput {
+    RolloutOutput { object_mean: reply.object_mean, object_var: reply.object_var, robot: reply.robot }
 }

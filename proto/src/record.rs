@@ -64,27 +64,29 @@ impl<W: Write + Seek> McapRecorder<W> {
         RecordError::Mcap { path: self.path.clone(), detail: e.to_string() }
     }
 
-    fn channel(&mut self, topic: &str, schema: Option<&str>) -> Result<(u16, u32), RecordError> {
-        let key = (topic.to_string(), schema.unwrap_or("").to_string());
-        if let Some(&c) = self.channels.get(&key) {
-            return Ok(c);
+    /// The channel of `key` = (topic, schema name or ""), declared (with its schema) on first use;
+    /// returns its id and the next sequence number, which it advances.
+    fn next_on_channel(&mut self, key: (String, String)) -> Result<(u16, u32), RecordError> {
+        if let Some(c) = self.channels.get_mut(&key) {
+            let now = *c;
+            c.1 = c.1.wrapping_add(1);
+            return Ok(now);
         }
-        let (schema_id, encoding) = match schema {
-            Some(name) => {
-                let id = match self.schemas.get(name) {
-                    Some(&id) => id,
-                    None => {
-                        let id = self.writer.add_schema(name, "protobuf", FILE_DESCRIPTOR_SET).map_err(|e| self.err(e))?;
-                        self.schemas.insert(name.to_string(), id);
-                        id
-                    }
-                };
-                (id, "protobuf")
-            }
-            None => (0, ""),
+        let (schema_id, encoding) = if key.1.is_empty() {
+            (0, "")
+        } else {
+            let id = match self.schemas.get(&key.1) {
+                Some(&id) => id,
+                None => {
+                    let id = self.writer.add_schema(&key.1, "protobuf", FILE_DESCRIPTOR_SET).map_err(|e| self.err(e))?;
+                    self.schemas.insert(key.1.clone(), id);
+                    id
+                }
+            };
+            (id, "protobuf")
         };
-        let id = self.writer.add_channel(schema_id, topic, encoding, &BTreeMap::new()).map_err(|e| self.err(e))?;
-        self.channels.insert(key, (id, 0));
+        let id = self.writer.add_channel(schema_id, &key.0, encoding, &BTreeMap::new()).map_err(|e| self.err(e))?;
+        self.channels.insert(key, (id, 1));
         Ok((id, 0))
     }
 
@@ -96,13 +98,9 @@ impl<W: Write + Seek> McapRecorder<W> {
     /// Writes already-encoded bytes; `schema` is the protobuf type name, `None` for raw bytes of
     /// an unknown type (channel without schema).
     pub fn write_raw(&mut self, topic: &str, schema: Option<&str>, data: &[u8], log_time_ns: u64, publish_time_ns: u64) -> Result<(), RecordError> {
-        let (id, seq) = self.channel(topic, schema)?;
+        let (id, seq) = self.next_on_channel((topic.to_string(), schema.unwrap_or("").to_string()))?;
         let header = mcap::records::MessageHeader { channel_id: id, sequence: seq, log_time: log_time_ns, publish_time: publish_time_ns };
         self.writer.write_to_known_channel(&header, data).map_err(|e| self.err(e))?;
-        let key = (topic.to_string(), schema.unwrap_or("").to_string());
-        if let Some(c) = self.channels.get_mut(&key) {
-            c.1 = seq.wrapping_add(1);
-        }
         self.messages += 1;
         Ok(())
     }

@@ -186,6 +186,7 @@ impl Mppi {
     pub fn update(&mut self, start_object: &ObjectState, rollout: &RolloutOutput, goal: [f64; 2]) -> CycleReport {
         let (k, t) = (self.config.samples, self.config.horizon);
         let w = self.config.weights;
+        let start_bearing = (goal[1] - start_object.pose.y).atan2(goal[0] - start_object.pose.x);
         for i in 0..k {
             let mut sum = [0.0; RUNNING + 1];
             let mut prev = [start_object.pose.x, start_object.pose.y, start_object.pose.theta];
@@ -199,7 +200,7 @@ impl Mppi {
                     object,
                     object_prev: prev,
                     variance: (rollout.object_var[o] + rollout.object_var[o + 1]) as f64,
-                    start: [start_object.pose.x, start_object.pose.y],
+                    start_bearing,
                 };
                 for (acc, v) in sum.iter_mut().zip(running_terms(&w, &s, goal)) {
                     *acc += v;

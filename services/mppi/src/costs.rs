@@ -17,8 +17,9 @@ pub struct StepState {
     pub object_prev: [f64; 3],
     /// Predicted variance of the step's (x, y) change, summed.
     pub variance: f64,
-    /// Object position at the start of the horizon.
-    pub start: [f64; 2],
+    /// Bearing from the object's position at the start of the horizon to the goal (the same for
+    /// every step and sample of a cycle, so computed once per cycle).
+    pub start_bearing: f64,
 }
 
 /// Weights C1..C8 (Eq 4.9–4.15) and the geometry the penalties use.
@@ -129,7 +130,7 @@ pub fn variance_cost(w: &CostWeights, s: &StepState) -> f64 {
 pub fn angle_to_goal_cost(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> f64 {
     let (dx, dy) = (goal[0] - s.object[0], goal[1] - s.object[1]);
     let fade = if w.angle_fade_radius > 0.0 { (dx.hypot(dy) / w.angle_fade_radius).min(1.0) } else { 1.0 };
-    let bearing = if w.angle_from_start { (goal[1] - s.start[1]).atan2(goal[0] - s.start[0]) } else { dy.atan2(dx) };
+    let bearing = if w.angle_from_start { s.start_bearing } else { dy.atan2(dx) };
     w.angle_to_goal * fade * wrap_angle(s.object[2] - bearing).abs()
 }
 
@@ -190,7 +191,7 @@ mod tests {
     use super::*;
 
     fn state(object: [f64; 3], prev: [f64; 3]) -> StepState {
-        StepState { robot: [object[0] - 0.655, object[1], object[2]], command: [0.3, 0.1], object, object_prev: prev, variance: 1e-4, start: [prev[0], prev[1]] }
+        StepState { robot: [object[0] - 0.655, object[1], object[2]], command: [0.3, 0.1], object, object_prev: prev, variance: 1e-4, start_bearing: 0.0 }
     }
 
     #[test]
@@ -239,7 +240,7 @@ mod tests {
         // C4 from the horizon start: a box that drifted sideways but still points where the goal
         // was from the start costs nothing; per-step bearings would charge it.
         let mut drifted = state([2.0, 0.5, 0.0], [1.99, 0.5, 0.0]);
-        drifted.start = [1.0, 0.0];
+        drifted.start_bearing = (goal[1] - 0.0).atan2(goal[0] - 1.0); // from (1, 0)
         let per_step = CostWeights { angle_from_start: false, angle_fade_radius: 0.0, ..CostWeights::default() };
         let from_start = CostWeights { angle_from_start: true, angle_fade_radius: 0.0, ..CostWeights::default() };
         assert!(angle_to_goal_cost(&per_step, &drifted, goal) > 0.1);

@@ -35,6 +35,17 @@ pub enum EpisodeEnd {
     Timeout,
 }
 
+impl EpisodeEnd {
+    /// The name results and events use: "reached", "stalled", "timeout".
+    pub fn as_str(self) -> &'static str {
+        match self {
+            EpisodeEnd::Reached => "reached",
+            EpisodeEnd::Stalled => "stalled",
+            EpisodeEnd::Timeout => "timeout",
+        }
+    }
+}
+
 /// Tracks one episode's progress.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeTracker {

@@ -55,19 +55,19 @@ pub fn parse_goal(s: &str) -> Result<[f64; 2], String> {
     }
 }
 
-/// Reads an MPPI settings file (TOML of [`MppiConfig`]; missing fields keep their defaults).
-pub fn load_config(path: &std::path::Path) -> anyhow::Result<MppiConfig> {
+/// Reads a settings file (TOML; missing fields keep their defaults), or the defaults when there
+/// is no file: MPPI settings ([`MppiConfig`]), cost weights, Krivic settings. `what` names the
+/// kind of file in errors.
+pub fn read_settings<T: serde::de::DeserializeOwned + Default>(path: Option<&std::path::Path>, what: &str) -> anyhow::Result<T> {
     use anyhow::Context;
+    let Some(path) = path else { return Ok(T::default()) };
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    toml::from_str(&text).with_context(|| format!("MPPI settings {}", path.display()))
+    toml::from_str(&text).with_context(|| format!("{what} {}", path.display()))
 }
 
 /// The MPPI settings the arguments describe: the file (or the defaults), then the overrides.
 pub fn config_from_args(args: &MppiArgs) -> anyhow::Result<MppiConfig> {
-    let mut cfg = match &args.config {
-        Some(p) => load_config(p)?,
-        None => MppiConfig::default(),
-    };
+    let mut cfg: MppiConfig = read_settings(args.config.as_deref(), "MPPI settings")?;
     if let Some(k) = args.samples {
         cfg.samples = k;
     }

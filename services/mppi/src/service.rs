@@ -11,7 +11,7 @@
 use crate::controller::{CycleReport, Mppi};
 use crate::episode::{EpisodeEnd, EpisodeRules, EpisodeTracker};
 use crate::MppiConfig;
-use push_models::convert::{command_to_msg, object_to_msg, push_state_from_msg, robot_to_msg};
+use push_models::convert::{command_to_msg, push_state_from_msg, rollout_output_from_msg, rollout_request_to_msg};
 use push_models::ensemble::Ensemble;
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{rollout, RolloutOutput};
@@ -64,21 +64,11 @@ pub struct ServiceStats {
     pub stale_stops: u64,
 }
 
-async fn remote_rollout(node: &Node, model: &str, mppi: &Mppi, robot: &RobotState, object: &ObjectState, timeout: Duration) -> Result<RolloutOutput, NodeError> {
-    let cfg = mppi.config();
+async fn remote_rollout(node: &Node, model: &str, mppi: &Mppi, robot: &RobotState, object: &ObjectState, substeps: usize, timeout: Duration) -> Result<RolloutOutput, NodeError> {
     let h = msg::Header { stamp_ns: now_ns(), seq: 0, frame_id: "world".into() };
-    let req = msg::RolloutRequest {
-        header: Some(h.clone()),
-        model: model.to_string(),
-        robot: Some(robot_to_msg(robot, h.clone())),
-        object: Some(object_to_msg(object, h)),
-        samples: cfg.samples as u32,
-        horizon: cfg.horizon as u32,
-        dt: cfg.dt,
-        controls: mppi.sampled().to_vec(),
-    };
+    let req = rollout_request_to_msg(h, model, robot, object, &mppi.spec(substeps), mppi.sampled().to_vec());
     let reply: msg::RolloutReply = query(node.session(), &keys::model_rollout(model), &req, timeout).await?;
-    Ok(RolloutOutput { object_mean: reply.object_mean, object_var: reply.object_var, robot: reply.robot })
+    Ok(rollout_output_from_msg(reply))
 }
 
 fn diagnostics(report: &CycleReport, out: &RolloutOutput, mppi: &Mppi, header: msg::Header, cycle_ms: f64, stats: &ServiceStats, source: RolloutSource) -> msg::ControllerDiagnostics {
@@ -202,7 +192,7 @@ pub async fn run(node: &Node, cfg: ServiceConfig, ensemble: Option<Ensemble>, sh
                     header: Some(ev_seq.header(now_ns(), "world")),
                     kind: kind as i32,
                     episode: s.msg.episode,
-                    reason: format!("{end:?}").to_lowercase(),
+                    reason: end.as_str().to_string(),
                     detail: format!("object {distance:.3} m from the goal ({:.2}, {:.2})", goal[0], goal[1]),
                     robot: Some(msg::Pose2D { x: robot.pose.x, y: robot.pose.y, theta: robot.pose.theta }),
                     object: Some(msg::Pose2D { x: object.pose.x, y: object.pose.y, theta: object.pose.theta }),
@@ -220,7 +210,7 @@ pub async fn run(node: &Node, cfg: ServiceConfig, ensemble: Option<Ensemble>, sh
         let mut out = None;
         if let Some(model) = &cfg.remote_model {
             if stats.cycles >= remote_down_until {
-                match remote_rollout(node, model, &mppi, &robot, &object, budget).await {
+                match remote_rollout(node, model, &mppi, &robot, &object, cfg.substeps, budget).await {
                     Ok(o) => {
                         out = Some(o);
                         source = RolloutSource::Remote;

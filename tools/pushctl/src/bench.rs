@@ -361,17 +361,8 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
     for &k in &[150usize, 1024, 2048] {
         let t = 20;
         let (robot, object, controls) = rollout_request(k, t);
-        let h = Some(msg::Header::default());
-        let req = msg::RolloutRequest {
-            header: h.clone(),
-            model: card.name.clone(),
-            robot: Some(push_models::convert::robot_to_msg(&robot, msg::Header::default())),
-            object: Some(push_models::convert::object_to_msg(&object, msg::Header::default())),
-            samples: k as u32,
-            horizon: t as u32,
-            dt: card.dt,
-            controls,
-        };
+        let spec = RolloutSpec { samples: k, horizon: t, dt: card.dt, substeps: world.physics.substeps as usize, limits: world.robot.limits };
+        let req = push_models::convert::rollout_request_to_msg(msg::Header::default(), &card.name, &robot, &object, &spec, controls);
         let _: msg::RolloutReply = push_proto::node::query(client, &key, &req, Duration::from_secs(5)).await?;
         let mut times = Vec::new();
         for _ in 0..reps {
@@ -434,18 +425,9 @@ async fn bench_mppi(dir: &Path, reps: usize, horizons: &[usize]) -> Result<MppiB
         for i in 0..=reps {
             let start = Instant::now();
             let controls = mppi.sample().to_vec();
-            let req = msg::RolloutRequest {
-                header: Some(msg::Header::default()),
-                model: card.name.clone(),
-                robot: Some(push_models::convert::robot_to_msg(&robot, msg::Header::default())),
-                object: Some(push_models::convert::object_to_msg(&object, msg::Header::default())),
-                samples: k as u32,
-                horizon: t as u32,
-                dt: card.dt,
-                controls,
-            };
+            let req = push_models::convert::rollout_request_to_msg(msg::Header::default(), &card.name, &robot, &object, &mppi.spec(substeps), controls);
             let reply: msg::RolloutReply = push_proto::node::query(client, &key, &req, Duration::from_secs(5)).await?;
-            let out = push_models::rollout::RolloutOutput { object_mean: reply.object_mean, object_var: reply.object_var, robot: reply.robot };
+            let out = push_models::convert::rollout_output_from_msg(reply);
             std::hint::black_box(mppi.update(&object, &out, goal));
             if i > 0 {
                 times.push(start.elapsed().as_secs_f64() * 1e3);

@@ -95,6 +95,20 @@ fn logger_process(exe: &Path, endpoint: &str, robot: &str, out: &Path) -> Result
         .context("starting the logger")
 }
 
+/// A mesh session here and the logger process joined to it, recording `file`, once its
+/// subscriptions are up.
+async fn start_logger(exe: &Path, robot: &str, file: &Path) -> Result<(push_proto::zenoh::Session, std::process::Child)> {
+    let endpoint = free_loopback_endpoint()?;
+    let session = MeshArgs::loopback(robot, "peer", std::slice::from_ref(&endpoint), &[]).open().await?;
+    let mut child = logger_process(exe, &endpoint, robot, file)?;
+    if !wait_for_service(&session, robot, "logger", Duration::from_secs(20)).await {
+        let _ = child.kill();
+        bail!("logger did not come up");
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    Ok((session, child))
+}
+
 fn stop(child: &mut std::process::Child) -> Result<()> {
     let pid = nix::unistd::Pid::from_raw(child.id() as i32);
     let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
@@ -126,14 +140,8 @@ fn count_recorded(path: &Path) -> Result<u64> {
 
 async fn throughput(exe: &Path, dir: &Path, messages: u64) -> Result<Throughput> {
     let robot = "benchlog";
-    let endpoint = free_loopback_endpoint()?;
-    let session = MeshArgs::loopback(robot, "peer", std::slice::from_ref(&endpoint), &[]).open().await?;
     let file = dir.join("throughput.mcap");
-    let mut child = logger_process(exe, &endpoint, robot, &file)?;
-    if !wait_for_service(&session, robot, "logger", Duration::from_secs(20)).await {
-        bail!("logger did not come up");
-    }
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (session, mut child) = start_logger(exe, robot, &file).await?;
     let publisher: TypedPublisher<msg::VelocityCommand> = TypedPublisher::declare(&session, push_proto::keys::stream(robot, push_proto::keys::Stream::CmdVel), Qos::Reliable).await?;
     let sample = msg::VelocityCommand { header: Some(msg::Header { stamp_ns: 1, seq: 1, frame_id: "robot".into() }), v: 0.3, omega: 0.1 };
     let payload_bytes = prost::Message::encoded_len(&sample);
@@ -151,14 +159,8 @@ async fn throughput(exe: &Path, dir: &Path, messages: u64) -> Result<Throughput>
 
 async fn stack_cpu(exe: &Path, dir: &Path, seconds: f64) -> Result<StackCpu> {
     let robot = "benchstack";
-    let endpoint = free_loopback_endpoint()?;
-    let session = MeshArgs::loopback(robot, "peer", std::slice::from_ref(&endpoint), &[]).open().await?;
     let file = dir.join("stack.mcap");
-    let mut child = logger_process(exe, &endpoint, robot, &file)?;
-    if !wait_for_service(&session, robot, "logger", Duration::from_secs(20)).await {
-        bail!("logger did not come up");
-    }
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (session, mut child) = start_logger(exe, robot, &file).await?;
     use push_proto::keys::Stream;
     let key = |s| push_proto::keys::stream(robot, s);
     let state: TypedPublisher<msg::PushState> = TypedPublisher::declare(&session, key(Stream::State), Qos::State).await?;
@@ -256,14 +258,8 @@ async fn replay_timing(exe: &Path, dir: &Path, seconds: f64) -> Result<ReplayTim
 
 async fn crash(exe: &Path, dir: &Path) -> Result<Crash> {
     let robot = "benchcrash";
-    let endpoint = free_loopback_endpoint()?;
-    let session = MeshArgs::loopback(robot, "peer", std::slice::from_ref(&endpoint), &[]).open().await?;
     let file = dir.join("crash.mcap");
-    let mut child = logger_process(exe, &endpoint, robot, &file)?;
-    if !wait_for_service(&session, robot, "logger", Duration::from_secs(20)).await {
-        bail!("logger did not come up");
-    }
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (session, mut child) = start_logger(exe, robot, &file).await?;
     let publisher: TypedPublisher<msg::Goal> = TypedPublisher::declare(&session, push_proto::keys::stream(robot, push_proto::keys::Stream::Goal), Qos::Reliable).await?;
     let mut sent = Vec::new();
     let start = Instant::now();

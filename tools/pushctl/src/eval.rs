@@ -8,7 +8,7 @@ use anyhow::{bail, Context, Result};
 use push_models::ensemble::load;
 use push_models::{wrap_angle, Pose2, UnicycleCommand};
 use push_mppi::controller::{Controller, MppiController};
-use push_mppi::episode::{EpisodeEnd, EpisodeRules, EpisodeTracker};
+use push_mppi::episode::{EpisodeRules, EpisodeTracker};
 use push_mppi::krivic::{Krivic, KrivicConfig};
 use push_mppi::{Mppi, MppiConfig};
 use push_sim::physics::{robot_pose_in_contact, ContactStatus, SimEvent};
@@ -239,12 +239,7 @@ pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usiz
         let s = sim.snapshot();
         let d = (s.object.pose.x - goal[0]).hypot(s.object.pose.y - goal[1]);
         if let Some(end) = tracker.observe(d, s.time) {
-            outcome = match end {
-                EpisodeEnd::Reached => "reached",
-                EpisodeEnd::Stalled => "stalled",
-                EpisodeEnd::Timeout => "timeout",
-            }
-            .to_string();
+            outcome = end.as_str().to_string();
             break;
         }
         let command = controller.command(&s.robot, &s.object, goal);
@@ -329,13 +324,9 @@ fn aggregate(suite: &Suite, goal: [f64; 2], method: &str, runs: &[&RunRecord]) -
 
 /// The MPPI settings of an evaluation: the file (or the defaults), then the flags.
 fn mppi_settings(args: &EvalArgs) -> Result<MppiConfig> {
-    let mut cfg = match &args.mppi_config {
-        Some(p) => push_mppi::load_config(p)?,
-        None => MppiConfig::default(),
-    };
+    let mut cfg: MppiConfig = push_mppi::read_settings(args.mppi_config.as_deref(), "MPPI settings")?;
     if let Some(p) = &args.weights {
-        let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-        cfg.weights = toml::from_str(&text).with_context(|| format!("weights {}", p.display()))?;
+        cfg.weights = push_mppi::read_settings(Some(p), "weights")?;
     }
     cfg.samples = args.samples.unwrap_or(cfg.samples);
     cfg.horizon = args.horizon.unwrap_or(cfg.horizon);
@@ -363,10 +354,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
     }
     let base = mppi_settings(args)?;
-    let krivic: KrivicConfig = match &args.krivic_config {
-        Some(p) => toml::from_str(&std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?).with_context(|| format!("Krivic settings {}", p.display()))?,
-        None => KrivicConfig::default(),
-    };
+    let krivic: KrivicConfig = push_mppi::read_settings(args.krivic_config.as_deref(), "Krivic settings")?;
     let jobs: Vec<(String, [f64; 2], usize)> = args.methods.iter().flat_map(|m| suite.goals.iter().flat_map(move |g| (0..suite.runs).map(move |r| (m.clone(), *g, r)))).collect();
     let bar = crate::data::bar(jobs.len() as u64, "episodes");
     if args.mesh {

@@ -80,9 +80,10 @@ fn read(path: &Path) -> Result<(Vec<u8>, Vec<RecordedMessage>, Option<String>)> 
 /// Inspects a recording (whole or cut off).
 pub fn info(path: &Path) -> Result<Info> {
     let (bytes, messages, damaged) = read(path)?;
-    let has_summary = matches!(mcap::Summary::read(&bytes), Ok(Some(_)));
+    let summary = mcap::Summary::read(&bytes).ok().flatten();
+    let has_summary = summary.is_some();
     let mut metadata = BTreeMap::new();
-    if let Ok(Some(summary)) = mcap::Summary::read(&bytes) {
+    if let Some(summary) = &summary {
         for idx in &summary.metadata_indexes {
             if let Ok(m) = mcap::read::metadata(&bytes, idx) {
                 metadata.insert(m.name, m.metadata);
@@ -206,13 +207,14 @@ pub fn select(messages: Vec<RecordedMessage>, args: &ReplayArgs) -> Result<(Vec<
     let first = messages.iter().map(|m| m.log_time).min().unwrap_or(0);
     let at = |s: Option<f64>, default: u64| s.map_or(default, |s| first.saturating_add((s.max(0.0) * 1e9) as u64));
     let (from, to) = (at(args.start, 0), at(args.end, u64::MAX));
+    let command_suffix = format!("/{}", push_proto::keys::Stream::CmdVel.suffix());
     let mut skipped = 0;
     let mut out: Vec<RecordedMessage> = messages
         .into_iter()
         .filter(|m| m.log_time >= from && m.log_time <= to)
         .filter(|m| re.as_ref().is_none_or(|r| r.is_match(&m.topic)))
         .filter(|m| {
-            let command = m.topic.ends_with(&format!("/{}", push_proto::keys::Stream::CmdVel.suffix()));
+            let command = m.topic.ends_with(&command_suffix);
             if command && !args.allow_commands {
                 skipped += 1;
             }
