@@ -1,0 +1,270 @@
+//! Steps 5–6 of Sec 4.1.3: the pushing corridor (free circles along the path) and the normalised
+//! corridor M(x, y) the controller samples (Eq 4.17), with the path headings θ_path (Eq 4.18) and
+//! the arc length that remains to the goal from every point.
+//!
+//! M is the distance to a path point divided by that point's radius, minimised over the points:
+//! 0 on the path, 1 on the edge of the union of the circles, growing outside (capped at
+//! [`CorridorConfig::cap`]). Each cell also remembers which point gave its minimum, so the
+//! controller looks up θ_path and the distance still to go in O(1) per rollout step.
+
+use crate::grid::GridGeometry;
+use push_models::wrap_angle;
+use push_proto::msg;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Corridor settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CorridorConfig {
+    /// Spacing of the circles along the path, m.
+    pub spacing: f64,
+    /// Largest circle radius, m (open space would otherwise give circles the size of the room).
+    pub max_radius: f64,
+    /// Cap of M outside the corridor.
+    pub cap: f64,
+}
+
+impl Default for CorridorConfig {
+    fn default() -> Self {
+        CorridorConfig { spacing: 0.1, max_radius: 2.0, cap: 2.0 }
+    }
+}
+
+/// One circle of the corridor.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PathPoint {
+    /// Position, m.
+    pub x: f64,
+    /// Position, m.
+    pub y: f64,
+    /// θ_path: heading of the path here, rad.
+    pub heading: f64,
+    /// Radius of the free circle, m.
+    pub radius: f64,
+    /// Arc length from here to the goal, m.
+    pub remaining: f64,
+}
+
+/// Resamples a polyline every `spacing` metres (both ends kept) and fills headings and the
+/// remaining arc length; radii are left at 0 for the caller.
+pub fn resample_path(polyline: &[[f64; 2]], spacing: f64) -> Vec<PathPoint> {
+    let mut pts: Vec<[f64; 2]> = Vec::new();
+    let Some(&first) = polyline.first() else { return Vec::new() };
+    pts.push(first);
+    let mut carry = 0.0;
+    for seg in polyline.windows(2) {
+        let (a, b) = (seg[0], seg[1]);
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        let mut s = spacing - carry;
+        while s <= len + 1e-12 && len > 0.0 {
+            let f = s / len;
+            pts.push([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]);
+            s += spacing;
+        }
+        carry = (carry + len) % spacing;
+    }
+    if let (Some(last), Some(end)) = (pts.last().copied(), polyline.last().copied()) {
+        if (last[0] - end[0]).hypot(last[1] - end[1]) > 1e-6 {
+            pts.push(end);
+        }
+    }
+    let n = pts.len();
+    let mut out: Vec<PathPoint> = pts.iter().map(|p| PathPoint { x: p[0], y: p[1], heading: 0.0, radius: 0.0, remaining: 0.0 }).collect();
+    for i in 0..n {
+        let (a, b) = if i + 1 < n { (pts[i], pts[i + 1]) } else if n >= 2 { (pts[n - 2], pts[n - 1]) } else { (pts[i], pts[i]) };
+        out[i].heading = (b[1] - a[1]).atan2(b[0] - a[0]);
+    }
+    for i in (0..n.saturating_sub(1)).rev() {
+        out[i].remaining = out[i + 1].remaining + (pts[i + 1][0] - pts[i][0]).hypot(pts[i + 1][1] - pts[i][1]);
+    }
+    out
+}
+
+/// No nearest point (outside every circle's reach).
+pub const NO_POINT: u32 = u32::MAX;
+
+/// The normalised corridor over a grid: M per cell and the index of the point that gave it.
+pub fn normalized_corridor(geometry: &GridGeometry, points: &[PathPoint], cap: f64) -> (Vec<f32>, Vec<u32>) {
+    let n = geometry.len();
+    let mut m = vec![cap as f32; n];
+    let mut nearest = vec![NO_POINT; n];
+    let res = geometry.resolution;
+    for (k, p) in points.iter().enumerate() {
+        if p.radius <= 0.0 {
+            continue;
+        }
+        let reach = cap * p.radius;
+        let lo_i = (((p.x - reach - geometry.origin[0]) / res).floor().max(0.0)) as usize;
+        let lo_j = (((p.y - reach - geometry.origin[1]) / res).floor().max(0.0)) as usize;
+        let hi_i = ((((p.x + reach - geometry.origin[0]) / res).ceil()).max(0.0) as usize).min(geometry.width);
+        let hi_j = ((((p.y + reach - geometry.origin[1]) / res).ceil()).max(0.0) as usize).min(geometry.height);
+        let inv = 1.0 / p.radius;
+        for j in lo_j..hi_j {
+            let cy = geometry.origin[1] + (j as f64 + 0.5) * res - p.y;
+            for i in lo_i..hi_i {
+                let cx = geometry.origin[0] + (i as f64 + 0.5) * res - p.x;
+                let v = ((cx * cx + cy * cy).sqrt() * inv) as f32;
+                let c = j * geometry.width + i;
+                if v < m[c] {
+                    m[c] = v;
+                    nearest[c] = k as u32;
+                }
+            }
+        }
+    }
+    (m, nearest)
+}
+
+/// Why a corridor message cannot be used.
+#[derive(Debug, Error, PartialEq)]
+pub enum CorridorError {
+    /// No normalised grid.
+    #[error("corridor without a normalised grid")]
+    NoGrid,
+    /// Grid geometry is invalid.
+    #[error("corridor grid: {0}")]
+    Geometry(String),
+    /// Values do not fill the grid.
+    #[error("corridor grid has {got} values for {width}×{height} cells")]
+    Size {
+        /// Values received.
+        got: usize,
+        /// Width.
+        width: u32,
+        /// Height.
+        height: u32,
+    },
+    /// No path points.
+    #[error("corridor without path points")]
+    NoPath,
+    /// A path point is not finite or has a negative radius.
+    #[error("corridor path point {0} is not finite or has a negative radius")]
+    BadPoint(usize),
+}
+
+/// What the controller needs of a corridor: M(x, y), the nearest path point per cell, the points.
+#[derive(Debug, Clone)]
+pub struct CorridorField {
+    /// Grid geometry.
+    pub geometry: GridGeometry,
+    /// M per cell.
+    pub normalized: Vec<f32>,
+    /// Nearest path point per cell ([`NO_POINT`] outside the corridor's reach).
+    pub nearest: Vec<u32>,
+    /// The circles along the path.
+    pub points: Vec<PathPoint>,
+    /// M outside the grid and beyond the reach of every circle.
+    pub cap: f64,
+}
+
+/// What the corridor says about one position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CorridorSample {
+    /// M(x, y).
+    pub normalized: f64,
+    /// Index of the nearest path point, if within reach.
+    pub point: Option<usize>,
+}
+
+impl CorridorField {
+    /// Builds the field from the points (computing M and the nearest points).
+    pub fn new(geometry: GridGeometry, points: Vec<PathPoint>, cap: f64) -> Self {
+        let (normalized, nearest) = normalized_corridor(&geometry, &points, cap);
+        CorridorField { geometry, normalized, nearest, points, cap }
+    }
+
+    /// M and the nearest path point at a world position (outside the grid: the cap, no point).
+    pub fn sample(&self, x: f64, y: f64) -> CorridorSample {
+        match self.geometry.index_of(x, y) {
+            Some(c) => CorridorSample { normalized: self.normalized[c] as f64, point: (self.nearest[c] != NO_POINT).then_some(self.nearest[c] as usize) },
+            None => CorridorSample { normalized: self.cap, point: None },
+        }
+    }
+
+    /// Distance still to go along the corridor from (x, y): to the nearest path point, then along
+    /// the path to its end; the straight distance to the path's end outside the corridor's reach.
+    pub fn distance_to_go(&self, x: f64, y: f64) -> f64 {
+        let s = self.sample(x, y);
+        match s.point.and_then(|k| self.points.get(k)) {
+            Some(p) => p.remaining + (x - p.x).hypot(y - p.y),
+            None => self.points.last().map_or(0.0, |e| (x - e.x).hypot(y - e.y)),
+        }
+    }
+
+    /// The intermediate pushing goal for a position (Krivic et al.): the path point `lookahead`
+    /// metres of arc beyond the nearest point (the path's end when less remains).
+    pub fn intermediate_goal(&self, x: f64, y: f64, lookahead: f64) -> [f64; 2] {
+        let Some(last) = self.points.last() else { return [x, y] };
+        let k = self.sample(x, y).point.unwrap_or_else(|| self.closest_point(x, y));
+        let target = self.points[k].remaining - lookahead;
+        let j = self.points[k..].iter().position(|p| p.remaining <= target).map_or(self.points.len() - 1, |o| k + o);
+        let p = self.points.get(j).unwrap_or(last);
+        [p.x, p.y]
+    }
+
+    /// Index of the closest path point by straight distance (used outside the grid's reach).
+    pub fn closest_point(&self, x: f64, y: f64) -> usize {
+        self.points
+            .iter()
+            .enumerate()
+            .min_by(|a, b| ((a.1.x - x).hypot(a.1.y - y)).total_cmp(&(b.1.x - x).hypot(b.1.y - y)))
+            .map_or(0, |(k, _)| k)
+    }
+
+    /// Angle from the object's heading to the path heading at its nearest point (Eq 4.18's
+    /// |θ_o − θ_path|), 0 outside the corridor's reach.
+    pub fn heading_error(&self, x: f64, y: f64, theta: f64) -> f64 {
+        match self.sample(x, y).point.and_then(|k| self.points.get(k)) {
+            Some(p) => wrap_angle(theta - p.heading).abs(),
+            None => 0.0,
+        }
+    }
+
+    /// From the wire, checking sizes and values.
+    pub fn from_msg(c: &msg::Corridor, cap: f64) -> Result<Self, CorridorError> {
+        let g = c.normalized.as_ref().ok_or(CorridorError::NoGrid)?;
+        let origin = g.origin.as_ref().map_or([0.0, 0.0], |o| [o.x, o.y]);
+        let geometry = GridGeometry { resolution: g.resolution, width: g.width as usize, height: g.height as usize, origin };
+        geometry.validate().map_err(CorridorError::Geometry)?;
+        if g.values.len() != geometry.len() {
+            return Err(CorridorError::Size { got: g.values.len(), width: g.width, height: g.height });
+        }
+        if c.path.is_empty() {
+            return Err(CorridorError::NoPath);
+        }
+        let mut points: Vec<PathPoint> = Vec::with_capacity(c.path.len());
+        for (i, p) in c.path.iter().enumerate() {
+            if !(p.x.is_finite() && p.y.is_finite() && p.heading.is_finite() && p.radius.is_finite() && p.radius >= 0.0) {
+                return Err(CorridorError::BadPoint(i));
+            }
+            points.push(PathPoint { x: p.x, y: p.y, heading: p.heading, radius: p.radius, remaining: 0.0 });
+        }
+        for i in (0..points.len().saturating_sub(1)).rev() {
+            points[i].remaining = points[i + 1].remaining + (points[i + 1].x - points[i].x).hypot(points[i + 1].y - points[i].y);
+        }
+        // The nearest-point field is not on the wire; recompute it (and M with it, which equals
+        // the planner's values: the same function of the same points).
+        let (_, nearest) = normalized_corridor(&geometry, &points, cap);
+        Ok(CorridorField { geometry, normalized: g.values.clone(), nearest, points, cap })
+    }
+
+    /// To the wire (the normalised grid and the path points).
+    pub fn to_msg(&self, header: msg::Header, goal: [f64; 2]) -> msg::Corridor {
+        let g = &self.geometry;
+        msg::Corridor {
+            header: Some(header),
+            status: msg::CorridorStatus::Ok as i32,
+            message: String::new(),
+            path: self.points.iter().map(|p| msg::CorridorPoint { x: p.x, y: p.y, heading: p.heading, radius: p.radius }).collect(),
+            normalized: Some(msg::FloatGrid {
+                resolution: g.resolution,
+                width: g.width as u32,
+                height: g.height as u32,
+                origin: Some(msg::Pose2D { x: g.origin[0], y: g.origin[1], theta: 0.0 }),
+                values: self.normalized.clone(),
+            }),
+            goal: Some(msg::Goal { header: None, x: goal[0], y: goal[1], tolerance: 0.0 }),
+        }
+    }
+}

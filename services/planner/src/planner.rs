@@ -1,0 +1,256 @@
+//! The six steps of Sec 4.1.3 as one pipeline: scans into the occupancy grid, the grid's changes
+//! into the dynamic distance map and Voronoi diagram, A* along the diagram from the object to the
+//! goal, the corridor circles and the normalised corridor.
+//!
+//! One distance map serves every layer: the costmap's inflation, the diagram, the clearance of path
+//! cells and the corridor radii. The Voronoi diagram of obstacles inflated by a constant radius is
+//! the diagram of the raw obstacles, so the diagram is computed once on the raw occupancy and the
+//! inflation enters as clearances: a path cell needs `path_clearance`, and a circle's radius is its
+//! distance to the nearest cell the costmap calls inscribed or lethal (distance − inscribed radius),
+//! so M = 1 is where the robot's centre would bring its side against an obstacle.
+
+use crate::astar::{astar, nearest};
+use crate::corridor::{resample_path, CorridorConfig, CorridorField};
+use crate::costmap::{costmap, InflationConfig};
+use crate::grid::GridGeometry;
+use crate::occupancy::{CellChange, OccupancyConfig, OccupancyGrid, ScanRays};
+use crate::voronoi::{DynamicVoronoi, UpdateStats};
+use push_models::geometry::OrientedRect;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Planner settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerConfig {
+    /// The map: 0.05 m cells, 20 m × 20 m around the default world's start.
+    pub grid: GridGeometry,
+    /// Scan evidence.
+    pub occupancy: OccupancyConfig,
+    /// Costmap inflation.
+    pub inflation: InflationConfig,
+    /// Corridor circles and M.
+    pub corridor: CorridorConfig,
+    /// Least distance of a path cell to the nearest obstacle, m: the half-diagonal of the box plus
+    /// a margin, so the pushed box fits through every passage the path takes.
+    pub path_clearance: f64,
+    /// Scan returns within this margin of the pushed box are the box, not obstacles, m.
+    pub object_margin: f64,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        PlannerConfig {
+            grid: GridGeometry { resolution: 0.05, width: 400, height: 400, origin: [-6.0, -10.0] },
+            occupancy: OccupancyConfig::default(),
+            inflation: InflationConfig::default(),
+            corridor: CorridorConfig::default(),
+            path_clearance: 0.55,
+            object_margin: 0.12,
+        }
+    }
+}
+
+impl PlannerConfig {
+    /// Checks the settings a file can get wrong.
+    pub fn validate(&self) -> Result<(), String> {
+        self.grid.validate().map_err(|e| format!("grid: {e}"))?;
+        let c = &self.corridor;
+        if !(c.spacing > 0.0 && c.max_radius > 0.0 && c.cap > 1.0 && c.spacing.is_finite() && c.max_radius.is_finite() && c.cap.is_finite()) {
+            return Err(format!("corridor: spacing ({}) and max_radius ({}) must be > 0, cap ({}) > 1", c.spacing, c.max_radius, c.cap));
+        }
+        let i = &self.inflation;
+        if !(i.inscribed_radius >= 0.0 && i.inflation_radius >= i.inscribed_radius && i.cost_scaling_factor >= 0.0) {
+            return Err("inflation: need 0 <= inscribed_radius <= inflation_radius and cost_scaling_factor >= 0".into());
+        }
+        if !(self.path_clearance >= 0.0 && self.path_clearance.is_finite()) {
+            return Err(format!("path_clearance ({}) must be >= 0", self.path_clearance));
+        }
+        Ok(())
+    }
+}
+
+/// Why no corridor came out.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum PlanError {
+    /// Start or goal outside the map.
+    #[error("{what} ({x:.2}, {y:.2}) is outside the map")]
+    OutsideMap {
+        /// "start" or "goal".
+        what: &'static str,
+        /// Position.
+        x: f64,
+        /// Position.
+        y: f64,
+    },
+    /// Start or goal on an obstacle.
+    #[error("{what} ({x:.2}, {y:.2}) is on an obstacle")]
+    Blocked {
+        /// "start" or "goal".
+        what: &'static str,
+        /// Position.
+        x: f64,
+        /// Position.
+        y: f64,
+    },
+    /// No route with the clearance the box needs.
+    #[error("no path from ({0:.2}, {1:.2}) to ({2:.2}, {3:.2}) with {4:.2} m clearance")]
+    NoPath(f64, f64, f64, f64, f64),
+}
+
+/// What the last scan did to the map.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MapUpdate {
+    /// Cells whose occupied state changed.
+    pub changes: Vec<CellChange>,
+    /// Distance-map update work.
+    pub stats: UpdateStats,
+}
+
+/// The pipeline's state: the map layers and their settings.
+#[derive(Debug, Clone)]
+pub struct Planner {
+    config: PlannerConfig,
+    occupancy: OccupancyGrid,
+    voronoi: DynamicVoronoi,
+}
+
+impl Planner {
+    /// An empty map.
+    pub fn new(config: PlannerConfig) -> Self {
+        Planner { config, occupancy: OccupancyGrid::new(config.grid, config.occupancy), voronoi: DynamicVoronoi::new(config.grid) }
+    }
+
+    /// Settings.
+    pub fn config(&self) -> &PlannerConfig {
+        &self.config
+    }
+
+    /// The occupancy layer.
+    pub fn occupancy(&self) -> &OccupancyGrid {
+        &self.occupancy
+    }
+
+    /// The distance map and diagram.
+    pub fn voronoi(&self) -> &DynamicVoronoi {
+        &self.voronoi
+    }
+
+    /// Steps 1–3 for one scan: integrate it (returns on the pushed box `object` ignored), apply the
+    /// changed cells to the distance map incrementally and update the diagram.
+    pub fn integrate_scan(&mut self, scan: &ScanRays, object: Option<&OrientedRect>) -> MapUpdate {
+        let exclude: Vec<OrientedRect> = object.map(|o| OrientedRect::new(o.pose, o.half_x + self.config.object_margin, o.half_y + self.config.object_margin)).into_iter().collect();
+        let changes = self.occupancy.integrate_scan(scan, &exclude);
+        self.apply(changes)
+    }
+
+    /// Draws rectangles into the map as obstacles (the thesis's simulation did this instead of
+    /// using the LiDAR, Sec 4.4.1) and updates the layers.
+    pub fn add_rectangles(&mut self, rects: &[OrientedRect]) -> MapUpdate {
+        let changes: Vec<CellChange> = rects.iter().flat_map(|r| self.occupancy.fill_rect(r)).collect();
+        self.apply(changes)
+    }
+
+    fn apply(&mut self, changes: Vec<CellChange>) -> MapUpdate {
+        for c in &changes {
+            if c.occupied {
+                self.voronoi.set_obstacle(c.index);
+            } else {
+                self.voronoi.remove_obstacle(c.index);
+            }
+        }
+        let stats = if changes.is_empty() { UpdateStats::default() } else { self.voronoi.update() };
+        MapUpdate { changes, stats }
+    }
+
+    /// Recomputes the distance map and diagram from the occupancy grid from scratch.
+    pub fn rebuild(&mut self) -> UpdateStats {
+        let occ = self.occupancy.occupied().to_vec();
+        self.voronoi.rebuild(&occ)
+    }
+
+    /// The Nav2 costmap of the current map (row-major, x fastest).
+    pub fn costmap(&self) -> Vec<u8> {
+        costmap(self.config.grid.len(), |i| self.voronoi.distance(i), |i| self.occupancy.is_known(i), &self.config.inflation)
+    }
+
+    /// Steps 4–6: A* along the Voronoi skeleton from `start` to `goal` (connected to the skeleton
+    /// by the shortest routes over cells with the path clearance), then the corridor.
+    pub fn plan(&self, start: [f64; 2], goal: [f64; 2]) -> Result<CorridorField, PlanError> {
+        let g = self.config.grid;
+        let cell = |what: &'static str, p: [f64; 2]| g.index_of(p[0], p[1]).ok_or(PlanError::OutsideMap { what, x: p[0], y: p[1] });
+        let (s, t) = (cell("start", start)?, cell("goal", goal)?);
+        for (what, c, p) in [("start", s, start), ("goal", t, goal)] {
+            if self.voronoi.is_occupied(c) {
+                return Err(PlanError::Blocked { what, x: p[0], y: p[1] });
+            }
+        }
+        let clear = self.config.path_clearance;
+        let v = &self.voronoi;
+        let traversable = |c: usize| v.distance(c) >= clear;
+        let on_graph = |c: usize| v.is_voronoi(c) && traversable(c);
+        // The ends may sit closer to an obstacle than the path clearance (the box starts where it
+        // starts): their connectors may cross any free cell.
+        let free = |c: usize| !v.is_occupied(c);
+        let (w, h) = (g.width, g.height);
+        let via_graph = || -> Option<Vec<usize>> {
+            let (to_graph, _) = nearest(w, h, &free, s, &on_graph)?;
+            let (from_graph, _) = nearest(w, h, &free, t, &on_graph)?;
+            let (a, b) = (*to_graph.last()?, *from_graph.last()?);
+            let (middle, _) = astar(w, h, &on_graph, a, b)?;
+            let mut cells = to_graph;
+            cells.extend_from_slice(&middle[1..]);
+            cells.extend(from_graph.iter().rev().skip(1));
+            Some(cells)
+        };
+        // Without a diagram between the ends (open space, or the ends in the same free region with
+        // no obstacle between them) the shortest route with the clearance will do.
+        let cells = via_graph().or_else(|| astar(w, h, &|c| traversable(c) || c == s || c == t, s, t).map(|p| p.0)).ok_or(PlanError::NoPath(start[0], start[1], goal[0], goal[1], clear))?;
+        let mut polyline: Vec<[f64; 2]> = cells.iter().map(|&c| {
+            let (i, j) = g.coords(c);
+            g.center(i, j)
+        }).collect();
+        if let Some(first) = polyline.first_mut() {
+            *first = start;
+        }
+        if let Some(last) = polyline.last_mut() {
+            *last = goal;
+        }
+        let polyline = shortcut_ends(&polyline, &|p: [f64; 2]| g.index_of(p[0], p[1]).is_some_and(traversable), g.resolution);
+        let mut points = resample_path(&polyline, self.config.corridor.spacing);
+        let inscribed = self.config.inflation.inscribed_radius;
+        for p in &mut points {
+            let d = g.index_of(p.x, p.y).map_or(0.0, |c| v.distance(c));
+            p.radius = (d - inscribed).clamp(0.0, self.config.corridor.max_radius);
+        }
+        Ok(CorridorField::new(g, points, self.config.corridor.cap))
+    }
+}
+
+/// Replaces the detours that the connectors make to reach the Voronoi graph with straight lines:
+/// from each end, the farthest path vertex that a straight segment over clear cells reaches. The
+/// graph keeps to the middle of passages; in open space around the ends it only adds a dogleg.
+fn shortcut_ends(path: &[[f64; 2]], clear: &dyn Fn([f64; 2]) -> bool, step: f64) -> Vec<[f64; 2]> {
+    if path.len() < 3 {
+        return path.to_vec();
+    }
+    let visible = |a: [f64; 2], b: [f64; 2]| {
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        let n = (len / (step * 0.5)).ceil().max(1.0) as usize;
+        (1..n).all(|k| {
+            let f = k as f64 / n as f64;
+            clear([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])])
+        })
+    };
+    let n = path.len();
+    let first = (1..n).rev().find(|&k| visible(path[0], path[k])).unwrap_or(1);
+    let mut out = vec![path[0]];
+    if first == n - 1 {
+        out.push(path[n - 1]);
+        return out;
+    }
+    let last = (first..n - 1).find(|&k| visible(path[k], path[n - 1])).unwrap_or(n - 2);
+    out.extend_from_slice(&path[first..=last]);
+    out.push(path[n - 1]);
+    out
+}

@@ -1,0 +1,246 @@
+//! The planner's layers against what they must compute (issue 6's required tests).
+
+use push_models::geometry::OrientedRect;
+use push_models::Pose2;
+use push_planner::astar::{astar, octile};
+use push_planner::corridor::{resample_path, CorridorField};
+use push_planner::costmap::{inflation_cost, InflationConfig, INSCRIBED, LETHAL};
+use push_planner::grid::GridGeometry;
+use push_planner::voronoi::DynamicVoronoi;
+use push_planner::{Planner, PlannerConfig};
+use rand::{Rng, SeedableRng};
+
+fn geometry(w: usize, h: usize) -> GridGeometry {
+    GridGeometry { resolution: 0.05, width: w, height: h, origin: [0.0, 0.0] }
+}
+
+#[test]
+fn inflation_costs_equal_the_nav2_formula_on_a_sweep() {
+    let cfg = InflationConfig { inscribed_radius: 0.3, inflation_radius: 0.8, cost_scaling_factor: 7.0 };
+    for k in 0..=200 {
+        let d = k as f64 * 0.005;
+        let expected = if d == 0.0 {
+            254
+        } else if d <= 0.3 {
+            253
+        } else if d <= 0.8 {
+            (252.0 * (-7.0 * (d - 0.3)).exp()).floor() as u8
+        } else {
+            0
+        };
+        assert_eq!(inflation_cost(d, &cfg), expected, "d = {d}");
+    }
+    assert_eq!(inflation_cost(0.0, &cfg), LETHAL);
+    assert_eq!(inflation_cost(0.2, &cfg), INSCRIBED);
+    assert_eq!(inflation_cost(0.30001, &cfg), 251, "just past the inscribed radius: ⌊252 e^(-7·1e-5)⌋");
+    assert_eq!(inflation_cost(0.81, &cfg), 0);
+}
+
+/// Two vertical walls at columns 10 and 40 of a 60 × 50 grid.
+fn walls() -> (GridGeometry, Vec<bool>) {
+    let g = geometry(60, 50);
+    let mut occ = vec![false; g.len()];
+    for j in 0..50 {
+        occ[g.index(10, j)] = true;
+        occ[g.index(40, j)] = true;
+    }
+    (g, occ)
+}
+
+#[test]
+fn voronoi_cells_are_equidistant_from_their_two_nearest_obstacles() {
+    // Two blocks and a wall: every skeleton cell is (within a cell) as far from the nearest
+    // obstacle cell of one object as from the nearest of another.
+    let g = geometry(80, 80);
+    let mut occ = vec![false; g.len()];
+    let mut objects: Vec<Vec<(usize, usize)>> = vec![Vec::new(); 3];
+    for j in 20..35 {
+        for i in 15..30 {
+            occ[g.index(i, j)] = true;
+            objects[0].push((i, j));
+        }
+    }
+    for j in 45..60 {
+        for i in 45..65 {
+            occ[g.index(i, j)] = true;
+            objects[1].push((i, j));
+        }
+    }
+    for i in 0..80 {
+        occ[g.index(i, 5)] = true;
+        objects[2].push((i, 5));
+    }
+    let mut v = DynamicVoronoi::new(g);
+    v.rebuild(&occ);
+    let mut checked = 0;
+    for c in 0..g.len() {
+        if !v.is_voronoi(c) {
+            continue;
+        }
+        let (x, y) = g.coords(c);
+        let mut d: Vec<f64> = objects.iter().map(|o| o.iter().map(|&(i, j)| ((i as f64 - x as f64).powi(2) + (j as f64 - y as f64).powi(2)).sqrt()).fold(f64::INFINITY, f64::min)).collect();
+        d.sort_by(f64::total_cmp);
+        assert!(d[1] - d[0] <= 1.5, "cell ({x}, {y}): nearest objects at {:.2} and {:.2} cells", d[0], d[1]);
+        // The distance map is the exact distance to the nearest obstacle cell.
+        assert!(((v.squared_distance_cells(c) as f64).sqrt() - d[0]).abs() < 1e-9, "distance map at ({x}, {y})");
+        checked += 1;
+    }
+    assert!(checked > 60, "only {checked} skeleton cells");
+}
+
+#[test]
+fn the_skeleton_of_a_corridor_between_two_walls_is_its_centre_line() {
+    let (g, occ) = walls();
+    let mut v = DynamicVoronoi::new(g);
+    v.rebuild(&occ);
+    // Away from the open ends: one skeleton cell per row, on the centre column 25 (the walls are
+    // 30 cells apart, so the bisector runs through column 25).
+    for j in 5..45 {
+        let cols: Vec<usize> = (0..60).filter(|&i| v.is_voronoi(g.index(i, j))).collect();
+        assert_eq!(cols, vec![25], "row {j}");
+    }
+    for c in 0..g.len() {
+        let (i, _) = g.coords(c);
+        let expect = if i <= 10 { (10 - i) as i32 } else if i >= 40 { (i - 40) as i32 } else { (i as i32 - 10).min(40 - i as i32) };
+        assert_eq!(v.squared_distance_cells(c), expect * expect, "cell {:?}", g.coords(c));
+    }
+}
+
+#[test]
+fn an_incremental_update_gives_the_diagram_of_a_rebuild() {
+    let g = geometry(120, 100);
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(7);
+    let mut occ = vec![false; g.len()];
+    let mut v = DynamicVoronoi::new(g);
+    for round in 0..12 {
+        // Add a few random blocks and remove some earlier obstacle cells.
+        for _ in 0..3 {
+            let (x0, y0) = (rng.random_range(0..110), rng.random_range(0..90));
+            let (w, h) = (rng.random_range(1..10), rng.random_range(1..10));
+            for j in y0..y0 + h {
+                for i in x0..x0 + w {
+                    occ[g.index(i, j)] = true;
+                    v.set_obstacle(g.index(i, j));
+                }
+            }
+        }
+        if round > 2 {
+            for c in 0..g.len() {
+                if occ[c] && rng.random_bool(0.3) {
+                    occ[c] = false;
+                    v.remove_obstacle(c);
+                }
+            }
+        }
+        v.update();
+        let mut fresh = DynamicVoronoi::new(g);
+        fresh.rebuild(&occ);
+        for c in 0..g.len() {
+            assert_eq!(v.squared_distance_cells(c), fresh.squared_distance_cells(c), "round {round}: distance at {:?}", g.coords(c));
+        }
+        assert_eq!(v.skeleton(), fresh.skeleton(), "round {round}: skeleton");
+        assert!(v.skeleton().iter().any(|s| *s), "round {round}: a diagram exists");
+    }
+}
+
+#[test]
+fn astar_finds_the_known_shortest_path_and_reports_none() {
+    // 10 × 10, a wall at x = 5 from y = 0 to 7: the way round goes over its end (8, 9 open).
+    let (w, h) = (10, 10);
+    let wall = |c: usize| c % w == 5 && c / w <= 7;
+    let passable = |c: usize| !wall(c);
+    let (start, goal) = (2 * w + 2, 2 * w + 8);
+    let (path, len) = astar(w, h, &passable, start, goal).expect("a path round the wall");
+    // The optimum goes over the wall's end; an exhaustive relaxation with the same moves gives
+    // its length independently.
+    let brute = brute_force(w, h, &passable, start, goal).expect("reachable");
+    assert!((len - brute).abs() < 1e-9, "A* {len} vs Dijkstra {brute}");
+    assert_eq!(path.first(), Some(&start));
+    assert_eq!(path.last(), Some(&goal));
+    assert!(path.iter().all(|&c| passable(c)));
+    // Open grid: the octile distance exactly.
+    let (_, open) = astar(w, h, &|_| true, 0, 9 * w + 4).expect("open");
+    assert!((open - octile((0, 0), (4, 9))).abs() < 1e-9);
+    // Closed wall: no path.
+    let closed = |c: usize| c % w != 5;
+    assert!(astar(w, h, &closed, start, goal).is_none());
+    assert!(astar(w, h, &passable, start, 5).is_none(), "goal on the wall");
+}
+
+fn brute_force(w: usize, h: usize, passable: &dyn Fn(usize) -> bool, s: usize, t: usize) -> Option<f64> {
+    // Bellman-Ford-style relaxation to a fixed point with the same moves (no corner cutting).
+    let mut d = vec![f64::INFINITY; w * h];
+    d[s] = 0.0;
+    loop {
+        let mut changed = false;
+        for c in 0..w * h {
+            if !passable(c) || !d[c].is_finite() {
+                continue;
+            }
+            let (x, y) = ((c % w) as i64, (c / w) as i64);
+            for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+                    continue;
+                }
+                let q = ny as usize * w + nx as usize;
+                if !passable(q) || (dx != 0 && dy != 0 && !(passable(y as usize * w + nx as usize) && passable(ny as usize * w + x as usize))) {
+                    continue;
+                }
+                let nd = d[c] + if dx != 0 && dy != 0 { std::f64::consts::SQRT_2 } else { 1.0 };
+                if nd < d[q] - 1e-12 {
+                    d[q] = nd;
+                    changed = true;
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    d[t].is_finite().then_some(d[t])
+}
+
+#[test]
+fn the_normalised_corridor_is_zero_on_the_path_and_one_at_its_edge() {
+    let g = GridGeometry { resolution: 0.02, width: 300, height: 200, origin: [0.0, 0.0] };
+    let mut points = resample_path(&[[1.0, 2.0], [5.0, 2.0]], 0.1);
+    for p in &mut points {
+        p.radius = 0.8;
+    }
+    let f = CorridorField::new(g, points, 2.0);
+    for x in [1.5, 2.5, 3.5, 4.5] {
+        let on = f.sample(x, 2.0 + 0.01);
+        assert!(on.normalized < 0.03, "on the path at x = {x}: {}", on.normalized);
+        let edge = f.sample(x, 2.0 + 0.8 - 0.01);
+        assert!((edge.normalized - 1.0).abs() < 0.03, "edge at x = {x}: {}", edge.normalized);
+        let half = f.sample(x, 2.0 - 0.4 + 0.01);
+        assert!((half.normalized - 0.5).abs() < 0.03, "half way at x = {x}: {}", half.normalized);
+        assert!(f.sample(x, 2.0 + 1.9).normalized >= 2.0 - 1e-6, "capped outside");
+    }
+    // θ_path and the distance still to go along a straight path.
+    assert!(f.heading_error(3.0, 2.1, 0.0) < 1e-9);
+    assert!((f.distance_to_go(3.0, 2.0) - 2.0).abs() < 0.06);
+    let ig = f.intermediate_goal(2.0, 2.0, 1.0);
+    assert!((ig[0] - 3.0).abs() < 0.06 && (ig[1] - 2.0).abs() < 1e-9, "{ig:?}");
+    // Wire round trip.
+    let m = f.to_msg(push_proto::msg::Header::default(), [5.0, 2.0]);
+    let back = CorridorField::from_msg(&m, 2.0).expect("valid");
+    assert_eq!(back.normalized, f.normalized);
+    assert_eq!(back.nearest, f.nearest);
+}
+
+#[test]
+fn the_planner_routes_round_an_obstacle_and_reports_no_path_through_a_closed_wall() {
+    let mut p = Planner::new(PlannerConfig::default());
+    // A block straight between start and goal.
+    p.add_rectangles(&[OrientedRect::new(Pose2::new(3.0, 0.0, 0.0), 0.5, 1.0)]);
+    let f = p.plan([0.0, 0.0], [6.0, 0.0]).expect("a path round the block");
+    let pts = &f.points;
+    assert!(pts.iter().all(|q| q.radius > 0.0), "every circle is free");
+    assert!(pts.iter().any(|q| q.y.abs() > 1.2), "the path leaves the straight line");
+    assert!(pts.iter().all(|q| !(q.x > 2.4 && q.x < 3.6 && q.y.abs() < 1.5)), "no point inside the inflated block");
+    // A wall from y = -10 to 10: nothing gets past.
+    p.add_rectangles(&[OrientedRect::new(Pose2::new(4.5, 0.0, 0.0), 0.1, 10.5)]);
+    assert!(matches!(p.plan([0.0, 0.0], [6.0, 0.0]), Err(push_planner::PlanError::NoPath(..))));
+}
