@@ -38,6 +38,16 @@ const STEPS: [(i32, i32, f64); 8] = [
     (-1, -1, std::f64::consts::SQRT_2),
 ];
 
+/// Which diagonal steps a search takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Moves {
+    /// A diagonal step needs both orthogonal neighbours passable (paths over free space).
+    NoCornerCutting,
+    /// Any diagonal step between passable cells (paths along a one-cell skeleton, which is
+    /// 8-connected through its diagonals).
+    Diagonal,
+}
+
 /// Octile distance between two cells, in cells.
 pub fn octile(a: (usize, usize), b: (usize, usize)) -> f64 {
     let dx = (a.0 as f64 - b.0 as f64).abs();
@@ -48,7 +58,7 @@ pub fn octile(a: (usize, usize), b: (usize, usize)) -> f64 {
 /// A path of cell indices from `start` to the first cell `is_target` accepts, and its length in
 /// cells. With `heuristic_to` the search is A* towards that cell (the heuristic must not
 /// overestimate the distance to any target); without, Dijkstra to the nearest target.
-fn search(width: usize, height: usize, passable: &dyn Fn(usize) -> bool, start: usize, is_target: &dyn Fn(usize) -> bool, heuristic_to: Option<usize>) -> Option<(Vec<usize>, f64)> {
+fn search(width: usize, height: usize, passable: &dyn Fn(usize) -> bool, start: usize, is_target: &dyn Fn(usize) -> bool, heuristic_to: Option<usize>, moves: Moves) -> Option<(Vec<usize>, f64)> {
     let n = width * height;
     if start >= n || !passable(start) {
         return None;
@@ -87,7 +97,7 @@ fn search(width: usize, height: usize, passable: &dyn Fn(usize) -> bool, start: 
                 continue;
             }
             // No corner cutting: a diagonal step needs both orthogonal neighbours passable.
-            if dx != 0 && dy != 0 && !(passable(y * width + nx as usize) && passable(ny as usize * width + x)) {
+            if moves == Moves::NoCornerCutting && dx != 0 && dy != 0 && !(passable(y * width + nx as usize) && passable(ny as usize * width + x)) {
                 continue;
             }
             let ng = gc + cost;
@@ -103,14 +113,14 @@ fn search(width: usize, height: usize, passable: &dyn Fn(usize) -> bool, start: 
 
 /// A* from `start` to `goal` over the cells `passable` accepts: the cell path (both ends
 /// included) and its length in cells, or `None` when the goal cannot be reached.
-pub fn astar(width: usize, height: usize, passable: &dyn Fn(usize) -> bool, start: usize, goal: usize) -> Option<(Vec<usize>, f64)> {
+pub fn astar(width: usize, height: usize, passable: &dyn Fn(usize) -> bool, start: usize, goal: usize, moves: Moves) -> Option<(Vec<usize>, f64)> {
     if goal >= width * height || !passable(goal) {
         return None;
     }
-    search(width, height, passable, start, &|c| c == goal, Some(goal))
+    search(width, height, passable, start, &|c| c == goal, Some(goal), moves)
 }
 
 /// Dijkstra from `start` to the nearest cell `is_target` accepts, over `passable` cells.
 pub fn nearest(width: usize, height: usize, passable: &dyn Fn(usize) -> bool, start: usize, is_target: &dyn Fn(usize) -> bool) -> Option<(Vec<usize>, f64)> {
-    search(width, height, passable, start, is_target, None)
+    search(width, height, passable, start, is_target, None, Moves::NoCornerCutting)
 }

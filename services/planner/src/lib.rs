@@ -18,4 +18,4 @@ pub mod planner;
 pub mod voronoi;
 
 pub use corridor::CorridorField;
-pub use planner::{PlanError, Planner, PlannerConfig};
+pub use planner::{replan_reason, PlanError, Planner, PlannerConfig};

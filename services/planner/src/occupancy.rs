@@ -2,7 +2,10 @@
 //! clearing. Each cell keeps bounded hit/miss evidence with hysteresis (a hit adds
 //! [`OccupancyConfig::hit`], a beam passing through subtracts [`OccupancyConfig::miss`]; a cell
 //! turns occupied at `occupied_at` and free again only at `free_at`), so grazing beams and range
-//! noise do not make walls flicker. Hits inside the pushed box (and any other excluded footprint)
+//! noise do not make walls flicker. Within one scan a cell takes at most one miss, and none when
+//! a beam of the same scan ends in it: a beam grazing a wall crosses the wall's surface cells
+//! before it ends, and without that rule the far parts of walls seen at a shallow angle are
+//! erased by the very beams that see them. Hits inside the pushed box (and any other excluded footprint)
 //! are not obstacles: the box is what we push, not what we avoid.
 
 use crate::grid::GridGeometry;
@@ -70,13 +73,17 @@ pub struct OccupancyGrid {
     evidence: Vec<i16>,
     occupied: Vec<bool>,
     known: Vec<bool>,
+    /// Per cell: the scan that last hit it and the scan that last missed it.
+    hit_stamp: Vec<u32>,
+    miss_stamp: Vec<u32>,
+    scans: u32,
 }
 
 impl OccupancyGrid {
     /// An empty (all unknown) grid.
     pub fn new(geometry: GridGeometry, config: OccupancyConfig) -> Self {
         let n = geometry.len();
-        OccupancyGrid { geometry, config, evidence: vec![0; n], occupied: vec![false; n], known: vec![false; n] }
+        OccupancyGrid { geometry, config, evidence: vec![0; n], occupied: vec![false; n], known: vec![false; n], hit_stamp: vec![0; n], miss_stamp: vec![0; n], scans: 0 }
     }
 
     /// Geometry.
@@ -140,6 +147,10 @@ impl OccupancyGrid {
         if !(scan.angle_increment.is_finite() && scan.angle_min.is_finite() && scan.heading.is_finite()) {
             return changes;
         }
+        self.scans = self.scans.wrapping_add(1).max(1);
+        let stamp = self.scans;
+        // First the ends of the beams (which cells this scan hits), then the rays.
+        let mut rays = Vec::with_capacity(scan.ranges.len());
         for (b, &r) in scan.ranges.iter().enumerate() {
             let angle = scan.heading + scan.angle_min + b as f64 * scan.angle_increment;
             let (s, c) = angle.sin_cos();
@@ -148,10 +159,21 @@ impl OccupancyGrid {
             let reach = if hit { r } else if r.is_nan() || self.config.clear_no_return <= 0.0 { continue } else { self.config.clear_no_return.min(scan.range_max) };
             let end = [scan.origin[0] + reach * c, scan.origin[1] + reach * s];
             let end_cell = self.cell_clamped(end);
-            let excluded = hit && exclude.iter().any(|e| e.contains(nalgebra::Vector2::new(end[0], end[1])));
-            self.trace(start, end_cell, hit && !excluded, &mut changes);
+            let counts = hit && !exclude.iter().any(|e| e.contains(nalgebra::Vector2::new(end[0], end[1])));
+            if let Some(k) = self.inside(end_cell).filter(|_| counts) {
+                self.hit_stamp[k] = stamp;
+            }
+            rays.push((end_cell, counts));
+        }
+        for (end_cell, counts) in rays {
+            self.trace(start, end_cell, counts, &mut changes);
         }
         changes
+    }
+
+    fn inside(&self, c: (i64, i64)) -> Option<usize> {
+        let (w, h) = (self.geometry.width as i64, self.geometry.height as i64);
+        (c.0 >= 0 && c.1 >= 0 && c.0 < w && c.1 < h).then(|| (c.1 * w + c.0) as usize)
     }
 
     fn cell_clamped(&self, p: [f64; 2]) -> (i64, i64) {
@@ -188,7 +210,10 @@ impl OccupancyGrid {
                 return; // left the grid: nothing further is inside
             }
             let k = (y * w + x) as usize;
-            self.add_evidence(k, miss, changes);
+            if self.hit_stamp[k] != self.scans && self.miss_stamp[k] != self.scans {
+                self.miss_stamp[k] = self.scans;
+                self.add_evidence(k, miss, changes);
+            }
             let e2 = 2 * err;
             if e2 >= dy {
                 err += dy;

@@ -9,7 +9,7 @@
 //! distance to the nearest cell the costmap calls inscribed or lethal (distance − inscribed radius),
 //! so M = 1 is where the robot's centre would bring its side against an obstacle.
 
-use crate::astar::{astar, nearest};
+use crate::astar::{astar, nearest, Moves};
 use crate::corridor::{resample_path, CorridorConfig, CorridorField};
 use crate::costmap::{costmap, InflationConfig};
 use crate::grid::GridGeometry;
@@ -34,6 +34,10 @@ pub struct PlannerConfig {
     /// Least distance of a path cell to the nearest obstacle, m: the half-diagonal of the box plus
     /// a margin, so the pushed box fits through every passage the path takes.
     pub path_clearance: f64,
+    /// Least distance to an obstacle along the straight shortcuts that replace the connectors'
+    /// detours at the ends of the path, m. Larger than the path clearance so that a shortcut does
+    /// not trade the diagram's room for a few centimetres of path.
+    pub shortcut_clearance: f64,
     /// Scan returns within this margin of the pushed box are the box, not obstacles, m.
     pub object_margin: f64,
 }
@@ -46,6 +50,7 @@ impl Default for PlannerConfig {
             inflation: InflationConfig::default(),
             corridor: CorridorConfig::default(),
             path_clearance: 0.55,
+            shortcut_clearance: 1.0,
             object_margin: 0.12,
         }
     }
@@ -197,7 +202,7 @@ impl Planner {
             let (to_graph, _) = nearest(w, h, &free, s, &on_graph)?;
             let (from_graph, _) = nearest(w, h, &free, t, &on_graph)?;
             let (a, b) = (*to_graph.last()?, *from_graph.last()?);
-            let (middle, _) = astar(w, h, &on_graph, a, b)?;
+            let (middle, _) = astar(w, h, &on_graph, a, b, Moves::Diagonal)?;
             let mut cells = to_graph;
             cells.extend_from_slice(&middle[1..]);
             cells.extend(from_graph.iter().rev().skip(1));
@@ -205,7 +210,7 @@ impl Planner {
         };
         // Without a diagram between the ends (open space, or the ends in the same free region with
         // no obstacle between them) the shortest route with the clearance will do.
-        let cells = via_graph().or_else(|| astar(w, h, &|c| traversable(c) || c == s || c == t, s, t).map(|p| p.0)).ok_or(PlanError::NoPath(start[0], start[1], goal[0], goal[1], clear))?;
+        let cells = via_graph().or_else(|| astar(w, h, &|c| traversable(c) || c == s || c == t, s, t, Moves::NoCornerCutting).map(|p| p.0)).ok_or(PlanError::NoPath(start[0], start[1], goal[0], goal[1], clear))?;
         let mut polyline: Vec<[f64; 2]> = cells.iter().map(|&c| {
             let (i, j) = g.coords(c);
             g.center(i, j)
@@ -216,7 +221,8 @@ impl Planner {
         if let Some(last) = polyline.last_mut() {
             *last = goal;
         }
-        let polyline = shortcut_ends(&polyline, &|p: [f64; 2]| g.index_of(p[0], p[1]).is_some_and(traversable), g.resolution);
+        let roomy = |c: usize| v.distance(c) >= self.config.shortcut_clearance;
+        let polyline = shortcut_ends(&polyline, &|p: [f64; 2]| g.index_of(p[0], p[1]).is_some_and(roomy), g.resolution);
         let mut points = resample_path(&polyline, self.config.corridor.spacing);
         let inscribed = self.config.inflation.inscribed_radius;
         for p in &mut points {
@@ -253,4 +259,21 @@ fn shortcut_ends(path: &[[f64; 2]], clear: &dyn Fn([f64; 2]) -> bool, step: f64)
     out.extend_from_slice(&path[first..=last]);
     out.push(path[n - 1]);
     out
+}
+
+/// Why the corridor should be planned again, if it should: no corridor yet, a cell within the
+/// corridor's reach changed in the last map update, or the robot or the object left the corridor
+/// (M > 1). Changes far from the corridor leave it as it is.
+pub fn replan_reason(field: Option<&CorridorField>, changes: &[CellChange], robot: [f64; 2], object: [f64; 2]) -> Option<&'static str> {
+    let Some(f) = field else { return Some("no corridor") };
+    if changes.iter().any(|c| f.nearest.get(c.index).is_some_and(|&n| n != crate::corridor::NO_POINT)) {
+        return Some("map changed");
+    }
+    if f.sample(robot[0], robot[1]).normalized > 1.0 {
+        return Some("robot left the corridor");
+    }
+    if f.sample(object[0], object[1]).normalized > 1.0 {
+        return Some("object left the corridor");
+    }
+    None
 }

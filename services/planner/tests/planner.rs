@@ -2,7 +2,7 @@
 
 use push_models::geometry::OrientedRect;
 use push_models::Pose2;
-use push_planner::astar::{astar, octile};
+use push_planner::astar::{astar, octile, Moves};
 use push_planner::corridor::{resample_path, CorridorField};
 use push_planner::costmap::{inflation_cost, InflationConfig, INSCRIBED, LETHAL};
 use push_planner::grid::GridGeometry;
@@ -150,7 +150,7 @@ fn astar_finds_the_known_shortest_path_and_reports_none() {
     let wall = |c: usize| c % w == 5 && c / w <= 7;
     let passable = |c: usize| !wall(c);
     let (start, goal) = (2 * w + 2, 2 * w + 8);
-    let (path, len) = astar(w, h, &passable, start, goal).expect("a path round the wall");
+    let (path, len) = astar(w, h, &passable, start, goal, Moves::NoCornerCutting).expect("a path round the wall");
     // The optimum goes over the wall's end; an exhaustive relaxation with the same moves gives
     // its length independently.
     let brute = brute_force(w, h, &passable, start, goal).expect("reachable");
@@ -159,12 +159,12 @@ fn astar_finds_the_known_shortest_path_and_reports_none() {
     assert_eq!(path.last(), Some(&goal));
     assert!(path.iter().all(|&c| passable(c)));
     // Open grid: the octile distance exactly.
-    let (_, open) = astar(w, h, &|_| true, 0, 9 * w + 4).expect("open");
+    let (_, open) = astar(w, h, &|_| true, 0, 9 * w + 4, Moves::NoCornerCutting).expect("open");
     assert!((open - octile((0, 0), (4, 9))).abs() < 1e-9);
     // Closed wall: no path.
     let closed = |c: usize| c % w != 5;
-    assert!(astar(w, h, &closed, start, goal).is_none());
-    assert!(astar(w, h, &passable, start, 5).is_none(), "goal on the wall");
+    assert!(astar(w, h, &closed, start, goal, Moves::NoCornerCutting).is_none());
+    assert!(astar(w, h, &passable, start, 5, Moves::NoCornerCutting).is_none(), "goal on the wall");
 }
 
 fn brute_force(w: usize, h: usize, passable: &dyn Fn(usize) -> bool, s: usize, t: usize) -> Option<f64> {

@@ -12,6 +12,14 @@ use thiserror::Error;
 /// The default world of DESIGN.md, embedded so every binary runs without files.
 pub const DEFAULT_WORLD_TOML: &str = include_str!("../worlds/default.toml");
 
+/// Worlds built into every binary, by name: `--world obstacles-1` needs no file. Each is the TOML
+/// in `worlds/<name>.toml`, overlaid on the default world.
+pub const BUILTIN_WORLDS: [(&str, &str); 3] = [
+    ("default", ""),
+    ("obstacles-1", include_str!("../worlds/obstacles-1.toml")),
+    ("obstacles-2", include_str!("../worlds/obstacles-2.toml")),
+];
+
 /// Why a world could not be loaded.
 #[derive(Debug, Error)]
 pub enum WorldError {
@@ -266,8 +274,11 @@ impl WorldConfig {
         Ok(world)
     }
 
-    /// Loads a world file.
+    /// Loads a world file, or a built-in world by name ([`BUILTIN_WORLDS`]).
     pub fn load(path: &Path) -> Result<Self, WorldError> {
+        if let Some((name, text)) = BUILTIN_WORLDS.iter().find(|(n, _)| Some(*n) == path.to_str()) {
+            return Self::from_toml_str(text, name);
+        }
         let text = std::fs::read_to_string(path)
             .map_err(|source| WorldError::Read { path: path.display().to_string(), source })?;
         Self::from_toml_str(&text, &path.display().to_string())
@@ -387,6 +398,10 @@ mod tests {
         assert_eq!(w.robot.bumper_radius(), 0.495);
         assert_eq!(w.physics.substeps, 12);
         assert!(w.obstacles.is_empty());
+        for (name, _) in BUILTIN_WORLDS {
+            let b = WorldConfig::load(Path::new(name)).unwrap_or_else(|e| panic!("built-in world {name}: {e}"));
+            assert_eq!(b.obstacles.is_empty(), name == "default", "{name}");
+        }
     }
 
     #[test]

@@ -2,6 +2,7 @@
 
 mod bench;
 mod bench_logger;
+mod clutter;
 mod data;
 mod demo;
 mod eval;
@@ -9,6 +10,7 @@ mod eval_mesh;
 mod launch;
 mod log;
 mod model;
+mod plan;
 mod plot;
 mod topics;
 
@@ -50,6 +52,8 @@ enum Command {
     /// Recordings: record the mesh (the logger), inspect, recover a cut-off file.
     #[command(subcommand)]
     Log(log::LogCommand),
+    /// Draw the planner's layers (costmap, Voronoi, path, corridor) for a world and goal.
+    Plan(plan::PlanArgs),
     /// Publish a recording back into the mesh with its recorded timing.
     Replay(log::ReplayArgs),
 }
@@ -82,6 +86,7 @@ async fn main() -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(&args),
         Command::Bench(args) => bench::run(&cli.mesh, &args).await,
         Command::Log(cmd) => log::run(&cli.mesh, &cmd).await,
+        Command::Plan(args) => plan::run(&args),
         Command::Replay(args) => log::run_replay(&cli.mesh, &args).await.map(|_| ()),
     }
 }
