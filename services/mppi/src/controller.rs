@@ -3,7 +3,9 @@
 //! minimum cost subtracted before exponentiating), warm start by shifting, clamping to the limits
 //! with the clamped noise used in the update. Deterministic for a seed.
 
-use crate::costs::{running_terms, terminal_cost, CostWeights, StepState, RUNNING, TERMS};
+use crate::costs::{running_terms, terminal_cost, CostWeights, Goal, StepState, RUNNING, TERMS};
+use push_planner::CorridorField;
+use std::sync::Arc;
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{RolloutOutput, RolloutSpec};
 use push_models::{ObjectState, RobotState, UnicycleCommand};
@@ -111,6 +113,7 @@ pub struct Mppi {
     controls: Vec<f32>,
     costs: Vec<f64>,
     terms: Vec<[f64; RUNNING + 1]>,
+    corridor: Option<Arc<CorridorField>>,
 }
 
 impl Mppi {
@@ -126,7 +129,18 @@ impl Mppi {
             controls: vec![0.0; n * 2],
             costs: vec![0.0; config.samples],
             terms: vec![[0.0; RUNNING + 1]; config.samples],
+            corridor: None,
         }
+    }
+
+    /// The pushing corridor the clutter terms use (Eq 4.16–4.18); `None`: open space.
+    pub fn set_corridor(&mut self, corridor: Option<Arc<CorridorField>>) {
+        self.corridor = corridor;
+    }
+
+    /// The corridor in use.
+    pub fn corridor(&self) -> Option<&Arc<CorridorField>> {
+        self.corridor.as_ref()
     }
 
     /// Settings.
@@ -186,7 +200,13 @@ impl Mppi {
     pub fn update(&mut self, start_object: &ObjectState, rollout: &RolloutOutput, goal: [f64; 2]) -> CycleReport {
         let (k, t) = (self.config.samples, self.config.horizon);
         let w = self.config.weights;
-        let start_bearing = (goal[1] - start_object.pose.y).atan2(goal[0] - start_object.pose.x);
+        let corridor = self.corridor.clone();
+        let goal = match corridor.as_deref() {
+            Some(f) => Goal::Corridor(goal, f),
+            None => Goal::Open(goal),
+        };
+        let aim = goal.aim([start_object.pose.x, start_object.pose.y], w.corridor_lookahead);
+        let start_bearing = (aim[1] - start_object.pose.y).atan2(aim[0] - start_object.pose.x);
         for i in 0..k {
             let mut sum = [0.0; RUNNING + 1];
             let mut prev = [start_object.pose.x, start_object.pose.y, start_object.pose.theta];
@@ -202,12 +222,12 @@ impl Mppi {
                     variance: (rollout.object_var[o] + rollout.object_var[o + 1]) as f64,
                     start_bearing,
                 };
-                for (acc, v) in sum.iter_mut().zip(running_terms(&w, &s, goal)) {
+                for (acc, v) in sum.iter_mut().zip(running_terms(&w, &s, &goal)) {
                     *acc += v;
                 }
                 prev = object;
             }
-            sum[RUNNING] = terminal_cost(&w, prev, goal);
+            sum[RUNNING] = terminal_cost(&w, prev, &goal);
             self.terms[i] = sum;
             self.costs[i] = sum.iter().sum();
         }
@@ -259,6 +279,8 @@ pub trait Controller: Send {
     fn reset(&mut self);
     /// The command for this control step.
     fn command(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) -> UnicycleCommand;
+    /// The pushing corridor to stay in (`None`: open space).
+    fn set_corridor(&mut self, corridor: Option<Arc<CorridorField>>);
 }
 
 /// MPPI with an in-process ensemble as a [`Controller`].
@@ -277,6 +299,9 @@ impl Controller for MppiController<'_> {
     }
     fn reset(&mut self) {
         self.mppi.reset();
+    }
+    fn set_corridor(&mut self, corridor: Option<Arc<CorridorField>>) {
+        self.mppi.set_corridor(corridor);
     }
     fn command(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) -> UnicycleCommand {
         plan_in_process(&mut self.mppi, self.ensemble, robot, object, goal, self.substeps).0.command

@@ -1,7 +1,14 @@
-//! The cost terms of the pushing MPPI (Eq 4.8–4.15), each a small unit with its weight, listed in
-//! one place ([`CostWeights`], [`TERMS`]) so the diagnostics can report per-term statistics.
+//! The cost terms of the pushing MPPI (Eq 4.8–4.15, and Eq 4.16–4.18 in clutter), each a small
+//! unit with its weight, listed in one place ([`CostWeights`], [`TERMS`]) so the diagnostics can
+//! report per-term statistics.
+//!
+//! In clutter ([`Goal::Corridor`]) the goal-directed terms measure progress along the pushing
+//! corridor instead of in a straight line: the distances of C5, C8 and the running distance are
+//! the distance still to go along the path, and C4 points at the intermediate pushing goal. A
+//! straight-line distance would reward pushing into the obstacle that stands between box and goal.
 
 use push_models::wrap_angle;
+use push_planner::CorridorField;
 use serde::{Deserialize, Serialize};
 
 /// One predicted step of one sample, as the costs see it.
@@ -17,9 +24,45 @@ pub struct StepState {
     pub object_prev: [f64; 3],
     /// Predicted variance of the step's (x, y) change, summed.
     pub variance: f64,
-    /// Bearing from the object's position at the start of the horizon to the goal (the same for
-    /// every step and sample of a cycle, so computed once per cycle).
+    /// Bearing from the object's position at the start of the horizon to the goal (the
+    /// intermediate goal in clutter; the same for every step and sample of a cycle, so computed
+    /// once per cycle).
     pub start_bearing: f64,
+}
+
+/// What the goal-directed terms measure against.
+#[derive(Debug, Clone, Copy)]
+pub enum Goal<'a> {
+    /// Open space: the straight line to the goal.
+    Open([f64; 2]),
+    /// Clutter: along the pushing corridor to its end (the goal).
+    Corridor([f64; 2], &'a CorridorField),
+}
+
+impl Goal<'_> {
+    /// The final goal.
+    pub fn point(&self) -> [f64; 2] {
+        match self {
+            Goal::Open(g) | Goal::Corridor(g, _) => *g,
+        }
+    }
+
+    /// Distance of an object position to the goal: straight, or still to go along the corridor.
+    pub fn distance(&self, p: [f64; 3]) -> f64 {
+        match self {
+            Goal::Open(g) => (p[0] - g[0]).hypot(p[1] - g[1]),
+            Goal::Corridor(_, f) => f.distance_to_go(p[0], p[1]),
+        }
+    }
+
+    /// The point C4 steers the object at from `p`: the goal, or the intermediate pushing goal
+    /// `lookahead` metres along the corridor.
+    pub fn aim(&self, p: [f64; 2], lookahead: f64) -> [f64; 2] {
+        match self {
+            Goal::Open(g) => *g,
+            Goal::Corridor(_, f) => f.intermediate_goal(p[0], p[1], lookahead),
+        }
+    }
 }
 
 /// Weights C1..C8 (Eq 4.9–4.15) and the geometry the penalties use.
@@ -58,6 +101,22 @@ pub struct CostWeights {
     /// Extension (not in the thesis): |θ_r − θ_o| per step, a soft version of C7 that keeps the
     /// push direction near the face normal, from where the robot can still steer the box.
     pub alignment: f64,
+    /// C9 (Eq 4.17): M(x_r, y_r), the robot's normalised distance from the corridor's path.
+    pub corridor_robot: f64,
+    /// C10 (Eq 4.17): M(x_o, y_o), the object's.
+    pub corridor_object: f64,
+    /// C11 (Eq 4.18): |θ_o − θ_path|, the object's heading against the path's.
+    pub path_heading: f64,
+    /// Extension: once per step when a corner of the robot or the box (or the middle of a robot
+    /// side) is outside the corridor (M ≥ 1). The circles are free space, so this is a collision
+    /// check; M at the centres alone lets the corners of a turning robot sweep into an obstacle.
+    pub corridor_exit: f64,
+    /// L_husky, m (the collision check's footprint).
+    pub robot_length: f64,
+    /// Box extents along its x and y axes, m (the collision check's footprint).
+    pub object_size: [f64; 2],
+    /// Arc length from the object's nearest path point to the intermediate pushing goal, m.
+    pub corridor_lookahead: f64,
     /// Radius within which moving away from the goal is overshoot (Eq 4.12: 1 m).
     pub overshoot_radius: f64,
     /// Increase of the distance (per step) below which it is not counted as moving away, m: keeps
@@ -84,6 +143,13 @@ impl Default for CostWeights {
             terminal: 20.0,
             distance: 1.0,
             alignment: 0.0,
+            corridor_robot: 5.0,
+            corridor_object: 5.0,
+            path_heading: 2.0,
+            corridor_exit: 100.0,
+            corridor_lookahead: 1.0,
+            robot_length: 0.99,
+            object_size: [0.32, 0.48],
             overshoot_radius: 1.0,
             overshoot_deadband: 0.002,
             robot_width: 0.67,
@@ -104,6 +170,10 @@ impl CostWeights {
             "bumper_angle" => self.bumper_angle,
             "distance" => self.distance,
             "alignment" => self.alignment,
+            "corridor_robot" => self.corridor_robot,
+            "corridor_object" => self.corridor_object,
+            "path_heading" => self.path_heading,
+            "corridor_exit" => self.corridor_exit,
             "terminal" => self.terminal,
             _ => 1.0,
         }
@@ -111,10 +181,25 @@ impl CostWeights {
 }
 
 /// Names of the terms, in the order [`running_terms`] returns them, then the terminal cost.
-pub const TERMS: [&str; 10] = ["velocity", "variance", "angle_to_goal", "overshoot", "contact", "bumper_angle", "distance", "alignment", "terminal", "total"];
+pub const TERMS: [&str; 14] = [
+    "velocity",
+    "variance",
+    "angle_to_goal",
+    "overshoot",
+    "contact",
+    "bumper_angle",
+    "distance",
+    "alignment",
+    "corridor_robot",
+    "corridor_object",
+    "path_heading",
+    "corridor_exit",
+    "terminal",
+    "total",
+];
 
 /// Number of running terms.
-pub const RUNNING: usize = 8;
+pub const RUNNING: usize = 12;
 
 /// Eq 4.9: C1 v² + C2 ω².
 pub fn velocity_cost(w: &CostWeights, s: &StepState) -> f64 {
@@ -126,19 +211,28 @@ pub fn variance_cost(w: &CostWeights, s: &StepState) -> f64 {
     w.variance * s.variance
 }
 
-/// Eq 4.11: C4 |θ_o − atan2(y_g − y_o, x_g − x_o)|, faded near the goal (`angle_fade_radius`).
-pub fn angle_to_goal_cost(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> f64 {
-    let (dx, dy) = (goal[0] - s.object[0], goal[1] - s.object[1]);
-    let fade = if w.angle_fade_radius > 0.0 { (dx.hypot(dy) / w.angle_fade_radius).min(1.0) } else { 1.0 };
-    let bearing = if w.angle_from_start { s.start_bearing } else { dy.atan2(dx) };
+/// Eq 4.11: C4 |θ_o − atan2(y_g − y_o, x_g − x_o)|, faded near the goal (`angle_fade_radius`);
+/// in clutter towards the intermediate pushing goal.
+pub fn angle_to_goal_cost(w: &CostWeights, s: &StepState, goal: &Goal) -> f64 {
+    let g = goal.point();
+    let fade = if w.angle_fade_radius > 0.0 { ((g[0] - s.object[0]).hypot(g[1] - s.object[1]) / w.angle_fade_radius).min(1.0) } else { 1.0 };
+    if fade == 0.0 {
+        return 0.0;
+    }
+    let bearing = if w.angle_from_start {
+        s.start_bearing
+    } else {
+        let a = goal.aim([s.object[0], s.object[1]], w.corridor_lookahead);
+        (a[1] - s.object[1]).atan2(a[0] - s.object[0])
+    };
     w.angle_to_goal * fade * wrap_angle(s.object[2] - bearing).abs()
 }
 
 /// Eq 4.12: C5 when the object is within `overshoot_radius` of the goal and moves away from it
 /// (by more than the deadband).
-pub fn overshoot_cost(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> f64 {
-    let d = (s.object[0] - goal[0]).hypot(s.object[1] - goal[1]);
-    let d_prev = (s.object_prev[0] - goal[0]).hypot(s.object_prev[1] - goal[1]);
+pub fn overshoot_cost(w: &CostWeights, s: &StepState, goal: &Goal) -> f64 {
+    let d = goal.distance(s.object);
+    let d_prev = goal.distance(s.object_prev);
     if d - d_prev > w.overshoot_deadband && d < w.overshoot_radius {
         w.overshoot
     } else {
@@ -167,8 +261,8 @@ pub fn bumper_angle_cost(w: &CostWeights, s: &StepState) -> f64 {
 }
 
 /// Extension: C_dist ‖p_o,t − p_g‖ on every step (the running form of Eq 4.15).
-pub fn distance_cost(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> f64 {
-    w.distance * (s.object[0] - goal[0]).hypot(s.object[1] - goal[1])
+pub fn distance_cost(w: &CostWeights, s: &StepState, goal: &Goal) -> f64 {
+    w.distance * goal.distance(s.object)
 }
 
 /// Extension: C_align |θ_r − θ_o|, the continuous counterpart of Eq 4.14.
@@ -176,14 +270,65 @@ pub fn alignment_cost(w: &CostWeights, s: &StepState) -> f64 {
     w.alignment * wrap_angle(s.robot[2] - s.object[2]).abs()
 }
 
-/// Eq 4.15: C8 ‖p_o,T − p_o,g‖.
-pub fn terminal_cost(w: &CostWeights, object: [f64; 3], goal: [f64; 2]) -> f64 {
-    w.terminal * (object[0] - goal[0]).hypot(object[1] - goal[1])
+/// Eq 4.17: C_grid = C9 M(x_r, y_r) + C10 M(x_o, y_o), as its two parts (0 in open space).
+pub fn corridor_costs(w: &CostWeights, s: &StepState, goal: &Goal) -> [f64; 2] {
+    match goal {
+        Goal::Open(_) => [0.0, 0.0],
+        Goal::Corridor(_, f) => [w.corridor_robot * f.sample(s.robot[0], s.robot[1]).normalized, w.corridor_object * f.sample(s.object[0], s.object[1]).normalized],
+    }
 }
 
-/// The running terms of Eq 4.8 for one step, in [`TERMS`] order.
-pub fn running_terms(w: &CostWeights, s: &StepState, goal: [f64; 2]) -> [f64; RUNNING] {
-    [velocity_cost(w, s), variance_cost(w, s), angle_to_goal_cost(w, s, goal), overshoot_cost(w, s, goal), contact_cost(w, s), bumper_angle_cost(w, s), distance_cost(w, s, goal), alignment_cost(w, s)]
+/// Eq 4.18: C_a,grid = C11 |θ_o − θ_path| (0 in open space).
+pub fn path_heading_cost(w: &CostWeights, s: &StepState, goal: &Goal) -> f64 {
+    match goal {
+        Goal::Open(_) => 0.0,
+        Goal::Corridor(_, f) => w.path_heading * f.heading_error(s.object[0], s.object[1], s.object[2]),
+    }
+}
+
+/// Whether a point of a body at `pose` (x, y, θ) given in the body frame lies outside the corridor.
+fn outside(f: &CorridorField, pose: [f64; 3], local: [f64; 2]) -> bool {
+    let (sin, cos) = pose[2].sin_cos();
+    f.sample(pose[0] + cos * local[0] - sin * local[1], pose[1] + sin * local[0] + cos * local[1]).normalized >= 1.0
+}
+
+/// Extension: C_exit when a corner of the robot or the box, or the middle of a robot side, is
+/// outside the corridor (M ≥ 1), which may be an obstacle.
+pub fn corridor_exit_cost(w: &CostWeights, s: &StepState, goal: &Goal) -> f64 {
+    let Goal::Corridor(_, f) = goal else { return 0.0 };
+    let (rx, ry) = (w.robot_length / 2.0, w.robot_width / 2.0);
+    let (ox, oy) = (w.object_size[0] / 2.0, w.object_size[1] / 2.0);
+    let robot_points = [[rx, ry], [rx, -ry], [-rx, ry], [-rx, -ry], [0.0, ry], [0.0, -ry], [-rx, 0.0]];
+    let object_points = [[ox, oy], [ox, -oy], [-ox, oy], [-ox, -oy]];
+    if robot_points.iter().any(|p| outside(f, s.robot, *p)) || object_points.iter().any(|p| outside(f, s.object, *p)) {
+        w.corridor_exit
+    } else {
+        0.0
+    }
+}
+
+/// Eq 4.15: C8 ‖p_o,T − p_o,g‖ (in clutter the distance still to go along the corridor).
+pub fn terminal_cost(w: &CostWeights, object: [f64; 3], goal: &Goal) -> f64 {
+    w.terminal * goal.distance(object)
+}
+
+/// The running terms of Eq 4.8 (Eq 4.16 in clutter) for one step, in [`TERMS`] order.
+pub fn running_terms(w: &CostWeights, s: &StepState, goal: &Goal) -> [f64; RUNNING] {
+    let [grid_robot, grid_object] = corridor_costs(w, s, goal);
+    [
+        velocity_cost(w, s),
+        variance_cost(w, s),
+        angle_to_goal_cost(w, s, goal),
+        overshoot_cost(w, s, goal),
+        contact_cost(w, s),
+        bumper_angle_cost(w, s),
+        distance_cost(w, s, goal),
+        alignment_cost(w, s),
+        grid_robot,
+        grid_object,
+        path_heading_cost(w, s, goal),
+        corridor_exit_cost(w, s, goal),
+    ]
 }
 
 #[cfg(test)]
@@ -197,7 +342,7 @@ mod tests {
     #[test]
     fn overshoot_only_fires_inside_the_radius_and_moving_away() {
         let w = CostWeights::default();
-        let goal = [3.0, 0.0];
+        let goal = &Goal::Open([3.0, 0.0]);
         assert_eq!(overshoot_cost(&w, &state([3.1, 0.0, 0.0], [3.05, 0.0, 0.0]), goal), w.overshoot, "past the goal, moving away");
         assert_eq!(overshoot_cost(&w, &state([2.95, 0.0, 0.0], [2.9, 0.0, 0.0]), goal), 0.0, "approaching");
         assert_eq!(overshoot_cost(&w, &state([1.5, 0.0, 0.0], [1.6, 0.0, 0.0]), goal), 0.0, "moving away but outside 1 m");
@@ -218,7 +363,7 @@ mod tests {
     #[test]
     fn angle_velocity_and_terminal_costs() {
         let w = CostWeights::default();
-        let goal = [3.0, 0.0];
+        let goal = &Goal::Open([3.0, 0.0]);
         let aligned = state([1.0, 0.0, 0.0], [0.99, 0.0, 0.0]);
         assert!(angle_to_goal_cost(&w, &aligned, goal).abs() < 1e-12);
         let turned = state([1.0, 0.0, 0.5], [0.99, 0.0, 0.5]);
@@ -230,7 +375,7 @@ mod tests {
 
     #[test]
     fn extension_terms() {
-        let goal = [3.0, 0.0];
+        let goal = &Goal::Open([3.0, 0.0]);
         let w = CostWeights { alignment: 2.0, ..CostWeights::default() };
         let mut s = state([1.0, 0.0, 0.0], [0.99, 0.0, 0.0]);
         assert!((distance_cost(&w, &s, goal) - 2.0 * w.distance).abs() < 1e-12, "2 m from the goal");
@@ -240,7 +385,7 @@ mod tests {
         // C4 from the horizon start: a box that drifted sideways but still points where the goal
         // was from the start costs nothing; per-step bearings would charge it.
         let mut drifted = state([2.0, 0.5, 0.0], [1.99, 0.5, 0.0]);
-        drifted.start_bearing = (goal[1] - 0.0).atan2(goal[0] - 1.0); // from (1, 0)
+        drifted.start_bearing = (0.0f64).atan2(3.0 - 1.0); // from (1, 0) to the goal (3, 0)
         let per_step = CostWeights { angle_from_start: false, angle_fade_radius: 0.0, ..CostWeights::default() };
         let from_start = CostWeights { angle_from_start: true, angle_fade_radius: 0.0, ..CostWeights::default() };
         assert!(angle_to_goal_cost(&per_step, &drifted, goal) > 0.1);

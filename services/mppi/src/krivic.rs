@@ -35,11 +35,14 @@ pub struct KrivicConfig {
     pub prior_count: f64,
     /// Most recent successful α kept.
     pub window: usize,
+    /// In clutter: arc length from the object's nearest corridor point to the intermediate goal
+    /// it pushes towards, m (Krivic et al.'s intermediate goals along the corridor).
+    pub corridor_lookahead: f64,
 }
 
 impl Default for KrivicConfig {
     fn default() -> Self {
-        KrivicConfig { speed: 0.35, k_mu: 1.0, k_gamma: 0.6, k_heading: 1.5, prior_mu: 0.0, prior_resultant: 4.0, prior_count: 5.0, window: 300 }
+        KrivicConfig { speed: 0.35, k_mu: 1.0, k_gamma: 0.6, k_heading: 1.5, prior_mu: 0.0, prior_resultant: 4.0, prior_count: 5.0, window: 300, corridor_lookahead: 1.0 }
     }
 }
 
@@ -122,13 +125,14 @@ pub struct Krivic {
     prev: Option<([f64; 2], f64, f64)>,
     mu: f64,
     kappa: f64,
+    corridor: Option<std::sync::Arc<push_planner::CorridorField>>,
 }
 
 impl Krivic {
     /// A controller with the prior only.
     pub fn new(config: KrivicConfig, limits: RobotLimits) -> Self {
         let (mu, kappa) = von_mises_map(&[], config.prior_mu, config.prior_resultant, config.prior_count);
-        Krivic { config, limits, successes: Vec::new(), prev: None, mu, kappa }
+        Krivic { config, limits, successes: Vec::new(), prev: None, mu, kappa, corridor: None }
     }
 
     /// Current MAP estimates (μ, κ).
@@ -146,8 +150,17 @@ impl Controller for Krivic {
         *self = Krivic::new(self.config, self.limits);
     }
 
+    fn set_corridor(&mut self, corridor: Option<std::sync::Arc<push_planner::CorridorField>>) {
+        self.corridor = corridor;
+    }
+
     fn command(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) -> UnicycleCommand {
         let p = [object.pose.x, object.pose.y];
+        // In clutter the object is pushed towards the intermediate goal along the corridor.
+        let goal = match &self.corridor {
+            Some(f) if (goal[0] - p[0]).hypot(goal[1] - p[1]) > self.config.corridor_lookahead => f.intermediate_goal(p[0], p[1], self.config.corridor_lookahead),
+            _ => goal,
+        };
         let push_dir = (p[1] - robot.pose.y).atan2(p[0] - robot.pose.x);
         let goal_dir = (goal[1] - p[1]).atan2(goal[0] - p[0]);
         let alpha = wrap_angle(goal_dir - push_dir);

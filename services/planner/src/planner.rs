@@ -5,9 +5,9 @@
 //! One distance map serves every layer: the costmap's inflation, the diagram, the clearance of path
 //! cells and the corridor radii. The Voronoi diagram of obstacles inflated by a constant radius is
 //! the diagram of the raw obstacles, so the diagram is computed once on the raw occupancy and the
-//! inflation enters as clearances: a path cell needs `path_clearance`, and a circle's radius is its
-//! distance to the nearest cell the costmap calls inscribed or lethal (distance − inscribed radius),
-//! so M = 1 is where the robot's centre would bring its side against an obstacle.
+//! inflation enters as clearances: a path cell needs `path_clearance`. A circle's radius is its
+//! distance to the nearest occupied cell, as in the thesis, so every point with M < 1 is free and
+//! the controller can check the corners of the robot and the box against M.
 
 use crate::astar::{astar, nearest, Moves};
 use crate::corridor::{resample_path, CorridorConfig, CorridorField};
@@ -224,10 +224,11 @@ impl Planner {
         let roomy = |c: usize| v.distance(c) >= self.config.shortcut_clearance;
         let polyline = shortcut_ends(&polyline, &|p: [f64; 2]| g.index_of(p[0], p[1]).is_some_and(roomy), g.resolution);
         let mut points = resample_path(&polyline, self.config.corridor.spacing);
-        let inscribed = self.config.inflation.inscribed_radius;
         for p in &mut points {
-            let d = g.index_of(p.x, p.y).map_or(0.0, |c| v.distance(c));
-            p.radius = (d - inscribed).clamp(0.0, self.config.corridor.max_radius);
+            // The distance map measures between cell centres; half a cell less keeps the circle
+            // off the occupied cell's area.
+            let d = g.index_of(p.x, p.y).map_or(0.0, |c| v.distance(c)) - g.resolution / 2.0;
+            p.radius = d.clamp(0.0, self.config.corridor.max_radius);
         }
         Ok(CorridorField::new(g, points, self.config.corridor.cap))
     }
@@ -261,13 +262,15 @@ fn shortcut_ends(path: &[[f64; 2]], clear: &dyn Fn([f64; 2]) -> bool, step: f64)
     out
 }
 
-/// Why the corridor should be planned again, if it should: no corridor yet, a cell within the
-/// corridor's reach changed in the last map update, or the robot or the object left the corridor
-/// (M > 1). Changes far from the corridor leave it as it is.
+/// Why the corridor should be planned again, if it should: no corridor yet, the last map update
+/// put an obstacle inside the corridor (M < 1: typically a part of the world the robot had not
+/// seen before), or the robot or the object left the corridor (M > 1). Other changes leave it as
+/// it is: cells that turned free only make the corridor conservative, and replanning on every
+/// change would move the corridor under the controller at every scan.
 pub fn replan_reason(field: Option<&CorridorField>, changes: &[CellChange], robot: [f64; 2], object: [f64; 2]) -> Option<&'static str> {
     let Some(f) = field else { return Some("no corridor") };
-    if changes.iter().any(|c| f.nearest.get(c.index).is_some_and(|&n| n != crate::corridor::NO_POINT)) {
-        return Some("map changed");
+    if changes.iter().any(|c| c.occupied && f.normalized.get(c.index).is_some_and(|&m| m < 1.0)) {
+        return Some("obstacle in the corridor");
     }
     if f.sample(robot[0], robot[1]).normalized > 1.0 {
         return Some("robot left the corridor");

@@ -171,7 +171,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     let world = push_sim::WorldConfig::load_or_default(args.world.as_deref())?;
     trajectory_plot(
         &args.out.join("trajectory.png"),
-        &TrajectoryPlot { robot: &robot_path, object: &object_path, goal: args.goal, box_half: [world.object.half_x(), world.object.half_y()], outline_every: 10, obstacles: &[], extra_objects: &[], extra_robots: &[] },
+        &TrajectoryPlot { robot: &robot_path, object: &object_path, goal: args.goal, box_half: [world.object.half_x(), world.object.half_y()], outline_every: 10, obstacles: &[], corridor: &[], extra_objects: &[], extra_robots: &[] },
     )?;
     println!("recording: {} (pushctl log info / pushctl replay)", recording.display());
     println!(

@@ -13,13 +13,19 @@ use push_mppi::krivic::{Krivic, KrivicConfig};
 use push_mppi::{Mppi, MppiConfig};
 use push_sim::physics::{robot_pose_in_contact, ContactStatus, SimEvent};
 use push_sim::{Simulator, WorldConfig};
+use crate::clutter::EpisodePlanner;
+use push_planner::PlannerConfig;
 use rand::SeedableRng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// Built-in suites.
-const BUILTIN: &[(&str, &str)] = &[("table-5.2", include_str!("../suites/table-5.2.toml")), ("smoke", include_str!("../suites/smoke.toml"))];
+const BUILTIN: &[(&str, &str)] = &[
+    ("table-5.2", include_str!("../suites/table-5.2.toml")),
+    ("table-5.3", include_str!("../suites/table-5.3.toml")),
+    ("smoke", include_str!("../suites/smoke.toml")),
+];
 
 /// A suite file.
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -42,6 +48,19 @@ pub struct Suite {
     /// World file (default world when absent).
     #[serde(default)]
     pub world: Option<PathBuf>,
+    /// A world per goal (built-in names or files), overriding `world`; as many as goals.
+    #[serde(default)]
+    pub goal_worlds: Vec<PathBuf>,
+    /// Planner settings file for worlds with obstacles (defaults when absent).
+    #[serde(default)]
+    pub planner: Option<PathBuf>,
+}
+
+impl Suite {
+    /// The world of goal `i`.
+    pub fn world_of(&self, i: usize) -> Option<&Path> {
+        self.goal_worlds.get(i).or(self.world.as_ref()).map(|p| p.as_path())
+    }
 }
 
 /// Table 4.2 ranges.
@@ -127,8 +146,12 @@ pub struct RunRecord {
     pub success: bool,
     /// Success at each threshold.
     pub success_at: Vec<bool>,
-    /// How it ended: reached, stalled, timeout, contact_lost.
+    /// How it ended: reached, stalled, timeout, contact_lost, collision.
     pub outcome: String,
+    /// Whether robot or box touched an obstacle.
+    pub collision: bool,
+    /// Corridors planned (0 in open space).
+    pub plans: usize,
     /// Final distance of the object to the goal, m.
     pub accuracy_m: f64,
     /// Time to the end, s.
@@ -143,6 +166,9 @@ pub struct RunRecord {
     object_path: Vec<Pose2>,
     #[serde(skip)]
     commands: Vec<UnicycleCommand>,
+    /// The first corridor's circles (x, y, r), for the plot.
+    #[serde(skip)]
+    corridor: Vec<[f64; 3]>,
 }
 
 /// Mean and standard deviation.
@@ -181,6 +207,8 @@ pub struct Aggregate {
     pub path_object_m: Stat,
     /// Robot path length.
     pub path_robot_m: Stat,
+    /// Runs in which robot or box touched an obstacle.
+    pub collisions: usize,
 }
 
 #[derive(Debug, Serialize)]
@@ -189,6 +217,10 @@ struct Results {
     threshold_m: f64,
     thresholds_m: Vec<f64>,
     world: String,
+    /// World per goal, where the suite names them.
+    goal_worlds: Vec<String>,
+    /// Planner settings used in worlds with obstacles.
+    planner: Option<PlannerConfig>,
     /// The MPPI settings every MPPI run used (seed aside: run i uses suite seed + i).
     mppi: Option<MppiConfig>,
     /// The Krivic et al. settings.
@@ -207,6 +239,9 @@ pub fn load_suite(name: &str) -> Result<Suite> {
     if suite.goals.is_empty() || suite.thresholds.is_empty() || suite.runs == 0 {
         bail!("suite {name}: needs goals, thresholds and runs > 0");
     }
+    if !suite.goal_worlds.is_empty() && suite.goal_worlds.len() != suite.goals.len() {
+        bail!("suite {name}: {} goal_worlds for {} goals", suite.goal_worlds.len(), suite.goals.len());
+    }
     Ok(suite)
 }
 
@@ -223,13 +258,19 @@ pub fn initial_poses(world: &WorldConfig, init: &Initial, seed: u64) -> (Pose2, 
 }
 
 /// One closed-loop episode in lockstep with any controller (the services' controller code,
-/// in-process). Ends when the episode rules say so or contact is lost.
-pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usize, controller: &mut dyn Controller) -> RunRecord {
+/// in-process). Ends when the episode rules say so, contact is lost or, in a world with obstacles,
+/// robot or box touches one. With `planner` settings the planner runs on every scan (Sec 4.1.3)
+/// and hands its corridor to the controller.
+pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usize, controller: &mut dyn Controller, planner: Option<PlannerConfig>) -> RunRecord {
     let seed = suite.seed + run as u64;
     let (robot0, object0) = initial_poses(world, &suite.initial, seed);
     let mut sim = Simulator::new(world.clone(), seed);
     sim.reset(seed, Some((robot0, object0)));
     controller.reset();
+    controller.set_corridor(None);
+    let mut clutter = planner.map(|cfg| EpisodePlanner::new(cfg, goal));
+    let mut first_corridor: Vec<[f64; 3]> = Vec::new();
+    let mut collision = false;
     let rules = EpisodeRules { time_limit: suite.time_limit, ..EpisodeRules::default() };
     let mut tracker = EpisodeTracker::new(rules);
     let (mut robot_path, mut object_path) = (vec![robot0], vec![object0]);
@@ -242,18 +283,35 @@ pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usiz
             outcome = end.as_str().to_string();
             break;
         }
+        if let Some(p) = clutter.as_mut() {
+            if sim.scan_due() && p.on_scan(&mut sim) {
+                if first_corridor.is_empty() {
+                    first_corridor = p.corridor.as_ref().map(|f| f.points.iter().map(|q| [q.x, q.y, q.radius]).collect()).unwrap_or_default();
+                }
+                controller.set_corridor(p.corridor.clone());
+            }
+        }
         let command = controller.command(&s.robot, &s.object, goal);
         commands.push(command);
         let events = sim.step(command);
         let after = sim.snapshot();
         robot_path.push(after.robot.pose);
         object_path.push(after.object.pose);
+        if events.iter().any(|e| matches!(e, SimEvent::Collision { .. })) {
+            collision = true;
+            outcome = "collision".to_string();
+            break;
+        }
         if events.iter().any(|e| matches!(e, SimEvent::ContactLost { .. })) {
             outcome = "contact_lost".to_string();
             break;
         }
     }
-    finish(suite, goal, controller.name(), run, seed, outcome, sim.snapshot().status, robot_path, object_path, commands, sim.time())
+    let mut rec = finish(suite, goal, controller.name(), run, seed, outcome, sim.snapshot().status, robot_path, object_path, commands, sim.time());
+    rec.collision = collision;
+    rec.plans = clutter.as_ref().map_or(0, |p| p.plans);
+    rec.corridor = first_corridor;
+    rec
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -272,7 +330,7 @@ pub(crate) fn finish(
 ) -> RunRecord {
     let last = object_path.last().copied().unwrap_or_default();
     let accuracy = (last.x - goal[0]).hypot(last.y - goal[1]);
-    let ok = outcome != "contact_lost" && outcome != "timeout" && status == ContactStatus::OnBumper;
+    let ok = !matches!(outcome.as_str(), "contact_lost" | "timeout" | "collision") && status == ContactStatus::OnBumper;
     let success_at: Vec<bool> = suite.thresholds.iter().map(|t| ok && accuracy < *t).collect();
     RunRecord {
         goal,
@@ -282,6 +340,8 @@ pub(crate) fn finish(
         success: success_at[0],
         success_at,
         outcome,
+        collision: false,
+        plans: 0,
         accuracy_m: accuracy,
         time_s: time,
         path_object_m: push_models::path_length(&object_path),
@@ -289,6 +349,7 @@ pub(crate) fn finish(
         robot_path,
         object_path,
         commands,
+        corridor: Vec::new(),
     }
 }
 
@@ -319,6 +380,7 @@ fn aggregate(suite: &Suite, goal: [f64; 2], method: &str, runs: &[&RunRecord]) -
         time_s: f(|r| r.time_s),
         path_object_m: f(|r| r.path_object_m),
         path_robot_m: f(|r| r.path_robot_m),
+        collisions: runs.iter().filter(|r| r.collision).count(),
     }
 }
 
@@ -346,7 +408,13 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if let Some(r) = args.runs {
         suite.runs = r;
     }
-    let world = WorldConfig::load_or_default(suite.world.as_deref())?;
+    let worlds: Vec<WorldConfig> = (0..suite.goals.len())
+        .map(|i| WorldConfig::load_or_default(suite.world_of(i)).with_context(|| format!("world of goal {i}")))
+        .collect::<Result<_>>()?;
+    let world = &worlds[0];
+    let planner_cfg = crate::plan::planner_settings(suite.planner.as_deref())?;
+    // The planner runs in worlds with obstacles.
+    let planner_of = |i: usize| (!worlds[i].obstacles.is_empty()).then_some(planner_cfg);
     let ensemble = if args.methods.iter().any(|m| m == "mppi") { Some(load(&args.model).with_context(|| format!("loading {}", args.model.display()))?.0) } else { None };
     for m in &args.methods {
         if !matches!(m.as_str(), "mppi" | "krivic") {
@@ -355,18 +423,22 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     }
     let base = mppi_settings(args)?;
     let krivic: KrivicConfig = push_mppi::read_settings(args.krivic_config.as_deref(), "Krivic settings")?;
-    let jobs: Vec<(String, [f64; 2], usize)> = args.methods.iter().flat_map(|m| suite.goals.iter().flat_map(move |g| (0..suite.runs).map(move |r| (m.clone(), *g, r)))).collect();
+    let jobs: Vec<(String, usize, usize)> = args.methods.iter().flat_map(|m| (0..suite.goals.len()).flat_map(move |g| (0..suite.runs).map(move |r| (m.clone(), g, r)))).collect();
     let bar = crate::data::bar(jobs.len() as u64, "episodes");
     if args.mesh {
         if let Some(m) = args.methods.iter().find(|m| *m != "mppi") {
             bail!("--mesh drives the MPPI service only, not {m:?}");
         }
+        if worlds.iter().any(|w| !w.obstacles.is_empty()) {
+            bail!("--mesh runs obstacle-free suites only (the planner service is not in its mesh)");
+        }
     }
     let runs: Vec<RunRecord> = if args.mesh {
         let ensemble = ensemble.as_ref().context("no model loaded")?;
         let mut runs = Vec::new();
-        for (_, g, r) in &jobs {
-            let rec = tokio::task::block_in_place(|| tokio::runtime::Handle::current().block_on(crate::eval_mesh::run_episode_mesh(&world, &suite, *g, *r, base, ensemble)))
+        for (_, gi, r) in &jobs {
+            let g = &suite.goals[*gi];
+            let rec = tokio::task::block_in_place(|| tokio::runtime::Handle::current().block_on(crate::eval_mesh::run_episode_mesh(&worlds[*gi], &suite, *g, *r, base, ensemble)))
                 .with_context(|| format!("run {r} to ({}, {}) over the mesh", g[0], g[1]))?;
             bar.inc(1);
             runs.push(rec);
@@ -374,15 +446,16 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         runs
     } else {
         jobs.par_iter()
-            .map(|(m, g, r)| {
+            .map(|(m, gi, r)| {
                 let seed = suite.seed + *r as u64;
+                let (world, g) = (&worlds[*gi], suite.goals[*gi]);
                 let rec = match (m.as_str(), ensemble.as_ref()) {
                     ("mppi", Some(e)) => {
                         let cfg = MppiConfig { seed, ..base };
                         let mppi = Mppi::new(cfg, world.robot.limits);
-                        run_episode(&world, &suite, *g, *r, &mut MppiController { mppi, ensemble: e, substeps: world.physics.substeps as usize })
+                        run_episode(world, &suite, g, *r, &mut MppiController { mppi, ensemble: e, substeps: world.physics.substeps as usize }, planner_of(*gi))
                     }
-                    _ => run_episode(&world, &suite, *g, *r, &mut Krivic::new(krivic, world.robot.limits)),
+                    _ => run_episode(world, &suite, g, *r, &mut Krivic::new(krivic, world.robot.limits), planner_of(*gi)),
                 };
                 bar.inc(1);
                 rec
@@ -393,10 +466,10 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let mut results = Vec::new();
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     for m in &args.methods {
-        for g in &suite.goals {
+        for (gi, g) in suite.goals.iter().enumerate() {
             let these: Vec<&RunRecord> = runs.iter().filter(|r| &r.method == m && r.goal == *g).collect();
             results.push(aggregate(&suite, *g, m, &these));
-            plot_goal(&args.out.join(format!("{}_{}_{}.png", m, g[0], g[1])), &these, &world, *g)?;
+            plot_goal(&args.out.join(format!("{}_{}_{}.png", m, g[0], g[1])), &these, &worlds[gi], *g)?;
         }
     }
     if args.traces {
@@ -411,6 +484,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         threshold_m: suite.thresholds[0],
         thresholds_m: suite.thresholds.clone(),
         world: suite.world.as_ref().map_or("default".into(), |p| p.display().to_string()),
+        goal_worlds: suite.goal_worlds.iter().map(|p| p.display().to_string()).collect(),
+        planner: worlds.iter().any(|w| !w.obstacles.is_empty()).then_some(planner_cfg),
         mppi: args.methods.iter().any(|m| m == "mppi").then_some(base),
         krivic: args.methods.iter().any(|m| m == "krivic").then_some(krivic),
         results: results.clone(),
@@ -437,7 +512,8 @@ fn plot_goal(path: &Path, runs: &[&RunRecord], world: &WorldConfig, goal: [f64; 
             goal,
             box_half: [world.object.half_x(), world.object.half_y()],
             outline_every: 10,
-            obstacles: &[],
+            obstacles: &crate::clutter::obstacle_rects(world),
+            corridor: first.map_or(&[][..], |r| &r.corridor[..]),
             extra_objects: &others,
             extra_robots: &other_robots,
         },
@@ -447,13 +523,13 @@ fn plot_goal(path: &Path, runs: &[&RunRecord], world: &WorldConfig, goal: [f64; 
 fn markdown(suite: &Suite, results: &[Aggregate]) -> String {
     let mut md = format!("# {} ({} runs per goal, default world unless stated)\n\n", suite.name, suite.runs);
     md += &format!(
-        "| goal | method | success @{} m | success @{} m | accuracy [m] | time [s] | object path [m] | robot path [m] |\n|---|---|---|---|---|---|---|---|\n",
+        "| goal | method | success @{} m | success @{} m | accuracy [m] | time [s] | object path [m] | robot path [m] | collisions |\n|---|---|---|---|---|---|---|---|---|\n",
         suite.thresholds[0],
         suite.thresholds.get(1).copied().unwrap_or(suite.thresholds[0])
     );
     for a in results {
         md += &format!(
-            "| ({}, {}) | {} | {:.2} | {:.2} | {:.3} ± {:.3} | {:.1} ± {:.1} | {:.2} ± {:.2} | {:.2} ± {:.2} |\n",
+            "| ({}, {}) | {} | {:.2} | {:.2} | {:.3} ± {:.3} | {:.1} ± {:.1} | {:.2} ± {:.2} | {:.2} ± {:.2} | {} |\n",
             a.goal[0],
             a.goal[1],
             a.method,
@@ -466,9 +542,10 @@ fn markdown(suite: &Suite, results: &[Aggregate]) -> String {
             a.path_object_m.mean,
             a.path_object_m.std,
             a.path_robot_m.mean,
-            a.path_robot_m.std
+            a.path_robot_m.std,
+            a.collisions
         );
     }
-    md += "\nPlots: `<method>_<gx>_<gy>.png`, box paths of every run (red), box outlines of the first run (grey), goal (green).\n";
+    md += "\nPlots: `<method>_<gx>_<gy>.png`, box paths of every run (red), robot paths (blue), box outlines of the first run (grey), goal (green), obstacles (black), the first run's first corridor (green circles).\n";
     md
 }

@@ -79,6 +79,8 @@ pub struct TrajectoryPlot<'a> {
     pub outline_every: usize,
     /// Obstacles as rectangles.
     pub obstacles: &'a [push_models::geometry::OrientedRect],
+    /// Corridor circles (x, y, radius), drawn as green outlines.
+    pub corridor: &'a [[f64; 3]],
     /// More box paths (other runs), drawn thinner.
     pub extra_objects: &'a [Vec<push_models::Pose2>],
     /// More robot paths (other runs), drawn thinner.
@@ -118,6 +120,13 @@ pub fn trajectory_plot(path: &Path, p: &TrajectoryPlot) -> Result<()> {
     for o in p.obstacles {
         let c: Vec<(f64, f64)> = o.corners().iter().map(|v| (v.x, v.y)).collect();
         chart.draw_series(std::iter::once(Polygon::new(c, BLACK.filled()))).map_err(e)?;
+    }
+    for c in p.corridor.iter().step_by(3) {
+        let ring: Vec<(f64, f64)> = (0..=32).map(|k| {
+            let a = k as f64 / 32.0 * std::f64::consts::TAU;
+            (c[0] + c[2] * a.cos(), c[1] + c[2] * a.sin())
+        }).collect();
+        chart.draw_series(LineSeries::new(ring, RGBColor(150, 210, 150).stroke_width(1))).map_err(e)?;
     }
     for q in p.object.iter().step_by(p.outline_every.max(1)) {
         let r = push_models::geometry::OrientedRect::new(*q, p.box_half[0], p.box_half[1]);
