@@ -7,6 +7,10 @@
 //! goal or after the episode ended (one stop command on the way out; the base's own command timeout
 //! does the rest). That keeps a lockstep simulator, which steps once per command, in step with the
 //! controller: one command per state, the same sequence as the in-process evaluation.
+//!
+//! In clutter the planner's corridor (`push/<robot>/corridor`) switches on the corridor terms
+//! (Eq 4.16–4.18) for the goal it was planned for; while the planner reports no path the robot
+//! stands still rather than push blind.
 
 use crate::controller::{CycleReport, Mppi};
 use crate::episode::{EpisodeEnd, EpisodeRules, EpisodeTracker};
@@ -19,6 +23,8 @@ use push_models::{ObjectState, RobotState, UnicycleCommand};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
 use push_proto::node::{now_ns, query, CallbackSubscriber, Node, NodeError, Qos, Received, Sequencer, TypedPublisher};
+use push_planner::corridor::CorridorConfig;
+use push_planner::CorridorField;
 use std::future::Future;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -40,6 +46,15 @@ pub struct ServiceConfig {
     pub substeps: usize,
     /// Robot limits.
     pub limits: RobotLimits,
+}
+
+/// The latest corridor from the planner.
+#[derive(Debug, Default)]
+struct CorridorSlot {
+    version: u64,
+    field: Option<Arc<CorridorField>>,
+    blocked: bool,
+    goal: Option<[f64; 2]>,
 }
 
 /// Where this cycle's rollouts came from.
@@ -128,6 +143,31 @@ pub async fn run(node: &Node, cfg: ServiceConfig, ensemble: Option<Ensemble>, sh
         }
     })
     .await?;
+    let corridor_slot: Arc<Mutex<CorridorSlot>> = Arc::new(Mutex::new(CorridorSlot::default()));
+    let corridor_sink = corridor_slot.clone();
+    let _corridors = CallbackSubscriber::declare(node.session(), node.key(Stream::Corridor), move |c: Received<msg::Corridor>| {
+        let goal = c.msg.goal.as_ref().map(|g| [g.x, g.y]);
+        let update = match msg::CorridorStatus::try_from(c.msg.status) {
+            Ok(msg::CorridorStatus::Ok) => match CorridorField::from_msg(&c.msg, CorridorConfig::default().cap) {
+                Ok(f) => Some((Some(Arc::new(f)), false)),
+                Err(e) => {
+                    tracing::warn!(error = %e, "corridor dropped");
+                    None
+                }
+            },
+            Ok(msg::CorridorStatus::NoPath) => Some((None, true)),
+            _ => None,
+        };
+        if let (Some((field, blocked)), Ok(mut s)) = (update, corridor_sink.lock()) {
+            s.version += 1;
+            s.field = field;
+            s.blocked = blocked;
+            s.goal = goal;
+        }
+    })
+    .await?;
+    let mut corridor_version = 0u64;
+    let mut blocked = false;
     let cmd_pub: TypedPublisher<msg::VelocityCommand> = TypedPublisher::declare(node.session(), node.key(Stream::CmdVel), Qos::Control).await?;
     let diag_pub: TypedPublisher<msg::ControllerDiagnostics> = TypedPublisher::declare(node.session(), node.key(Stream::MppiDiag), Qos::Bulk).await?;
     let event_pub: TypedPublisher<msg::EpisodeEvent> = TypedPublisher::declare(node.session(), node.key(Stream::Events), Qos::Reliable).await?;
@@ -202,6 +242,18 @@ pub async fn run(node: &Node, cfg: ServiceConfig, ensemble: Option<Ensemble>, sh
             }
         }
         if ended.is_some() {
+            continue;
+        }
+        if let Ok(c) = corridor_slot.lock() {
+            if c.version != corridor_version {
+                corridor_version = c.version;
+                let for_this_goal = c.goal.is_some_and(|g| (g[0] - goal[0]).hypot(g[1] - goal[1]) < 0.01);
+                blocked = c.blocked && for_this_goal;
+                mppi.set_corridor(c.field.clone().filter(|_| for_this_goal));
+            }
+        }
+        if blocked {
+            cmd_pub.put(&command_to_msg(&UnicycleCommand::STOP, cmd_seq.header(now_ns(), "robot"))).await?;
             continue;
         }
         mppi.sample();

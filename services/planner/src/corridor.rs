@@ -253,6 +253,7 @@ impl CorridorField {
     pub fn to_msg(&self, header: msg::Header, goal: [f64; 2]) -> msg::Corridor {
         let g = &self.geometry;
         msg::Corridor {
+            goal: Some(msg::Goal { header: Some(header.clone()), x: goal[0], y: goal[1], tolerance: 0.0 }),
             header: Some(header),
             status: msg::CorridorStatus::Ok as i32,
             message: String::new(),
@@ -264,7 +265,6 @@ impl CorridorField {
                 origin: Some(msg::Pose2D { x: g.origin[0], y: g.origin[1], theta: 0.0 }),
                 values: self.normalized.clone(),
             }),
-            goal: Some(msg::Goal { header: None, x: goal[0], y: goal[1], tolerance: 0.0 }),
         }
     }
 }

@@ -19,3 +19,51 @@ pub mod voronoi;
 
 pub use corridor::CorridorField;
 pub use planner::{replan_reason, PlanError, Planner, PlannerConfig};
+pub mod service;
+
+/// Arguments of the planner service (`pushctl planner`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct PlannerArgs {
+    /// Goal of the object, "X,Y" (also settable on push/<robot>/goal).
+    #[arg(long, value_parser = parse_goal)]
+    pub goal: Option<[f64; 2]>,
+    /// Planner settings as a TOML file (fields of PlannerConfig; defaults for what is missing).
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
+    /// Box extents along its x and y axes, "X,Y" in m (its LiDAR returns are not obstacles).
+    #[arg(long, value_parser = parse_goal, default_value = "0.32,0.48")]
+    pub object_size: [f64; 2],
+}
+
+fn parse_goal(s: &str) -> Result<[f64; 2], String> {
+    let (x, y) = s.split_once(',').ok_or_else(|| format!("{s:?}: expected X,Y"))?;
+    let p = |v: &str| v.trim().parse::<f64>().map_err(|e| format!("{s:?}: {e}"));
+    let g = [p(x)?, p(y)?];
+    if g.iter().all(|v| v.is_finite()) {
+        Ok(g)
+    } else {
+        Err(format!("{s:?}: not finite"))
+    }
+}
+
+/// Reads the planner settings file (or the defaults) and checks it.
+pub fn read_config(path: Option<&std::path::Path>) -> anyhow::Result<PlannerConfig> {
+    use anyhow::Context;
+    let cfg: PlannerConfig = match path {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str(&text).with_context(|| format!("planner settings {}", p.display()))?
+        }
+        None => PlannerConfig::default(),
+    };
+    cfg.validate().map_err(|e| anyhow::anyhow!("planner settings: {e}"))?;
+    Ok(cfg)
+}
+
+/// Runs the service with these arguments until Ctrl-C or SIGTERM.
+pub async fn run_service(node: &push_proto::node::Node, args: &PlannerArgs) -> anyhow::Result<()> {
+    let cfg = service::ServiceConfig { planner: read_config(args.config.as_deref())?, goal: args.goal, object_size: args.object_size, republish: std::time::Duration::from_secs(1) };
+    let stats = service::run(node, cfg, push_proto::node::shutdown_signal()).await?;
+    tracing::info!(?stats, "planner stopped");
+    Ok(())
+}

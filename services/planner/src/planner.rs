@@ -195,12 +195,16 @@ impl Planner {
         let traversable = |c: usize| v.distance(c) >= clear;
         let on_graph = |c: usize| v.is_voronoi(c) && traversable(c);
         // The ends may sit closer to an obstacle than the path clearance (the box starts where it
-        // starts): their connectors may cross any free cell.
-        let free = |c: usize| !v.is_occupied(c);
+        // starts): a connector keeps the clearance of its end, so it never squeezes through a gap
+        // narrower than where it starts (a gap between two scan returns on a wall, say).
+        let connector = |end: usize| {
+            let need = v.distance(end).min(clear);
+            move |c: usize| !v.is_occupied(c) && v.distance(c) >= need
+        };
         let (w, h) = (g.width, g.height);
         let via_graph = || -> Option<Vec<usize>> {
-            let (to_graph, _) = nearest(w, h, &free, s, &on_graph)?;
-            let (from_graph, _) = nearest(w, h, &free, t, &on_graph)?;
+            let (to_graph, _) = nearest(w, h, &connector(s), s, &on_graph)?;
+            let (from_graph, _) = nearest(w, h, &connector(t), t, &on_graph)?;
             let (a, b) = (*to_graph.last()?, *from_graph.last()?);
             let (middle, _) = astar(w, h, &on_graph, a, b, Moves::Diagonal)?;
             let mut cells = to_graph;

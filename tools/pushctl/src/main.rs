@@ -32,6 +32,8 @@ enum Command {
     Sim(push_sim::SimArgs),
     /// Run the MPPI pushing controller service.
     Mppi(push_mppi::MppiArgs),
+    /// Run the obstacle-aware planner service (LiDAR -> pushing corridor).
+    Planner(push_planner::PlannerArgs),
     /// Start a set of services from a launch file, each as its own process, on one mesh.
     Launch(launch::LaunchArgs),
     /// List the live services (liveliness) and the streams on the mesh with their rates.
@@ -73,6 +75,12 @@ async fn main() -> anyhow::Result<()> {
             let world = push_sim::WorldConfig::load_or_default(args.world_limits.as_deref())?;
             let node = Node::start(&cli.mesh, "mppi").await?;
             let result = push_mppi::run_service(&node, &args, world.robot.limits, world.physics.substeps as usize).await;
+            node.close().await?;
+            result
+        }
+        Command::Planner(args) => {
+            let node = Node::start(&cli.mesh, "planner").await?;
+            let result = push_planner::run_service(&node, &args).await;
             node.close().await?;
             result
         }
