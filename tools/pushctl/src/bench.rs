@@ -75,6 +75,22 @@ pub enum BenchKind {
         #[arg(long, default_value = "out/bench/logger")]
         out: PathBuf,
     },
+    /// Planner: full rebuild of the distance map and Voronoi diagram, incremental update after one
+    /// scan, and planning (A*, corridor), on square grids of 0.05 m cells.
+    Planner {
+        /// World whose obstacles are scanned (built-in name or file).
+        #[arg(long, default_value = "obstacles-2")]
+        world: PathBuf,
+        /// Grid sizes (cells a side).
+        #[arg(long, value_delimiter = ',', default_values_t = [200usize, 400, 800])]
+        grids: Vec<usize>,
+        /// Repetitions per case.
+        #[arg(long, default_value_t = 40)]
+        reps: usize,
+        /// Output folder for bench.json.
+        #[arg(long, default_value = "out/bench/planner")]
+        out: PathBuf,
+    },
     /// Latency of the state stream over Zenoh on loopback (two sessions, TCP).
     Mesh {
         /// Publication rate, Hz.
@@ -87,6 +103,66 @@ pub enum BenchKind {
         #[arg(long, default_value = "out/bench/mesh")]
         out: PathBuf,
     },
+}
+
+#[derive(Debug, Serialize)]
+struct PlannerCase {
+    grid: usize,
+    mode: &'static str,
+    ms_p50: f64,
+    ms_p99: f64,
+    /// Queue pops of the distance-map update (rebuild, incremental) per repetition, mean.
+    cells_processed: f64,
+}
+
+/// `bench planner`: the robot drives through the world in 5 cm steps, scanning at each; the map
+/// starts from the scans of the first `reps` poses.
+fn bench_planner(world_path: &Path, grids: &[usize], reps: usize, out: &Path) -> Result<()> {
+    use push_planner::grid::GridGeometry;
+    use push_planner::{Planner, PlannerConfig};
+    let world = WorldConfig::load(world_path).with_context(|| format!("world {}", world_path.display()))?;
+    let reps = reps.max(2);
+    let mut cases = Vec::new();
+    let bar = crate::data::bar((grids.len() * reps * 3) as u64, "planner cases");
+    for &n in grids {
+        let half = n as f64 * 0.05 / 2.0;
+        let cfg = PlannerConfig { grid: GridGeometry { resolution: 0.05, width: n, height: n, origin: [2.75 - half, -half] }, ..PlannerConfig::default() };
+        let mut planner = Planner::new(cfg);
+        let mut sim = Simulator::new(world.clone(), 0);
+        let pose_at = |k: usize| Pose2::new(-0.655 + 0.05 * k as f64, -1.2 * (k as f64 / reps as f64), -0.3);
+        // Warm-up: scans along the way, so the map holds what a robot has seen by mid-push.
+        for k in 0..reps {
+            sim.reset(0, Some((pose_at(k), Pose2::new(10.0, 10.0, 0.0))));
+            let scan = sim.scan();
+            planner.integrate_scan(&crate::clutter::scan_rays(&scan, &world), None);
+        }
+        let (mut rebuild, mut incremental, mut plan) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut rebuilt_cells, mut updated_cells) = (0usize, 0usize);
+        for k in 0..reps {
+            let t = Instant::now();
+            rebuilt_cells += planner.rebuild().processed;
+            rebuild.push(t.elapsed().as_secs_f64() * 1e3);
+            bar.inc(1);
+            sim.reset(0, Some((pose_at(reps + k), Pose2::new(10.0, 10.0, 0.0))));
+            let scan = sim.scan();
+            let t = Instant::now();
+            let update = planner.integrate_scan(&crate::clutter::scan_rays(&scan, &world), None);
+            incremental.push(t.elapsed().as_secs_f64() * 1e3);
+            updated_cells += update.stats.processed;
+            bar.inc(1);
+            let t = Instant::now();
+            let p = planner.plan([0.0, 0.0], [5.5, 0.0]);
+            plan.push(t.elapsed().as_secs_f64() * 1e3);
+            std::hint::black_box(p.ok());
+            bar.inc(1);
+        }
+        for (mode, v, cells) in [("rebuild", rebuild, rebuilt_cells), ("incremental", incremental, updated_cells), ("plan", plan, 0)] {
+            let (p50, p99) = p50_p99(v);
+            cases.push(PlannerCase { grid: n, mode, ms_p50: p50, ms_p99: p99, cells_processed: cells as f64 / reps as f64 });
+        }
+    }
+    bar.finish_and_clear();
+    write_json(out, &serde_json::json!({ "world": world_path.display().to_string(), "resolution_m": 0.05, "reps": reps, "cases": cases }))
 }
 
 fn write_json<T: Serialize>(out: &Path, value: &T) -> Result<()> {
@@ -259,6 +335,12 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
             }
             let result = bench_mppi(model, *reps, horizons).await?;
             write_json(out, &result)
+        }
+        BenchKind::Planner { world, grids, reps, out } => {
+            if grids.is_empty() || grids.iter().any(|g| *g < 20 || *g > 4000) {
+                anyhow::bail!("--grids needs sizes within 20..=4000 cells");
+            }
+            bench_planner(world, grids, *reps, out)
         }
         BenchKind::Logger { messages, seconds, out } => {
             if *messages == 0 || !(seconds.is_finite() && *seconds > 0.0) {
