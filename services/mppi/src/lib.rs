@@ -45,14 +45,7 @@ pub struct MppiArgs {
 
 /// Parses "X,Y".
 pub fn parse_goal(s: &str) -> Result<[f64; 2], String> {
-    let (x, y) = s.split_once(',').ok_or_else(|| format!("goal {s:?}: expected X,Y"))?;
-    let p = |v: &str| v.trim().parse::<f64>().map_err(|e| format!("goal {s:?}: {e}"));
-    let g = [p(x)?, p(y)?];
-    if g.iter().all(|v| v.is_finite()) {
-        Ok(g)
-    } else {
-        Err(format!("goal {s:?}: not finite"))
-    }
+    push_models::types::parse_xy(s).map_err(|e| format!("goal {e}"))
 }
 
 /// Reads a settings file (TOML; missing fields keep their defaults), or the defaults when there

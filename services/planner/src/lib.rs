@@ -25,25 +25,14 @@ pub mod service;
 #[derive(Debug, Clone, clap::Args)]
 pub struct PlannerArgs {
     /// Goal of the object, "X,Y" (also settable on push/<robot>/goal).
-    #[arg(long, value_parser = parse_goal)]
+    #[arg(long, value_parser = push_models::types::parse_xy)]
     pub goal: Option<[f64; 2]>,
     /// Planner settings as a TOML file (fields of PlannerConfig; defaults for what is missing).
     #[arg(long)]
     pub config: Option<std::path::PathBuf>,
     /// Box extents along its x and y axes, "X,Y" in m (its LiDAR returns are not obstacles).
-    #[arg(long, value_parser = parse_goal, default_value = "0.32,0.48")]
+    #[arg(long, value_parser = push_models::types::parse_xy, default_value = "0.32,0.48")]
     pub object_size: [f64; 2],
-}
-
-fn parse_goal(s: &str) -> Result<[f64; 2], String> {
-    let (x, y) = s.split_once(',').ok_or_else(|| format!("{s:?}: expected X,Y"))?;
-    let p = |v: &str| v.trim().parse::<f64>().map_err(|e| format!("{s:?}: {e}"));
-    let g = [p(x)?, p(y)?];
-    if g.iter().all(|v| v.is_finite()) {
-        Ok(g)
-    } else {
-        Err(format!("{s:?}: not finite"))
-    }
 }
 
 /// Reads the planner settings file (or the defaults) and checks it.
