@@ -205,7 +205,7 @@ impl Mppi {
             Some(f) => Goal::Corridor(goal, f),
             None => Goal::Open(goal),
         };
-        let aim = goal.aim([start_object.pose.x, start_object.pose.y], w.corridor_lookahead);
+        let aim = goal.aim([start_object.pose.x, start_object.pose.y], w.corridor_lookahead, w.corridor_lookahead_radii);
         let start_bearing = (aim[1] - start_object.pose.y).atan2(aim[0] - start_object.pose.x);
         for i in 0..k {
             let mut sum = [0.0; RUNNING + 1];

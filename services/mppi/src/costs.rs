@@ -56,11 +56,14 @@ impl Goal<'_> {
     }
 
     /// The point C4 steers the object at from `p`: the goal, or the intermediate pushing goal
-    /// `lookahead` metres along the corridor.
-    pub fn aim(&self, p: [f64; 2], lookahead: f64) -> [f64; 2] {
+    /// along the corridor, at most `lookahead` metres and `radii` corridor radii ahead.
+    pub fn aim(&self, p: [f64; 2], lookahead: f64, radii: f64) -> [f64; 2] {
         match self {
             Goal::Open(g) => *g,
-            Goal::Corridor(_, f) => f.intermediate_goal(p[0], p[1], lookahead),
+            Goal::Corridor(_, f) => {
+                let local = f.sample(p[0], p[1]).point.and_then(|k| f.points.get(k)).map_or(f64::INFINITY, |q| radii * q.radius);
+                f.intermediate_goal(p[0], p[1], lookahead.min(local))
+            }
         }
     }
 }
@@ -77,6 +80,9 @@ pub struct CostWeights {
     pub variance: f64,
     /// C4: object angle to the goal direction.
     pub angle_to_goal: f64,
+    /// C4 in clutter, towards the intermediate pushing goal: it has to start the turns the
+    /// corridor takes, before the box runs into the obstacle the corridor turns round.
+    pub angle_to_goal_corridor: f64,
     /// Extension: within this distance of the goal C4 fades linearly to zero, m (0: never). Close to
     /// the goal the bearing swings with every centimetre of lateral offset, and a full-weight C4
     /// makes the final approach crawl.
@@ -107,16 +113,23 @@ pub struct CostWeights {
     pub corridor_object: f64,
     /// C11 (Eq 4.18): |θ_o − θ_path|, the object's heading against the path's.
     pub path_heading: f64,
-    /// Extension: once per step when a corner of the robot or the box (or the middle of a robot
-    /// side) is outside the corridor (M ≥ 1). The circles are free space, so this is a collision
-    /// check; M at the centres alone lets the corners of a turning robot sweep into an obstacle.
+    /// Extension: the collision check of the robot's and the box's footprints against the
+    /// corridor ([`corridor_exit_cost`]). The circles are free space, so a point inside them is
+    /// clear; M at the centres alone lets the corners of a turning robot sweep into an obstacle.
     pub corridor_exit: f64,
     /// L_husky, m (the collision check's footprint).
     pub robot_length: f64,
     /// Box extents along its x and y axes, m (the collision check's footprint).
     pub object_size: [f64; 2],
-    /// Arc length from the object's nearest path point to the intermediate pushing goal, m.
+    /// Arc length from the object's nearest path point to the intermediate pushing goal, m, at
+    /// most; see `corridor_lookahead_radii`.
     pub corridor_lookahead: f64,
+    /// The lookahead is also at most this many times the corridor's radius at the nearest point:
+    /// far ahead in the open, close in a passage, where aiming far cuts the corner.
+    pub corridor_lookahead_radii: f64,
+    /// The collision check's footprints are grown by this margin, m: the model's error on the
+    /// box's rotation over the horizon is a few centimetres at its corners.
+    pub corridor_margin: f64,
     /// Radius within which moving away from the goal is overshoot (Eq 4.12: 1 m).
     pub overshoot_radius: f64,
     /// Increase of the distance (per step) below which it is not counted as moving away, m: keeps
@@ -135,6 +148,7 @@ impl Default for CostWeights {
             velocity_angular: 0.1,
             variance: 1000.0,
             angle_to_goal: 5.0,
+            angle_to_goal_corridor: 8.0,
             angle_fade_radius: 0.6,
             angle_from_start: true,
             overshoot: 5.0,
@@ -147,7 +161,9 @@ impl Default for CostWeights {
             corridor_object: 5.0,
             path_heading: 2.0,
             corridor_exit: 100.0,
-            corridor_lookahead: 1.0,
+            corridor_lookahead: 2.0,
+            corridor_lookahead_radii: 2.0,
+            corridor_margin: 0.1,
             robot_length: 0.99,
             object_size: [0.32, 0.48],
             overshoot_radius: 1.0,
@@ -222,10 +238,11 @@ pub fn angle_to_goal_cost(w: &CostWeights, s: &StepState, goal: &Goal) -> f64 {
     let bearing = if w.angle_from_start {
         s.start_bearing
     } else {
-        let a = goal.aim([s.object[0], s.object[1]], w.corridor_lookahead);
+        let a = goal.aim([s.object[0], s.object[1]], w.corridor_lookahead, w.corridor_lookahead_radii);
         (a[1] - s.object[1]).atan2(a[0] - s.object[0])
     };
-    w.angle_to_goal * fade * wrap_angle(s.object[2] - bearing).abs()
+    let weight = if matches!(goal, Goal::Corridor(..)) { w.angle_to_goal_corridor } else { w.angle_to_goal };
+    weight * fade * wrap_angle(s.object[2] - bearing).abs()
 }
 
 /// Eq 4.12: C5 when the object is within `overshoot_radius` of the goal and moves away from it
@@ -286,19 +303,24 @@ pub fn path_heading_cost(w: &CostWeights, s: &StepState, goal: &Goal) -> f64 {
     }
 }
 
-/// Whether a point of a body at `pose` (x, y, θ) given in the body frame lies outside the corridor.
+/// Whether a point of a body at `pose` (x, y, θ), given in the body frame, lies outside the
+/// corridor (M ≥ 1).
 fn outside(f: &CorridorField, pose: [f64; 3], local: [f64; 2]) -> bool {
     let (sin, cos) = pose[2].sin_cos();
     f.sample(pose[0] + cos * local[0] - sin * local[1], pose[1] + sin * local[0] + cos * local[1]).normalized >= 1.0
 }
 
-/// Extension: C_exit when a corner of the robot or the box, or the middle of a robot side, is
-/// outside the corridor (M ≥ 1), which may be an obstacle.
+/// Extension: the collision check, C_exit when a corner of the robot or the box, or a quarter
+/// point of a robot side or its back, is outside the corridor (M ≥ 1), which may be an obstacle;
+/// the footprints grown by `corridor_margin`. (A graded form, by how far points reach past
+/// M = 0.85, did worse in environment 1: 4 of 8 runs against 8 of 8.)
 pub fn corridor_exit_cost(w: &CostWeights, s: &StepState, goal: &Goal) -> f64 {
     let Goal::Corridor(_, f) = goal else { return 0.0 };
-    let (rx, ry) = (w.robot_length / 2.0, w.robot_width / 2.0);
-    let (ox, oy) = (w.object_size[0] / 2.0, w.object_size[1] / 2.0);
-    let robot_points = [[rx, ry], [rx, -ry], [-rx, ry], [-rx, -ry], [0.0, ry], [0.0, -ry], [-rx, 0.0]];
+    let m = w.corridor_margin;
+    let (rx, ry) = (w.robot_length / 2.0 + m, w.robot_width / 2.0 + m);
+    let (ox, oy) = (w.object_size[0] / 2.0 + m, w.object_size[1] / 2.0 + m);
+    let (q, h) = (rx / 2.0, -rx / 2.0);
+    let robot_points = [[rx, ry], [rx, -ry], [-rx, ry], [-rx, -ry], [q, ry], [q, -ry], [h, ry], [h, -ry], [-rx, 0.0]];
     let object_points = [[ox, oy], [ox, -oy], [-ox, oy], [-ox, -oy]];
     if robot_points.iter().any(|p| outside(f, s.robot, *p)) || object_points.iter().any(|p| outside(f, s.object, *p)) {
         w.corridor_exit

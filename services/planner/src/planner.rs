@@ -34,9 +34,9 @@ pub struct PlannerConfig {
     /// Least distance of a path cell to the nearest obstacle, m: the half-diagonal of the box plus
     /// a margin, so the pushed box fits through every passage the path takes.
     pub path_clearance: f64,
-    /// Least distance to an obstacle along the straight shortcuts that replace the connectors'
-    /// detours at the ends of the path, m. Larger than the path clearance so that a shortcut does
-    /// not trade the diagram's room for a few centimetres of path.
+    /// Least distance to an obstacle along the straight shortcuts that straighten the path where
+    /// there is room, m. Larger than the path clearance so that a shortcut does not trade the
+    /// diagram's room for a few centimetres of path.
     pub shortcut_clearance: f64,
     /// Scan returns within this margin of the pushed box are the box, not obstacles, m.
     pub object_margin: f64,
@@ -226,7 +226,7 @@ impl Planner {
             *last = goal;
         }
         let roomy = |c: usize| v.distance(c) >= self.config.shortcut_clearance;
-        let polyline = shortcut_ends(&polyline, &|p: [f64; 2]| g.index_of(p[0], p[1]).is_some_and(roomy), g.resolution);
+        let polyline = shortcut(&polyline, &|p: [f64; 2]| g.index_of(p[0], p[1]).is_some_and(roomy), g.resolution);
         let mut points = resample_path(&polyline, self.config.corridor.spacing);
         for p in &mut points {
             // The distance map measures between cell centres; half a cell less keeps the circle
@@ -238,10 +238,12 @@ impl Planner {
     }
 }
 
-/// Replaces the detours that the connectors make to reach the Voronoi graph with straight lines:
-/// from each end, the farthest path vertex that a straight segment over clear cells reaches. The
-/// graph keeps to the middle of passages; in open space around the ends it only adds a dogleg.
-fn shortcut_ends(path: &[[f64; 2]], clear: &dyn Fn([f64; 2]) -> bool, step: f64) -> Vec<[f64; 2]> {
+/// Straightens the path where there is room: from each vertex, the farthest later vertex that a
+/// straight segment over clear cells (`clear`: at least the shortcut clearance) reaches (greedy
+/// string pulling). The diagram keeps to the middle between obstacles, which in open space means
+/// detours and corners that a pushed box cannot follow; in passages narrower than twice the
+/// shortcut clearance the diagram's route stays as it is.
+fn shortcut(path: &[[f64; 2]], clear: &dyn Fn([f64; 2]) -> bool, step: f64) -> Vec<[f64; 2]> {
     if path.len() < 3 {
         return path.to_vec();
     }
@@ -254,15 +256,13 @@ fn shortcut_ends(path: &[[f64; 2]], clear: &dyn Fn([f64; 2]) -> bool, step: f64)
         })
     };
     let n = path.len();
-    let first = (1..n).rev().find(|&k| visible(path[0], path[k])).unwrap_or(1);
     let mut out = vec![path[0]];
-    if first == n - 1 {
-        out.push(path[n - 1]);
-        return out;
+    let mut i = 0;
+    while i < n - 1 {
+        let j = (i + 2..n).rev().find(|&k| visible(path[i], path[k])).unwrap_or(i + 1);
+        out.push(path[j]);
+        i = j;
     }
-    let last = (first..n - 1).find(|&k| visible(path[k], path[n - 1])).unwrap_or(n - 2);
-    out.extend_from_slice(&path[first..=last]);
-    out.push(path[n - 1]);
     out
 }
 

@@ -1,6 +1,7 @@
 //! `pushctl demo`: the simulator, the model server and the MPPI controller as services (separate
 //! processes) on one loopback mesh; the box is pushed to the goal in real time; progress is
-//! printed; a result JSON and a trajectory plot (like Figure 5.3) are written at the end.
+//! printed; a result JSON and a trajectory plot (like Figure 5.3) are written at the end. In a
+//! world with obstacles the planner service joins them and builds the corridor from the LiDAR.
 
 use crate::plot::{trajectory_plot, TrajectoryPlot};
 use anyhow::{bail, Context, Result};
@@ -78,12 +79,17 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let recording = args.out.join("recording.mcap");
-    let services: Vec<(&str, Vec<String>)> = vec![
+    let world = push_sim::WorldConfig::load_or_default(args.world.as_deref()).context("loading the world")?;
+    let mut services: Vec<(&str, Vec<String>)> = vec![
         ("logger", vec!["log".into(), "record".into(), "--out".into(), recording.display().to_string()]),
         ("model-server", vec!["model".into(), "serve".into(), model.clone()]),
-        ("mppi", vec!["mppi".into(), "--goal".into(), goal, "--remote-model".into(), "sim-box".into(), "--model".into(), model, "--seed".into(), seed]),
+        ("mppi", vec!["mppi".into(), "--goal".into(), goal.clone(), "--remote-model".into(), "sim-box".into(), "--model".into(), model, "--seed".into(), seed]),
         ("sim", sim_cmd),
     ];
+    if !world.obstacles.is_empty() {
+        let size = format!("{},{}", world.object.width, world.object.length);
+        services.insert(2, ("planner", vec!["planner".into(), "--goal".into(), goal, "--object-size".into(), size]));
+    }
     let mut children = Vec::new();
     for (name, cmd) in &services {
         let child = tokio::process::Command::new(&exe).args(cmd).args(&child_flags).kill_on_drop(true).spawn().with_context(|| format!("starting {name}"))?;
@@ -119,6 +125,11 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
                     lost += 1;
                     println!("       event: contact lost ({})", e.msg.reason);
                 }
+                Ok(msg::EventKind::Collision) => {
+                    println!("       event: collision ({})", e.msg.reason);
+                    end = "collision".into();
+                    break 'outer;
+                }
                 Ok(msg::EventKind::GoalReached) | Ok(msg::EventKind::Timeout) => {
                     println!("       event: {} ({})", e.msg.reason, e.msg.detail);
                     end = e.msg.reason.clone();
@@ -152,7 +163,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     let accuracy = (last.x - args.goal[0]).hypot(last.y - args.goal[1]);
     let result = DemoResult {
         goal: args.goal,
-        success: end != "timeout" && lost == 0 && accuracy < 0.2,
+        success: end != "timeout" && end != "collision" && lost == 0 && accuracy < 0.2,
         end,
         accuracy_m: accuracy,
         time_s: elapsed,
@@ -168,10 +179,10 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     };
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     std::fs::write(args.out.join("result.json"), serde_json::to_string_pretty(&result)?)?;
-    let world = push_sim::WorldConfig::load_or_default(args.world.as_deref())?;
+    let obstacles = crate::clutter::obstacle_rects(&world);
     trajectory_plot(
         &args.out.join("trajectory.png"),
-        &TrajectoryPlot { robot: &robot_path, object: &object_path, goal: args.goal, box_half: [world.object.half_x(), world.object.half_y()], outline_every: 10, obstacles: &[], corridor: &[], extra_objects: &[], extra_robots: &[] },
+        &TrajectoryPlot { robot: &robot_path, object: &object_path, goal: args.goal, box_half: [world.object.half_x(), world.object.half_y()], outline_every: 10, obstacles: &obstacles, corridor: &[], extra_objects: &[], extra_robots: &[] },
     )?;
     println!("recording: {} (pushctl log info / pushctl replay)", recording.display());
     println!(
