@@ -419,4 +419,42 @@ mod tests {
         assert_eq!(angle_to_goal_cost(&faded, &state([3.0, 0.0, 0.5], [3.0, 0.0, 0.5]), goal), 0.0);
         assert_eq!(w.weight_of("distance"), w.distance);
     }
+
+    /// A straight corridor along y = 0 from x = 0 to x = 6, radius 1 m.
+    fn straight_corridor() -> CorridorField {
+        let g = push_planner::grid::GridGeometry { resolution: 0.05, width: 200, height: 100, origin: [-1.0, -2.5] };
+        let mut points = push_planner::corridor::resample_path(&[[0.0, 0.0], [6.0, 0.0]], 0.1);
+        points.iter_mut().for_each(|p| p.radius = 1.0);
+        CorridorField::new(g, points, 2.0)
+    }
+
+    #[test]
+    fn corridor_terms_of_eq_4_17_and_4_18_and_the_collision_check() {
+        let f = straight_corridor();
+        let w = CostWeights::default();
+        let goal = Goal::Corridor([6.0, 0.0], &f);
+        // Robot behind the box, both on the path, aligned with it: no corridor cost.
+        let on = state([2.0, 0.0, 0.0], [1.99, 0.0, 0.0]);
+        let [r, o] = corridor_costs(&w, &on, &goal);
+        assert!(r < 0.1 * w.corridor_robot && o < 0.1 * w.corridor_object, "{r} {o}");
+        assert!(path_heading_cost(&w, &on, &goal) < 1e-9);
+        assert_eq!(corridor_exit_cost(&w, &on, &goal), 0.0);
+        // Half a radius to the side: M = 0.5 for the object.
+        let side = state([2.0, 0.5, 0.0], [1.99, 0.5, 0.0]);
+        assert!((corridor_costs(&w, &side, &goal)[1] - 0.5 * w.corridor_object).abs() < 0.05 * w.corridor_object);
+        // Turned 0.3 rad against the path: C11 · 0.3.
+        let turned = state([2.0, 0.0, 0.3], [1.99, 0.0, 0.3]);
+        assert!((path_heading_cost(&w, &turned, &goal) - 0.3 * w.path_heading).abs() < 1e-9);
+        // The box centre inside, its corner outside the 1 m circles: the check fires.
+        let edge = state([2.0, 0.8, 0.0], [1.99, 0.8, 0.0]);
+        assert_eq!(corridor_exit_cost(&w, &edge, &goal), w.corridor_exit);
+        // Distances run along the corridor: 4 m still to go from x = 2.
+        assert!((goal.distance([2.0, 0.0, 0.0]) - 4.0).abs() < 0.06);
+        assert!((terminal_cost(&w, [2.0, 0.0, 0.0], &goal) - 4.0 * w.terminal).abs() < 0.06 * w.terminal);
+        // In open space the clutter terms are zero.
+        let open = Goal::Open([6.0, 0.0]);
+        assert_eq!(corridor_costs(&w, &edge, &open), [0.0, 0.0]);
+        assert_eq!(corridor_exit_cost(&w, &edge, &open), 0.0);
+        assert_eq!(path_heading_cost(&w, &turned, &open), 0.0);
+    }
 }
