@@ -42,11 +42,14 @@ pub struct MppiConfig {
     pub weights: CostWeights,
     /// Seed of the sampling noise.
     pub seed: u64,
+    /// Highest forward speed sampled while a corridor is set, m/s (the robot limit when larger):
+    /// among obstacles a slower push keeps the box on the bumper through the turns.
+    pub corridor_v_max: f64,
 }
 
 impl Default for MppiConfig {
     fn default() -> Self {
-        MppiConfig { samples: 512, horizon: 30, lambda: 2.0, sigma: [0.1, 2.0], noise_correlation: 0.8, dt: 0.1, weights: CostWeights::default(), seed: 0 }
+        MppiConfig { samples: 512, horizon: 30, lambda: 2.0, sigma: [0.1, 2.0], noise_correlation: 0.8, dt: 0.1, weights: CostWeights::default(), seed: 0, corridor_v_max: 0.5 }
     }
 }
 
@@ -148,6 +151,14 @@ impl Mppi {
         &self.config
     }
 
+    /// The limits samples are clamped to: the robot's, slower while a corridor is set.
+    fn sampling_limits(&self) -> RobotLimits {
+        match self.corridor {
+            Some(_) => RobotLimits { v_max: self.limits.v_max.min(self.config.corridor_v_max.max(self.limits.v_min)), ..self.limits },
+            None => self.limits,
+        }
+    }
+
     /// Rollout shape for a backend.
     pub fn spec(&self, substeps: usize) -> RolloutSpec {
         RolloutSpec { samples: self.config.samples, horizon: self.config.horizon, dt: self.config.dt, substeps, limits: self.limits }
@@ -166,6 +177,7 @@ impl Mppi {
         let (k, t) = (self.config.samples, self.config.horizon);
         let std = [self.config.sigma[0].max(0.0).sqrt(), self.config.sigma[1].max(0.0).sqrt()];
         let rho = self.config.noise_correlation.clamp(0.0, 0.999);
+        let limits = self.sampling_limits();
         let fresh = (1.0 - rho * rho).sqrt();
         for i in 0..k {
             let mut eps = [0.0f64; 2];
@@ -180,7 +192,7 @@ impl Mppi {
                     eps = if j == 0 { [a, b] } else { [rho * eps[0] + fresh * a, rho * eps[1] + fresh * b] };
                     (std[0] * eps[0], std[1] * eps[1])
                 };
-                let u = self.limits.clamp_command(UnicycleCommand::new(self.nominal[j][0] + dv, self.nominal[j][1] + dw));
+                let u = limits.clamp_command(UnicycleCommand::new(self.nominal[j][0] + dv, self.nominal[j][1] + dw));
                 self.noise[o] = u.v - self.nominal[j][0];
                 self.noise[o + 1] = u.omega - self.nominal[j][1];
                 self.controls[o] = u.v as f32;
@@ -237,13 +249,14 @@ impl Mppi {
         let total: f64 = weights.iter().sum();
         weights.iter_mut().for_each(|x| *x /= total);
         let effective_samples = 1.0 / weights.iter().map(|x| x * x).sum::<f64>();
+        let limits = self.sampling_limits();
         for j in 0..t {
             let (mut dv, mut dw) = (0.0, 0.0);
             for (i, wi) in weights.iter().enumerate() {
                 dv += wi * self.noise[(i * t + j) * 2];
                 dw += wi * self.noise[(i * t + j) * 2 + 1];
             }
-            let u = self.limits.clamp_command(UnicycleCommand::new(self.nominal[j][0] + dv, self.nominal[j][1] + dw));
+            let u = limits.clamp_command(UnicycleCommand::new(self.nominal[j][0] + dv, self.nominal[j][1] + dw));
             self.nominal[j] = [u.v, u.omega];
         }
         let command = UnicycleCommand::new(self.nominal[0][0], self.nominal[0][1]);
