@@ -260,8 +260,6 @@ impl DynamicVoronoi {
     }
 
     fn commit(&mut self) {
-        let w = self.geometry.width as u32;
-        let _ = w;
         for k in std::mem::take(&mut self.add_list) {
             let p = k as usize;
             if !self.occupied[p] {
