@@ -23,7 +23,10 @@ fn small_model() -> Trained {
     let (trajs, summary) = collect(&world, &cfg, |_| {});
     assert_eq!(summary.trajectories, 80);
     // Through the MCAP dataset format, as `pushctl datagen` / `pushctl train` do.
-    let dir = std::env::temp_dir().join(format!("push-learning-{}", std::process::id()));
+    // One folder per call: the tests of this file run in parallel and each builds its own model.
+    static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir = std::env::temp_dir().join(format!("push-learning-{}-{call}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
     let path = dir.join("small.mcap");
     write_dataset(&path, "husky0", &trajs, BTreeMap::new()).unwrap_or_else(|e| panic!("{e}"));
