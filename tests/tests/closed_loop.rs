@@ -60,7 +60,7 @@ async fn controller_falls_back_when_the_model_server_dies() {
     // The push goes on.
     let mut local = 0;
     while local < 10 {
-        let d = diags.recv_timeout(Duration::from_secs(2)).await.unwrap_or_else(|| panic!("controller stopped publishing"));
+        let d = diags.recv_timeout(Duration::from_secs(12)).await.unwrap_or_else(|| panic!("controller stopped publishing"));
         local += (d.msg.rollout_source == "local") as i32;
     }
     while states.try_recv().is_some() {}

@@ -167,6 +167,7 @@ pub async fn run(node: &Node, cfg: ServiceConfig, ensemble: Option<Ensemble>, sh
     })
     .await?;
     let mut corridor_version = 0u64;
+    let mut corridor_goal: Option<[f64; 2]> = None;
     let mut blocked = false;
     let cmd_pub: TypedPublisher<msg::VelocityCommand> = TypedPublisher::declare(node.session(), node.key(Stream::CmdVel), Qos::Control).await?;
     let diag_pub: TypedPublisher<msg::ControllerDiagnostics> = TypedPublisher::declare(node.session(), node.key(Stream::MppiDiag), Qos::Bulk).await?;
@@ -245,8 +246,11 @@ pub async fn run(node: &Node, cfg: ServiceConfig, ensemble: Option<Ensemble>, sh
             continue;
         }
         if let Ok(c) = corridor_slot.lock() {
-            if c.version != corridor_version {
+            // A corridor counts for the goal it was planned for only: on a new corridor, and when
+            // the goal moves before the planner has answered it.
+            if c.version != corridor_version || goal_seen != corridor_goal {
                 corridor_version = c.version;
+                corridor_goal = goal_seen;
                 let for_this_goal = c.goal.is_some_and(|g| (g[0] - goal[0]).hypot(g[1] - goal[1]) < 0.01);
                 blocked = c.blocked && for_this_goal;
                 mppi.set_corridor(c.field.clone().filter(|_| for_this_goal));
