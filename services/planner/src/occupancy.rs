@@ -120,11 +120,11 @@ impl OccupancyGrid {
         let to_cell = |v: f64, o: f64, n: usize| (((v - o) / g.resolution).floor().max(0.0) as usize).min(n.saturating_sub(1));
         let (i0, i1) = (to_cell(lo[0], g.origin[0], g.width), to_cell(hi[0], g.origin[0], g.width));
         let (j0, j1) = (to_cell(lo[1], g.origin[1], g.height), to_cell(hi[1], g.origin[1], g.height));
+        // A cell is covered when the rectangle grown by half a cell contains its centre.
+        let grown = OrientedRect::new(rect.pose, rect.half_x + g.resolution / 2.0, rect.half_y + g.resolution / 2.0);
         for j in j0..=j1 {
             for i in i0..=i1 {
                 let c = g.center(i, j);
-                // A cell is covered when the rectangle grown by half a cell contains its centre.
-                let grown = OrientedRect::new(rect.pose, rect.half_x + g.resolution / 2.0, rect.half_y + g.resolution / 2.0);
                 if grown.contains(nalgebra::Vector2::new(c[0], c[1])) {
                     let k = g.index(i, j);
                     self.known[k] = true;

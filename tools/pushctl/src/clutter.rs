@@ -57,8 +57,8 @@ impl EpisodePlanner {
     pub fn on_scan(&mut self, sim: &mut Simulator) -> bool {
         let scan = sim.scan();
         let s = sim.snapshot();
-        let world = sim.world().clone();
-        let update = self.planner.integrate_scan(&scan_rays(&scan, &world), Some(&object_rect(&world, s.object.pose)));
+        let world = sim.world();
+        let update = self.planner.integrate_scan(&scan_rays(&scan, world), Some(&object_rect(world, s.object.pose)));
         let robot = [s.robot.pose.x, s.robot.pose.y];
         let object = [s.object.pose.x, s.object.pose.y];
         if replan_reason(self.corridor.as_deref(), &update.changes, robot, object).is_none() {

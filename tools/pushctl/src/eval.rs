@@ -412,7 +412,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         .map(|i| WorldConfig::load_or_default(suite.world_of(i)).with_context(|| format!("world of goal {i}")))
         .collect::<Result<_>>()?;
     let world = &worlds[0];
-    let planner_cfg = crate::plan::planner_settings(suite.planner.as_deref())?;
+    let planner_cfg = push_planner::read_config(suite.planner.as_deref())?;
     // The planner runs in worlds with obstacles.
     let planner_of = |i: usize| (!worlds[i].obstacles.is_empty()).then_some(planner_cfg);
     let ensemble = if args.methods.iter().any(|m| m == "mppi") { Some(load(&args.model).with_context(|| format!("loading {}", args.model.display()))?.0) } else { None };

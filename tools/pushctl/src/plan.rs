@@ -39,13 +39,6 @@ pub struct PlanArgs {
     pub out: PathBuf,
 }
 
-/// Reads planner settings (defaults for what is missing) and checks them.
-pub fn planner_settings(path: Option<&Path>) -> Result<PlannerConfig> {
-    let cfg: PlannerConfig = push_mppi::read_settings(path, "planner settings")?;
-    cfg.validate().map_err(|e| anyhow!("planner settings: {e}"))?;
-    Ok(cfg)
-}
-
 /// The map of a world from its start poses, by `source`.
 pub fn world_planner(world: &WorldConfig, cfg: PlannerConfig, source: MapSource) -> Planner {
     let mut planner = Planner::new(cfg);
@@ -69,7 +62,7 @@ pub fn world_planner(world: &WorldConfig, cfg: PlannerConfig, source: MapSource)
 /// `pushctl plan`
 pub fn run(args: &PlanArgs) -> Result<()> {
     let world = WorldConfig::load(&args.world).with_context(|| format!("world {}", args.world.display()))?;
-    let cfg = planner_settings(args.config.as_deref())?;
+    let cfg = push_planner::read_config(args.config.as_deref())?;
     let t0 = std::time::Instant::now();
     let planner = world_planner(&world, cfg, args.source);
     let map_ms = t0.elapsed().as_secs_f64() * 1e3;
