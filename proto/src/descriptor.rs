@@ -26,6 +26,7 @@ named!(
     Header, Pose2D, RobotState, ObjectState, ContactInfo, PushState, VelocityCommand, Goal,
     LaserScan, Grid, FloatGrid, CorridorPoint, Corridor, RolloutRequest, RolloutReply, ModelInfo,
     Trajectory2D, CostTermStats, ControllerDiagnostics, EpisodeEvent, ResetRequest, ResetReply,
+    BodyPose, BodyState, MocapFrame,
 );
 
 /// Decodes the embedded descriptor set.

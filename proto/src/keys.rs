@@ -30,11 +30,17 @@ pub enum Stream {
     Events,
     /// Simulator reset queryable (`ResetRequest` -> `ResetReply`).
     SimReset,
+    /// Rigid-body poses from a generic pose source, input of the mocap service (`BodyPose`).
+    MocapPose,
+    /// Every filtered mocap body at the mocap rate (`MocapFrame`).
+    MocapBodies,
+    /// Robot + object state at the full mocap rate (`PushState`; `State` carries it decimated).
+    MocapState,
 }
 
 impl Stream {
     /// Every stream, for tools that list them.
-    pub const ALL: [Stream; 8] = [
+    pub const ALL: [Stream; 11] = [
         Stream::State,
         Stream::CmdVel,
         Stream::Scan,
@@ -43,6 +49,9 @@ impl Stream {
         Stream::MppiDiag,
         Stream::Events,
         Stream::SimReset,
+        Stream::MocapPose,
+        Stream::MocapBodies,
+        Stream::MocapState,
     ];
 
     /// The suffix after `push/<robot>/`.
@@ -56,6 +65,9 @@ impl Stream {
             Stream::MppiDiag => "mppi/diag",
             Stream::Events => "events",
             Stream::SimReset => "sim/reset",
+            Stream::MocapPose => "mocap/pose",
+            Stream::MocapBodies => "mocap/bodies",
+            Stream::MocapState => "mocap/state",
         }
     }
 
@@ -70,6 +82,9 @@ impl Stream {
             Stream::MppiDiag => "push.v1.ControllerDiagnostics",
             Stream::Events => "push.v1.EpisodeEvent",
             Stream::SimReset => "push.v1.ResetRequest",
+            Stream::MocapPose => "push.v1.BodyPose",
+            Stream::MocapBodies => "push.v1.MocapFrame",
+            Stream::MocapState => "push.v1.PushState",
         }
     }
 }

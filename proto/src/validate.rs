@@ -337,3 +337,30 @@ impl Validate for ResetReply {
         Ok(())
     }
 }
+
+impl Validate for BodyPose {
+    fn validate(&self) -> Result<(), ValidationError> {
+        header(&self.header)?;
+        all_finite64("pose", &[self.x, self.y, self.z, self.qx, self.qy, self.qz, self.qw])?;
+        let n2 = self.qx * self.qx + self.qy * self.qy + self.qz * self.qz + self.qw * self.qw;
+        if (n2 - 1.0).abs() > 1e-3 {
+            return Err(ValidationError::Range { field: "q", detail: format!("quaternion norm² {n2}, expected 1") });
+        }
+        Ok(())
+    }
+}
+
+impl Validate for BodyState {
+    fn validate(&self) -> Result<(), ValidationError> {
+        all_finite64("body", &[self.x, self.y, self.theta, self.vx, self.vy, self.omega, self.age])?;
+        covariance("body.covariance", &self.covariance, 6)
+    }
+}
+
+impl Validate for MocapFrame {
+    fn validate(&self) -> Result<(), ValidationError> {
+        header(&self.header)?;
+        finite("system_latency", self.system_latency)?;
+        self.bodies.iter().try_for_each(Validate::validate)
+    }
+}

@@ -1,0 +1,16 @@
+//! Motion-capture ingest (Sec 3.3.2, 4.3.2): OptiTrack NatNet over UDP, the mocap→world frame
+//! mapping, and an Unscented Kalman filter per rigid body that estimates velocities from the
+//! 120 Hz poses. The service publishes robot and object state on the simulator's keys, so the
+//! controller runs unchanged on the real robot.
+//!
+//! - [`natnet`]: the wire protocol (parser and encoder for NatNet 3.x, 4.0, 4.1).
+//! - [`frames`]: y-up mocap frame → z-up world, 3-D pose → planar pose.
+//! - [`ukf`]: the filter (Merwe sigma points, angles on the circle, CV and coordinated-turn models).
+//! - [`tracker`]: one body over time (dropouts, staleness, gating, restarts).
+//! - [`synth`]: synthetic truth and the accuracy measures of the benchmark.
+
+pub mod frames;
+pub mod natnet;
+pub mod synth;
+pub mod tracker;
+pub mod ukf;
