@@ -8,9 +8,22 @@
 //! - [`ukf`]: the filter (Merwe sigma points, angles on the circle, CV and coordinated-turn models).
 //! - [`tracker`]: one body over time (dropouts, staleness, gating, restarts).
 //! - [`synth`]: synthetic truth and the accuracy measures of the benchmark.
+//! - [`config`], [`ingest`] (the logic without I/O), [`client`] (UDP sockets), [`service`] (the mesh),
+//!   [`test_server`] (a NatNet server for tests and trying the stack without Motive).
 
+pub mod config;
 pub mod frames;
+pub mod ingest;
 pub mod natnet;
 pub mod synth;
 pub mod tracker;
 pub mod ukf;
+pub mod client;
+pub mod service;
+pub mod test_server;
+
+pub use config::MocapConfig;
+pub use service::{run, Outputs, ServiceStats, Source};
+pub mod cli;
+
+pub use cli::{filter_csv, run_service, FilterArgs, MocapArgs};

@@ -248,7 +248,9 @@ impl BodyTracker {
             self.stats.out_of_order += 1;
             return self.estimate();
         }
-        let stale = self.ukf.is_some() && t - self.last_accept > self.cfg.stale_after + 1e-9;
+        // Stale when the previous frame was already past the limit: a dropout of exactly
+        // `stale_after` is bridged by the pose that ends it.
+        let stale = self.ukf.is_some() && self.time - self.last_accept > self.cfg.stale_after + 1e-9;
         match (z, self.ukf.is_some() && !stale) {
             (Some(z), false) => self.start(t, &z),
             (None, false) => {

@@ -91,6 +91,22 @@ pub enum BenchKind {
         #[arg(long, default_value = "out/bench/planner")]
         out: PathBuf,
     },
+    /// Mocap: UKF accuracy on a synthetic figure-eight (per process model) and the live pipeline
+    /// (NatNet test server → mocap service → Zenoh subscriber, 10 bodies at 120 Hz on loopback).
+    Mocap {
+        /// Monte-Carlo seeds of the accuracy cases.
+        #[arg(long, default_value_t = 10)]
+        runs: usize,
+        /// Rigid bodies in the live case.
+        #[arg(long, default_value_t = 10)]
+        bodies: usize,
+        /// Seconds of the live case.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Output folder for bench.json and the plot.
+        #[arg(long, default_value = "out/bench/mocap")]
+        out: PathBuf,
+    },
     /// Latency of the state stream over Zenoh on loopback (two sessions, TCP).
     Mesh {
         /// Publication rate, Hz.
@@ -348,6 +364,12 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
             }
             let result = crate::bench_logger::bench_logger(out, *messages, *seconds).await?;
             write_json(out, &result)
+        }
+        BenchKind::Mocap { runs, bodies, seconds, out } => {
+            if *runs == 0 || *bodies == 0 || !(*seconds > 0.0) {
+                anyhow::bail!("--runs, --bodies and --seconds must be positive");
+            }
+            crate::bench_mocap::run(mesh, *runs, *bodies, *seconds, out).await
         }
         BenchKind::Mesh { rate, seconds, out } => {
             let result = bench_mesh(mesh, *rate, *seconds).await?;

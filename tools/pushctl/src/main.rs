@@ -2,6 +2,7 @@
 
 mod bench;
 mod bench_logger;
+mod bench_mocap;
 mod clutter;
 mod data;
 mod demo;
@@ -34,6 +35,8 @@ enum Command {
     Mppi(push_mppi::MppiArgs),
     /// Run the obstacle-aware planner service (LiDAR -> pushing corridor).
     Planner(push_planner::PlannerArgs),
+    /// Run the mocap service (NatNet + UKF), replay a capture or log through it, or filter a CSV.
+    Mocap(MocapCommand),
     /// Start a set of services from a launch file, each as its own process, on one mesh.
     Launch(launch::LaunchArgs),
     /// List the live services (liveliness) and the streams on the mesh with their rates.
@@ -60,6 +63,23 @@ enum Command {
     Replay(log::ReplayArgs),
 }
 
+/// `pushctl mocap [flags]` runs the service; `pushctl mocap filter ...` filters recorded poses.
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
+struct MocapCommand {
+    #[command(subcommand)]
+    sub: Option<MocapSub>,
+    #[command(flatten)]
+    run: push_mocap::MocapArgs,
+}
+
+#[derive(Subcommand)]
+enum MocapSub {
+    /// Filter recorded poses offline (t,x,y,theta in; t,x,y,theta,vx,vy,omega,valid out) with
+    /// the service's filter and settings.
+    Filter(push_mocap::FilterArgs),
+}
+
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     init_tracing();
@@ -81,6 +101,17 @@ async fn main() -> anyhow::Result<()> {
         Command::Planner(args) => {
             let node = Node::start(&cli.mesh, "planner").await?;
             let result = push_planner::run_service(&node, &args).await;
+            node.close().await?;
+            result
+        }
+        Command::Mocap(MocapCommand { sub: Some(MocapSub::Filter(args)), .. }) => {
+            let (rows, outliers) = push_mocap::filter_csv(&args)?;
+            println!("filtered {rows} poses into {} ({outliers} outliers gated)", args.out.display());
+            Ok(())
+        }
+        Command::Mocap(MocapCommand { sub: None, run }) => {
+            let node = Node::start(&cli.mesh, "mocap").await?;
+            let result = push_mocap::run_service(&node, &run).await;
             node.close().await?;
             result
         }
