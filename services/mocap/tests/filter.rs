@@ -111,3 +111,39 @@ fn velocity_spikes_are_gated() {
     assert!(acc.velocity_rmse_mm_s < 8.0 && acc.yaw_rate_rmse_rad_s < 0.04, "{acc:?}");
 }
 
+
+#[test]
+fn the_offline_csv_filter_uses_the_service_filter() {
+    let dir = std::env::temp_dir().join(format!("push-mocap-csv-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let truth = TruthConfig { duration: 4.0, dropout: Some((2.0, 0.3)), ..TruthConfig::default() };
+    let frames = synth::generate(&truth, 1);
+    let mut text = String::from("t,x,y,theta,extra\n");
+    for f in &frames {
+        match f.measured {
+            Some(p) => text.push_str(&format!("{},{},{},{},1\n", f.t, p.x, p.y, p.theta)),
+            None => text.push_str(&format!("{},,,,1\n", f.t)),
+        }
+    }
+    std::fs::write(dir.join("poses.csv"), text).expect("write");
+    let args = push_mocap::FilterArgs { input: dir.join("poses.csv"), out: dir.join("states.csv"), config: None, body: "robot".into() };
+    let (rows, _) = push_mocap::filter_csv(&args).expect("filters");
+    assert_eq!(rows, frames.len());
+    let out = std::fs::read_to_string(dir.join("states.csv")).expect("read");
+    let mut lines = out.lines();
+    assert_eq!(lines.next(), Some("t,x,y,theta,vx,vy,omega,valid"));
+    let mut tracker = BodyTracker::new(robot_filter());
+    for (line, f) in lines.zip(&frames) {
+        let v: Vec<f64> = line.split(',').map(|s| s.parse().expect("number")).collect();
+        let e = tracker.step(f.t, f.measured).expect("estimate");
+        assert!((v[4] - e.x[3]).abs() < 1e-5 && v[7] == 1.0, "{line}");
+    }
+    std::fs::write(dir.join("bad.csv"), "t,x,y\n0,1,2\n").expect("write");
+    let bad = push_mocap::FilterArgs { input: dir.join("bad.csv"), ..args.clone() };
+    let err = push_mocap::filter_csv(&bad).expect_err("no theta column");
+    assert!(err.to_string().contains("theta"), "{err}");
+    std::fs::write(dir.join("bad.csv"), "t,x,y,theta\n0,1,zwei,0\n").expect("write");
+    let err = push_mocap::filter_csv(&bad).expect_err("not a number");
+    assert!(err.to_string().contains("line 2"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
