@@ -298,7 +298,7 @@ impl Ukf {
         let pose_s = s.fixed_view::<3, 3>(0, 0).into_owned();
         let pose_y = y.fixed_rows::<3>(0).into_owned();
         let nis = pose_s.try_inverse().map(|si| (pose_y.transpose() * si * pose_y)[(0, 0)]).ok_or(UkfError::Singular)?;
-        if !(nis <= gate) {
+        if nis.is_nan() || nis > gate {
             return Ok(UpdateOutcome { nis, accepted: false });
         }
         let s_inv = s.try_inverse().ok_or(UkfError::Singular)?;

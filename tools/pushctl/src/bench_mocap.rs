@@ -72,16 +72,17 @@ fn case(filter: &FilterConfig, truth: &TruthConfig, name: &'static str, runs: us
     }
 }
 
-/// Speed-error traces of seed 0 for the plot.
+/// Velocity-error trace of seed 0 for the plot: RMS over windows of 0.1 s (12 frames).
 fn error_trace(filter: &FilterConfig, truth: &TruthConfig) -> Vec<(f64, f64)> {
     let frames = synth::generate(truth, 0);
     let est = synth::run_filter(filter, &frames);
-    frames
+    let sq: Vec<(f64, f64)> = frames
         .iter()
         .zip(&est)
-        .filter_map(|(f, e)| e.as_ref().map(|e| (f.t, 1e3 * ((e.x[3] - f.truth[3]).powi(2) + (e.x[4] - f.truth[4]).powi(2)).sqrt())))
+        .filter_map(|(f, e)| e.as_ref().map(|e| (f.t, (e.x[3] - f.truth[3]).powi(2) + (e.x[4] - f.truth[4]).powi(2))))
         .filter(|(t, _)| *t >= 1.0)
-        .collect()
+        .collect();
+    sq.chunks(12).map(|c| (c[c.len() / 2].0, 1e3 * (c.iter().map(|p| p.1).sum::<f64>() / c.len() as f64).sqrt())).collect()
 }
 
 fn frame_of(i: u64, bodies: usize, rate: f64) -> FrameOfData {
@@ -198,8 +199,8 @@ pub async fn run(mesh: &MeshArgs, runs: usize, bodies: usize, seconds: f64, out:
         (error_trace(&robot, &truth), BLUE, "constant acceleration + non-holonomic (service default)"),
     ];
     let series: Vec<Series> = traces.iter().map(|(p, c, n)| Series { points: p.clone(), color: *c, name: n }).collect();
-    line_plot(&out.join("velocity_error.png"), &series, (1.0, truth.duration), 80.0, 10.0)?;
-    let mut md = String::from("# velocity_error.png\n\nVelocity error |v̂ − v| of the robot filter on the figure-eight (seed 0), t = 1..30 s on x, 0..80 mm/s on y, grid every 10 mm/s; the dropout is at 12.0–12.3 s.\n\n");
+    line_plot(&out.join("velocity_error.png"), &series, (1.0, truth.duration), 60.0, 10.0)?;
+    let mut md = String::from("# velocity_error.png\n\nVelocity error of the robot filter on the figure-eight (seed 0, RMS over 0.1 s windows), t = 1..30 s on x, 0..60 mm/s on y, grid every 10 mm/s; the dropout is at 12.0–12.3 s.\n\n");
     for s in &series {
         md.push_str(&format!("- {}: {}\n", color_name(&s.color), s.name));
     }
