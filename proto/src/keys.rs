@@ -36,11 +36,13 @@ pub enum Stream {
     MocapBodies,
     /// Robot + object state at the full mocap rate (`PushState`; `State` carries it decimated).
     MocapState,
+    /// Wheel odometry of the real robot, from the ROS 2 bridge (`RobotState`, odom frame).
+    Odom,
 }
 
 impl Stream {
     /// Every stream, for tools that list them.
-    pub const ALL: [Stream; 11] = [
+    pub const ALL: [Stream; 12] = [
         Stream::State,
         Stream::CmdVel,
         Stream::Scan,
@@ -52,6 +54,7 @@ impl Stream {
         Stream::MocapPose,
         Stream::MocapBodies,
         Stream::MocapState,
+        Stream::Odom,
     ];
 
     /// The suffix after `push/<robot>/`.
@@ -68,6 +71,7 @@ impl Stream {
             Stream::MocapPose => "mocap/pose",
             Stream::MocapBodies => "mocap/bodies",
             Stream::MocapState => "mocap/state",
+            Stream::Odom => "odom",
         }
     }
 
@@ -85,6 +89,7 @@ impl Stream {
             Stream::MocapPose => "push.v1.BodyPose",
             Stream::MocapBodies => "push.v1.MocapFrame",
             Stream::MocapState => "push.v1.PushState",
+            Stream::Odom => "push.v1.RobotState",
         }
     }
 }

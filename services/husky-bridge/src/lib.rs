@@ -1,0 +1,21 @@
+//! The Husky's ROS 2 bridge: our mesh on one side, the robot's ROS 2 on the other, over Zenoh and
+//! without a ROS install. Velocity commands go out (clamped, ramped, watched), odometry, LiDAR
+//! scans, mocap poses and the e-stop come in.
+//!
+//! - [`ros`]: the ROS messages and their CDR (and JSON for the debugging tools).
+//! - [`typehash`]: ROS type names and REP-2011 type hashes per distribution.
+//! - [`wire`]: rmw_zenoh and zenoh-bridge-ros2dds keys, attachments, liveliness tokens.
+//! - [`safety`]: the last-hop gate (limits, steady rate, timeout, e-stop, controller liveliness).
+//! - [`config`], [`service`], [`cli`].
+
+pub mod cli;
+pub mod config;
+pub mod ros;
+pub mod safety;
+pub mod service;
+pub mod typehash;
+pub mod wire;
+
+pub use cli::{BridgeArgs, BridgeCommand};
+pub use config::BridgeConfig;
+pub use service::{run, BridgeStats};
