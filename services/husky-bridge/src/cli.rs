@@ -68,10 +68,10 @@ pub enum BridgeCommand {
     /// Publish a constant command at 10 Hz as the controller (declares its liveliness token).
     Drive {
         /// Forward speed, m/s.
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
         v: f64,
         /// Yaw rate, rad/s.
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
         omega: f64,
         /// Seconds (0: until Ctrl-C).
         #[arg(long, default_value_t = 0.0)]

@@ -308,7 +308,10 @@ pub fn to_cdr<M: Serialize>(m: &M) -> Result<Vec<u8>, CdrError> {
 /// A message from CDR (either byte order, as the encapsulation header says).
 pub fn from_cdr<M: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<M, CdrError> {
     // Bound the read by the payload so a bogus length cannot ask for more memory than was sent.
-    cdr::deserialize_from::<_, M, _>(bytes, cdr::Bounded(bytes.len() as u64)).map_err(|e| CdrError::Cdr(e.to_string()))
+    cdr::deserialize_from::<_, M, _>(bytes, cdr::Bounded(bytes.len() as u64)).map_err(|e| match e {
+        cdr::Error::SizeLimit | cdr::Error::Io(_) => CdrError::Cdr(format!("the payload ({} bytes) ends before the message does", bytes.len())),
+        other => CdrError::Cdr(other.to_string()),
+    })
 }
 
 /// Lower-case hex.

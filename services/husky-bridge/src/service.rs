@@ -314,7 +314,7 @@ pub async fn run(node: &Node, cfg: BridgeConfig, dry_run: bool, shutdown: impl F
     let mut latencies = Vec::new();
     let mut last_odom_pose: Option<[f64; 3]> = None;
     let (mut odom_seq, mut scan_seq, mut pose_seq) = (0u64, 0u64, 0u64);
-    let mut ticker = tokio::time::interval(Duration::from_millis(5));
+    let mut ticker = tokio::time::interval(Duration::from_secs_f64(cfg.timing.tick_s));
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     tokio::pin!(shutdown);
     loop {

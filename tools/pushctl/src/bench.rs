@@ -107,6 +107,19 @@ pub enum BenchKind {
         #[arg(long, default_value = "out/bench/mocap")]
         out: PathBuf,
     },
+    /// Husky bridge: command latency to the CDR publication, watchdog timeout and kill -9 of
+    /// the controller to the zero on the ROS side (rmw_zenoh on loopback).
+    Bridge {
+        /// Commands of the latency case (at 50 Hz).
+        #[arg(long, default_value_t = 2000)]
+        commands: usize,
+        /// kill -9 trials.
+        #[arg(long, default_value_t = 5)]
+        kills: usize,
+        /// Output folder for bench.json.
+        #[arg(long, default_value = "out/bench/bridge")]
+        out: PathBuf,
+    },
     /// Latency of the state stream over Zenoh on loopback (two sessions, TCP).
     Mesh {
         /// Publication rate, Hz.
@@ -370,6 +383,12 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
                 anyhow::bail!("--runs, --bodies and --seconds must be positive");
             }
             crate::bench_mocap::run(mesh, *runs, *bodies, *seconds, out).await
+        }
+        BenchKind::Bridge { commands, kills, out } => {
+            if *commands == 0 {
+                anyhow::bail!("--commands must be positive");
+            }
+            crate::bench_bridge::run(mesh, *commands, *kills, out).await
         }
         BenchKind::Mesh { rate, seconds, out } => {
             let result = bench_mesh(mesh, *rate, *seconds).await?;

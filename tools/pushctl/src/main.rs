@@ -1,6 +1,7 @@
 //! `pushctl`: the one command users type.
 
 mod bench;
+mod bench_bridge;
 mod bench_logger;
 mod bench_mocap;
 mod clutter;
@@ -37,6 +38,8 @@ enum Command {
     Planner(push_planner::PlannerArgs),
     /// Run the mocap service (NatNet + UKF), replay a capture or log through it, or filter a CSV.
     Mocap(MocapCommand),
+    /// The Husky ROS 2 bridge (rmw_zenoh or zenoh-bridge-ros2dds), and its encode/decode/drive tools.
+    Bridge(push_husky_bridge::BridgeArgs),
     /// Start a set of services from a launch file, each as its own process, on one mesh.
     Launch(launch::LaunchArgs),
     /// List the live services (liveliness) and the streams on the mesh with their rates.
@@ -115,6 +118,7 @@ async fn main() -> anyhow::Result<()> {
             node.close().await?;
             result
         }
+        Command::Bridge(args) => push_husky_bridge::cli::run(&cli.mesh, &args).await,
         Command::Launch(args) => launch::run(&cli.mesh, &args).await,
         Command::Topics(args) => topics::run(&cli.mesh, &args).await,
         Command::Demo(args) => demo::run(&cli.mesh, &args).await,
