@@ -198,6 +198,55 @@ pub fn scan_from_ros(s: &ros::LaserScan, robot: [f64; 3], mount: [f64; 3]) -> ms
     }
 }
 
+/// A mocap pose for the generic source from a ROS PoseStamped of rigid body `body`.
+pub fn body_pose_from_ros(p: &ros::PoseStamped, body: String) -> msg::BodyPose {
+    let stamp = p.header.stamp.to_ns();
+    let (pos, q) = (p.pose.position, p.pose.orientation);
+    msg::BodyPose {
+        header: Some(msg::Header { stamp_ns: if stamp > 0 { stamp } else { now_ns() }, seq: 0, frame_id: p.header.frame_id.clone() }),
+        name: body,
+        x: pos.x,
+        y: pos.y,
+        z: pos.z,
+        qx: q.x,
+        qy: q.y,
+        qz: q.z,
+        qw: q.w,
+        tracking_valid: true,
+    }
+}
+
+/// A ROS payload decoded, or counted and logged as bad.
+fn decode_ros<M: for<'de> serde::Deserialize<'de>>(bytes: &[u8], what: &'static str, stats: &mut BridgeStats) -> Option<M> {
+    match ros::from_cdr::<M>(bytes) {
+        Ok(m) => Some(m),
+        Err(e) => {
+            stats.bad_payloads += 1;
+            tracing::warn!(error = %e, what, "bad ROS payload dropped");
+            None
+        }
+    }
+}
+
+/// Numbers a header from a per-stream counter.
+fn set_seq(header: &mut Option<msg::Header>, seq: &mut u64) {
+    if let Some(h) = header.as_mut() {
+        h.seq = *seq;
+    }
+    *seq += 1;
+}
+
+/// Publishes a message that validates (1), or counts it as bad (0).
+async fn put_valid<M: prost::Message + push_proto::descriptor::Named + Validate>(p: &TypedPublisher<M>, m: &M, bad: &mut u64) -> Result<u64, BridgeError> {
+    if m.validate().is_ok() {
+        p.put(m).await?;
+        Ok(1)
+    } else {
+        *bad += 1;
+        Ok(0)
+    }
+}
+
 /// Runs the bridge until `shutdown` resolves. `dry_run` prints the CDR frames instead of
 /// publishing them on the ROS side.
 pub async fn run(node: &Node, cfg: BridgeConfig, dry_run: bool, shutdown: impl Future<Output = ()>) -> Result<BridgeStats, BridgeError> {
@@ -357,8 +406,8 @@ pub async fn run(node: &Node, cfg: BridgeConfig, dry_run: bool, shutdown: impl F
             r = ros_rx.recv() => {
                 let Some(r) = r else { break };
                 match r {
-                    RosInput::EStop(b) => match ros::from_cdr::<ros::Bool>(&b) {
-                        Ok(e) => {
+                    RosInput::EStop(b) => {
+                        if let Some(e) = decode_ros::<ros::Bool>(&b, "e-stop", &mut stats) {
                             let was = gate.stopped();
                             if let Action::Publish(v, w) = gate.set_estop(clock(Instant::now()), e.data) {
                                 out.send(v, w, &mut stats).await?;
@@ -368,85 +417,34 @@ pub async fn run(node: &Node, cfg: BridgeConfig, dry_run: bool, shutdown: impl F
                                 tracing::warn!("e-stop set: stopped");
                             }
                         }
-                        Err(e) => {
-                            stats.bad_payloads += 1;
-                            tracing::warn!(error = %e, "bad e-stop payload dropped");
-                        }
-                    },
-                    RosInput::Odom(b) => match ros::from_cdr::<Odometry>(&b) {
-                        Ok(o) => {
+                    }
+                    RosInput::Odom(b) => {
+                        if let Some(o) = decode_ros::<Odometry>(&b, "odometry", &mut stats) {
                             let mut m = robot_state_from_odometry(&o);
-                            if m.validate().is_ok() {
-                                if let Some(h) = m.header.as_mut() {
-                                    h.seq = odom_seq;
-                                }
-                                odom_seq += 1;
-                                last_odom_pose = Some([m.x, m.y, m.theta]);
-                                odom_pub.put(&m).await?;
-                                stats.odom += 1;
-                            } else {
-                                stats.bad_payloads += 1;
-                            }
+                            set_seq(&mut m.header, &mut odom_seq);
+                            last_odom_pose = Some([m.x, m.y, m.theta]);
+                            stats.odom += put_valid(&odom_pub, &m, &mut stats.bad_payloads).await?;
                         }
-                        Err(e) => {
-                            stats.bad_payloads += 1;
-                            tracing::warn!(error = %e, "bad odometry payload dropped");
-                        }
-                    },
-                    RosInput::Scan(b) => match ros::from_cdr::<ros::LaserScan>(&b) {
-                        Ok(s) => {
-                            let pose = latest_state.lock().ok().and_then(|p| *p).or(last_odom_pose);
-                            match pose {
-                                Some(p) => {
-                                    let mut m = scan_from_ros(&s, p, cfg.lidar_mount);
-                                    if let Some(h) = m.header.as_mut() {
-                                        h.seq = scan_seq;
-                                    }
-                                    scan_seq += 1;
-                                    if m.validate().is_ok() {
-                                        scan_pub.put(&m).await?;
-                                        stats.scans += 1;
-                                    } else {
-                                        stats.bad_payloads += 1;
-                                    }
+                    }
+                    RosInput::Scan(b) => {
+                        if let Some(s) = decode_ros::<ros::LaserScan>(&b, "scan", &mut stats) {
+                            match latest_state.lock().ok().and_then(|p| *p).or(last_odom_pose) {
+                                Some(pose) => {
+                                    let mut m = scan_from_ros(&s, pose, cfg.lidar_mount);
+                                    set_seq(&mut m.header, &mut scan_seq);
+                                    stats.scans += put_valid(&scan_pub, &m, &mut stats.bad_payloads).await?;
                                 }
                                 None => tracing::debug!("scan before any robot pose: dropped"),
                             }
                         }
-                        Err(e) => {
-                            stats.bad_payloads += 1;
-                            tracing::warn!(error = %e, "bad scan payload dropped");
+                    }
+                    RosInput::Pose(body, b) => {
+                        if let Some(p) = decode_ros::<ros::PoseStamped>(&b, "pose", &mut stats) {
+                            let mut m = body_pose_from_ros(&p, body);
+                            set_seq(&mut m.header, &mut pose_seq);
+                            stats.poses += put_valid(&pose_pub, &m, &mut stats.bad_payloads).await?;
                         }
-                    },
-                    RosInput::Pose(body, b) => match ros::from_cdr::<ros::PoseStamped>(&b) {
-                        Ok(p) => {
-                            let stamp = p.header.stamp.to_ns();
-                            let (pos, q) = (p.pose.position, p.pose.orientation);
-                            let m = msg::BodyPose {
-                                header: Some(msg::Header { stamp_ns: if stamp > 0 { stamp } else { now_ns() }, seq: pose_seq, frame_id: p.header.frame_id.clone() }),
-                                name: body,
-                                x: pos.x,
-                                y: pos.y,
-                                z: pos.z,
-                                qx: q.x,
-                                qy: q.y,
-                                qz: q.z,
-                                qw: q.w,
-                                tracking_valid: true,
-                            };
-                            pose_seq += 1;
-                            if m.validate().is_ok() {
-                                pose_pub.put(&m).await?;
-                                stats.poses += 1;
-                            } else {
-                                stats.bad_payloads += 1;
-                            }
-                        }
-                        Err(e) => {
-                            stats.bad_payloads += 1;
-                            tracing::warn!(error = %e, "bad pose payload dropped");
-                        }
-                    },
+                    }
                 }
             }
         }
