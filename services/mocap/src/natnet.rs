@@ -84,6 +84,9 @@ pub enum NatNetError {
         /// Bytes after the header.
         actual: usize,
     },
+    /// A datagram larger than a NatNet server sends (or cut by the receive buffer).
+    #[error("datagram of {0} bytes exceeds the NatNet maximum of {MAX_PACKET}")]
+    Oversized(usize),
     /// A NatNet version this parser does not speak.
     #[error("unsupported NatNet version {0}.{1} (3.x and 4.x are)")]
     Version(u8, u8),
@@ -759,6 +762,9 @@ fn parse_server_info(r: &mut Reader) -> Result<ServerInfo, NatNetError> {
 
 /// The message id and payload of a datagram, with the header's size checked.
 pub fn split_packet(datagram: &[u8]) -> Result<(u16, &[u8]), NatNetError> {
+    if datagram.len() > MAX_PACKET {
+        return Err(NatNetError::Oversized(datagram.len()));
+    }
     let mut r = Reader::new(datagram);
     let id = r.u16("message id")?;
     let size = r.u16("payload size")? as usize;

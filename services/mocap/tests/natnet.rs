@@ -315,6 +315,10 @@ fn oversized_counts_and_sizes_are_errors() {
     assert!(parse_frame_packet(&bytes, Version::V4_1).is_err());
     assert!(matches!(parse_frame_packet(&[7, 0, 255, 255, 0], Version::V4_1), Err(NatNetError::Size { .. })));
     assert!(matches!(parse_packet(&[7, 0, 0, 0], Version::new(2, 9)), Err(NatNetError::Version(2, 9))));
+    // Larger than any NatNet datagram (what a receive buffer of MAX_PACKET + 1 bytes reports).
+    let mut big = encode_frame(&full_frame(Version::V4_1), Version::V4_1);
+    big.resize(MAX_PACKET + 1, 0);
+    assert!(matches!(parse_packet(&big, Version::V4_1), Err(NatNetError::Oversized(_))));
 }
 
 #[test]
