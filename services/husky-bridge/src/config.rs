@@ -123,8 +123,8 @@ impl BridgeConfig {
     pub fn validate(&self) -> anyhow::Result<()> {
         self.limits.validate().map_err(anyhow::Error::msg)?;
         let t = &self.timing;
-        if !(t.rate_hz.is_finite() && t.rate_hz > 0.0 && t.timeout_s.is_finite() && t.timeout_s > 0.0 && t.tick_s >= 0.001 && t.tick_s < t.timeout_s) {
-            anyhow::bail!("timing: rate_hz and timeout_s must be positive, tick_s within [0.001, timeout_s)");
+        if !(t.rate_hz.is_finite() && t.rate_hz > 0.0 && t.timeout_s.is_finite() && t.timeout_s > 0.0 && t.tick_s >= 0.001 && 2.0 * t.tick_s < t.timeout_s) {
+            anyhow::bail!("timing: rate_hz and timeout_s must be positive, tick_s within [0.001, timeout_s / 2)");
         }
         for topic in [&self.topics.cmd_vel, &self.topics.odom, &self.topics.scan, &self.topics.estop].into_iter().chain(self.poses.iter().map(|p| &p.topic)) {
             qualify(&self.namespace, topic)?;

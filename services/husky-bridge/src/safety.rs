@@ -57,7 +57,8 @@ pub struct Timing {
     /// Zero commands sent after a stop (at the steady rate) before going quiet.
     pub stop_repeat: u32,
     /// Period the service checks the gate at, s: the timeout fires at the first check after
-    /// `timeout_s − tick_s`, so the zero goes out no later than `timeout_s` after the last command.
+    /// `timeout_s − 2·tick_s`, so with a tick's worth of scheduling jitter the zero still goes out
+    /// by `timeout_s` after the last command.
     pub tick_s: f64,
 }
 
@@ -202,7 +203,7 @@ impl Gate {
     pub fn tick(&mut self, now: f64) -> Action {
         let due = now - self.last_output >= self.period() - 1e-6;
         match self.stopped {
-            None if now - self.last_command > self.timing.timeout_s - self.timing.tick_s => self.stop(now, StopReason::Timeout),
+            None if now - self.last_command > self.timing.timeout_s - 2.0 * self.timing.tick_s => self.stop(now, StopReason::Timeout),
             None if due => self.ramp(now),
             Some(_) if due && self.zeros_left > 0 => {
                 self.zeros_left -= 1;
@@ -252,9 +253,9 @@ mod tests {
             }
         }
         let first_zero = published.iter().find(|(_, v)| *v == 0.0).map(|p| p.0);
-        assert!(first_zero.is_some_and(|z| z > 0.245 && z <= 0.25 + 1e-9), "{published:?}");
+        assert!(first_zero.is_some_and(|z| z > 0.24 && z <= 0.245 + 1e-9), "{published:?}");
         assert_eq!(g.stopped(), Some(StopReason::Timeout));
-        let steady: Vec<f64> = published.iter().filter(|(t, _)| *t < 0.25).map(|p| p.0).collect();
+        let steady: Vec<f64> = published.iter().filter(|(_, v)| *v > 0.0).map(|p| p.0).collect();
         assert!(steady.windows(2).all(|w| (w[1] - w[0] - 0.05).abs() < 0.006), "20 Hz: {steady:?}");
         // Zeros for a while, then silence.
         let zeros = published.iter().filter(|(_, v)| *v == 0.0).count();
