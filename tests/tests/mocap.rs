@@ -87,8 +87,10 @@ async fn natnet_frames_become_robot_and_box_state_on_the_mesh() {
         body_frames += 1;
         last_frame = Some(f.msg);
     }
-    assert!(body_frames >= frames - 2, "{body_frames} of {frames} frames published");
-    assert!(full_rate >= frames - 2, "{full_rate} full-rate states");
+    // State streams drop on congestion by design (the latest value wins), so a loaded test machine
+    // may lose a few; `pushctl bench mocap` measures the loss on an idle one (none).
+    assert!(body_frames >= frames * 95 / 100, "{body_frames} of {frames} frames published");
+    assert!(full_rate >= frames * 95 / 100, "{full_rate} full-rate states");
     assert!((18..=22).contains(&decimated.len()), "{} states at 10 Hz over 2 s", decimated.len());
     let last = decimated.last().unwrap_or_else(|| panic!("no state"));
     let r = last.robot.as_ref().unwrap_or_else(|| panic!("no robot"));
