@@ -208,7 +208,19 @@ pub async fn run(node: &Node, cfg: MocapConfig, source: Source, outputs: Outputs
                         }
                         continue;
                     }
-                    r = client.recv(&mut buf, &mut cmd_buf, keepalive.min(Duration::from_millis(500))) => r?,
+                    r = client.recv(&mut buf, &mut cmd_buf, keepalive.min(Duration::from_millis(500))) => match r {
+                        Ok(got) => got,
+                        Err(e) => {
+                            // A socket error (an ICMP refusal reported on the next receive) is not
+                            // the end: log it, wait a little, go on.
+                            if last_error_log.elapsed() > Duration::from_secs(1) {
+                                tracing::warn!(error = %e, "NatNet socket error");
+                                last_error_log = Instant::now();
+                            }
+                            tokio::time::sleep(Duration::from_millis(100)).await;
+                            None
+                        }
+                    },
                 };
                 if client.unicast() && last_keepalive.elapsed() >= keepalive {
                     client.keep_alive().await?;
