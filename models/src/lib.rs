@@ -8,6 +8,7 @@
 //! - [`geometry`]: rectangles, circles, closest points, ray casts.
 //! - [`quasistatic`]: the analytical quasi-static pushing model (ellipsoidal limit surface and
 //!   the motion cone of Lynch et al.).
+//! - [`stats`]: percentiles and a bounded sample window for timing figures.
 
 pub mod convert;
 pub mod dataset;
@@ -20,6 +21,7 @@ pub mod network;
 pub mod quasistatic;
 pub mod recording;
 pub mod rollout;
+pub mod stats;
 pub mod types;
 
 pub use types::{path_length, wrap_angle, ObjectState, Pose2, RobotState, UnicycleCommand};

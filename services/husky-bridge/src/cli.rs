@@ -2,7 +2,7 @@
 //! `encode` / `decode` (one message between the ROS field names in JSON and CDR hex) and `drive`
 //! (a constant command at 10 Hz as the controller, to try the bridge and the robot slowly).
 
-use crate::config::{BridgeConfig, CmdType};
+use crate::config::BridgeConfig;
 use crate::ros;
 use crate::typehash::Distro;
 use crate::wire::Convention;
@@ -94,7 +94,6 @@ impl BridgeArgs {
         }
         if let Some(d) = self.distro {
             c.distro = d;
-            c.cmd_type = if c.cmd_type == CmdType::Auto { CmdType::Auto } else { c.cmd_type };
         }
         if let Some(d) = self.domain {
             c.domain = d;

@@ -10,6 +10,9 @@ use crate::config::BridgeConfig;
 use crate::ros::{self, Header, Odometry, Time, TwistStamped, Vector3};
 use crate::safety::{Action, Gate, StopReason};
 use crate::wire::{gid, qualify, Attachment, Convention, EntityKind, NodeIdentity};
+use push_models::stats::SampleWindow;
+use push_models::Pose2;
+use nalgebra::Vector2;
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
 use push_proto::node::{now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, TypedPublisher};
@@ -136,14 +139,6 @@ impl CmdOut {
     }
 }
 
-fn percentile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
-}
-
 /// The robot state of an Odometry: pose in its frame, forward speed and yaw rate from the twist
 /// (child frame = the robot), covariance of [x, y, θ, v, ω] from the two 6 × 6 blocks.
 pub fn robot_state_from_odometry(o: &Odometry) -> msg::RobotState {
@@ -178,12 +173,8 @@ pub fn robot_state_from_odometry(o: &Odometry) -> msg::RobotState {
 /// Our scan from a ROS one: the sensor's world pose is the robot's (x, y, θ) composed with the
 /// mount; ranges outside [range_min, range_max] or not finite become +inf (no return).
 pub fn scan_from_ros(s: &ros::LaserScan, robot: [f64; 3], mount: [f64; 3]) -> msg::LaserScan {
-    let (sn, cs) = robot[2].sin_cos();
-    let pose = msg::Pose2D {
-        x: robot[0] + cs * mount[0] - sn * mount[1],
-        y: robot[1] + sn * mount[0] + cs * mount[1],
-        theta: push_models::wrap_angle(robot[2] + mount[2]),
-    };
+    let at = Pose2::new(robot[0], robot[1], robot[2]).transform_point(Vector2::new(mount[0], mount[1]));
+    let pose = msg::Pose2D { x: at.x, y: at.y, theta: push_models::wrap_angle(robot[2] + mount[2]) };
     let ranges = s.ranges.iter().map(|&r| if r.is_finite() && r >= s.range_min && r <= s.range_max { r } else { f32::INFINITY }).collect();
     let stamp = s.header.stamp.to_ns();
     msg::LaserScan {
@@ -360,7 +351,8 @@ pub async fn run(node: &Node, cfg: BridgeConfig, dry_run: bool, shutdown: impl F
     let started = Instant::now();
     let clock = |t: Instant| t.duration_since(started).as_secs_f64();
     let mut stats = BridgeStats::default();
-    let mut latencies = Vec::new();
+    // The latest 100 000 commands (hours at 10 Hz): a service that runs for days keeps its memory.
+    let mut latencies = SampleWindow::new(100_000);
     let mut last_odom_pose: Option<[f64; 3]> = None;
     let (mut odom_seq, mut scan_seq, mut pose_seq) = (0u64, 0u64, 0u64);
     let mut ticker = tokio::time::interval(Duration::from_secs_f64(cfg.timing.tick_s));
@@ -454,8 +446,8 @@ pub async fn run(node: &Node, cfg: BridgeConfig, dry_run: bool, shutdown: impl F
         out.send(0.0, 0.0, &mut stats).await?;
     }
     stats.rejected = gate.rejected;
-    stats.cmd_latency_us_p50 = percentile(&mut latencies, 0.5);
-    stats.cmd_latency_us_p99 = percentile(&mut latencies, 0.99);
+    stats.cmd_latency_us_p50 = latencies.percentile(0.5).unwrap_or(0.0);
+    stats.cmd_latency_us_p99 = latencies.percentile(0.99).unwrap_or(0.0);
     drop(tokens);
     if let Some(s) = own_ros_session {
         let _ = s.close().await;

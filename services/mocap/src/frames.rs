@@ -53,8 +53,8 @@ impl FrameMapping {
     /// A mocap position in the z-up world frame (3-D).
     pub fn position_to_world(&self, p: [f64; 3]) -> Vector3<f64> {
         let level = levelling(self.up_axis) * Vector3::new(p[0], p[1], p[2]);
-        let (s, c) = self.yaw.sin_cos();
-        Vector3::new(self.origin[0] + c * level.x - s * level.y, self.origin[1] + s * level.x + c * level.y, level.z)
+        let floor = Pose2::new(self.origin[0], self.origin[1], self.yaw).transform_point(nalgebra::Vector2::new(level.x, level.y));
+        Vector3::new(floor.x, floor.y, level.z)
     }
 
     /// The planar world pose of a rigid body at position `p` with orientation `q` = (qx, qy, qz, qw)

@@ -28,6 +28,8 @@ struct Track {
     yaw_offset: f64,
     tracker: BodyTracker,
     last: Option<Estimate>,
+    /// The frame count this track was last stepped at.
+    stepped: u64,
 }
 
 /// Counters of the ingest.
@@ -56,6 +58,29 @@ pub struct Output {
     pub models_changed: bool,
 }
 
+/// What a datagram was.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Handled {
+    /// A frame of data, filtered.
+    Frame(Output),
+    /// The server's description (the version and clock are applied).
+    ServerInfo,
+    /// Model definitions (the names are applied).
+    ModelDef,
+    /// Anything else (text, requests).
+    Other,
+}
+
+impl Handled {
+    /// The frame's output, if it was one.
+    pub fn into_output(self) -> Option<Output> {
+        match self {
+            Handled::Frame(o) => Some(o),
+            _ => None,
+        }
+    }
+}
+
 /// Datagrams or poses in, states out.
 #[derive(Debug, Clone)]
 pub struct Ingest {
@@ -75,6 +100,40 @@ fn key_of(id: i32, name: Option<&str>) -> String {
     name.map_or_else(|| format!("id{id}"), str::to_string)
 }
 
+/// What the settings make of a rigid body: its role, yaw offset and filter.
+fn role_of(cfg: &MocapConfig, id: i32, name: Option<&str>) -> (Role, f64, FilterConfig) {
+    if cfg.robot.matches(id, name) {
+        (Role::Robot, cfg.robot.yaw_offset, cfg.robot_filter())
+    } else if cfg.object.matches(id, name) {
+        (Role::Object, cfg.object.yaw_offset, cfg.object_filter())
+    } else {
+        (Role::Other, 0.0, cfg.filter)
+    }
+}
+
+/// The track of a body, created on first sight. Named bodies are looked up without allocating
+/// (this runs for every body of every frame).
+fn track_of<'a>(tracks: &'a mut BTreeMap<String, Track>, cfg: &MocapConfig, id: i32, name: Option<&str>) -> Option<&'a mut Track> {
+    let unnamed;
+    let key = match name {
+        Some(n) => n,
+        None => {
+            unnamed = format!("id{id}");
+            unnamed.as_str()
+        }
+    };
+    if !tracks.contains_key(key) {
+        let (role, yaw_offset, filter) = role_of(cfg, id, name);
+        tracks.insert(key.to_string(), Track { id, role, yaw_offset, tracker: BodyTracker::new(filter), last: None, stepped: 0 });
+    }
+    tracks.get_mut(key)
+}
+
+/// A matrix's entries row by row (nalgebra stores columns).
+fn row_major<const R: usize, const C: usize>(m: &nalgebra::SMatrix<f64, R, C>) -> Vec<f64> {
+    m.transpose().iter().copied().collect()
+}
+
 /// The wire form of one body's estimate.
 pub fn body_state_msg(name: &str, id: i32, e: &Estimate) -> msg::BodyState {
     msg::BodyState {
@@ -86,7 +145,7 @@ pub fn body_state_msg(name: &str, id: i32, e: &Estimate) -> msg::BodyState {
         vx: e.x[3],
         vy: e.x[4],
         omega: e.x[5],
-        covariance: e.p.transpose().iter().copied().collect(),
+        covariance: row_major(&e.p),
         valid: e.valid,
         age: e.age,
     }
@@ -94,7 +153,7 @@ pub fn body_state_msg(name: &str, id: i32, e: &Estimate) -> msg::BodyState {
 
 /// The robot's wire state from its estimate: forward speed, yaw rate, 5 × 5 covariance.
 pub fn robot_state_msg(e: &Estimate, header: msg::Header) -> msg::RobotState {
-    let j = e.unicycle_covariance();
+    let j = e.unicycle_jacobian();
     let c = j * e.p * j.transpose();
     msg::RobotState {
         header: Some(header),
@@ -103,7 +162,7 @@ pub fn robot_state_msg(e: &Estimate, header: msg::Header) -> msg::RobotState {
         theta: e.x[2],
         v: e.forward_speed(),
         omega: e.x[5],
-        covariance: c.transpose().iter().copied().collect(),
+        covariance: row_major(&c),
     }
 }
 
@@ -117,7 +176,7 @@ pub fn object_state_msg(e: &Estimate, header: msg::Header) -> msg::ObjectState {
         vx: e.x[3],
         vy: e.x[4],
         omega: e.x[5],
-        covariance: e.p.transpose().iter().copied().collect(),
+        covariance: row_major(&e.p),
     }
 }
 
@@ -154,27 +213,12 @@ impl Ingest {
         &self.names
     }
 
-    fn role(&self, id: i32, name: Option<&str>) -> (Role, f64, FilterConfig) {
-        if self.cfg.robot.matches(id, name) {
-            (Role::Robot, self.cfg.robot.yaw_offset, self.cfg.robot_filter())
-        } else if self.cfg.object.matches(id, name) {
-            (Role::Object, self.cfg.object.yaw_offset, self.cfg.object_filter())
-        } else {
-            (Role::Other, 0.0, self.cfg.filter)
-        }
-    }
-
-    fn track(&mut self, id: i32, name: Option<&str>) -> &mut Track {
-        let (role, yaw_offset, filter) = self.role(id, name);
-        self.tracks.entry(key_of(id, name)).or_insert_with(|| Track { id, role, yaw_offset, tracker: BodyTracker::new(filter), last: None })
-    }
-
     /// Applies model definitions: names for ids; tracks known only by id take their name.
     pub fn set_model_def(&mut self, def: &natnet::ModelDef) {
         for rb in def.rigid_bodies() {
             self.names.insert(rb.id, rb.name.clone());
             if let Some(mut t) = self.tracks.remove(&key_of(rb.id, None)) {
-                let (role, yaw_offset, _) = self.role(rb.id, Some(&rb.name));
+                let (role, yaw_offset, _) = role_of(&self.cfg, rb.id, Some(&rb.name));
                 t.role = role;
                 t.yaw_offset = yaw_offset;
                 self.tracks.insert(rb.name.clone(), t);
@@ -189,26 +233,26 @@ impl Ingest {
         Ok(())
     }
 
-    /// Handles one datagram received at `recv_ns` (Unix ns). Frames give an [`Output`]; server
-    /// info and model definitions update the ingest; a malformed datagram is counted and returned
-    /// as the error (nothing else changes).
-    pub fn on_datagram(&mut self, bytes: &[u8], recv_ns: u64) -> Result<Option<Output>, NatNetError> {
+    /// Handles one datagram received at `recv_ns` (Unix ns). Frames are filtered; server info and
+    /// model definitions update the ingest; a malformed datagram is counted and returned as the
+    /// error (nothing else changes).
+    pub fn on_datagram(&mut self, bytes: &[u8], recv_ns: u64) -> Result<Handled, NatNetError> {
         let packet = natnet::parse_packet(bytes, self.version).inspect_err(|_| self.stats.parse_errors += 1)?;
         Ok(match packet {
-            Packet::Frame(f) => Some(self.on_frame(&f, recv_ns)),
+            Packet::Frame(f) => Handled::Frame(self.on_frame(&f, recv_ns)),
             Packet::ServerInfo(info) => {
                 self.set_server_info(&info).inspect_err(|_| self.stats.parse_errors += 1)?;
-                None
+                Handled::ServerInfo
             }
             Packet::ModelDef(d) => {
                 self.set_model_def(&d);
-                None
+                Handled::ModelDef
             }
             Packet::Text(_, text) => {
                 tracing::info!(%text, "NatNet server says");
-                None
+                Handled::Other
             }
-            Packet::Request(..) | Packet::Unrecognized => None,
+            Packet::Request(..) | Packet::Unrecognized => Handled::Other,
         })
     }
 
@@ -230,18 +274,18 @@ impl Ingest {
         let t = if f.timestamp.is_finite() && f.timestamp > 0.0 { f.timestamp } else { recv_ns as f64 * 1e-9 };
         self.check_clock(t);
         let frames = self.cfg.frames;
-        let mut seen = Vec::with_capacity(f.rigid_bodies.len());
+        let step = self.stats.frames;
         for rb in &f.rigid_bodies {
-            let name = self.names.get(&rb.id).cloned();
-            let track = self.track(rb.id, name.as_deref());
+            let name = self.names.get(&rb.id).map(String::as_str);
+            let Some(track) = track_of(&mut self.tracks, &self.cfg, rb.id, name) else { continue };
             let pose = rb.tracking_valid().then(|| frames.planar_pose(rb.position.map(f64::from), rb.orientation.map(f64::from), track.yaw_offset)).flatten();
             track.last = track.tracker.step(t, pose);
-            seen.push(key_of(rb.id, name.as_deref()));
+            track.stepped = step;
         }
-        for (key, tr) in self.tracks.iter_mut() {
-            if !seen.contains(key) {
-                tr.last = tr.tracker.step(t, None);
-            }
+        // Bodies not in this frame are missing in it.
+        for tr in self.tracks.values_mut().filter(|tr| tr.stepped != step) {
+            tr.last = tr.tracker.step(t, None);
+            tr.stepped = step;
         }
         let latency = f.system_latency(self.clock_hz).unwrap_or(0.0);
         let stamp = recv_ns.saturating_sub((latency * 1e9) as u64);
@@ -258,9 +302,10 @@ impl Ingest {
         self.check_clock(t);
         let frames = self.cfg.frames;
         let id = self.names.iter().find(|(_, n)| **n == p.name).map_or(-1, |(id, _)| *id);
-        let track = self.track(id, Some(&p.name));
-        let pose = p.tracking_valid.then(|| frames.planar_pose([p.x, p.y, p.z], [p.qx, p.qy, p.qz, p.qw], track.yaw_offset)).flatten();
-        track.last = track.tracker.step(t, pose);
+        if let Some(track) = track_of(&mut self.tracks, &self.cfg, id, Some(&p.name)) {
+            let pose = p.tracking_valid.then(|| frames.planar_pose([p.x, p.y, p.z], [p.qx, p.qy, p.qz, p.qw], track.yaw_offset)).flatten();
+            track.last = track.tracker.step(t, pose);
+        }
         self.output(t, self.stats.poses as i64, 0.0, stamp)
     }
 
@@ -268,12 +313,12 @@ impl Ingest {
     pub fn on_planar(&mut self, t: f64, robot: Option<Pose2>, object: Option<Pose2>, stamp_ns: u64) -> Output {
         self.stats.frames += 1;
         self.check_clock(t);
-        let (rname, oname) = (self.cfg.robot.name.clone(), self.cfg.object.name.clone());
         let (rid, oid) = (self.cfg.robot.id.unwrap_or(-1), self.cfg.object.id.unwrap_or(-2));
-        let r = self.track(rid, rname.as_deref());
-        r.last = r.tracker.step(t, robot);
-        let o = self.track(oid, oname.as_deref());
-        o.last = o.tracker.step(t, object);
+        for (id, name, pose) in [(rid, self.cfg.robot.name.as_deref(), robot), (oid, self.cfg.object.name.as_deref(), object)] {
+            if let Some(track) = track_of(&mut self.tracks, &self.cfg, id, name) {
+                track.last = track.tracker.step(t, pose);
+            }
+        }
         self.output(t, self.stats.frames as i64, 0.0, stamp_ns)
     }
 
@@ -284,7 +329,7 @@ impl Ingest {
     fn output(&mut self, t: f64, frame_number: i64, latency: f64, stamp_ns: u64) -> Output {
         let header = msg::Header { stamp_ns, seq: self.seq, frame_id: "world".into() };
         self.seq += 1;
-        let outliers = self.tracks.values().map(|t| t.tracker.stats.outliers).sum();
+        let outliers = self.outliers();
         let bodies = msg::MocapFrame {
             header: Some(header.clone()),
             frame_number,

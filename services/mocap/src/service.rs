@@ -10,10 +10,11 @@
 
 use crate::client::{Channel, NatNetClient};
 use crate::config::MocapConfig;
-use crate::ingest::{Ingest, Output};
-use crate::natnet::{self, message};
+use crate::ingest::{Handled, Ingest, Output};
+use crate::natnet;
 use push_models::convert::push_state_from_msg;
-use push_proto::keys::Stream;
+use push_models::stats::SampleWindow;
+use push_proto::keys::{self, Stream};
 use push_proto::msg;
 use push_proto::node::{now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, TypedPublisher};
 use push_proto::record::{read_messages, McapRecorder};
@@ -102,7 +103,7 @@ struct Publishers {
     bodies: TypedPublisher<msg::MocapFrame>,
     period: f64,
     next_state_t: f64,
-    durations: Vec<f64>,
+    durations: SampleWindow,
     csv: Option<std::io::BufWriter<std::fs::File>>,
     csv_path: String,
 }
@@ -124,9 +125,7 @@ impl Publishers {
                 self.next_state_t = if out.t > self.next_state_t + self.period { out.t + self.period } else { self.next_state_t + self.period };
             }
         }
-        if self.durations.len() < 10_000_000 {
-            self.durations.push(started.elapsed().as_secs_f64() * 1e3);
-        }
+        self.durations.push(started.elapsed().as_secs_f64() * 1e3);
         if let Some(w) = self.csv.as_mut() {
             for b in &out.bodies.bodies {
                 writeln!(w, "{:.6},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}", out.t, b.name, b.x, b.y, b.theta, b.vx, b.vy, b.omega, b.valid as u8)
@@ -135,14 +134,6 @@ impl Publishers {
         }
         Ok(())
     }
-}
-
-fn percentile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
 fn file_err(path: &Path) -> impl Fn(String) -> ServiceError + '_ {
@@ -167,7 +158,8 @@ pub async fn run(node: &Node, cfg: MocapConfig, source: Source, outputs: Outputs
         bodies: TypedPublisher::declare(node.session(), node.key(Stream::MocapBodies), Qos::State).await?,
         period,
         next_state_t: f64::NEG_INFINITY,
-        durations: Vec::new(),
+        // The latest 1 000 000 frames (2.3 h at 120 Hz) for the timing percentiles.
+        durations: SampleWindow::new(1_000_000),
         csv,
         csv_path: outputs.csv.as_ref().map(|p| p.display().to_string()).unwrap_or_default(),
     };
@@ -182,6 +174,8 @@ pub async fn run(node: &Node, cfg: MocapConfig, source: Source, outputs: Outputs
         Some(p) => Some(McapRecorder::create(p).map_err(|e| file_err(p)(e.to_string()))?),
         None => None,
     };
+    let capture_path = outputs.capture.clone().unwrap_or_default();
+    let capture_err = file_err(&capture_path);
     let mut stats = ServiceStats::default();
     tokio::pin!(shutdown);
     match source {
@@ -238,22 +232,21 @@ pub async fn run(node: &Node, cfg: MocapConfig, source: Source, outputs: Outputs
                 let started = Instant::now();
                 let recv_ns = now_ns();
                 if let Some(c) = capture.as_mut() {
-                    c.write_raw(CAPTURE_TOPIC, None, bytes, recv_ns, recv_ns).map_err(|e| ServiceError::File { path: "capture".into(), detail: e.to_string() })?;
+                    c.write_raw(CAPTURE_TOPIC, None, bytes, recv_ns, recv_ns).map_err(|e| capture_err(e.to_string()))?;
                 }
                 match ingest.on_datagram(bytes, recv_ns) {
-                    Ok(Some(out)) => {
+                    Ok(Handled::Frame(out)) => {
                         pubs.publish(&cfg, &out, started, &mut stats).await?;
                         if out.models_changed && last_model_request.elapsed() > Duration::from_secs(1) {
                             client.request_model_def().await?;
                             last_model_request = Instant::now();
                         }
                     }
-                    Ok(None) => {
-                        if natnet::split_packet(bytes).is_ok_and(|(id, _)| id == message::SERVER_INFO) {
-                            connected = true;
-                            tracing::info!(version = %ingest.version(), "NatNet server description received");
-                        }
+                    Ok(Handled::ServerInfo) => {
+                        connected = true;
+                        tracing::info!(version = %ingest.version(), "NatNet server description received");
                     }
+                    Ok(Handled::ModelDef | Handled::Other) => {}
                     Err(e) => {
                         if last_error_log.elapsed() > Duration::from_secs(1) {
                             tracing::warn!(error = %e, dropped = ingest.stats.parse_errors, "malformed NatNet datagram dropped");
@@ -265,7 +258,6 @@ pub async fn run(node: &Node, cfg: MocapConfig, source: Source, outputs: Outputs
         }
         Source::Replay { path, speed } => {
             let messages = read_messages(&path).map_err(|e| file_err(&path)(e.to_string()))?;
-            let robot_state_key = node.key(Stream::State);
             let start_wall = Instant::now();
             let first = messages.first().map_or(0, |m| m.log_time);
             for m in messages {
@@ -280,8 +272,8 @@ pub async fn run(node: &Node, cfg: MocapConfig, source: Source, outputs: Outputs
                 }
                 let started = Instant::now();
                 let out = if m.topic == CAPTURE_TOPIC {
-                    ingest.on_datagram(&m.data, m.log_time).ok().flatten()
-                } else if m.schema == "push.v1.PushState" && (m.topic == robot_state_key || m.topic.ends_with("/state") && !m.topic.ends_with("mocap/state")) {
+                    ingest.on_datagram(&m.data, m.log_time).ok().and_then(Handled::into_output)
+                } else if m.schema == "push.v1.PushState" && keys::parse_stream(&m.topic).is_some_and(|(_, s)| s == Stream::State) {
                     push_proto::node::decode_checked::<msg::PushState>(&m.data).ok().and_then(|s| {
                         let (r, o) = push_state_from_msg(&s)?;
                         let stamp = s.header.as_ref().map_or(m.log_time, |h| h.stamp_ns);
@@ -313,8 +305,8 @@ pub async fn run(node: &Node, cfg: MocapConfig, source: Source, outputs: Outputs
         let mut meta = BTreeMap::new();
         meta.insert("natnet_version".to_string(), ingest.version().to_string());
         let mut c = c;
-        c.metadata("natnet", meta).map_err(|e| ServiceError::File { path: "capture".into(), detail: e.to_string() })?;
-        c.finish().map_err(|e| ServiceError::File { path: "capture".into(), detail: e.to_string() })?;
+        c.metadata("natnet", meta).map_err(|e| capture_err(e.to_string()))?;
+        c.finish().map_err(|e| capture_err(e.to_string()))?;
     }
     if let Some(mut w) = pubs.csv.take() {
         w.flush().map_err(|e| ServiceError::File { path: pubs.csv_path.clone(), detail: e.to_string() })?;
@@ -322,8 +314,8 @@ pub async fn run(node: &Node, cfg: MocapConfig, source: Source, outputs: Outputs
     stats.frames = ingest.stats.frames;
     stats.parse_errors = ingest.stats.parse_errors;
     stats.outliers = ingest.outliers();
-    stats.ms_per_frame_p50 = percentile(&mut pubs.durations, 0.5);
-    stats.ms_per_frame_p99 = percentile(&mut pubs.durations, 0.99);
+    stats.ms_per_frame_p50 = pubs.durations.percentile(0.5).unwrap_or(0.0);
+    stats.ms_per_frame_p99 = pubs.durations.percentile(0.99).unwrap_or(0.0);
     Ok(stats)
 }
 

@@ -103,7 +103,7 @@ impl FilterConfig {
                 return Err(format!("filter.lateral_speed_sigma must be positive, got {s}"));
             }
         }
-        if !(self.beta.is_finite() && self.kappa.is_finite()) || N_F + merwe_lambda(self) <= 0.0 {
+        if !(self.beta.is_finite() && self.kappa.is_finite()) || ukf::N as f64 + self.weights().lambda <= 0.0 {
             return Err("filter.alpha/kappa give n + λ ≤ 0 (no valid sigma points)".into());
         }
         Ok(())
@@ -112,12 +112,6 @@ impl FilterConfig {
     fn weights(&self) -> MerweWeights {
         ukf::merwe_weights(self.alpha, self.beta, self.kappa)
     }
-}
-
-const N_F: f64 = ukf::N as f64;
-
-fn merwe_lambda(c: &FilterConfig) -> f64 {
-    c.alpha * c.alpha * (N_F + c.kappa) - N_F
 }
 
 /// A body's filtered planar state.
@@ -145,8 +139,9 @@ impl Estimate {
         c * self.x[3] + s * self.x[4]
     }
 
-    /// Covariance of [x, y, θ, v, ω] for the robot message (first-order transform, v = forward speed).
-    pub fn unicycle_covariance(&self) -> SMatrix<f64, 5, 6> {
+    /// Jacobian of [x, y, θ, v, ω] (v = forward speed) by the planar state: J P Jᵀ is the robot
+    /// message's covariance (first-order transform).
+    pub fn unicycle_jacobian(&self) -> SMatrix<f64, 5, 6> {
         let (s, c) = self.x[2].sin_cos();
         let mut j = SMatrix::<f64, 5, 6>::zeros();
         j[(0, 0)] = 1.0;

@@ -157,12 +157,11 @@ pub fn constant_acceleration_step(s: &State, dt: f64) -> State {
     n
 }
 
-/// Discrete white-noise acceleration Q: per axis (position, velocity) pair
-/// σ² [[dt⁴/4, dt³/2], [dt³/2, dt²]], with σ_a for x and y and σ_α for θ.
-pub fn discrete_white_noise_acceleration(dt: f64, sigma_a: f64, sigma_alpha: f64) -> Cov {
+/// Per axis (x, y with `sigma_lin`, θ with `sigma_ang`) the block σ² g gᵀ over the axis's
+/// states (position, velocity, acceleration, as many as `g` has): the discrete white-noise Q.
+fn discrete_white_noise(g: &[f64], sigma_lin: f64, sigma_ang: f64) -> Cov {
     let mut q = Cov::zeros();
-    let g = [dt * dt / 2.0, dt];
-    for (i, s) in [(0, sigma_a), (1, sigma_a), (2, sigma_alpha)] {
+    for (i, s) in [(0, sigma_lin), (1, sigma_lin), (2, sigma_ang)] {
         for (a, ga) in g.iter().enumerate() {
             for (b, gb) in g.iter().enumerate() {
                 q[(i + 3 * a, i + 3 * b)] = s * s * ga * gb;
@@ -172,19 +171,16 @@ pub fn discrete_white_noise_acceleration(dt: f64, sigma_a: f64, sigma_alpha: f64
     q
 }
 
+/// Discrete white-noise acceleration Q: per axis (position, velocity) pair
+/// σ² [[dt⁴/4, dt³/2], [dt³/2, dt²]], with σ_a for x and y and σ_α for θ.
+pub fn discrete_white_noise_acceleration(dt: f64, sigma_a: f64, sigma_alpha: f64) -> Cov {
+    discrete_white_noise(&[dt * dt / 2.0, dt], sigma_a, sigma_alpha)
+}
+
 /// Discrete white-noise jerk Q (constant-acceleration model): per axis (position, velocity,
 /// acceleration) σ² g gᵀ with g = [dt³/6, dt²/2, dt], σ_j for x and y and σ_ζ for θ.
 pub fn discrete_white_noise_jerk(dt: f64, sigma_j: f64, sigma_zeta: f64) -> Cov {
-    let mut q = Cov::zeros();
-    let g = [dt.powi(3) / 6.0, dt * dt / 2.0, dt];
-    for (i, s) in [(0, sigma_j), (1, sigma_j), (2, sigma_zeta)] {
-        for (a, ga) in g.iter().enumerate() {
-            for (b, gb) in g.iter().enumerate() {
-                q[(i + 3 * a, i + 3 * b)] = s * s * ga * gb;
-            }
-        }
-    }
-    q
+    discrete_white_noise(&[dt.powi(3) / 6.0, dt * dt / 2.0, dt], sigma_j, sigma_zeta)
 }
 
 /// Variance the pinned acceleration states keep in the models without accelerations.

@@ -154,19 +154,20 @@ fn encoder_bytes_match_the_layout_for_3x_and_4_0() {
     }
 }
 
-#[test]
-fn encoder_bytes_match_the_layout_for_4_1() {
-    // Every section: count, byte size, items; assets between skeletons and labeled markers; the
-    // precision timestamp before the frame params.
-    let payload = B::default()
+/// The 4.1 payload of `one_body_frame`, byte by byte: every section count, byte size, items;
+/// assets between skeletons and labeled markers; the precision timestamp before the frame params.
+/// `extra` bytes follow the body inside the rigid-body section (what a later version may add).
+fn one_body_payload_4_1(extra: &[u8]) -> Vec<u8> {
+    B::default()
         .i32(42)
         .i32(0)
         .i32(0) // marker sets
         .i32(0)
         .i32(0) // unlabeled
         .i32(1)
-        .i32(38)
-        .raw(&body_bytes()) // rigid bodies
+        .i32(38 + extra.len() as i32)
+        .raw(&body_bytes())
+        .raw(extra) // rigid bodies
         .i32(0)
         .i32(0) // skeletons
         .i32(0)
@@ -187,45 +188,18 @@ fn encoder_bytes_match_the_layout_for_4_1() {
         .u32(22)
         .i16(0)
         .i32(0)
-        .0;
-    assert_eq!(encode_frame(&one_body_frame(Version::V4_1), Version::V4_1), with_header(payload));
+        .0
+}
+
+#[test]
+fn encoder_bytes_match_the_layout_for_4_1() {
+    assert_eq!(encode_frame(&one_body_frame(Version::V4_1), Version::V4_1), with_header(one_body_payload_4_1(&[])));
 }
 
 #[test]
 fn a_4_1_client_skips_what_a_later_server_adds_inside_a_section() {
     // A rigid-body section with 6 extra bytes after its one body (a field a later version added).
-    let payload = B::default()
-        .i32(42)
-        .i32(0)
-        .i32(0)
-        .i32(0)
-        .i32(0)
-        .i32(1)
-        .i32(38 + 6)
-        .raw(&body_bytes())
-        .raw(&[9, 9, 9, 9, 9, 9])
-        .i32(0)
-        .i32(0)
-        .i32(0)
-        .i32(0)
-        .i32(0)
-        .i32(0)
-        .i32(0)
-        .i32(0)
-        .i32(0)
-        .i32(0)
-        .u32(0)
-        .u32(0)
-        .f64(2.5)
-        .u64(100)
-        .u64(200)
-        .u64(300)
-        .u32(11)
-        .u32(22)
-        .i16(0)
-        .i32(0)
-        .0;
-    let f = parse_frame_packet(&with_header(payload), Version::V4_1).expect("parses");
+    let f = parse_frame_packet(&with_header(one_body_payload_4_1(&[9; 6])), Version::V4_1).expect("parses");
     assert_eq!(f, one_body_frame(Version::V4_1));
 }
 

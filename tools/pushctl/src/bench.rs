@@ -258,12 +258,8 @@ struct MeshBench {
     latency_us_max: f64,
 }
 
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let idx = ((sorted.len() - 1) as f64 * p).round() as usize;
-    sorted[idx.min(sorted.len() - 1)]
+fn percentile(values: &mut [f64], p: f64) -> f64 {
+    push_models::stats::percentile(values, p).unwrap_or(f64::NAN)
 }
 
 async fn bench_mesh(base: &MeshArgs, rate: f64, seconds: f64) -> Result<MeshBench> {
@@ -330,8 +326,8 @@ async fn bench_mesh(base: &MeshArgs, rate: f64, seconds: f64) -> Result<MeshBenc
         published: total - warmup,
         received,
         payload_bytes: payload,
-        latency_us_p50: percentile(&lat, 0.5),
-        latency_us_p99: percentile(&lat, 0.99),
+        latency_us_p50: percentile(&mut lat, 0.5),
+        latency_us_p99: percentile(&mut lat, 0.99),
         latency_us_max: lat.last().copied().unwrap_or(f64::NAN),
     })
 }
@@ -417,8 +413,7 @@ struct ModelBench {
 }
 
 fn p50_p99(mut v: Vec<f64>) -> (f64, f64) {
-    v.sort_by(|a, b| a.total_cmp(b));
-    (percentile(&v, 0.5), percentile(&v, 0.99))
+    (percentile(&mut v, 0.5), percentile(&mut v, 0.99))
 }
 
 /// sgemm throughput of the same kernel the inference uses, one 1024³ product per core at once.

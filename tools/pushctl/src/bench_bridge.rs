@@ -6,6 +6,7 @@
 use anyhow::{Context, Result};
 use push_husky_bridge::ros::{self, TwistStamped};
 use push_husky_bridge::BridgeConfig;
+use push_models::stats::percentile;
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
 use push_proto::node::{free_loopback_endpoint, now_ns, MeshArgs, Node, Qos, Sequencer, TypedPublisher};
@@ -33,14 +34,6 @@ struct BridgeBench {
 }
 
 type Frames = Arc<Mutex<Vec<(Instant, f64)>>>;
-
-fn percentile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
-}
 
 async fn first_zero_after(frames: &Frames, t: Instant, within: Duration) -> Option<Duration> {
     let start = Instant::now();
@@ -169,8 +162,8 @@ pub async fn run(base: &MeshArgs, commands: usize, kills: usize, out: &Path) -> 
     let result = BridgeBench {
         cmd_latency_us_p50: stats.cmd_latency_us_p50,
         cmd_latency_us_p99: stats.cmd_latency_us_p99,
-        cmd_e2e_latency_us_p50: percentile(&mut e2e, 0.5),
-        cmd_e2e_latency_us_p99: percentile(&mut e2e, 0.99),
+        cmd_e2e_latency_us_p50: percentile(&mut e2e, 0.5).unwrap_or(0.0),
+        cmd_e2e_latency_us_p99: percentile(&mut e2e, 0.99).unwrap_or(0.0),
         e2e_frames,
         commands,
         timeout_to_zero_ms,

@@ -175,7 +175,11 @@ pub async fn run(mesh: &MeshArgs, runs: usize, bodies: usize, seconds: f64, out:
         models.push(case(&with(robot, p), &truth, "robot figure-eight", runs));
         models.push(case(&with(object, p), &sliding, "sliding box figure-eight", runs));
     }
-    let main = case(&robot, &truth, "robot figure-eight", runs);
+    // The service's robot filter is one of the cases above (its own process model, non-holonomic).
+    let main = models
+        .iter()
+        .find(|m| m.process == robot.process && m.nonholonomic == robot.lateral_speed_sigma.is_some() && m.truth == "robot figure-eight")
+        .context("the robot filter's case is missing")?;
     let (stats, sent, received) = live(mesh, bodies, 120.0, seconds).await?;
     let result = MocapBench {
         velocity_rmse_mm_s: main.velocity_rmse_mm_s,
