@@ -48,6 +48,8 @@ pub struct DatagenConfig {
     pub segment_steps: [usize; 2],
     /// Relative weights of the segment modes: go-to-point, turn in place, random constant (v, ω).
     pub segment_modes: [f64; 3],
+    /// Range of the robot's initial heading relative to the box, ± degrees (Table 3.1: 5°).
+    pub relative_heading_deg: f64,
 }
 
 /// How one command segment drives the robot.
@@ -90,6 +92,7 @@ impl Default for DatagenConfig {
             max_steps: 20,
             segment_steps: [3, 8],
             segment_modes: [0.6, 0.2, 0.2],
+            relative_heading_deg: 5.0,
         }
     }
 }
@@ -137,7 +140,8 @@ pub fn collect_trajectory(world: &WorldConfig, cfg: &DatagenConfig, index: usize
     };
     let towards_goal = (cfg.goal[1] - y).atan2(cfg.goal[0] - x);
     let theta_o = wrap_angle(towards_goal + uniform(&mut rng, [-30f64.to_radians(), 30f64.to_radians()]));
-    let theta_r = wrap_angle(theta_o + uniform(&mut rng, [-5f64.to_radians(), 5f64.to_radians()]));
+    let rel = cfg.relative_heading_deg.abs().to_radians();
+    let theta_r = wrap_angle(theta_o + uniform(&mut rng, [-rel, rel]));
     let half_face = world.object.half_y();
     let y_r = uniform(&mut rng, [-half_face, half_face]);
     let object = Pose2::new(x, y, theta_o);
@@ -203,4 +207,28 @@ pub fn collect(world: &WorldConfig, cfg: &DatagenConfig, mut progress: impl FnMu
     }
     summary.trajectories = out.len();
     (out, summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Largest |θ_r − θ_o| at the start of each trajectory of a run.
+    fn start_relative_headings(cfg: &DatagenConfig) -> Vec<f64> {
+        let world = WorldConfig::default_world();
+        (0..cfg.trajectories).map(|i| collect_trajectory(&world, cfg, i).0.samples[0]).map(|s| wrap_angle(s.robot.pose.theta - s.object.pose.theta).abs()).collect()
+    }
+
+    #[test]
+    fn initial_relative_heading_follows_its_range_and_trajectories_their_length() {
+        let narrow = start_relative_headings(&DatagenConfig { trajectories: 40, ..DatagenConfig::default() });
+        assert!(narrow.iter().all(|a| *a <= 5f64.to_radians() + 1e-9), "Table 3.1: within ±5°");
+        let wide_cfg = DatagenConfig { trajectories: 40, relative_heading_deg: 30.0, max_steps: 35, ..DatagenConfig::default() };
+        let wide = start_relative_headings(&wide_cfg);
+        assert!(wide.iter().all(|a| *a <= 30f64.to_radians() + 1e-9));
+        assert!(wide.iter().filter(|a| **a > 10f64.to_radians()).count() >= 20, "about two thirds beyond 10°: {wide:?}");
+        let world = WorldConfig::default_world();
+        let lengths: Vec<usize> = (0..40).map(|i| collect_trajectory(&world, &wide_cfg, i).0.samples.len()).collect();
+        assert!(lengths.iter().all(|n| *n <= 36) && lengths.iter().any(|n| *n > 21), "at most max_steps + 1 samples, some beyond the default 20: {lengths:?}");
+    }
 }

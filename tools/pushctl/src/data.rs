@@ -20,6 +20,12 @@ pub struct DatagenArgs {
     /// World file (default world when omitted).
     #[arg(long)]
     pub world: Option<PathBuf>,
+    /// Longest trajectory, control steps (0.1 s each).
+    #[arg(long, default_value_t = DatagenConfig::default().max_steps)]
+    pub max_steps: usize,
+    /// Range of the robot's initial heading relative to the box, ± degrees (Table 3.1: 5).
+    #[arg(long, default_value_t = DatagenConfig::default().relative_heading_deg)]
+    pub relative_heading_deg: f64,
     /// Output MCAP file.
     #[arg(long, default_value = "out/data/sim.mcap")]
     pub out: PathBuf,
@@ -36,7 +42,10 @@ pub fn bar(n: u64, what: &str) -> ProgressBar {
 /// `pushctl datagen`
 pub fn datagen(robot: &str, args: &DatagenArgs) -> Result<()> {
     let world = WorldConfig::load_or_default(args.world.as_deref())?;
-    let cfg = DatagenConfig { trajectories: args.trajectories, seed: args.seed, ..DatagenConfig::default() };
+    if args.max_steps == 0 || !args.relative_heading_deg.is_finite() || args.relative_heading_deg.abs() >= 90.0 {
+        anyhow::bail!("--max-steps must be > 0 and --relative-heading-deg within ±90 (got {} and {})", args.max_steps, args.relative_heading_deg);
+    }
+    let cfg = DatagenConfig { trajectories: args.trajectories, seed: args.seed, max_steps: args.max_steps, relative_heading_deg: args.relative_heading_deg, ..DatagenConfig::default() };
     let progress = bar(cfg.trajectories as u64, "collecting");
     let (trajectories, summary) = collect(&world, &cfg, |i| progress.set_position(i as u64));
     progress.finish_and_clear();
