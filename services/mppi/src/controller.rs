@@ -43,13 +43,14 @@ pub struct MppiConfig {
     /// Seed of the sampling noise.
     pub seed: u64,
     /// Highest forward speed sampled while a corridor is set, m/s (the robot limit when larger):
-    /// among obstacles a slower push keeps the box on the bumper through the turns.
+    /// among obstacles a slower push keeps the box on the bumper through the turns. Obstacle world
+    /// 2, seeds 0–11, the shipped model: 10 of 12 at 0.3, 4 of 12 at 0.5.
     pub corridor_v_max: f64,
 }
 
 impl Default for MppiConfig {
     fn default() -> Self {
-        MppiConfig { samples: 512, horizon: 30, lambda: 2.0, sigma: [0.1, 2.0], noise_correlation: 0.8, dt: 0.1, weights: CostWeights::default(), seed: 0, corridor_v_max: 0.5 }
+        MppiConfig { samples: 512, horizon: 30, lambda: 2.0, sigma: [0.1, 2.0], noise_correlation: 0.8, dt: 0.1, weights: CostWeights::default(), seed: 0, corridor_v_max: 0.3 }
     }
 }
 

@@ -9,6 +9,15 @@
 //! each either the go-to-point controller at a random fraction of its cruise speed, a turn in place,
 //! or a random constant (v, ω) ([`DatagenConfig::segment_modes`]).
 //!
+//! Deviation from the thesis's protocol, on purpose (the defaults; `pushctl datagen --trajectories
+//! 422 --max-steps 20 --relative-heading-deg 5` is the thesis's size and Table 3.1's start): 1500
+//! trajectories of up to 4 s with the robot's initial heading within ±30° of the box's, not ±5°.
+//! Pushing among obstacles turns the box through S-bends, where θ_r − θ_o reaches 0.4–0.6 rad; a
+//! model trained on ±5° starts and 2 s pushes has seen almost none of that (its input normaliser:
+//! σ of sin(θ_r − θ_o) 0.22), and MPPI steered it into the block of obstacle world 2 or off the
+//! bumper. On the wider data's test split the thesis-protocol model is 7.7 mm / 1.16° off after 20
+//! steps, the model trained on it 4.0 mm / 0.63° (floor 3.9 mm / 0.68°).
+//!
 //! Deviation from Table 3.1, on purpose: the box's push direction is drawn around the direction
 //! *towards* the goal (atan2(−y_o, −x_o) ± 30°), not atan2(y_o, x_o); with the robot behind the box
 //! and driving to (0, 0), the table's angle would point the push away from the goal and contact
@@ -48,7 +57,8 @@ pub struct DatagenConfig {
     pub segment_steps: [usize; 2],
     /// Relative weights of the segment modes: go-to-point, turn in place, random constant (v, ω).
     pub segment_modes: [f64; 3],
-    /// Range of the robot's initial heading relative to the box, ± degrees (Table 3.1: 5°).
+    /// Range of the robot's initial heading relative to the box, ± degrees (Table 3.1: 5°; 30 here,
+    /// see the module notes).
     pub relative_heading_deg: f64,
 }
 
@@ -81,7 +91,7 @@ fn draw_segment(rng: &mut Pcg64Mcg, cfg: &DatagenConfig, world: &WorldConfig) ->
 impl Default for DatagenConfig {
     fn default() -> Self {
         DatagenConfig {
-            trajectories: 422,
+            trajectories: 1500,
             seed: 0,
             workspace: [1.5, 1.5],
             min_goal_distance: 0.8,
@@ -89,10 +99,10 @@ impl Default for DatagenConfig {
             speed: [0.15, 0.5],
             heading_gain: [0.8, 2.5],
             omega_noise: 0.1,
-            max_steps: 20,
+            max_steps: 40,
             segment_steps: [3, 8],
             segment_modes: [0.6, 0.2, 0.2],
-            relative_heading_deg: 5.0,
+            relative_heading_deg: 30.0,
         }
     }
 }
@@ -221,9 +231,9 @@ mod tests {
 
     #[test]
     fn initial_relative_heading_follows_its_range_and_trajectories_their_length() {
-        let narrow = start_relative_headings(&DatagenConfig { trajectories: 40, ..DatagenConfig::default() });
+        let narrow = start_relative_headings(&DatagenConfig { trajectories: 40, relative_heading_deg: 5.0, ..DatagenConfig::default() });
         assert!(narrow.iter().all(|a| *a <= 5f64.to_radians() + 1e-9), "Table 3.1: within ±5°");
-        let wide_cfg = DatagenConfig { trajectories: 40, relative_heading_deg: 30.0, max_steps: 35, ..DatagenConfig::default() };
+        let wide_cfg = DatagenConfig { trajectories: 40, max_steps: 35, ..DatagenConfig::default() };
         let wide = start_relative_headings(&wide_cfg);
         assert!(wide.iter().all(|a| *a <= 30f64.to_radians() + 1e-9));
         assert!(wide.iter().filter(|a| **a > 10f64.to_radians()).count() >= 20, "about two thirds beyond 10°: {wide:?}");

@@ -12,7 +12,7 @@ use std::path::PathBuf;
 #[derive(Debug, clap::Args)]
 pub struct DatagenArgs {
     /// Trajectories to collect.
-    #[arg(long, default_value_t = 422)]
+    #[arg(long, default_value_t = DatagenConfig::default().trajectories)]
     pub trajectories: usize,
     /// Master seed.
     #[arg(long, default_value_t = 0)]
@@ -23,7 +23,7 @@ pub struct DatagenArgs {
     /// Longest trajectory, control steps (0.1 s each).
     #[arg(long, default_value_t = DatagenConfig::default().max_steps)]
     pub max_steps: usize,
-    /// Range of the robot's initial heading relative to the box, ± degrees (Table 3.1: 5).
+    /// Range of the robot's initial heading relative to the box, ± degrees (Table 3.1: 5; the default is wider, see `push_sim::datagen`).
     #[arg(long, default_value_t = DatagenConfig::default().relative_heading_deg)]
     pub relative_heading_deg: f64,
     /// Output MCAP file.
