@@ -155,7 +155,11 @@ async fn drive(session: &push_proto::zenoh::Session, world: &WorldConfig, suite:
         Some(c) if c.in_contact => ContactStatus::OffBumper,
         _ => ContactStatus::Separated,
     };
-    let time = last.stamp_ns as f64 * 1e-9;
+    // The lockstep simulator stamps whole control steps; counting them and multiplying by the
+    // period, as the in-process harness does (`Simulator::time`), gives the same f64 to the bit
+    // (nanoseconds × 1e-9 would not: 7.5 s came back as 7.500000000000001).
+    let dt = world.physics.control_dt;
+    let time = (last.stamp_ns as f64 / 1e9 / dt).round() * dt;
     let robot_path = steps.iter().map(|s| s.robot).collect();
     let object_path = steps.iter().map(|s| s.object).collect();
     Ok(finish(suite, goal, "mppi", run, seed, outcome, status, robot_path, object_path, Vec::new(), time))
