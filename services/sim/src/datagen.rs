@@ -107,6 +107,19 @@ impl Default for DatagenConfig {
     }
 }
 
+impl DatagenConfig {
+    /// Checks the settings a flag can get wrong.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.max_steps == 0 {
+            return Err("max_steps must be > 0".into());
+        }
+        if !self.relative_heading_deg.is_finite() || self.relative_heading_deg.abs() >= 90.0 {
+            return Err(format!("relative_heading_deg ({}) must be within ±90", self.relative_heading_deg));
+        }
+        Ok(())
+    }
+}
+
 /// Why a trajectory ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
 pub enum EndReason {
@@ -223,22 +236,24 @@ pub fn collect(world: &WorldConfig, cfg: &DatagenConfig, mut progress: impl FnMu
 mod tests {
     use super::*;
 
-    /// Largest |θ_r − θ_o| at the start of each trajectory of a run.
-    fn start_relative_headings(cfg: &DatagenConfig) -> Vec<f64> {
+    /// |θ_r − θ_o| at the start and the number of samples of each trajectory of a run.
+    fn starts_and_lengths(cfg: &DatagenConfig) -> (Vec<f64>, Vec<usize>) {
         let world = WorldConfig::default_world();
-        (0..cfg.trajectories).map(|i| collect_trajectory(&world, cfg, i).0.samples[0]).map(|s| wrap_angle(s.robot.pose.theta - s.object.pose.theta).abs()).collect()
+        (0..cfg.trajectories)
+            .map(|i| {
+                let samples = collect_trajectory(&world, cfg, i).0.samples;
+                (wrap_angle(samples[0].robot.pose.theta - samples[0].object.pose.theta).abs(), samples.len())
+            })
+            .unzip()
     }
 
     #[test]
     fn initial_relative_heading_follows_its_range_and_trajectories_their_length() {
-        let narrow = start_relative_headings(&DatagenConfig { trajectories: 40, relative_heading_deg: 5.0, ..DatagenConfig::default() });
+        let (narrow, _) = starts_and_lengths(&DatagenConfig { trajectories: 40, relative_heading_deg: 5.0, ..DatagenConfig::default() });
         assert!(narrow.iter().all(|a| *a <= 5f64.to_radians() + 1e-9), "Table 3.1: within ±5°");
-        let wide_cfg = DatagenConfig { trajectories: 40, max_steps: 35, ..DatagenConfig::default() };
-        let wide = start_relative_headings(&wide_cfg);
+        let (wide, lengths) = starts_and_lengths(&DatagenConfig { trajectories: 40, max_steps: 35, ..DatagenConfig::default() });
         assert!(wide.iter().all(|a| *a <= 30f64.to_radians() + 1e-9));
         assert!(wide.iter().filter(|a| **a > 10f64.to_radians()).count() >= 20, "about two thirds beyond 10°: {wide:?}");
-        let world = WorldConfig::default_world();
-        let lengths: Vec<usize> = (0..40).map(|i| collect_trajectory(&world, &wide_cfg, i).0.samples.len()).collect();
         assert!(lengths.iter().all(|n| *n <= 36) && lengths.iter().any(|n| *n > 21), "at most max_steps + 1 samples, some beyond the default 20: {lengths:?}");
     }
 }

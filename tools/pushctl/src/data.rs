@@ -42,10 +42,8 @@ pub fn bar(n: u64, what: &str) -> ProgressBar {
 /// `pushctl datagen`
 pub fn datagen(robot: &str, args: &DatagenArgs) -> Result<()> {
     let world = WorldConfig::load_or_default(args.world.as_deref())?;
-    if args.max_steps == 0 || !args.relative_heading_deg.is_finite() || args.relative_heading_deg.abs() >= 90.0 {
-        anyhow::bail!("--max-steps must be > 0 and --relative-heading-deg within ±90 (got {} and {})", args.max_steps, args.relative_heading_deg);
-    }
     let cfg = DatagenConfig { trajectories: args.trajectories, seed: args.seed, max_steps: args.max_steps, relative_heading_deg: args.relative_heading_deg, ..DatagenConfig::default() };
+    cfg.validate().map_err(|e| anyhow::anyhow!("datagen settings (--max-steps, --relative-heading-deg): {e}"))?;
     let progress = bar(cfg.trajectories as u64, "collecting");
     let (trajectories, summary) = collect(&world, &cfg, |i| progress.set_position(i as u64));
     progress.finish_and_clear();
