@@ -42,15 +42,55 @@ pub struct MppiConfig {
     pub weights: CostWeights,
     /// Seed of the sampling noise.
     pub seed: u64,
-    /// Highest forward speed sampled while a corridor is set, m/s (the robot limit when larger):
-    /// among obstacles a slower push keeps the box on the bumper through the turns. Obstacle world
-    /// 2, seeds 0–11, the shipped model: 10 of 12 at 0.3, 4 of 12 at 0.5.
+    /// Highest forward speed sampled while a corridor is set and it is narrow near the box, m/s
+    /// (the robot limit when larger): in a passage a slower push keeps the box on the bumper
+    /// through the turns. Obstacle world 2, seeds 0–11, the shipped model: 10 of 12 at 0.3, 4 of
+    /// 12 at 0.5.
     pub corridor_v_max: f64,
+    /// Highest forward speed sampled where the corridor is roomy, m/s: with room to turn a slow
+    /// push only loses time (obstacle world 1, seeds 0–11: 11 of 12 at 0.5, 9 of 12 at 0.3).
+    /// Between the two radii below the limit runs linearly from `corridor_v_max` to this
+    /// ([`corridor_speed_limit`]). Equal to `corridor_v_max`: one speed everywhere in clutter.
+    pub corridor_v_max_open: f64,
+    /// Corridor radii (m) at and below which the corridor is narrow, and at and above which it
+    /// is roomy; the radius is the narrowest circle of the path from `corridor_speed_window[0]`
+    /// metres behind the box to `corridor_speed_window[1]` ahead of it.
+    pub corridor_radius_narrow_open: [f64; 2],
+    /// The stretch of path whose narrowest circle sets the speed, metres of arc behind and ahead
+    /// of the box's nearest path point (behind: the robot follows the box through a passage).
+    pub corridor_speed_window: [f64; 2],
+    /// The rate at which a pushed box can follow the corridor's turns, rad/s: where the box has
+    /// to turn by Δθ over the path ahead (`corridor_speed_window[1]` metres: its heading against
+    /// the path's, then the path's turns), the top speed is at most this × the window / Δθ (not
+    /// below `corridor_v_max`), so the box is not carried past a corner
+    /// ([`corridor_turn_speed_limit`]). 0: no turn limit.
+    pub corridor_turn_rate: f64,
+}
+
+/// The top speed at which a box pushed at `turn_rate` (rad/s) turns by `turning` (rad) within
+/// `length` metres of path: `turn_rate · length / turning` (infinite on a straight path or without
+/// a turn rate). (Extension.)
+pub fn corridor_turn_speed_limit(turning: f64, length: f64, turn_rate: f64) -> f64 {
+    if turn_rate <= 0.0 || turning <= 1e-9 {
+        return f64::INFINITY;
+    }
+    turn_rate * length / turning
+}
+
+/// The top speed sampled in a corridor whose narrowest circle near the box has radius `radius`:
+/// `v_narrow` at and below `radii[0]`, `v_open` at and above `radii[1]`, linear in between.
+/// (Extension; the thesis runs one speed limit throughout.)
+pub fn corridor_speed_limit(radius: f64, radii: [f64; 2], v_narrow: f64, v_open: f64) -> f64 {
+    if radius <= radii[0] || radii[1] <= radii[0] {
+        return if radius >= radii[1] { v_open } else { v_narrow };
+    }
+    let f = ((radius - radii[0]) / (radii[1] - radii[0])).min(1.0);
+    v_narrow + f * (v_open - v_narrow)
 }
 
 impl Default for MppiConfig {
     fn default() -> Self {
-        MppiConfig { samples: 512, horizon: 30, lambda: 2.0, sigma: [0.1, 2.0], noise_correlation: 0.8, dt: 0.1, weights: CostWeights::default(), seed: 0, corridor_v_max: 0.3 }
+        MppiConfig { samples: 512, horizon: 30, lambda: 2.0, sigma: [0.1, 2.0], noise_correlation: 0.8, dt: 0.1, weights: CostWeights::default(), seed: 0, corridor_v_max: 0.3, corridor_v_max_open: 0.5, corridor_radius_narrow_open: [0.8, 1.0], corridor_speed_window: [1.0, 1.5], corridor_turn_rate: 0.3 }
     }
 }
 
@@ -71,6 +111,19 @@ impl MppiConfig {
         }
         if self.dt.is_nan() || self.dt <= 0.0 {
             return Err(format!("dt ({}) must be > 0", self.dt));
+        }
+        if !(self.corridor_v_max >= 0.0 && self.corridor_v_max_open >= 0.0) {
+            return Err(format!("corridor_v_max ({}) and corridor_v_max_open ({}) must be >= 0", self.corridor_v_max, self.corridor_v_max_open));
+        }
+        let [narrow, open] = self.corridor_radius_narrow_open;
+        if !(narrow >= 0.0 && open >= narrow && open.is_finite()) {
+            return Err(format!("corridor_radius_narrow_open {:?} must be finite with 0 <= narrow <= open", self.corridor_radius_narrow_open));
+        }
+        if !(self.corridor_turn_rate.is_finite() && self.corridor_turn_rate >= 0.0) {
+            return Err(format!("corridor_turn_rate ({}) must be finite and >= 0", self.corridor_turn_rate));
+        }
+        if !self.corridor_speed_window.iter().all(|w| w.is_finite() && *w >= 0.0) {
+            return Err(format!("corridor_speed_window {:?} must be finite and >= 0", self.corridor_speed_window));
         }
         Ok(())
     }
@@ -104,6 +157,8 @@ pub struct CycleReport {
     pub terms: Vec<TermStats>,
     /// Index of the lowest-cost sample.
     pub best_sample: usize,
+    /// The top forward speed the cycle sampled, m/s (lower in a narrow corridor).
+    pub v_max: f64,
 }
 
 /// The controller state between cycles.
@@ -118,6 +173,8 @@ pub struct Mppi {
     costs: Vec<f64>,
     terms: Vec<[f64; RUNNING + 1]>,
     corridor: Option<Arc<CorridorField>>,
+    /// The limits of the last [`sample`](Self::sample), which its update clamps to as well.
+    cycle_limits: RobotLimits,
 }
 
 impl Mppi {
@@ -134,6 +191,7 @@ impl Mppi {
             costs: vec![0.0; config.samples],
             terms: vec![[0.0; RUNNING + 1]; config.samples],
             corridor: None,
+            cycle_limits: limits,
         }
     }
 
@@ -152,12 +210,20 @@ impl Mppi {
         &self.config
     }
 
-    /// The limits samples are clamped to: the robot's, slower while a corridor is set.
-    fn sampling_limits(&self) -> RobotLimits {
-        match self.corridor {
-            Some(_) => RobotLimits { v_max: self.limits.v_max.min(self.config.corridor_v_max.max(self.limits.v_min)), ..self.limits },
-            None => self.limits,
-        }
+    /// The limits samples are clamped to when the box is at `object`: the robot's, slower while a
+    /// corridor is set, the slowest where the corridor is narrow near the box or turns ahead of it.
+    pub fn sampling_limits(&self, object: &ObjectState) -> RobotLimits {
+        let Some(f) = self.corridor.as_deref() else { return self.limits };
+        let c = &self.config;
+        let (x, y) = (object.pose.x, object.pose.y);
+        let [behind, ahead] = c.corridor_speed_window;
+        let roomy = corridor_speed_limit(f.narrowest_radius(x, y, behind, ahead), c.corridor_radius_narrow_open, c.corridor_v_max, c.corridor_v_max_open);
+        // The turn still to make: the box's heading against the path's at its nearest point (a box
+        // that lags behind a corner still has to turn) and the path's turns ahead.
+        let turning = f.heading_error(x, y, object.pose.theta) + f.turning_ahead(x, y, ahead);
+        let turn = corridor_turn_speed_limit(turning, ahead, c.corridor_turn_rate);
+        let v = roomy.min(turn.max(c.corridor_v_max));
+        RobotLimits { v_max: self.limits.v_max.min(v.max(self.limits.v_min)), ..self.limits }
     }
 
     /// Rollout shape for a backend.
@@ -172,13 +238,15 @@ impl Mppi {
         self.rng = Pcg64Mcg::seed_from_u64(self.config.seed ^ 0x6d70_7069);
     }
 
-    /// Draws the K × T perturbed, clamped control sequences (Eq 4.4) and returns them
-    /// (K × T × 2, [v, ω]); the clamped noise is kept for [`update`](Self::update).
-    pub fn sample(&mut self) -> &[f32] {
+    /// Draws the K × T perturbed, clamped control sequences (Eq 4.4) for a cycle that starts with
+    /// the box at `object` and returns them (K × T × 2, [v, ω]); the clamped noise and the limits
+    /// are kept for [`update`](Self::update).
+    pub fn sample(&mut self, object: &ObjectState) -> &[f32] {
         let (k, t) = (self.config.samples, self.config.horizon);
         let std = [self.config.sigma[0].max(0.0).sqrt(), self.config.sigma[1].max(0.0).sqrt()];
         let rho = self.config.noise_correlation.clamp(0.0, 0.999);
-        let limits = self.sampling_limits();
+        let limits = self.sampling_limits(object);
+        self.cycle_limits = limits;
         let fresh = (1.0 - rho * rho).sqrt();
         for i in 0..k {
             let mut eps = [0.0f64; 2];
@@ -250,7 +318,7 @@ impl Mppi {
         let total: f64 = weights.iter().sum();
         weights.iter_mut().for_each(|x| *x /= total);
         let effective_samples = 1.0 / weights.iter().map(|x| x * x).sum::<f64>();
-        let limits = self.sampling_limits();
+        let limits = self.cycle_limits;
         for j in 0..t {
             let (mut dv, mut dw) = (0.0, 0.0);
             for (i, wi) in weights.iter().enumerate() {
@@ -280,7 +348,7 @@ impl Mppi {
                 TermStats { name: TERMS[n], mean: sum / k as f64, min: mn, max: mx, best: self.terms[best][n] }
             })
             .collect();
-        CycleReport { command, min_cost, effective_samples, terms, best_sample: best }
+        CycleReport { command, min_cost, effective_samples, terms, best_sample: best, v_max: limits.v_max }
     }
 }
 
@@ -295,6 +363,11 @@ pub trait Controller: Send {
     fn command(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) -> UnicycleCommand;
     /// The pushing corridor to stay in (`None`: open space).
     fn set_corridor(&mut self, corridor: Option<Arc<CorridorField>>);
+    /// What the last [`command`](Self::command) decided, for traces (controllers without cost
+    /// terms: `None`).
+    fn last_report(&self) -> Option<&CycleReport> {
+        None
+    }
 }
 
 /// MPPI with an in-process ensemble as a [`Controller`].
@@ -305,6 +378,8 @@ pub struct MppiController<'a> {
     pub ensemble: &'a push_models::ensemble::Ensemble,
     /// Kinematic substeps.
     pub substeps: usize,
+    /// The last cycle's report.
+    pub last: Option<CycleReport>,
 }
 
 impl Controller for MppiController<'_> {
@@ -318,15 +393,100 @@ impl Controller for MppiController<'_> {
         self.mppi.set_corridor(corridor);
     }
     fn command(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) -> UnicycleCommand {
-        plan_in_process(&mut self.mppi, self.ensemble, robot, object, goal, self.substeps).0.command
+        let report = plan_in_process(&mut self.mppi, self.ensemble, robot, object, goal, self.substeps).0;
+        let command = report.command;
+        self.last = Some(report);
+        command
+    }
+    fn last_report(&self) -> Option<&CycleReport> {
+        self.last.as_ref()
     }
 }
 
 /// Runs `sample → rollout → update` with an in-process backend.
 pub fn plan_in_process(mppi: &mut Mppi, ensemble: &push_models::ensemble::Ensemble, robot: &RobotState, object: &ObjectState, goal: [f64; 2], substeps: usize) -> (CycleReport, RolloutOutput) {
     let spec = mppi.spec(substeps);
-    let controls = mppi.sample().to_vec();
+    let controls = mppi.sample(object).to_vec();
     let out = push_models::rollout::rollout(ensemble, robot, object, &controls, &spec);
     let report = mppi.update(object, &out, goal);
     (report, out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use push_models::Pose2;
+
+    #[test]
+    fn corridor_speed_limit_runs_from_the_narrow_to_the_open_speed() {
+        let radii = [0.8, 1.0];
+        assert_eq!(corridor_speed_limit(0.5, radii, 0.3, 0.5), 0.3);
+        assert_eq!(corridor_speed_limit(0.8, radii, 0.3, 0.5), 0.3);
+        assert!((corridor_speed_limit(0.9, radii, 0.3, 0.5) - 0.4).abs() < 1e-12);
+        assert_eq!(corridor_speed_limit(1.0, radii, 0.3, 0.5), 0.5);
+        assert_eq!(corridor_speed_limit(f64::INFINITY, radii, 0.3, 0.5), 0.5);
+        // One radius for both: a step.
+        assert_eq!(corridor_speed_limit(0.79, [0.8, 0.8], 0.3, 0.5), 0.3);
+        assert_eq!(corridor_speed_limit(0.8, [0.8, 0.8], 0.3, 0.5), 0.5);
+    }
+
+    #[test]
+    fn the_turn_speed_limit_falls_with_the_turn_ahead() {
+        assert_eq!(corridor_turn_speed_limit(0.0, 1.5, 0.3), f64::INFINITY, "straight");
+        assert_eq!(corridor_turn_speed_limit(1.0, 1.5, 0.0), f64::INFINITY, "no turn rate");
+        assert!((corridor_turn_speed_limit(1.5, 1.5, 0.3) - 0.3).abs() < 1e-12, "1.5 rad in 1.5 m at 0.3 rad/s");
+        assert!((corridor_turn_speed_limit(0.75, 1.5, 0.3) - 0.6).abs() < 1e-12);
+    }
+
+    #[test]
+    fn samples_are_slower_before_a_corner_and_while_the_box_lags_behind_it() {
+        let g = push_planner::grid::GridGeometry { resolution: 0.05, width: 160, height: 160, origin: [-1.0, -1.0] };
+        let mut points = push_planner::corridor::resample_path(&[[0.0, 0.0], [3.0, 0.0], [3.0, 3.0]], 0.1);
+        points.iter_mut().for_each(|p| p.radius = 2.0);
+        let config = MppiConfig { samples: 64, corridor_turn_rate: 0.3, ..MppiConfig::default() };
+        let mut mppi = Mppi::new(config, RobotLimits { v_max: 1.0, ..RobotLimits::default() });
+        mppi.set_corridor(Some(Arc::new(CorridorField::new(g, points, 2.0))));
+        let at = |x: f64, y: f64, theta: f64| ObjectState { pose: Pose2::new(x, y, theta), ..ObjectState::default() };
+        let v_max = |mppi: &Mppi, o: ObjectState| mppi.sampling_limits(&o).v_max;
+        assert!((v_max(&mppi, at(0.5, 0.0, 0.0)) - 0.5).abs() < 1e-9, "straight and roomy: the open speed");
+        let corner = v_max(&mppi, at(2.5, 0.0, 0.0));
+        assert!(corner < 0.32, "a 90° corner 0.5 m ahead: {corner}");
+        assert!((v_max(&mppi, at(3.0, 1.5, std::f64::consts::FRAC_PI_2)) - 0.5).abs() < 1e-9, "past the corner, turned");
+        let lagging = v_max(&mppi, at(3.0, 1.5, 0.3));
+        assert!(lagging < 0.4, "past the corner but not turned yet: {lagging}");
+        // The sampled speeds keep to the limit.
+        assert!(fastest_sample(&mut mppi, 2.5) <= corner + 1e-6);
+    }
+
+    /// A straight corridor along y = 0 from x = 0 to x = 6 whose circles have radius 2 m up to
+    /// x = 3 and `passage` m beyond.
+    fn corridor(passage: f64) -> Arc<CorridorField> {
+        let g = push_planner::grid::GridGeometry { resolution: 0.05, width: 200, height: 120, origin: [-1.0, -3.0] };
+        let mut points = push_planner::corridor::resample_path(&[[0.0, 0.0], [6.0, 0.0]], 0.1);
+        points.iter_mut().for_each(|p| p.radius = if p.x < 3.0 { 2.0 } else { passage });
+        Arc::new(CorridorField::new(g, points, 2.0))
+    }
+
+    fn fastest_sample(mppi: &mut Mppi, x: f64) -> f64 {
+        let object = ObjectState { pose: Pose2::new(x, 0.0, 0.0), ..ObjectState::default() };
+        mppi.sample(&object).chunks(2).map(|u| u[0] as f64).fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    #[test]
+    fn samples_are_slower_where_the_corridor_ahead_of_the_box_is_narrow() {
+        let limits = RobotLimits { v_max: 1.0, ..RobotLimits::default() };
+        let mut mppi = Mppi::new(MppiConfig { samples: 64, ..MppiConfig::default() }, limits);
+        let open_space = fastest_sample(&mut mppi, 0.5);
+        assert!(open_space > 0.5, "no corridor: the robot's limit ({open_space})");
+        mppi.set_corridor(Some(corridor(0.6)));
+        let roomy = fastest_sample(&mut mppi, 0.5);
+        assert!(roomy > 0.45 && roomy <= 0.5 + 1e-6, "2 m circles 2.5 m ahead and beyond: {roomy}");
+        let before_the_passage = fastest_sample(&mut mppi, 2.0);
+        assert!(before_the_passage <= 0.3 + 1e-6, "a 0.6 m passage 1 m ahead: {before_the_passage}");
+        let in_the_passage = fastest_sample(&mut mppi, 4.0);
+        assert!(in_the_passage <= 0.3 + 1e-6, "in the passage: {in_the_passage}");
+        mppi.set_corridor(Some(corridor(0.9)));
+        let half_way = fastest_sample(&mut mppi, 4.0);
+        assert!(half_way > 0.35 && half_way <= 0.4 + 1e-6, "0.9 m: half way between the speeds ({half_way})");
+    }
 }

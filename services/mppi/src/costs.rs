@@ -303,26 +303,50 @@ pub fn path_heading_cost(w: &CostWeights, s: &StepState, goal: &Goal) -> f64 {
     }
 }
 
-/// Whether a point of a body at `pose` (x, y, θ), given in the body frame, lies outside the
-/// corridor (M ≥ 1).
-fn outside(f: &CorridorField, pose: [f64; 3], local: [f64; 2]) -> bool {
+/// A point given in the frame of a body at `pose` (x, y, θ), in the world frame.
+fn to_world(pose: [f64; 3], local: [f64; 2]) -> [f64; 2] {
     let (sin, cos) = pose[2].sin_cos();
-    f.sample(pose[0] + cos * local[0] - sin * local[1], pose[1] + sin * local[0] + cos * local[1]).normalized >= 1.0
+    [pose[0] + cos * local[0] - sin * local[1], pose[1] + sin * local[0] + cos * local[1]]
 }
 
-/// Extension: the collision check, C_exit when a corner of the robot or the box, or a quarter
-/// point of a robot side or its back, is outside the corridor (M ≥ 1), which may be an obstacle;
-/// the footprints grown by `corridor_margin`. (A graded form, by how far points reach past
-/// M = 0.85, did worse in environment 1: 4 of 8 runs against 8 of 8.)
+/// The points of a rectangle of half extents (hx, hy) the collision check looks at: the corners,
+/// the middles of the sides and, on the long sides of the robot, the quarter points.
+fn footprint_points(hx: f64, hy: f64) -> [[f64; 2]; 12] {
+    let (q, h) = (hx / 2.0, -hx / 2.0);
+    [[hx, hy], [hx, -hy], [-hx, hy], [-hx, -hy], [q, hy], [q, -hy], [h, hy], [h, -hy], [-hx, 0.0], [hx, 0.0], [0.0, hy], [0.0, -hy]]
+}
+
+/// Extension: the collision check, C_exit when a point of the robot's or the box's footprint
+/// ([`footprint_points`]) comes within `corridor_margin` of an obstacle of the planner's map (its
+/// clearance grid). The margin covers the model's error on the box's rotation over the horizon,
+/// a few centimetres at its corners. A corridor without clearance falls back to the circles:
+/// C_exit when a point of the footprints grown by the margin is outside them (M ≥ 1); the circles
+/// are free space, but near a corner they leave out much of it, and a box pushed off the path
+/// towards the outside of a turn then finds every move forward "in collision" and stands still.
+/// (A graded form of the circle check, by how far points reach past M = 0.85, did worse in
+/// environment 1: 4 of 8 runs against 8 of 8.)
 pub fn corridor_exit_cost(w: &CostWeights, s: &StepState, goal: &Goal) -> f64 {
     let Goal::Corridor(_, f) = goal else { return 0.0 };
     let m = w.corridor_margin;
-    let (rx, ry) = (w.robot_length / 2.0 + m, w.robot_width / 2.0 + m);
-    let (ox, oy) = (w.object_size[0] / 2.0 + m, w.object_size[1] / 2.0 + m);
-    let (q, h) = (rx / 2.0, -rx / 2.0);
-    let robot_points = [[rx, ry], [rx, -ry], [-rx, ry], [-rx, -ry], [q, ry], [q, -ry], [h, ry], [h, -ry], [-rx, 0.0]];
-    let object_points = [[ox, oy], [ox, -oy], [-ox, oy], [-ox, -oy]];
-    if robot_points.iter().any(|p| outside(f, s.robot, *p)) || object_points.iter().any(|p| outside(f, s.object, *p)) {
+    let (rx, ry) = (w.robot_length / 2.0, w.robot_width / 2.0);
+    let (ox, oy) = (w.object_size[0] / 2.0, w.object_size[1] / 2.0);
+    let hit = |pose: [f64; 3], hx: f64, hy: f64| {
+        footprint_points(hx, hy).iter().any(|p| {
+            let q = to_world(pose, *p);
+            match f.clearance_at(q[0], q[1]) {
+                Some(c) => c < m,
+                None => false,
+            }
+        })
+    };
+    let outside = |pose: [f64; 3], hx: f64, hy: f64| {
+        footprint_points(hx + m, hy + m).iter().any(|p| {
+            let q = to_world(pose, *p);
+            f.sample(q[0], q[1]).normalized >= 1.0
+        })
+    };
+    let collides = if f.clearance.is_empty() { outside(s.robot, rx, ry) || outside(s.object, ox, oy) } else { hit(s.robot, rx, ry) || hit(s.object, ox, oy) };
+    if collides {
         w.corridor_exit
     } else {
         0.0
@@ -451,6 +475,16 @@ mod tests {
         // Distances run along the corridor: 4 m still to go from x = 2.
         assert!((goal.distance([2.0, 0.0, 0.0]) - 4.0).abs() < 0.06);
         assert!((terminal_cost(&w, [2.0, 0.0, 0.0], &goal) - 4.0 * w.terminal).abs() < 0.06 * w.terminal);
+        // With the planner's clearance the check looks at the obstacles instead of the circles: a
+        // wall at y = 1.3 (clearance 1.3 − y), so the box 0.8 m to the side is clear of it, and
+        // the box at 1.05 m is not (its side comes within 0.01 m of the wall).
+        let g = f.geometry;
+        let clearance: Vec<f32> = (0..g.len()).map(|c| (1.3 - g.center(g.coords(c).0, g.coords(c).1)[1]).max(0.0) as f32).collect();
+        let walled = straight_corridor().with_clearance(clearance).expect("the grid's size");
+        let goal_walled = Goal::Corridor([6.0, 0.0], &walled);
+        assert_eq!(corridor_exit_cost(&w, &edge, &goal_walled), 0.0, "the box's corner outside the circles, but 0.26 m from the wall");
+        let near_wall = state([2.0, 1.05, 0.0], [1.99, 1.05, 0.0]);
+        assert_eq!(corridor_exit_cost(&w, &near_wall, &goal_walled), w.corridor_exit);
         // In open space the clutter terms are zero.
         let open = Goal::Open([6.0, 0.0]);
         assert_eq!(corridor_costs(&w, &edge, &open), [0.0, 0.0]);

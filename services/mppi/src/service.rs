@@ -260,7 +260,7 @@ pub async fn run(node: &Node, cfg: ServiceConfig, ensemble: Option<Ensemble>, sh
             cmd_pub.put(&command_to_msg(&UnicycleCommand::STOP, cmd_seq.header(now_ns(), "robot"))).await?;
             continue;
         }
-        mppi.sample();
+        mppi.sample(&object);
         let budget = period.mul_f64(0.7).saturating_sub(start.elapsed());
         let mut source = RolloutSource::Local;
         let mut out = None;

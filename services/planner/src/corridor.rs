@@ -59,7 +59,12 @@ pub fn resample_path(polyline: &[[f64; 2]], spacing: f64) -> Vec<PathPoint> {
         let mut s = spacing - carry;
         while s <= len + 1e-12 && len > 0.0 {
             let f = s / len;
-            pts.push([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]);
+            let q = [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])];
+            // The carry's rounding can put a point a hair after the one that ended the last
+            // segment; the pair's heading would be noise, so it is left out.
+            if pts.last().is_none_or(|l| (q[0] - l[0]).hypot(q[1] - l[1]) > 1e-9) {
+                pts.push(q);
+            }
             s += spacing;
         }
         carry = (carry + len) % spacing;
@@ -117,7 +122,7 @@ pub fn normalized_corridor(geometry: &GridGeometry, points: &[PathPoint], cap: f
 }
 
 /// Why a corridor message cannot be used.
-#[derive(Debug, Error, PartialEq)]
+#[derive(Debug, Error, Clone, PartialEq)]
 pub enum CorridorError {
     /// No normalised grid.
     #[error("corridor without a normalised grid")]
@@ -141,6 +146,12 @@ pub enum CorridorError {
     /// A path point is not finite or has a negative radius.
     #[error("corridor path point {0} is not finite or has a negative radius")]
     BadPoint(usize),
+    /// A clearance value is not finite or negative.
+    #[error("corridor clearance has a value that is not finite or is negative")]
+    BadClearance,
+    /// The clearance grid's geometry differs from the normalised grid's.
+    #[error("corridor clearance grid does not have the geometry of the normalised grid")]
+    ClearanceGrid,
 }
 
 /// What the controller needs of a corridor: M(x, y), the nearest path point per cell, the points.
@@ -156,6 +167,9 @@ pub struct CorridorField {
     pub points: Vec<PathPoint>,
     /// M outside the grid and beyond the reach of every circle.
     pub cap: f64,
+    /// Distance from each cell to the nearest occupied cell, m (empty: not known, as from a
+    /// planner that does not send it).
+    pub clearance: Vec<f32>,
 }
 
 /// What the corridor says about one position.
@@ -171,7 +185,29 @@ impl CorridorField {
     /// Builds the field from the points (computing M and the nearest points).
     pub fn new(geometry: GridGeometry, points: Vec<PathPoint>, cap: f64) -> Self {
         let (normalized, nearest) = normalized_corridor(&geometry, &points, cap);
-        CorridorField { geometry, normalized, nearest, points, cap }
+        CorridorField { geometry, normalized, nearest, points, cap, clearance: Vec::new() }
+    }
+
+    /// The field with the clearance of every cell (m, the grid's layout); a grid of another size
+    /// is an error.
+    pub fn with_clearance(mut self, clearance: Vec<f32>) -> Result<Self, CorridorError> {
+        if clearance.len() != self.geometry.len() {
+            return Err(CorridorError::Size { got: clearance.len(), width: self.geometry.width as u32, height: self.geometry.height as u32 });
+        }
+        if clearance.iter().any(|c| !(c.is_finite() && *c >= 0.0)) {
+            return Err(CorridorError::BadClearance);
+        }
+        self.clearance = clearance;
+        Ok(self)
+    }
+
+    /// Distance from (x, y) to the nearest obstacle, m: `None` when the field has no clearance,
+    /// 0 outside the grid (nothing is known there).
+    pub fn clearance_at(&self, x: f64, y: f64) -> Option<f64> {
+        if self.clearance.is_empty() {
+            return None;
+        }
+        Some(self.geometry.index_of(x, y).and_then(|c| self.clearance.get(c)).map_or(0.0, |v| *v as f64))
     }
 
     /// M and the nearest path point at a world position (outside the grid: the cap, no point).
@@ -201,6 +237,28 @@ impl CorridorField {
         let j = self.points[k..].iter().position(|p| p.remaining <= target).map_or(self.points.len() - 1, |o| k + o);
         let p = self.points.get(j).unwrap_or(last);
         [p.x, p.y]
+    }
+
+    /// The narrowest circle of the stretch of path from `behind` metres of arc before to `ahead`
+    /// metres after the point nearest to (x, y) (infinite for an empty path).
+    pub fn narrowest_radius(&self, x: f64, y: f64, behind: f64, ahead: f64) -> f64 {
+        if self.points.is_empty() {
+            return f64::INFINITY;
+        }
+        let k = self.sample(x, y).point.unwrap_or_else(|| self.closest_point(x, y));
+        let here = self.points[k].remaining;
+        self.points.iter().filter(|p| p.remaining <= here + behind && p.remaining >= here - ahead).map(|p| p.radius).fold(f64::INFINITY, f64::min)
+    }
+
+    /// How much the path turns over the `ahead` metres of arc after the point nearest to (x, y):
+    /// the sum of the heading changes between its points, rad (an S-bend counts both turns).
+    pub fn turning_ahead(&self, x: f64, y: f64, ahead: f64) -> f64 {
+        if self.points.is_empty() {
+            return 0.0;
+        }
+        let k = self.sample(x, y).point.unwrap_or_else(|| self.closest_point(x, y));
+        let end = self.points[k].remaining - ahead;
+        self.points[k..].windows(2).take_while(|w| w[0].remaining > end).map(|w| wrap_angle(w[1].heading - w[0].heading).abs()).sum()
     }
 
     /// Index of the closest path point by straight distance (used outside the grid's reach).
@@ -246,7 +304,17 @@ impl CorridorField {
         // The nearest-point field is not on the wire; recompute it (and M with it, which equals
         // the planner's values: the same function of the same points).
         let (_, nearest) = normalized_corridor(&geometry, &points, cap);
-        Ok(CorridorField { geometry, normalized: g.values.clone(), nearest, points, cap })
+        let field = CorridorField { geometry, normalized: g.values.clone(), nearest, points, cap, clearance: Vec::new() };
+        match c.clearance.as_ref() {
+            Some(cl) => {
+                let same = cl.width == g.width && cl.height == g.height && cl.resolution == g.resolution && cl.origin == g.origin;
+                if !same {
+                    return Err(CorridorError::ClearanceGrid);
+                }
+                field.with_clearance(cl.values.clone())
+            }
+            None => Ok(field),
+        }
     }
 
     /// To the wire (the normalised grid and the path points).
@@ -264,6 +332,13 @@ impl CorridorField {
                 height: g.height as u32,
                 origin: Some(msg::Pose2D { x: g.origin[0], y: g.origin[1], theta: 0.0 }),
                 values: self.normalized.clone(),
+            }),
+            clearance: (!self.clearance.is_empty()).then(|| msg::FloatGrid {
+                resolution: g.resolution,
+                width: g.width as u32,
+                height: g.height as u32,
+                origin: Some(msg::Pose2D { x: g.origin[0], y: g.origin[1], theta: 0.0 }),
+                values: self.clearance.clone(),
             }),
         }
     }

@@ -101,6 +101,9 @@ pub enum PlanError {
     /// No route with the clearance the box needs.
     #[error("no path from ({0:.2}, {1:.2}) to ({2:.2}, {3:.2}) with {4:.2} m clearance")]
     NoPath(f64, f64, f64, f64, f64),
+    /// The corridor could not be built from the path.
+    #[error("corridor: {0}")]
+    Corridor(#[from] crate::corridor::CorridorError),
 }
 
 /// What the last scan did to the map.
@@ -234,7 +237,10 @@ impl Planner {
             let d = g.index_of(p.x, p.y).map_or(0.0, |c| v.distance(c)) - g.resolution / 2.0;
             p.radius = d.clamp(0.0, self.config.corridor.max_radius);
         }
-        Ok(CorridorField::new(g, points, self.config.corridor.cap))
+        // The clearance of every cell for the controller's collision check, with the same half
+        // cell off as the radii and capped where it stops mattering.
+        let clearance = (0..g.len()).map(|c| (v.distance(c) - g.resolution / 2.0).clamp(0.0, self.config.corridor.max_radius) as f32).collect();
+        CorridorField::new(g, points, self.config.corridor.cap).with_clearance(clearance).map_err(PlanError::Corridor)
     }
 }
 

@@ -62,7 +62,7 @@ pub fn scan_rays(m: &msg::LaserScan) -> Option<ScanRays<'_>> {
 
 fn status_msg(header: msg::Header, status: msg::CorridorStatus, message: String, goal: [f64; 2]) -> msg::Corridor {
     let goal = Some(msg::Goal { header: Some(header.clone()), x: goal[0], y: goal[1], tolerance: 0.0 });
-    msg::Corridor { header: Some(header), status: status as i32, message, path: Vec::new(), normalized: None, goal }
+    msg::Corridor { header: Some(header), status: status as i32, message, path: Vec::new(), normalized: None, clearance: None, goal }
 }
 
 /// Runs the planner until `shutdown` resolves.

@@ -240,7 +240,56 @@ fn the_planner_routes_round_an_obstacle_and_reports_no_path_through_a_closed_wal
     assert!(pts.iter().all(|q| q.radius > 0.0), "every circle is free");
     assert!(pts.iter().any(|q| q.y.abs() > 1.2), "the path leaves the straight line");
     assert!(pts.iter().all(|q| !(q.x > 2.4 && q.x < 3.6 && q.y.abs() < 1.5)), "no point inside the inflated block");
+    // The clearance the controller's collision check uses: the distance to the block's nearest
+    // face (less half a cell), on the wire and back; a grid of another size is refused.
+    let clearance = |x: f64, y: f64| f.clearance_at(x, y).expect("the planner sends clearance");
+    assert!(clearance(3.0, 0.0) == 0.0, "inside the block");
+    assert!((clearance(2.0, 0.0) - 0.5).abs() < 0.06, "0.5 m before its face: {}", clearance(2.0, 0.0));
+    assert!((clearance(3.0, 1.5) - 0.5).abs() < 0.06, "0.5 m beside it: {}", clearance(3.0, 1.5));
+    let m = f.to_msg(push_proto::msg::Header::default(), [6.0, 0.0]);
+    let back = CorridorField::from_msg(&m, 2.0).expect("valid");
+    assert_eq!(back.clearance, f.clearance);
+    let mut short = m.clone();
+    if let Some(c) = short.clearance.as_mut() {
+        c.values.pop();
+        c.width -= 1;
+    }
+    assert_eq!(CorridorField::from_msg(&short, 2.0).err(), Some(push_planner::corridor::CorridorError::ClearanceGrid));
+    let mut negative = m.clone();
+    if let Some(c) = negative.clearance.as_mut() {
+        c.values[7] = -1.0;
+    }
+    assert_eq!(CorridorField::from_msg(&negative, 2.0).err(), Some(push_planner::corridor::CorridorError::BadClearance));
     // A wall from y = -10 to 10: nothing gets past.
     p.add_rectangles(&[OrientedRect::new(Pose2::new(4.5, 0.0, 0.0), 0.1, 10.5)]);
     assert!(matches!(p.plan([0.0, 0.0], [6.0, 0.0]), Err(push_planner::PlanError::NoPath(..))));
+}
+
+#[test]
+fn the_narrowest_radius_is_taken_over_the_stretch_of_path_round_a_position() {
+    let g = GridGeometry { resolution: 0.05, width: 160, height: 80, origin: [-1.0, -2.0] };
+    let mut points = resample_path(&[[0.0, 0.0], [6.0, 0.0]], 0.1);
+    for p in &mut points {
+        p.radius = if (3.0..4.0).contains(&p.x) { 0.5 } else { 1.5 };
+    }
+    let f = CorridorField::new(g, points, 2.0);
+    assert_eq!(f.narrowest_radius(1.0, 0.0, 1.0, 1.0), 1.5, "the passage is 2 m ahead");
+    assert_eq!(f.narrowest_radius(1.0, 0.0, 1.0, 2.5), 0.5, "within 2.5 m ahead");
+    assert_eq!(f.narrowest_radius(5.0, 0.0, 0.5, 1.0), 1.5, "1 m past the passage, looking 0.5 m back");
+    assert_eq!(f.narrowest_radius(5.0, 0.0, 1.5, 1.0), 0.5, "looking 1.5 m back");
+    let empty = CorridorField::new(g, Vec::new(), 2.0);
+    assert_eq!(empty.narrowest_radius(1.0, 0.0, 1.0, 1.0), f64::INFINITY);
+}
+
+#[test]
+fn the_turning_ahead_sums_the_heading_changes_of_the_path_ahead() {
+    let g = GridGeometry { resolution: 0.05, width: 160, height: 160, origin: [-1.0, -1.0] };
+    // East 3 m, then a left corner of 90° and north 3 m.
+    let f = CorridorField::new(g, resample_path(&[[0.0, 0.0], [3.0, 0.0], [3.0, 3.0]], 0.1), 2.0);
+    assert!(f.turning_ahead(0.5, 0.0, 1.0) < 1e-9, "straight ahead");
+    let corner = f.turning_ahead(2.5, 0.0, 1.0);
+    assert!((corner - std::f64::consts::FRAC_PI_2).abs() < 1e-6, "the corner 0.5 m ahead: {corner}");
+    assert!(f.turning_ahead(3.0, 1.5, 1.0) < 1e-9, "past the corner");
+    let empty = CorridorField::new(g, Vec::new(), 2.0);
+    assert_eq!(empty.turning_ahead(1.0, 0.0, 1.0), 0.0);
 }

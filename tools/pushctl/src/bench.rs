@@ -542,7 +542,7 @@ async fn bench_mppi(dir: &Path, reps: usize, horizons: &[usize]) -> Result<MppiB
         let mut times = Vec::new();
         for i in 0..=reps {
             let start = Instant::now();
-            let controls = mppi.sample().to_vec();
+            let controls = mppi.sample(&object).to_vec();
             let req = push_models::convert::rollout_request_to_msg(msg::Header::default(), &card.name, &robot, &object, &mppi.spec(substeps), controls);
             let reply: msg::RolloutReply = push_proto::node::query(client, &key, &req, Duration::from_secs(5)).await?;
             let out = push_models::convert::rollout_output_from_msg(reply);

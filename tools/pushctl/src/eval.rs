@@ -8,6 +8,7 @@ use anyhow::{bail, Context, Result};
 use push_models::ensemble::load;
 use push_models::{wrap_angle, Pose2, UnicycleCommand};
 use push_mppi::controller::{Controller, MppiController};
+use push_mppi::costs::TERMS;
 use push_mppi::episode::{EpisodeRules, EpisodeTracker};
 use push_mppi::krivic::{Krivic, KrivicConfig};
 use push_mppi::{Mppi, MppiConfig};
@@ -166,6 +167,10 @@ pub struct RunRecord {
     object_path: Vec<Pose2>,
     #[serde(skip)]
     commands: Vec<UnicycleCommand>,
+    /// Per control step: the cycle's top sampled speed and the cost terms ([`TERMS`], the last
+    /// their total) of its lowest-cost sample (empty for controllers without cost terms).
+    #[serde(skip)]
+    costs: Vec<(f64, Vec<f64>)>,
     /// The first corridor's circles (x, y, r), for the plot.
     #[serde(skip)]
     corridor: Vec<[f64; 3]>,
@@ -275,6 +280,7 @@ pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usiz
     let mut tracker = EpisodeTracker::new(rules);
     let (mut robot_path, mut object_path) = (vec![robot0], vec![object0]);
     let mut commands = Vec::new();
+    let mut costs = Vec::new();
     let outcome;
     loop {
         let s = sim.snapshot();
@@ -293,6 +299,11 @@ pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usiz
         }
         let command = controller.command(&s.robot, &s.object, goal);
         commands.push(command);
+        if let Some(r) = controller.last_report() {
+            let mut terms: Vec<f64> = r.terms.iter().map(|t| t.best).collect();
+            terms.push(terms.iter().sum());
+            costs.push((r.v_max, terms));
+        }
         let events = sim.step(command);
         let after = sim.snapshot();
         robot_path.push(after.robot.pose);
@@ -311,6 +322,7 @@ pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usiz
     rec.collision = collision;
     rec.plans = clutter.as_ref().map_or(0, |p| p.plans);
     rec.corridor = first_corridor;
+    rec.costs = costs;
     rec
 }
 
@@ -349,20 +361,39 @@ pub(crate) fn finish(
         robot_path,
         object_path,
         commands,
+        costs: Vec::new(),
         corridor: Vec::new(),
     }
 }
 
 /// Per-step CSV of one run: time, robot and object poses, the command that followed, the robot's
-/// offset along the pushed face and its heading relative to the object.
+/// offset along the pushed face and its heading relative to the object; for MPPI also the cycle's
+/// top sampled speed and the cost terms of its lowest-cost sample (`cost_<term>`), which show
+/// what holds a controller still.
 fn write_trace(path: &Path, run: &RunRecord, dt: f64) -> Result<()> {
-    let mut out = String::from("t,robot_x,robot_y,robot_theta,object_x,object_y,object_theta,v,omega,y_r,theta_r_rel\n");
+    let mut out = String::from("t,robot_x,robot_y,robot_theta,object_x,object_y,object_theta,v,omega,y_r,theta_r_rel");
+    if !run.costs.is_empty() {
+        out.push_str(",v_max");
+        TERMS.iter().for_each(|t| out.push_str(&format!(",cost_{t}")));
+    }
+    out.push('\n');
     for (i, (r, o)) in run.robot_path.iter().zip(&run.object_path).enumerate() {
         let c = run.commands.get(i).copied().unwrap_or_default();
         let (s, co) = o.theta.sin_cos();
         let y_r = -(r.x - o.x) * s + (r.y - o.y) * co;
         let rel = wrap_angle(r.theta - o.theta);
-        out.push_str(&format!("{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4}\n", i as f64 * dt, r.x, r.y, r.theta, o.x, o.y, o.theta, c.v, c.omega, y_r, rel));
+        out.push_str(&format!("{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4}", i as f64 * dt, r.x, r.y, r.theta, o.x, o.y, o.theta, c.v, c.omega, y_r, rel));
+        if !run.costs.is_empty() {
+            // The last pose has no cycle after it: empty cells.
+            match run.costs.get(i) {
+                Some((v_max, terms)) => {
+                    out.push_str(&format!(",{v_max:.3}"));
+                    terms.iter().for_each(|x| out.push_str(&format!(",{x:.4}")));
+                }
+                None => out.push_str(&",".repeat(TERMS.len() + 1)),
+            }
+        }
+        out.push('\n');
     }
     std::fs::write(path, out).with_context(|| format!("writing {}", path.display()))
 }
@@ -453,7 +484,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                     ("mppi", Some(e)) => {
                         let cfg = MppiConfig { seed, ..base };
                         let mppi = Mppi::new(cfg, world.robot.limits);
-                        run_episode(world, &suite, g, *r, &mut MppiController { mppi, ensemble: e, substeps: world.physics.substeps as usize }, planner_of(*gi))
+                        run_episode(world, &suite, g, *r, &mut MppiController { mppi, ensemble: e, substeps: world.physics.substeps as usize, last: None }, planner_of(*gi))
                     }
                     _ => run_episode(world, &suite, g, *r, &mut Krivic::new(krivic, world.robot.limits), planner_of(*gi)),
                 };
