@@ -213,6 +213,7 @@ impl Validate for Corridor {
         header(&self.header)?;
         self.path.iter().try_for_each(Validate::validate)?;
         optional(&self.normalized)?;
+        optional(&self.clearance)?;
         optional(&self.goal)?;
         if self.status == CorridorStatus::Ok as i32 && (self.path.is_empty() || self.normalized.is_none()) {
             return Err(ValidationError::Size("status OK needs a path and a normalized grid".into()));
@@ -302,7 +303,7 @@ impl Validate for ControllerDiagnostics {
         self.samples.iter().try_for_each(Validate::validate)?;
         self.costs.iter().try_for_each(Validate::validate)?;
         optional(&self.command)?;
-        all_finite64("diagnostics", &[self.cycle_ms, self.min_cost, self.effective_samples])
+        all_finite64("diagnostics", &[self.cycle_ms, self.min_cost, self.effective_samples, self.v_max])
     }
 }
 

@@ -99,6 +99,7 @@ fn every_message_round_trips() {
         message: String::new(),
         path: vec![CorridorPoint { x: 0.0, y: 0.0, heading: 0.1, radius: 0.8 }],
         normalized: Some(float_grid()),
+        clearance: Some(float_grid()),
         goal: Some(Goal { header: header(), x: 7.5, y: 3.5, tolerance: 0.1 }),
     });
     round_trip(rollout_request());
@@ -116,6 +117,7 @@ fn every_message_round_trips() {
         effective_samples: 30.0,
         command: Some(VelocityCommand { header: header(), v: 0.3, omega: 0.0 }),
         rollout_source: "remote".into(),
+        v_max: 0.3,
     });
     round_trip(EpisodeEvent { header: header(), kind: EventKind::ContactLost as i32, episode: 1, reason: "separated".into(), detail: "x".into(), robot: pose(0.0), object: pose(1.0) });
     round_trip(ResetRequest { header: header(), seed: 7, has_start: true, robot: pose(0.0), object: pose(0.6) });

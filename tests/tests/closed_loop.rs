@@ -25,11 +25,12 @@ async fn controller_falls_back_when_the_model_server_dies() {
     server_args.extend(connect_flags(robot, &ep));
     let mut server = Service::start(&server_args);
     assert!(wait_for_service(&session, robot, "model-server", Duration::from_secs(20)).await);
-    // K = 256 instead of 512: the model server answers within the controller's 70 ms budget with
-    // room to spare while the simulator, the server and the controller share the 2 cores of a CI
-    // machine (at 512 a busy machine now and then let every early query time out, and the test
-    // failed before it had killed anything). What is tested does not depend on K.
-    let mut mppi_args = vec!["mppi".to_string(), "--goal".into(), "4,0".into(), "--remote-model".into(), "sim-box".into(), "--model".into(), model, "--samples".into(), "256".into()];
+    // K = 256 and T = 30 instead of 512 and 40: the model server answers within the controller's
+    // 70 ms budget with room to spare while the simulator, the server and the controller share
+    // the 2 cores of a CI machine (at 512 × 30 a busy machine now and then let every early query
+    // time out, and the test failed before it had killed anything). What is tested does not
+    // depend on K or T.
+    let mut mppi_args = vec!["mppi".to_string(), "--goal".into(), "4,0".into(), "--remote-model".into(), "sim-box".into(), "--model".into(), model, "--samples".into(), "256".into(), "--horizon".into(), "30".into()];
     mppi_args.extend(connect_flags(robot, &ep));
     let mut mppi = Service::start(&mppi_args);
     assert!(wait_for_service(&session, robot, "mppi", Duration::from_secs(20)).await);

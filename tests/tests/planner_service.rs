@@ -50,6 +50,14 @@ async fn planner_service_publishes_a_corridor_round_the_obstacles_and_says_when_
     assert!(c.path.iter().all(|p| (p.x - 3.6).abs() > 0.7 + 0.5 || (p.y - 1.8).abs() > 0.7 + 0.5), "path through the block");
     let g = c.normalized.as_ref().unwrap_or_else(|| panic!("no normalised grid"));
     assert_eq!(g.values.len(), (g.width * g.height) as usize);
+    // The clearance grid for the controller's collision check, on the same grid: the controller
+    // gets it from the message. The box starts 2.3 m from the nearest block (the clearance is capped
+    // at the largest corridor radius, 2 m).
+    let field = push_planner::CorridorField::from_msg(&c, 2.0).unwrap_or_else(|e| panic!("{e}"));
+    let at_start = field.clearance_at(0.0, 0.0).unwrap_or_else(|| panic!("no clearance on the wire"));
+    assert!(at_start > 1.5, "clearance at the start {at_start}");
+    let near = field.clearance_at(2.5, 1.5).unwrap_or(f64::NAN);
+    assert!(near > 0.25 && near < 0.5, "0.4 m before the block's face: {near}");
 
     // A goal off the map: the planner says there is no path (the A* case is in the planner's own
     // tests; from one scan the far sides of the blocks are unknown, so no goal in them is closed).

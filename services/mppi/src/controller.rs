@@ -15,8 +15,10 @@ use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
 /// MPPI settings. The thesis's simulation settings (Sec 5.1.2: λ 2, Σ (0.1, 2.0)) with three
-/// changes that Table 5.2 in our simulator needs (see the cost weights too): horizon 30 instead of
-/// 20 (a 2 s horizon does not see that a box pushed on a wide arc misses the goal), K = 512 instead
+/// changes that our simulator needs (see the cost weights too): horizon 40 instead of 20 (a 2 s
+/// horizon does not see that a box pushed on a wide arc misses the goal in Table 5.2; among
+/// obstacles a 3 s horizon left the box standing where it had to turn a long way round to the
+/// corridor, obstacle world 2 seed 26, which 4 s pushes to the goal), K = 512 instead
 /// of 150 (sharp turns to a close goal need the denser sampling; the cycle still takes well under
 /// the 100 ms period here), and time-correlated sampling noise (ρ = 0.8: white noise clamped to the
 /// velocity bounds never samples the sustained turn in place that re-aligns the robot behind the
@@ -42,15 +44,16 @@ pub struct MppiConfig {
     pub weights: CostWeights,
     /// Seed of the sampling noise.
     pub seed: u64,
-    /// Highest forward speed sampled while a corridor is set and it is narrow near the box, m/s
-    /// (the robot limit when larger): in a passage a slower push keeps the box on the bumper
-    /// through the turns. Obstacle world 2, seeds 0–11, the shipped model: 10 of 12 at 0.3, 4 of
-    /// 12 at 0.5.
+    /// Highest forward speed sampled while a corridor is set and it is narrow near the box (or
+    /// turns ahead of it), m/s (the robot limit when larger): in a passage a slower push keeps
+    /// the box on the bumper through the turns. (One speed everywhere in clutter, with the
+    /// earlier collision check against the corridor circles, obstacle world 2, seeds 0–11: 10 of
+    /// 12 at 0.3, 4 of 12 at 0.5; world 1: 9 of 12 at 0.3, 11 of 12 at 0.5.)
     pub corridor_v_max: f64,
     /// Highest forward speed sampled where the corridor is roomy, m/s: with room to turn a slow
-    /// push only loses time (obstacle world 1, seeds 0–11: 11 of 12 at 0.5, 9 of 12 at 0.3).
-    /// Between the two radii below the limit runs linearly from `corridor_v_max` to this
-    /// ([`corridor_speed_limit`]). Equal to `corridor_v_max`: one speed everywhere in clutter.
+    /// push only loses time. Between the two radii below the limit runs linearly from
+    /// `corridor_v_max` to this ([`corridor_speed_limit`]). Equal to `corridor_v_max`: one speed
+    /// everywhere in clutter.
     pub corridor_v_max_open: f64,
     /// Corridor radii (m) at and below which the corridor is narrow, and at and above which it
     /// is roomy; the radius is the narrowest circle of the path from `corridor_speed_window[0]`
@@ -90,7 +93,7 @@ pub fn corridor_speed_limit(radius: f64, radii: [f64; 2], v_narrow: f64, v_open:
 
 impl Default for MppiConfig {
     fn default() -> Self {
-        MppiConfig { samples: 512, horizon: 30, lambda: 2.0, sigma: [0.1, 2.0], noise_correlation: 0.8, dt: 0.1, weights: CostWeights::default(), seed: 0, corridor_v_max: 0.3, corridor_v_max_open: 0.5, corridor_radius_narrow_open: [0.8, 1.0], corridor_speed_window: [1.0, 1.5], corridor_turn_rate: 0.3 }
+        MppiConfig { samples: 512, horizon: 40, lambda: 2.0, sigma: [0.1, 2.0], noise_correlation: 0.8, dt: 0.1, weights: CostWeights::default(), seed: 0, corridor_v_max: 0.3, corridor_v_max_open: 0.5, corridor_radius_narrow_open: [0.8, 1.0], corridor_speed_window: [1.0, 1.5], corridor_turn_rate: 0.3 }
     }
 }
 

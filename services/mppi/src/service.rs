@@ -115,6 +115,7 @@ fn diagnostics(report: &CycleReport, out: &RolloutOutput, mppi: &Mppi, header: m
         missed_deadlines: stats.missed_deadlines,
         min_cost: report.min_cost,
         effective_samples: report.effective_samples,
+        v_max: report.v_max,
         command: Some(command_to_msg(&report.command, header)),
         rollout_source: match source {
             RolloutSource::Remote => "remote",

@@ -232,7 +232,7 @@ impl CorridorField {
     /// metres of arc beyond the nearest point (the path's end when less remains).
     pub fn intermediate_goal(&self, x: f64, y: f64, lookahead: f64) -> [f64; 2] {
         let Some(last) = self.points.last() else { return [x, y] };
-        let k = self.sample(x, y).point.unwrap_or_else(|| self.closest_point(x, y));
+        let k = self.nearest_index(x, y);
         let target = self.points[k].remaining - lookahead;
         let j = self.points[k..].iter().position(|p| p.remaining <= target).map_or(self.points.len() - 1, |o| k + o);
         let p = self.points.get(j).unwrap_or(last);
@@ -245,7 +245,7 @@ impl CorridorField {
         if self.points.is_empty() {
             return f64::INFINITY;
         }
-        let k = self.sample(x, y).point.unwrap_or_else(|| self.closest_point(x, y));
+        let k = self.nearest_index(x, y);
         let here = self.points[k].remaining;
         self.points.iter().filter(|p| p.remaining <= here + behind && p.remaining >= here - ahead).map(|p| p.radius).fold(f64::INFINITY, f64::min)
     }
@@ -256,9 +256,15 @@ impl CorridorField {
         if self.points.is_empty() {
             return 0.0;
         }
-        let k = self.sample(x, y).point.unwrap_or_else(|| self.closest_point(x, y));
+        let k = self.nearest_index(x, y);
         let end = self.points[k].remaining - ahead;
         self.points[k..].windows(2).take_while(|w| w[0].remaining > end).map(|w| wrap_angle(w[1].heading - w[0].heading).abs()).sum()
+    }
+
+    /// Index of the path point nearest to (x, y): the field's, the closest by straight distance
+    /// outside its reach (0 for an empty path).
+    fn nearest_index(&self, x: f64, y: f64) -> usize {
+        self.sample(x, y).point.unwrap_or_else(|| self.closest_point(x, y))
     }
 
     /// Index of the closest path point by straight distance (used outside the grid's reach).
@@ -320,26 +326,21 @@ impl CorridorField {
     /// To the wire (the normalised grid and the path points).
     pub fn to_msg(&self, header: msg::Header, goal: [f64; 2]) -> msg::Corridor {
         let g = &self.geometry;
+        let grid = |values: &Vec<f32>| msg::FloatGrid {
+            resolution: g.resolution,
+            width: g.width as u32,
+            height: g.height as u32,
+            origin: Some(msg::Pose2D { x: g.origin[0], y: g.origin[1], theta: 0.0 }),
+            values: values.clone(),
+        };
         msg::Corridor {
             goal: Some(msg::Goal { header: Some(header.clone()), x: goal[0], y: goal[1], tolerance: 0.0 }),
             header: Some(header),
             status: msg::CorridorStatus::Ok as i32,
             message: String::new(),
             path: self.points.iter().map(|p| msg::CorridorPoint { x: p.x, y: p.y, heading: p.heading, radius: p.radius }).collect(),
-            normalized: Some(msg::FloatGrid {
-                resolution: g.resolution,
-                width: g.width as u32,
-                height: g.height as u32,
-                origin: Some(msg::Pose2D { x: g.origin[0], y: g.origin[1], theta: 0.0 }),
-                values: self.normalized.clone(),
-            }),
-            clearance: (!self.clearance.is_empty()).then(|| msg::FloatGrid {
-                resolution: g.resolution,
-                width: g.width as u32,
-                height: g.height as u32,
-                origin: Some(msg::Pose2D { x: g.origin[0], y: g.origin[1], theta: 0.0 }),
-                values: self.clearance.clone(),
-            }),
+            normalized: Some(grid(&self.normalized)),
+            clearance: (!self.clearance.is_empty()).then(|| grid(&self.clearance)),
         }
     }
 }

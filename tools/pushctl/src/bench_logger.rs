@@ -169,7 +169,8 @@ async fn stack_cpu(exe: &Path, dir: &Path, seconds: f64) -> Result<StackCpu> {
     let diag: TypedPublisher<msg::ControllerDiagnostics> = TypedPublisher::declare(&session, key(Stream::MppiDiag), Qos::Bulk).await?;
     let h = || Some(msg::Header { stamp_ns: now_ns(), seq: 0, frame_id: "world".into() });
     let scan_msg = msg::LaserScan { header: h(), ranges: vec![4.2; 360], angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::PI / 180.0, range_min: 0.1, range_max: 10.0, ..Default::default() };
-    // Diagnostics as the MPPI service sends them: chosen + 8 sampled trajectories of T = 30.
+    // Diagnostics as the MPPI service sends them: chosen + 8 sampled trajectories (T = 30, the
+    // horizon when the README's logger figures were measured; the default is 40 now).
     let traj = msg::Trajectory2D { robot: vec![msg::Pose2D { x: 1.0, y: 0.5, theta: 0.1 }; 30], object: vec![msg::Pose2D { x: 1.6, y: 0.5, theta: 0.1 }; 30], cost: 0.0, weight: 0.0 };
     let diag_msg = msg::ControllerDiagnostics { header: h(), controller: "mppi".into(), chosen: Some(traj.clone()), samples: vec![traj; 8], cycle_ms: 35.0, ..Default::default() };
     let cpu0 = cpu_seconds(child.id())?;
