@@ -56,8 +56,8 @@ pub enum BenchKind {
         /// Repetitions per case.
         #[arg(long, default_value_t = 20)]
         reps: usize,
-        /// Horizons T (20: the thesis's and the case; 30: the controller's default).
-        #[arg(long, value_delimiter = ',', default_values_t = [20usize, 30])]
+        /// Horizons T (20: the thesis's and the case; 40: the controller's default).
+        #[arg(long, value_delimiter = ',', default_values_t = [20usize, 40])]
         horizons: Vec<usize>,
         /// Output folder for bench.json.
         #[arg(long, default_value = "out/bench/mppi")]
