@@ -330,22 +330,14 @@ pub fn corridor_exit_cost(w: &CostWeights, s: &StepState, goal: &Goal) -> f64 {
     let m = w.corridor_margin;
     let (rx, ry) = (w.robot_length / 2.0, w.robot_width / 2.0);
     let (ox, oy) = (w.object_size[0] / 2.0, w.object_size[1] / 2.0);
-    let hit = |pose: [f64; 3], hx: f64, hy: f64| {
-        footprint_points(hx, hy).iter().any(|p| {
-            let q = to_world(pose, *p);
-            match f.clearance_at(q[0], q[1]) {
-                Some(c) => c < m,
-                None => false,
-            }
-        })
+    let any_point = |pose: [f64; 3], hx: f64, hy: f64, blocked: &dyn Fn([f64; 2]) -> bool| footprint_points(hx, hy).iter().any(|p| blocked(to_world(pose, *p)));
+    let collides = if f.clearance.is_empty() {
+        let outside = |q: [f64; 2]| f.sample(q[0], q[1]).normalized >= 1.0;
+        any_point(s.robot, rx + m, ry + m, &outside) || any_point(s.object, ox + m, oy + m, &outside)
+    } else {
+        let near_obstacle = |q: [f64; 2]| f.clearance_at(q[0], q[1]).is_some_and(|c| c < m);
+        any_point(s.robot, rx, ry, &near_obstacle) || any_point(s.object, ox, oy, &near_obstacle)
     };
-    let outside = |pose: [f64; 3], hx: f64, hy: f64| {
-        footprint_points(hx + m, hy + m).iter().any(|p| {
-            let q = to_world(pose, *p);
-            f.sample(q[0], q[1]).normalized >= 1.0
-        })
-    };
-    let collides = if f.clearance.is_empty() { outside(s.robot, rx, ry) || outside(s.object, ox, oy) } else { hit(s.robot, rx, ry) || hit(s.object, ox, oy) };
     if collides {
         w.corridor_exit
     } else {
