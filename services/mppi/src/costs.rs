@@ -316,6 +316,12 @@ fn footprint_points(hx: f64, hy: f64) -> [[f64; 2]; 12] {
     [[hx, hy], [hx, -hy], [-hx, hy], [-hx, -hy], [q, hy], [q, -hy], [h, hy], [h, -hy], [-hx, 0.0], [hx, 0.0], [0.0, hy], [0.0, -hy]]
 }
 
+/// Whether any of the collision check's points of a body at `pose` with half extents (hx, hy)
+/// is `blocked`.
+fn footprint_hits(pose: [f64; 3], hx: f64, hy: f64, blocked: impl Fn([f64; 2]) -> bool) -> bool {
+    footprint_points(hx, hy).iter().any(|p| blocked(to_world(pose, *p)))
+}
+
 /// Extension: the collision check, C_exit when a point of the robot's or the box's footprint
 /// ([`footprint_points`]) comes within `corridor_margin` of an obstacle of the planner's map (its
 /// clearance grid). The margin covers the model's error on the box's rotation over the horizon,
@@ -330,13 +336,12 @@ pub fn corridor_exit_cost(w: &CostWeights, s: &StepState, goal: &Goal) -> f64 {
     let m = w.corridor_margin;
     let (rx, ry) = (w.robot_length / 2.0, w.robot_width / 2.0);
     let (ox, oy) = (w.object_size[0] / 2.0, w.object_size[1] / 2.0);
-    let any_point = |pose: [f64; 3], hx: f64, hy: f64, blocked: &dyn Fn([f64; 2]) -> bool| footprint_points(hx, hy).iter().any(|p| blocked(to_world(pose, *p)));
     let collides = if f.clearance.is_empty() {
         let outside = |q: [f64; 2]| f.sample(q[0], q[1]).normalized >= 1.0;
-        any_point(s.robot, rx + m, ry + m, &outside) || any_point(s.object, ox + m, oy + m, &outside)
+        footprint_hits(s.robot, rx + m, ry + m, outside) || footprint_hits(s.object, ox + m, oy + m, outside)
     } else {
         let near_obstacle = |q: [f64; 2]| f.clearance_at(q[0], q[1]).is_some_and(|c| c < m);
-        any_point(s.robot, rx, ry, &near_obstacle) || any_point(s.object, ox, oy, &near_obstacle)
+        footprint_hits(s.robot, rx, ry, near_obstacle) || footprint_hits(s.object, ox, oy, near_obstacle)
     };
     if collides {
         w.corridor_exit

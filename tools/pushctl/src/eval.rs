@@ -300,9 +300,8 @@ pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usiz
         let command = controller.command(&s.robot, &s.object, goal);
         commands.push(command);
         if let Some(r) = controller.last_report() {
-            let mut terms: Vec<f64> = r.terms.iter().map(|t| t.best).collect();
-            terms.push(terms.iter().sum());
-            costs.push((r.v_max, terms));
+            // The lowest sample cost is the best sample's total.
+            costs.push((r.v_max, r.terms.iter().map(|t| t.best).chain([r.min_cost]).collect()));
         }
         let events = sim.step(command);
         let after = sim.snapshot();
