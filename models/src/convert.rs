@@ -6,7 +6,11 @@ use push_proto::msg;
 
 /// Wire pose from a model pose.
 pub fn pose_to_msg(p: &Pose2) -> msg::Pose2D {
-    msg::Pose2D { x: p.x, y: p.y, theta: p.theta }
+    msg::Pose2D {
+        x: p.x,
+        y: p.y,
+        theta: p.theta,
+    }
 }
 
 /// Model pose from a wire pose.
@@ -29,7 +33,11 @@ pub fn robot_to_msg(r: &RobotState, header: msg::Header) -> msg::RobotState {
 
 /// Model robot state from the wire.
 pub fn robot_from_msg(r: &msg::RobotState) -> RobotState {
-    RobotState { pose: Pose2::new(r.x, r.y, r.theta), v: r.v, omega: r.omega }
+    RobotState {
+        pose: Pose2::new(r.x, r.y, r.theta),
+        v: r.v,
+        omega: r.omega,
+    }
 }
 
 /// Wire object state.
@@ -48,7 +56,12 @@ pub fn object_to_msg(o: &ObjectState, header: msg::Header) -> msg::ObjectState {
 
 /// Model object state from the wire.
 pub fn object_from_msg(o: &msg::ObjectState) -> ObjectState {
-    ObjectState { pose: Pose2::new(o.x, o.y, o.theta), vx: o.vx, vy: o.vy, omega: o.omega }
+    ObjectState {
+        pose: Pose2::new(o.x, o.y, o.theta),
+        vx: o.vx,
+        vy: o.vy,
+        omega: o.omega,
+    }
 }
 
 /// Model command from the wire.
@@ -58,17 +71,31 @@ pub fn command_from_msg(c: &msg::VelocityCommand) -> UnicycleCommand {
 
 /// Wire command.
 pub fn command_to_msg(c: &UnicycleCommand, header: msg::Header) -> msg::VelocityCommand {
-    msg::VelocityCommand { header: Some(header), v: c.v, omega: c.omega }
+    msg::VelocityCommand {
+        header: Some(header),
+        v: c.v,
+        omega: c.omega,
+    }
 }
 
 /// Robot and object of a validated `PushState` (validation guarantees both are present).
 pub fn push_state_from_msg(s: &msg::PushState) -> Option<(RobotState, ObjectState)> {
-    Some((robot_from_msg(s.robot.as_ref()?), object_from_msg(s.object.as_ref()?)))
+    Some((
+        robot_from_msg(s.robot.as_ref()?),
+        object_from_msg(s.object.as_ref()?),
+    ))
 }
 
 /// The rollout query of one control cycle (DESIGN: one query per cycle, never one per step): the
 /// start states, the K × T × 2 controls and the shape of `spec`, every part stamped with `header`.
-pub fn rollout_request_to_msg(header: msg::Header, model: &str, robot: &RobotState, object: &ObjectState, spec: &RolloutSpec, controls: Vec<f32>) -> msg::RolloutRequest {
+pub fn rollout_request_to_msg(
+    header: msg::Header,
+    model: &str,
+    robot: &RobotState,
+    object: &ObjectState,
+    spec: &RolloutSpec,
+    controls: Vec<f32>,
+) -> msg::RolloutRequest {
     msg::RolloutRequest {
         header: Some(header.clone()),
         model: model.to_string(),
@@ -83,5 +110,9 @@ pub fn rollout_request_to_msg(header: msg::Header, model: &str, robot: &RobotSta
 
 /// The rollouts a model server answered with.
 pub fn rollout_output_from_msg(reply: msg::RolloutReply) -> RolloutOutput {
-    RolloutOutput { object_mean: reply.object_mean, object_var: reply.object_var, robot: reply.robot }
+    RolloutOutput {
+        object_mean: reply.object_mean,
+        object_var: reply.object_var,
+        robot: reply.robot,
+    }
 }

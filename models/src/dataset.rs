@@ -2,7 +2,10 @@
 //! preprocessing of Sec 3.3.2 (contact filter Eq 3.16–3.17, velocity outliers), the object-frame
 //! features and targets (Eq 3.7, 3.9–3.12), and the split by trajectory.
 
-use crate::frames::{object_delta_in_object_frame, object_velocity_in_object_frame, robot_in_object_frame, world_vector_to_object, ObjectDelta};
+use crate::frames::{
+    object_delta_in_object_frame, object_velocity_in_object_frame, robot_in_object_frame,
+    world_vector_to_object, ObjectDelta,
+};
 use crate::types::{wrap_angle, ObjectState, RobotState, UnicycleCommand};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
@@ -45,7 +48,12 @@ pub struct ContactFilter {
 impl Default for ContactFilter {
     fn default() -> Self {
         // Bumper chord of the ±35° arc of radius L/2 = 0.495 m: 2 · 0.495 · sin 35° ≈ 0.568 m.
-        ContactFilter { robot_length: 0.99, object_width: 0.32, bumper_width: 2.0 * 0.495 * 35f64.to_radians().sin(), epsilon: 0.05 }
+        ContactFilter {
+            robot_length: 0.99,
+            object_width: 0.32,
+            bumper_width: 2.0 * 0.495 * 35f64.to_radians().sin(),
+            epsilon: 0.05,
+        }
     }
 }
 
@@ -54,7 +62,8 @@ impl ContactFilter {
     pub fn in_contact(&self, robot: &RobotState, object: &ObjectState) -> bool {
         let d = robot.pose.distance(&object.pose);
         let rel = robot.pose.inverse_transform_point(object.pose.position());
-        d < self.robot_length / 2.0 + self.object_width / 2.0 + self.epsilon && rel.y.abs() < self.bumper_width / 2.0 + self.epsilon
+        d < self.robot_length / 2.0 + self.object_width / 2.0 + self.epsilon
+            && rel.y.abs() < self.bumper_width / 2.0 + self.epsilon
     }
 }
 
@@ -69,7 +78,10 @@ pub struct VelocityFilter {
 
 impl Default for VelocityFilter {
     fn default() -> Self {
-        VelocityFilter { max_linear: 1.0, max_angular: 2.0 }
+        VelocityFilter {
+            max_linear: 1.0,
+            max_angular: 2.0,
+        }
     }
 }
 
@@ -101,11 +113,18 @@ pub struct FilterReport {
 
 /// Drops samples out of contact and velocity outliers; what remains is split into contiguous
 /// segments (a dropped sample breaks a trajectory, so no transition spans a gap).
-pub fn preprocess(trajectories: &[Trajectory], contact: &ContactFilter, velocity: &VelocityFilter) -> (Vec<Trajectory>, FilterReport) {
+pub fn preprocess(
+    trajectories: &[Trajectory],
+    contact: &ContactFilter,
+    velocity: &VelocityFilter,
+) -> (Vec<Trajectory>, FilterReport) {
     let mut report = FilterReport::default();
     let mut out = Vec::new();
     for traj in trajectories {
-        let mut current = Trajectory { id: traj.id, samples: Vec::new() };
+        let mut current = Trajectory {
+            id: traj.id,
+            samples: Vec::new(),
+        };
         for s in &traj.samples {
             report.samples_in += 1;
             let keep = if !contact.in_contact(&s.robot, &s.object) {
@@ -121,7 +140,13 @@ pub fn preprocess(trajectories: &[Trajectory], contact: &ContactFilter, velocity
                 current.samples.push(*s);
                 report.kept += 1;
             } else if !current.samples.is_empty() {
-                out.push(std::mem::replace(&mut current, Trajectory { id: traj.id, samples: Vec::new() }));
+                out.push(std::mem::replace(
+                    &mut current,
+                    Trajectory {
+                        id: traj.id,
+                        samples: Vec::new(),
+                    },
+                ));
             }
         }
         if !current.samples.is_empty() {
@@ -140,11 +165,18 @@ pub const INPUT_DIM: usize = 13;
 pub const OUTPUT_DIM: usize = 6;
 
 /// Network input s_t in the object frame (Eq 3.9–3.12, with the velocity command as action).
-pub fn input_features(robot: &RobotState, object: &ObjectState, command: &UnicycleCommand) -> [f32; INPUT_DIM] {
+pub fn input_features(
+    robot: &RobotState,
+    object: &ObjectState,
+    command: &UnicycleCommand,
+) -> [f32; INPUT_DIM] {
     let r = robot_in_object_frame(robot, object);
     let (ovx, ovy, oomega) = object_velocity_in_object_frame(object);
     let heading = robot.pose.theta;
-    let cmd = world_vector_to_object(Vector2::new(command.v * heading.cos(), command.v * heading.sin()), object.pose.theta);
+    let cmd = world_vector_to_object(
+        Vector2::new(command.v * heading.cos(), command.v * heading.sin()),
+        object.pose.theta,
+    );
     [
         r.x as f32,
         r.y as f32,
@@ -165,13 +197,27 @@ pub fn input_features(robot: &RobotState, object: &ObjectState, command: &Unicyc
 /// Network target: ᴼΔx_o,t+1 (Eq 3.7 in the object frame; inverse of Eq 3.14).
 pub fn target_delta(from: &ObjectState, to: &ObjectState) -> [f32; OUTPUT_DIM] {
     let d = object_delta_in_object_frame(from, to);
-    [d.dx as f32, d.dy as f32, d.dtheta as f32, d.dvx as f32, d.dvy as f32, d.domega as f32]
+    [
+        d.dx as f32,
+        d.dy as f32,
+        d.dtheta as f32,
+        d.dvx as f32,
+        d.dvy as f32,
+        d.domega as f32,
+    ]
 }
 
 /// Output vector as a state difference.
 pub fn delta_from_output(o: &[f32]) -> ObjectDelta {
     let g = |i: usize| o.get(i).copied().unwrap_or(0.0) as f64;
-    ObjectDelta { dx: g(0), dy: g(1), dtheta: g(2), dvx: g(3), dvy: g(4), domega: g(5) }
+    ObjectDelta {
+        dx: g(0),
+        dy: g(1),
+        dtheta: g(2),
+        dvx: g(3),
+        dvy: g(4),
+        domega: g(5),
+    }
 }
 
 /// Inputs and targets of every transition of the given trajectories.
@@ -208,7 +254,10 @@ pub fn chunk_trajectories(trajectories: &[Trajectory], steps: usize) -> Vec<Traj
     for t in trajectories {
         for piece in t.samples.chunks(steps) {
             if piece.len() >= 2 {
-                out.push(Trajectory { id: out.len() as u64, samples: piece.to_vec() });
+                out.push(Trajectory {
+                    id: out.len() as u64,
+                    samples: piece.to_vec(),
+                });
             }
         }
     }
@@ -216,7 +265,12 @@ pub fn chunk_trajectories(trajectories: &[Trajectory], steps: usize) -> Vec<Traj
 }
 
 /// Splits by trajectory id: every segment of one recorded trajectory lands in the same split.
-pub fn split_by_trajectory(trajectories: Vec<Trajectory>, train: f64, validation: f64, seed: u64) -> Split {
+pub fn split_by_trajectory(
+    trajectories: Vec<Trajectory>,
+    train: f64,
+    validation: f64,
+    seed: u64,
+) -> Split {
     let mut ids: Vec<u64> = trajectories.iter().map(|t| t.id).collect();
     ids.sort_unstable();
     ids.dedup();
@@ -273,8 +327,17 @@ mod tests {
                 let x = k as f64 * 0.03;
                 Sample {
                     t: k as f64 * 0.1,
-                    robot: RobotState { pose: Pose2::new(x - 0.655, 0.0, 0.0), v: 0.3, omega: 0.0 },
-                    object: ObjectState { pose: Pose2::new(x, 0.0, 0.0), vx: 0.3, vy: 0.0, omega: 0.0 },
+                    robot: RobotState {
+                        pose: Pose2::new(x - 0.655, 0.0, 0.0),
+                        v: 0.3,
+                        omega: 0.0,
+                    },
+                    object: ObjectState {
+                        pose: Pose2::new(x, 0.0, 0.0),
+                        vx: 0.3,
+                        vy: 0.0,
+                        omega: 0.0,
+                    },
                     command: UnicycleCommand::new(0.3, 0.0),
                 }
             })
@@ -287,8 +350,14 @@ mod tests {
         let f = ContactFilter::default();
         let o = ObjectState::at_rest(Pose2::new(0.0, 0.0, 0.0));
         assert!(f.in_contact(&RobotState::at_rest(Pose2::new(-0.655, 0.0, 0.0)), &o));
-        assert!(!f.in_contact(&RobotState::at_rest(Pose2::new(-0.9, 0.0, 0.0)), &o), "too far");
-        assert!(!f.in_contact(&RobotState::at_rest(Pose2::new(0.0, -0.6, 0.0)), &o), "beside the bumper");
+        assert!(
+            !f.in_contact(&RobotState::at_rest(Pose2::new(-0.9, 0.0, 0.0)), &o),
+            "too far"
+        );
+        assert!(
+            !f.in_contact(&RobotState::at_rest(Pose2::new(0.0, -0.6, 0.0)), &o),
+            "beside the bumper"
+        );
     }
 
     #[test]
@@ -296,8 +365,12 @@ mod tests {
         let mut t = traj(1, 10);
         t.samples[4].robot.pose.x -= 1.0; // out of contact
         t.samples[7].object.omega = 20.0; // estimator spike
-        let (segments, report) = preprocess(&[t], &ContactFilter::default(), &VelocityFilter::default());
-        assert_eq!((report.out_of_contact, report.velocity_outliers, report.kept), (1, 1, 8));
+        let (segments, report) =
+            preprocess(&[t], &ContactFilter::default(), &VelocityFilter::default());
+        assert_eq!(
+            (report.out_of_contact, report.velocity_outliers, report.kept),
+            (1, 1, 8)
+        );
         let lens: Vec<_> = segments.iter().map(|s| s.samples.len()).collect();
         assert_eq!(lens, vec![4, 2, 2]);
     }
@@ -306,7 +379,11 @@ mod tests {
     fn split_has_no_leakage() {
         let trajs: Vec<_> = (0..50).flat_map(|i| vec![traj(i, 5), traj(i, 3)]).collect();
         let s = split_by_trajectory(trajs, 0.7, 0.1, 3);
-        let ids = |v: &[Trajectory]| v.iter().map(|t| t.id).collect::<std::collections::BTreeSet<_>>();
+        let ids = |v: &[Trajectory]| {
+            v.iter()
+                .map(|t| t.id)
+                .collect::<std::collections::BTreeSet<_>>()
+        };
         let (a, b, c) = (ids(&s.train), ids(&s.validation), ids(&s.test));
         assert_eq!((a.len(), b.len(), c.len()), (35, 5, 10));
         assert!(a.is_disjoint(&b) && a.is_disjoint(&c) && b.is_disjoint(&c));
@@ -315,7 +392,11 @@ mod tests {
     #[test]
     fn features_of_a_straight_push() {
         let t = traj(0, 2);
-        let x = input_features(&t.samples[0].robot, &t.samples[0].object, &t.samples[0].command);
+        let x = input_features(
+            &t.samples[0].robot,
+            &t.samples[0].object,
+            &t.samples[0].command,
+        );
         assert!((x[0] + 0.655).abs() < 1e-6 && x[1].abs() < 1e-6 && (x[3] - 1.0).abs() < 1e-6);
         assert!((x[10] - 0.3).abs() < 1e-6 && x[11].abs() < 1e-6);
         let y = target_delta(&t.samples[0].object, &t.samples[1].object);
@@ -327,8 +408,14 @@ mod tests {
         let t = vec![traj(7, 45), traj(9, 21)];
         let pieces = chunk_trajectories(&t, 20);
         // 45 -> 20 + 20 + 5; 21 -> 20 + one sample, which carries no transition and is dropped.
-        assert_eq!(pieces.iter().map(|p| p.samples.len()).collect::<Vec<_>>(), vec![20, 20, 5, 20]);
-        assert_eq!(pieces.iter().map(|p| p.id).collect::<Vec<_>>(), vec![0, 1, 2, 3]);
+        assert_eq!(
+            pieces.iter().map(|p| p.samples.len()).collect::<Vec<_>>(),
+            vec![20, 20, 5, 20]
+        );
+        assert_eq!(
+            pieces.iter().map(|p| p.id).collect::<Vec<_>>(),
+            vec![0, 1, 2, 3]
+        );
         assert_eq!(pieces[1].samples[0], t[0].samples[20]);
     }
 }

@@ -131,7 +131,14 @@ impl Ensemble {
     /// Predicts for `n` raw inputs (row-major n × INPUT_DIM), writing means and variances (physical
     /// units, n × OUTPUT_DIM each). Eq 3.4: mean of the members' means; Eq 3.5: mean of
     /// (σ²_m + μ²_m) minus the squared mean.
-    pub fn predict_batch(&self, inputs: &[f32], n: usize, buf: &mut PredictScratch, mean: &mut Vec<f32>, variance: &mut Vec<f32>) {
+    pub fn predict_batch(
+        &self,
+        inputs: &[f32],
+        n: usize,
+        buf: &mut PredictScratch,
+        mean: &mut Vec<f32>,
+        variance: &mut Vec<f32>,
+    ) {
         buf.x.clear();
         buf.x.extend_from_slice(&inputs[..n * INPUT_DIM]);
         for row in buf.x.chunks_exact_mut(INPUT_DIM) {
@@ -176,12 +183,23 @@ impl Ensemble {
 
     /// Hidden widths of the members.
     pub fn hidden(&self) -> Vec<usize> {
-        self.members.first().map(|m| m.layers[..m.layers.len() - 1].iter().map(|l| l.outputs).collect()).unwrap_or_default()
+        self.members
+            .first()
+            .map(|m| {
+                m.layers[..m.layers.len() - 1]
+                    .iter()
+                    .map(|l| l.outputs)
+                    .collect()
+            })
+            .unwrap_or_default()
     }
 
     /// Multiply-adds per sample and member (the benchmark's FLOP count is twice this).
     pub fn macs_per_sample_member(&self) -> usize {
-        self.members.first().map(|m| m.layers.iter().map(|l| l.inputs * l.outputs).sum()).unwrap_or(0)
+        self.members
+            .first()
+            .map(|m| m.layers.iter().map(|l| l.inputs * l.outputs).sum())
+            .unwrap_or(0)
     }
 }
 
@@ -196,7 +214,9 @@ struct TrainMember {
 
 fn kaiming_uniform(rng: &mut Pcg64Mcg, inputs: usize, outputs: usize) -> Vec<f32> {
     let bound = (6.0 / inputs as f64).sqrt() / 2.0f64.sqrt();
-    (0..inputs * outputs).map(|_| rng.random_range(-bound..bound) as f32).collect()
+    (0..inputs * outputs)
+        .map(|_| rng.random_range(-bound..bound) as f32)
+        .collect()
 }
 
 impl TrainMember {
@@ -218,7 +238,11 @@ impl TrainMember {
     }
 
     fn vars(&self) -> Vec<Var> {
-        let mut v: Vec<Var> = self.layers.iter().flat_map(|(w, b)| [w.clone(), b.clone()]).collect();
+        let mut v: Vec<Var> = self
+            .layers
+            .iter()
+            .flat_map(|(w, b)| [w.clone(), b.clone()])
+            .collect();
         v.push(self.max_logvar.clone());
         v.push(self.min_logvar.clone());
         v
@@ -245,13 +269,22 @@ impl TrainMember {
 
     /// Gaussian NLL (Eq 3.3, up to constants), averaged, plus the bound penalty; or the MSE of
     /// the mean for a deterministic network.
-    fn loss(&self, x: &Tensor, y: &Tensor, penalty: f64, deterministic: bool) -> Result<Tensor, ModelError> {
+    fn loss(
+        &self,
+        x: &Tensor,
+        y: &Tensor,
+        penalty: f64,
+        deterministic: bool,
+    ) -> Result<Tensor, ModelError> {
         let (mean, lv) = self.forward(x)?;
         if deterministic {
             return Ok((mean - y)?.sqr()?.mean_all()?);
         }
-        let nll = ((mean - y)?.sqr()? * lv.neg()?.exp()?)?.add(&lv)?.mean_all()?;
-        let bound = (self.max_logvar.as_tensor().sum_all()? - self.min_logvar.as_tensor().sum_all()?)?;
+        let nll = ((mean - y)?.sqr()? * lv.neg()?.exp()?)?
+            .add(&lv)?
+            .mean_all()?;
+        let bound =
+            (self.max_logvar.as_tensor().sum_all()? - self.min_logvar.as_tensor().sum_all()?)?;
         Ok((nll + (bound * penalty)?)?)
     }
 
@@ -259,9 +292,18 @@ impl TrainMember {
         let mut layers = Vec::new();
         for (w, b) in &self.layers {
             let (inputs, outputs) = w.as_tensor().dims2()?;
-            layers.push(Dense { inputs, outputs, weight: w.as_tensor().flatten_all()?.to_vec1()?, bias: b.as_tensor().to_vec1()? });
+            layers.push(Dense {
+                inputs,
+                outputs,
+                weight: w.as_tensor().flatten_all()?.to_vec1()?,
+                bias: b.as_tensor().to_vec1()?,
+            });
         }
-        Ok(Member { layers, max_logvar: self.max_logvar.as_tensor().to_vec1()?, min_logvar: self.min_logvar.as_tensor().to_vec1()? })
+        Ok(Member {
+            layers,
+            max_logvar: self.max_logvar.as_tensor().to_vec1()?,
+            min_logvar: self.min_logvar.as_tensor().to_vec1()?,
+        })
     }
 }
 
@@ -272,23 +314,42 @@ fn softplus_t(x: &Tensor) -> Result<Tensor, candle_core::Error> {
 
 /// Candle forward pass of an exported member (for the equivalence test with the hand-written
 /// inference): normalised mean and log-variance, row-major.
-pub fn candle_member_forward(member: &Member, x: &[f32], n: usize) -> Result<MemberOutput, ModelError> {
+pub fn candle_member_forward(
+    member: &Member,
+    x: &[f32],
+    n: usize,
+) -> Result<MemberOutput, ModelError> {
     let dev = Device::Cpu;
     let mut layers = Vec::new();
     for l in &member.layers {
         layers.push((
-            Var::from_tensor(&Tensor::from_vec(l.weight.clone(), (l.inputs, l.outputs), &dev)?)?,
+            Var::from_tensor(&Tensor::from_vec(
+                l.weight.clone(),
+                (l.inputs, l.outputs),
+                &dev,
+            )?)?,
             Var::from_tensor(&Tensor::from_vec(l.bias.clone(), l.outputs, &dev)?)?,
         ));
     }
     let tm = TrainMember {
         layers,
-        max_logvar: Var::from_tensor(&Tensor::from_vec(member.max_logvar.clone(), OUTPUT_DIM, &dev)?)?,
-        min_logvar: Var::from_tensor(&Tensor::from_vec(member.min_logvar.clone(), OUTPUT_DIM, &dev)?)?,
+        max_logvar: Var::from_tensor(&Tensor::from_vec(
+            member.max_logvar.clone(),
+            OUTPUT_DIM,
+            &dev,
+        )?)?,
+        min_logvar: Var::from_tensor(&Tensor::from_vec(
+            member.min_logvar.clone(),
+            OUTPUT_DIM,
+            &dev,
+        )?)?,
     };
     let xt = Tensor::from_vec(x[..n * INPUT_DIM].to_vec(), (n, INPUT_DIM), &dev)?;
     let (m, lv) = tm.forward(&xt)?;
-    Ok(MemberOutput { mean: m.flatten_all()?.to_vec1()?, logvar: lv.flatten_all()?.to_vec1()? })
+    Ok(MemberOutput {
+        mean: m.flatten_all()?.to_vec1()?,
+        logvar: lv.flatten_all()?.to_vec1()?,
+    })
 }
 
 /// Per-epoch record of training.
@@ -333,25 +394,56 @@ pub fn train(
     mut progress: impl FnMut(usize, usize, f64),
 ) -> Result<(Ensemble, TrainingLog), ModelError> {
     if x.len() < cfg.batch_size.max(2) || x_val.is_empty() {
-        return Err(ModelError::Data(format!("{} training and {} validation transitions are too few", x.len(), x_val.len())));
+        return Err(ModelError::Data(format!(
+            "{} training and {} validation transitions are too few",
+            x.len(),
+            x_val.len()
+        )));
     }
     if cfg.members == 0 || cfg.batch_size == 0 {
-        return Err(ModelError::Data("members and batch_size must be positive".into()));
+        return Err(ModelError::Data(
+            "members and batch_size must be positive".into(),
+        ));
     }
-    let input_norm = Normalizer::fit(&x.iter().map(|r| r.as_slice()).collect::<Vec<_>>(), INPUT_DIM);
-    let output_norm = Normalizer::fit(&y.iter().map(|r| r.as_slice()).collect::<Vec<_>>(), OUTPUT_DIM);
+    let input_norm = Normalizer::fit(
+        &x.iter().map(|r| r.as_slice()).collect::<Vec<_>>(),
+        INPUT_DIM,
+    );
+    let output_norm = Normalizer::fit(
+        &y.iter().map(|r| r.as_slice()).collect::<Vec<_>>(),
+        OUTPUT_DIM,
+    );
     let dev = Device::Cpu;
     let xn = normalised(x, &input_norm);
     let yn = normalised_y(y, &output_norm);
-    let xv = Tensor::from_vec(normalised(x_val, &input_norm), (x_val.len(), INPUT_DIM), &dev)?;
-    let yv = Tensor::from_vec(normalised_y(y_val, &output_norm), (y_val.len(), OUTPUT_DIM), &dev)?;
+    let xv = Tensor::from_vec(
+        normalised(x_val, &input_norm),
+        (x_val.len(), INPUT_DIM),
+        &dev,
+    )?;
+    let yv = Tensor::from_vec(
+        normalised_y(y_val, &output_norm),
+        (y_val.len(), OUTPUT_DIM),
+        &dev,
+    )?;
     let mut rng = Pcg64Mcg::seed_from_u64(cfg.seed ^ 0x7a1e_5eed);
     let mut members = Vec::new();
-    let mut log = TrainingLog { validation_nll: Vec::new(), best_epoch: Vec::new(), best_validation_nll: Vec::new() };
+    let mut log = TrainingLog {
+        validation_nll: Vec::new(),
+        best_epoch: Vec::new(),
+        best_validation_nll: Vec::new(),
+    };
     let n = x.len();
     for m in 0..cfg.members {
         let tm = TrainMember::new(cfg, &mut rng, &dev)?;
-        let mut opt = AdamW::new(tm.vars(), ParamsAdamW { lr: cfg.learning_rate, weight_decay: cfg.weight_decay, ..Default::default() })?;
+        let mut opt = AdamW::new(
+            tm.vars(),
+            ParamsAdamW {
+                lr: cfg.learning_rate,
+                weight_decay: cfg.weight_decay,
+                ..Default::default()
+            },
+        )?;
         // Bootstrap: this member's own resample of the training set, with replacement.
         let boot: Vec<usize> = (0..n).map(|_| rng.random_range(0..n)).collect();
         let mut best = (f64::INFINITY, 0usize, tm.export()?);
@@ -362,14 +454,22 @@ pub fn train(
                 order.swap(i, rng.random_range(0..=i));
             }
             for batch in order.chunks(cfg.batch_size) {
-                let bx: Vec<f32> = batch.iter().flat_map(|&i| xn[i * INPUT_DIM..(i + 1) * INPUT_DIM].iter().copied()).collect();
-                let by: Vec<f32> = batch.iter().flat_map(|&i| yn[i * OUTPUT_DIM..(i + 1) * OUTPUT_DIM].iter().copied()).collect();
+                let bx: Vec<f32> = batch
+                    .iter()
+                    .flat_map(|&i| xn[i * INPUT_DIM..(i + 1) * INPUT_DIM].iter().copied())
+                    .collect();
+                let by: Vec<f32> = batch
+                    .iter()
+                    .flat_map(|&i| yn[i * OUTPUT_DIM..(i + 1) * OUTPUT_DIM].iter().copied())
+                    .collect();
                 let bx = Tensor::from_vec(bx, (batch.len(), INPUT_DIM), &dev)?;
                 let by = Tensor::from_vec(by, (batch.len(), OUTPUT_DIM), &dev)?;
                 let loss = tm.loss(&bx, &by, cfg.logvar_penalty, cfg.deterministic)?;
                 opt.backward_step(&loss)?;
             }
-            let val = tm.loss(&xv, &yv, 0.0, cfg.deterministic)?.to_scalar::<f32>()? as f64;
+            let val = tm
+                .loss(&xv, &yv, 0.0, cfg.deterministic)?
+                .to_scalar::<f32>()? as f64;
             history.push(val);
             progress(m, epoch, val);
             if val < best.0 {
@@ -383,7 +483,14 @@ pub fn train(
         log.best_validation_nll.push(best.0);
         members.push(best.2);
     }
-    Ok((Ensemble { members, input_norm, output_norm }, log))
+    Ok((
+        Ensemble {
+            members,
+            input_norm,
+            output_norm,
+        },
+        log,
+    ))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -435,31 +542,65 @@ fn tensor_name(member: usize, what: &str) -> String {
 /// Writes `dir/weights.safetensors` and `dir/model.json`.
 pub fn save(dir: &Path, ensemble: &Ensemble, card: &ModelCard) -> Result<(), ModelError> {
     let p = dir.display().to_string();
-    std::fs::create_dir_all(dir).map_err(|source| ModelError::Io { path: p.clone(), source })?;
+    std::fs::create_dir_all(dir).map_err(|source| ModelError::Io {
+        path: p.clone(),
+        source,
+    })?;
     let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     let bytes = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
     for (m, member) in ensemble.members.iter().enumerate() {
         for (l, layer) in member.layers.iter().enumerate() {
-            tensors.push((tensor_name(m, &format!("layer{l}.weight")), vec![layer.inputs, layer.outputs], bytes(&layer.weight)));
-            tensors.push((tensor_name(m, &format!("layer{l}.bias")), vec![layer.outputs], bytes(&layer.bias)));
+            tensors.push((
+                tensor_name(m, &format!("layer{l}.weight")),
+                vec![layer.inputs, layer.outputs],
+                bytes(&layer.weight),
+            ));
+            tensors.push((
+                tensor_name(m, &format!("layer{l}.bias")),
+                vec![layer.outputs],
+                bytes(&layer.bias),
+            ));
         }
-        tensors.push((tensor_name(m, "max_logvar"), vec![OUTPUT_DIM], bytes(&member.max_logvar)));
-        tensors.push((tensor_name(m, "min_logvar"), vec![OUTPUT_DIM], bytes(&member.min_logvar)));
+        tensors.push((
+            tensor_name(m, "max_logvar"),
+            vec![OUTPUT_DIM],
+            bytes(&member.max_logvar),
+        ));
+        tensors.push((
+            tensor_name(m, "min_logvar"),
+            vec![OUTPUT_DIM],
+            bytes(&member.min_logvar),
+        ));
     }
     let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
         .iter()
         .map(|(name, shape, data)| {
             safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), data)
                 .map(|v| (name.clone(), v))
-                .map_err(|e| ModelError::Mismatch { path: p.clone(), detail: e.to_string() })
+                .map_err(|e| ModelError::Mismatch {
+                    path: p.clone(),
+                    detail: e.to_string(),
+                })
         })
         .collect::<Result<_, _>>()?;
     let weights = dir.join("weights.safetensors");
-    let data = safetensors::tensor::serialize(views, None).map_err(|e| ModelError::Mismatch { path: p.clone(), detail: e.to_string() })?;
-    std::fs::write(&weights, data).map_err(|source| ModelError::Io { path: weights.display().to_string(), source })?;
-    let json = serde_json::to_string_pretty(card).map_err(|e| ModelError::Json { path: p.clone(), detail: e.to_string() })?;
+    let data = safetensors::tensor::serialize(views, None).map_err(|e| ModelError::Mismatch {
+        path: p.clone(),
+        detail: e.to_string(),
+    })?;
+    std::fs::write(&weights, data).map_err(|source| ModelError::Io {
+        path: weights.display().to_string(),
+        source,
+    })?;
+    let json = serde_json::to_string_pretty(card).map_err(|e| ModelError::Json {
+        path: p.clone(),
+        detail: e.to_string(),
+    })?;
     let card_path = dir.join("model.json");
-    std::fs::write(&card_path, json).map_err(|source| ModelError::Io { path: card_path.display().to_string(), source })?;
+    std::fs::write(&card_path, json).map_err(|source| ModelError::Io {
+        path: card_path.display().to_string(),
+        source,
+    })?;
     Ok(())
 }
 
@@ -467,36 +608,80 @@ pub fn save(dir: &Path, ensemble: &Ensemble, card: &ModelCard) -> Result<(), Mod
 pub fn load(dir: &Path) -> Result<(Ensemble, ModelCard), ModelError> {
     let card_path = dir.join("model.json");
     let cp = card_path.display().to_string();
-    let text = std::fs::read_to_string(&card_path).map_err(|source| ModelError::Io { path: cp.clone(), source })?;
-    let card: ModelCard = serde_json::from_str(&text).map_err(|e| ModelError::Json { path: cp.clone(), detail: e.to_string() })?;
-    let mismatch = |path: &str, detail: String| ModelError::Mismatch { path: path.to_string(), detail };
+    let text = std::fs::read_to_string(&card_path).map_err(|source| ModelError::Io {
+        path: cp.clone(),
+        source,
+    })?;
+    let card: ModelCard = serde_json::from_str(&text).map_err(|e| ModelError::Json {
+        path: cp.clone(),
+        detail: e.to_string(),
+    })?;
+    let mismatch = |path: &str, detail: String| ModelError::Mismatch {
+        path: path.to_string(),
+        detail,
+    };
     if card.format_version != FORMAT_VERSION {
-        return Err(mismatch(&cp, format!("format_version {} (this build reads {FORMAT_VERSION})", card.format_version)));
+        return Err(mismatch(
+            &cp,
+            format!(
+                "format_version {} (this build reads {FORMAT_VERSION})",
+                card.format_version
+            ),
+        ));
     }
     if card.input_dim != INPUT_DIM || card.output_dim != OUTPUT_DIM {
-        return Err(mismatch(&cp, format!("input/output dims {}/{} but this build's features are {INPUT_DIM}/{OUTPUT_DIM}", card.input_dim, card.output_dim)));
+        return Err(mismatch(
+            &cp,
+            format!(
+                "input/output dims {}/{} but this build's features are {INPUT_DIM}/{OUTPUT_DIM}",
+                card.input_dim, card.output_dim
+            ),
+        ));
     }
-    if card.input_normalizer.mean.len() != INPUT_DIM || card.input_normalizer.std.len() != INPUT_DIM
-        || card.output_normalizer.mean.len() != OUTPUT_DIM || card.output_normalizer.std.len() != OUTPUT_DIM
+    if card.input_normalizer.mean.len() != INPUT_DIM
+        || card.input_normalizer.std.len() != INPUT_DIM
+        || card.output_normalizer.mean.len() != OUTPUT_DIM
+        || card.output_normalizer.std.len() != OUTPUT_DIM
     {
-        return Err(mismatch(&cp, "normaliser lengths do not match the dims".into()));
+        return Err(mismatch(
+            &cp,
+            "normaliser lengths do not match the dims".into(),
+        ));
     }
     if card.members == 0 {
         return Err(mismatch(&cp, "members is 0".into()));
     }
     let wp = dir.join("weights.safetensors");
     let wps = wp.display().to_string();
-    let bytes = std::fs::read(&wp).map_err(|source| ModelError::Io { path: wps.clone(), source })?;
-    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| mismatch(&wps, format!("not a safetensors file: {e}")))?;
+    let bytes = std::fs::read(&wp).map_err(|source| ModelError::Io {
+        path: wps.clone(),
+        source,
+    })?;
+    let st = safetensors::SafeTensors::deserialize(&bytes)
+        .map_err(|e| mismatch(&wps, format!("not a safetensors file: {e}")))?;
     let get = |name: String, shape: &[usize]| -> Result<Vec<f32>, ModelError> {
-        let t = st.tensor(&name).map_err(|_| mismatch(&wps, format!("tensor {name} is missing")))?;
+        let t = st
+            .tensor(&name)
+            .map_err(|_| mismatch(&wps, format!("tensor {name} is missing")))?;
         if t.dtype() != safetensors::Dtype::F32 {
-            return Err(mismatch(&wps, format!("tensor {name} is {:?}, expected F32", t.dtype())));
+            return Err(mismatch(
+                &wps,
+                format!("tensor {name} is {:?}, expected F32", t.dtype()),
+            ));
         }
         if t.shape() != shape {
-            return Err(mismatch(&wps, format!("tensor {name} has shape {:?}, model.json says {shape:?}", t.shape())));
+            return Err(mismatch(
+                &wps,
+                format!(
+                    "tensor {name} has shape {:?}, model.json says {shape:?}",
+                    t.shape()
+                ),
+            ));
         }
-        Ok(t.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+        Ok(t.data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect())
     };
     let mut dims = vec![INPUT_DIM];
     dims.extend(&card.hidden);
@@ -512,12 +697,23 @@ pub fn load(dir: &Path) -> Result<(Ensemble, ModelCard), ModelError> {
                 bias: get(tensor_name(m, &format!("layer{l}.bias")), &[w[1]])?,
             });
         }
-        members.push(Member { layers, max_logvar: get(tensor_name(m, "max_logvar"), &[OUTPUT_DIM])?, min_logvar: get(tensor_name(m, "min_logvar"), &[OUTPUT_DIM])? });
+        members.push(Member {
+            layers,
+            max_logvar: get(tensor_name(m, "max_logvar"), &[OUTPUT_DIM])?,
+            min_logvar: get(tensor_name(m, "min_logvar"), &[OUTPUT_DIM])?,
+        });
     }
     let expected = card.members * (dims.len() - 1) * 2 + card.members * 2;
     if st.len() != expected {
-        return Err(mismatch(&wps, format!("{} tensors, model.json describes {expected}", st.len())));
+        return Err(mismatch(
+            &wps,
+            format!("{} tensors, model.json describes {expected}", st.len()),
+        ));
     }
-    let ensemble = Ensemble { members, input_norm: card.input_normalizer.clone(), output_norm: card.output_normalizer.clone() };
+    let ensemble = Ensemble {
+        members,
+        input_norm: card.input_normalizer.clone(),
+        output_norm: card.output_normalizer.clone(),
+    };
     Ok((ensemble, card))
 }

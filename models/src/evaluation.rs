@@ -23,7 +23,11 @@ pub struct StepError {
 }
 
 /// Errors per step of `predict(start, commands) -> poses after each command`.
-pub fn open_loop_errors(segments: &[Trajectory], horizon: usize, mut predict: impl FnMut(&Sample, &[UnicycleCommand]) -> Vec<Pose2>) -> Vec<StepError> {
+pub fn open_loop_errors(
+    segments: &[Trajectory],
+    horizon: usize,
+    mut predict: impl FnMut(&Sample, &[UnicycleCommand]) -> Vec<Pose2>,
+) -> Vec<StepError> {
     let mut sum_pos = vec![0.0; horizon];
     let mut sum_ang = vec![0.0; horizon];
     let mut count = vec![0usize; horizon];
@@ -31,7 +35,10 @@ pub fn open_loop_errors(segments: &[Trajectory], horizon: usize, mut predict: im
         let n = seg.samples.len();
         for start in 0..n.saturating_sub(1) {
             let steps = horizon.min(n - 1 - start);
-            let commands: Vec<UnicycleCommand> = seg.samples[start..start + steps].iter().map(|s| s.command).collect();
+            let commands: Vec<UnicycleCommand> = seg.samples[start..start + steps]
+                .iter()
+                .map(|s| s.command)
+                .collect();
             let poses = predict(&seg.samples[start], &commands);
             for (j, p) in poses.iter().take(steps).enumerate() {
                 let truth = seg.samples[start + j + 1].object.pose;
@@ -52,11 +59,28 @@ pub fn open_loop_errors(segments: &[Trajectory], horizon: usize, mut predict: im
 }
 
 /// The ensemble as an open-loop predictor: robot by kinematics, object by the ensemble mean.
-pub fn ensemble_predictor<'a>(ensemble: &'a Ensemble, dt: f64, substeps: usize, limits: RobotLimits) -> impl FnMut(&Sample, &[UnicycleCommand]) -> Vec<Pose2> + 'a {
+pub fn ensemble_predictor<'a>(
+    ensemble: &'a Ensemble,
+    dt: f64,
+    substeps: usize,
+    limits: RobotLimits,
+) -> impl FnMut(&Sample, &[UnicycleCommand]) -> Vec<Pose2> + 'a {
     move |start, commands| {
-        let spec = RolloutSpec { samples: 1, horizon: commands.len(), dt, substeps, limits };
-        let controls: Vec<f32> = commands.iter().flat_map(|c| [c.v as f32, c.omega as f32]).collect();
+        let spec = RolloutSpec {
+            samples: 1,
+            horizon: commands.len(),
+            dt,
+            substeps,
+            limits,
+        };
+        let controls: Vec<f32> = commands
+            .iter()
+            .flat_map(|c| [c.v as f32, c.omega as f32])
+            .collect();
         let out = rollout(ensemble, &start.robot, &start.object, &controls, &spec);
-        out.object_mean.chunks_exact(3).map(|p| Pose2::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect()
+        out.object_mean
+            .chunks_exact(3)
+            .map(|p| Pose2::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .collect()
     }
 }

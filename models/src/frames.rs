@@ -75,7 +75,14 @@ pub struct ObjectDelta {
 pub fn object_delta_to_world(d: &ObjectDelta, theta_o: f64) -> ObjectDelta {
     let p = object_vector_to_world(Vector2::new(d.dx, d.dy), theta_o);
     let v = object_vector_to_world(Vector2::new(d.dvx, d.dvy), theta_o);
-    ObjectDelta { dx: p.x, dy: p.y, dtheta: d.dtheta, dvx: v.x, dvy: v.y, domega: d.domega }
+    ObjectDelta {
+        dx: p.x,
+        dy: p.y,
+        dtheta: d.dtheta,
+        dvx: v.x,
+        dvy: v.y,
+        domega: d.domega,
+    }
 }
 
 /// The world-frame difference between two object states, rotated into the frame of `from`
@@ -114,7 +121,11 @@ mod tests {
     #[test]
     fn robot_behind_object_is_at_negative_x() {
         let object = ObjectState::at_rest(Pose2::new(1.0, 1.0, std::f64::consts::FRAC_PI_2));
-        let robot = RobotState { pose: Pose2::new(1.0, 0.345, std::f64::consts::FRAC_PI_2), v: 0.2, omega: 0.0 };
+        let robot = RobotState {
+            pose: Pose2::new(1.0, 0.345, std::f64::consts::FRAC_PI_2),
+            v: 0.2,
+            omega: 0.0,
+        };
         let r = robot_in_object_frame(&robot, &object);
         assert!((r.x + 0.655).abs() < 1e-12 && r.y.abs() < 1e-12 && r.theta.abs() < 1e-12);
         assert!((r.vx - 0.2).abs() < 1e-12 && r.vy.abs() < 1e-12);
@@ -122,8 +133,18 @@ mod tests {
 
     #[test]
     fn delta_round_trips_through_the_object_frame() {
-        let from = ObjectState { pose: Pose2::new(0.5, -0.2, 3.0), vx: 0.1, vy: 0.05, omega: 0.1 };
-        let to = ObjectState { pose: Pose2::new(0.52, -0.19, -3.1), vx: 0.12, vy: 0.04, omega: 0.2 };
+        let from = ObjectState {
+            pose: Pose2::new(0.5, -0.2, 3.0),
+            vx: 0.1,
+            vy: 0.05,
+            omega: 0.1,
+        };
+        let to = ObjectState {
+            pose: Pose2::new(0.52, -0.19, -3.1),
+            vx: 0.12,
+            vy: 0.04,
+            omega: 0.2,
+        };
         let d = object_delta_in_object_frame(&from, &to);
         assert!(d.dtheta.abs() < 0.3, "angle difference wraps: {}", d.dtheta);
         let back = apply_world_delta(&from, &object_delta_to_world(&d, from.pose.theta));
@@ -141,7 +162,14 @@ mod round_trip_tests {
     #[test]
     fn eq_3_14_by_hand() {
         // θ_o = 90°: an object-frame step of (0.01, 0.002) is (−0.002, 0.01) in the world.
-        let d = ObjectDelta { dx: 0.01, dy: 0.002, dtheta: 0.05, dvx: 0.1, dvy: 0.0, domega: 0.2 };
+        let d = ObjectDelta {
+            dx: 0.01,
+            dy: 0.002,
+            dtheta: 0.05,
+            dvx: 0.1,
+            dvy: 0.0,
+            domega: 0.2,
+        };
         let w = object_delta_to_world(&d, std::f64::consts::FRAC_PI_2);
         assert!((w.dx + 0.002).abs() < 1e-12 && (w.dy - 0.01).abs() < 1e-12);
         assert!(w.dvx.abs() < 1e-12 && (w.dvy - 0.1).abs() < 1e-12);
@@ -160,12 +188,35 @@ mod round_trip_tests {
             ((z ^ (z >> 31)) as f64 / u64::MAX as f64) * 2.0 - 1.0
         };
         for _ in 0..1000 {
-            let from = ObjectState { pose: Pose2::new(5.0 * r(), 5.0 * r(), 3.1 * r()), vx: r(), vy: r(), omega: r() };
-            let to = ObjectState { pose: Pose2::new(from.pose.x + 0.05 * r(), from.pose.y + 0.05 * r(), crate::wrap_angle(from.pose.theta + 0.2 * r())), vx: r(), vy: r(), omega: r() };
-            let back = apply_world_delta(&from, &object_delta_to_world(&object_delta_in_object_frame(&from, &to), from.pose.theta));
-            assert!((back.pose.x - to.pose.x).abs() < 1e-9 && (back.pose.y - to.pose.y).abs() < 1e-9);
+            let from = ObjectState {
+                pose: Pose2::new(5.0 * r(), 5.0 * r(), 3.1 * r()),
+                vx: r(),
+                vy: r(),
+                omega: r(),
+            };
+            let to = ObjectState {
+                pose: Pose2::new(
+                    from.pose.x + 0.05 * r(),
+                    from.pose.y + 0.05 * r(),
+                    crate::wrap_angle(from.pose.theta + 0.2 * r()),
+                ),
+                vx: r(),
+                vy: r(),
+                omega: r(),
+            };
+            let back = apply_world_delta(
+                &from,
+                &object_delta_to_world(&object_delta_in_object_frame(&from, &to), from.pose.theta),
+            );
+            assert!(
+                (back.pose.x - to.pose.x).abs() < 1e-9 && (back.pose.y - to.pose.y).abs() < 1e-9
+            );
             assert!(crate::wrap_angle(back.pose.theta - to.pose.theta).abs() < 1e-9);
-            assert!((back.vx - to.vx).abs() < 1e-9 && (back.vy - to.vy).abs() < 1e-9 && (back.omega - to.omega).abs() < 1e-9);
+            assert!(
+                (back.vx - to.vx).abs() < 1e-9
+                    && (back.vy - to.vy).abs() < 1e-9
+                    && (back.omega - to.omega).abs() < 1e-9
+            );
         }
     }
 }

@@ -27,13 +27,18 @@ pub struct BoundaryPoint {
 impl OrientedRect {
     /// A rectangle.
     pub fn new(pose: Pose2, half_x: f64, half_y: f64) -> Self {
-        OrientedRect { pose, half_x, half_y }
+        OrientedRect {
+            pose,
+            half_x,
+            half_y,
+        }
     }
 
     /// The four corners in the world frame, counter-clockwise.
     pub fn corners(&self) -> [Vector2<f64>; 4] {
         let (hx, hy) = (self.half_x, self.half_y);
-        [(hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy)].map(|(x, y)| self.pose.transform_point(Vector2::new(x, y)))
+        [(hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy)]
+            .map(|(x, y)| self.pose.transform_point(Vector2::new(x, y)))
     }
 
     /// Closest boundary point to `p_local` (a point in the rectangle's frame).
@@ -41,7 +46,10 @@ impl OrientedRect {
         let (hx, hy) = (self.half_x, self.half_y);
         let inside = p_local.x.abs() <= hx && p_local.y.abs() <= hy;
         if !inside {
-            return BoundaryPoint { point: Vector2::new(p_local.x.clamp(-hx, hx), p_local.y.clamp(-hy, hy)), inside };
+            return BoundaryPoint {
+                point: Vector2::new(p_local.x.clamp(-hx, hx), p_local.y.clamp(-hy, hy)),
+                inside,
+            };
         }
         // Inside: project onto the nearest face.
         let dx = hx - p_local.x.abs();
@@ -63,7 +71,12 @@ impl OrientedRect {
     /// Distance along a ray (origin, unit direction, world frame) to the rectangle, if hit at a
     /// distance ≥ 0 (slab method in the rectangle's frame). A ray starting inside hits at 0.
     pub fn ray_distance(&self, origin: Vector2<f64>, dir: Vector2<f64>) -> Option<f64> {
-        slab(self.pose.inverse_transform_point(origin), self.pose.inverse_rotate(dir), self.half_x, self.half_y)
+        slab(
+            self.pose.inverse_transform_point(origin),
+            self.pose.inverse_rotate(dir),
+            self.half_x,
+            self.half_y,
+        )
     }
 
     /// Whether two rectangles overlap (separating axis theorem).
@@ -86,7 +99,10 @@ impl OrientedRect {
     /// Whether a circle (world centre, radius) overlaps the rectangle.
     pub fn overlaps_circle(&self, centre: Vector2<f64>, radius: f64) -> bool {
         let l = self.pose.inverse_transform_point(centre);
-        let q = Vector2::new(l.x.clamp(-self.half_x, self.half_x), l.y.clamp(-self.half_y, self.half_y));
+        let q = Vector2::new(
+            l.x.clamp(-self.half_x, self.half_x),
+            l.y.clamp(-self.half_y, self.half_y),
+        );
         (l - q).norm() <= radius
     }
 }
@@ -127,7 +143,10 @@ impl RayTarget {
         if across.abs() > self.radius || along < -self.radius {
             return None;
         }
-        let d = Vector2::new(self.cos * dir.x + self.sin * dir.y, -self.sin * dir.x + self.cos * dir.y);
+        let d = Vector2::new(
+            self.cos * dir.x + self.sin * dir.y,
+            -self.sin * dir.x + self.cos * dir.y,
+        );
         slab(self.origin, d, self.half_x, self.half_y)
     }
 }
@@ -155,7 +174,11 @@ fn slab(o: Vector2<f64>, d: Vector2<f64>, hx: f64, hy: f64) -> Option<f64> {
 }
 
 fn project(pts: &[Vector2<f64>; 4], axis: &Vector2<f64>) -> (f64, f64) {
-    pts.iter().map(|p| p.dot(axis)).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+    pts.iter()
+        .map(|p| p.dot(axis))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        })
 }
 
 /// Pose after moving for `dt` with a constant body-frame twist (vx, vy, ω) of the frame's origin:
@@ -163,13 +186,23 @@ fn project(pts: &[Vector2<f64>; 4], axis: &Vector2<f64>) -> (f64, f64) {
 pub fn integrate_body_twist(pose: &Pose2, vx: f64, vy: f64, omega: f64, dt: f64) -> Pose2 {
     let th = omega * dt;
     let (dx, dy) = if th.abs() < 1e-9 {
-        (vx * dt - 0.5 * vy * omega * dt * dt, vy * dt + 0.5 * vx * omega * dt * dt)
+        (
+            vx * dt - 0.5 * vy * omega * dt * dt,
+            vy * dt + 0.5 * vx * omega * dt * dt,
+        )
     } else {
         let (s, c) = th.sin_cos();
-        ((s * vx - (1.0 - c) * vy) / omega, ((1.0 - c) * vx + s * vy) / omega)
+        (
+            (s * vx - (1.0 - c) * vy) / omega,
+            ((1.0 - c) * vx + s * vy) / omega,
+        )
     };
     let d = pose.rotate(Vector2::new(dx, dy));
-    Pose2::new(pose.x + d.x, pose.y + d.y, crate::types::wrap_angle(pose.theta + th))
+    Pose2::new(
+        pose.x + d.x,
+        pose.y + d.y,
+        crate::types::wrap_angle(pose.theta + th),
+    )
 }
 
 #[cfg(test)]
@@ -179,7 +212,9 @@ mod tests {
     #[test]
     fn ray_hits_the_near_face() {
         let r = OrientedRect::new(Pose2::new(5.0, 0.0, 0.0), 1.0, 1.0);
-        let d = r.ray_distance(Vector2::zeros(), Vector2::x()).unwrap_or(f64::NAN);
+        let d = r
+            .ray_distance(Vector2::zeros(), Vector2::x())
+            .unwrap_or(f64::NAN);
         assert!((d - 4.0).abs() < 1e-12);
         assert!(r.ray_distance(Vector2::zeros(), -Vector2::x()).is_none());
         assert!(r.ray_distance(Vector2::zeros(), Vector2::y()).is_none());
@@ -192,7 +227,10 @@ mod tests {
         let c = OrientedRect::new(Pose2::new(3.0, 0.0, 0.0), 0.5, 0.5);
         assert!(a.overlaps(&b) && !a.overlaps(&c));
         assert!(a.contains(Vector2::new(0.9, 0.4)) && !a.contains(Vector2::new(1.1, 0.0)));
-        assert!(a.overlaps_circle(Vector2::new(1.5, 0.0), 0.6) && !a.overlaps_circle(Vector2::new(1.5, 0.0), 0.4));
+        assert!(
+            a.overlaps_circle(Vector2::new(1.5, 0.0), 0.6)
+                && !a.overlaps_circle(Vector2::new(1.5, 0.0), 0.4)
+        );
     }
 
     #[test]

@@ -22,7 +22,13 @@ pub struct RobotLimits {
 impl Default for RobotLimits {
     /// The thesis's simulation bounds: v ∈ [0, 0.5] m/s, ω ∈ [-0.5, 0.5] rad/s.
     fn default() -> Self {
-        RobotLimits { v_min: 0.0, v_max: 0.5, omega_max: 0.5, accel_max: 1.0, alpha_max: 2.0 }
+        RobotLimits {
+            v_min: 0.0,
+            v_max: 0.5,
+            omega_max: 0.5,
+            accel_max: 1.0,
+            alpha_max: 2.0,
+        }
     }
 }
 
@@ -53,9 +59,21 @@ pub fn unicycle_derivative(s: &[f64; 5], u: RobotAction) -> [f64; 5] {
 
 /// One RK4 step of Eq 3.1 over `dt` with the action held constant.
 pub fn rk4_step(state: &RobotState, u: RobotAction, dt: f64) -> RobotState {
-    let s0 = [state.pose.x, state.pose.y, state.pose.theta, state.v, state.omega];
+    let s0 = [
+        state.pose.x,
+        state.pose.y,
+        state.pose.theta,
+        state.v,
+        state.omega,
+    ];
     let add = |s: &[f64; 5], k: &[f64; 5], h: f64| -> [f64; 5] {
-        [s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3], s[4] + h * k[4]]
+        [
+            s[0] + h * k[0],
+            s[1] + h * k[1],
+            s[2] + h * k[2],
+            s[3] + h * k[3],
+            s[4] + h * k[4],
+        ]
     };
     let k1 = unicycle_derivative(&s0, u);
     let k2 = unicycle_derivative(&add(&s0, &k1, dt / 2.0), u);
@@ -76,7 +94,12 @@ pub fn rk4_step(state: &RobotState, u: RobotAction, dt: f64) -> RobotState {
 
 /// The action that brings the velocities to the (clamped) command within `dt`, as fast as the
 /// acceleration limits allow: the base's velocity controller.
-pub fn tracking_action(state: &RobotState, cmd: UnicycleCommand, limits: &RobotLimits, dt: f64) -> RobotAction {
+pub fn tracking_action(
+    state: &RobotState,
+    cmd: UnicycleCommand,
+    limits: &RobotLimits,
+    dt: f64,
+) -> RobotAction {
     let target = limits.clamp_command(cmd);
     RobotAction {
         a: ((target.v - state.v) / dt).clamp(-limits.accel_max, limits.accel_max),
@@ -87,14 +110,24 @@ pub fn tracking_action(state: &RobotState, cmd: UnicycleCommand, limits: &RobotL
 /// Advances the robot by `dt` under a velocity command: tracking action, then RK4 of Eq 3.1.
 /// The resulting velocities are snapped to the target when within rounding of it, so that a
 /// constant command gives exactly constant velocities.
-pub fn step_robot(state: &RobotState, cmd: UnicycleCommand, limits: &RobotLimits, dt: f64) -> RobotState {
+pub fn step_robot(
+    state: &RobotState,
+    cmd: UnicycleCommand,
+    limits: &RobotLimits,
+    dt: f64,
+) -> RobotState {
     let target = limits.clamp_command(cmd);
     let u = tracking_action(state, cmd, limits, dt);
     if u.a == 0.0 && u.xi == 0.0 {
         // Velocities already at the command: Eq 3.1 with constant v, ω has the exact arc solution
         // (what RK4 approximates), at a fraction of the cost.
-        let pose = crate::geometry::integrate_body_twist(&state.pose, state.v, 0.0, state.omega, dt);
-        return RobotState { pose, v: state.v, omega: state.omega };
+        let pose =
+            crate::geometry::integrate_body_twist(&state.pose, state.v, 0.0, state.omega, dt);
+        return RobotState {
+            pose,
+            v: state.v,
+            omega: state.omega,
+        };
     }
     let mut next = rk4_step(state, u, dt);
     if (next.v - target.v).abs() < 1e-12 {
@@ -113,7 +146,11 @@ mod tests {
 
     #[test]
     fn straight_line_at_constant_speed() {
-        let mut s = RobotState { pose: Pose2::new(0.0, 0.0, 0.0), v: 0.3, omega: 0.0 };
+        let mut s = RobotState {
+            pose: Pose2::new(0.0, 0.0, 0.0),
+            v: 0.3,
+            omega: 0.0,
+        };
         let lim = RobotLimits::default();
         for _ in 0..100 {
             s = step_robot(&s, UnicycleCommand::new(0.3, 0.0), &lim, 0.01);
@@ -125,19 +162,31 @@ mod tests {
     #[test]
     fn rk4_follows_a_circle() {
         // v = 0.5, ω = 0.5: a circle of radius 1; after π/ω seconds the robot is at (0, 2).
-        let mut s = RobotState { pose: Pose2::new(0.0, 0.0, 0.0), v: 0.5, omega: 0.5 };
+        let mut s = RobotState {
+            pose: Pose2::new(0.0, 0.0, 0.0),
+            v: 0.5,
+            omega: 0.5,
+        };
         let n = 1000;
         let dt = std::f64::consts::PI / 0.5 / n as f64;
         for _ in 0..n {
             s = rk4_step(&s, RobotAction::default(), dt);
         }
-        assert!(s.pose.x.abs() < 1e-9 && (s.pose.y - 2.0).abs() < 1e-9, "{s:?}");
+        assert!(
+            s.pose.x.abs() < 1e-9 && (s.pose.y - 2.0).abs() < 1e-9,
+            "{s:?}"
+        );
     }
 
     #[test]
     fn acceleration_is_limited() {
         let lim = RobotLimits::default();
-        let s = step_robot(&RobotState::default(), UnicycleCommand::new(0.5, -0.5), &lim, 0.1);
+        let s = step_robot(
+            &RobotState::default(),
+            UnicycleCommand::new(0.5, -0.5),
+            &lim,
+            0.1,
+        );
         assert!((s.v - 0.1).abs() < 1e-12, "a_max 1 m/s² for 0.1 s");
         assert!((s.omega + 0.2).abs() < 1e-12, "α_max 2 rad/s² for 0.1 s");
         let clamped = lim.clamp_command(UnicycleCommand::new(-1.0, 9.0));

@@ -55,8 +55,20 @@ impl Normalizer {
                 *s += (*v as f64 - m).powi(2) / n;
             }
         }
-        let std = var.iter().map(|v| if v.sqrt() < 1e-6 { 1.0 } else { v.sqrt() as f32 }).collect();
-        Normalizer { mean: mean.into_iter().map(|m| m as f32).collect(), std }
+        let std = var
+            .iter()
+            .map(|v| {
+                if v.sqrt() < 1e-6 {
+                    1.0
+                } else {
+                    v.sqrt() as f32
+                }
+            })
+            .collect();
+        Normalizer {
+            mean: mean.into_iter().map(|m| m as f32).collect(),
+            std,
+        }
     }
 
     /// Normalises in place.
@@ -131,7 +143,11 @@ impl Member {
         for row in input.chunks_exact(2 * d) {
             out.mean.extend_from_slice(&row[..d]);
             for j in 0..d {
-                out.logvar.push(soft_bound_logvar(row[d + j], self.min_logvar[j], self.max_logvar[j]));
+                out.logvar.push(soft_bound_logvar(
+                    row[d + j],
+                    self.min_logvar[j],
+                    self.max_logvar[j],
+                ));
             }
         }
     }
@@ -139,7 +155,10 @@ impl Member {
 
 /// C = A · B + C for row-major A (m × k), B (k × n), C (m × n), lengths checked.
 pub fn sgemm_checked(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
-    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n, "sgemm: slice shorter than its shape");
+    assert!(
+        a.len() >= m * k && b.len() >= k * n && c.len() >= m * n,
+        "sgemm: slice shorter than its shape"
+    );
     matmul_rows(m, k, n, a, b, c);
 }
 
@@ -148,6 +167,21 @@ fn matmul_rows(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]
     // SAFETY: matrixmultiply takes raw pointers with strides; the caller checked that every
     // slice holds at least its m × k, k × n and m × n elements, row-major with unit column stride.
     unsafe {
-        matrixmultiply::sgemm(m, k, n, 1.0, a.as_ptr(), k as isize, 1, b.as_ptr(), n as isize, 1, 1.0, c.as_mut_ptr(), n as isize, 1);
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            1.0,
+            a.as_ptr(),
+            k as isize,
+            1,
+            b.as_ptr(),
+            n as isize,
+            1,
+            1.0,
+            c.as_mut_ptr(),
+            n as isize,
+            1,
+        );
     }
 }

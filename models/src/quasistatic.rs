@@ -17,10 +17,18 @@ pub struct ObjectTwist {
 
 impl ObjectTwist {
     /// Zero twist: the object at rest.
-    pub const ZERO: ObjectTwist = ObjectTwist { vx: 0.0, vy: 0.0, omega: 0.0 };
+    pub const ZERO: ObjectTwist = ObjectTwist {
+        vx: 0.0,
+        vy: 0.0,
+        omega: 0.0,
+    };
 
     fn scaled(self, s: f64) -> ObjectTwist {
-        ObjectTwist { vx: self.vx * s, vy: self.vy * s, omega: self.omega * s }
+        ObjectTwist {
+            vx: self.vx * s,
+            vy: self.vy * s,
+            omega: self.omega * s,
+        }
     }
 
     /// Velocity of the object's material point at `r` (relative to the centre of friction).
@@ -83,7 +91,11 @@ pub fn mean_distance_over_rect(half_x: f64, half_y: f64, p: Vector2<f64>) -> f64
 /// V ∝ ∇H(f, m) ∝ (f_x, f_y, m / c²), with m = r × f. The scale is arbitrary (quasi-static).
 pub fn twist_for_force(r: Vector2<f64>, f: Vector2<f64>, c: f64) -> ObjectTwist {
     let m = r.x * f.y - r.y * f.x;
-    ObjectTwist { vx: f.x, vy: f.y, omega: m / (c * c) }
+    ObjectTwist {
+        vx: f.x,
+        vy: f.y,
+        omega: m / (c * c),
+    }
 }
 
 /// Sticking contact at r = (x_c, y_c) with pusher velocity v_p (Lynch et al. 1992):
@@ -94,7 +106,11 @@ pub fn sticking_twist(r: Vector2<f64>, v_p: Vector2<f64>, c: f64) -> ObjectTwist
     let d = c2 + r.x * r.x + r.y * r.y;
     let vx = ((c2 + r.x * r.x) * v_p.x + r.x * r.y * v_p.y) / d;
     let vy = (r.x * r.y * v_p.x + (c2 + r.y * r.y) * v_p.y) / d;
-    ObjectTwist { vx, vy, omega: (r.x * vy - r.y * vx) / c2 }
+    ObjectTwist {
+        vx,
+        vy,
+        omega: (r.x * vy - r.y * vx) / c2,
+    }
 }
 
 /// The object's twist when a point pusher touching it at `r` with inward unit normal `n` moves
@@ -103,7 +119,13 @@ pub fn sticking_twist(r: Vector2<f64>, v_p: Vector2<f64>, c: f64) -> ObjectTwist
 /// Inside the motion cone the contact sticks ([`sticking_twist`]); outside, the object moves with
 /// the twist of the violated friction-cone edge, scaled so that the normal velocity of the contact
 /// point matches the pusher's; a non-positive normal velocity separates.
-pub fn pushed_object_twist(r: Vector2<f64>, n: Vector2<f64>, mu: f64, v_p: Vector2<f64>, c: f64) -> (ObjectTwist, ContactMode) {
+pub fn pushed_object_twist(
+    r: Vector2<f64>,
+    n: Vector2<f64>,
+    mu: f64,
+    v_p: Vector2<f64>,
+    c: f64,
+) -> (ObjectTwist, ContactMode) {
     let v_n = v_p.dot(&n);
     if v_n <= 0.0 {
         return (ObjectTwist::ZERO, ContactMode::Separating);
@@ -121,7 +143,11 @@ pub fn pushed_object_twist(r: Vector2<f64>, n: Vector2<f64>, mu: f64, v_p: Vecto
     }
     // Outside the cone: slide along the nearer edge (the one on the side of v_p).
     let (edge, mode) = if a_p > hi {
-        if a_left >= a_right { (edge_left, ContactMode::SlidingLeft) } else { (edge_right, ContactMode::SlidingRight) }
+        if a_left >= a_right {
+            (edge_left, ContactMode::SlidingLeft)
+        } else {
+            (edge_right, ContactMode::SlidingRight)
+        }
     } else if a_left <= a_right {
         (edge_left, ContactMode::SlidingLeft)
     } else {
@@ -157,9 +183,22 @@ mod tests {
 
     #[test]
     fn centred_push_translates() {
-        let (tw, mode) = pushed_object_twist(Vector2::new(-0.16, 0.0), Vector2::x(), 0.4, Vector2::new(0.3, 0.0), C);
+        let (tw, mode) = pushed_object_twist(
+            Vector2::new(-0.16, 0.0),
+            Vector2::x(),
+            0.4,
+            Vector2::new(0.3, 0.0),
+            C,
+        );
         assert_eq!(mode, ContactMode::Sticking);
-        assert_eq!(tw, ObjectTwist { vx: 0.3, vy: 0.0, omega: 0.0 });
+        assert_eq!(
+            tw,
+            ObjectTwist {
+                vx: 0.3,
+                vy: 0.0,
+                omega: 0.0
+            }
+        );
     }
 
     #[test]
@@ -174,7 +213,13 @@ mod tests {
 
     #[test]
     fn pulling_separates() {
-        let (tw, mode) = pushed_object_twist(Vector2::new(-0.16, 0.1), Vector2::x(), 0.4, Vector2::new(-0.1, 0.0), C);
+        let (tw, mode) = pushed_object_twist(
+            Vector2::new(-0.16, 0.1),
+            Vector2::x(),
+            0.4,
+            Vector2::new(-0.1, 0.0),
+            C,
+        );
         assert_eq!((tw, mode), (ObjectTwist::ZERO, ContactMode::Separating));
     }
 }

@@ -42,7 +42,12 @@ pub enum DatasetError {
 const EPISODE_SPACING_NS: u64 = 1_000_000_000_000;
 
 /// Writes trajectories as an MCAP dataset; `metadata` goes into a `dataset` metadata record.
-pub fn write_dataset(path: &Path, robot: &str, trajectories: &[Trajectory], metadata: BTreeMap<String, String>) -> Result<(), DatasetError> {
+pub fn write_dataset(
+    path: &Path,
+    robot: &str,
+    trajectories: &[Trajectory],
+    metadata: BTreeMap<String, String>,
+) -> Result<(), DatasetError> {
     let mut rec = McapRecorder::create(path)?;
     rec.metadata("dataset", metadata)?;
     let state_topic = keys::stream(robot, Stream::State);
@@ -51,7 +56,11 @@ pub fn write_dataset(path: &Path, robot: &str, trajectories: &[Trajectory], meta
     for (i, t) in trajectories.iter().enumerate() {
         for s in &t.samples {
             let stamp = i as u64 * EPISODE_SPACING_NS + (s.t * 1e9).round() as u64;
-            let header = msg::Header { stamp_ns: stamp, seq, frame_id: "world".into() };
+            let header = msg::Header {
+                stamp_ns: stamp,
+                seq,
+                frame_id: "world".into(),
+            };
             seq += 1;
             let state = msg::PushState {
                 header: Some(header.clone()),
@@ -61,7 +70,12 @@ pub fn write_dataset(path: &Path, robot: &str, trajectories: &[Trajectory], meta
                 episode: t.id,
             };
             rec.write(&state_topic, &state, stamp, stamp)?;
-            rec.write(&cmd_topic, &command_to_msg(&s.command, header), stamp, stamp)?;
+            rec.write(
+                &cmd_topic,
+                &command_to_msg(&s.command, header),
+                stamp,
+                stamp,
+            )?;
         }
     }
     rec.finish()?;
@@ -71,19 +85,30 @@ pub fn write_dataset(path: &Path, robot: &str, trajectories: &[Trajectory], meta
 /// Reads a dataset or a logger recording and pairs robot state, object state and command every
 /// `period` seconds per episode: the latest state and the latest command at each tick (a command
 /// older than `command_timeout` counts as stop, as the base does).
-pub fn read_trajectories(path: &Path, period: f64, command_timeout: f64) -> Result<Vec<Trajectory>, DatasetError> {
+pub fn read_trajectories(
+    path: &Path,
+    period: f64,
+    command_timeout: f64,
+) -> Result<Vec<Trajectory>, DatasetError> {
     let p = path.display().to_string();
     let messages = read_messages(path)?;
     let mut states: BTreeMap<u64, Vec<(u64, msg::PushState)>> = BTreeMap::new();
     let mut commands: Vec<(u64, UnicycleCommand)> = Vec::new();
     for (index, m) in messages.iter().enumerate() {
-        let decode_err = |detail: String| DatasetError::Decode { path: p.clone(), index, topic: m.topic.clone(), detail };
+        let decode_err = |detail: String| DatasetError::Decode {
+            path: p.clone(),
+            index,
+            topic: m.topic.clone(),
+            detail,
+        };
         if m.topic.ends_with("/state") && m.schema == "push.v1.PushState" {
-            let s = push_proto::node::decode_checked::<msg::PushState>(&m.data).map_err(|e| decode_err(e.to_string()))?;
+            let s = push_proto::node::decode_checked::<msg::PushState>(&m.data)
+                .map_err(|e| decode_err(e.to_string()))?;
             let stamp = s.header.as_ref().map_or(m.log_time, |h| h.stamp_ns);
             states.entry(s.episode).or_default().push((stamp, s));
         } else if m.topic.ends_with("/cmd_vel") && m.schema == "push.v1.VelocityCommand" {
-            let c = push_proto::node::decode_checked::<msg::VelocityCommand>(&m.data).map_err(|e| decode_err(e.to_string()))?;
+            let c = push_proto::node::decode_checked::<msg::VelocityCommand>(&m.data)
+                .map_err(|e| decode_err(e.to_string()))?;
             let stamp = c.header.as_ref().map_or(m.log_time, |h| h.stamp_ns);
             commands.push((stamp, crate::convert::command_from_msg(&c)));
         }
@@ -113,11 +138,19 @@ pub fn read_trajectories(path: &Path, period: f64, command_timeout: f64) -> Resu
                 _ => UnicycleCommand::STOP,
             };
             if let Some((robot, object)) = crate::convert::push_state_from_msg(&list[si].1) {
-                samples.push(Sample { t: (tick - t0) as f64 * 1e-9, robot, object, command });
+                samples.push(Sample {
+                    t: (tick - t0) as f64 * 1e-9,
+                    robot,
+                    object,
+                    command,
+                });
             }
             tick += period_ns;
         }
-        out.push(Trajectory { id: episode, samples });
+        out.push(Trajectory {
+            id: episode,
+            samples,
+        });
     }
     Ok(out)
 }

@@ -39,11 +39,22 @@ pub struct RolloutOutput {
     pub robot: Vec<f32>,
 }
 
-fn rollout_chunk(ensemble: &Ensemble, robot0: &RobotState, object0: &ObjectState, controls: &[f32], spec: &RolloutSpec, k: usize) -> RolloutOutput {
+fn rollout_chunk(
+    ensemble: &Ensemble,
+    robot0: &RobotState,
+    object0: &ObjectState,
+    controls: &[f32],
+    spec: &RolloutSpec,
+    k: usize,
+) -> RolloutOutput {
     let t_len = spec.horizon;
     let mut robots = vec![*robot0; k];
     let mut objects = vec![*object0; k];
-    let mut out = RolloutOutput { object_mean: vec![0.0; k * t_len * 3], object_var: vec![0.0; k * t_len * 3], robot: vec![0.0; k * t_len * 3] };
+    let mut out = RolloutOutput {
+        object_mean: vec![0.0; k * t_len * 3],
+        object_var: vec![0.0; k * t_len * 3],
+        robot: vec![0.0; k * t_len * 3],
+    };
     let mut inputs = vec![0.0f32; k * INPUT_DIM];
     let (mut mean, mut var) = (Vec::new(), Vec::new());
     let mut buf = PredictScratch::default();
@@ -52,14 +63,23 @@ fn rollout_chunk(ensemble: &Ensemble, robot0: &RobotState, object0: &ObjectState
     for t in 0..t_len {
         for i in 0..k {
             let c = &controls[(i * t_len + t) * 2..(i * t_len + t) * 2 + 2];
-            commands[i] = spec.limits.clamp_command(UnicycleCommand::new(c[0] as f64, c[1] as f64));
-            inputs[i * INPUT_DIM..(i + 1) * INPUT_DIM].copy_from_slice(&input_features(&robots[i], &objects[i], &commands[i]));
+            commands[i] = spec
+                .limits
+                .clamp_command(UnicycleCommand::new(c[0] as f64, c[1] as f64));
+            inputs[i * INPUT_DIM..(i + 1) * INPUT_DIM].copy_from_slice(&input_features(
+                &robots[i],
+                &objects[i],
+                &commands[i],
+            ));
         }
         ensemble.predict_batch(&inputs, k, &mut buf, &mut mean, &mut var);
         for i in 0..k {
             let cmd = commands[i];
             let th = objects[i].pose.theta;
-            let d = object_delta_to_world(&delta_from_output(&mean[i * OUTPUT_DIM..(i + 1) * OUTPUT_DIM]), th);
+            let d = object_delta_to_world(
+                &delta_from_output(&mean[i * OUTPUT_DIM..(i + 1) * OUTPUT_DIM]),
+                th,
+            );
             objects[i] = apply_world_delta(&objects[i], &d);
             for _ in 0..spec.substeps.max(1) {
                 robots[i] = step_robot(&robots[i], cmd, &spec.limits, sub_dt);
@@ -84,7 +104,13 @@ fn rollout_chunk(ensemble: &Ensemble, robot0: &RobotState, object0: &ObjectState
 /// Rolls out `spec.samples` control sequences (`controls`: K × T × 2 [v, ω]) from the start state,
 /// split evenly over the worker threads. Each sample's result depends only on its own controls
 /// (every row of a batched product is computed the same way), so the split does not change it.
-pub fn rollout(ensemble: &Ensemble, robot0: &RobotState, object0: &ObjectState, controls: &[f32], spec: &RolloutSpec) -> RolloutOutput {
+pub fn rollout(
+    ensemble: &Ensemble,
+    robot0: &RobotState,
+    object0: &ObjectState,
+    controls: &[f32],
+    spec: &RolloutSpec,
+) -> RolloutOutput {
     let per_sample = spec.horizon * 2;
     let threads = rayon::current_num_threads().max(1);
     let chunk = spec.samples.div_ceil(threads).max(MIN_CHUNK);
@@ -108,24 +134,67 @@ mod tests {
     use crate::types::Pose2;
 
     fn tiny_ensemble() -> Ensemble {
-        let layer = |i: usize, o: usize, s: f32| Dense { inputs: i, outputs: o, weight: (0..i * o).map(|k| ((k * 37 % 11) as f32 - 5.0) * s).collect(), bias: vec![0.01; o] };
-        let member = Member { layers: vec![layer(INPUT_DIM, 16, 0.05), layer(16, 2 * OUTPUT_DIM, 0.02)], max_logvar: vec![0.5; OUTPUT_DIM], min_logvar: vec![-10.0; OUTPUT_DIM] };
-        let norm = |d: usize| Normalizer { mean: vec![0.0; d], std: vec![1.0; d] };
-        Ensemble { members: vec![member.clone(), member], input_norm: norm(INPUT_DIM), output_norm: Normalizer { mean: vec![0.0; OUTPUT_DIM], std: vec![0.01; OUTPUT_DIM] } }
+        let layer = |i: usize, o: usize, s: f32| Dense {
+            inputs: i,
+            outputs: o,
+            weight: (0..i * o)
+                .map(|k| ((k * 37 % 11) as f32 - 5.0) * s)
+                .collect(),
+            bias: vec![0.01; o],
+        };
+        let member = Member {
+            layers: vec![layer(INPUT_DIM, 16, 0.05), layer(16, 2 * OUTPUT_DIM, 0.02)],
+            max_logvar: vec![0.5; OUTPUT_DIM],
+            min_logvar: vec![-10.0; OUTPUT_DIM],
+        };
+        let norm = |d: usize| Normalizer {
+            mean: vec![0.0; d],
+            std: vec![1.0; d],
+        };
+        Ensemble {
+            members: vec![member.clone(), member],
+            input_norm: norm(INPUT_DIM),
+            output_norm: Normalizer {
+                mean: vec![0.0; OUTPUT_DIM],
+                std: vec![0.01; OUTPUT_DIM],
+            },
+        }
     }
 
     #[test]
     fn a_sample_does_not_depend_on_the_batch_it_is_in() {
         let e = tiny_ensemble();
-        let robot = RobotState { pose: Pose2::new(-0.655, 0.0, 0.0), v: 0.1, omega: 0.0 };
+        let robot = RobotState {
+            pose: Pose2::new(-0.655, 0.0, 0.0),
+            v: 0.1,
+            omega: 0.0,
+        };
         let object = ObjectState::at_rest(Pose2::new(0.0, 0.0, 0.0));
         let (k, t) = (200, 5);
-        let controls: Vec<f32> = (0..k * t).flat_map(|i| [0.05 + (i % 13) as f32 * 0.03, ((i % 5) as f32 - 2.0) * 0.1]).collect();
-        let spec = RolloutSpec { samples: k, horizon: t, dt: 0.1, substeps: 12, limits: RobotLimits::default() };
+        let controls: Vec<f32> = (0..k * t)
+            .flat_map(|i| [0.05 + (i % 13) as f32 * 0.03, ((i % 5) as f32 - 2.0) * 0.1])
+            .collect();
+        let spec = RolloutSpec {
+            samples: k,
+            horizon: t,
+            dt: 0.1,
+            substeps: 12,
+            limits: RobotLimits::default(),
+        };
         let all = rollout(&e, &robot, &object, &controls, &spec);
         for i in [0, 57, 199] {
-            let one = rollout(&e, &robot, &object, &controls[i * t * 2..(i + 1) * t * 2], &RolloutSpec { samples: 1, ..spec });
-            assert_eq!(&all.object_mean[i * t * 3..(i + 1) * t * 3], &one.object_mean[..], "sample {i}");
+            let one = rollout(
+                &e,
+                &robot,
+                &object,
+                &controls[i * t * 2..(i + 1) * t * 2],
+                &RolloutSpec { samples: 1, ..spec },
+            );
+            assert_eq!(
+                &all.object_mean[i * t * 3..(i + 1) * t * 3],
+                &one.object_mean[..],
+                "sample {i}"
+            );
             assert_eq!(&all.robot[i * t * 3..(i + 1) * t * 3], &one.robot[..]);
         }
     }

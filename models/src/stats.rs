@@ -24,7 +24,10 @@ pub struct SampleWindow {
 impl SampleWindow {
     /// A window of at most `capacity` samples (at least 1).
     pub fn new(capacity: usize) -> Self {
-        SampleWindow { samples: VecDeque::with_capacity(capacity.clamp(1, 4096)), capacity: capacity.max(1) }
+        SampleWindow {
+            samples: VecDeque::with_capacity(capacity.clamp(1, 4096)),
+            capacity: capacity.max(1),
+        }
     }
 
     /// Adds a sample, dropping the oldest when full.
@@ -67,6 +70,10 @@ mod tests {
             w.push(x);
         }
         assert_eq!(w.len(), 3);
-        assert_eq!(w.percentile(1.0), Some(3.0), "the oldest sample left the window");
+        assert_eq!(
+            w.percentile(1.0),
+            Some(3.0),
+            "the oldest sample left the window"
+        );
     }
 }

@@ -104,7 +104,11 @@ pub struct RobotState {
 impl RobotState {
     /// A robot at rest at `pose`.
     pub const fn at_rest(pose: Pose2) -> Self {
-        RobotState { pose, v: 0.0, omega: 0.0 }
+        RobotState {
+            pose,
+            v: 0.0,
+            omega: 0.0,
+        }
     }
 
     /// World-frame velocity of the robot centre.
@@ -136,7 +140,12 @@ pub struct ObjectState {
 impl ObjectState {
     /// An object at rest at `pose`.
     pub const fn at_rest(pose: Pose2) -> Self {
-        ObjectState { pose, vx: 0.0, vy: 0.0, omega: 0.0 }
+        ObjectState {
+            pose,
+            vx: 0.0,
+            vy: 0.0,
+            omega: 0.0,
+        }
     }
 }
 
@@ -151,7 +160,10 @@ mod tests {
             let a = k as f64 * 0.77;
             let w = wrap_angle(a);
             assert!(w > -PI && w <= PI, "{a} -> {w}");
-            assert!(((a - w) / (2.0 * PI)).fract().abs() < 1e-9 || ((a - w) / (2.0 * PI)).fract().abs() > 1.0 - 1e-9);
+            assert!(
+                ((a - w) / (2.0 * PI)).fract().abs() < 1e-9
+                    || ((a - w) / (2.0 * PI)).fract().abs() > 1.0 - 1e-9
+            );
         }
         assert_eq!(wrap_angle(PI), PI);
         assert_eq!(wrap_angle(-PI), PI);
@@ -168,7 +180,9 @@ mod tests {
 
 /// Parses "X,Y" (a goal, a size) into two finite numbers, for command-line flags.
 pub fn parse_xy(s: &str) -> Result<[f64; 2], String> {
-    let (x, y) = s.split_once(',').ok_or_else(|| format!("{s:?}: expected X,Y"))?;
+    let (x, y) = s
+        .split_once(',')
+        .ok_or_else(|| format!("{s:?}: expected X,Y"))?;
     let p = |v: &str| v.trim().parse::<f64>().map_err(|e| format!("{s:?}: {e}"));
     let g = [p(x)?, p(y)?];
     if g.iter().all(|v| v.is_finite()) {

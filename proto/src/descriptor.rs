@@ -3,7 +3,8 @@
 use prost::Message;
 
 /// Serialized `google.protobuf.FileDescriptorSet` of the whole package (with its imports).
-pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/push_descriptor.bin"));
+pub const FILE_DESCRIPTOR_SET: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/push_descriptor.bin"));
 
 /// The protobuf package every message lives in.
 pub const PACKAGE: &str = "push.v1";
@@ -23,10 +24,31 @@ macro_rules! named {
 }
 
 named!(
-    Header, Pose2D, RobotState, ObjectState, ContactInfo, PushState, VelocityCommand, Goal,
-    LaserScan, Grid, FloatGrid, CorridorPoint, Corridor, RolloutRequest, RolloutReply, ModelInfo,
-    Trajectory2D, CostTermStats, ControllerDiagnostics, EpisodeEvent, ResetRequest, ResetReply,
-    BodyPose, BodyState, MocapFrame,
+    Header,
+    Pose2D,
+    RobotState,
+    ObjectState,
+    ContactInfo,
+    PushState,
+    VelocityCommand,
+    Goal,
+    LaserScan,
+    Grid,
+    FloatGrid,
+    CorridorPoint,
+    Corridor,
+    RolloutRequest,
+    RolloutReply,
+    ModelInfo,
+    Trajectory2D,
+    CostTermStats,
+    ControllerDiagnostics,
+    EpisodeEvent,
+    ResetRequest,
+    ResetReply,
+    BodyPose,
+    BodyState,
+    MocapFrame,
 );
 
 /// Decodes the embedded descriptor set.

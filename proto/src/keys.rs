@@ -96,7 +96,9 @@ impl Stream {
 
 /// A name that cannot be one chunk of a key expression.
 #[derive(Debug, Error, PartialEq, Eq)]
-#[error("invalid {what} name {name:?}: use letters, digits, '_' or '-' (no '/', '*', '$', '?', '#')")]
+#[error(
+    "invalid {what} name {name:?}: use letters, digits, '_' or '-' (no '/', '*', '$', '?', '#')"
+)]
 pub struct InvalidName {
     /// "robot", "service" or "model".
     pub what: &'static str,
@@ -107,11 +109,16 @@ pub struct InvalidName {
 /// Checks that `name` is a single, non-wildcard key chunk.
 pub fn check_name(what: &'static str, name: &str) -> Result<(), InvalidName> {
     let ok = !name.is_empty()
-        && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.');
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.');
     if ok {
         Ok(())
     } else {
-        Err(InvalidName { what, name: name.to_string() })
+        Err(InvalidName {
+            what,
+            name: name.to_string(),
+        })
     }
 }
 
@@ -170,7 +177,10 @@ pub fn parse_alive(key: &str) -> Option<(&str, &str)> {
 pub fn parse_stream(key: &str) -> Option<(&str, Stream)> {
     let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?;
     let (robot, suffix) = rest.split_once('/')?;
-    Stream::ALL.iter().find(|s| s.suffix() == suffix).map(|s| (robot, *s))
+    Stream::ALL
+        .iter()
+        .find(|s| s.suffix() == suffix)
+        .map(|s| (robot, *s))
 }
 
 #[cfg(test)]
@@ -188,7 +198,10 @@ mod tests {
 
     #[test]
     fn parse_round_trips() {
-        assert_eq!(parse_alive("push/husky0/alive/sim"), Some(("husky0", "sim")));
+        assert_eq!(
+            parse_alive("push/husky0/alive/sim"),
+            Some(("husky0", "sim"))
+        );
         assert_eq!(parse_alive("push/husky0/state"), None);
         for s in Stream::ALL {
             assert_eq!(parse_stream(&stream("r1", s)), Some(("r1", s)));

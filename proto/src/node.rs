@@ -56,7 +56,10 @@ pub enum NodeError {
 }
 
 fn zerr(op: &'static str) -> impl FnOnce(zenoh::Error) -> NodeError {
-    move |e| NodeError::Zenoh { op, detail: e.to_string() }
+    move |e| NodeError::Zenoh {
+        op,
+        detail: e.to_string(),
+    }
 }
 
 /// A payload that could not be used.
@@ -85,8 +88,14 @@ pub fn decode_checked<M>(bytes: &[u8]) -> Result<M, WireError>
 where
     M: prost::Message + Default + Validate + Named,
 {
-    let msg = M::decode(bytes).map_err(|source| WireError::Decode { type_name: M::FULL_NAME, source })?;
-    msg.validate().map_err(|source| WireError::Invalid { type_name: M::FULL_NAME, source })?;
+    let msg = M::decode(bytes).map_err(|source| WireError::Decode {
+        type_name: M::FULL_NAME,
+        source,
+    })?;
+    msg.validate().map_err(|source| WireError::Invalid {
+        type_name: M::FULL_NAME,
+        source,
+    })?;
     Ok(msg)
 }
 
@@ -116,10 +125,20 @@ pub struct MeshArgs {
     #[arg(long, env = "PUSH_ZENOH_MODE", global = true)]
     pub mode: Option<String>,
     /// Endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable).
-    #[arg(long = "connect", env = "PUSH_ZENOH_CONNECT", value_delimiter = ',', global = true)]
+    #[arg(
+        long = "connect",
+        env = "PUSH_ZENOH_CONNECT",
+        value_delimiter = ',',
+        global = true
+    )]
     pub connect: Vec<String>,
     /// Endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable).
-    #[arg(long = "listen", env = "PUSH_ZENOH_LISTEN", value_delimiter = ',', global = true)]
+    #[arg(
+        long = "listen",
+        env = "PUSH_ZENOH_LISTEN",
+        value_delimiter = ',',
+        global = true
+    )]
     pub listen: Vec<String>,
     /// Multicast scouting. Default: off when endpoints are given on the command line, otherwise
     /// whatever the config file (or Zenoh's default, on) says.
@@ -169,11 +188,15 @@ impl MeshArgs {
             None => zenoh::Config::default(),
         };
         let set = |config: &mut zenoh::Config, key: &str, value: String| {
-            config.insert_json5(key, &value).map_err(|e| NodeError::Config(format!("{key} = {value}: {e}")))
+            config
+                .insert_json5(key, &value)
+                .map_err(|e| NodeError::Config(format!("{key} = {value}: {e}")))
         };
         if let Some(mode) = &self.mode {
             if !matches!(mode.as_str(), "peer" | "client" | "router") {
-                return Err(NodeError::Config(format!("mode {mode:?}: expected peer, client or router")));
+                return Err(NodeError::Config(format!(
+                    "mode {mode:?}: expected peer, client or router"
+                )));
             }
             set(&mut config, "mode", format!("{mode:?}"))?;
         }
@@ -207,7 +230,9 @@ impl MeshArgs {
         let start = std::time::Instant::now();
         // Wait for TCP endpoints to accept first, so Zenoh does not log a failed connect per try.
         for ep in &self.connect {
-            let Some(addr) = ep.strip_prefix("tcp/") else { continue };
+            let Some(addr) = ep.strip_prefix("tcp/") else {
+                continue;
+            };
             while start.elapsed() < timeout && tokio::net::TcpStream::connect(addr).await.is_err() {
                 tokio::time::sleep(Duration::from_millis(50)).await;
             }
@@ -274,7 +299,12 @@ impl Node {
             .await
             .map_err(zerr("declare liveliness token"))?;
         tracing::info!(robot = %mesh.robot, service, zid = %session.zid(), "node started");
-        Ok(Node { session, robot: mesh.robot.clone(), service: service.to_string(), _token: token })
+        Ok(Node {
+            session,
+            robot: mesh.robot.clone(),
+            service: service.to_string(),
+            _token: token,
+        })
     }
 
     /// The Zenoh session.
@@ -320,12 +350,18 @@ impl<M: prost::Message + Named> TypedPublisher<M> {
             .express(qos.express())
             .await
             .map_err(zerr("declare publisher"))?;
-        Ok(TypedPublisher { inner, _m: PhantomData })
+        Ok(TypedPublisher {
+            inner,
+            _m: PhantomData,
+        })
     }
 
     /// Encodes and publishes one message.
     pub async fn put(&self, msg: &M) -> Result<(), NodeError> {
-        self.inner.put(msg.encode_to_vec()).await.map_err(zerr("put"))
+        self.inner
+            .put(msg.encode_to_vec())
+            .await
+            .map_err(zerr("put"))
     }
 
     /// The key this publisher writes.
@@ -355,8 +391,15 @@ pub struct TypedSubscriber<M> {
 impl<M: prost::Message + Default + Validate + Named> TypedSubscriber<M> {
     /// Declares a subscriber on `key` (may contain wildcards).
     pub async fn declare(session: &Session, key: String) -> Result<Self, NodeError> {
-        let inner = session.declare_subscriber(key).await.map_err(zerr("declare subscriber"))?;
-        Ok(TypedSubscriber { inner, dropped: Arc::new(AtomicU64::new(0)), _m: PhantomData })
+        let inner = session
+            .declare_subscriber(key)
+            .await
+            .map_err(zerr("declare subscriber"))?;
+        Ok(TypedSubscriber {
+            inner,
+            dropped: Arc::new(AtomicU64::new(0)),
+            _m: PhantomData,
+        })
     }
 
     /// Next valid message; `None` when the subscriber is closed.
@@ -386,7 +429,11 @@ impl<M: prost::Message + Default + Validate + Named> TypedSubscriber<M> {
         let received_ns = now_ns();
         let key = sample.key_expr().as_str().to_string();
         match decode_checked::<M>(&sample.payload().to_bytes()) {
-            Ok(msg) => Some(Received { key, msg, received_ns }),
+            Ok(msg) => Some(Received {
+                key,
+                msg,
+                received_ns,
+            }),
             Err(e) => {
                 let n = self.dropped.fetch_add(1, Ordering::Relaxed) + 1;
                 tracing::warn!(%key, error = %e, dropped = n, "dropped message");
@@ -397,7 +444,10 @@ impl<M: prost::Message + Default + Validate + Named> TypedSubscriber<M> {
 
     /// Like [`recv`](Self::recv) with a deadline; `None` on timeout or close.
     pub async fn recv_timeout(&self, timeout: Duration) -> Option<Received<M>> {
-        tokio::time::timeout(timeout, self.recv()).await.ok().flatten()
+        tokio::time::timeout(timeout, self.recv())
+            .await
+            .ok()
+            .flatten()
     }
 
     /// Messages dropped so far because they did not decode or validate.
@@ -417,7 +467,11 @@ pub struct CallbackSubscriber {
 
 impl CallbackSubscriber {
     /// Declares a callback subscriber on `key`.
-    pub async fn declare<M, F>(session: &Session, key: String, on_message: F) -> Result<Self, NodeError>
+    pub async fn declare<M, F>(
+        session: &Session,
+        key: String,
+        on_message: F,
+    ) -> Result<Self, NodeError>
     where
         M: prost::Message + Default + Validate + Named,
         F: Fn(Received<M>) + Send + Sync + 'static,
@@ -433,7 +487,11 @@ impl CallbackSubscriber {
                 let received_ns = now_ns();
                 let key = sample.key_expr().as_str().to_string();
                 match decode_checked::<M>(&sample.payload().to_bytes()) {
-                    Ok(msg) => on_message(Received { key, msg, received_ns }),
+                    Ok(msg) => on_message(Received {
+                        key,
+                        msg,
+                        received_ns,
+                    }),
                     Err(e) => {
                         let n = counter.fetch_add(1, Ordering::Relaxed) + 1;
                         tracing::warn!(%key, error = %e, dropped = n, "dropped message");
@@ -442,7 +500,10 @@ impl CallbackSubscriber {
             })
             .await
             .map_err(zerr("declare subscriber"))?;
-        Ok(CallbackSubscriber { _inner: inner, dropped })
+        Ok(CallbackSubscriber {
+            _inner: inner,
+            dropped,
+        })
     }
 
     /// Messages dropped so far because they did not decode or validate.
@@ -470,7 +531,10 @@ impl<Req> TypedQuery<Req> {
 
     /// Replies with an error text.
     pub async fn reply_error(&self, detail: &str) -> Result<(), NodeError> {
-        self.query.reply_err(detail.to_string()).await.map_err(zerr("reply_err"))
+        self.query
+            .reply_err(detail.to_string())
+            .await
+            .map_err(zerr("reply_err"))
     }
 }
 
@@ -484,8 +548,15 @@ pub struct TypedQueryable<Req> {
 impl<Req: prost::Message + Default + Validate + Named> TypedQueryable<Req> {
     /// Declares a queryable on `key`.
     pub async fn declare(session: &Session, key: String) -> Result<Self, NodeError> {
-        let inner = session.declare_queryable(key).await.map_err(zerr("declare queryable"))?;
-        Ok(TypedQueryable { inner, rejected: AtomicU64::new(0), _m: PhantomData })
+        let inner = session
+            .declare_queryable(key)
+            .await
+            .map_err(zerr("declare queryable"))?;
+        Ok(TypedQueryable {
+            inner,
+            rejected: AtomicU64::new(0),
+            _m: PhantomData,
+        })
     }
 
     /// Next query with a valid request; `None` when closed. Invalid requests are answered with
@@ -512,7 +583,10 @@ impl<Req: prost::Message + Default + Validate + Named> TypedQueryable<Req> {
     /// Decodes and validates a query's payload; a bad one gets an error reply (sent at once) and
     /// is counted.
     fn accept(&self, query: zenoh::query::Query) -> Option<TypedQuery<Req>> {
-        let bytes = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+        let bytes = query
+            .payload()
+            .map(|p| p.to_bytes().into_owned())
+            .unwrap_or_default();
         match decode_checked::<Req>(&bytes) {
             Ok(request) => Some(TypedQuery { query, request }),
             Err(e) => {
@@ -533,7 +607,12 @@ impl<Req: prost::Message + Default + Validate + Named> TypedQueryable<Req> {
 }
 
 /// Sends one query and decodes the first reply.
-pub async fn query<Req, Rep>(session: &Session, key: &str, request: &Req, timeout: Duration) -> Result<Rep, NodeError>
+pub async fn query<Req, Rep>(
+    session: &Session,
+    key: &str,
+    request: &Req,
+    timeout: Duration,
+) -> Result<Rep, NodeError>
 where
     Req: prost::Message + Named,
     Rep: prost::Message + Default + Validate + Named,
@@ -545,7 +624,10 @@ where
         .timeout(timeout)
         .await
         .map_err(zerr("get"))?;
-    let no_reply = || NodeError::NoReply { key: key.to_string(), timeout_ms: timeout.as_millis() as u64 };
+    let no_reply = || NodeError::NoReply {
+        key: key.to_string(),
+        timeout_ms: timeout.as_millis() as u64,
+    };
     let reply = replies.recv_async().await.map_err(|_| no_reply())?;
     match reply.result() {
         Ok(sample) => Ok(decode_checked::<Rep>(&sample.payload().to_bytes())?),
@@ -566,7 +648,10 @@ pub struct AliveService {
 }
 
 /// Lists the services whose liveliness tokens are on the mesh.
-pub async fn list_alive(session: &Session, timeout: Duration) -> Result<Vec<AliveService>, NodeError> {
+pub async fn list_alive(
+    session: &Session,
+    timeout: Duration,
+) -> Result<Vec<AliveService>, NodeError> {
     let replies = session
         .liveliness()
         .get(keys::alive_all())
@@ -577,7 +662,10 @@ pub async fn list_alive(session: &Session, timeout: Duration) -> Result<Vec<Aliv
     while let Ok(reply) = replies.recv_async().await {
         if let Ok(sample) = reply.result() {
             if let Some((robot, service)) = keys::parse_alive(sample.key_expr().as_str()) {
-                out.push(AliveService { robot: robot.to_string(), service: service.to_string() });
+                out.push(AliveService {
+                    robot: robot.to_string(),
+                    service: service.to_string(),
+                });
             }
         }
     }
@@ -597,7 +685,11 @@ impl Sequencer {
     pub fn header(&mut self, stamp_ns: u64, frame: &str) -> crate::msg::Header {
         let seq = self.next;
         self.next += 1;
-        crate::msg::Header { stamp_ns, seq, frame_id: frame.to_string() }
+        crate::msg::Header {
+            stamp_ns,
+            seq,
+            frame_id: frame.to_string(),
+        }
     }
 }
 
@@ -641,7 +733,10 @@ pub async fn shutdown_signal() {
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
 }
 
 /// A free TCP endpoint on 127.0.0.1 (the port is released before returning; tests and the demo
@@ -649,16 +744,27 @@ pub fn init_tracing() {
 pub fn free_loopback_endpoint() -> Result<String, NodeError> {
     let listener = std::net::TcpListener::bind("127.0.0.1:0")
         .map_err(|e| NodeError::Config(format!("cannot bind a loopback port: {e}")))?;
-    let port = listener.local_addr().map_err(|e| NodeError::Config(e.to_string()))?.port();
+    let port = listener
+        .local_addr()
+        .map_err(|e| NodeError::Config(e.to_string()))?
+        .port();
     Ok(format!("tcp/127.0.0.1:{port}"))
 }
 
 /// Waits until `push/<robot>/alive/<service>` is on the mesh; `false` after `timeout`.
-pub async fn wait_for_service(session: &Session, robot: &str, service: &str, timeout: Duration) -> bool {
+pub async fn wait_for_service(
+    session: &Session,
+    robot: &str,
+    service: &str,
+    timeout: Duration,
+) -> bool {
     let start = std::time::Instant::now();
     while start.elapsed() < timeout {
         if let Ok(alive) = list_alive(session, Duration::from_millis(300)).await {
-            if alive.iter().any(|a| a.robot == robot && a.service == service) {
+            if alive
+                .iter()
+                .any(|a| a.robot == robot && a.service == service)
+            {
                 return true;
             }
         }

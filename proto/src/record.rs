@@ -44,7 +44,10 @@ impl McapRecorder<BufWriter<File>> {
     /// Creates (truncates) `path`.
     pub fn create(path: &Path) -> Result<Self, RecordError> {
         let p = path.display().to_string();
-        let file = File::create(path).map_err(|source| RecordError::Io { path: p.clone(), source })?;
+        let file = File::create(path).map_err(|source| RecordError::Io {
+            path: p.clone(),
+            source,
+        })?;
         Self::new(BufWriter::new(file), p)
     }
 }
@@ -56,12 +59,24 @@ impl<W: Write + Seek> McapRecorder<W> {
             .compression(Some(mcap::Compression::Zstd))
             .profile("")
             .create(w)
-            .map_err(|e| RecordError::Mcap { path: name.clone(), detail: e.to_string() })?;
-        Ok(McapRecorder { writer, path: name, schemas: HashMap::new(), channels: HashMap::new(), messages: 0 })
+            .map_err(|e| RecordError::Mcap {
+                path: name.clone(),
+                detail: e.to_string(),
+            })?;
+        Ok(McapRecorder {
+            writer,
+            path: name,
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            messages: 0,
+        })
     }
 
     fn err(&self, e: mcap::McapError) -> RecordError {
-        RecordError::Mcap { path: self.path.clone(), detail: e.to_string() }
+        RecordError::Mcap {
+            path: self.path.clone(),
+            detail: e.to_string(),
+        }
     }
 
     /// The channel of `key` = (topic, schema name or ""), declared (with its schema) on first use;
@@ -78,36 +93,76 @@ impl<W: Write + Seek> McapRecorder<W> {
             let id = match self.schemas.get(&key.1) {
                 Some(&id) => id,
                 None => {
-                    let id = self.writer.add_schema(&key.1, "protobuf", FILE_DESCRIPTOR_SET).map_err(|e| self.err(e))?;
+                    let id = self
+                        .writer
+                        .add_schema(&key.1, "protobuf", FILE_DESCRIPTOR_SET)
+                        .map_err(|e| self.err(e))?;
                     self.schemas.insert(key.1.clone(), id);
                     id
                 }
             };
             (id, "protobuf")
         };
-        let id = self.writer.add_channel(schema_id, &key.0, encoding, &BTreeMap::new()).map_err(|e| self.err(e))?;
+        let id = self
+            .writer
+            .add_channel(schema_id, &key.0, encoding, &BTreeMap::new())
+            .map_err(|e| self.err(e))?;
         self.channels.insert(key, (id, 1));
         Ok((id, 0))
     }
 
     /// Writes a typed message on channel `topic`.
-    pub fn write<M: prost::Message + Named>(&mut self, topic: &str, msg: &M, log_time_ns: u64, publish_time_ns: u64) -> Result<(), RecordError> {
-        self.write_raw(topic, Some(M::FULL_NAME), &msg.encode_to_vec(), log_time_ns, publish_time_ns)
+    pub fn write<M: prost::Message + Named>(
+        &mut self,
+        topic: &str,
+        msg: &M,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+    ) -> Result<(), RecordError> {
+        self.write_raw(
+            topic,
+            Some(M::FULL_NAME),
+            &msg.encode_to_vec(),
+            log_time_ns,
+            publish_time_ns,
+        )
     }
 
     /// Writes already-encoded bytes; `schema` is the protobuf type name, `None` for raw bytes of
     /// an unknown type (channel without schema).
-    pub fn write_raw(&mut self, topic: &str, schema: Option<&str>, data: &[u8], log_time_ns: u64, publish_time_ns: u64) -> Result<(), RecordError> {
-        let (id, seq) = self.next_on_channel((topic.to_string(), schema.unwrap_or("").to_string()))?;
-        let header = mcap::records::MessageHeader { channel_id: id, sequence: seq, log_time: log_time_ns, publish_time: publish_time_ns };
-        self.writer.write_to_known_channel(&header, data).map_err(|e| self.err(e))?;
+    pub fn write_raw(
+        &mut self,
+        topic: &str,
+        schema: Option<&str>,
+        data: &[u8],
+        log_time_ns: u64,
+        publish_time_ns: u64,
+    ) -> Result<(), RecordError> {
+        let (id, seq) =
+            self.next_on_channel((topic.to_string(), schema.unwrap_or("").to_string()))?;
+        let header = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: seq,
+            log_time: log_time_ns,
+            publish_time: publish_time_ns,
+        };
+        self.writer
+            .write_to_known_channel(&header, data)
+            .map_err(|e| self.err(e))?;
         self.messages += 1;
         Ok(())
     }
 
     /// Writes a metadata record.
-    pub fn metadata(&mut self, name: &str, entries: BTreeMap<String, String>) -> Result<(), RecordError> {
-        let m = mcap::records::Metadata { name: name.to_string(), metadata: entries };
+    pub fn metadata(
+        &mut self,
+        name: &str,
+        entries: BTreeMap<String, String>,
+    ) -> Result<(), RecordError> {
+        let m = mcap::records::Metadata {
+            name: name.to_string(),
+            metadata: entries,
+        };
         self.writer.write_metadata(&m).map_err(|e| self.err(e))
     }
 
@@ -119,12 +174,18 @@ impl<W: Write + Seek> McapRecorder<W> {
     /// Ends the current chunk and flushes it to the file: everything written so far survives a
     /// crash from here on (the reader recovers it without the summary).
     pub fn flush(&mut self) -> Result<(), RecordError> {
-        self.writer.flush().map_err(|e| RecordError::Mcap { path: self.path.clone(), detail: e.to_string() })
+        self.writer.flush().map_err(|e| RecordError::Mcap {
+            path: self.path.clone(),
+            detail: e.to_string(),
+        })
     }
 
     /// Writes the summary and closes the file.
     pub fn finish(mut self) -> Result<(), RecordError> {
-        self.writer.finish().map_err(|e| RecordError::Mcap { path: self.path.clone(), detail: e.to_string() })?;
+        self.writer.finish().map_err(|e| RecordError::Mcap {
+            path: self.path.clone(),
+            detail: e.to_string(),
+        })?;
         Ok(())
     }
 }
@@ -149,7 +210,12 @@ pub struct RecordedMessage {
 fn recorded(m: mcap::Message<'_>) -> RecordedMessage {
     RecordedMessage {
         topic: m.channel.topic.clone(),
-        schema: m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
+        schema: m
+            .channel
+            .schema
+            .as_ref()
+            .map(|s| s.name.clone())
+            .unwrap_or_default(),
         log_time: m.log_time,
         publish_time: m.publish_time,
         sequence: m.sequence,
@@ -160,11 +226,20 @@ fn recorded(m: mcap::Message<'_>) -> RecordedMessage {
 /// Reads every message of an MCAP file, in file order.
 pub fn read_messages(path: &Path) -> Result<Vec<RecordedMessage>, RecordError> {
     let p = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| RecordError::Io { path: p.clone(), source })?;
-    let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordError::Mcap { path: p.clone(), detail: e.to_string() })?;
+    let bytes = std::fs::read(path).map_err(|source| RecordError::Io {
+        path: p.clone(),
+        source,
+    })?;
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordError::Mcap {
+        path: p.clone(),
+        detail: e.to_string(),
+    })?;
     let mut out = Vec::new();
     for m in stream {
-        out.push(recorded(m.map_err(|e| RecordError::Mcap { path: p.clone(), detail: e.to_string() })?));
+        out.push(recorded(m.map_err(|e| RecordError::Mcap {
+            path: p.clone(),
+            detail: e.to_string(),
+        })?));
     }
     Ok(out)
 }
@@ -184,14 +259,27 @@ pub fn recover_messages(bytes: &[u8]) -> Recovered {
     let options = mcap::read::Options::IgnoreEndMagic.into();
     let stream = match mcap::MessageStream::new_with_options(bytes, options) {
         Ok(s) => s,
-        Err(e) => return Recovered { messages: Vec::new(), stopped: Some(e.to_string()) },
+        Err(e) => {
+            return Recovered {
+                messages: Vec::new(),
+                stopped: Some(e.to_string()),
+            }
+        }
     };
     let mut messages = Vec::new();
     for m in stream {
         match m {
             Ok(m) => messages.push(recorded(m)),
-            Err(e) => return Recovered { messages, stopped: Some(e.to_string()) },
+            Err(e) => {
+                return Recovered {
+                    messages,
+                    stopped: Some(e.to_string()),
+                }
+            }
         }
     }
-    Recovered { messages, stopped: None }
+    Recovered {
+        messages,
+        stopped: None,
+    }
 }

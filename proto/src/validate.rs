@@ -57,10 +57,15 @@ fn all_finite64(name: &'static str, v: &[f64]) -> Result<(), ValidationError> {
 }
 
 fn header(h: &Option<Header>) -> Result<(), ValidationError> {
-    h.as_ref().map(|_| ()).ok_or(ValidationError::Missing("header"))
+    h.as_ref()
+        .map(|_| ())
+        .ok_or(ValidationError::Missing("header"))
 }
 
-fn required<'a, T: Validate>(name: &'static str, m: &'a Option<T>) -> Result<&'a T, ValidationError> {
+fn required<'a, T: Validate>(
+    name: &'static str,
+    m: &'a Option<T>,
+) -> Result<&'a T, ValidationError> {
     let m = m.as_ref().ok_or(ValidationError::Missing(name))?;
     m.validate()?;
     Ok(m)
@@ -72,7 +77,11 @@ fn optional<T: Validate>(m: &Option<T>) -> Result<(), ValidationError> {
 
 fn covariance(name: &'static str, cov: &[f64], dim: usize) -> Result<(), ValidationError> {
     if !cov.is_empty() && cov.len() != dim * dim {
-        return Err(ValidationError::Size(format!("{name} has {} values, expected 0 or {}", cov.len(), dim * dim)));
+        return Err(ValidationError::Size(format!(
+            "{name} has {} values, expected 0 or {}",
+            cov.len(),
+            dim * dim
+        )));
     }
     all_finite64(name, cov)
 }
@@ -102,14 +111,20 @@ impl Validate for RobotState {
 impl Validate for ObjectState {
     fn validate(&self) -> Result<(), ValidationError> {
         header(&self.header)?;
-        all_finite64("object", &[self.x, self.y, self.theta, self.vx, self.vy, self.omega])?;
+        all_finite64(
+            "object",
+            &[self.x, self.y, self.theta, self.vx, self.vy, self.omega],
+        )?;
         covariance("object.covariance", &self.covariance, 6)
     }
 }
 
 impl Validate for ContactInfo {
     fn validate(&self) -> Result<(), ValidationError> {
-        all_finite64("contact", &[self.point_x, self.point_y, self.bumper_angle, self.gap])
+        all_finite64(
+            "contact",
+            &[self.point_x, self.point_y, self.bumper_angle, self.gap],
+        )
     }
 }
 
@@ -135,7 +150,10 @@ impl Validate for Goal {
         header(&self.header)?;
         all_finite64("goal", &[self.x, self.y, self.tolerance])?;
         if self.tolerance < 0.0 {
-            return Err(ValidationError::Range { field: "tolerance", detail: "negative".into() });
+            return Err(ValidationError::Range {
+                field: "tolerance",
+                detail: "negative".into(),
+            });
         }
         Ok(())
     }
@@ -147,7 +165,13 @@ impl Validate for LaserScan {
         required("sensor_pose", &self.sensor_pose)?;
         all_finite32(
             "scan geometry",
-            &[self.angle_min, self.angle_max, self.angle_increment, self.range_min, self.range_max],
+            &[
+                self.angle_min,
+                self.angle_max,
+                self.angle_increment,
+                self.range_min,
+                self.range_max,
+            ],
         )?;
         // Ranges may be +inf (no return) but never NaN or negative.
         if self.ranges.iter().any(|r| r.is_nan() || *r < 0.0) {
@@ -178,12 +202,17 @@ fn grid_geometry(
 ) -> Result<(), ValidationError> {
     finite("resolution", resolution)?;
     if resolution <= 0.0 {
-        return Err(ValidationError::Range { field: "resolution", detail: "must be positive".into() });
+        return Err(ValidationError::Range {
+            field: "resolution",
+            detail: "must be positive".into(),
+        });
     }
     required("origin", origin)?;
     let expected = width as u64 * height as u64;
     if cells as u64 != expected {
-        return Err(ValidationError::Size(format!("{cells} cells for a {width} x {height} grid")));
+        return Err(ValidationError::Size(format!(
+            "{cells} cells for a {width} x {height} grid"
+        )));
     }
     Ok(())
 }
@@ -191,20 +220,35 @@ fn grid_geometry(
 impl Validate for Grid {
     fn validate(&self) -> Result<(), ValidationError> {
         header(&self.header)?;
-        grid_geometry(self.resolution, self.width, self.height, &self.origin, self.cells.len())
+        grid_geometry(
+            self.resolution,
+            self.width,
+            self.height,
+            &self.origin,
+            self.cells.len(),
+        )
     }
 }
 
 impl Validate for FloatGrid {
     fn validate(&self) -> Result<(), ValidationError> {
-        grid_geometry(self.resolution, self.width, self.height, &self.origin, self.values.len())?;
+        grid_geometry(
+            self.resolution,
+            self.width,
+            self.height,
+            &self.origin,
+            self.values.len(),
+        )?;
         all_finite32("values", &self.values)
     }
 }
 
 impl Validate for CorridorPoint {
     fn validate(&self) -> Result<(), ValidationError> {
-        all_finite64("corridor point", &[self.x, self.y, self.heading, self.radius])
+        all_finite64(
+            "corridor point",
+            &[self.x, self.y, self.heading, self.radius],
+        )
     }
 }
 
@@ -215,8 +259,12 @@ impl Validate for Corridor {
         optional(&self.normalized)?;
         optional(&self.clearance)?;
         optional(&self.goal)?;
-        if self.status == CorridorStatus::Ok as i32 && (self.path.is_empty() || self.normalized.is_none()) {
-            return Err(ValidationError::Size("status OK needs a path and a normalized grid".into()));
+        if self.status == CorridorStatus::Ok as i32
+            && (self.path.is_empty() || self.normalized.is_none())
+        {
+            return Err(ValidationError::Size(
+                "status OK needs a path and a normalized grid".into(),
+            ));
         }
         Ok(())
     }
@@ -229,10 +277,16 @@ impl Validate for RolloutRequest {
         required("object", &self.object)?;
         finite("dt", self.dt)?;
         if self.dt <= 0.0 {
-            return Err(ValidationError::Range { field: "dt", detail: "must be positive".into() });
+            return Err(ValidationError::Range {
+                field: "dt",
+                detail: "must be positive".into(),
+            });
         }
         if self.samples == 0 || self.horizon == 0 {
-            return Err(ValidationError::Range { field: "samples/horizon", detail: "must be positive".into() });
+            return Err(ValidationError::Range {
+                field: "samples/horizon",
+                detail: "must be positive".into(),
+            });
         }
         let expected = self.samples as u64 * self.horizon as u64 * 2;
         if self.controls.len() as u64 != expected {
@@ -254,7 +308,10 @@ impl Validate for RolloutReply {
             return Ok(());
         }
         let expected = self.samples as u64 * self.horizon as u64 * 3;
-        for (name, v) in [("object_mean", &self.object_mean), ("object_var", &self.object_var)] {
+        for (name, v) in [
+            ("object_mean", &self.object_mean),
+            ("object_var", &self.object_var),
+        ] {
             if v.len() as u64 != expected {
                 return Err(ValidationError::Size(format!(
                     "{name} has {} values for K={} x T={} x 3",
@@ -266,7 +323,10 @@ impl Validate for RolloutReply {
             all_finite32(name, v)?;
         }
         if !self.robot.is_empty() && self.robot.len() as u64 != expected {
-            return Err(ValidationError::Size(format!("robot has {} values, expected {expected}", self.robot.len())));
+            return Err(ValidationError::Size(format!(
+                "robot has {} values, expected {expected}",
+                self.robot.len()
+            )));
         }
         all_finite32("robot", &self.robot)
     }
@@ -276,7 +336,10 @@ impl Validate for ModelInfo {
     fn validate(&self) -> Result<(), ValidationError> {
         header(&self.header)?;
         if self.members == 0 {
-            return Err(ValidationError::Range { field: "members", detail: "must be positive".into() });
+            return Err(ValidationError::Range {
+                field: "members",
+                detail: "must be positive".into(),
+            });
         }
         Ok(())
     }
@@ -284,7 +347,10 @@ impl Validate for ModelInfo {
 
 impl Validate for Trajectory2D {
     fn validate(&self) -> Result<(), ValidationError> {
-        self.robot.iter().chain(&self.object).try_for_each(Validate::validate)?;
+        self.robot
+            .iter()
+            .chain(&self.object)
+            .try_for_each(Validate::validate)?;
         finite("cost", self.cost)?;
         finite("weight", self.weight)
     }
@@ -292,7 +358,10 @@ impl Validate for Trajectory2D {
 
 impl Validate for CostTermStats {
     fn validate(&self) -> Result<(), ValidationError> {
-        all_finite64("cost term", &[self.weight, self.mean, self.min, self.max, self.chosen])
+        all_finite64(
+            "cost term",
+            &[self.weight, self.mean, self.min, self.max, self.chosen],
+        )
     }
 }
 
@@ -303,7 +372,15 @@ impl Validate for ControllerDiagnostics {
         self.samples.iter().try_for_each(Validate::validate)?;
         self.costs.iter().try_for_each(Validate::validate)?;
         optional(&self.command)?;
-        all_finite64("diagnostics", &[self.cycle_ms, self.min_cost, self.effective_samples, self.v_max])
+        all_finite64(
+            "diagnostics",
+            &[
+                self.cycle_ms,
+                self.min_cost,
+                self.effective_samples,
+                self.v_max,
+            ],
+        )
     }
 }
 
@@ -311,7 +388,10 @@ impl Validate for EpisodeEvent {
     fn validate(&self) -> Result<(), ValidationError> {
         header(&self.header)?;
         if EventKind::try_from(self.kind).is_err() {
-            return Err(ValidationError::Range { field: "kind", detail: format!("unknown event kind {}", self.kind) });
+            return Err(ValidationError::Range {
+                field: "kind",
+                detail: format!("unknown event kind {}", self.kind),
+            });
         }
         optional(&self.robot)?;
         optional(&self.object)
@@ -342,10 +422,16 @@ impl Validate for ResetReply {
 impl Validate for BodyPose {
     fn validate(&self) -> Result<(), ValidationError> {
         header(&self.header)?;
-        all_finite64("pose", &[self.x, self.y, self.z, self.qx, self.qy, self.qz, self.qw])?;
+        all_finite64(
+            "pose",
+            &[self.x, self.y, self.z, self.qx, self.qy, self.qz, self.qw],
+        )?;
         let n2 = self.qx * self.qx + self.qy * self.qy + self.qz * self.qz + self.qw * self.qw;
         if (n2 - 1.0).abs() > 1e-3 {
-            return Err(ValidationError::Range { field: "q", detail: format!("quaternion norm² {n2}, expected 1") });
+            return Err(ValidationError::Range {
+                field: "q",
+                detail: format!("quaternion norm² {n2}, expected 1"),
+            });
         }
         Ok(())
     }
@@ -353,7 +439,12 @@ impl Validate for BodyPose {
 
 impl Validate for BodyState {
     fn validate(&self) -> Result<(), ValidationError> {
-        all_finite64("body", &[self.x, self.y, self.theta, self.vx, self.vy, self.omega, self.age])?;
+        all_finite64(
+            "body",
+            &[
+                self.x, self.y, self.theta, self.vx, self.vy, self.omega, self.age,
+            ],
+        )?;
         covariance("body.covariance", &self.covariance, 6)
     }
 }

@@ -4,24 +4,52 @@
 use prost::Message;
 use push_proto::descriptor::{file_descriptor_set, Named, MESSAGE_NAMES};
 use push_proto::msg::*;
-use push_proto::node::{decode_checked, free_loopback_endpoint, MeshArgs, Qos, TypedPublisher, TypedSubscriber, WireError};
+use push_proto::node::{
+    decode_checked, free_loopback_endpoint, MeshArgs, Qos, TypedPublisher, TypedSubscriber,
+    WireError,
+};
 use push_proto::{Validate, ValidationError};
 use std::time::Duration;
 
 fn header() -> Option<Header> {
-    Some(Header { stamp_ns: 1_700_000_000_000_000_123, seq: 42, frame_id: "world".into() })
+    Some(Header {
+        stamp_ns: 1_700_000_000_000_000_123,
+        seq: 42,
+        frame_id: "world".into(),
+    })
 }
 
 fn pose(x: f64) -> Option<Pose2D> {
-    Some(Pose2D { x, y: -x, theta: 0.5 })
+    Some(Pose2D {
+        x,
+        y: -x,
+        theta: 0.5,
+    })
 }
 
 fn robot() -> RobotState {
-    RobotState { header: header(), x: 1.0, y: 2.0, theta: 0.1, v: 0.3, omega: -0.2, covariance: vec![0.0; 25] }
+    RobotState {
+        header: header(),
+        x: 1.0,
+        y: 2.0,
+        theta: 0.1,
+        v: 0.3,
+        omega: -0.2,
+        covariance: vec![0.0; 25],
+    }
 }
 
 fn object() -> ObjectState {
-    ObjectState { header: header(), x: 1.6, y: 2.0, theta: 0.2, vx: 0.3, vy: 0.01, omega: 0.02, covariance: vec![] }
+    ObjectState {
+        header: header(),
+        x: 1.6,
+        y: 2.0,
+        theta: 0.2,
+        vx: 0.3,
+        vy: 0.01,
+        omega: 0.02,
+        covariance: vec![],
+    }
 }
 
 fn push_state() -> PushState {
@@ -29,13 +57,26 @@ fn push_state() -> PushState {
         header: header(),
         robot: Some(robot()),
         object: Some(object()),
-        contact: Some(ContactInfo { in_contact: true, point_x: 0.49, point_y: 0.02, bumper_angle: 0.04, mode: "sticking".into(), gap: 0.0 }),
+        contact: Some(ContactInfo {
+            in_contact: true,
+            point_x: 0.49,
+            point_y: 0.02,
+            bumper_angle: 0.04,
+            mode: "sticking".into(),
+            gap: 0.0,
+        }),
         episode: 3,
     }
 }
 
 fn float_grid() -> FloatGrid {
-    FloatGrid { resolution: 0.05, width: 3, height: 2, origin: pose(-1.0), values: vec![0.0, 0.5, 1.0, 0.2, 0.3, 2.0] }
+    FloatGrid {
+        resolution: 0.05,
+        width: 3,
+        height: 2,
+        origin: pose(-1.0),
+        values: vec![0.0, 0.5, 1.0, 0.2, 0.3, 2.0],
+    }
 }
 
 fn rollout_request() -> RolloutRequest {
@@ -66,7 +107,20 @@ fn rollout_reply() -> RolloutReply {
 }
 
 fn trajectory() -> Trajectory2D {
-    Trajectory2D { robot: vec![Pose2D { x: 0.0, y: 0.0, theta: 0.0 }], object: vec![Pose2D { x: 0.6, y: 0.0, theta: 0.0 }], cost: 3.0, weight: 0.2 }
+    Trajectory2D {
+        robot: vec![Pose2D {
+            x: 0.0,
+            y: 0.0,
+            theta: 0.0,
+        }],
+        object: vec![Pose2D {
+            x: 0.6,
+            y: 0.0,
+            theta: 0.0,
+        }],
+        cost: 3.0,
+        weight: 0.2,
+    }
 }
 
 fn round_trip<M: Message + Default + PartialEq + std::fmt::Debug + Validate + Named>(m: M) {
@@ -80,8 +134,17 @@ fn every_message_round_trips() {
     round_trip(push_state());
     round_trip(robot());
     round_trip(object());
-    round_trip(VelocityCommand { header: header(), v: 0.3, omega: -0.1 });
-    round_trip(Goal { header: header(), x: 3.0, y: 0.0, tolerance: 0.1 });
+    round_trip(VelocityCommand {
+        header: header(),
+        v: 0.3,
+        omega: -0.1,
+    });
+    round_trip(Goal {
+        header: header(),
+        x: 3.0,
+        y: 0.0,
+        tolerance: 0.1,
+    });
     round_trip(LaserScan {
         header: header(),
         sensor_pose: pose(0.0),
@@ -92,42 +155,103 @@ fn every_message_round_trips() {
         range_max: 10.0,
         ranges: vec![1.0, 2.0, f32::INFINITY, 3.0, 4.0],
     });
-    round_trip(Grid { header: header(), kind: GridKind::Cost as i32, resolution: 0.05, width: 2, height: 2, origin: pose(0.0), cells: vec![0, 253, 254, 10] });
+    round_trip(Grid {
+        header: header(),
+        kind: GridKind::Cost as i32,
+        resolution: 0.05,
+        width: 2,
+        height: 2,
+        origin: pose(0.0),
+        cells: vec![0, 253, 254, 10],
+    });
     round_trip(Corridor {
         header: header(),
         status: CorridorStatus::Ok as i32,
         message: String::new(),
-        path: vec![CorridorPoint { x: 0.0, y: 0.0, heading: 0.1, radius: 0.8 }],
+        path: vec![CorridorPoint {
+            x: 0.0,
+            y: 0.0,
+            heading: 0.1,
+            radius: 0.8,
+        }],
         normalized: Some(float_grid()),
         clearance: Some(float_grid()),
-        goal: Some(Goal { header: header(), x: 7.5, y: 3.5, tolerance: 0.1 }),
+        goal: Some(Goal {
+            header: header(),
+            x: 7.5,
+            y: 3.5,
+            tolerance: 0.1,
+        }),
     });
     round_trip(rollout_request());
     round_trip(rollout_reply());
-    round_trip(ModelInfo { header: header(), name: "box".into(), members: 3, input_dim: 10, output_dim: 6, hidden: vec![128; 4], activation: "relu".into(), dataset_hash: "abc".into(), metrics_json: "{}".into() });
+    round_trip(ModelInfo {
+        header: header(),
+        name: "box".into(),
+        members: 3,
+        input_dim: 10,
+        output_dim: 6,
+        hidden: vec![128; 4],
+        activation: "relu".into(),
+        dataset_hash: "abc".into(),
+        metrics_json: "{}".into(),
+    });
     round_trip(ControllerDiagnostics {
         header: header(),
         controller: "mppi".into(),
         chosen: Some(trajectory()),
         samples: vec![trajectory(), trajectory()],
-        costs: vec![CostTermStats { name: "terminal".into(), weight: 10.0, mean: 1.0, min: 0.5, max: 2.0, chosen: 0.6 }],
+        costs: vec![CostTermStats {
+            name: "terminal".into(),
+            weight: 10.0,
+            mean: 1.0,
+            min: 0.5,
+            max: 2.0,
+            chosen: 0.6,
+        }],
         cycle_ms: 12.0,
         missed_deadlines: 1,
         min_cost: 0.5,
         effective_samples: 30.0,
-        command: Some(VelocityCommand { header: header(), v: 0.3, omega: 0.0 }),
+        command: Some(VelocityCommand {
+            header: header(),
+            v: 0.3,
+            omega: 0.0,
+        }),
         rollout_source: "remote".into(),
         v_max: 0.3,
     });
-    round_trip(EpisodeEvent { header: header(), kind: EventKind::ContactLost as i32, episode: 1, reason: "separated".into(), detail: "x".into(), robot: pose(0.0), object: pose(1.0) });
-    round_trip(ResetRequest { header: header(), seed: 7, has_start: true, robot: pose(0.0), object: pose(0.6) });
-    round_trip(ResetReply { header: header(), episode: 1, state: Some(push_state()), error: String::new() });
+    round_trip(EpisodeEvent {
+        header: header(),
+        kind: EventKind::ContactLost as i32,
+        episode: 1,
+        reason: "separated".into(),
+        detail: "x".into(),
+        robot: pose(0.0),
+        object: pose(1.0),
+    });
+    round_trip(ResetRequest {
+        header: header(),
+        seed: 7,
+        has_start: true,
+        robot: pose(0.0),
+        object: pose(0.6),
+    });
+    round_trip(ResetReply {
+        header: header(),
+        episode: 1,
+        state: Some(push_state()),
+        error: String::new(),
+    });
 }
 
 #[test]
 fn garbage_does_not_decode() {
     let garbage = [0xff_u8, 0xff, 0xff, 0xff, 0x0f, 0x12, 0x99];
-    assert!(matches!(decode_checked::<PushState>(&garbage), Err(WireError::Decode { .. })));
+    assert!(matches!(
+        decode_checked::<PushState>(&garbage),
+        Err(WireError::Decode { .. })
+    ));
     // A valid message of another type whose field numbers clash is caught by validation or decoding.
     let truncated = &push_state().encode_to_vec()[..20];
     assert!(decode_checked::<PushState>(truncated).is_err());
@@ -146,8 +270,15 @@ fn invalid_content_is_rejected() {
     let mut s = push_state();
     s.object = None;
     assert_eq!(s.validate(), Err(ValidationError::Missing("object")));
-    let c = VelocityCommand { header: header(), v: f64::INFINITY, omega: 0.0 };
-    assert!(matches!(decode_checked::<VelocityCommand>(&c.encode_to_vec()), Err(WireError::Invalid { .. })));
+    let c = VelocityCommand {
+        header: header(),
+        v: f64::INFINITY,
+        omega: 0.0,
+    };
+    assert!(matches!(
+        decode_checked::<VelocityCommand>(&c.encode_to_vec()),
+        Err(WireError::Invalid { .. })
+    ));
     let mut r = rollout_request();
     r.controls.pop();
     assert!(matches!(r.validate(), Err(ValidationError::Size(_))));
@@ -159,20 +290,47 @@ fn invalid_content_is_rejected() {
     assert!(matches!(g.validate(), Err(ValidationError::Size(_))));
     let mut robot_cov = robot();
     robot_cov.covariance = vec![0.0; 7];
-    assert!(matches!(robot_cov.validate(), Err(ValidationError::Size(_))));
-    let e = EpisodeEvent { header: header(), kind: 999, ..Default::default() };
+    assert!(matches!(
+        robot_cov.validate(),
+        Err(ValidationError::Size(_))
+    ));
+    let e = EpisodeEvent {
+        header: header(),
+        kind: 999,
+        ..Default::default()
+    };
     assert!(e.validate().is_err());
-    let scan = LaserScan { header: header(), sensor_pose: pose(0.0), angle_min: -1.0, angle_max: 1.0, angle_increment: 0.5, range_min: 0.1, range_max: 10.0, ranges: vec![1.0; 3] };
+    let scan = LaserScan {
+        header: header(),
+        sensor_pose: pose(0.0),
+        angle_min: -1.0,
+        angle_max: 1.0,
+        angle_increment: 0.5,
+        range_min: 0.1,
+        range_max: 10.0,
+        ranges: vec![1.0; 3],
+    };
     assert!(matches!(scan.validate(), Err(ValidationError::Size(_))));
 }
 
 #[test]
 fn descriptor_set_names_every_message() {
     let fds = file_descriptor_set().unwrap_or_else(|e| panic!("{e}"));
-    let file = fds.file.iter().find(|f| f.package() == "push.v1").unwrap_or_else(|| panic!("no push.v1 file"));
-    let names: Vec<String> = file.message_type.iter().map(|m| format!("push.v1.{}", m.name())).collect();
+    let file = fds
+        .file
+        .iter()
+        .find(|f| f.package() == "push.v1")
+        .unwrap_or_else(|| panic!("no push.v1 file"));
+    let names: Vec<String> = file
+        .message_type
+        .iter()
+        .map(|m| format!("push.v1.{}", m.name()))
+        .collect();
     for n in MESSAGE_NAMES {
-        assert!(names.iter().any(|x| x == n), "{n} missing from the descriptor");
+        assert!(
+            names.iter().any(|x| x == n),
+            "{n} missing from the descriptor"
+        );
     }
     assert_eq!(names.len(), MESSAGE_NAMES.len());
 }
@@ -183,19 +341,43 @@ async fn subscriber_drops_bad_payloads_and_keeps_going() {
         Ok(e) => e,
         Err(e) => panic!("{e}"),
     };
-    let a = MeshArgs::loopback("t", "peer", std::slice::from_ref(&ep), &[]).open().await.unwrap_or_else(|e| panic!("{e}"));
-    let b = MeshArgs::loopback("t", "client", &[], &[ep]).open_with_retry(Duration::from_secs(5)).await.unwrap_or_else(|e| panic!("{e}"));
+    let a = MeshArgs::loopback("t", "peer", std::slice::from_ref(&ep), &[])
+        .open()
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+    let b = MeshArgs::loopback("t", "client", &[], &[ep])
+        .open_with_retry(Duration::from_secs(5))
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
     let key = push_proto::keys::stream("t", push_proto::keys::Stream::CmdVel);
-    let sub: TypedSubscriber<VelocityCommand> = TypedSubscriber::declare(&b, key.clone()).await.unwrap_or_else(|e| panic!("{e}"));
-    let publisher: TypedPublisher<VelocityCommand> = TypedPublisher::declare(&a, key.clone(), Qos::Reliable).await.unwrap_or_else(|e| panic!("{e}"));
+    let sub: TypedSubscriber<VelocityCommand> = TypedSubscriber::declare(&b, key.clone())
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+    let publisher: TypedPublisher<VelocityCommand> =
+        TypedPublisher::declare(&a, key.clone(), Qos::Reliable)
+            .await
+            .unwrap_or_else(|e| panic!("{e}"));
     tokio::time::sleep(Duration::from_millis(300)).await;
     // Raw garbage, then a message that decodes but is invalid, then a good one.
-    a.put(key.clone(), vec![0xffu8, 0xff, 0xff]).await.unwrap_or_else(|e| panic!("{e}"));
-    let nan = VelocityCommand { header: header(), v: f64::NAN, omega: 0.0 };
+    a.put(key.clone(), vec![0xffu8, 0xff, 0xff])
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+    let nan = VelocityCommand {
+        header: header(),
+        v: f64::NAN,
+        omega: 0.0,
+    };
     publisher.put(&nan).await.unwrap_or_else(|e| panic!("{e}"));
-    let good = VelocityCommand { header: header(), v: 0.25, omega: 0.0 };
+    let good = VelocityCommand {
+        header: header(),
+        v: 0.25,
+        omega: 0.0,
+    };
     publisher.put(&good).await.unwrap_or_else(|e| panic!("{e}"));
-    let got = sub.recv_timeout(Duration::from_secs(5)).await.map(|r| r.msg);
+    let got = sub
+        .recv_timeout(Duration::from_secs(5))
+        .await
+        .map(|r| r.msg);
     assert_eq!(got, Some(good));
     assert_eq!(sub.dropped(), 2);
     let _ = a.close().await;

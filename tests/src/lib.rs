@@ -14,9 +14,16 @@ pub fn pushctl() -> PathBuf {
     }
     let exe = std::env::current_exe().unwrap_or_else(|e| panic!("current_exe: {e}"));
     // target/<profile>/deps/<test> -> target/<profile>/pushctl
-    let dir = exe.parent().and_then(|d| d.parent()).unwrap_or_else(|| panic!("no target dir above {}", exe.display()));
+    let dir = exe
+        .parent()
+        .and_then(|d| d.parent())
+        .unwrap_or_else(|| panic!("no target dir above {}", exe.display()));
     let bin = dir.join("pushctl");
-    assert!(bin.exists(), "{} not found: build it first (cargo build --release --workspace)", bin.display());
+    assert!(
+        bin.exists(),
+        "{} not found: build it first (cargo build --release --workspace)",
+        bin.display()
+    );
     bin
 }
 

@@ -17,7 +17,13 @@ async fn controller_falls_back_when_the_model_server_dies() {
     let robot = "loopbot";
     let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box").to_string();
     let ep = endpoint();
-    let mut sim_args = vec!["sim".to_string(), "--clock".into(), "realtime".into(), "--seed".into(), "2".into()];
+    let mut sim_args = vec![
+        "sim".to_string(),
+        "--clock".into(),
+        "realtime".into(),
+        "--seed".into(),
+        "2".into(),
+    ];
     sim_args.extend(listen_flags(robot, &ep));
     let _sim = Service::start(&sim_args);
     let session = client(robot, &ep).await;
@@ -30,12 +36,30 @@ async fn controller_falls_back_when_the_model_server_dies() {
     // the 2 cores of a CI machine (at 512 × 30 a busy machine now and then let every early query
     // time out, and the test failed before it had killed anything). What is tested does not
     // depend on K or T.
-    let mut mppi_args = vec!["mppi".to_string(), "--goal".into(), "4,0".into(), "--remote-model".into(), "sim-box".into(), "--model".into(), model, "--samples".into(), "256".into(), "--horizon".into(), "30".into()];
+    let mut mppi_args = vec![
+        "mppi".to_string(),
+        "--goal".into(),
+        "4,0".into(),
+        "--remote-model".into(),
+        "sim-box".into(),
+        "--model".into(),
+        model,
+        "--samples".into(),
+        "256".into(),
+        "--horizon".into(),
+        "30".into(),
+    ];
     mppi_args.extend(connect_flags(robot, &ep));
     let mut mppi = Service::start(&mppi_args);
     assert!(wait_for_service(&session, robot, "mppi", Duration::from_secs(20)).await);
-    let diags: TypedSubscriber<msg::ControllerDiagnostics> = TypedSubscriber::declare(&session, keys::stream(robot, Stream::MppiDiag)).await.unwrap_or_else(|e| panic!("{e}"));
-    let states: TypedSubscriber<msg::PushState> = TypedSubscriber::declare(&session, keys::stream(robot, Stream::State)).await.unwrap_or_else(|e| panic!("{e}"));
+    let diags: TypedSubscriber<msg::ControllerDiagnostics> =
+        TypedSubscriber::declare(&session, keys::stream(robot, Stream::MppiDiag))
+            .await
+            .unwrap_or_else(|e| panic!("{e}"));
+    let states: TypedSubscriber<msg::PushState> =
+        TypedSubscriber::declare(&session, keys::stream(robot, Stream::State))
+            .await
+            .unwrap_or_else(|e| panic!("{e}"));
 
     // Remote rollouts first.
     let mut remote = 0;
@@ -46,7 +70,11 @@ async fn controller_falls_back_when_the_model_server_dies() {
         }
     }
     assert!(remote >= 5, "the controller never used the model server");
-    let x_before = states.recv_timeout(Duration::from_secs(1)).await.and_then(|s| s.msg.object.map(|o| o.x)).unwrap_or(f64::NAN);
+    let x_before = states
+        .recv_timeout(Duration::from_secs(1))
+        .await
+        .and_then(|s| s.msg.object.map(|o| o.x))
+        .unwrap_or(f64::NAN);
 
     server.kill9();
     let killed = Instant::now();
@@ -61,18 +89,36 @@ async fn controller_falls_back_when_the_model_server_dies() {
     }
     let local_after = local_after.unwrap_or_else(|| panic!("no in-process fallback within 5 s"));
     // Zenoh notices a dead peer by the failed query (its budget is 70 ms) or the closed link.
-    assert!(local_after < Duration::from_millis(1500), "fallback took {local_after:?}");
+    assert!(
+        local_after < Duration::from_millis(1500),
+        "fallback took {local_after:?}"
+    );
     // The push goes on.
     let mut local = 0;
     while local < 10 {
-        let d = diags.recv_timeout(Duration::from_secs(12)).await.unwrap_or_else(|| panic!("controller stopped publishing"));
+        let d = diags
+            .recv_timeout(Duration::from_secs(12))
+            .await
+            .unwrap_or_else(|| panic!("controller stopped publishing"));
         local += (d.msg.rollout_source == "local") as i32;
     }
     while states.try_recv().is_some() {}
-    let x_after = states.recv_timeout(Duration::from_secs(1)).await.and_then(|s| s.msg.object.map(|o| o.x)).unwrap_or(f64::NAN);
-    assert!(x_after > x_before + 0.1, "box x {x_before} -> {x_after}: the push did not go on");
-    assert!(mppi.child.try_wait().ok().flatten().is_none(), "the controller exited");
-    let status = mppi.terminate(Duration::from_secs(5)).unwrap_or_else(|| panic!("mppi did not stop on SIGTERM"));
+    let x_after = states
+        .recv_timeout(Duration::from_secs(1))
+        .await
+        .and_then(|s| s.msg.object.map(|o| o.x))
+        .unwrap_or(f64::NAN);
+    assert!(
+        x_after > x_before + 0.1,
+        "box x {x_before} -> {x_after}: the push did not go on"
+    );
+    assert!(
+        mppi.child.try_wait().ok().flatten().is_none(),
+        "the controller exited"
+    );
+    let status = mppi
+        .terminate(Duration::from_secs(5))
+        .unwrap_or_else(|| panic!("mppi did not stop on SIGTERM"));
     assert!(status.success(), "{status}");
     let _ = session.close().await;
 }

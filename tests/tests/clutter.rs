@@ -24,14 +24,26 @@ fn mppi_pushes_round_the_obstacle_to_the_goal_without_collision() {
         .status()
         .unwrap_or_else(|e| panic!("{e}"));
     assert!(status.success());
-    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap_or_else(|e| panic!("{e}"))).unwrap_or_else(|e| panic!("{e}"));
+    let r: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("results.json")).unwrap_or_else(|e| panic!("{e}")),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     let run = &r["runs"][0];
     assert_eq!(run["collision"], false, "{run}");
-    assert!(run["plans"].as_u64().unwrap_or(0) >= 1, "the planner made a corridor: {run}");
-    assert!(matches!(run["outcome"].as_str(), Some("reached") | Some("stalled")), "{run}");
+    assert!(
+        run["plans"].as_u64().unwrap_or(0) >= 1,
+        "the planner made a corridor: {run}"
+    );
+    assert!(
+        matches!(run["outcome"].as_str(), Some("reached") | Some("stalled")),
+        "{run}"
+    );
     assert!(run["accuracy_m"].as_f64().unwrap_or(1.0) < 0.1, "{run}");
     assert_eq!(r["results"][0]["collisions"], 0);
-    assert!(r["planner"].is_object(), "the planner settings are recorded");
+    assert!(
+        r["planner"].is_object(),
+        "the planner settings are recorded"
+    );
     assert!(out.join("mppi_7.5_3.5.png").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }

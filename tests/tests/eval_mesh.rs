@@ -8,11 +8,17 @@ use std::path::Path;
 fn eval(suite: &Path, out: &Path, mesh: bool) -> serde_json::Value {
     let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
     let mut cmd = std::process::Command::new(pushctl());
-    cmd.args(["eval", "--suite"]).arg(suite).args(["--methods", "mppi", "--model", model, "--out"]).arg(out);
+    cmd.args(["eval", "--suite"])
+        .arg(suite)
+        .args(["--methods", "mppi", "--model", model, "--out"])
+        .arg(out);
     if mesh {
         cmd.arg("--mesh");
     }
-    let status = cmd.stdout(std::process::Stdio::null()).status().unwrap_or_else(|e| panic!("{e}"));
+    let status = cmd
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap_or_else(|e| panic!("{e}"));
     assert!(status.success(), "pushctl eval (mesh: {mesh}) failed");
     let text = std::fs::read_to_string(out.join("results.json")).unwrap_or_else(|e| panic!("{e}"));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}"))
@@ -34,7 +40,14 @@ fn in_process_and_mesh_runs_agree_for_a_seed() {
     let mesh = eval(&suite, &dir.join("mesh"), true);
     let (a, b) = (&local["runs"][0], &mesh["runs"][0]);
     assert_eq!(a["outcome"], "reached", "{a}");
-    for key in ["outcome", "accuracy_m", "time_s", "path_object_m", "path_robot_m", "success_at"] {
+    for key in [
+        "outcome",
+        "accuracy_m",
+        "time_s",
+        "path_object_m",
+        "path_robot_m",
+        "success_at",
+    ] {
         assert_eq!(a[key], b[key], "{key}: in-process {a} vs mesh {b}");
     }
     let _ = std::fs::remove_dir_all(&dir);

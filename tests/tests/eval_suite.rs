@@ -8,7 +8,17 @@ fn eval_writes_results_for_both_methods() {
     let out = std::env::temp_dir().join(format!("push-eval-{}", std::process::id()));
     let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
     let status = std::process::Command::new(pushctl())
-        .args(["eval", "--suite", "smoke", "--methods", "mppi,krivic", "--model", model, "--traces", "--out"])
+        .args([
+            "eval",
+            "--suite",
+            "smoke",
+            "--methods",
+            "mppi,krivic",
+            "--model",
+            model,
+            "--traces",
+            "--out",
+        ])
         .arg(&out)
         .stdout(std::process::Stdio::null())
         .status()
@@ -25,26 +35,50 @@ fn eval_writes_results_for_both_methods() {
             assert!(m[key].is_number(), "{key} in {m}");
         }
         for key in ["accuracy_m", "time_s", "path_object_m", "path_robot_m"] {
-            assert!(m[key]["mean"].is_number() && m[key]["std"].is_number(), "{key} in {m}");
+            assert!(
+                m[key]["mean"].is_number() && m[key]["std"].is_number(),
+                "{key} in {m}"
+            );
         }
     }
-    let mppi = results.iter().find(|m| m["method"] == "mppi").unwrap_or_else(|| panic!("no mppi row"));
+    let mppi = results
+        .iter()
+        .find(|m| m["method"] == "mppi")
+        .unwrap_or_else(|| panic!("no mppi row"));
     assert_eq!(mppi["success_rate"], 1.0, "{mppi}");
     assert!(mppi["accuracy_m"]["mean"].as_f64().unwrap_or(1.0) < 0.1);
     assert_eq!(r["runs"].as_array().map(|a| a.len()), Some(2));
     assert!(out.join("results.md").exists() && out.join("mppi_1.5_0.png").exists());
     // Traces: MPPI's carries the cycle's speed limit and the cost terms of its best sample, whose
     // total is the sum of the terms; Krivic's has the poses and commands only.
-    let trace = std::fs::read_to_string(out.join("traces/mppi_1.5_0_0.csv")).unwrap_or_else(|e| panic!("{e}"));
+    let trace = std::fs::read_to_string(out.join("traces/mppi_1.5_0_0.csv"))
+        .unwrap_or_else(|e| panic!("{e}"));
     let mut lines = trace.lines();
     let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    assert!(header.contains(&"v_max") && header.contains(&"cost_corridor_exit") && header.last() == Some(&"cost_total"), "{header:?}");
-    let first: Vec<f64> = lines.next().unwrap_or_default().split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
+    assert!(
+        header.contains(&"v_max")
+            && header.contains(&"cost_corridor_exit")
+            && header.last() == Some(&"cost_total"),
+        "{header:?}"
+    );
+    let first: Vec<f64> = lines
+        .next()
+        .unwrap_or_default()
+        .split(',')
+        .map(|x| x.parse().unwrap_or(f64::NAN))
+        .collect();
     assert_eq!(first.len(), header.len());
-    let terms = &first[header.iter().position(|h| *h == "cost_velocity").unwrap_or(0)..first.len() - 1];
+    let terms = &first[header
+        .iter()
+        .position(|h| *h == "cost_velocity")
+        .unwrap_or(0)..first.len() - 1];
     let total = first[first.len() - 1];
-    assert!(total > 0.0 && (terms.iter().sum::<f64>() - total).abs() < 1e-3 * total.max(1.0), "{terms:?} vs {total}");
-    let krivic = std::fs::read_to_string(out.join("traces/krivic_1.5_0_0.csv")).unwrap_or_else(|e| panic!("{e}"));
+    assert!(
+        total > 0.0 && (terms.iter().sum::<f64>() - total).abs() < 1e-3 * total.max(1.0),
+        "{terms:?} vs {total}"
+    );
+    let krivic = std::fs::read_to_string(out.join("traces/krivic_1.5_0_0.csv"))
+        .unwrap_or_else(|e| panic!("{e}"));
     assert!(!krivic.lines().next().unwrap_or_default().contains("cost_"));
     let _ = std::fs::remove_dir_all(&out);
 }

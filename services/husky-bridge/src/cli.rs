@@ -90,7 +90,11 @@ impl BridgeArgs {
             None => BridgeConfig::default(),
         };
         if let Some(conv) = &self.convention {
-            c.convention = if conv == "ros2dds" { Convention::Ros2Dds } else { Convention::RmwZenoh };
+            c.convention = if conv == "ros2dds" {
+                Convention::Ros2Dds
+            } else {
+                Convention::RmwZenoh
+            };
         }
         if let Some(d) = self.distro {
             c.distro = d;
@@ -114,7 +118,8 @@ impl BridgeArgs {
 
 async fn drive(mesh: &MeshArgs, v: f64, omega: f64, seconds: f64, name: &str) -> Result<()> {
     let node = Node::start(mesh, name).await?;
-    let cmds: TypedPublisher<msg::VelocityCommand> = TypedPublisher::declare(node.session(), node.key(Stream::CmdVel), Qos::Control).await?;
+    let cmds: TypedPublisher<msg::VelocityCommand> =
+        TypedPublisher::declare(node.session(), node.key(Stream::CmdVel), Qos::Control).await?;
     let mut seq = Sequencer::default();
     let mut ticker = tokio::time::interval(Duration::from_millis(100));
     let start = std::time::Instant::now();
@@ -146,11 +151,23 @@ pub async fn run(mesh: &MeshArgs, args: &BridgeArgs) -> Result<()> {
             println!("{}", ros::cdr_to_json(type_name, &ros::from_hex(hex)?)?);
             Ok(())
         }
-        Some(BridgeCommand::Drive { v, omega, seconds, name }) => drive(mesh, *v, *omega, *seconds, name).await,
+        Some(BridgeCommand::Drive {
+            v,
+            omega,
+            seconds,
+            name,
+        }) => drive(mesh, *v, *omega, *seconds, name).await,
         None => {
             let cfg = args.settings()?;
             let node = Node::start(mesh, "bridge").await?;
-            let stats = crate::service::run(&node, cfg, args.dry_run, push_proto::node::shutdown_signal()).await.context("bridge");
+            let stats = crate::service::run(
+                &node,
+                cfg,
+                args.dry_run,
+                push_proto::node::shutdown_signal(),
+            )
+            .await
+            .context("bridge");
             node.close().await?;
             tracing::info!(?stats, "bridge stopped");
             stats.map(|_| ())

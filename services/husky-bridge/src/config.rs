@@ -24,7 +24,12 @@ pub struct Topics {
 impl Default for Topics {
     /// Clearpath A200 (Husky) topics.
     fn default() -> Self {
-        Topics { cmd_vel: "cmd_vel".into(), odom: "platform/odom/filtered".into(), scan: "sensors/lidar2d_0/scan".into(), estop: "platform/emergency_stop".into() }
+        Topics {
+            cmd_vel: "cmd_vel".into(),
+            odom: "platform/odom/filtered".into(),
+            scan: "sensors/lidar2d_0/scan".into(),
+            estop: "platform/emergency_stop".into(),
+        }
     }
 }
 
@@ -113,8 +118,10 @@ impl BridgeConfig {
     /// Reads and checks a TOML file.
     pub fn load(path: &Path) -> anyhow::Result<Self> {
         use anyhow::Context;
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let c: BridgeConfig = toml::from_str(&text).with_context(|| format!("bridge settings {}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let c: BridgeConfig =
+            toml::from_str(&text).with_context(|| format!("bridge settings {}", path.display()))?;
         c.validate()?;
         Ok(c)
     }
@@ -123,14 +130,33 @@ impl BridgeConfig {
     pub fn validate(&self) -> anyhow::Result<()> {
         self.limits.validate().map_err(anyhow::Error::msg)?;
         let t = &self.timing;
-        if !(t.rate_hz.is_finite() && t.rate_hz > 0.0 && t.timeout_s.is_finite() && t.timeout_s > 0.0 && t.tick_s >= 0.001 && 2.0 * t.tick_s < t.timeout_s) {
+        if !(t.rate_hz.is_finite()
+            && t.rate_hz > 0.0
+            && t.timeout_s.is_finite()
+            && t.timeout_s > 0.0
+            && t.tick_s >= 0.001
+            && 2.0 * t.tick_s < t.timeout_s)
+        {
             anyhow::bail!("timing: rate_hz and timeout_s must be positive, tick_s within [0.001, timeout_s / 2)");
         }
-        for topic in [&self.topics.cmd_vel, &self.topics.odom, &self.topics.scan, &self.topics.estop].into_iter().chain(self.poses.iter().map(|p| &p.topic)) {
+        for topic in [
+            &self.topics.cmd_vel,
+            &self.topics.odom,
+            &self.topics.scan,
+            &self.topics.estop,
+        ]
+        .into_iter()
+        .chain(self.poses.iter().map(|p| &p.topic))
+        {
             qualify(&self.namespace, topic)?;
         }
         push_proto::keys::check_name("controller", &self.controller)?;
-        if self.node_name.is_empty() || !self.node_name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+        if self.node_name.is_empty()
+            || !self
+                .node_name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_')
+        {
             anyhow::bail!("node_name {:?}: letters, digits and '_'", self.node_name);
         }
         if self.lidar_mount.iter().any(|v| !v.is_finite()) {
@@ -141,7 +167,13 @@ impl BridgeConfig {
 
     /// The key naming of the ROS side.
     pub fn naming(&self) -> Naming {
-        Naming { convention: self.convention, distro: self.distro, domain: self.domain, namespace: self.namespace.clone(), key_prefix: self.key_prefix.clone() }
+        Naming {
+            convention: self.convention,
+            distro: self.distro,
+            domain: self.domain,
+            namespace: self.namespace.clone(),
+            key_prefix: self.key_prefix.clone(),
+        }
     }
 
     /// Whether commands go out as TwistStamped.

@@ -2,7 +2,10 @@
 use clap::Parser;
 
 #[derive(Parser)]
-#[command(name = "push-husky-bridge", about = "Husky ROS 2 bridge (rmw_zenoh / zenoh-bridge-ros2dds) with last-hop safety")]
+#[command(
+    name = "push-husky-bridge",
+    about = "Husky ROS 2 bridge (rmw_zenoh / zenoh-bridge-ros2dds) with last-hop safety"
+)]
 struct Cli {
     #[command(flatten)]
     mesh: push_proto::node::MeshArgs,

@@ -38,7 +38,10 @@ pub struct Time {
 impl Time {
     /// From Unix nanoseconds.
     pub fn from_ns(ns: u64) -> Self {
-        Time { sec: (ns / 1_000_000_000).min(i32::MAX as u64) as i32, nanosec: (ns % 1_000_000_000) as u32 }
+        Time {
+            sec: (ns / 1_000_000_000).min(i32::MAX as u64) as i32,
+            nanosec: (ns % 1_000_000_000) as u32,
+        }
     }
 
     /// To Unix nanoseconds (0 for a negative time).
@@ -93,7 +96,12 @@ pub struct Quaternion {
 impl Default for Quaternion {
     /// The identity (as ROS's default value).
     fn default() -> Self {
-        Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }
+        Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }
     }
 }
 
@@ -101,12 +109,18 @@ impl Quaternion {
     /// A rotation by `yaw` about z.
     pub fn from_yaw(yaw: f64) -> Self {
         let (s, c) = (yaw / 2.0).sin_cos();
-        Quaternion { x: 0.0, y: 0.0, z: s, w: c }
+        Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: s,
+            w: c,
+        }
     }
 
     /// Heading about z of the rotation (the direction of its x axis on the floor).
     pub fn yaw(&self) -> f64 {
-        (2.0 * (self.w * self.z + self.x * self.y)).atan2(1.0 - 2.0 * (self.y * self.y + self.z * self.z))
+        (2.0 * (self.w * self.z + self.x * self.y))
+            .atan2(1.0 - 2.0 * (self.y * self.y + self.z * self.z))
     }
 }
 
@@ -181,7 +195,9 @@ impl<'de> Deserialize<'de> for Covariance {
             fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Covariance, A::Error> {
                 let mut c = [0.0; 36];
                 for (i, slot) in c.iter_mut().enumerate() {
-                    *slot = seq.next_element()?.ok_or_else(|| A::Error::invalid_length(i, &self))?;
+                    *slot = seq
+                        .next_element()?
+                        .ok_or_else(|| A::Error::invalid_length(i, &self))?;
                 }
                 if seq.next_element::<f64>()?.is_some() {
                     return Err(A::Error::invalid_length(37, &self));
@@ -309,7 +325,10 @@ pub fn to_cdr<M: Serialize>(m: &M) -> Result<Vec<u8>, CdrError> {
 pub fn from_cdr<M: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<M, CdrError> {
     // Bound the read by the payload so a bogus length cannot ask for more memory than was sent.
     cdr::deserialize_from::<_, M, _>(bytes, cdr::Bounded(bytes.len() as u64)).map_err(|e| match e {
-        cdr::Error::SizeLimit | cdr::Error::Io(_) => CdrError::Cdr(format!("the payload ({} bytes) ends before the message does", bytes.len())),
+        cdr::Error::SizeLimit | cdr::Error::Io(_) => CdrError::Cdr(format!(
+            "the payload ({} bytes) ends before the message does",
+            bytes.len()
+        )),
         other => CdrError::Cdr(other.to_string()),
     })
 }
@@ -321,9 +340,23 @@ pub fn to_hex(bytes: &[u8]) -> String {
 
 /// Bytes from hex (whitespace, `:` and a `0x` prefix allowed).
 pub fn from_hex(text: &str) -> Result<Vec<u8>, CdrError> {
-    let clean: String = text.trim().trim_start_matches("0x").chars().filter(|c| !c.is_whitespace() && *c != ':').collect();
+    let clean: String = text
+        .trim()
+        .trim_start_matches("0x")
+        .chars()
+        .filter(|c| !c.is_whitespace() && *c != ':')
+        .collect();
     if clean.len() % 2 != 0 {
-        return Err(CdrError::Hex(format!("odd number of digits ({})", clean.len())));
+        return Err(CdrError::Hex(format!(
+            "odd number of digits ({})",
+            clean.len()
+        )));
     }
-    (0..clean.len()).step_by(2).map(|i| u8::from_str_radix(&clean[i..i + 2], 16).map_err(|_| CdrError::Hex(format!("{:?} is not a hex byte", &clean[i..i + 2])))).collect()
+    (0..clean.len())
+        .step_by(2)
+        .map(|i| {
+            u8::from_str_radix(&clean[i..i + 2], 16)
+                .map_err(|_| CdrError::Hex(format!("{:?} is not a hex byte", &clean[i..i + 2])))
+        })
+        .collect()
 }

@@ -26,15 +26,32 @@ impl Default for Limits {
     /// The thesis's real-robot bounds (v ∈ [0, 0.3] m/s, |ω| ≤ 0.3 rad/s); the accelerations are
     /// well inside the Husky's (about 3 m/s²) so the ramp is felt only on a jump.
     fn default() -> Self {
-        Limits { v_min: 0.0, v_max: 0.3, omega_max: 0.3, accel: 1.0, yaw_accel: 2.0 }
+        Limits {
+            v_min: 0.0,
+            v_max: 0.3,
+            omega_max: 0.3,
+            accel: 1.0,
+            yaw_accel: 2.0,
+        }
     }
 }
 
 impl Limits {
     /// Checks the numbers.
     pub fn validate(&self) -> Result<(), String> {
-        let all = [self.v_min, self.v_max, self.omega_max, self.accel, self.yaw_accel];
-        if all.iter().any(|v| !v.is_finite()) || self.v_min > self.v_max || self.omega_max < 0.0 || self.accel <= 0.0 || self.yaw_accel <= 0.0 {
+        let all = [
+            self.v_min,
+            self.v_max,
+            self.omega_max,
+            self.accel,
+            self.yaw_accel,
+        ];
+        if all.iter().any(|v| !v.is_finite())
+            || self.v_min > self.v_max
+            || self.omega_max < 0.0
+            || self.accel <= 0.0
+            || self.yaw_accel <= 0.0
+        {
             return Err(format!("limits: need v_min ≤ v_max, omega_max ≥ 0 and positive accelerations, got {self:?}"));
         }
         Ok(())
@@ -42,7 +59,10 @@ impl Limits {
 
     /// The command within the velocity bounds.
     pub fn clamp(&self, v: f64, omega: f64) -> (f64, f64) {
-        (v.clamp(self.v_min, self.v_max), omega.clamp(-self.omega_max, self.omega_max))
+        (
+            v.clamp(self.v_min, self.v_max),
+            omega.clamp(-self.omega_max, self.omega_max),
+        )
     }
 }
 
@@ -64,7 +84,12 @@ pub struct Timing {
 
 impl Default for Timing {
     fn default() -> Self {
-        Timing { rate_hz: 20.0, timeout_s: 0.25, stop_repeat: 10, tick_s: 0.005 }
+        Timing {
+            rate_hz: 20.0,
+            timeout_s: 0.25,
+            stop_repeat: 10,
+            tick_s: 0.005,
+        }
     }
 }
 
@@ -157,7 +182,10 @@ impl Gate {
     fn ramp(&mut self, now: f64) -> Action {
         let dt = (now - self.last_output).clamp(0.0, self.period());
         let step = |from: f64, to: f64, rate: f64| from + (to - from).clamp(-rate * dt, rate * dt);
-        self.output = (step(self.output.0, self.target.0, self.limits.accel), step(self.output.1, self.target.1, self.limits.yaw_accel));
+        self.output = (
+            step(self.output.0, self.target.0, self.limits.accel),
+            step(self.output.1, self.target.1, self.limits.yaw_accel),
+        );
         self.last_output = now;
         Action::Publish(self.output.0, self.output.1)
     }
@@ -203,7 +231,9 @@ impl Gate {
     pub fn tick(&mut self, now: f64) -> Action {
         let due = now - self.last_output >= self.period() - 1e-6;
         match self.stopped {
-            None if now - self.last_command > self.timing.timeout_s - 2.0 * self.timing.tick_s => self.stop(now, StopReason::Timeout),
+            None if now - self.last_command > self.timing.timeout_s - 2.0 * self.timing.tick_s => {
+                self.stop(now, StopReason::Timeout)
+            }
             None if due => self.ramp(now),
             Some(_) if due && self.zeros_left > 0 => {
                 self.zeros_left -= 1;
@@ -237,7 +267,11 @@ mod tests {
         }
         assert_eq!(g.output(), (0.3, -0.3));
         g.command(t + 0.05, -1.0, 0.0);
-        assert!((g.output().0 - 0.25).abs() < 1e-12, "no reversing, ramped down: {:?}", g.output());
+        assert!(
+            (g.output().0 - 0.25).abs() < 1e-12,
+            "no reversing, ramped down: {:?}",
+            g.output()
+        );
     }
 
     #[test]
@@ -253,10 +287,22 @@ mod tests {
             }
         }
         let first_zero = published.iter().find(|(_, v)| *v == 0.0).map(|p| p.0);
-        assert!(first_zero.is_some_and(|z| z > 0.24 && z <= 0.245 + 1e-9), "{published:?}");
+        assert!(
+            first_zero.is_some_and(|z| z > 0.24 && z <= 0.245 + 1e-9),
+            "{published:?}"
+        );
         assert_eq!(g.stopped(), Some(StopReason::Timeout));
-        let steady: Vec<f64> = published.iter().filter(|(_, v)| *v > 0.0).map(|p| p.0).collect();
-        assert!(steady.windows(2).all(|w| (w[1] - w[0] - 0.05).abs() < 0.006), "20 Hz: {steady:?}");
+        let steady: Vec<f64> = published
+            .iter()
+            .filter(|(_, v)| *v > 0.0)
+            .map(|p| p.0)
+            .collect();
+        assert!(
+            steady
+                .windows(2)
+                .all(|w| (w[1] - w[0] - 0.05).abs() < 0.006),
+            "20 Hz: {steady:?}"
+        );
         // Zeros for a while, then silence.
         let zeros = published.iter().filter(|(_, v)| *v == 0.0).count();
         assert_eq!(zeros, 1 + Timing::default().stop_repeat as usize);
@@ -270,7 +316,10 @@ mod tests {
         assert_eq!(g.command(0.02, 0.2, 0.1), Action::Silent);
         g.set_estop(0.03, false);
         assert!(matches!(g.command(0.04, 0.2, 0.1), Action::Publish(v, _) if v > 0.0));
-        assert_eq!(g.set_controller_alive(0.05, false), Action::Publish(0.0, 0.0));
+        assert_eq!(
+            g.set_controller_alive(0.05, false),
+            Action::Publish(0.0, 0.0)
+        );
         assert_eq!(g.stopped(), Some(StopReason::ControllerGone));
         assert_eq!(g.command(0.06, 0.2, 0.1), Action::Silent);
         assert_eq!(g.rejected, 2);

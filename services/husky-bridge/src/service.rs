@@ -10,12 +10,14 @@ use crate::config::BridgeConfig;
 use crate::ros::{self, Header, Odometry, Time, TwistStamped, Vector3};
 use crate::safety::{Action, Gate, StopReason};
 use crate::wire::{gid, qualify, Attachment, Convention, EntityKind, NodeIdentity};
+use nalgebra::Vector2;
 use push_models::stats::SampleWindow;
 use push_models::Pose2;
-use nalgebra::Vector2;
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
-use push_proto::node::{now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, TypedPublisher};
+use push_proto::node::{
+    now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, TypedPublisher,
+};
 use push_proto::zenoh;
 use push_proto::Validate;
 use std::future::Future;
@@ -50,7 +52,10 @@ pub enum BridgeError {
 }
 
 fn zerr(op: &'static str) -> impl FnOnce(zenoh::Error) -> BridgeError {
-    move |e| BridgeError::Zenoh { op, detail: e.to_string() }
+    move |e| BridgeError::Zenoh {
+        op,
+        detail: e.to_string(),
+    }
 }
 
 /// What the bridge did.
@@ -109,25 +114,59 @@ struct CmdOut {
 }
 
 impl CmdOut {
-    async fn send(&mut self, v: f64, omega: f64, stats: &mut BridgeStats) -> Result<(), BridgeError> {
+    async fn send(
+        &mut self,
+        v: f64,
+        omega: f64,
+        stats: &mut BridgeStats,
+    ) -> Result<(), BridgeError> {
         let now = now_ns();
-        let twist = ros::Twist { linear: Vector3 { x: v, y: 0.0, z: 0.0 }, angular: Vector3 { x: 0.0, y: 0.0, z: omega } };
+        let twist = ros::Twist {
+            linear: Vector3 {
+                x: v,
+                y: 0.0,
+                z: 0.0,
+            },
+            angular: Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: omega,
+            },
+        };
         let bytes = if self.stamped {
-            ros::to_cdr(&TwistStamped { header: Header { stamp: Time::from_ns(now), frame_id: self.frame_id.clone() }, twist })?
+            ros::to_cdr(&TwistStamped {
+                header: Header {
+                    stamp: Time::from_ns(now),
+                    frame_id: self.frame_id.clone(),
+                },
+                twist,
+            })?
         } else {
             ros::to_cdr(&twist)?
         };
         self.seq += 1;
-        let attachment = Attachment { sequence_number: self.seq, source_timestamp: now as i64, gid: self.gid };
+        let attachment = Attachment {
+            sequence_number: self.seq,
+            source_timestamp: now as i64,
+            gid: self.gid,
+        };
         match &self.publisher {
             Some(p) => {
                 let put = p.put(bytes);
-                let put = if self.attach { put.attachment(attachment.encode().to_vec()) } else { put };
+                let put = if self.attach {
+                    put.attachment(attachment.encode().to_vec())
+                } else {
+                    put
+                };
                 put.await.map_err(zerr("put cmd_vel"))?;
             }
             None => {
                 // Dry run: the frame that would go out.
-                let att = if self.attach { format!(" attachment={}", ros::to_hex(&attachment.encode())) } else { String::new() };
+                let att = if self.attach {
+                    format!(" attachment={}", ros::to_hex(&attachment.encode()))
+                } else {
+                    String::new()
+                };
                 println!("{} {}{att}", self.key, ros::to_hex(&bytes));
             }
         }
@@ -160,7 +199,11 @@ pub fn robot_state_from_odometry(o: &Odometry) -> msg::RobotState {
     }
     let stamp = o.header.stamp.to_ns();
     msg::RobotState {
-        header: Some(msg::Header { stamp_ns: if stamp > 0 { stamp } else { now_ns() }, seq: 0, frame_id: "odom".into() }),
+        header: Some(msg::Header {
+            stamp_ns: if stamp > 0 { stamp } else { now_ns() },
+            seq: 0,
+            frame_id: "odom".into(),
+        }),
         x: p.position.x,
         y: p.position.y,
         theta: p.orientation.yaw(),
@@ -173,12 +216,31 @@ pub fn robot_state_from_odometry(o: &Odometry) -> msg::RobotState {
 /// Our scan from a ROS one: the sensor's world pose is the robot's (x, y, θ) composed with the
 /// mount; ranges outside [range_min, range_max] or not finite become +inf (no return).
 pub fn scan_from_ros(s: &ros::LaserScan, robot: [f64; 3], mount: [f64; 3]) -> msg::LaserScan {
-    let at = Pose2::new(robot[0], robot[1], robot[2]).transform_point(Vector2::new(mount[0], mount[1]));
-    let pose = msg::Pose2D { x: at.x, y: at.y, theta: push_models::wrap_angle(robot[2] + mount[2]) };
-    let ranges = s.ranges.iter().map(|&r| if r.is_finite() && r >= s.range_min && r <= s.range_max { r } else { f32::INFINITY }).collect();
+    let at =
+        Pose2::new(robot[0], robot[1], robot[2]).transform_point(Vector2::new(mount[0], mount[1]));
+    let pose = msg::Pose2D {
+        x: at.x,
+        y: at.y,
+        theta: push_models::wrap_angle(robot[2] + mount[2]),
+    };
+    let ranges = s
+        .ranges
+        .iter()
+        .map(|&r| {
+            if r.is_finite() && r >= s.range_min && r <= s.range_max {
+                r
+            } else {
+                f32::INFINITY
+            }
+        })
+        .collect();
     let stamp = s.header.stamp.to_ns();
     msg::LaserScan {
-        header: Some(msg::Header { stamp_ns: if stamp > 0 { stamp } else { now_ns() }, seq: 0, frame_id: "world".into() }),
+        header: Some(msg::Header {
+            stamp_ns: if stamp > 0 { stamp } else { now_ns() },
+            seq: 0,
+            frame_id: "world".into(),
+        }),
         sensor_pose: Some(pose),
         angle_min: s.angle_min,
         angle_max: s.angle_max,
@@ -194,7 +256,11 @@ pub fn body_pose_from_ros(p: &ros::PoseStamped, body: String) -> msg::BodyPose {
     let stamp = p.header.stamp.to_ns();
     let (pos, q) = (p.pose.position, p.pose.orientation);
     msg::BodyPose {
-        header: Some(msg::Header { stamp_ns: if stamp > 0 { stamp } else { now_ns() }, seq: 0, frame_id: p.header.frame_id.clone() }),
+        header: Some(msg::Header {
+            stamp_ns: if stamp > 0 { stamp } else { now_ns() },
+            seq: 0,
+            frame_id: p.header.frame_id.clone(),
+        }),
         name: body,
         x: pos.x,
         y: pos.y,
@@ -208,7 +274,11 @@ pub fn body_pose_from_ros(p: &ros::PoseStamped, body: String) -> msg::BodyPose {
 }
 
 /// A ROS payload decoded, or counted and logged as bad.
-fn decode_ros<M: for<'de> serde::Deserialize<'de>>(bytes: &[u8], what: &'static str, stats: &mut BridgeStats) -> Option<M> {
+fn decode_ros<M: for<'de> serde::Deserialize<'de>>(
+    bytes: &[u8],
+    what: &'static str,
+    stats: &mut BridgeStats,
+) -> Option<M> {
     match ros::from_cdr::<M>(bytes) {
         Ok(m) => Some(m),
         Err(e) => {
@@ -228,7 +298,11 @@ fn set_seq(header: &mut Option<msg::Header>, seq: &mut u64) {
 }
 
 /// Publishes a message that validates (1), or counts it as bad (0).
-async fn put_valid<M: prost::Message + push_proto::descriptor::Named + Validate>(p: &TypedPublisher<M>, m: &M, bad: &mut u64) -> Result<u64, BridgeError> {
+async fn put_valid<M: prost::Message + push_proto::descriptor::Named + Validate>(
+    p: &TypedPublisher<M>,
+    m: &M,
+    bad: &mut u64,
+) -> Result<u64, BridgeError> {
     if m.validate().is_ok() {
         p.put(m).await?;
         Ok(1)
@@ -240,40 +314,95 @@ async fn put_valid<M: prost::Message + push_proto::descriptor::Named + Validate>
 
 /// Runs the bridge until `shutdown` resolves. `dry_run` prints the CDR frames instead of
 /// publishing them on the ROS side.
-pub async fn run(node: &Node, cfg: BridgeConfig, dry_run: bool, shutdown: impl Future<Output = ()>) -> Result<BridgeStats, BridgeError> {
-    cfg.validate().map_err(|e| BridgeError::Zenoh { op: "settings", detail: e.to_string() })?;
+pub async fn run(
+    node: &Node,
+    cfg: BridgeConfig,
+    dry_run: bool,
+    shutdown: impl Future<Output = ()>,
+) -> Result<BridgeStats, BridgeError> {
+    cfg.validate().map_err(|e| BridgeError::Zenoh {
+        op: "settings",
+        detail: e.to_string(),
+    })?;
     let robot = node.robot().to_string();
     let own_ros_session = if cfg.ros_connect.is_empty() {
         None
     } else {
-        let m = push_proto::node::MeshArgs { robot: robot.clone(), zenoh_config: None, mode: Some("client".into()), connect: cfg.ros_connect.clone(), listen: Vec::new(), multicast: Some(false) };
+        let m = push_proto::node::MeshArgs {
+            robot: robot.clone(),
+            zenoh_config: None,
+            mode: Some("client".into()),
+            connect: cfg.ros_connect.clone(),
+            listen: Vec::new(),
+            multicast: Some(false),
+        };
         Some(m.open_with_retry(Duration::from_secs(10)).await?)
     };
     let ros: &Session = own_ros_session.as_ref().unwrap_or(node.session());
     let naming = cfg.naming();
     let stamped = cfg.stamped_commands();
-    let cmd_type = if stamped { "geometry_msgs/msg/TwistStamped" } else { "geometry_msgs/msg/Twist" };
+    let cmd_type = if stamped {
+        "geometry_msgs/msg/TwistStamped"
+    } else {
+        "geometry_msgs/msg/Twist"
+    };
     let cmd_key = naming.topic_key(&cfg.topics.cmd_vel, cmd_type)?;
     let zid = ros.zid().to_string();
     let rmw = cfg.convention == Convention::RmwZenoh;
 
     // The ROS graph: the node and its endpoints (rmw_zenoh only).
-    let identity = NodeIdentity { domain: cfg.domain, zid: zid.clone(), node_id: 0, namespace: cfg.namespace.clone(), name: cfg.node_name.clone() };
+    let identity = NodeIdentity {
+        domain: cfg.domain,
+        zid: zid.clone(),
+        node_id: 0,
+        namespace: cfg.namespace.clone(),
+        name: cfg.node_name.clone(),
+    };
     let mut tokens = Vec::new();
     let mut endpoints: Vec<(EntityKind, String, &str)> = vec![
-        (EntityKind::Publisher, qualify(&cfg.namespace, &cfg.topics.cmd_vel)?, cmd_type),
-        (EntityKind::Subscription, qualify(&cfg.namespace, &cfg.topics.odom)?, "nav_msgs/msg/Odometry"),
-        (EntityKind::Subscription, qualify(&cfg.namespace, &cfg.topics.scan)?, "sensor_msgs/msg/LaserScan"),
-        (EntityKind::Subscription, qualify(&cfg.namespace, &cfg.topics.estop)?, "std_msgs/msg/Bool"),
+        (
+            EntityKind::Publisher,
+            qualify(&cfg.namespace, &cfg.topics.cmd_vel)?,
+            cmd_type,
+        ),
+        (
+            EntityKind::Subscription,
+            qualify(&cfg.namespace, &cfg.topics.odom)?,
+            "nav_msgs/msg/Odometry",
+        ),
+        (
+            EntityKind::Subscription,
+            qualify(&cfg.namespace, &cfg.topics.scan)?,
+            "sensor_msgs/msg/LaserScan",
+        ),
+        (
+            EntityKind::Subscription,
+            qualify(&cfg.namespace, &cfg.topics.estop)?,
+            "std_msgs/msg/Bool",
+        ),
     ];
     for p in &cfg.poses {
-        endpoints.push((EntityKind::Subscription, qualify(&cfg.namespace, &p.topic)?, "geometry_msgs/msg/PoseStamped"));
+        endpoints.push((
+            EntityKind::Subscription,
+            qualify(&cfg.namespace, &p.topic)?,
+            "geometry_msgs/msg/PoseStamped",
+        ));
     }
     if rmw && !dry_run {
-        tokens.push(ros.liveliness().declare_token(identity.node_token()).await.map_err(zerr("declare node token"))?);
+        tokens.push(
+            ros.liveliness()
+                .declare_token(identity.node_token())
+                .await
+                .map_err(zerr("declare node token"))?,
+        );
         for (i, (kind, topic, ty)) in endpoints.iter().enumerate() {
             let t = identity.entity_token(*kind, i as u32 + 1, topic, ty, cfg.distro)?;
-            tokens.push(ros.liveliness().declare_token(t).await.map_err(zerr("declare endpoint token"))?);
+            tokens.push(
+                ros.liveliness()
+                    .declare_token(t)
+                    .await
+                    .map_err(zerr("declare endpoint token"))?,
+            );
         }
     }
 
@@ -290,7 +419,15 @@ pub async fn run(node: &Node, cfg: BridgeConfig, dry_run: bool, shutdown: impl F
                 .map_err(zerr("declare cmd_vel publisher"))?,
         )
     };
-    let mut out = CmdOut { publisher, key: cmd_key.clone(), stamped, frame_id: cfg.cmd_frame_id.clone(), gid: gid(&zid, 1), seq: 0, attach: rmw };
+    let mut out = CmdOut {
+        publisher,
+        key: cmd_key.clone(),
+        stamped,
+        frame_id: cfg.cmd_frame_id.clone(),
+        gid: gid(&zid, 1),
+        seq: 0,
+        attach: rmw,
+    };
 
     // ROS inputs, through one channel.
     let (ros_tx, mut ros_rx) = tokio::sync::mpsc::channel::<RosInput>(1024);
@@ -308,20 +445,48 @@ pub async fn run(node: &Node, cfg: BridgeConfig, dry_run: bool, shutdown: impl F
                 .map_err(zerr("declare ROS subscriber"))
         }
     };
-    ros_subs.push(subscribe(naming.subscribe_key(&cfg.topics.odom, "nav_msgs/msg/Odometry")?, Arc::new(RosInput::Odom)).await?);
-    ros_subs.push(subscribe(naming.subscribe_key(&cfg.topics.scan, "sensor_msgs/msg/LaserScan")?, Arc::new(RosInput::Scan)).await?);
-    ros_subs.push(subscribe(naming.subscribe_key(&cfg.topics.estop, "std_msgs/msg/Bool")?, Arc::new(RosInput::EStop)).await?);
+    ros_subs.push(
+        subscribe(
+            naming.subscribe_key(&cfg.topics.odom, "nav_msgs/msg/Odometry")?,
+            Arc::new(RosInput::Odom),
+        )
+        .await?,
+    );
+    ros_subs.push(
+        subscribe(
+            naming.subscribe_key(&cfg.topics.scan, "sensor_msgs/msg/LaserScan")?,
+            Arc::new(RosInput::Scan),
+        )
+        .await?,
+    );
+    ros_subs.push(
+        subscribe(
+            naming.subscribe_key(&cfg.topics.estop, "std_msgs/msg/Bool")?,
+            Arc::new(RosInput::EStop),
+        )
+        .await?,
+    );
     for p in &cfg.poses {
         let body = p.body.clone();
-        ros_subs.push(subscribe(naming.subscribe_key(&p.topic, "geometry_msgs/msg/PoseStamped")?, Arc::new(move |b| RosInput::Pose(body.clone(), b))).await?);
+        ros_subs.push(
+            subscribe(
+                naming.subscribe_key(&p.topic, "geometry_msgs/msg/PoseStamped")?,
+                Arc::new(move |b| RosInput::Pose(body.clone(), b)),
+            )
+            .await?,
+        );
     }
 
     // Mesh inputs: only the controller's command key, and its liveliness token.
     let (mesh_tx, mut mesh_rx) = tokio::sync::mpsc::channel::<MeshInput>(1024);
     let tx = mesh_tx.clone();
-    let _cmds = CallbackSubscriber::declare(node.session(), keys::stream(&robot, Stream::CmdVel), move |c: Received<msg::VelocityCommand>| {
-        let _ = tx.try_send(MeshInput::Command(c));
-    })
+    let _cmds = CallbackSubscriber::declare(
+        node.session(),
+        keys::stream(&robot, Stream::CmdVel),
+        move |c: Received<msg::VelocityCommand>| {
+            let _ = tx.try_send(MeshInput::Command(c));
+        },
+    )
     .await?;
     let tx = mesh_tx.clone();
     let _alive = node
@@ -336,15 +501,34 @@ pub async fn run(node: &Node, cfg: BridgeConfig, dry_run: bool, shutdown: impl F
         .map_err(zerr("declare liveliness subscriber"))?;
     let latest_state: Arc<Mutex<Option<[f64; 3]>>> = Arc::new(Mutex::new(None));
     let sink = latest_state.clone();
-    let _state = CallbackSubscriber::declare(node.session(), keys::stream(&robot, Stream::State), move |s: Received<msg::PushState>| {
-        if let (Some(r), Ok(mut slot)) = (s.msg.robot.as_ref(), sink.lock()) {
-            *slot = Some([r.x, r.y, r.theta]);
-        }
-    })
+    let _state = CallbackSubscriber::declare(
+        node.session(),
+        keys::stream(&robot, Stream::State),
+        move |s: Received<msg::PushState>| {
+            if let (Some(r), Ok(mut slot)) = (s.msg.robot.as_ref(), sink.lock()) {
+                *slot = Some([r.x, r.y, r.theta]);
+            }
+        },
+    )
     .await?;
-    let odom_pub: TypedPublisher<msg::RobotState> = TypedPublisher::declare(node.session(), keys::stream(&robot, Stream::Odom), Qos::State).await?;
-    let scan_pub: TypedPublisher<msg::LaserScan> = TypedPublisher::declare(node.session(), keys::stream(&robot, Stream::Scan), Qos::Bulk).await?;
-    let pose_pub: TypedPublisher<msg::BodyPose> = TypedPublisher::declare(node.session(), keys::stream(&robot, Stream::MocapPose), Qos::State).await?;
+    let odom_pub: TypedPublisher<msg::RobotState> = TypedPublisher::declare(
+        node.session(),
+        keys::stream(&robot, Stream::Odom),
+        Qos::State,
+    )
+    .await?;
+    let scan_pub: TypedPublisher<msg::LaserScan> = TypedPublisher::declare(
+        node.session(),
+        keys::stream(&robot, Stream::Scan),
+        Qos::Bulk,
+    )
+    .await?;
+    let pose_pub: TypedPublisher<msg::BodyPose> = TypedPublisher::declare(
+        node.session(),
+        keys::stream(&robot, Stream::MocapPose),
+        Qos::State,
+    )
+    .await?;
     tracing::info!(cmd_key = %cmd_key, convention = ?cfg.convention, distro = ?cfg.distro, controller = %cfg.controller, dry_run, "bridge up");
 
     let mut gate = Gate::new(cfg.limits, cfg.timing);

@@ -26,7 +26,9 @@ impl std::str::FromStr for Distro {
         match s.to_ascii_lowercase().as_str() {
             "humble" => Ok(Distro::Humble),
             "jazzy" | "kilted" | "rolling" => Ok(Distro::Jazzy),
-            other => Err(format!("unknown ROS 2 distribution {other:?} (humble, jazzy, kilted, rolling)")),
+            other => Err(format!(
+                "unknown ROS 2 distribution {other:?} (humble, jazzy, kilted, rolling)"
+            )),
         }
     }
 }
@@ -54,34 +56,101 @@ struct Field {
 }
 
 const fn f(name: &'static str, type_id: u8) -> Field {
-    Field { name, type_id, capacity: 0, nested: "" }
+    Field {
+        name,
+        type_id,
+        capacity: 0,
+        nested: "",
+    }
 }
 
 const fn nested(name: &'static str, ty: &'static str) -> Field {
-    Field { name, type_id: NESTED, capacity: 0, nested: ty }
+    Field {
+        name,
+        type_id: NESTED,
+        capacity: 0,
+        nested: ty,
+    }
 }
 
 const XYZ: &[Field] = &[f("x", DOUBLE), f("y", DOUBLE), f("z", DOUBLE)];
-const COVARIANCE: Field = Field { name: "covariance", type_id: DOUBLE + ARRAY, capacity: 36, nested: "" };
+const COVARIANCE: Field = Field {
+    name: "covariance",
+    type_id: DOUBLE + ARRAY,
+    capacity: 36,
+    nested: "",
+};
 
 /// The fields of every type the bridge uses (from the .msg definitions).
 static TYPES: &[(&str, &[Field])] = &[
-    ("builtin_interfaces/msg/Time", &[f("sec", INT32), f("nanosec", UINT32)]),
-    ("std_msgs/msg/Header", &[nested("stamp", "builtin_interfaces/msg/Time"), f("frame_id", STRING)]),
+    (
+        "builtin_interfaces/msg/Time",
+        &[f("sec", INT32), f("nanosec", UINT32)],
+    ),
+    (
+        "std_msgs/msg/Header",
+        &[
+            nested("stamp", "builtin_interfaces/msg/Time"),
+            f("frame_id", STRING),
+        ],
+    ),
     ("std_msgs/msg/Bool", &[f("data", BOOLEAN)]),
     ("std_msgs/msg/String", &[f("data", STRING)]),
     ("geometry_msgs/msg/Vector3", XYZ),
     ("geometry_msgs/msg/Point", XYZ),
-    ("geometry_msgs/msg/Quaternion", &[f("x", DOUBLE), f("y", DOUBLE), f("z", DOUBLE), f("w", DOUBLE)]),
-    ("geometry_msgs/msg/Twist", &[nested("linear", "geometry_msgs/msg/Vector3"), nested("angular", "geometry_msgs/msg/Vector3")]),
-    ("geometry_msgs/msg/TwistStamped", &[nested("header", "std_msgs/msg/Header"), nested("twist", "geometry_msgs/msg/Twist")]),
-    ("geometry_msgs/msg/Pose", &[nested("position", "geometry_msgs/msg/Point"), nested("orientation", "geometry_msgs/msg/Quaternion")]),
-    ("geometry_msgs/msg/PoseStamped", &[nested("header", "std_msgs/msg/Header"), nested("pose", "geometry_msgs/msg/Pose")]),
-    ("geometry_msgs/msg/PoseWithCovariance", &[nested("pose", "geometry_msgs/msg/Pose"), COVARIANCE]),
-    ("geometry_msgs/msg/TwistWithCovariance", &[nested("twist", "geometry_msgs/msg/Twist"), COVARIANCE]),
+    (
+        "geometry_msgs/msg/Quaternion",
+        &[
+            f("x", DOUBLE),
+            f("y", DOUBLE),
+            f("z", DOUBLE),
+            f("w", DOUBLE),
+        ],
+    ),
+    (
+        "geometry_msgs/msg/Twist",
+        &[
+            nested("linear", "geometry_msgs/msg/Vector3"),
+            nested("angular", "geometry_msgs/msg/Vector3"),
+        ],
+    ),
+    (
+        "geometry_msgs/msg/TwistStamped",
+        &[
+            nested("header", "std_msgs/msg/Header"),
+            nested("twist", "geometry_msgs/msg/Twist"),
+        ],
+    ),
+    (
+        "geometry_msgs/msg/Pose",
+        &[
+            nested("position", "geometry_msgs/msg/Point"),
+            nested("orientation", "geometry_msgs/msg/Quaternion"),
+        ],
+    ),
+    (
+        "geometry_msgs/msg/PoseStamped",
+        &[
+            nested("header", "std_msgs/msg/Header"),
+            nested("pose", "geometry_msgs/msg/Pose"),
+        ],
+    ),
+    (
+        "geometry_msgs/msg/PoseWithCovariance",
+        &[nested("pose", "geometry_msgs/msg/Pose"), COVARIANCE],
+    ),
+    (
+        "geometry_msgs/msg/TwistWithCovariance",
+        &[nested("twist", "geometry_msgs/msg/Twist"), COVARIANCE],
+    ),
     (
         "nav_msgs/msg/Odometry",
-        &[nested("header", "std_msgs/msg/Header"), f("child_frame_id", STRING), nested("pose", "geometry_msgs/msg/PoseWithCovariance"), nested("twist", "geometry_msgs/msg/TwistWithCovariance")],
+        &[
+            nested("header", "std_msgs/msg/Header"),
+            f("child_frame_id", STRING),
+            nested("pose", "geometry_msgs/msg/PoseWithCovariance"),
+            nested("twist", "geometry_msgs/msg/TwistWithCovariance"),
+        ],
     ),
     (
         "sensor_msgs/msg/LaserScan",
@@ -112,7 +181,9 @@ fn json_string(s: &str) -> String {
         match c {
             '"' => out.push_str("\\\""),
             '\\' => out.push_str("\\\\"),
-            c if (c as u32) < 0x20 || !c.is_ascii() => out.push_str(&format!("\\u{:04x}", c as u32)),
+            c if (c as u32) < 0x20 || !c.is_ascii() => {
+                out.push_str(&format!("\\u{:04x}", c as u32))
+            }
             c => out.push(c),
         }
     }
@@ -133,7 +204,11 @@ fn description_json(type_name: &str, fields: &[Field]) -> String {
             )
         })
         .collect();
-    format!("{{\"type_name\": {}, \"fields\": [{}]}}", json_string(type_name), fields.join(", "))
+    format!(
+        "{{\"type_name\": {}, \"fields\": [{}]}}",
+        json_string(type_name),
+        fields.join(", ")
+    )
 }
 
 fn referenced(type_name: &str, acc: &mut BTreeSet<&'static str>) {
@@ -149,15 +224,28 @@ pub fn hashable_json(type_name: &str) -> Option<String> {
     let fields = fields_of(type_name)?;
     let mut refs = BTreeSet::new();
     referenced(type_name, &mut refs);
-    let refs: Vec<String> = refs.iter().filter_map(|r| fields_of(r).map(|f| description_json(r, f))).collect();
-    Some(format!("{{\"type_description\": {}, \"referenced_type_descriptions\": [{}]}}", description_json(type_name, fields), refs.join(", ")))
+    let refs: Vec<String> = refs
+        .iter()
+        .filter_map(|r| fields_of(r).map(|f| description_json(r, f)))
+        .collect();
+    Some(format!(
+        "{{\"type_description\": {}, \"referenced_type_descriptions\": [{}]}}",
+        description_json(type_name, fields),
+        refs.join(", ")
+    ))
 }
 
 /// `RIHS01_<sha256 hex>` of a type.
 pub fn rihs01(type_name: &str) -> Option<String> {
     let json = hashable_json(type_name)?;
     let digest = Sha256::digest(json.as_bytes());
-    Some(format!("RIHS01_{}", digest.iter().map(|b| format!("{b:02x}")).collect::<String>()))
+    Some(format!(
+        "RIHS01_{}",
+        digest
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect::<String>()
+    ))
 }
 
 /// The type-hash chunk of an rmw_zenoh key for `distro`.
@@ -172,7 +260,9 @@ pub fn type_hash(type_name: &str, distro: Distro) -> Option<String> {
 pub fn dds_type_name(type_name: &str) -> Option<String> {
     let mut parts = type_name.split('/');
     match (parts.next(), parts.next(), parts.next(), parts.next()) {
-        (Some(pkg), Some(kind), Some(name), None) if !pkg.is_empty() && !name.is_empty() => Some(format!("{pkg}::{kind}::dds_::{name}_")),
+        (Some(pkg), Some(kind), Some(name), None) if !pkg.is_empty() && !name.is_empty() => {
+            Some(format!("{pkg}::{kind}::dds_::{name}_"))
+        }
         _ => None,
     }
 }

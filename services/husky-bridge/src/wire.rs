@@ -54,7 +54,10 @@ pub struct Naming {
 }
 
 fn check_ros_name(s: &str) -> Result<(), WireError> {
-    let ok = s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '/') && !s.contains("//");
+    let ok = s
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '/')
+        && !s.contains("//");
     if ok {
         Ok(())
     } else {
@@ -71,8 +74,16 @@ pub fn qualify(namespace: &str, topic: &str) -> Result<String, WireError> {
     if topic.is_empty() {
         return Err(WireError::Name(topic.to_string()));
     }
-    let full = if topic.starts_with('/') { topic.to_string() } else { format!("{}/{}", namespace.trim_end_matches('/'), topic) };
-    Ok(if full.starts_with('/') { full } else { format!("/{full}") })
+    let full = if topic.starts_with('/') {
+        topic.to_string()
+    } else {
+        format!("{}/{}", namespace.trim_end_matches('/'), topic)
+    };
+    Ok(if full.starts_with('/') {
+        full
+    } else {
+        format!("/{full}")
+    })
 }
 
 /// A ROS name with '/' replaced by '%', as liveliness tokens carry names (`%` alone for `/` or "").
@@ -91,11 +102,17 @@ impl Naming {
         let bare = fq.trim_start_matches('/');
         match self.convention {
             Convention::RmwZenoh => {
-                let dds = dds_type_name(type_name).ok_or_else(|| WireError::Type(type_name.to_string()))?;
-                let hash = type_hash(type_name, self.distro).ok_or_else(|| WireError::Type(type_name.to_string()))?;
+                let dds = dds_type_name(type_name)
+                    .ok_or_else(|| WireError::Type(type_name.to_string()))?;
+                let hash = type_hash(type_name, self.distro)
+                    .ok_or_else(|| WireError::Type(type_name.to_string()))?;
                 Ok(format!("{}/{bare}/{dds}/{hash}", self.domain))
             }
-            Convention::Ros2Dds => Ok(if self.key_prefix.is_empty() { bare.to_string() } else { format!("{}/{bare}", self.key_prefix.trim_matches('/')) }),
+            Convention::Ros2Dds => Ok(if self.key_prefix.is_empty() {
+                bare.to_string()
+            } else {
+                format!("{}/{bare}", self.key_prefix.trim_matches('/'))
+            }),
         }
     }
 
@@ -149,13 +166,20 @@ impl Attachment {
         ts.copy_from_slice(&bytes[8..16]);
         let mut gid = [0u8; 16];
         gid.copy_from_slice(&bytes[17..33]);
-        Ok(Attachment { sequence_number: i64::from_le_bytes(seq), source_timestamp: i64::from_le_bytes(ts), gid })
+        Ok(Attachment {
+            sequence_number: i64::from_le_bytes(seq),
+            source_timestamp: i64::from_le_bytes(ts),
+            gid,
+        })
     }
 }
 
 /// A publisher's GID: the first 16 bytes of SHA-256(session id, entity id).
 pub fn gid(zid: &str, entity: u32) -> [u8; 16] {
-    let d = Sha256::new().chain_update(zid.as_bytes()).chain_update(entity.to_le_bytes()).finalize();
+    let d = Sha256::new()
+        .chain_update(zid.as_bytes())
+        .chain_update(entity.to_le_bytes())
+        .finalize();
     let mut g = [0u8; 16];
     g.copy_from_slice(&d[..16]);
     g
@@ -204,13 +228,30 @@ pub struct NodeIdentity {
 impl NodeIdentity {
     /// `@ros2_lv/<domain>/<zid>/<nid>/<nid>/NN/%/<namespace>/<name>`
     pub fn node_token(&self) -> String {
-        format!("@ros2_lv/{}/{}/{}/{}/{}/%/{}/{}", self.domain, self.zid, self.node_id, self.node_id, EntityKind::Node.code(), mangle(&self.namespace), self.name)
+        format!(
+            "@ros2_lv/{}/{}/{}/{}/{}/%/{}/{}",
+            self.domain,
+            self.zid,
+            self.node_id,
+            self.node_id,
+            EntityKind::Node.code(),
+            mangle(&self.namespace),
+            self.name
+        )
     }
 
     /// `@ros2_lv/<domain>/<zid>/<nid>/<eid>/MP|MS/%/<namespace>/<name>/<topic>/<type>/<hash>/<qos>`
-    pub fn entity_token(&self, kind: EntityKind, entity_id: u32, fq_topic: &str, type_name: &str, distro: Distro) -> Result<String, WireError> {
+    pub fn entity_token(
+        &self,
+        kind: EntityKind,
+        entity_id: u32,
+        fq_topic: &str,
+        type_name: &str,
+        distro: Distro,
+    ) -> Result<String, WireError> {
         let dds = dds_type_name(type_name).ok_or_else(|| WireError::Type(type_name.to_string()))?;
-        let hash = type_hash(type_name, distro).ok_or_else(|| WireError::Type(type_name.to_string()))?;
+        let hash =
+            type_hash(type_name, distro).ok_or_else(|| WireError::Type(type_name.to_string()))?;
         Ok(format!(
             "@ros2_lv/{}/{}/{}/{}/{}/%/{}/{}/{}/{dds}/{hash}/{DEFAULT_QOS}",
             self.domain,

@@ -112,7 +112,12 @@ pub fn publish_time(data: &[u8], schema: Option<&str>, log_time: u64) -> u64 {
     if schema.is_none() {
         return log_time;
     }
-    HeaderOnly::decode(data).ok().and_then(|h| h.header).map(|h| h.stamp_ns).filter(|s| *s > 0).unwrap_or(log_time)
+    HeaderOnly::decode(data)
+        .ok()
+        .and_then(|h| h.header)
+        .map(|h| h.stamp_ns)
+        .filter(|s| *s > 0)
+        .unwrap_or(log_time)
 }
 
 /// The path of file `index` of a recording that starts at `first` (`run.mcap`, `run_001.mcap`, ...).
@@ -120,8 +125,14 @@ pub fn rotated_path(first: &Path, index: usize) -> PathBuf {
     if index == 0 {
         return first.to_path_buf();
     }
-    let stem = first.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "recording".into());
-    let ext = first.extension().map(|e| e.to_string_lossy().to_string()).unwrap_or_else(|| "mcap".into());
+    let stem = first
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| "recording".into());
+    let ext = first
+        .extension()
+        .map(|e| e.to_string_lossy().to_string())
+        .unwrap_or_else(|| "mcap".into());
     first.with_file_name(format!("{stem}_{index:03}.{ext}"))
 }
 
@@ -138,7 +149,15 @@ struct Writer {
 
 impl Writer {
     fn new(cfg: LoggerConfig) -> Result<Self, LoggerError> {
-        let mut w = Writer { cfg, recorder: None, index: 0, opened: Instant::now(), bytes: 0, last_flush: Instant::now(), stats: LoggerStats::default() };
+        let mut w = Writer {
+            cfg,
+            recorder: None,
+            index: 0,
+            opened: Instant::now(),
+            bytes: 0,
+            last_flush: Instant::now(),
+            stats: LoggerStats::default(),
+        };
         w.open()?;
         Ok(w)
     }
@@ -146,11 +165,15 @@ impl Writer {
     fn open(&mut self) -> Result<(), LoggerError> {
         let path = rotated_path(&self.cfg.out, self.index);
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| LoggerError::Config(format!("creating {}: {e}", dir.display())))?;
+            std::fs::create_dir_all(dir)
+                .map_err(|e| LoggerError::Config(format!("creating {}: {e}", dir.display())))?;
         }
         let mut rec = McapRecorder::create(&path)?;
         let mut meta = self.cfg.metadata.clone();
-        meta.insert("software".into(), format!("push-logger {}", env!("CARGO_PKG_VERSION")));
+        meta.insert(
+            "software".into(),
+            format!("push-logger {}", env!("CARGO_PKG_VERSION")),
+        );
         meta.insert("keys".into(), self.cfg.keys.join(","));
         meta.insert("file_index".into(), self.index.to_string());
         rec.metadata("push.logger", meta)?;
@@ -164,7 +187,9 @@ impl Writer {
     }
 
     fn write(&mut self, m: Incoming) -> Result<(), LoggerError> {
-        let Some(rec) = self.recorder.as_mut() else { return Err(LoggerError::Writer("no open file".into())) };
+        let Some(rec) = self.recorder.as_mut() else {
+            return Err(LoggerError::Writer("no open file".into()));
+        };
         let publish = publish_time(&m.data, m.schema.as_deref(), m.log_time);
         rec.write_raw(&m.key, m.schema.as_deref(), &m.data, m.log_time, publish)?;
         self.stats.recorded += 1;
@@ -173,7 +198,10 @@ impl Writer {
         }
         self.bytes += m.data.len() as u64;
         let by_size = self.cfg.rotate_bytes.is_some_and(|b| self.bytes >= b);
-        let by_time = self.cfg.rotate_after.is_some_and(|d| self.opened.elapsed() >= d);
+        let by_time = self
+            .cfg
+            .rotate_after
+            .is_some_and(|d| self.opened.elapsed() >= d);
         if by_size || by_time {
             self.close()?;
             self.index += 1;
@@ -200,7 +228,10 @@ impl Writer {
     }
 }
 
-fn writer_loop(cfg: LoggerConfig, rx: mpsc::Receiver<Incoming>) -> Result<LoggerStats, LoggerError> {
+fn writer_loop(
+    cfg: LoggerConfig,
+    rx: mpsc::Receiver<Incoming>,
+) -> Result<LoggerStats, LoggerError> {
     let interval = cfg.flush_interval.max(Duration::from_millis(10));
     let mut w = Writer::new(cfg)?;
     loop {
@@ -217,7 +248,12 @@ fn writer_loop(cfg: LoggerConfig, rx: mpsc::Receiver<Incoming>) -> Result<Logger
 
 /// Records until `shutdown` resolves, then drains the queue, writes the summary and returns what
 /// it did. `ready` is called once the subscribers are declared.
-pub async fn run(node: &Node, cfg: LoggerConfig, shutdown: impl Future<Output = ()>, ready: impl FnOnce()) -> Result<LoggerStats, LoggerError> {
+pub async fn run(
+    node: &Node,
+    cfg: LoggerConfig,
+    shutdown: impl Future<Output = ()>,
+    ready: impl FnOnce(),
+) -> Result<LoggerStats, LoggerError> {
     if cfg.keys.is_empty() {
         return Err(LoggerError::Config("no key expressions to record".into()));
     }
@@ -226,7 +262,10 @@ pub async fn run(node: &Node, cfg: LoggerConfig, shutdown: impl Future<Output = 
     }
     let (tx, rx) = mpsc::sync_channel::<Incoming>(cfg.queue.max(1));
     let writer_cfg = cfg.clone();
-    let writer = std::thread::Builder::new().name("logger-writer".into()).spawn(move || writer_loop(writer_cfg, rx)).map_err(|e| LoggerError::Writer(e.to_string()))?;
+    let writer = std::thread::Builder::new()
+        .name("logger-writer".into())
+        .spawn(move || writer_loop(writer_cfg, rx))
+        .map_err(|e| LoggerError::Writer(e.to_string()))?;
     let received = Arc::new(AtomicU64::new(0));
     let drops = Arc::new(AtomicU64::new(0));
     let mut subscribers = Vec::new();
@@ -240,7 +279,12 @@ pub async fn run(node: &Node, cfg: LoggerConfig, shutdown: impl Future<Output = 
                     return;
                 }
                 received.fetch_add(1, Ordering::Relaxed);
-                let m = Incoming { key: sample.key_expr().as_str().to_string(), schema: message_type_of(sample.encoding()), data: sample.payload().to_bytes().into_owned(), log_time: now_ns() };
+                let m = Incoming {
+                    key: sample.key_expr().as_str().to_string(),
+                    schema: message_type_of(sample.encoding()),
+                    data: sample.payload().to_bytes().into_owned(),
+                    log_time: now_ns(),
+                };
                 if tx.try_send(m).is_err() {
                     let n = drops.fetch_add(1, Ordering::Relaxed) + 1;
                     if n.is_power_of_two() {
@@ -249,7 +293,10 @@ pub async fn run(node: &Node, cfg: LoggerConfig, shutdown: impl Future<Output = 
                 }
             })
             .await
-            .map_err(|e| NodeError::Zenoh { op: "declare subscriber", detail: e.to_string() })?;
+            .map_err(|e| NodeError::Zenoh {
+                op: "declare subscriber",
+                detail: e.to_string(),
+            })?;
         subscribers.push(sub);
     }
     drop(tx);
@@ -259,7 +306,10 @@ pub async fn run(node: &Node, cfg: LoggerConfig, shutdown: impl Future<Output = 
     for s in subscribers {
         let _ = s.undeclare().await;
     }
-    let mut stats = tokio::task::spawn_blocking(move || writer.join()).await.map_err(|e| LoggerError::Writer(e.to_string()))?.map_err(|_| LoggerError::Writer("panicked".into()))??;
+    let mut stats = tokio::task::spawn_blocking(move || writer.join())
+        .await
+        .map_err(|e| LoggerError::Writer(e.to_string()))?
+        .map_err(|_| LoggerError::Writer("panicked".into()))??;
     stats.received = received.load(Ordering::Relaxed);
     stats.queue_drops = drops.load(Ordering::Relaxed);
     Ok(stats)
@@ -292,26 +342,55 @@ impl LoggerArgs {
         if !self.keys.is_empty() {
             cfg.keys = self.keys.clone();
         }
-        let secs = |what: &str, v: f64| if v.is_finite() && v > 0.0 { Ok(Duration::from_secs_f64(v)) } else { Err(LoggerError::Config(format!("{what} must be > 0, got {v}"))) };
+        let secs = |what: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(Duration::from_secs_f64(v))
+            } else {
+                Err(LoggerError::Config(format!("{what} must be > 0, got {v}")))
+            }
+        };
         cfg.flush_interval = secs("--flush", self.flush)?;
-        cfg.rotate_after = self.rotate_seconds.map(|s| secs("--rotate-seconds", s)).transpose()?;
+        cfg.rotate_after = self
+            .rotate_seconds
+            .map(|s| secs("--rotate-seconds", s))
+            .transpose()?;
         cfg.rotate_bytes = match self.rotate_mb {
             Some(mb) if mb.is_finite() && mb > 0.0 => Some((mb * 1e6) as u64),
-            Some(mb) => return Err(LoggerError::Config(format!("--rotate-mb must be > 0, got {mb}"))),
+            Some(mb) => {
+                return Err(LoggerError::Config(format!(
+                    "--rotate-mb must be > 0, got {mb}"
+                )))
+            }
             None => None,
         };
-        cfg.metadata.insert("flush_s".into(), self.flush.to_string());
-        cfg.metadata.insert("rotate_mb".into(), self.rotate_mb.map_or("none".into(), |v| v.to_string()));
-        cfg.metadata.insert("rotate_seconds".into(), self.rotate_seconds.map_or("none".into(), |v| v.to_string()));
+        cfg.metadata
+            .insert("flush_s".into(), self.flush.to_string());
+        cfg.metadata.insert(
+            "rotate_mb".into(),
+            self.rotate_mb.map_or("none".into(), |v| v.to_string()),
+        );
+        cfg.metadata.insert(
+            "rotate_seconds".into(),
+            self.rotate_seconds.map_or("none".into(), |v| v.to_string()),
+        );
         Ok(cfg)
     }
 }
 
 /// Runs the logger service until Ctrl-C or SIGTERM and reports what it recorded.
-pub async fn run_service(mesh: &push_proto::node::MeshArgs, args: &LoggerArgs) -> anyhow::Result<LoggerStats> {
+pub async fn run_service(
+    mesh: &push_proto::node::MeshArgs,
+    args: &LoggerArgs,
+) -> anyhow::Result<LoggerStats> {
     let node = Node::start(mesh, "logger").await?;
     let cfg = args.config(node.robot())?;
-    let stats = run(&node, cfg, push_proto::node::shutdown_signal(), || tracing::info!(out = %args.out.display(), "recording")).await?;
+    let stats = run(
+        &node,
+        cfg,
+        push_proto::node::shutdown_signal(),
+        || tracing::info!(out = %args.out.display(), "recording"),
+    )
+    .await?;
     tracing::info!(received = stats.received, recorded = stats.recorded, raw = stats.raw, queue_drops = stats.queue_drops, files = ?stats.files, "logger stopped");
     let _ = node.close().await;
     Ok(stats)

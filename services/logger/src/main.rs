@@ -14,5 +14,7 @@ struct Cli {
 async fn main() -> anyhow::Result<()> {
     push_proto::node::init_tracing();
     let cli = Cli::parse();
-    push_logger::run_service(&cli.mesh, &cli.logger).await.map(|_| ())
+    push_logger::run_service(&cli.mesh, &cli.logger)
+        .await
+        .map(|_| ())
 }

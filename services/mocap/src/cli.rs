@@ -75,7 +75,10 @@ impl MocapArgs {
         }
         Ok(match (&self.replay, self.poses_only) {
             (Some(_), true) => bail!("--replay and --poses-only exclude each other"),
-            (Some(p), false) => Source::Replay { path: p.clone(), speed: self.speed },
+            (Some(p), false) => Source::Replay {
+                path: p.clone(),
+                speed: self.speed,
+            },
             (None, true) => Source::PosesOnly,
             (None, false) => Source::NatNet,
         })
@@ -86,8 +89,18 @@ impl MocapArgs {
 pub async fn run_service(node: &push_proto::node::Node, args: &MocapArgs) -> Result<()> {
     let cfg = args.settings()?;
     let source = args.source()?;
-    let outputs = Outputs { capture: args.capture.clone(), csv: args.out.clone() };
-    let stats = service::run(node, cfg, source, outputs, push_proto::node::shutdown_signal()).await?;
+    let outputs = Outputs {
+        capture: args.capture.clone(),
+        csv: args.out.clone(),
+    };
+    let stats = service::run(
+        node,
+        cfg,
+        source,
+        outputs,
+        push_proto::node::shutdown_signal(),
+    )
+    .await?;
     tracing::info!(?stats, "mocap stopped");
     Ok(())
 }
@@ -123,9 +136,22 @@ pub struct PoseRow {
 pub fn read_poses(path: &Path) -> Result<Vec<PoseRow>> {
     let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
     let mut lines = std::io::BufReader::new(file).lines();
-    let header = lines.next().transpose()?.with_context(|| format!("{}: empty file", path.display()))?;
-    let names: Vec<String> = header.split(',').map(|s| s.trim().to_ascii_lowercase()).collect();
-    let col = |n: &str| names.iter().position(|h| h == n).with_context(|| format!("{}: no column {n:?} in the header {header:?}", path.display()));
+    let header = lines
+        .next()
+        .transpose()?
+        .with_context(|| format!("{}: empty file", path.display()))?;
+    let names: Vec<String> = header
+        .split(',')
+        .map(|s| s.trim().to_ascii_lowercase())
+        .collect();
+    let col = |n: &str| {
+        names.iter().position(|h| h == n).with_context(|| {
+            format!(
+                "{}: no column {n:?} in the header {header:?}",
+                path.display()
+            )
+        })
+    };
     let (ct, cx, cy, ch) = (col("t")?, col("x")?, col("y")?, col("theta")?);
     let mut rows = Vec::new();
     for (i, line) in lines.enumerate() {
@@ -137,12 +163,18 @@ pub fn read_poses(path: &Path) -> Result<Vec<PoseRow>> {
         let num = |c: usize| -> Result<f64> {
             match f.get(c).copied() {
                 None | Some("") => Ok(f64::NAN),
-                Some(s) => s.parse::<f64>().with_context(|| format!("{} line {}: {s:?} is not a number", path.display(), i + 2)),
+                Some(s) => s.parse::<f64>().with_context(|| {
+                    format!("{} line {}: {s:?} is not a number", path.display(), i + 2)
+                }),
             }
         };
         let t = num(ct)?;
         if !t.is_finite() {
-            bail!("{} line {}: the time must be a number", path.display(), i + 2);
+            bail!(
+                "{} line {}: the time must be a number",
+                path.display(),
+                i + 2
+            );
         }
         let (x, y, th) = (num(cx)?, num(cy)?, num(ch)?);
         let pose = (x.is_finite() && y.is_finite() && th.is_finite()).then(|| Pose2::new(x, y, th));
@@ -157,16 +189,25 @@ pub fn filter_csv(args: &FilterArgs) -> Result<(usize, u64)> {
         Some(p) => MocapConfig::load(p)?,
         None => MocapConfig::default(),
     };
-    let filter: FilterConfig = if args.body == "robot" { cfg.robot_filter() } else { cfg.object_filter() };
+    let filter: FilterConfig = if args.body == "robot" {
+        cfg.robot_filter()
+    } else {
+        cfg.object_filter()
+    };
     let rows = read_poses(&args.input)?;
     let mut tracker = BodyTracker::new(filter);
-    let file = std::fs::File::create(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let file = std::fs::File::create(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     let mut w = std::io::BufWriter::new(file);
     writeln!(w, "t,x,y,theta,vx,vy,omega,valid")?;
     let mut written = 0;
     for r in &rows {
         match tracker.step(r.t, r.pose) {
-            Some(e) => writeln!(w, "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}", r.t, e.x[0], e.x[1], e.x[2], e.x[3], e.x[4], e.x[5], e.valid as u8)?,
+            Some(e) => writeln!(
+                w,
+                "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}",
+                r.t, e.x[0], e.x[1], e.x[2], e.x[3], e.x[4], e.x[5], e.valid as u8
+            )?,
             None => writeln!(w, "{},,,,,,,0", r.t)?,
         }
         written += 1;

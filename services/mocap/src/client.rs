@@ -47,12 +47,14 @@ pub struct NatNetClient {
 }
 
 fn reusable_udp(addr: SocketAddrV4) -> Result<std::net::UdpSocket, ClientError> {
-    let s = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP)).map_err(io("create UDP socket"))?;
+    let s = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP))
+        .map_err(io("create UDP socket"))?;
     s.set_reuse_address(true).map_err(io("SO_REUSEADDR"))?;
     // 120 Hz frames of a few kB each: a large receive buffer rides out scheduling hiccups.
     let _ = s.set_recv_buffer_size(4 << 20);
     s.set_nonblocking(true).map_err(io("non-blocking socket"))?;
-    s.bind(&SocketAddr::V4(addr).into()).map_err(io(format!("bind {addr}")))?;
+    s.bind(&SocketAddr::V4(addr).into())
+        .map_err(io(format!("bind {addr}")))?;
     Ok(s.into())
 }
 
@@ -60,13 +62,24 @@ impl NatNetClient {
     /// Opens the sockets: the command socket on an ephemeral port of `local`, the data socket on
     /// `data_port` (joined to the multicast group when multicast).
     pub async fn open(cfg: &NatNetConfig) -> Result<Self, ClientError> {
-        let command = UdpSocket::from_std(reusable_udp(SocketAddrV4::new(cfg.local, 0))?).map_err(io("command socket"))?;
-        let data_addr = if cfg.multicast { SocketAddrV4::new(Ipv4Addr::UNSPECIFIED, cfg.data_port) } else { SocketAddrV4::new(cfg.local, cfg.data_port) };
+        let command = UdpSocket::from_std(reusable_udp(SocketAddrV4::new(cfg.local, 0))?)
+            .map_err(io("command socket"))?;
+        let data_addr = if cfg.multicast {
+            SocketAddrV4::new(Ipv4Addr::UNSPECIFIED, cfg.data_port)
+        } else {
+            SocketAddrV4::new(cfg.local, cfg.data_port)
+        };
         let data = UdpSocket::from_std(reusable_udp(data_addr)?).map_err(io("data socket"))?;
         if cfg.multicast {
-            data.join_multicast_v4(cfg.multicast_group, cfg.local).map_err(io(format!("join multicast group {}", cfg.multicast_group)))?;
+            data.join_multicast_v4(cfg.multicast_group, cfg.local)
+                .map_err(io(format!("join multicast group {}", cfg.multicast_group)))?;
         }
-        Ok(NatNetClient { command, data, server: SocketAddr::V4(SocketAddrV4::new(cfg.server, cfg.command_port)), multicast: cfg.multicast })
+        Ok(NatNetClient {
+            command,
+            data,
+            server: SocketAddr::V4(SocketAddrV4::new(cfg.server, cfg.command_port)),
+            multicast: cfg.multicast,
+        })
     }
 
     /// The local address of the data socket.
@@ -81,7 +94,10 @@ impl NatNetClient {
 
     /// Sends a request to the server's command port.
     pub async fn send(&self, id: u16, text: &str) -> Result<(), ClientError> {
-        self.command.send_to(&natnet::encode_request(id, text), self.server).await.map_err(io(format!("send to {}", self.server)))?;
+        self.command
+            .send_to(&natnet::encode_request(id, text), self.server)
+            .await
+            .map_err(io(format!("send to {}", self.server)))?;
         Ok(())
     }
 
@@ -102,7 +118,12 @@ impl NatNetClient {
 
     /// The next datagram from either socket, into `buf`; returns its length and channel. `None`
     /// after `timeout` without one.
-    pub async fn recv(&self, buf: &mut [u8], cmd_buf: &mut [u8], timeout: Duration) -> Result<Option<(usize, Channel)>, ClientError> {
+    pub async fn recv(
+        &self,
+        buf: &mut [u8],
+        cmd_buf: &mut [u8],
+        timeout: Duration,
+    ) -> Result<Option<(usize, Channel)>, ClientError> {
         tokio::select! {
             r = self.data.recv_from(buf) => r.map(|(n, _)| Some((n, Channel::Data))).map_err(io("receive data")),
             r = self.command.recv_from(cmd_buf) => r.map(|(n, _)| Some((n, Channel::Command))).map_err(io("receive command reply")),

@@ -116,7 +116,11 @@ pub struct PublishConfig {
 
 impl Default for PublishConfig {
     fn default() -> Self {
-        PublishConfig { state_rate: 10.0, full_rate_state: true, bodies: true }
+        PublishConfig {
+            state_rate: 10.0,
+            full_rate_state: true,
+            bodies: true,
+        }
     }
 }
 
@@ -143,8 +147,18 @@ impl Default for MocapConfig {
         MocapConfig {
             natnet: NatNetConfig::default(),
             frames: FrameMapping::default(),
-            robot: BodyConfig { name: Some("husky".into()), id: Some(1), yaw_offset: 0.0, filter: None },
-            object: BodyConfig { name: Some("box".into()), id: Some(2), yaw_offset: 0.0, filter: None },
+            robot: BodyConfig {
+                name: Some("husky".into()),
+                id: Some(1),
+                yaw_offset: 0.0,
+                filter: None,
+            },
+            object: BodyConfig {
+                name: Some("box".into()),
+                id: Some(2),
+                yaw_offset: 0.0,
+                filter: None,
+            },
             filter: FilterConfig::default(),
             publish: PublishConfig::default(),
         }
@@ -155,7 +169,10 @@ impl MocapConfig {
     /// Reads and checks a TOML file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: p.clone(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: p.clone(),
+            source,
+        })?;
         Self::parse(&text).map_err(|e| match e {
             ConfigError::Parse { detail, .. } => ConfigError::Parse { path: p, detail },
             other => other,
@@ -164,7 +181,10 @@ impl MocapConfig {
 
     /// Parses and checks TOML text.
     pub fn parse(text: &str) -> Result<Self, ConfigError> {
-        let c: MocapConfig = toml::from_str(text).map_err(|e| ConfigError::Parse { path: "<text>".into(), detail: e.to_string() })?;
+        let c: MocapConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: "<text>".into(),
+            detail: e.to_string(),
+        })?;
         c.validate()?;
         Ok(c)
     }
@@ -174,23 +194,34 @@ impl MocapConfig {
         self.filter.validate().map_err(ConfigError::Invalid)?;
         for (what, b) in [("robot", &self.robot), ("object", &self.object)] {
             if b.name.is_none() && b.id.is_none() {
-                return Err(ConfigError::Invalid(format!("{what}: give a rigid-body name or id")));
+                return Err(ConfigError::Invalid(format!(
+                    "{what}: give a rigid-body name or id"
+                )));
             }
             if let Some(f) = &b.filter {
-                f.validate().map_err(|e| ConfigError::Invalid(format!("{what}: {e}")))?;
+                f.validate()
+                    .map_err(|e| ConfigError::Invalid(format!("{what}: {e}")))?;
             }
             if !b.yaw_offset.is_finite() {
-                return Err(ConfigError::Invalid(format!("{what}.yaw_offset is not finite")));
+                return Err(ConfigError::Invalid(format!(
+                    "{what}.yaw_offset is not finite"
+                )));
             }
         }
         if !(self.publish.state_rate.is_finite() && self.publish.state_rate >= 0.0) {
-            return Err(ConfigError::Invalid("publish.state_rate must be ≥ 0".into()));
+            return Err(ConfigError::Invalid(
+                "publish.state_rate must be ≥ 0".into(),
+            ));
         }
         if !(self.frames.yaw.is_finite() && self.frames.origin.iter().all(|v| v.is_finite())) {
-            return Err(ConfigError::Invalid("frames: origin and yaw must be finite".into()));
+            return Err(ConfigError::Invalid(
+                "frames: origin and yaw must be finite".into(),
+            ));
         }
         if !(self.natnet.keepalive_s > 0.0 && self.natnet.connect_timeout_s >= 0.0) {
-            return Err(ConfigError::Invalid("natnet: keepalive_s must be > 0 and connect_timeout_s ≥ 0".into()));
+            return Err(ConfigError::Invalid(
+                "natnet: keepalive_s must be > 0 and connect_timeout_s ≥ 0".into(),
+            ));
         }
         self.version()?;
         Ok(())
@@ -203,7 +234,10 @@ impl MocapConfig {
 
     /// The filter of the robot: its own, or the common one with the non-holonomic constraint.
     pub fn robot_filter(&self) -> FilterConfig {
-        self.robot.filter.unwrap_or(FilterConfig { lateral_speed_sigma: FilterConfig::robot().lateral_speed_sigma, ..self.filter })
+        self.robot.filter.unwrap_or(FilterConfig {
+            lateral_speed_sigma: FilterConfig::robot().lateral_speed_sigma,
+            ..self.filter
+        })
     }
 
     /// The filter of the box.
@@ -222,7 +256,13 @@ mod tests {
         assert_eq!(c, MocapConfig::default());
         let c = MocapConfig::parse("[natnet]\nmulticast = false\nversion = \"3.1\"\n[robot]\nid = 4\n[frames]\nup_axis = \"z\"\n").expect("parses");
         assert!(!c.natnet.multicast && c.robot.id == Some(4) && c.robot.name.is_none());
-        for bad in ["[natnet]\nversion = \"2.9\"\n", "[filter]\nyaw_sigma = -1.0\n", "[robot]\n", "[nat]\n", "[publish]\nstate_rate = -1.0\n"] {
+        for bad in [
+            "[natnet]\nversion = \"2.9\"\n",
+            "[filter]\nyaw_sigma = -1.0\n",
+            "[robot]\n",
+            "[nat]\n",
+            "[publish]\nstate_rate = -1.0\n",
+        ] {
             assert!(MocapConfig::parse(bad).is_err(), "{bad}");
         }
     }

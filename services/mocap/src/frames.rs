@@ -37,14 +37,20 @@ pub struct FrameMapping {
 
 impl Default for FrameMapping {
     fn default() -> Self {
-        FrameMapping { up_axis: UpAxis::Y, origin: [0.0, 0.0], yaw: 0.0 }
+        FrameMapping {
+            up_axis: UpAxis::Y,
+            origin: [0.0, 0.0],
+            yaw: 0.0,
+        }
     }
 }
 
 /// The rotation from the mocap frame to a z-up frame.
 fn levelling(up: UpAxis) -> UnitQuaternion<f64> {
     match up {
-        UpAxis::Y => UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
+        UpAxis::Y => {
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2)
+        }
         UpAxis::Z => UnitQuaternion::identity(),
     }
 }
@@ -53,7 +59,8 @@ impl FrameMapping {
     /// A mocap position in the z-up world frame (3-D).
     pub fn position_to_world(&self, p: [f64; 3]) -> Vector3<f64> {
         let level = levelling(self.up_axis) * Vector3::new(p[0], p[1], p[2]);
-        let floor = Pose2::new(self.origin[0], self.origin[1], self.yaw).transform_point(nalgebra::Vector2::new(level.x, level.y));
+        let floor = Pose2::new(self.origin[0], self.origin[1], self.yaw)
+            .transform_point(nalgebra::Vector2::new(level.x, level.y));
         Vector3::new(floor.x, floor.y, level.z)
     }
 
@@ -68,7 +75,11 @@ impl FrameMapping {
         let level = levelling(self.up_axis);
         let world = level * UnitQuaternion::from_quaternion(raw) * level.inverse();
         let pos = self.position_to_world(p);
-        Some(Pose2::new(pos.x, pos.y, wrap_angle(yaw_of(&world) + self.yaw + yaw_offset)))
+        Some(Pose2::new(
+            pos.x,
+            pos.y,
+            wrap_angle(yaw_of(&world) + self.yaw + yaw_offset),
+        ))
     }
 }
 
@@ -102,21 +113,36 @@ mod tests {
         // +angle about y_mocap (up) maps to +angle about z_world? R_x(90) maps y to z, so a rotation
         // about +y becomes one about +z: the heading.
         for a in [-3.0, -1.0, 0.0, 0.5, 2.5] {
-            let p = m.planar_pose([0.0, 0.0, 0.0], y_up_quat_about_vertical(a), 0.0).expect("rotation");
+            let p = m
+                .planar_pose([0.0, 0.0, 0.0], y_up_quat_about_vertical(a), 0.0)
+                .expect("rotation");
             assert!(wrap_angle(p.theta - a).abs() < 1e-9, "{a} -> {}", p.theta);
         }
         // A body at mocap (1, 0.3, -2) is at world (1, 2), heading 0.
-        let p = m.planar_pose([1.0, 0.3, -2.0], [0.0, 0.0, 0.0, 1.0], 0.0).expect("rotation");
+        let p = m
+            .planar_pose([1.0, 0.3, -2.0], [0.0, 0.0, 0.0, 1.0], 0.0)
+            .expect("rotation");
         assert!((p.x - 1.0).abs() < 1e-12 && (p.y - 2.0).abs() < 1e-12 && p.theta.abs() < 1e-12);
     }
 
     #[test]
     fn origin_yaw_and_offsets_apply() {
-        let m = FrameMapping { up_axis: UpAxis::Z, origin: [1.0, -1.0], yaw: std::f64::consts::FRAC_PI_2 };
-        let p = m.planar_pose([1.0, 0.0, 0.5], [0.0, 0.0, 0.0, 1.0], 0.1).expect("rotation");
-        assert!((p.x - 1.0).abs() < 1e-12 && (p.y - 0.0).abs() < 1e-12, "{p:?}");
+        let m = FrameMapping {
+            up_axis: UpAxis::Z,
+            origin: [1.0, -1.0],
+            yaw: std::f64::consts::FRAC_PI_2,
+        };
+        let p = m
+            .planar_pose([1.0, 0.0, 0.5], [0.0, 0.0, 0.0, 1.0], 0.1)
+            .expect("rotation");
+        assert!(
+            (p.x - 1.0).abs() < 1e-12 && (p.y - 0.0).abs() < 1e-12,
+            "{p:?}"
+        );
         assert!((p.theta - (std::f64::consts::FRAC_PI_2 + 0.1)).abs() < 1e-12);
         assert!(m.planar_pose([0.0; 3], [0.0; 4], 0.0).is_none());
-        assert!(m.planar_pose([f64::NAN, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], 0.0).is_none());
+        assert!(m
+            .planar_pose([f64::NAN, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], 0.0)
+            .is_none());
     }
 }

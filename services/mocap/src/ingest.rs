@@ -113,7 +113,12 @@ fn role_of(cfg: &MocapConfig, id: i32, name: Option<&str>) -> (Role, f64, Filter
 
 /// The track of a body, created on first sight. Named bodies are looked up without allocating
 /// (this runs for every body of every frame).
-fn track_of<'a>(tracks: &'a mut BTreeMap<String, Track>, cfg: &MocapConfig, id: i32, name: Option<&str>) -> Option<&'a mut Track> {
+fn track_of<'a>(
+    tracks: &'a mut BTreeMap<String, Track>,
+    cfg: &MocapConfig,
+    id: i32,
+    name: Option<&str>,
+) -> Option<&'a mut Track> {
     let unnamed;
     let key = match name {
         Some(n) => n,
@@ -124,7 +129,17 @@ fn track_of<'a>(tracks: &'a mut BTreeMap<String, Track>, cfg: &MocapConfig, id: 
     };
     if !tracks.contains_key(key) {
         let (role, yaw_offset, filter) = role_of(cfg, id, name);
-        tracks.insert(key.to_string(), Track { id, role, yaw_offset, tracker: BodyTracker::new(filter), last: None, stepped: 0 });
+        tracks.insert(
+            key.to_string(),
+            Track {
+                id,
+                role,
+                yaw_offset,
+                tracker: BodyTracker::new(filter),
+                last: None,
+                stepped: 0,
+            },
+        );
     }
     tracks.get_mut(key)
 }
@@ -237,11 +252,13 @@ impl Ingest {
     /// model definitions update the ingest; a malformed datagram is counted and returned as the
     /// error (nothing else changes).
     pub fn on_datagram(&mut self, bytes: &[u8], recv_ns: u64) -> Result<Handled, NatNetError> {
-        let packet = natnet::parse_packet(bytes, self.version).inspect_err(|_| self.stats.parse_errors += 1)?;
+        let packet = natnet::parse_packet(bytes, self.version)
+            .inspect_err(|_| self.stats.parse_errors += 1)?;
         Ok(match packet {
             Packet::Frame(f) => Handled::Frame(self.on_frame(&f, recv_ns)),
             Packet::ServerInfo(info) => {
-                self.set_server_info(&info).inspect_err(|_| self.stats.parse_errors += 1)?;
+                self.set_server_info(&info)
+                    .inspect_err(|_| self.stats.parse_errors += 1)?;
                 Handled::ServerInfo
             }
             Packet::ModelDef(d) => {
@@ -271,14 +288,29 @@ impl Ingest {
     /// One frame of data.
     pub fn on_frame(&mut self, f: &FrameOfData, recv_ns: u64) -> Output {
         self.stats.frames += 1;
-        let t = if f.timestamp.is_finite() && f.timestamp > 0.0 { f.timestamp } else { recv_ns as f64 * 1e-9 };
+        let t = if f.timestamp.is_finite() && f.timestamp > 0.0 {
+            f.timestamp
+        } else {
+            recv_ns as f64 * 1e-9
+        };
         self.check_clock(t);
         let frames = self.cfg.frames;
         let step = self.stats.frames;
         for rb in &f.rigid_bodies {
             let name = self.names.get(&rb.id).map(String::as_str);
-            let Some(track) = track_of(&mut self.tracks, &self.cfg, rb.id, name) else { continue };
-            let pose = rb.tracking_valid().then(|| frames.planar_pose(rb.position.map(f64::from), rb.orientation.map(f64::from), track.yaw_offset)).flatten();
+            let Some(track) = track_of(&mut self.tracks, &self.cfg, rb.id, name) else {
+                continue;
+            };
+            let pose = rb
+                .tracking_valid()
+                .then(|| {
+                    frames.planar_pose(
+                        rb.position.map(f64::from),
+                        rb.orientation.map(f64::from),
+                        track.yaw_offset,
+                    )
+                })
+                .flatten();
             track.last = track.tracker.step(t, pose);
             track.stepped = step;
         }
@@ -297,24 +329,49 @@ impl Ingest {
     /// A pose from the generic source (mocap frame, mapped like a NatNet pose).
     pub fn on_pose(&mut self, p: &msg::BodyPose, recv_ns: u64) -> Output {
         self.stats.poses += 1;
-        let stamp = p.header.as_ref().map_or(recv_ns, |h| if h.stamp_ns > 0 { h.stamp_ns } else { recv_ns });
+        let stamp =
+            p.header.as_ref().map_or(
+                recv_ns,
+                |h| if h.stamp_ns > 0 { h.stamp_ns } else { recv_ns },
+            );
         let t = stamp as f64 * 1e-9;
         self.check_clock(t);
         let frames = self.cfg.frames;
-        let id = self.names.iter().find(|(_, n)| **n == p.name).map_or(-1, |(id, _)| *id);
+        let id = self
+            .names
+            .iter()
+            .find(|(_, n)| **n == p.name)
+            .map_or(-1, |(id, _)| *id);
         if let Some(track) = track_of(&mut self.tracks, &self.cfg, id, Some(&p.name)) {
-            let pose = p.tracking_valid.then(|| frames.planar_pose([p.x, p.y, p.z], [p.qx, p.qy, p.qz, p.qw], track.yaw_offset)).flatten();
+            let pose = p
+                .tracking_valid
+                .then(|| {
+                    frames.planar_pose([p.x, p.y, p.z], [p.qx, p.qy, p.qz, p.qw], track.yaw_offset)
+                })
+                .flatten();
             track.last = track.tracker.step(t, pose);
         }
         self.output(t, self.stats.poses as i64, 0.0, stamp)
     }
 
     /// Planar world poses of robot and box (a replayed log of the stack's own states).
-    pub fn on_planar(&mut self, t: f64, robot: Option<Pose2>, object: Option<Pose2>, stamp_ns: u64) -> Output {
+    pub fn on_planar(
+        &mut self,
+        t: f64,
+        robot: Option<Pose2>,
+        object: Option<Pose2>,
+        stamp_ns: u64,
+    ) -> Output {
         self.stats.frames += 1;
         self.check_clock(t);
-        let (rid, oid) = (self.cfg.robot.id.unwrap_or(-1), self.cfg.object.id.unwrap_or(-2));
-        for (id, name, pose) in [(rid, self.cfg.robot.name.as_deref(), robot), (oid, self.cfg.object.name.as_deref(), object)] {
+        let (rid, oid) = (
+            self.cfg.robot.id.unwrap_or(-1),
+            self.cfg.object.id.unwrap_or(-2),
+        );
+        for (id, name, pose) in [
+            (rid, self.cfg.robot.name.as_deref(), robot),
+            (oid, self.cfg.object.name.as_deref(), object),
+        ] {
             if let Some(track) = track_of(&mut self.tracks, &self.cfg, id, name) {
                 track.last = track.tracker.step(t, pose);
             }
@@ -323,35 +380,77 @@ impl Ingest {
     }
 
     fn estimate_of(&self, role: Role) -> Option<&Estimate> {
-        self.tracks.values().find(|t| t.role == role).and_then(|t| t.last.as_ref()).filter(|e| e.valid)
+        self.tracks
+            .values()
+            .find(|t| t.role == role)
+            .and_then(|t| t.last.as_ref())
+            .filter(|e| e.valid)
     }
 
     fn output(&mut self, t: f64, frame_number: i64, latency: f64, stamp_ns: u64) -> Output {
-        let header = msg::Header { stamp_ns, seq: self.seq, frame_id: "world".into() };
+        let header = msg::Header {
+            stamp_ns,
+            seq: self.seq,
+            frame_id: "world".into(),
+        };
         self.seq += 1;
         let outliers = self.outliers();
         let bodies = msg::MocapFrame {
             header: Some(header.clone()),
             frame_number,
             system_latency: latency,
-            bodies: self.tracks.iter().filter_map(|(k, t)| t.last.as_ref().map(|e| body_state_msg(k, t.id, e))).collect(),
+            bodies: self
+                .tracks
+                .iter()
+                .filter_map(|(k, t)| t.last.as_ref().map(|e| body_state_msg(k, t.id, e)))
+                .collect(),
             parse_errors: self.stats.parse_errors,
             outliers,
         };
-        let state = match (self.estimate_of(Role::Robot), self.estimate_of(Role::Object)) {
+        let state = match (
+            self.estimate_of(Role::Robot),
+            self.estimate_of(Role::Object),
+        ) {
             (Some(r), Some(o)) => {
                 let robot = robot_state_msg(r, header.clone());
                 let object = object_state_msg(o, header.clone());
-                let rs = RobotState { pose: r.pose(), v: robot.v, omega: robot.omega };
-                let os = ObjectState { pose: o.pose(), vx: o.x[3], vy: o.x[4], omega: o.x[5] };
+                let rs = RobotState {
+                    pose: r.pose(),
+                    v: robot.v,
+                    omega: robot.omega,
+                };
+                let os = ObjectState {
+                    pose: o.pose(),
+                    vx: o.x[3],
+                    vy: o.x[4],
+                    omega: o.x[5],
+                };
                 let in_contact = self.contact.in_contact(&rs, &os);
                 let rel = rs.pose.inverse_transform_point(os.pose.position());
-                let contact = msg::ContactInfo { in_contact, point_x: 0.0, point_y: 0.0, bumper_angle: if in_contact { rel.y.atan2(rel.x) } else { 0.0 }, mode: String::new(), gap: 0.0 };
-                Some(msg::PushState { header: Some(header), robot: Some(robot), object: Some(object), contact: Some(contact), episode: 0 })
+                let contact = msg::ContactInfo {
+                    in_contact,
+                    point_x: 0.0,
+                    point_y: 0.0,
+                    bumper_angle: if in_contact { rel.y.atan2(rel.x) } else { 0.0 },
+                    mode: String::new(),
+                    gap: 0.0,
+                };
+                Some(msg::PushState {
+                    header: Some(header),
+                    robot: Some(robot),
+                    object: Some(object),
+                    contact: Some(contact),
+                    episode: 0,
+                })
             }
             _ => None,
         };
-        Output { t, bodies, state, models_changed: false }
+        Output {
+            t,
+            bodies,
+            state,
+            models_changed: false,
+        }
     }
 
     /// Outliers rejected over all bodies.

@@ -11,16 +11,16 @@
 //! - [`config`], [`ingest`] (the logic without I/O), [`client`] (UDP sockets), [`service`] (the mesh),
 //!   [`test_server`] (a NatNet server for tests and trying the stack without Motive).
 
+pub mod client;
 pub mod config;
 pub mod frames;
 pub mod ingest;
 pub mod natnet;
+pub mod service;
 pub mod synth;
+pub mod test_server;
 pub mod tracker;
 pub mod ukf;
-pub mod client;
-pub mod service;
-pub mod test_server;
 
 pub use config::MocapConfig;
 pub use service::{run, Outputs, ServiceStats, Source};

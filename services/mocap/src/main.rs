@@ -2,7 +2,10 @@
 use clap::Parser;
 
 #[derive(Parser)]
-#[command(name = "push-mocap", about = "OptiTrack NatNet ingest + UKF state estimation on the Zenoh mesh")]
+#[command(
+    name = "push-mocap",
+    about = "OptiTrack NatNet ingest + UKF state estimation on the Zenoh mesh"
+)]
 struct Cli {
     #[command(flatten)]
     mesh: push_proto::node::MeshArgs,

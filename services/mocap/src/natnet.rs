@@ -168,9 +168,20 @@ impl std::str::FromStr for Version {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         let (a, b) = s.split_once('.').unwrap_or((s, "0"));
-        let major = a.trim().parse().map_err(|_| format!("bad NatNet version {s:?}, expected e.g. 4.1"))?;
-        let minor = b.trim().split('.').next().unwrap_or("0").parse().map_err(|_| format!("bad NatNet version {s:?}, expected e.g. 4.1"))?;
-        Version::new(major, minor).check().map_err(|e| e.to_string())
+        let major = a
+            .trim()
+            .parse()
+            .map_err(|_| format!("bad NatNet version {s:?}, expected e.g. 4.1"))?;
+        let minor = b
+            .trim()
+            .split('.')
+            .next()
+            .unwrap_or("0")
+            .parse()
+            .map_err(|_| format!("bad NatNet version {s:?}, expected e.g. 4.1"))?;
+        Version::new(major, minor)
+            .check()
+            .map_err(|e| e.to_string())
     }
 }
 
@@ -303,8 +314,12 @@ impl FrameOfData {
 
     /// Mocap latency from camera mid-exposure to transmit, seconds, given the server's clock rate.
     pub fn system_latency(&self, clock_hz: u64) -> Option<f64> {
-        (clock_hz > 0 && self.stamp_transmit >= self.stamp_camera_mid_exposure && self.stamp_camera_mid_exposure > 0)
-            .then(|| (self.stamp_transmit - self.stamp_camera_mid_exposure) as f64 / clock_hz as f64)
+        (clock_hz > 0
+            && self.stamp_transmit >= self.stamp_camera_mid_exposure
+            && self.stamp_camera_mid_exposure > 0)
+            .then(|| {
+                (self.stamp_transmit - self.stamp_camera_mid_exposure) as f64 / clock_hz as f64
+            })
     }
 }
 
@@ -451,7 +466,11 @@ impl<'a> Reader<'a> {
 
     fn take(&mut self, n: usize, what: &'static str) -> Result<&'a [u8], NatNetError> {
         if self.left() < n {
-            return Err(NatNetError::Truncated { at: self.pos, need: n, what });
+            return Err(NatNetError::Truncated {
+                at: self.pos,
+                need: n,
+                what,
+            });
         }
         let s = &self.buf[self.pos..self.pos + n];
         self.pos += n;
@@ -492,7 +511,12 @@ impl<'a> Reader<'a> {
         Ok([self.f32(what)?, self.f32(what)?, self.f32(what)?])
     }
     fn quat(&mut self, what: &'static str) -> Result<[f32; 4], NatNetError> {
-        Ok([self.f32(what)?, self.f32(what)?, self.f32(what)?, self.f32(what)?])
+        Ok([
+            self.f32(what)?,
+            self.f32(what)?,
+            self.f32(what)?,
+            self.f32(what)?,
+        ])
     }
 
     /// A count of items of at least `min_len` bytes each, checked against the bytes left.
@@ -500,7 +524,11 @@ impl<'a> Reader<'a> {
         let at = self.pos;
         let n = self.i32(what)?;
         if n < 0 || (n as usize).saturating_mul(min_len) > self.left() {
-            return Err(NatNetError::BadCount { count: n as i64, what, at });
+            return Err(NatNetError::BadCount {
+                count: n as i64,
+                what,
+                at,
+            });
         }
         Ok(n as usize)
     }
@@ -509,8 +537,13 @@ impl<'a> Reader<'a> {
     fn name(&mut self) -> Result<String, NatNetError> {
         let at = self.pos;
         let rest = &self.buf[self.pos..];
-        let end = rest.iter().position(|&b| b == 0).ok_or(NatNetError::Name(at))?;
-        let s = std::str::from_utf8(&rest[..end]).map_err(|_| NatNetError::Name(at))?.to_string();
+        let end = rest
+            .iter()
+            .position(|&b| b == 0)
+            .ok_or(NatNetError::Name(at))?;
+        let s = std::str::from_utf8(&rest[..end])
+            .map_err(|_| NatNetError::Name(at))?
+            .to_string();
         self.pos += end + 1;
         Ok(s)
     }
@@ -520,19 +553,29 @@ impl<'a> Reader<'a> {
         let at = self.pos;
         let raw = self.take(len, "name")?;
         let end = raw.iter().position(|&b| b == 0).unwrap_or(len);
-        std::str::from_utf8(&raw[..end]).map(str::to_string).map_err(|_| NatNetError::Name(at))
+        std::str::from_utf8(&raw[..end])
+            .map(str::to_string)
+            .map_err(|_| NatNetError::Name(at))
     }
 
     /// In 4.1 and later, the byte size that follows a count; returns a reader over the section's
     /// remaining bytes and moves past them. Before 4.1, `None`: the caller reads in place.
-    fn section(&mut self, version: Version, what: &'static str) -> Result<Option<Reader<'a>>, NatNetError> {
+    fn section(
+        &mut self,
+        version: Version,
+        what: &'static str,
+    ) -> Result<Option<Reader<'a>>, NatNetError> {
         if !version.has_section_sizes() {
             return Ok(None);
         }
         let at = self.pos;
         let size = self.i32(what)?;
         if size < 0 || size as usize > self.left() {
-            return Err(NatNetError::BadCount { count: size as i64, what, at });
+            return Err(NatNetError::BadCount {
+                count: size as i64,
+                what,
+                at,
+            });
         }
         Ok(Some(Reader::new(self.take(size as usize, what)?)))
     }
@@ -634,12 +677,22 @@ fn parse_frame(r: &mut Reader, v: Version) -> Result<FrameOfData, NatNetError> {
             for _ in 0..m {
                 markers.push(read_labeled_marker(r)?);
             }
-            Ok(Asset { id, rigid_bodies, markers })
+            Ok(Asset {
+                id,
+                rigid_bodies,
+                markers,
+            })
         })?
     } else {
         Vec::new()
     };
-    let labeled_markers = read_section(r, v, LabeledMarker::WIRE_LEN, "labeled markers", read_labeled_marker)?;
+    let labeled_markers = read_section(
+        r,
+        v,
+        LabeledMarker::WIRE_LEN,
+        "labeled markers",
+        read_labeled_marker,
+    )?;
     let force_plates = read_section(r, v, 8, "force plates", |r| read_analog(r, "force plate"))?;
     let devices = read_section(r, v, 8, "devices", |r| read_analog(r, "device"))?;
     let timecode = r.u32("timecode")?;
@@ -648,7 +701,11 @@ fn parse_frame(r: &mut Reader, v: Version) -> Result<FrameOfData, NatNetError> {
     let stamp_camera_mid_exposure = r.u64("mid-exposure stamp")?;
     let stamp_data_received = r.u64("data-received stamp")?;
     let stamp_transmit = r.u64("transmit stamp")?;
-    let precision_timestamp = if v.has_section_sizes() { Some((r.u32("precision timestamp")?, r.u32("precision timestamp")?)) } else { None };
+    let precision_timestamp = if v.has_section_sizes() {
+        Some((r.u32("precision timestamp")?, r.u32("precision timestamp")?))
+    } else {
+        None
+    };
     let params = r.i16("frame params")?;
     let _end_of_data = r.i32("end-of-data tag")?;
     Ok(FrameOfData {
@@ -672,12 +729,19 @@ fn parse_frame(r: &mut Reader, v: Version) -> Result<FrameOfData, NatNetError> {
     })
 }
 
-fn read_rigid_body_description(r: &mut Reader, v: Version) -> Result<RigidBodyDescription, NatNetError> {
+fn read_rigid_body_description(
+    r: &mut Reader,
+    v: Version,
+) -> Result<RigidBodyDescription, NatNetError> {
     let name = r.name()?;
     let id = r.i32("description id")?;
     let parent_id = r.i32("parent id")?;
     let offset = r.vec3("offset")?;
-    let orientation = if v.has_description_orientation() { r.quat("orientation offset")? } else { [0.0, 0.0, 0.0, 1.0] };
+    let orientation = if v.has_description_orientation() {
+        r.quat("orientation offset")?
+    } else {
+        [0.0, 0.0, 0.0, 1.0]
+    };
     let n = r.count(16, "description markers")?;
     let mut offsets = Vec::with_capacity(n);
     for _ in 0..n {
@@ -689,10 +753,25 @@ fn read_rigid_body_description(r: &mut Reader, v: Version) -> Result<RigidBodyDe
     }
     let mut markers = Vec::with_capacity(n);
     for (offset, active_label) in offsets.into_iter().zip(labels) {
-        let name = if v.has_marker_names() { r.name()? } else { String::new() };
-        markers.push(RigidBodyMarker { offset, active_label, name });
+        let name = if v.has_marker_names() {
+            r.name()?
+        } else {
+            String::new()
+        };
+        markers.push(RigidBodyMarker {
+            offset,
+            active_label,
+            name,
+        });
     }
-    Ok(RigidBodyDescription { name, id, parent_id, offset, orientation, markers })
+    Ok(RigidBodyDescription {
+        name,
+        id,
+        parent_id,
+        offset,
+        orientation,
+        markers,
+    })
 }
 
 fn parse_model_def(r: &mut Reader, v: Version) -> Result<ModelDef, NatNetError> {
@@ -706,7 +785,10 @@ fn parse_model_def(r: &mut Reader, v: Version) -> Result<ModelDef, NatNetError> 
                 let d = parse_description(&mut s, v, kind)?;
                 match d {
                     Some(d) => d,
-                    None => Description::Other { kind, bytes: s.buf.to_vec() },
+                    None => Description::Other {
+                        kind,
+                        bytes: s.buf.to_vec(),
+                    },
                 }
             }
             None => parse_description(r, v, kind)?.ok_or(NatNetError::Description(kind))?,
@@ -717,7 +799,11 @@ fn parse_model_def(r: &mut Reader, v: Version) -> Result<ModelDef, NatNetError> 
 }
 
 /// Marker sets, rigid bodies and skeletons; `None` for other types.
-fn parse_description(r: &mut Reader, v: Version, kind: i32) -> Result<Option<Description>, NatNetError> {
+fn parse_description(
+    r: &mut Reader,
+    v: Version,
+    kind: i32,
+) -> Result<Option<Description>, NatNetError> {
     Ok(Some(match kind {
         0 => {
             let name = r.name()?;
@@ -757,7 +843,12 @@ fn parse_server_info(r: &mut Reader) -> Result<ServerInfo, NatNetError> {
     } else {
         None
     };
-    Ok(ServerInfo { app_name, app_version, natnet_version, connection })
+    Ok(ServerInfo {
+        app_name,
+        app_version,
+        natnet_version,
+        connection,
+    })
 }
 
 /// The message id and payload of a datagram, with the header's size checked.
@@ -770,7 +861,10 @@ pub fn split_packet(datagram: &[u8]) -> Result<(u16, &[u8]), NatNetError> {
     let size = r.u16("payload size")? as usize;
     // Some servers pad datagrams; a payload shorter than declared is a truncation.
     if size > r.left() {
-        return Err(NatNetError::Size { declared: size, actual: r.left() });
+        return Err(NatNetError::Size {
+            declared: size,
+            actual: r.left(),
+        });
     }
     Ok((id, &datagram[4..4 + size]))
 }
@@ -798,7 +892,11 @@ pub fn parse_frame_packet(datagram: &[u8], version: Version) -> Result<FrameOfDa
     let version = version.check()?;
     let (id, payload) = split_packet(datagram)?;
     if id != message::FRAMEOFDATA {
-        return Err(NatNetError::BadCount { count: id as i64, what: "message id (expected FRAMEOFDATA)", at: 0 });
+        return Err(NatNetError::BadCount {
+            count: id as i64,
+            what: "message id (expected FRAMEOFDATA)",
+            at: 0,
+        });
     }
     parse_frame(&mut Reader::new(payload), version)
 }
@@ -894,7 +992,11 @@ fn write_analog(w: &mut Writer, d: &AnalogDevice) {
 fn packet(id: u16, payload: Vec<u8>) -> Vec<u8> {
     let mut out = Vec::with_capacity(payload.len() + 4);
     out.extend_from_slice(&id.to_le_bytes());
-    out.extend_from_slice(&u16::try_from(payload.len()).unwrap_or(u16::MAX).to_le_bytes());
+    out.extend_from_slice(
+        &u16::try_from(payload.len())
+            .unwrap_or(u16::MAX)
+            .to_le_bytes(),
+    );
     out.extend_from_slice(&payload);
     out
 }
@@ -979,7 +1081,11 @@ fn write_rigid_body_description(w: &mut Writer, d: &RigidBodyDescription, v: Ver
 /// client could not skip them).
 pub fn encode_model_def(m: &ModelDef, v: Version) -> Vec<u8> {
     let mut w = Writer::default();
-    let kept: Vec<&Description> = m.descriptions.iter().filter(|d| v.has_section_sizes() || !matches!(d, Description::Other { .. })).collect();
+    let kept: Vec<&Description> = m
+        .descriptions
+        .iter()
+        .filter(|d| v.has_section_sizes() || !matches!(d, Description::Other { .. }))
+        .collect();
     w.count(kept.len());
     for d in kept {
         let mut body = Writer::default();
@@ -998,7 +1104,9 @@ pub fn encode_model_def(m: &ModelDef, v: Version) -> Vec<u8> {
                 body.name(name);
                 body.i32(*id);
                 body.count(bones.len());
-                bones.iter().for_each(|b| write_rigid_body_description(&mut body, b, v));
+                bones
+                    .iter()
+                    .for_each(|b| write_rigid_body_description(&mut body, b, v));
                 2
             }
             Description::Other { kind, bytes } => {

@@ -16,7 +16,9 @@ use push_models::convert::push_state_from_msg;
 use push_models::stats::SampleWindow;
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
-use push_proto::node::{now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, TypedPublisher};
+use push_proto::node::{
+    now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, TypedPublisher,
+};
 use push_proto::record::{read_messages, McapRecorder};
 use std::collections::BTreeMap;
 use std::future::Future;
@@ -109,7 +111,13 @@ struct Publishers {
 }
 
 impl Publishers {
-    async fn publish(&mut self, cfg: &MocapConfig, out: &Output, started: Instant, stats: &mut ServiceStats) -> Result<(), ServiceError> {
+    async fn publish(
+        &mut self,
+        cfg: &MocapConfig,
+        out: &Output,
+        started: Instant,
+        stats: &mut ServiceStats,
+    ) -> Result<(), ServiceError> {
         if cfg.publish.bodies {
             self.bodies.put(&out.bodies).await?;
             stats.body_frames += 1;
@@ -122,14 +130,25 @@ impl Publishers {
             if out.t + 0.5 / 120.0 >= self.next_state_t || self.period == 0.0 {
                 self.state.put(s).await?;
                 stats.states += 1;
-                self.next_state_t = if out.t > self.next_state_t + self.period { out.t + self.period } else { self.next_state_t + self.period };
+                self.next_state_t = if out.t > self.next_state_t + self.period {
+                    out.t + self.period
+                } else {
+                    self.next_state_t + self.period
+                };
             }
         }
         self.durations.push(started.elapsed().as_secs_f64() * 1e3);
         if let Some(w) = self.csv.as_mut() {
             for b in &out.bodies.bodies {
-                writeln!(w, "{:.6},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}", out.t, b.name, b.x, b.y, b.theta, b.vx, b.vy, b.omega, b.valid as u8)
-                    .map_err(|e| ServiceError::File { path: self.csv_path.clone(), detail: e.to_string() })?;
+                writeln!(
+                    w,
+                    "{:.6},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}",
+                    out.t, b.name, b.x, b.y, b.theta, b.vx, b.vy, b.omega, b.valid as u8
+                )
+                .map_err(|e| ServiceError::File {
+                    path: self.csv_path.clone(),
+                    detail: e.to_string(),
+                })?;
             }
         }
         Ok(())
@@ -137,38 +156,64 @@ impl Publishers {
 }
 
 fn file_err(path: &Path) -> impl Fn(String) -> ServiceError + '_ {
-    move |detail| ServiceError::File { path: path.display().to_string(), detail }
+    move |detail| ServiceError::File {
+        path: path.display().to_string(),
+        detail,
+    }
 }
 
 /// Runs the service until `shutdown` resolves (or a replay ends).
-pub async fn run(node: &Node, cfg: MocapConfig, source: Source, outputs: Outputs, shutdown: impl Future<Output = ()>) -> Result<ServiceStats, ServiceError> {
+pub async fn run(
+    node: &Node,
+    cfg: MocapConfig,
+    source: Source,
+    outputs: Outputs,
+    shutdown: impl Future<Output = ()>,
+) -> Result<ServiceStats, ServiceError> {
     let mut ingest = Ingest::new(cfg.clone())?;
-    let period = if cfg.publish.state_rate > 0.0 { 1.0 / cfg.publish.state_rate } else { 0.0 };
+    let period = if cfg.publish.state_rate > 0.0 {
+        1.0 / cfg.publish.state_rate
+    } else {
+        0.0
+    };
     let csv = match &outputs.csv {
         Some(p) => {
-            let mut w = std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| file_err(p)(e.to_string()))?);
-            writeln!(w, "t,body,x,y,theta,vx,vy,omega,valid").map_err(|e| file_err(p)(e.to_string()))?;
+            let mut w = std::io::BufWriter::new(
+                std::fs::File::create(p).map_err(|e| file_err(p)(e.to_string()))?,
+            );
+            writeln!(w, "t,body,x,y,theta,vx,vy,omega,valid")
+                .map_err(|e| file_err(p)(e.to_string()))?;
             Some(w)
         }
         None => None,
     };
     let mut pubs = Publishers {
         state: TypedPublisher::declare(node.session(), node.key(Stream::State), Qos::State).await?,
-        full: TypedPublisher::declare(node.session(), node.key(Stream::MocapState), Qos::State).await?,
-        bodies: TypedPublisher::declare(node.session(), node.key(Stream::MocapBodies), Qos::State).await?,
+        full: TypedPublisher::declare(node.session(), node.key(Stream::MocapState), Qos::State)
+            .await?,
+        bodies: TypedPublisher::declare(node.session(), node.key(Stream::MocapBodies), Qos::State)
+            .await?,
         period,
         next_state_t: f64::NEG_INFINITY,
         // The latest 1 000 000 frames (2.3 h at 120 Hz) for the timing percentiles.
         durations: SampleWindow::new(1_000_000),
         csv,
-        csv_path: outputs.csv.as_ref().map(|p| p.display().to_string()).unwrap_or_default(),
+        csv_path: outputs
+            .csv
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_default(),
     };
     let (pose_tx, mut pose_rx) = tokio::sync::mpsc::channel::<Received<msg::BodyPose>>(4096);
-    let _poses = CallbackSubscriber::declare(node.session(), node.key(Stream::MocapPose), move |p: Received<msg::BodyPose>| {
-        if pose_tx.try_send(p).is_err() {
-            tracing::warn!("pose queue full; pose dropped");
-        }
-    })
+    let _poses = CallbackSubscriber::declare(
+        node.session(),
+        node.key(Stream::MocapPose),
+        move |p: Received<msg::BodyPose>| {
+            if pose_tx.try_send(p).is_err() {
+                tracing::warn!("pose queue full; pose dropped");
+            }
+        },
+    )
     .await?;
     let mut capture = match &outputs.capture {
         Some(p) => Some(McapRecorder::create(p).map_err(|e| file_err(p)(e.to_string()))?),
@@ -184,7 +229,10 @@ pub async fn run(node: &Node, cfg: MocapConfig, source: Source, outputs: Outputs
             tracing::info!(server = %cfg.natnet.server, multicast = cfg.natnet.multicast, data = ?client.data_addr().ok(), "NatNet client up");
             client.connect().await?;
             client.request_model_def().await?;
-            let (mut buf, mut cmd_buf) = (vec![0u8; natnet::MAX_PACKET + 1], vec![0u8; natnet::MAX_PACKET + 1]);
+            let (mut buf, mut cmd_buf) = (
+                vec![0u8; natnet::MAX_PACKET + 1],
+                vec![0u8; natnet::MAX_PACKET + 1],
+            );
             let keepalive = Duration::from_secs_f64(cfg.natnet.keepalive_s);
             let mut last_keepalive = Instant::now();
             let mut connected = false;
@@ -221,23 +269,33 @@ pub async fn run(node: &Node, cfg: MocapConfig, source: Source, outputs: Outputs
                     stats.keepalives += 1;
                     last_keepalive = Instant::now();
                 }
-                if !connected && last_connect.elapsed() >= Duration::from_secs_f64(cfg.natnet.connect_timeout_s.max(0.5)) {
+                if !connected
+                    && last_connect.elapsed()
+                        >= Duration::from_secs_f64(cfg.natnet.connect_timeout_s.max(0.5))
+                {
                     tracing::warn!(server = %cfg.natnet.server, "no server description yet; asking again");
                     client.connect().await?;
                     client.request_model_def().await?;
                     last_connect = Instant::now();
                 }
                 let Some((n, channel)) = got else { continue };
-                let bytes = if channel == Channel::Data { &buf[..n] } else { &cmd_buf[..n] };
+                let bytes = if channel == Channel::Data {
+                    &buf[..n]
+                } else {
+                    &cmd_buf[..n]
+                };
                 let started = Instant::now();
                 let recv_ns = now_ns();
                 if let Some(c) = capture.as_mut() {
-                    c.write_raw(CAPTURE_TOPIC, None, bytes, recv_ns, recv_ns).map_err(|e| capture_err(e.to_string()))?;
+                    c.write_raw(CAPTURE_TOPIC, None, bytes, recv_ns, recv_ns)
+                        .map_err(|e| capture_err(e.to_string()))?;
                 }
                 match ingest.on_datagram(bytes, recv_ns) {
                     Ok(Handled::Frame(out)) => {
                         pubs.publish(&cfg, &out, started, &mut stats).await?;
-                        if out.models_changed && last_model_request.elapsed() > Duration::from_secs(1) {
+                        if out.models_changed
+                            && last_model_request.elapsed() > Duration::from_secs(1)
+                        {
                             client.request_model_def().await?;
                             last_model_request = Instant::now();
                         }
@@ -262,7 +320,9 @@ pub async fn run(node: &Node, cfg: MocapConfig, source: Source, outputs: Outputs
             let first = messages.first().map_or(0, |m| m.log_time);
             for m in messages {
                 if speed > 0.0 {
-                    let due = Duration::from_secs_f64(m.log_time.saturating_sub(first) as f64 * 1e-9 / speed);
+                    let due = Duration::from_secs_f64(
+                        m.log_time.saturating_sub(first) as f64 * 1e-9 / speed,
+                    );
                     if let Some(wait) = due.checked_sub(start_wall.elapsed()) {
                         tokio::select! {
                             _ = &mut shutdown => break,
@@ -272,15 +332,29 @@ pub async fn run(node: &Node, cfg: MocapConfig, source: Source, outputs: Outputs
                 }
                 let started = Instant::now();
                 let out = if m.topic == CAPTURE_TOPIC {
-                    ingest.on_datagram(&m.data, m.log_time).ok().and_then(Handled::into_output)
-                } else if m.schema == "push.v1.PushState" && keys::parse_stream(&m.topic).is_some_and(|(_, s)| s == Stream::State) {
-                    push_proto::node::decode_checked::<msg::PushState>(&m.data).ok().and_then(|s| {
-                        let (r, o) = push_state_from_msg(&s)?;
-                        let stamp = s.header.as_ref().map_or(m.log_time, |h| h.stamp_ns);
-                        Some(ingest.on_planar(stamp as f64 * 1e-9, Some(r.pose), Some(o.pose), stamp))
-                    })
+                    ingest
+                        .on_datagram(&m.data, m.log_time)
+                        .ok()
+                        .and_then(Handled::into_output)
+                } else if m.schema == "push.v1.PushState"
+                    && keys::parse_stream(&m.topic).is_some_and(|(_, s)| s == Stream::State)
+                {
+                    push_proto::node::decode_checked::<msg::PushState>(&m.data)
+                        .ok()
+                        .and_then(|s| {
+                            let (r, o) = push_state_from_msg(&s)?;
+                            let stamp = s.header.as_ref().map_or(m.log_time, |h| h.stamp_ns);
+                            Some(ingest.on_planar(
+                                stamp as f64 * 1e-9,
+                                Some(r.pose),
+                                Some(o.pose),
+                                stamp,
+                            ))
+                        })
                 } else if m.schema == "push.v1.BodyPose" {
-                    push_proto::node::decode_checked::<msg::BodyPose>(&m.data).ok().map(|p| ingest.on_pose(&p, m.log_time))
+                    push_proto::node::decode_checked::<msg::BodyPose>(&m.data)
+                        .ok()
+                        .map(|p| ingest.on_pose(&p, m.log_time))
                 } else {
                     None
                 };
@@ -305,11 +379,15 @@ pub async fn run(node: &Node, cfg: MocapConfig, source: Source, outputs: Outputs
         let mut meta = BTreeMap::new();
         meta.insert("natnet_version".to_string(), ingest.version().to_string());
         let mut c = c;
-        c.metadata("natnet", meta).map_err(|e| capture_err(e.to_string()))?;
+        c.metadata("natnet", meta)
+            .map_err(|e| capture_err(e.to_string()))?;
         c.finish().map_err(|e| capture_err(e.to_string()))?;
     }
     if let Some(mut w) = pubs.csv.take() {
-        w.flush().map_err(|e| ServiceError::File { path: pubs.csv_path.clone(), detail: e.to_string() })?;
+        w.flush().map_err(|e| ServiceError::File {
+            path: pubs.csv_path.clone(),
+            detail: e.to_string(),
+        })?;
     }
     stats.frames = ingest.stats.frames;
     stats.parse_errors = ingest.stats.parse_errors;
@@ -318,4 +396,3 @@ pub async fn run(node: &Node, cfg: MocapConfig, source: Source, outputs: Outputs
     stats.ms_per_frame_p99 = pubs.durations.percentile(0.99).unwrap_or(0.0);
     Ok(stats)
 }
-

@@ -93,7 +93,8 @@ pub fn generate(c: &TruthConfig, seed: u64) -> Vec<TruthFrame> {
             let mut draw = |d: Option<Normal<f64>>| d.map_or(0.0, |d| d.sample(&mut rng));
             let (nx, ny, nt) = (draw(pos), draw(pos), draw(yaw));
             let out = c.dropout.is_some_and(|(s, l)| t >= s && t < s + l);
-            let measured = (!out).then(|| Pose2::new(truth[0] + nx, truth[1] + ny, wrap_angle(truth[2] + nt)));
+            let measured =
+                (!out).then(|| Pose2::new(truth[0] + nx, truth[1] + ny, wrap_angle(truth[2] + nt)));
             TruthFrame { t, truth, measured }
         })
         .collect()
@@ -102,7 +103,10 @@ pub fn generate(c: &TruthConfig, seed: u64) -> Vec<TruthFrame> {
 /// The filter's estimate at every frame (`None` before the first pose).
 pub fn run_filter(cfg: &FilterConfig, frames: &[TruthFrame]) -> Vec<Option<Estimate>> {
     let mut tracker = BodyTracker::new(*cfg);
-    frames.iter().map(|f| tracker.step(f.t, f.measured)).collect()
+    frames
+        .iter()
+        .map(|f| tracker.step(f.t, f.measured))
+        .collect()
 }
 
 /// Accuracy of one run.
@@ -134,8 +138,15 @@ pub fn nees(e: &Estimate, truth: &State) -> Option<f64> {
 }
 
 /// Scores estimates against the truth, skipping the first `warmup` seconds (convergence).
-pub fn score(frames: &[TruthFrame], est: &[Option<Estimate>], warmup: f64, dropout: Option<(f64, f64)>) -> Accuracy {
-    let idx: Vec<usize> = (0..frames.len()).filter(|&i| frames[i].t >= warmup && est[i].is_some()).collect();
+pub fn score(
+    frames: &[TruthFrame],
+    est: &[Option<Estimate>],
+    warmup: f64,
+    dropout: Option<(f64, f64)>,
+) -> Accuracy {
+    let idx: Vec<usize> = (0..frames.len())
+        .filter(|&i| frames[i].t >= warmup && est[i].is_some())
+        .collect();
     let vel_err = |i: usize, shift: usize| -> Option<f64> {
         let e = est[i]?;
         let tr = frames.get(i.checked_sub(shift)?)?.truth;
@@ -147,19 +158,38 @@ pub fn score(frames: &[TruthFrame], est: &[Option<Estimate>], warmup: f64, dropo
     };
     let velocity = rmse(&|i| vel_err(i, 0));
     let yaw_rate = rmse(&|i| est[i].map(|e| (e.x[5] - frames[i].truth[5]).powi(2)));
-    let position = rmse(&|i| est[i].map(|e| (e.x[0] - frames[i].truth[0]).powi(2) + (e.x[1] - frames[i].truth[1]).powi(2)));
+    let position = rmse(&|i| {
+        est[i]
+            .map(|e| (e.x[0] - frames[i].truth[0]).powi(2) + (e.x[1] - frames[i].truth[1]).powi(2))
+    });
     let by_shift: Vec<f64> = (0..=12).map(|k| rmse(&|i| vel_err(i, k))).collect();
-    let best = by_shift.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).map_or(0, |(k, _)| k);
+    let best = by_shift
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))
+        .map_or(0, |(k, _)| k);
     let lag = if best > 0 && best + 1 < by_shift.len() {
         let (l, m, r) = (by_shift[best - 1], by_shift[best], by_shift[best + 1]);
         let den = l - 2.0 * m + r;
-        best as f64 + if den.abs() > 1e-15 { 0.5 * (l - r) / den } else { 0.0 }
+        best as f64
+            + if den.abs() > 1e-15 {
+                0.5 * (l - r) / den
+            } else {
+                0.0
+            }
     } else {
         best as f64
     };
-    let ne: Vec<f64> = idx.iter().filter_map(|&i| nees(&est[i]?, &frames[i].truth)).collect();
+    let ne: Vec<f64> = idx
+        .iter()
+        .filter_map(|&i| nees(&est[i]?, &frames[i].truth))
+        .collect();
     let in_dropout = |t: f64| dropout.is_some_and(|(s, l)| t >= s && t < s + l + 0.05);
-    let dmax = idx.iter().filter(|&&i| in_dropout(frames[i].t)).filter_map(|&i| vel_err(i, 0)).fold(0.0f64, |a, b| a.max(b.sqrt()));
+    let dmax = idx
+        .iter()
+        .filter(|&&i| in_dropout(frames[i].t))
+        .filter_map(|&i| vel_err(i, 0))
+        .fold(0.0f64, |a, b| a.max(b.sqrt()));
     Accuracy {
         velocity_rmse_mm_s: velocity * 1e3,
         yaw_rate_rmse_rad_s: yaw_rate,
@@ -195,7 +225,12 @@ pub struct NeesConsistency {
 }
 
 /// Runs the filter on `runs` seeds and checks NEES consistency; also returns each run's accuracy.
-pub fn monte_carlo(cfg: &FilterConfig, truth: &TruthConfig, runs: usize, warmup: f64) -> (Vec<Accuracy>, NeesConsistency) {
+pub fn monte_carlo(
+    cfg: &FilterConfig,
+    truth: &TruthConfig,
+    runs: usize,
+    warmup: f64,
+) -> (Vec<Accuracy>, NeesConsistency) {
     let mut sums: Vec<f64> = Vec::new();
     let mut counts: Vec<usize> = Vec::new();
     let mut acc = Vec::with_capacity(runs);
@@ -216,9 +251,27 @@ pub fn monte_carlo(cfg: &FilterConfig, truth: &TruthConfig, runs: usize, warmup:
         }
     }
     let dof = 6.0 * runs as f64;
-    let (lower, upper) = (chi2_quantile(dof, -1.959964) / runs as f64, chi2_quantile(dof, 1.959964) / runs as f64);
-    let avg: Vec<f64> = sums.iter().zip(&counts).filter(|(_, &c)| c == runs).map(|(s, _)| s / runs as f64).collect();
-    let inside = avg.iter().filter(|&&v| v >= lower && v <= upper).count() as f64 / avg.len().max(1) as f64;
+    let (lower, upper) = (
+        chi2_quantile(dof, -1.959964) / runs as f64,
+        chi2_quantile(dof, 1.959964) / runs as f64,
+    );
+    let avg: Vec<f64> = sums
+        .iter()
+        .zip(&counts)
+        .filter(|(_, &c)| c == runs)
+        .map(|(s, _)| s / runs as f64)
+        .collect();
+    let inside =
+        avg.iter().filter(|&&v| v >= lower && v <= upper).count() as f64 / avg.len().max(1) as f64;
     let mean = avg.iter().sum::<f64>() / avg.len().max(1) as f64;
-    (acc, NeesConsistency { runs, mean, lower, upper, inside })
+    (
+        acc,
+        NeesConsistency {
+            runs,
+            mean,
+            lower,
+            upper,
+            inside,
+        },
+    )
 }

@@ -37,9 +37,21 @@ pub struct TestServer {
 impl TestServer {
     /// Binds the command socket on `addr` (port 0 for any) and starts answering requests; unicast
     /// frames go to each client's address at `client_data_port`.
-    pub async fn start(addr: SocketAddr, version: Version, model: ModelDef, client_data_port: u16) -> std::io::Result<TestServer> {
+    pub async fn start(
+        addr: SocketAddr,
+        version: Version,
+        model: ModelDef,
+        client_data_port: u16,
+    ) -> std::io::Result<TestServer> {
         let socket = Arc::new(UdpSocket::bind(addr).await?);
-        let server = TestServer { socket, version, model: Arc::new(model), client_data_port, clients: Arc::default(), counters: Arc::default() };
+        let server = TestServer {
+            socket,
+            version,
+            model: Arc::new(model),
+            client_data_port,
+            clients: Arc::default(),
+            counters: Arc::default(),
+        };
         let s = server.clone();
         tokio::spawn(async move { s.serve().await });
         Ok(server)
@@ -60,14 +72,21 @@ impl TestServer {
             app_name: "push-mocap test server".into(),
             app_version: [3, 1, 0, 0],
             natnet_version: [self.version.major, self.version.minor, 0, 0],
-            connection: Some(ConnectionInfo { clock_hz: 10_000_000, data_port: self.client_data_port, multicast: false, multicast_group: natnet::MULTICAST_GROUP }),
+            connection: Some(ConnectionInfo {
+                clock_hz: 10_000_000,
+                data_port: self.client_data_port,
+                multicast: false,
+                multicast_group: natnet::MULTICAST_GROUP,
+            }),
         }
     }
 
     async fn serve(&self) {
         let mut buf = vec![0u8; natnet::MAX_PACKET];
         while let Ok((n, from)) = self.socket.recv_from(&mut buf).await {
-            let Ok((id, _)) = natnet::split_packet(&buf[..n]) else { continue };
+            let Ok((id, _)) = natnet::split_packet(&buf[..n]) else {
+                continue;
+            };
             let reply = match id {
                 message::CONNECT => {
                     self.counters.connects.fetch_add(1, Ordering::Relaxed);
@@ -100,7 +119,12 @@ impl TestServer {
         let clients: Vec<IpAddr> = self.clients.lock().map(|c| c.clone()).unwrap_or_default();
         let mut sent = 0;
         for ip in clients {
-            if self.socket.send_to(&bytes, SocketAddr::new(ip, self.client_data_port)).await.is_ok() {
+            if self
+                .socket
+                .send_to(&bytes, SocketAddr::new(ip, self.client_data_port))
+                .await
+                .is_ok()
+            {
                 sent += 1;
                 self.counters.frames_sent.fetch_add(1, Ordering::Relaxed);
             }

@@ -75,7 +75,10 @@ impl Default for FilterConfig {
 impl FilterConfig {
     /// The robot's default: the box's filter plus the non-holonomic constraint.
     pub fn robot() -> Self {
-        FilterConfig { lateral_speed_sigma: Some(0.01), ..FilterConfig::default() }
+        FilterConfig {
+            lateral_speed_sigma: Some(0.01),
+            ..FilterConfig::default()
+        }
     }
 
     /// Checks the numbers.
@@ -100,10 +103,14 @@ impl FilterConfig {
         }
         if let Some(s) = self.lateral_speed_sigma {
             if !(s.is_finite() && s > 0.0) {
-                return Err(format!("filter.lateral_speed_sigma must be positive, got {s}"));
+                return Err(format!(
+                    "filter.lateral_speed_sigma must be positive, got {s}"
+                ));
             }
         }
-        if !(self.beta.is_finite() && self.kappa.is_finite()) || ukf::N as f64 + self.weights().lambda <= 0.0 {
+        if !(self.beta.is_finite() && self.kappa.is_finite())
+            || ukf::N as f64 + self.weights().lambda <= 0.0
+        {
             return Err("filter.alpha/kappa give n + λ ≤ 0 (no valid sigma points)".into());
         }
         Ok(())
@@ -187,7 +194,14 @@ pub struct BodyTracker {
 impl BodyTracker {
     /// A tracker with no state yet.
     pub fn new(cfg: FilterConfig) -> Self {
-        BodyTracker { cfg, ukf: None, time: f64::NEG_INFINITY, last_accept: f64::NEG_INFINITY, rejected_in_row: 0, stats: TrackerStats::default() }
+        BodyTracker {
+            cfg,
+            ukf: None,
+            time: f64::NEG_INFINITY,
+            last_accept: f64::NEG_INFINITY,
+            rejected_in_row: 0,
+            stats: TrackerStats::default(),
+        }
     }
 
     /// Its settings.
@@ -222,11 +236,26 @@ impl BodyTracker {
         match c.lateral_speed_sigma {
             None => {
                 let r = SMatrix::<f64, 3, 3>::from_diagonal(&SVector::<f64, 3>::new(ps, ps, ys));
-                ukf.update(&SVector::<f64, 3>::new(z.x, z.y, z.theta), &r, ukf::measure_pose, c.gate_chi2)
+                ukf.update(
+                    &SVector::<f64, 3>::new(z.x, z.y, z.theta),
+                    &r,
+                    ukf::measure_pose,
+                    c.gate_chi2,
+                )
             }
             Some(lat) => {
-                let r = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::<f64, 4>::new(ps, ps, ys, lat * lat));
-                ukf.update(&SVector::<f64, 4>::new(z.x, z.y, z.theta, 0.0), &r, ukf::measure_pose_nonholonomic, c.gate_chi2)
+                let r = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::<f64, 4>::new(
+                    ps,
+                    ps,
+                    ys,
+                    lat * lat,
+                ));
+                ukf.update(
+                    &SVector::<f64, 4>::new(z.x, z.y, z.theta, 0.0),
+                    &r,
+                    ukf::measure_pose_nonholonomic,
+                    c.gate_chi2,
+                )
             }
         }
     }
@@ -245,7 +274,8 @@ impl BodyTracker {
         }
         // Stale when the previous frame was already past the limit: a dropout of exactly
         // `stale_after` is bridged by the pose that ends it.
-        let stale = self.ukf.is_some() && self.time - self.last_accept > self.cfg.stale_after + 1e-9;
+        let stale =
+            self.ukf.is_some() && self.time - self.last_accept > self.cfg.stale_after + 1e-9;
         match (z, self.ukf.is_some() && !stale) {
             (Some(z), false) => self.start(t, &z),
             (None, false) => {
@@ -257,14 +287,25 @@ impl BodyTracker {
             (z, true) => {
                 let dt = t - self.time;
                 let q = match self.cfg.process {
-                    ProcessModel::ConstantAcceleration => ukf::discrete_white_noise_jerk(dt, self.cfg.jerk_sigma, self.cfg.yaw_jerk_sigma),
-                    _ => ukf::discrete_white_noise_acceleration(dt, self.cfg.accel_sigma, self.cfg.yaw_accel_sigma),
+                    ProcessModel::ConstantAcceleration => ukf::discrete_white_noise_jerk(
+                        dt,
+                        self.cfg.jerk_sigma,
+                        self.cfg.yaw_jerk_sigma,
+                    ),
+                    _ => ukf::discrete_white_noise_acceleration(
+                        dt,
+                        self.cfg.accel_sigma,
+                        self.cfg.yaw_accel_sigma,
+                    ),
                 };
                 let cfg = self.cfg;
-                let result = self.ukf.as_mut().map(|u| -> Result<Option<ukf::UpdateOutcome>, UkfError> {
-                    u.predict(dt, &q)?;
-                    z.map(|z| Self::correct(u, &cfg, &z)).transpose()
-                });
+                let result =
+                    self.ukf
+                        .as_mut()
+                        .map(|u| -> Result<Option<ukf::UpdateOutcome>, UkfError> {
+                            u.predict(dt, &q)?;
+                            z.map(|z| Self::correct(u, &cfg, &z)).transpose()
+                        });
                 self.time = t;
                 match result {
                     Some(Ok(Some(o))) if o.accepted => {
@@ -300,7 +341,12 @@ impl BodyTracker {
     pub fn estimate(&self) -> Option<Estimate> {
         let u = self.ukf.as_ref()?;
         let age = (self.time - self.last_accept).max(0.0);
-        Some(Estimate { x: u.planar(), p: u.planar_covariance(), valid: age <= self.cfg.stale_after + 1e-9, age })
+        Some(Estimate {
+            x: u.planar(),
+            p: u.planar_covariance(),
+            valid: age <= self.cfg.stale_after + 1e-9,
+            age,
+        })
     }
 }
 
@@ -312,14 +358,18 @@ mod tests {
     fn first_pose_starts_the_filter_and_missing_frames_age_it() {
         let mut t = BodyTracker::new(FilterConfig::default());
         assert!(t.step(0.0, None).is_none());
-        let e = t.step(0.01, Some(Pose2::new(1.0, 2.0, 0.5))).expect("started");
+        let e = t
+            .step(0.01, Some(Pose2::new(1.0, 2.0, 0.5)))
+            .expect("started");
         assert!(e.valid && e.age == 0.0);
         let e = t.step(0.41, None).expect("estimate");
         assert!(e.valid && (e.age - 0.4).abs() < 1e-9);
         let e = t.step(0.61, None).expect("estimate");
         assert!(!e.valid);
         // The next pose starts afresh.
-        let e = t.step(0.62, Some(Pose2::new(3.0, 2.0, 0.5))).expect("restarted");
+        let e = t
+            .step(0.62, Some(Pose2::new(3.0, 2.0, 0.5)))
+            .expect("restarted");
         assert!(e.valid && (e.x[0] - 3.0).abs() < 1e-12);
         assert_eq!(t.stats.inits, 2);
     }
@@ -331,13 +381,19 @@ mod tests {
         for i in 0..120 {
             t.step(i as f64 / 120.0, Some(Pose2::new(0.0, 0.0, 0.0)));
         }
-        let e = t.step(1.0, Some(Pose2::new(0.5, 0.0, 0.0))).expect("estimate");
+        let e = t
+            .step(1.0, Some(Pose2::new(0.5, 0.0, 0.0)))
+            .expect("estimate");
         assert!(e.x[0].abs() < 1e-3, "a 0.5 m jump is an outlier");
         assert_eq!(t.stats.outliers, 1);
         for i in 1..cfg.reinit_after {
             t.step(1.0 + i as f64 / 120.0, Some(Pose2::new(0.5, 0.0, 0.0)));
         }
         let e = t.estimate().expect("estimate");
-        assert!((e.x[0] - 0.5).abs() < 1e-9, "the filter restarts at the persistent pose: {}", e.x[0]);
+        assert!(
+            (e.x[0] - 0.5).abs() < 1e-9,
+            "the filter restarts at the persistent pose: {}",
+            e.x[0]
+        );
     }
 }

@@ -86,7 +86,11 @@ pub fn merwe_weights(alpha: f64, beta: f64, kappa: f64) -> MerweWeights {
 /// The sigma points χ₀ = x, χᵢ = x ± column i of √((n+λ)P) (Cholesky), θ wrapped.
 pub fn merwe_sigma_points(x: &State, p: &Cov, lambda: f64) -> Result<[State; SIGMA], UkfError> {
     let scaled = *p * (N as f64 + lambda);
-    let l = scaled.cholesky().or_else(|| (scaled + Cov::identity() * 1e-12).cholesky()).ok_or(UkfError::NotPositiveDefinite)?.l();
+    let l = scaled
+        .cholesky()
+        .or_else(|| (scaled + Cov::identity() * 1e-12).cholesky())
+        .ok_or(UkfError::NotPositiveDefinite)?
+        .l();
     let mut pts = [*x; SIGMA];
     for i in 0..N {
         let col = l.column(i).into_owned();
@@ -99,20 +103,30 @@ pub fn merwe_sigma_points(x: &State, p: &Cov, lambda: f64) -> Result<[State; SIG
 }
 
 /// Weighted mean of vectors whose component `angle` (if any) is an angle, taken on the circle.
-pub fn weighted_mean<const D: usize>(pts: &[SVector<f64, D>; SIGMA], wm: &[f64; SIGMA], angle: Option<usize>) -> SVector<f64, D> {
+pub fn weighted_mean<const D: usize>(
+    pts: &[SVector<f64, D>; SIGMA],
+    wm: &[f64; SIGMA],
+    angle: Option<usize>,
+) -> SVector<f64, D> {
     let mut m = SVector::<f64, D>::zeros();
     for (p, w) in pts.iter().zip(wm) {
         m += p * *w;
     }
     if let Some(a) = angle {
-        let (s, c) = pts.iter().zip(wm).fold((0.0, 0.0), |(s, c), (p, w)| (s + w * p[a].sin(), c + w * p[a].cos()));
+        let (s, c) = pts.iter().zip(wm).fold((0.0, 0.0), |(s, c), (p, w)| {
+            (s + w * p[a].sin(), c + w * p[a].cos())
+        });
         m[a] = s.atan2(c);
     }
     m
 }
 
 /// `a − b` with the angle component wrapped.
-pub fn residual<const D: usize>(a: &SVector<f64, D>, b: &SVector<f64, D>, angle: Option<usize>) -> SVector<f64, D> {
+pub fn residual<const D: usize>(
+    a: &SVector<f64, D>,
+    b: &SVector<f64, D>,
+    angle: Option<usize>,
+) -> SVector<f64, D> {
     let mut r = a - b;
     if let Some(i) = angle {
         r[i] = wrap_angle(r[i]);
@@ -135,7 +149,11 @@ pub fn coordinated_turn_step(s: &State, dt: f64) -> State {
     let (vx, vy, w) = (s[3], s[4], s[5]);
     let a = w * dt;
     // sin(a)/ω and (1 − cos a)/ω, by series near ω = 0.
-    let (sw, cw) = if a.abs() < 1e-6 { (dt * (1.0 - a * a / 6.0), dt * a / 2.0) } else { (a.sin() / w, (1.0 - a.cos()) / w) };
+    let (sw, cw) = if a.abs() < 1e-6 {
+        (dt * (1.0 - a * a / 6.0), dt * a / 2.0)
+    } else {
+        (a.sin() / w, (1.0 - a.cos()) / w)
+    };
     let (sa, ca) = a.sin_cos();
     let mut n = *s;
     n[0] += sw * vx - cw * vy;
@@ -224,7 +242,12 @@ impl Ukf {
         if process != ProcessModel::ConstantAcceleration {
             pin_accelerations(&mut x, &mut p);
         }
-        Ukf { x, p, weights, process }
+        Ukf {
+            x,
+            p,
+            weights,
+            process,
+        }
     }
 
     /// The planar part of the mean.
@@ -293,9 +316,15 @@ impl Ukf {
         let y = residual(z, &z_mean, Some(THETA));
         let pose_s = s.fixed_view::<3, 3>(0, 0).into_owned();
         let pose_y = y.fixed_rows::<3>(0).into_owned();
-        let nis = pose_s.try_inverse().map(|si| (pose_y.transpose() * si * pose_y)[(0, 0)]).ok_or(UkfError::Singular)?;
+        let nis = pose_s
+            .try_inverse()
+            .map(|si| (pose_y.transpose() * si * pose_y)[(0, 0)])
+            .ok_or(UkfError::Singular)?;
         if nis.is_nan() || nis > gate {
-            return Ok(UpdateOutcome { nis, accepted: false });
+            return Ok(UpdateOutcome {
+                nis,
+                accepted: false,
+            });
         }
         let s_inv = s.try_inverse().ok_or(UkfError::Singular)?;
         let k = pxz * s_inv;
@@ -303,7 +332,10 @@ impl Ukf {
         self.x[THETA] = wrap_angle(self.x[THETA]);
         let p = self.p - k * s * k.transpose();
         self.p = (p + p.transpose()) * 0.5;
-        Ok(UpdateOutcome { nis, accepted: true })
+        Ok(UpdateOutcome {
+            nis,
+            accepted: true,
+        })
     }
 }
 
@@ -325,7 +357,12 @@ mod tests {
 
     #[test]
     fn merwe_weights_sum_to_one() {
-        for (a, b, k) in [(1.0, 2.0, 0.0), (0.5, 2.0, 0.0), (1e-3, 2.0, 0.0), (1.0, 0.0, 3.0)] {
+        for (a, b, k) in [
+            (1.0, 2.0, 0.0),
+            (0.5, 2.0, 0.0),
+            (1e-3, 2.0, 0.0),
+            (1.0, 0.0, 3.0),
+        ] {
             let w = merwe_weights(a, b, k);
             let s: f64 = w.wm.iter().sum();
             assert!((s - 1.0).abs() < 1e-9, "{a} {b} {k}: {s}");
@@ -354,10 +391,23 @@ mod tests {
     #[test]
     fn angle_mean_is_taken_on_the_circle() {
         let w = merwe_weights(1.0, 2.0, 0.0);
-        let x = State::from_column_slice(&[0.0, 0.0, std::f64::consts::PI - 0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let x = State::from_column_slice(&[
+            0.0,
+            0.0,
+            std::f64::consts::PI - 0.01,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        ]);
         let p = Cov::identity() * 1e-3;
         let pts = merwe_sigma_points(&x, &p, w.lambda).expect("pd");
-        assert!(pts.iter().any(|s| s[THETA] < 0.0), "some points wrap past π");
+        assert!(
+            pts.iter().any(|s| s[THETA] < 0.0),
+            "some points wrap past π"
+        );
         let m = weighted_mean(&pts, &w.wm, Some(THETA));
         assert!(wrap_angle(m[THETA] - x[THETA]).abs() < 1e-9, "{}", m[THETA]);
     }
@@ -374,7 +424,10 @@ mod tests {
         assert!(s[0].abs() < 1e-9 && s[1].abs() < 1e-9, "{s}");
         assert!((s[3] - 1.0).abs() < 1e-9 && s[4].abs() < 1e-9);
         // Straight-line limit.
-        let s = coordinated_turn_step(&State::from_column_slice(&[0.0, 0.0, 0.0, 1.0, 2.0, 0.0, 0.0, 0.0, 0.0]), 0.5);
+        let s = coordinated_turn_step(
+            &State::from_column_slice(&[0.0, 0.0, 0.0, 1.0, 2.0, 0.0, 0.0, 0.0, 0.0]),
+            0.5,
+        );
         assert!((s[0] - 0.5).abs() < 1e-12 && (s[1] - 1.0).abs() < 1e-12);
     }
 }

@@ -35,23 +35,42 @@ impl ModelService {
     /// Serves one request: the reply, or an error text naming what is wrong.
     pub fn handle(&self, req: &msg::RolloutRequest) -> Result<msg::RolloutReply, String> {
         if !req.model.is_empty() && req.model != self.card.name {
-            return Err(format!("unknown model {:?}: this server serves {:?}", req.model, self.card.name));
+            return Err(format!(
+                "unknown model {:?}: this server serves {:?}",
+                req.model, self.card.name
+            ));
         }
         if (req.dt - self.card.dt).abs() > 1e-9 {
-            return Err(format!("dt {} does not match the model's control period {}", req.dt, self.card.dt));
+            return Err(format!(
+                "dt {} does not match the model's control period {}",
+                req.dt, self.card.dt
+            ));
         }
         if req.samples as u64 * req.horizon as u64 > MAX_SAMPLE_STEPS {
-            return Err(format!("K x T = {} x {} exceeds the limit of {MAX_SAMPLE_STEPS}", req.samples, req.horizon));
+            return Err(format!(
+                "K x T = {} x {} exceeds the limit of {MAX_SAMPLE_STEPS}",
+                req.samples, req.horizon
+            ));
         }
         let (robot, object) = match (&req.robot, &req.object) {
             (Some(r), Some(o)) => (robot_from_msg(r), object_from_msg(o)),
             _ => return Err("missing start state".into()),
         };
-        let spec = RolloutSpec { samples: req.samples as usize, horizon: req.horizon as usize, dt: req.dt, substeps: self.substeps, limits: self.limits };
+        let spec = RolloutSpec {
+            samples: req.samples as usize,
+            horizon: req.horizon as usize,
+            dt: req.dt,
+            substeps: self.substeps,
+            limits: self.limits,
+        };
         let start = Instant::now();
         let out = rollout(&self.ensemble, &robot, &object, &req.controls, &spec);
         Ok(msg::RolloutReply {
-            header: Some(msg::Header { stamp_ns: now_ns(), seq: req.header.as_ref().map_or(0, |h| h.seq), frame_id: "world".into() }),
+            header: Some(msg::Header {
+                stamp_ns: now_ns(),
+                seq: req.header.as_ref().map_or(0, |h| h.seq),
+                frame_id: "world".into(),
+            }),
             model: self.card.name.clone(),
             samples: req.samples,
             horizon: req.horizon,
@@ -66,24 +85,40 @@ impl ModelService {
     /// The model's description on the wire.
     pub fn info(&self) -> msg::ModelInfo {
         msg::ModelInfo {
-            header: Some(msg::Header { stamp_ns: now_ns(), seq: 0, frame_id: String::new() }),
+            header: Some(msg::Header {
+                stamp_ns: now_ns(),
+                seq: 0,
+                frame_id: String::new(),
+            }),
             name: self.card.name.clone(),
             members: self.card.members as u32,
             input_dim: self.card.input_dim as u32,
             output_dim: self.card.output_dim as u32,
             hidden: self.card.hidden.iter().map(|h| *h as u32).collect(),
             activation: self.card.activation.clone(),
-            dataset_hash: self.card.dataset.get("sha256").and_then(|v| v.as_str()).unwrap_or_default().to_string(),
+            dataset_hash: self
+                .card
+                .dataset
+                .get("sha256")
+                .and_then(|v| v.as_str())
+                .unwrap_or_default()
+                .to_string(),
             metrics_json: serde_json::to_string(&self.card.metrics).unwrap_or_default(),
         }
     }
 }
 
 /// Serves until `shutdown` resolves.
-pub async fn serve(node: &Node, service: ModelService, shutdown: impl Future<Output = ()>) -> Result<(), NodeError> {
+pub async fn serve(
+    node: &Node,
+    service: ModelService,
+    shutdown: impl Future<Output = ()>,
+) -> Result<(), NodeError> {
     keys::check_name("model", &service.card.name)?;
-    let rollouts: TypedQueryable<msg::RolloutRequest> = TypedQueryable::declare(node.session(), keys::model_rollout(&service.card.name)).await?;
-    let infos: TypedQueryable<msg::Header> = TypedQueryable::declare(node.session(), keys::model_info(&service.card.name)).await?;
+    let rollouts: TypedQueryable<msg::RolloutRequest> =
+        TypedQueryable::declare(node.session(), keys::model_rollout(&service.card.name)).await?;
+    let infos: TypedQueryable<msg::Header> =
+        TypedQueryable::declare(node.session(), keys::model_info(&service.card.name)).await?;
     tracing::info!(model = %service.card.name, "model server ready");
     tokio::pin!(shutdown);
     loop {
@@ -135,9 +170,16 @@ pub struct ServeArgs {
 /// Loads the model and serves it until Ctrl-C or SIGTERM.
 pub async fn run(mesh: &push_proto::node::MeshArgs, args: &ServeArgs) -> anyhow::Result<()> {
     use anyhow::Context;
-    let (ensemble, card) = push_models::ensemble::load(&args.dir).with_context(|| format!("loading model {}", args.dir.display()))?;
-    let world = push_sim::WorldConfig::load_or_default(args.world.as_deref()).context("loading the world")?;
-    let service = ModelService { ensemble, card, substeps: world.physics.substeps as usize, limits: world.robot.limits };
+    let (ensemble, card) = push_models::ensemble::load(&args.dir)
+        .with_context(|| format!("loading model {}", args.dir.display()))?;
+    let world = push_sim::WorldConfig::load_or_default(args.world.as_deref())
+        .context("loading the world")?;
+    let service = ModelService {
+        ensemble,
+        card,
+        substeps: world.physics.substeps as usize,
+        limits: world.robot.limits,
+    };
     let node = Node::start(mesh, "model-server").await?;
     let result = serve(&node, service, push_proto::node::shutdown_signal()).await;
     node.close().await?;

@@ -2,7 +2,10 @@
 use clap::Parser;
 
 #[derive(Parser)]
-#[command(name = "push-model-server", about = "Batched ensemble rollouts on the Zenoh mesh")]
+#[command(
+    name = "push-model-server",
+    about = "Batched ensemble rollouts on the Zenoh mesh"
+)]
 struct Cli {
     #[command(flatten)]
     mesh: push_proto::node::MeshArgs,

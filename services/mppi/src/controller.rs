@@ -4,15 +4,15 @@
 //! with the clamped noise used in the update. Deterministic for a seed.
 
 use crate::costs::{running_terms, terminal_cost, CostWeights, Goal, StepState, RUNNING, TERMS};
-use push_planner::CorridorField;
-use std::sync::Arc;
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{RolloutOutput, RolloutSpec};
 use push_models::{ObjectState, RobotState, UnicycleCommand};
+use push_planner::CorridorField;
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// MPPI settings. The thesis's simulation settings (Sec 5.1.2: λ 2, Σ (0.1, 2.0)) with three
 /// changes that our simulator needs (see the cost weights too): horizon 40 instead of 20 (a 2 s
@@ -93,7 +93,21 @@ pub fn corridor_speed_limit(radius: f64, radii: [f64; 2], v_narrow: f64, v_open:
 
 impl Default for MppiConfig {
     fn default() -> Self {
-        MppiConfig { samples: 512, horizon: 40, lambda: 2.0, sigma: [0.1, 2.0], noise_correlation: 0.8, dt: 0.1, weights: CostWeights::default(), seed: 0, corridor_v_max: 0.3, corridor_v_max_open: 0.5, corridor_radius_narrow_open: [0.8, 1.0], corridor_speed_window: [1.0, 1.5], corridor_turn_rate: 0.3 }
+        MppiConfig {
+            samples: 512,
+            horizon: 40,
+            lambda: 2.0,
+            sigma: [0.1, 2.0],
+            noise_correlation: 0.8,
+            dt: 0.1,
+            weights: CostWeights::default(),
+            seed: 0,
+            corridor_v_max: 0.3,
+            corridor_v_max_open: 0.5,
+            corridor_radius_narrow_open: [0.8, 1.0],
+            corridor_speed_window: [1.0, 1.5],
+            corridor_turn_rate: 0.3,
+        }
     }
 }
 
@@ -101,7 +115,10 @@ impl MppiConfig {
     /// Checks the settings a file or a flag can get wrong.
     pub fn validate(&self) -> Result<(), String> {
         if self.samples == 0 || self.horizon == 0 {
-            return Err(format!("samples ({}) and horizon ({}) must be > 0", self.samples, self.horizon));
+            return Err(format!(
+                "samples ({}) and horizon ({}) must be > 0",
+                self.samples, self.horizon
+            ));
         }
         if self.lambda.is_nan() || self.lambda <= 0.0 {
             return Err(format!("lambda ({}) must be > 0", self.lambda));
@@ -110,23 +127,42 @@ impl MppiConfig {
             return Err(format!("sigma {:?} must be finite and >= 0", self.sigma));
         }
         if !(0.0..1.0).contains(&self.noise_correlation) {
-            return Err(format!("noise_correlation ({}) must be in [0, 1)", self.noise_correlation));
+            return Err(format!(
+                "noise_correlation ({}) must be in [0, 1)",
+                self.noise_correlation
+            ));
         }
         if self.dt.is_nan() || self.dt <= 0.0 {
             return Err(format!("dt ({}) must be > 0", self.dt));
         }
         if !(self.corridor_v_max >= 0.0 && self.corridor_v_max_open >= 0.0) {
-            return Err(format!("corridor_v_max ({}) and corridor_v_max_open ({}) must be >= 0", self.corridor_v_max, self.corridor_v_max_open));
+            return Err(format!(
+                "corridor_v_max ({}) and corridor_v_max_open ({}) must be >= 0",
+                self.corridor_v_max, self.corridor_v_max_open
+            ));
         }
         let [narrow, open] = self.corridor_radius_narrow_open;
         if !(narrow >= 0.0 && open >= narrow && open.is_finite()) {
-            return Err(format!("corridor_radius_narrow_open {:?} must be finite with 0 <= narrow <= open", self.corridor_radius_narrow_open));
+            return Err(format!(
+                "corridor_radius_narrow_open {:?} must be finite with 0 <= narrow <= open",
+                self.corridor_radius_narrow_open
+            ));
         }
         if !(self.corridor_turn_rate.is_finite() && self.corridor_turn_rate >= 0.0) {
-            return Err(format!("corridor_turn_rate ({}) must be finite and >= 0", self.corridor_turn_rate));
+            return Err(format!(
+                "corridor_turn_rate ({}) must be finite and >= 0",
+                self.corridor_turn_rate
+            ));
         }
-        if !self.corridor_speed_window.iter().all(|w| w.is_finite() && *w >= 0.0) {
-            return Err(format!("corridor_speed_window {:?} must be finite and >= 0", self.corridor_speed_window));
+        if !self
+            .corridor_speed_window
+            .iter()
+            .all(|w| w.is_finite() && *w >= 0.0)
+        {
+            return Err(format!(
+                "corridor_speed_window {:?} must be finite and >= 0",
+                self.corridor_speed_window
+            ));
         }
         Ok(())
     }
@@ -216,22 +252,38 @@ impl Mppi {
     /// The limits samples are clamped to when the box is at `object`: the robot's, slower while a
     /// corridor is set, the slowest where the corridor is narrow near the box or turns ahead of it.
     pub fn sampling_limits(&self, object: &ObjectState) -> RobotLimits {
-        let Some(f) = self.corridor.as_deref() else { return self.limits };
+        let Some(f) = self.corridor.as_deref() else {
+            return self.limits;
+        };
         let c = &self.config;
         let (x, y) = (object.pose.x, object.pose.y);
         let [behind, ahead] = c.corridor_speed_window;
-        let roomy = corridor_speed_limit(f.narrowest_radius(x, y, behind, ahead), c.corridor_radius_narrow_open, c.corridor_v_max, c.corridor_v_max_open);
+        let roomy = corridor_speed_limit(
+            f.narrowest_radius(x, y, behind, ahead),
+            c.corridor_radius_narrow_open,
+            c.corridor_v_max,
+            c.corridor_v_max_open,
+        );
         // The turn still to make: the box's heading against the path's at its nearest point (a box
         // that lags behind a corner still has to turn) and the path's turns ahead.
         let turning = f.heading_error(x, y, object.pose.theta) + f.turning_ahead(x, y, ahead);
         let turn = corridor_turn_speed_limit(turning, ahead, c.corridor_turn_rate);
         let v = roomy.min(turn.max(c.corridor_v_max));
-        RobotLimits { v_max: self.limits.v_max.min(v.max(self.limits.v_min)), ..self.limits }
+        RobotLimits {
+            v_max: self.limits.v_max.min(v.max(self.limits.v_min)),
+            ..self.limits
+        }
     }
 
     /// Rollout shape for a backend.
     pub fn spec(&self, substeps: usize) -> RolloutSpec {
-        RolloutSpec { samples: self.config.samples, horizon: self.config.horizon, dt: self.config.dt, substeps, limits: self.limits }
+        RolloutSpec {
+            samples: self.config.samples,
+            horizon: self.config.horizon,
+            dt: self.config.dt,
+            substeps,
+            limits: self.limits,
+        }
     }
 
     /// Clears the warm start and restarts the noise stream from the seed (new episode), so an
@@ -246,7 +298,10 @@ impl Mppi {
     /// are kept for [`update`](Self::update).
     pub fn sample(&mut self, object: &ObjectState) -> &[f32] {
         let (k, t) = (self.config.samples, self.config.horizon);
-        let std = [self.config.sigma[0].max(0.0).sqrt(), self.config.sigma[1].max(0.0).sqrt()];
+        let std = [
+            self.config.sigma[0].max(0.0).sqrt(),
+            self.config.sigma[1].max(0.0).sqrt(),
+        ];
         let rho = self.config.noise_correlation.clamp(0.0, 0.999);
         let limits = self.sampling_limits(object);
         self.cycle_limits = limits;
@@ -261,10 +316,17 @@ impl Mppi {
                 } else {
                     let a: f64 = StandardNormal.sample(&mut self.rng);
                     let b: f64 = StandardNormal.sample(&mut self.rng);
-                    eps = if j == 0 { [a, b] } else { [rho * eps[0] + fresh * a, rho * eps[1] + fresh * b] };
+                    eps = if j == 0 {
+                        [a, b]
+                    } else {
+                        [rho * eps[0] + fresh * a, rho * eps[1] + fresh * b]
+                    };
                     (std[0] * eps[0], std[1] * eps[1])
                 };
-                let u = limits.clamp_command(UnicycleCommand::new(self.nominal[j][0] + dv, self.nominal[j][1] + dw));
+                let u = limits.clamp_command(UnicycleCommand::new(
+                    self.nominal[j][0] + dv,
+                    self.nominal[j][1] + dw,
+                ));
                 self.noise[o] = u.v - self.nominal[j][0];
                 self.noise[o + 1] = u.omega - self.nominal[j][1];
                 self.controls[o] = u.v as f32;
@@ -281,7 +343,12 @@ impl Mppi {
 
     /// Scores the rollouts of the sampled controls, updates the sequence (Eq 4.7), shifts it for
     /// the next cycle and returns the command to execute now.
-    pub fn update(&mut self, start_object: &ObjectState, rollout: &RolloutOutput, goal: [f64; 2]) -> CycleReport {
+    pub fn update(
+        &mut self,
+        start_object: &ObjectState,
+        rollout: &RolloutOutput,
+        goal: [f64; 2],
+    ) -> CycleReport {
         let (k, t) = (self.config.samples, self.config.horizon);
         let w = self.config.weights;
         let corridor = self.corridor.clone();
@@ -289,18 +356,29 @@ impl Mppi {
             Some(f) => Goal::Corridor(goal, f),
             None => Goal::Open(goal),
         };
-        let aim = goal.aim([start_object.pose.x, start_object.pose.y], w.corridor_lookahead, w.corridor_lookahead_radii);
+        let aim = goal.aim(
+            [start_object.pose.x, start_object.pose.y],
+            w.corridor_lookahead,
+            w.corridor_lookahead_radii,
+        );
         let start_bearing = (aim[1] - start_object.pose.y).atan2(aim[0] - start_object.pose.x);
         for i in 0..k {
             let mut sum = [0.0; RUNNING + 1];
-            let mut prev = [start_object.pose.x, start_object.pose.y, start_object.pose.theta];
+            let mut prev = [
+                start_object.pose.x,
+                start_object.pose.y,
+                start_object.pose.theta,
+            ];
             for j in 0..t {
                 let o = (i * t + j) * 3;
                 let at = |v: &[f32]| [v[o] as f64, v[o + 1] as f64, v[o + 2] as f64];
                 let object = at(&rollout.object_mean);
                 let s = StepState {
                     robot: at(&rollout.robot),
-                    command: [self.controls[(i * t + j) * 2] as f64, self.controls[(i * t + j) * 2 + 1] as f64],
+                    command: [
+                        self.controls[(i * t + j) * 2] as f64,
+                        self.controls[(i * t + j) * 2 + 1] as f64,
+                    ],
                     object,
                     object_prev: prev,
                     variance: (rollout.object_var[o] + rollout.object_var[o + 1]) as f64,
@@ -315,9 +393,21 @@ impl Mppi {
             self.terms[i] = sum;
             self.costs[i] = sum.iter().sum();
         }
-        let (best, min_cost) = self.costs.iter().copied().enumerate().fold((0, f64::INFINITY), |a, (i, c)| if c < a.1 { (i, c) } else { a });
+        let (best, min_cost) =
+            self.costs
+                .iter()
+                .copied()
+                .enumerate()
+                .fold(
+                    (0, f64::INFINITY),
+                    |a, (i, c)| if c < a.1 { (i, c) } else { a },
+                );
         let lambda = self.config.lambda.max(1e-9);
-        let mut weights: Vec<f64> = self.costs.iter().map(|c| (-(c - min_cost) / lambda).exp()).collect();
+        let mut weights: Vec<f64> = self
+            .costs
+            .iter()
+            .map(|c| (-(c - min_cost) / lambda).exp())
+            .collect();
         let total: f64 = weights.iter().sum();
         weights.iter_mut().for_each(|x| *x /= total);
         let effective_samples = 1.0 / weights.iter().map(|x| x * x).sum::<f64>();
@@ -328,7 +418,10 @@ impl Mppi {
                 dv += wi * self.noise[(i * t + j) * 2];
                 dw += wi * self.noise[(i * t + j) * 2 + 1];
             }
-            let u = limits.clamp_command(UnicycleCommand::new(self.nominal[j][0] + dv, self.nominal[j][1] + dw));
+            let u = limits.clamp_command(UnicycleCommand::new(
+                self.nominal[j][0] + dv,
+                self.nominal[j][1] + dw,
+            ));
             self.nominal[j] = [u.v, u.omega];
         }
         let command = UnicycleCommand::new(self.nominal[0][0], self.nominal[0][1]);
@@ -348,10 +441,23 @@ impl Mppi {
                     mx = mx.max(v);
                     sum += v;
                 }
-                TermStats { name: TERMS[n], mean: sum / k as f64, min: mn, max: mx, best: self.terms[best][n] }
+                TermStats {
+                    name: TERMS[n],
+                    mean: sum / k as f64,
+                    min: mn,
+                    max: mx,
+                    best: self.terms[best][n],
+                }
             })
             .collect();
-        CycleReport { command, min_cost, effective_samples, terms, best_sample: best, v_max: limits.v_max }
+        CycleReport {
+            command,
+            min_cost,
+            effective_samples,
+            terms,
+            best_sample: best,
+            v_max: limits.v_max,
+        }
     }
 }
 
@@ -363,7 +469,12 @@ pub trait Controller: Send {
     /// Forget everything episode-specific.
     fn reset(&mut self);
     /// The command for this control step.
-    fn command(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) -> UnicycleCommand;
+    fn command(
+        &mut self,
+        robot: &RobotState,
+        object: &ObjectState,
+        goal: [f64; 2],
+    ) -> UnicycleCommand;
     /// The pushing corridor to stay in (`None`: open space).
     fn set_corridor(&mut self, corridor: Option<Arc<CorridorField>>);
     /// What the last [`command`](Self::command) decided, for traces (controllers without cost
@@ -395,8 +506,21 @@ impl Controller for MppiController<'_> {
     fn set_corridor(&mut self, corridor: Option<Arc<CorridorField>>) {
         self.mppi.set_corridor(corridor);
     }
-    fn command(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) -> UnicycleCommand {
-        let report = plan_in_process(&mut self.mppi, self.ensemble, robot, object, goal, self.substeps).0;
+    fn command(
+        &mut self,
+        robot: &RobotState,
+        object: &ObjectState,
+        goal: [f64; 2],
+    ) -> UnicycleCommand {
+        let report = plan_in_process(
+            &mut self.mppi,
+            self.ensemble,
+            robot,
+            object,
+            goal,
+            self.substeps,
+        )
+        .0;
         let command = report.command;
         self.last = Some(report);
         command
@@ -407,7 +531,14 @@ impl Controller for MppiController<'_> {
 }
 
 /// Runs `sample → rollout → update` with an in-process backend.
-pub fn plan_in_process(mppi: &mut Mppi, ensemble: &push_models::ensemble::Ensemble, robot: &RobotState, object: &ObjectState, goal: [f64; 2], substeps: usize) -> (CycleReport, RolloutOutput) {
+pub fn plan_in_process(
+    mppi: &mut Mppi,
+    ensemble: &push_models::ensemble::Ensemble,
+    robot: &RobotState,
+    object: &ObjectState,
+    goal: [f64; 2],
+    substeps: usize,
+) -> (CycleReport, RolloutOutput) {
     let spec = mppi.spec(substeps);
     let controls = mppi.sample(object).to_vec();
     let out = push_models::rollout::rollout(ensemble, robot, object, &controls, &spec);
@@ -435,28 +566,67 @@ mod tests {
 
     #[test]
     fn the_turn_speed_limit_falls_with_the_turn_ahead() {
-        assert_eq!(corridor_turn_speed_limit(0.0, 1.5, 0.3), f64::INFINITY, "straight");
-        assert_eq!(corridor_turn_speed_limit(1.0, 1.5, 0.0), f64::INFINITY, "no turn rate");
-        assert!((corridor_turn_speed_limit(1.5, 1.5, 0.3) - 0.3).abs() < 1e-12, "1.5 rad in 1.5 m at 0.3 rad/s");
+        assert_eq!(
+            corridor_turn_speed_limit(0.0, 1.5, 0.3),
+            f64::INFINITY,
+            "straight"
+        );
+        assert_eq!(
+            corridor_turn_speed_limit(1.0, 1.5, 0.0),
+            f64::INFINITY,
+            "no turn rate"
+        );
+        assert!(
+            (corridor_turn_speed_limit(1.5, 1.5, 0.3) - 0.3).abs() < 1e-12,
+            "1.5 rad in 1.5 m at 0.3 rad/s"
+        );
         assert!((corridor_turn_speed_limit(0.75, 1.5, 0.3) - 0.6).abs() < 1e-12);
     }
 
     #[test]
     fn samples_are_slower_before_a_corner_and_while_the_box_lags_behind_it() {
-        let g = push_planner::grid::GridGeometry { resolution: 0.05, width: 160, height: 160, origin: [-1.0, -1.0] };
-        let mut points = push_planner::corridor::resample_path(&[[0.0, 0.0], [3.0, 0.0], [3.0, 3.0]], 0.1);
+        let g = push_planner::grid::GridGeometry {
+            resolution: 0.05,
+            width: 160,
+            height: 160,
+            origin: [-1.0, -1.0],
+        };
+        let mut points =
+            push_planner::corridor::resample_path(&[[0.0, 0.0], [3.0, 0.0], [3.0, 3.0]], 0.1);
         points.iter_mut().for_each(|p| p.radius = 2.0);
-        let config = MppiConfig { samples: 64, corridor_turn_rate: 0.3, ..MppiConfig::default() };
-        let mut mppi = Mppi::new(config, RobotLimits { v_max: 1.0, ..RobotLimits::default() });
+        let config = MppiConfig {
+            samples: 64,
+            corridor_turn_rate: 0.3,
+            ..MppiConfig::default()
+        };
+        let mut mppi = Mppi::new(
+            config,
+            RobotLimits {
+                v_max: 1.0,
+                ..RobotLimits::default()
+            },
+        );
         mppi.set_corridor(Some(Arc::new(CorridorField::new(g, points, 2.0))));
-        let at = |x: f64, y: f64, theta: f64| ObjectState { pose: Pose2::new(x, y, theta), ..ObjectState::default() };
+        let at = |x: f64, y: f64, theta: f64| ObjectState {
+            pose: Pose2::new(x, y, theta),
+            ..ObjectState::default()
+        };
         let v_max = |mppi: &Mppi, o: ObjectState| mppi.sampling_limits(&o).v_max;
-        assert!((v_max(&mppi, at(0.5, 0.0, 0.0)) - 0.5).abs() < 1e-9, "straight and roomy: the open speed");
+        assert!(
+            (v_max(&mppi, at(0.5, 0.0, 0.0)) - 0.5).abs() < 1e-9,
+            "straight and roomy: the open speed"
+        );
         let corner = v_max(&mppi, at(2.5, 0.0, 0.0));
         assert!(corner < 0.32, "a 90° corner 0.5 m ahead: {corner}");
-        assert!((v_max(&mppi, at(3.0, 1.5, std::f64::consts::FRAC_PI_2)) - 0.5).abs() < 1e-9, "past the corner, turned");
+        assert!(
+            (v_max(&mppi, at(3.0, 1.5, std::f64::consts::FRAC_PI_2)) - 0.5).abs() < 1e-9,
+            "past the corner, turned"
+        );
         let lagging = v_max(&mppi, at(3.0, 1.5, 0.3));
-        assert!(lagging < 0.4, "past the corner but not turned yet: {lagging}");
+        assert!(
+            lagging < 0.4,
+            "past the corner but not turned yet: {lagging}"
+        );
         // The sampled speeds keep to the limit.
         assert!(fastest_sample(&mut mppi, 2.5) <= corner + 1e-6);
     }
@@ -464,32 +634,69 @@ mod tests {
     /// A straight corridor along y = 0 from x = 0 to x = 6 whose circles have radius 2 m up to
     /// x = 3 and `passage` m beyond.
     fn corridor(passage: f64) -> Arc<CorridorField> {
-        let g = push_planner::grid::GridGeometry { resolution: 0.05, width: 200, height: 120, origin: [-1.0, -3.0] };
+        let g = push_planner::grid::GridGeometry {
+            resolution: 0.05,
+            width: 200,
+            height: 120,
+            origin: [-1.0, -3.0],
+        };
         let mut points = push_planner::corridor::resample_path(&[[0.0, 0.0], [6.0, 0.0]], 0.1);
-        points.iter_mut().for_each(|p| p.radius = if p.x < 3.0 { 2.0 } else { passage });
+        points
+            .iter_mut()
+            .for_each(|p| p.radius = if p.x < 3.0 { 2.0 } else { passage });
         Arc::new(CorridorField::new(g, points, 2.0))
     }
 
     fn fastest_sample(mppi: &mut Mppi, x: f64) -> f64 {
-        let object = ObjectState { pose: Pose2::new(x, 0.0, 0.0), ..ObjectState::default() };
-        mppi.sample(&object).chunks(2).map(|u| u[0] as f64).fold(f64::NEG_INFINITY, f64::max)
+        let object = ObjectState {
+            pose: Pose2::new(x, 0.0, 0.0),
+            ..ObjectState::default()
+        };
+        mppi.sample(&object)
+            .chunks(2)
+            .map(|u| u[0] as f64)
+            .fold(f64::NEG_INFINITY, f64::max)
     }
 
     #[test]
     fn samples_are_slower_where_the_corridor_ahead_of_the_box_is_narrow() {
-        let limits = RobotLimits { v_max: 1.0, ..RobotLimits::default() };
-        let mut mppi = Mppi::new(MppiConfig { samples: 64, ..MppiConfig::default() }, limits);
+        let limits = RobotLimits {
+            v_max: 1.0,
+            ..RobotLimits::default()
+        };
+        let mut mppi = Mppi::new(
+            MppiConfig {
+                samples: 64,
+                ..MppiConfig::default()
+            },
+            limits,
+        );
         let open_space = fastest_sample(&mut mppi, 0.5);
-        assert!(open_space > 0.5, "no corridor: the robot's limit ({open_space})");
+        assert!(
+            open_space > 0.5,
+            "no corridor: the robot's limit ({open_space})"
+        );
         mppi.set_corridor(Some(corridor(0.6)));
         let roomy = fastest_sample(&mut mppi, 0.5);
-        assert!(roomy > 0.45 && roomy <= 0.5 + 1e-6, "2 m circles 2.5 m ahead and beyond: {roomy}");
+        assert!(
+            roomy > 0.45 && roomy <= 0.5 + 1e-6,
+            "2 m circles 2.5 m ahead and beyond: {roomy}"
+        );
         let before_the_passage = fastest_sample(&mut mppi, 2.0);
-        assert!(before_the_passage <= 0.3 + 1e-6, "a 0.6 m passage 1 m ahead: {before_the_passage}");
+        assert!(
+            before_the_passage <= 0.3 + 1e-6,
+            "a 0.6 m passage 1 m ahead: {before_the_passage}"
+        );
         let in_the_passage = fastest_sample(&mut mppi, 4.0);
-        assert!(in_the_passage <= 0.3 + 1e-6, "in the passage: {in_the_passage}");
+        assert!(
+            in_the_passage <= 0.3 + 1e-6,
+            "in the passage: {in_the_passage}"
+        );
         mppi.set_corridor(Some(corridor(0.9)));
         let half_way = fastest_sample(&mut mppi, 4.0);
-        assert!(half_way > 0.35 && half_way <= 0.4 + 1e-6, "0.9 m: half way between the speeds ({half_way})");
+        assert!(
+            half_way > 0.35 && half_way <= 0.4 + 1e-6,
+            "0.9 m: half way between the speeds ({half_way})"
+        );
     }
 }

@@ -61,7 +61,11 @@ impl Goal<'_> {
         match self {
             Goal::Open(g) => *g,
             Goal::Corridor(_, f) => {
-                let local = f.sample(p[0], p[1]).point.and_then(|k| f.points.get(k)).map_or(f64::INFINITY, |q| radii * q.radius);
+                let local = f
+                    .sample(p[0], p[1])
+                    .point
+                    .and_then(|k| f.points.get(k))
+                    .map_or(f64::INFINITY, |q| radii * q.radius);
                 f.intermediate_goal(p[0], p[1], lookahead.min(local))
             }
         }
@@ -231,17 +235,29 @@ pub fn variance_cost(w: &CostWeights, s: &StepState) -> f64 {
 /// in clutter towards the intermediate pushing goal.
 pub fn angle_to_goal_cost(w: &CostWeights, s: &StepState, goal: &Goal) -> f64 {
     let g = goal.point();
-    let fade = if w.angle_fade_radius > 0.0 { ((g[0] - s.object[0]).hypot(g[1] - s.object[1]) / w.angle_fade_radius).min(1.0) } else { 1.0 };
+    let fade = if w.angle_fade_radius > 0.0 {
+        ((g[0] - s.object[0]).hypot(g[1] - s.object[1]) / w.angle_fade_radius).min(1.0)
+    } else {
+        1.0
+    };
     if fade == 0.0 {
         return 0.0;
     }
     let bearing = if w.angle_from_start {
         s.start_bearing
     } else {
-        let a = goal.aim([s.object[0], s.object[1]], w.corridor_lookahead, w.corridor_lookahead_radii);
+        let a = goal.aim(
+            [s.object[0], s.object[1]],
+            w.corridor_lookahead,
+            w.corridor_lookahead_radii,
+        );
         (a[1] - s.object[1]).atan2(a[0] - s.object[0])
     };
-    let weight = if matches!(goal, Goal::Corridor(..)) { w.angle_to_goal_corridor } else { w.angle_to_goal };
+    let weight = if matches!(goal, Goal::Corridor(..)) {
+        w.angle_to_goal_corridor
+    } else {
+        w.angle_to_goal
+    };
     weight * fade * wrap_angle(s.object[2] - bearing).abs()
 }
 
@@ -291,7 +307,10 @@ pub fn alignment_cost(w: &CostWeights, s: &StepState) -> f64 {
 pub fn corridor_costs(w: &CostWeights, s: &StepState, goal: &Goal) -> [f64; 2] {
     match goal {
         Goal::Open(_) => [0.0, 0.0],
-        Goal::Corridor(_, f) => [w.corridor_robot * f.sample(s.robot[0], s.robot[1]).normalized, w.corridor_object * f.sample(s.object[0], s.object[1]).normalized],
+        Goal::Corridor(_, f) => [
+            w.corridor_robot * f.sample(s.robot[0], s.robot[1]).normalized,
+            w.corridor_object * f.sample(s.object[0], s.object[1]).normalized,
+        ],
     }
 }
 
@@ -299,27 +318,47 @@ pub fn corridor_costs(w: &CostWeights, s: &StepState, goal: &Goal) -> [f64; 2] {
 pub fn path_heading_cost(w: &CostWeights, s: &StepState, goal: &Goal) -> f64 {
     match goal {
         Goal::Open(_) => 0.0,
-        Goal::Corridor(_, f) => w.path_heading * f.heading_error(s.object[0], s.object[1], s.object[2]),
+        Goal::Corridor(_, f) => {
+            w.path_heading * f.heading_error(s.object[0], s.object[1], s.object[2])
+        }
     }
 }
 
 /// A point given in the frame of a body at `pose` (x, y, θ), in the world frame.
 fn to_world(pose: [f64; 3], local: [f64; 2]) -> [f64; 2] {
     let (sin, cos) = pose[2].sin_cos();
-    [pose[0] + cos * local[0] - sin * local[1], pose[1] + sin * local[0] + cos * local[1]]
+    [
+        pose[0] + cos * local[0] - sin * local[1],
+        pose[1] + sin * local[0] + cos * local[1],
+    ]
 }
 
 /// The points of a rectangle of half extents (hx, hy) the collision check looks at: the corners,
 /// the middles of the sides and, on the long sides of the robot, the quarter points.
 fn footprint_points(hx: f64, hy: f64) -> [[f64; 2]; 12] {
     let (q, h) = (hx / 2.0, -hx / 2.0);
-    [[hx, hy], [hx, -hy], [-hx, hy], [-hx, -hy], [q, hy], [q, -hy], [h, hy], [h, -hy], [-hx, 0.0], [hx, 0.0], [0.0, hy], [0.0, -hy]]
+    [
+        [hx, hy],
+        [hx, -hy],
+        [-hx, hy],
+        [-hx, -hy],
+        [q, hy],
+        [q, -hy],
+        [h, hy],
+        [h, -hy],
+        [-hx, 0.0],
+        [hx, 0.0],
+        [0.0, hy],
+        [0.0, -hy],
+    ]
 }
 
 /// Whether any of the collision check's points of a body at `pose` with half extents (hx, hy)
 /// is `blocked`.
 fn footprint_hits(pose: [f64; 3], hx: f64, hy: f64, blocked: impl Fn([f64; 2]) -> bool) -> bool {
-    footprint_points(hx, hy).iter().any(|p| blocked(to_world(pose, *p)))
+    footprint_points(hx, hy)
+        .iter()
+        .any(|p| blocked(to_world(pose, *p)))
 }
 
 /// Extension: the collision check, C_exit when a point of the robot's or the box's footprint
@@ -332,16 +371,20 @@ fn footprint_hits(pose: [f64; 3], hx: f64, hy: f64, blocked: impl Fn([f64; 2]) -
 /// (A graded form of the circle check, by how far points reach past M = 0.85, did worse in
 /// environment 1: 4 of 8 runs against 8 of 8.)
 pub fn corridor_exit_cost(w: &CostWeights, s: &StepState, goal: &Goal) -> f64 {
-    let Goal::Corridor(_, f) = goal else { return 0.0 };
+    let Goal::Corridor(_, f) = goal else {
+        return 0.0;
+    };
     let m = w.corridor_margin;
     let (rx, ry) = (w.robot_length / 2.0, w.robot_width / 2.0);
     let (ox, oy) = (w.object_size[0] / 2.0, w.object_size[1] / 2.0);
     let collides = if f.clearance.is_empty() {
         let outside = |q: [f64; 2]| f.sample(q[0], q[1]).normalized >= 1.0;
-        footprint_hits(s.robot, rx + m, ry + m, outside) || footprint_hits(s.object, ox + m, oy + m, outside)
+        footprint_hits(s.robot, rx + m, ry + m, outside)
+            || footprint_hits(s.object, ox + m, oy + m, outside)
     } else {
         let near_obstacle = |q: [f64; 2]| f.clearance_at(q[0], q[1]).is_some_and(|c| c < m);
-        footprint_hits(s.robot, rx, ry, near_obstacle) || footprint_hits(s.object, ox, oy, near_obstacle)
+        footprint_hits(s.robot, rx, ry, near_obstacle)
+            || footprint_hits(s.object, ox, oy, near_obstacle)
     };
     if collides {
         w.corridor_exit
@@ -379,16 +422,35 @@ mod tests {
     use super::*;
 
     fn state(object: [f64; 3], prev: [f64; 3]) -> StepState {
-        StepState { robot: [object[0] - 0.655, object[1], object[2]], command: [0.3, 0.1], object, object_prev: prev, variance: 1e-4, start_bearing: 0.0 }
+        StepState {
+            robot: [object[0] - 0.655, object[1], object[2]],
+            command: [0.3, 0.1],
+            object,
+            object_prev: prev,
+            variance: 1e-4,
+            start_bearing: 0.0,
+        }
     }
 
     #[test]
     fn overshoot_only_fires_inside_the_radius_and_moving_away() {
         let w = CostWeights::default();
         let goal = &Goal::Open([3.0, 0.0]);
-        assert_eq!(overshoot_cost(&w, &state([3.1, 0.0, 0.0], [3.05, 0.0, 0.0]), goal), w.overshoot, "past the goal, moving away");
-        assert_eq!(overshoot_cost(&w, &state([2.95, 0.0, 0.0], [2.9, 0.0, 0.0]), goal), 0.0, "approaching");
-        assert_eq!(overshoot_cost(&w, &state([1.5, 0.0, 0.0], [1.6, 0.0, 0.0]), goal), 0.0, "moving away but outside 1 m");
+        assert_eq!(
+            overshoot_cost(&w, &state([3.1, 0.0, 0.0], [3.05, 0.0, 0.0]), goal),
+            w.overshoot,
+            "past the goal, moving away"
+        );
+        assert_eq!(
+            overshoot_cost(&w, &state([2.95, 0.0, 0.0], [2.9, 0.0, 0.0]), goal),
+            0.0,
+            "approaching"
+        );
+        assert_eq!(
+            overshoot_cost(&w, &state([1.5, 0.0, 0.0], [1.6, 0.0, 0.0]), goal),
+            0.0,
+            "moving away but outside 1 m"
+        );
     }
 
     #[test]
@@ -419,9 +481,15 @@ mod tests {
     #[test]
     fn extension_terms() {
         let goal = &Goal::Open([3.0, 0.0]);
-        let w = CostWeights { alignment: 2.0, ..CostWeights::default() };
+        let w = CostWeights {
+            alignment: 2.0,
+            ..CostWeights::default()
+        };
         let mut s = state([1.0, 0.0, 0.0], [0.99, 0.0, 0.0]);
-        assert!((distance_cost(&w, &s, goal) - 2.0 * w.distance).abs() < 1e-12, "2 m from the goal");
+        assert!(
+            (distance_cost(&w, &s, goal) - 2.0 * w.distance).abs() < 1e-12,
+            "2 m from the goal"
+        );
         assert_eq!(alignment_cost(&w, &s), 0.0, "robot behind the box, aligned");
         s.robot[2] = 0.25;
         assert!((alignment_cost(&w, &s) - 0.5).abs() < 1e-12);
@@ -429,21 +497,44 @@ mod tests {
         // was from the start costs nothing; per-step bearings would charge it.
         let mut drifted = state([2.0, 0.5, 0.0], [1.99, 0.5, 0.0]);
         drifted.start_bearing = (0.0f64).atan2(3.0 - 1.0); // from (1, 0) to the goal (3, 0)
-        let per_step = CostWeights { angle_from_start: false, angle_fade_radius: 0.0, ..CostWeights::default() };
-        let from_start = CostWeights { angle_from_start: true, angle_fade_radius: 0.0, ..CostWeights::default() };
+        let per_step = CostWeights {
+            angle_from_start: false,
+            angle_fade_radius: 0.0,
+            ..CostWeights::default()
+        };
+        let from_start = CostWeights {
+            angle_from_start: true,
+            angle_fade_radius: 0.0,
+            ..CostWeights::default()
+        };
         assert!(angle_to_goal_cost(&per_step, &drifted, goal) > 0.1);
         assert!(angle_to_goal_cost(&from_start, &drifted, goal).abs() < 1e-12);
         // The fade: half the weight at half the fade radius, nothing at the goal.
-        let faded = CostWeights { angle_from_start: false, angle_fade_radius: 0.6, ..CostWeights::default() };
+        let faded = CostWeights {
+            angle_from_start: false,
+            angle_fade_radius: 0.6,
+            ..CostWeights::default()
+        };
         let near = state([2.7, 0.0, 0.5], [2.69, 0.0, 0.5]);
-        assert!((angle_to_goal_cost(&faded, &near, goal) - 0.5 * faded.angle_to_goal * 0.5).abs() < 1e-9);
-        assert_eq!(angle_to_goal_cost(&faded, &state([3.0, 0.0, 0.5], [3.0, 0.0, 0.5]), goal), 0.0);
+        assert!(
+            (angle_to_goal_cost(&faded, &near, goal) - 0.5 * faded.angle_to_goal * 0.5).abs()
+                < 1e-9
+        );
+        assert_eq!(
+            angle_to_goal_cost(&faded, &state([3.0, 0.0, 0.5], [3.0, 0.0, 0.5]), goal),
+            0.0
+        );
         assert_eq!(w.weight_of("distance"), w.distance);
     }
 
     /// A straight corridor along y = 0 from x = 0 to x = 6, radius 1 m.
     fn straight_corridor() -> CorridorField {
-        let g = push_planner::grid::GridGeometry { resolution: 0.05, width: 200, height: 100, origin: [-1.0, -2.5] };
+        let g = push_planner::grid::GridGeometry {
+            resolution: 0.05,
+            width: 200,
+            height: 100,
+            origin: [-1.0, -2.5],
+        };
         let mut points = push_planner::corridor::resample_path(&[[0.0, 0.0], [6.0, 0.0]], 0.1);
         points.iter_mut().for_each(|p| p.radius = 1.0);
         CorridorField::new(g, points, 2.0)
@@ -457,12 +548,18 @@ mod tests {
         // Robot behind the box, both on the path, aligned with it: no corridor cost.
         let on = state([2.0, 0.0, 0.0], [1.99, 0.0, 0.0]);
         let [r, o] = corridor_costs(&w, &on, &goal);
-        assert!(r < 0.1 * w.corridor_robot && o < 0.1 * w.corridor_object, "{r} {o}");
+        assert!(
+            r < 0.1 * w.corridor_robot && o < 0.1 * w.corridor_object,
+            "{r} {o}"
+        );
         assert!(path_heading_cost(&w, &on, &goal) < 1e-9);
         assert_eq!(corridor_exit_cost(&w, &on, &goal), 0.0);
         // Half a radius to the side: M = 0.5 for the object.
         let side = state([2.0, 0.5, 0.0], [1.99, 0.5, 0.0]);
-        assert!((corridor_costs(&w, &side, &goal)[1] - 0.5 * w.corridor_object).abs() < 0.05 * w.corridor_object);
+        assert!(
+            (corridor_costs(&w, &side, &goal)[1] - 0.5 * w.corridor_object).abs()
+                < 0.05 * w.corridor_object
+        );
         // Turned 0.3 rad against the path: C11 · 0.3.
         let turned = state([2.0, 0.0, 0.3], [1.99, 0.0, 0.3]);
         assert!((path_heading_cost(&w, &turned, &goal) - 0.3 * w.path_heading).abs() < 1e-9);
@@ -471,17 +568,31 @@ mod tests {
         assert_eq!(corridor_exit_cost(&w, &edge, &goal), w.corridor_exit);
         // Distances run along the corridor: 4 m still to go from x = 2.
         assert!((goal.distance([2.0, 0.0, 0.0]) - 4.0).abs() < 0.06);
-        assert!((terminal_cost(&w, [2.0, 0.0, 0.0], &goal) - 4.0 * w.terminal).abs() < 0.06 * w.terminal);
+        assert!(
+            (terminal_cost(&w, [2.0, 0.0, 0.0], &goal) - 4.0 * w.terminal).abs()
+                < 0.06 * w.terminal
+        );
         // With the planner's clearance the check looks at the obstacles instead of the circles: a
         // wall at y = 1.3 (clearance 1.3 − y), so the box 0.8 m to the side is clear of it, and
         // the box at 1.05 m is not (its side comes within 0.01 m of the wall).
         let g = f.geometry;
-        let clearance: Vec<f32> = (0..g.len()).map(|c| (1.3 - g.center(g.coords(c).0, g.coords(c).1)[1]).max(0.0) as f32).collect();
-        let walled = straight_corridor().with_clearance(clearance).expect("the grid's size");
+        let clearance: Vec<f32> = (0..g.len())
+            .map(|c| (1.3 - g.center(g.coords(c).0, g.coords(c).1)[1]).max(0.0) as f32)
+            .collect();
+        let walled = straight_corridor()
+            .with_clearance(clearance)
+            .expect("the grid's size");
         let goal_walled = Goal::Corridor([6.0, 0.0], &walled);
-        assert_eq!(corridor_exit_cost(&w, &edge, &goal_walled), 0.0, "the box's corner outside the circles, but 0.26 m from the wall");
+        assert_eq!(
+            corridor_exit_cost(&w, &edge, &goal_walled),
+            0.0,
+            "the box's corner outside the circles, but 0.26 m from the wall"
+        );
         let near_wall = state([2.0, 1.05, 0.0], [1.99, 1.05, 0.0]);
-        assert_eq!(corridor_exit_cost(&w, &near_wall, &goal_walled), w.corridor_exit);
+        assert_eq!(
+            corridor_exit_cost(&w, &near_wall, &goal_walled),
+            w.corridor_exit
+        );
         // In open space the clutter terms are zero.
         let open = Goal::Open([6.0, 0.0]);
         assert_eq!(corridor_costs(&w, &edge, &open), [0.0, 0.0]);

@@ -20,7 +20,12 @@ pub struct EpisodeRules {
 
 impl Default for EpisodeRules {
     fn default() -> Self {
-        EpisodeRules { goal_tolerance: 0.03, stall_radius: 0.15, stall_steps: 10, time_limit: 30.0 }
+        EpisodeRules {
+            goal_tolerance: 0.03,
+            stall_radius: 0.15,
+            stall_steps: 10,
+            time_limit: 30.0,
+        }
     }
 }
 
@@ -57,7 +62,11 @@ pub struct EpisodeTracker {
 impl EpisodeTracker {
     /// A new episode.
     pub fn new(rules: EpisodeRules) -> Self {
-        EpisodeTracker { rules, best: f64::INFINITY, since_best: 0 }
+        EpisodeTracker {
+            rules,
+            best: f64::INFINITY,
+            since_best: 0,
+        }
     }
 
     /// Feeds the object's distance to the goal at time `t`; `Some` when the episode is over.

@@ -42,7 +42,17 @@ pub struct KrivicConfig {
 
 impl Default for KrivicConfig {
     fn default() -> Self {
-        KrivicConfig { speed: 0.35, k_mu: 1.0, k_gamma: 0.6, k_heading: 1.5, prior_mu: 0.0, prior_resultant: 4.0, prior_count: 5.0, window: 300, corridor_lookahead: 1.0 }
+        KrivicConfig {
+            speed: 0.35,
+            k_mu: 1.0,
+            k_gamma: 0.6,
+            k_heading: 1.5,
+            prior_mu: 0.0,
+            prior_resultant: 4.0,
+            prior_count: 5.0,
+            window: 300,
+            corridor_lookahead: 1.0,
+        }
     }
 }
 
@@ -91,8 +101,16 @@ pub fn inverse_bessel_ratio(r: f64) -> f64 {
 /// MAP estimate of (μ, κ) of a von Mises distribution from angles `samples` under the conjugate
 /// prior (μ₀, R₀, c) (Eq 4.24): μ is the direction of R₀e^{iμ₀} + Σ e^{iα}, κ solves
 /// A(κ) = |R₀e^{iμ₀} + Σ e^{iα}| / (c + n).
-pub fn von_mises_map(samples: &[f64], prior_mu: f64, prior_resultant: f64, prior_count: f64) -> (f64, f64) {
-    let (mut s, mut c) = (prior_resultant * prior_mu.sin(), prior_resultant * prior_mu.cos());
+pub fn von_mises_map(
+    samples: &[f64],
+    prior_mu: f64,
+    prior_resultant: f64,
+    prior_count: f64,
+) -> (f64, f64) {
+    let (mut s, mut c) = (
+        prior_resultant * prior_mu.sin(),
+        prior_resultant * prior_mu.cos(),
+    );
     for a in samples {
         s += a.sin();
         c += a.cos();
@@ -113,7 +131,9 @@ pub fn motion_deviation(prev: [f64; 2], now: [f64; 2], goal: [f64; 2]) -> f64 {
     if moved < 1e-4 {
         return 0.0;
     }
-    wrap_angle((goal[1] - prev[1]).atan2(goal[0] - prev[0]) - (now[1] - prev[1]).atan2(now[0] - prev[0]))
+    wrap_angle(
+        (goal[1] - prev[1]).atan2(goal[0] - prev[0]) - (now[1] - prev[1]).atan2(now[0] - prev[0]),
+    )
 }
 
 /// The controller.
@@ -131,8 +151,21 @@ pub struct Krivic {
 impl Krivic {
     /// A controller with the prior only.
     pub fn new(config: KrivicConfig, limits: RobotLimits) -> Self {
-        let (mu, kappa) = von_mises_map(&[], config.prior_mu, config.prior_resultant, config.prior_count);
-        Krivic { config, limits, successes: Vec::new(), prev: None, mu, kappa, corridor: None }
+        let (mu, kappa) = von_mises_map(
+            &[],
+            config.prior_mu,
+            config.prior_resultant,
+            config.prior_count,
+        );
+        Krivic {
+            config,
+            limits,
+            successes: Vec::new(),
+            prev: None,
+            mu,
+            kappa,
+            corridor: None,
+        }
     }
 
     /// Current MAP estimates (μ, κ).
@@ -154,11 +187,18 @@ impl Controller for Krivic {
         self.corridor = corridor;
     }
 
-    fn command(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) -> UnicycleCommand {
+    fn command(
+        &mut self,
+        robot: &RobotState,
+        object: &ObjectState,
+        goal: [f64; 2],
+    ) -> UnicycleCommand {
         let p = [object.pose.x, object.pose.y];
         // In clutter the object is pushed towards the intermediate goal along the corridor.
         let goal = match &self.corridor {
-            Some(f) if (goal[0] - p[0]).hypot(goal[1] - p[1]) > self.config.corridor_lookahead => f.intermediate_goal(p[0], p[1], self.config.corridor_lookahead),
+            Some(f) if (goal[0] - p[0]).hypot(goal[1] - p[1]) > self.config.corridor_lookahead => {
+                f.intermediate_goal(p[0], p[1], self.config.corridor_lookahead)
+            }
             _ => goal,
         };
         let push_dir = (p[1] - robot.pose.y).atan2(p[0] - robot.pose.x);
@@ -174,7 +214,12 @@ impl Controller for Krivic {
                 if self.successes.len() > self.config.window {
                     self.successes.remove(0);
                 }
-                let (mu, kappa) = von_mises_map(&self.successes, self.config.prior_mu, self.config.prior_resultant, self.config.prior_count);
+                let (mu, kappa) = von_mises_map(
+                    &self.successes,
+                    self.config.prior_mu,
+                    self.config.prior_resultant,
+                    self.config.prior_count,
+                );
                 self.mu = mu;
                 self.kappa = kappa;
             }
@@ -182,7 +227,8 @@ impl Controller for Krivic {
         self.prev = Some((p, alpha, distance));
         // Eq 4.20 with ψ_relocate = 0, Eq 4.25, Eq 4.27 (feedback as a rotation of d̂_push).
         let activation = push_activation(alpha, self.mu, self.kappa);
-        let beta = push_dir + self.config.k_mu * wrap_angle(alpha - self.mu) + self.config.k_gamma * gamma;
+        let beta =
+            push_dir + self.config.k_mu * wrap_angle(alpha - self.mu) + self.config.k_gamma * gamma;
         let speed = self.config.speed * activation.max(0.2) * (distance / 0.5).min(1.0);
         let (vx, vy) = (speed * beta.cos(), speed * beta.sin());
         // Eq 4.28–4.29 for the non-holonomic base.
@@ -229,9 +275,15 @@ mod tests {
     #[test]
     fn bessel_ratio_inverts() {
         for k in [0.1, 1.0, 3.0, 10.0, 40.0] {
-            assert!((inverse_bessel_ratio(bessel_ratio(k)) - k).abs() < 1e-6 * k.max(1.0), "κ {k}");
+            assert!(
+                (inverse_bessel_ratio(bessel_ratio(k)) - k).abs() < 1e-6 * k.max(1.0),
+                "κ {k}"
+            );
         }
-        assert!((bessel_ratio(1.0) - 0.446_390_6).abs() < 1e-6, "I1(1)/I0(1)");
+        assert!(
+            (bessel_ratio(1.0) - 0.446_390_6).abs() < 1e-6,
+            "I1(1)/I0(1)"
+        );
     }
 
     #[test]

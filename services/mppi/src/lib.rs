@@ -51,10 +51,16 @@ pub fn parse_goal(s: &str) -> Result<[f64; 2], String> {
 /// Reads a settings file (TOML; missing fields keep their defaults), or the defaults when there
 /// is no file: MPPI settings ([`MppiConfig`]), cost weights, Krivic settings. `what` names the
 /// kind of file in errors.
-pub fn read_settings<T: serde::de::DeserializeOwned + Default>(path: Option<&std::path::Path>, what: &str) -> anyhow::Result<T> {
+pub fn read_settings<T: serde::de::DeserializeOwned + Default>(
+    path: Option<&std::path::Path>,
+    what: &str,
+) -> anyhow::Result<T> {
     use anyhow::Context;
-    let Some(path) = path else { return Ok(T::default()) };
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let Some(path) = path else {
+        return Ok(T::default());
+    };
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     toml::from_str(&text).with_context(|| format!("{what} {}", path.display()))
 }
 
@@ -68,12 +74,18 @@ pub fn config_from_args(args: &MppiArgs) -> anyhow::Result<MppiConfig> {
         cfg.horizon = t;
     }
     cfg.seed = args.seed;
-    cfg.validate().map_err(|e| anyhow::anyhow!("MPPI settings: {e}"))?;
+    cfg.validate()
+        .map_err(|e| anyhow::anyhow!("MPPI settings: {e}"))?;
     Ok(cfg)
 }
 
 /// Runs the service with these arguments until Ctrl-C or SIGTERM.
-pub async fn run_service(node: &push_proto::node::Node, args: &MppiArgs, limits: push_models::kinematics::RobotLimits, substeps: usize) -> anyhow::Result<()> {
+pub async fn run_service(
+    node: &push_proto::node::Node,
+    args: &MppiArgs,
+    limits: push_models::kinematics::RobotLimits,
+    substeps: usize,
+) -> anyhow::Result<()> {
     use anyhow::Context;
     let ensemble = match push_models::ensemble::load(&args.model) {
         Ok((e, _)) => Some(e),

@@ -12,7 +12,13 @@ fn push(goal: [f64; 2], seed: u64, steps: usize) -> (Option<EpisodeEnd>, f64, bo
     let world = WorldConfig::default_world();
     let substeps = world.physics.substeps as usize;
     let mut sim = Simulator::new(world.clone(), seed);
-    let mut mppi = Mppi::new(MppiConfig { seed, ..MppiConfig::default() }, world.robot.limits);
+    let mut mppi = Mppi::new(
+        MppiConfig {
+            seed,
+            ..MppiConfig::default()
+        },
+        world.robot.limits,
+    );
     let mut tracker = EpisodeTracker::new(EpisodeRules::default());
     let mut lost = false;
     for _ in 0..steps {
@@ -21,18 +27,28 @@ fn push(goal: [f64; 2], seed: u64, steps: usize) -> (Option<EpisodeEnd>, f64, bo
         if let Some(end) = tracker.observe(d, s.time) {
             return (Some(end), d, lost);
         }
-        let (report, _) = plan_in_process(&mut mppi, &ensemble, &s.robot, &s.object, goal, substeps);
+        let (report, _) =
+            plan_in_process(&mut mppi, &ensemble, &s.robot, &s.object, goal, substeps);
         let events = sim.step(report.command);
-        lost |= events.iter().any(|e| matches!(e, push_sim::physics::SimEvent::ContactLost { .. }));
+        lost |= events
+            .iter()
+            .any(|e| matches!(e, push_sim::physics::SimEvent::ContactLost { .. }));
     }
     let s = sim.snapshot();
-    (None, (s.object.pose.x - goal[0]).hypot(s.object.pose.y - goal[1]), lost)
+    (
+        None,
+        (s.object.pose.x - goal[0]).hypot(s.object.pose.y - goal[1]),
+        lost,
+    )
 }
 
 #[test]
 fn closed_loop_push_reaches_a_short_goal() {
     let (end, d, lost) = push([1.5, 0.3], 7, 200);
-    assert!(matches!(end, Some(EpisodeEnd::Reached) | Some(EpisodeEnd::Stalled)), "end {end:?}, distance {d}");
+    assert!(
+        matches!(end, Some(EpisodeEnd::Reached) | Some(EpisodeEnd::Stalled)),
+        "end {end:?}, distance {d}"
+    );
     assert!(d < 0.1, "final distance {d}");
     assert!(!lost, "contact was lost");
 }

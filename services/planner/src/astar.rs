@@ -17,7 +17,10 @@ impl Eq for Open {}
 
 impl Ord for Open {
     fn cmp(&self, other: &Self) -> Ordering {
-        other.f.total_cmp(&self.f).then_with(|| other.cell.cmp(&self.cell))
+        other
+            .f
+            .total_cmp(&self.f)
+            .then_with(|| other.cell.cmp(&self.cell))
     }
 }
 
@@ -58,7 +61,15 @@ pub fn octile(a: (usize, usize), b: (usize, usize)) -> f64 {
 /// A path of cell indices from `start` to the first cell `is_target` accepts, and its length in
 /// cells. With `heuristic_to` the search is A* towards that cell (the heuristic must not
 /// overestimate the distance to any target); without, Dijkstra to the nearest target.
-fn search(width: usize, height: usize, passable: &dyn Fn(usize) -> bool, start: usize, is_target: &dyn Fn(usize) -> bool, heuristic_to: Option<usize>, moves: Moves) -> Option<(Vec<usize>, f64)> {
+fn search(
+    width: usize,
+    height: usize,
+    passable: &dyn Fn(usize) -> bool,
+    start: usize,
+    is_target: &dyn Fn(usize) -> bool,
+    heuristic_to: Option<usize>,
+    moves: Moves,
+) -> Option<(Vec<usize>, f64)> {
     let n = width * height;
     if start >= n || !passable(start) {
         return None;
@@ -70,7 +81,11 @@ fn search(width: usize, height: usize, passable: &dyn Fn(usize) -> bool, start: 
     let mut closed = vec![false; n];
     let mut open = BinaryHeap::new();
     g[start] = 0.0;
-    open.push(Open { f: h(start), g: 0.0, cell: start });
+    open.push(Open {
+        f: h(start),
+        g: 0.0,
+        cell: start,
+    });
     while let Some(Open { g: gc, cell, .. }) = open.pop() {
         if closed[cell] {
             continue;
@@ -97,14 +112,22 @@ fn search(width: usize, height: usize, passable: &dyn Fn(usize) -> bool, start: 
                 continue;
             }
             // No corner cutting: a diagonal step needs both orthogonal neighbours passable.
-            if moves == Moves::NoCornerCutting && dx != 0 && dy != 0 && !(passable(y * width + nx as usize) && passable(ny as usize * width + x)) {
+            if moves == Moves::NoCornerCutting
+                && dx != 0
+                && dy != 0
+                && !(passable(y * width + nx as usize) && passable(ny as usize * width + x))
+            {
                 continue;
             }
             let ng = gc + cost;
             if ng < g[q] {
                 g[q] = ng;
                 parent[q] = cell;
-                open.push(Open { f: ng + h(q), g: ng, cell: q });
+                open.push(Open {
+                    f: ng + h(q),
+                    g: ng,
+                    cell: q,
+                });
             }
         }
     }
@@ -113,14 +136,43 @@ fn search(width: usize, height: usize, passable: &dyn Fn(usize) -> bool, start: 
 
 /// A* from `start` to `goal` over the cells `passable` accepts: the cell path (both ends
 /// included) and its length in cells, or `None` when the goal cannot be reached.
-pub fn astar(width: usize, height: usize, passable: &dyn Fn(usize) -> bool, start: usize, goal: usize, moves: Moves) -> Option<(Vec<usize>, f64)> {
+pub fn astar(
+    width: usize,
+    height: usize,
+    passable: &dyn Fn(usize) -> bool,
+    start: usize,
+    goal: usize,
+    moves: Moves,
+) -> Option<(Vec<usize>, f64)> {
     if goal >= width * height || !passable(goal) {
         return None;
     }
-    search(width, height, passable, start, &|c| c == goal, Some(goal), moves)
+    search(
+        width,
+        height,
+        passable,
+        start,
+        &|c| c == goal,
+        Some(goal),
+        moves,
+    )
 }
 
 /// Dijkstra from `start` to the nearest cell `is_target` accepts, over `passable` cells.
-pub fn nearest(width: usize, height: usize, passable: &dyn Fn(usize) -> bool, start: usize, is_target: &dyn Fn(usize) -> bool) -> Option<(Vec<usize>, f64)> {
-    search(width, height, passable, start, is_target, None, Moves::NoCornerCutting)
+pub fn nearest(
+    width: usize,
+    height: usize,
+    passable: &dyn Fn(usize) -> bool,
+    start: usize,
+    is_target: &dyn Fn(usize) -> bool,
+) -> Option<(Vec<usize>, f64)> {
+    search(
+        width,
+        height,
+        passable,
+        start,
+        is_target,
+        None,
+        Moves::NoCornerCutting,
+    )
 }

@@ -27,7 +27,11 @@ pub struct CorridorConfig {
 
 impl Default for CorridorConfig {
     fn default() -> Self {
-        CorridorConfig { spacing: 0.1, max_radius: 2.0, cap: 2.0 }
+        CorridorConfig {
+            spacing: 0.1,
+            max_radius: 2.0,
+            cap: 2.0,
+        }
     }
 }
 
@@ -50,7 +54,9 @@ pub struct PathPoint {
 /// remaining arc length; radii are left at 0 for the caller.
 pub fn resample_path(polyline: &[[f64; 2]], spacing: f64) -> Vec<PathPoint> {
     let mut pts: Vec<[f64; 2]> = Vec::new();
-    let Some(&first) = polyline.first() else { return Vec::new() };
+    let Some(&first) = polyline.first() else {
+        return Vec::new();
+    };
     pts.push(first);
     let mut carry = 0.0;
     for seg in polyline.windows(2) {
@@ -62,7 +68,10 @@ pub fn resample_path(polyline: &[[f64; 2]], spacing: f64) -> Vec<PathPoint> {
             let q = [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])];
             // The carry's rounding can put a point a hair after the one that ended the last
             // segment; the pair's heading would be noise, so it is left out.
-            if pts.last().is_none_or(|l| (q[0] - l[0]).hypot(q[1] - l[1]) > 1e-9) {
+            if pts
+                .last()
+                .is_none_or(|l| (q[0] - l[0]).hypot(q[1] - l[1]) > 1e-9)
+            {
                 pts.push(q);
             }
             s += spacing;
@@ -75,13 +84,29 @@ pub fn resample_path(polyline: &[[f64; 2]], spacing: f64) -> Vec<PathPoint> {
         }
     }
     let n = pts.len();
-    let mut out: Vec<PathPoint> = pts.iter().map(|p| PathPoint { x: p[0], y: p[1], heading: 0.0, radius: 0.0, remaining: 0.0 }).collect();
+    let mut out: Vec<PathPoint> = pts
+        .iter()
+        .map(|p| PathPoint {
+            x: p[0],
+            y: p[1],
+            heading: 0.0,
+            radius: 0.0,
+            remaining: 0.0,
+        })
+        .collect();
     for i in 0..n {
-        let (a, b) = if i + 1 < n { (pts[i], pts[i + 1]) } else if n >= 2 { (pts[n - 2], pts[n - 1]) } else { (pts[i], pts[i]) };
+        let (a, b) = if i + 1 < n {
+            (pts[i], pts[i + 1])
+        } else if n >= 2 {
+            (pts[n - 2], pts[n - 1])
+        } else {
+            (pts[i], pts[i])
+        };
         out[i].heading = (b[1] - a[1]).atan2(b[0] - a[0]);
     }
     for i in (0..n.saturating_sub(1)).rev() {
-        out[i].remaining = out[i + 1].remaining + (pts[i + 1][0] - pts[i][0]).hypot(pts[i + 1][1] - pts[i][1]);
+        out[i].remaining =
+            out[i + 1].remaining + (pts[i + 1][0] - pts[i][0]).hypot(pts[i + 1][1] - pts[i][1]);
     }
     out
 }
@@ -90,7 +115,11 @@ pub fn resample_path(polyline: &[[f64; 2]], spacing: f64) -> Vec<PathPoint> {
 pub const NO_POINT: u32 = u32::MAX;
 
 /// The normalised corridor over a grid: M per cell and the index of the point that gave it.
-pub fn normalized_corridor(geometry: &GridGeometry, points: &[PathPoint], cap: f64) -> (Vec<f32>, Vec<u32>) {
+pub fn normalized_corridor(
+    geometry: &GridGeometry,
+    points: &[PathPoint],
+    cap: f64,
+) -> (Vec<f32>, Vec<u32>) {
     let n = geometry.len();
     let mut m = vec![cap as f32; n];
     let mut nearest = vec![NO_POINT; n];
@@ -102,8 +131,10 @@ pub fn normalized_corridor(geometry: &GridGeometry, points: &[PathPoint], cap: f
         let reach = cap * p.radius;
         let lo_i = (((p.x - reach - geometry.origin[0]) / res).floor().max(0.0)) as usize;
         let lo_j = (((p.y - reach - geometry.origin[1]) / res).floor().max(0.0)) as usize;
-        let hi_i = ((((p.x + reach - geometry.origin[0]) / res).ceil()).max(0.0) as usize).min(geometry.width);
-        let hi_j = ((((p.y + reach - geometry.origin[1]) / res).ceil()).max(0.0) as usize).min(geometry.height);
+        let hi_i = ((((p.x + reach - geometry.origin[0]) / res).ceil()).max(0.0) as usize)
+            .min(geometry.width);
+        let hi_j = ((((p.y + reach - geometry.origin[1]) / res).ceil()).max(0.0) as usize)
+            .min(geometry.height);
         let inv = 1.0 / p.radius;
         for j in lo_j..hi_j {
             let cy = geometry.origin[1] + (j as f64 + 0.5) * res - p.y;
@@ -185,14 +216,25 @@ impl CorridorField {
     /// Builds the field from the points (computing M and the nearest points).
     pub fn new(geometry: GridGeometry, points: Vec<PathPoint>, cap: f64) -> Self {
         let (normalized, nearest) = normalized_corridor(&geometry, &points, cap);
-        CorridorField { geometry, normalized, nearest, points, cap, clearance: Vec::new() }
+        CorridorField {
+            geometry,
+            normalized,
+            nearest,
+            points,
+            cap,
+            clearance: Vec::new(),
+        }
     }
 
     /// The field with the clearance of every cell (m, the grid's layout); a grid of another size
     /// is an error.
     pub fn with_clearance(mut self, clearance: Vec<f32>) -> Result<Self, CorridorError> {
         if clearance.len() != self.geometry.len() {
-            return Err(CorridorError::Size { got: clearance.len(), width: self.geometry.width as u32, height: self.geometry.height as u32 });
+            return Err(CorridorError::Size {
+                got: clearance.len(),
+                width: self.geometry.width as u32,
+                height: self.geometry.height as u32,
+            });
         }
         if clearance.iter().any(|c| !(c.is_finite() && *c >= 0.0)) {
             return Err(CorridorError::BadClearance);
@@ -207,14 +249,25 @@ impl CorridorField {
         if self.clearance.is_empty() {
             return None;
         }
-        Some(self.geometry.index_of(x, y).and_then(|c| self.clearance.get(c)).map_or(0.0, |v| *v as f64))
+        Some(
+            self.geometry
+                .index_of(x, y)
+                .and_then(|c| self.clearance.get(c))
+                .map_or(0.0, |v| *v as f64),
+        )
     }
 
     /// M and the nearest path point at a world position (outside the grid: the cap, no point).
     pub fn sample(&self, x: f64, y: f64) -> CorridorSample {
         match self.geometry.index_of(x, y) {
-            Some(c) => CorridorSample { normalized: self.normalized[c] as f64, point: (self.nearest[c] != NO_POINT).then_some(self.nearest[c] as usize) },
-            None => CorridorSample { normalized: self.cap, point: None },
+            Some(c) => CorridorSample {
+                normalized: self.normalized[c] as f64,
+                point: (self.nearest[c] != NO_POINT).then_some(self.nearest[c] as usize),
+            },
+            None => CorridorSample {
+                normalized: self.cap,
+                point: None,
+            },
         }
     }
 
@@ -231,10 +284,15 @@ impl CorridorField {
     /// The intermediate pushing goal for a position (Krivic et al.): the path point `lookahead`
     /// metres of arc beyond the nearest point (the path's end when less remains).
     pub fn intermediate_goal(&self, x: f64, y: f64, lookahead: f64) -> [f64; 2] {
-        let Some(last) = self.points.last() else { return [x, y] };
+        let Some(last) = self.points.last() else {
+            return [x, y];
+        };
         let k = self.nearest_index(x, y);
         let target = self.points[k].remaining - lookahead;
-        let j = self.points[k..].iter().position(|p| p.remaining <= target).map_or(self.points.len() - 1, |o| k + o);
+        let j = self.points[k..]
+            .iter()
+            .position(|p| p.remaining <= target)
+            .map_or(self.points.len() - 1, |o| k + o);
         let p = self.points.get(j).unwrap_or(last);
         [p.x, p.y]
     }
@@ -247,7 +305,11 @@ impl CorridorField {
         }
         let k = self.nearest_index(x, y);
         let here = self.points[k].remaining;
-        self.points.iter().filter(|p| p.remaining <= here + behind && p.remaining >= here - ahead).map(|p| p.radius).fold(f64::INFINITY, f64::min)
+        self.points
+            .iter()
+            .filter(|p| p.remaining <= here + behind && p.remaining >= here - ahead)
+            .map(|p| p.radius)
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// How much the path turns over the `ahead` metres of arc after the point nearest to (x, y):
@@ -258,13 +320,19 @@ impl CorridorField {
         }
         let k = self.nearest_index(x, y);
         let end = self.points[k].remaining - ahead;
-        self.points[k..].windows(2).take_while(|w| w[0].remaining > end).map(|w| wrap_angle(w[1].heading - w[0].heading).abs()).sum()
+        self.points[k..]
+            .windows(2)
+            .take_while(|w| w[0].remaining > end)
+            .map(|w| wrap_angle(w[1].heading - w[0].heading).abs())
+            .sum()
     }
 
     /// Index of the path point nearest to (x, y): the field's, the closest by straight distance
     /// outside its reach (0 for an empty path).
     fn nearest_index(&self, x: f64, y: f64) -> usize {
-        self.sample(x, y).point.unwrap_or_else(|| self.closest_point(x, y))
+        self.sample(x, y)
+            .point
+            .unwrap_or_else(|| self.closest_point(x, y))
     }
 
     /// Index of the closest path point by straight distance (used outside the grid's reach).
@@ -289,31 +357,62 @@ impl CorridorField {
     pub fn from_msg(c: &msg::Corridor, cap: f64) -> Result<Self, CorridorError> {
         let g = c.normalized.as_ref().ok_or(CorridorError::NoGrid)?;
         let origin = g.origin.as_ref().map_or([0.0, 0.0], |o| [o.x, o.y]);
-        let geometry = GridGeometry { resolution: g.resolution, width: g.width as usize, height: g.height as usize, origin };
+        let geometry = GridGeometry {
+            resolution: g.resolution,
+            width: g.width as usize,
+            height: g.height as usize,
+            origin,
+        };
         geometry.validate().map_err(CorridorError::Geometry)?;
         if g.values.len() != geometry.len() {
-            return Err(CorridorError::Size { got: g.values.len(), width: g.width, height: g.height });
+            return Err(CorridorError::Size {
+                got: g.values.len(),
+                width: g.width,
+                height: g.height,
+            });
         }
         if c.path.is_empty() {
             return Err(CorridorError::NoPath);
         }
         let mut points: Vec<PathPoint> = Vec::with_capacity(c.path.len());
         for (i, p) in c.path.iter().enumerate() {
-            if !(p.x.is_finite() && p.y.is_finite() && p.heading.is_finite() && p.radius.is_finite() && p.radius >= 0.0) {
+            if !(p.x.is_finite()
+                && p.y.is_finite()
+                && p.heading.is_finite()
+                && p.radius.is_finite()
+                && p.radius >= 0.0)
+            {
                 return Err(CorridorError::BadPoint(i));
             }
-            points.push(PathPoint { x: p.x, y: p.y, heading: p.heading, radius: p.radius, remaining: 0.0 });
+            points.push(PathPoint {
+                x: p.x,
+                y: p.y,
+                heading: p.heading,
+                radius: p.radius,
+                remaining: 0.0,
+            });
         }
         for i in (0..points.len().saturating_sub(1)).rev() {
-            points[i].remaining = points[i + 1].remaining + (points[i + 1].x - points[i].x).hypot(points[i + 1].y - points[i].y);
+            points[i].remaining = points[i + 1].remaining
+                + (points[i + 1].x - points[i].x).hypot(points[i + 1].y - points[i].y);
         }
         // The nearest-point field is not on the wire; recompute it (and M with it, which equals
         // the planner's values: the same function of the same points).
         let (_, nearest) = normalized_corridor(&geometry, &points, cap);
-        let field = CorridorField { geometry, normalized: g.values.clone(), nearest, points, cap, clearance: Vec::new() };
+        let field = CorridorField {
+            geometry,
+            normalized: g.values.clone(),
+            nearest,
+            points,
+            cap,
+            clearance: Vec::new(),
+        };
         match c.clearance.as_ref() {
             Some(cl) => {
-                let same = cl.width == g.width && cl.height == g.height && cl.resolution == g.resolution && cl.origin == g.origin;
+                let same = cl.width == g.width
+                    && cl.height == g.height
+                    && cl.resolution == g.resolution
+                    && cl.origin == g.origin;
                 if !same {
                     return Err(CorridorError::ClearanceGrid);
                 }
@@ -330,15 +429,33 @@ impl CorridorField {
             resolution: g.resolution,
             width: g.width as u32,
             height: g.height as u32,
-            origin: Some(msg::Pose2D { x: g.origin[0], y: g.origin[1], theta: 0.0 }),
+            origin: Some(msg::Pose2D {
+                x: g.origin[0],
+                y: g.origin[1],
+                theta: 0.0,
+            }),
             values: values.clone(),
         };
         msg::Corridor {
-            goal: Some(msg::Goal { header: Some(header.clone()), x: goal[0], y: goal[1], tolerance: 0.0 }),
+            goal: Some(msg::Goal {
+                header: Some(header.clone()),
+                x: goal[0],
+                y: goal[1],
+                tolerance: 0.0,
+            }),
             header: Some(header),
             status: msg::CorridorStatus::Ok as i32,
             message: String::new(),
-            path: self.points.iter().map(|p| msg::CorridorPoint { x: p.x, y: p.y, heading: p.heading, radius: p.radius }).collect(),
+            path: self
+                .points
+                .iter()
+                .map(|p| msg::CorridorPoint {
+                    x: p.x,
+                    y: p.y,
+                    heading: p.heading,
+                    radius: p.radius,
+                })
+                .collect(),
             normalized: Some(grid(&self.normalized)),
             clearance: (!self.clearance.is_empty()).then(|| grid(&self.clearance)),
         }

@@ -25,7 +25,11 @@ pub struct InflationConfig {
 
 impl Default for InflationConfig {
     fn default() -> Self {
-        InflationConfig { inscribed_radius: 0.335, inflation_radius: 0.55, cost_scaling_factor: 10.0 }
+        InflationConfig {
+            inscribed_radius: 0.335,
+            inflation_radius: 0.55,
+            cost_scaling_factor: 10.0,
+        }
     }
 }
 
@@ -36,14 +40,21 @@ pub fn inflation_cost(d: f64, cfg: &InflationConfig) -> u8 {
     } else if d <= cfg.inscribed_radius {
         INSCRIBED
     } else if d <= cfg.inflation_radius {
-        (252.0 * (-cfg.cost_scaling_factor * (d - cfg.inscribed_radius)).exp()).floor().clamp(0.0, 252.0) as u8
+        (252.0 * (-cfg.cost_scaling_factor * (d - cfg.inscribed_radius)).exp())
+            .floor()
+            .clamp(0.0, 252.0) as u8
     } else {
         0
     }
 }
 
 /// The costmap of a distance map (`distance(i)` in m, 0 on obstacles) and the known flags.
-pub fn costmap(n: usize, distance: impl Fn(usize) -> f64, known: impl Fn(usize) -> bool, cfg: &InflationConfig) -> Vec<u8> {
+pub fn costmap(
+    n: usize,
+    distance: impl Fn(usize) -> f64,
+    known: impl Fn(usize) -> bool,
+    cfg: &InflationConfig,
+) -> Vec<u8> {
     (0..n)
         .map(|i| {
             let c = inflation_cost(distance(i), cfg);

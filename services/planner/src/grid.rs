@@ -40,7 +40,10 @@ impl GridGeometry {
 
     /// The cell containing a world point, `None` outside the grid (or for a non-finite point).
     pub fn cell_of(&self, x: f64, y: f64) -> Option<(usize, usize)> {
-        let (fi, fj) = ((x - self.origin[0]) / self.resolution, (y - self.origin[1]) / self.resolution);
+        let (fi, fj) = (
+            (x - self.origin[0]) / self.resolution,
+            (y - self.origin[1]) / self.resolution,
+        );
         if !(fi.is_finite() && fj.is_finite()) || fi < 0.0 || fj < 0.0 {
             return None;
         }
@@ -55,7 +58,10 @@ impl GridGeometry {
 
     /// World position of the centre of cell (i, j).
     pub fn center(&self, i: usize, j: usize) -> [f64; 2] {
-        [self.origin[0] + (i as f64 + 0.5) * self.resolution, self.origin[1] + (j as f64 + 0.5) * self.resolution]
+        [
+            self.origin[0] + (i as f64 + 0.5) * self.resolution,
+            self.origin[1] + (j as f64 + 0.5) * self.resolution,
+        ]
     }
 
     /// Checks the geometry a file or a message can get wrong.
@@ -64,7 +70,10 @@ impl GridGeometry {
             return Err(format!("resolution {} must be > 0", self.resolution));
         }
         if self.width == 0 || self.height == 0 || self.width > 20_000 || self.height > 20_000 {
-            return Err(format!("size {}×{} must be within 1..=20000 cells a side", self.width, self.height));
+            return Err(format!(
+                "size {}×{} must be within 1..=20000 cells a side",
+                self.width, self.height
+            ));
         }
         if !self.origin.iter().all(|v| v.is_finite()) {
             return Err("origin must be finite".into());
@@ -74,7 +83,16 @@ impl GridGeometry {
 }
 
 /// The 8-neighbourhood offsets.
-pub const NEIGHBOURS_8: [(i32, i32); 8] = [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)];
+pub const NEIGHBOURS_8: [(i32, i32); 8] = [
+    (-1, -1),
+    (0, -1),
+    (1, -1),
+    (-1, 0),
+    (1, 0),
+    (-1, 1),
+    (0, 1),
+    (1, 1),
+];
 
 #[cfg(test)]
 mod tests {
@@ -82,7 +100,12 @@ mod tests {
 
     #[test]
     fn cells_and_centres_round_trip() {
-        let g = GridGeometry { resolution: 0.05, width: 400, height: 200, origin: [-5.0, -5.0] };
+        let g = GridGeometry {
+            resolution: 0.05,
+            width: 400,
+            height: 200,
+            origin: [-5.0, -5.0],
+        };
         assert_eq!(g.cell_of(-5.0, -5.0), Some((0, 0)));
         assert_eq!(g.cell_of(-4.96, -4.99), Some((0, 0)));
         assert_eq!(g.cell_of(-5.01, 0.0), None);

@@ -40,18 +40,25 @@ pub fn read_config(path: Option<&std::path::Path>) -> anyhow::Result<PlannerConf
     use anyhow::Context;
     let cfg: PlannerConfig = match path {
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
             toml::from_str(&text).with_context(|| format!("planner settings {}", p.display()))?
         }
         None => PlannerConfig::default(),
     };
-    cfg.validate().map_err(|e| anyhow::anyhow!("planner settings: {e}"))?;
+    cfg.validate()
+        .map_err(|e| anyhow::anyhow!("planner settings: {e}"))?;
     Ok(cfg)
 }
 
 /// Runs the service with these arguments until Ctrl-C or SIGTERM.
 pub async fn run_service(node: &push_proto::node::Node, args: &PlannerArgs) -> anyhow::Result<()> {
-    let cfg = service::ServiceConfig { planner: read_config(args.config.as_deref())?, goal: args.goal, object_size: args.object_size, republish: std::time::Duration::from_secs(1) };
+    let cfg = service::ServiceConfig {
+        planner: read_config(args.config.as_deref())?,
+        goal: args.goal,
+        object_size: args.object_size,
+        republish: std::time::Duration::from_secs(1),
+    };
     let stats = service::run(node, cfg, push_proto::node::shutdown_signal()).await?;
     tracing::info!(?stats, "planner stopped");
     Ok(())

@@ -32,7 +32,14 @@ pub struct OccupancyConfig {
 
 impl Default for OccupancyConfig {
     fn default() -> Self {
-        OccupancyConfig { hit: 3, miss: 1, occupied_at: 3, free_at: 0, clamp: 12, clear_no_return: 5.0 }
+        OccupancyConfig {
+            hit: 3,
+            miss: 1,
+            occupied_at: 3,
+            free_at: 0,
+            clamp: 12,
+            clear_no_return: 5.0,
+        }
     }
 }
 
@@ -83,7 +90,16 @@ impl OccupancyGrid {
     /// An empty (all unknown) grid.
     pub fn new(geometry: GridGeometry, config: OccupancyConfig) -> Self {
         let n = geometry.len();
-        OccupancyGrid { geometry, config, evidence: vec![0; n], occupied: vec![false; n], known: vec![false; n], hit_stamp: vec![0; n], miss_stamp: vec![0; n], scans: 0 }
+        OccupancyGrid {
+            geometry,
+            config,
+            evidence: vec![0; n],
+            occupied: vec![false; n],
+            known: vec![false; n],
+            hit_stamp: vec![0; n],
+            miss_stamp: vec![0; n],
+            scans: 0,
+        }
     }
 
     /// Geometry.
@@ -117,11 +133,23 @@ impl OccupancyGrid {
             lo = [lo[0].min(c.x), lo[1].min(c.y)];
             hi = [hi[0].max(c.x), hi[1].max(c.y)];
         }
-        let to_cell = |v: f64, o: f64, n: usize| (((v - o) / g.resolution).floor().max(0.0) as usize).min(n.saturating_sub(1));
-        let (i0, i1) = (to_cell(lo[0], g.origin[0], g.width), to_cell(hi[0], g.origin[0], g.width));
-        let (j0, j1) = (to_cell(lo[1], g.origin[1], g.height), to_cell(hi[1], g.origin[1], g.height));
+        let to_cell = |v: f64, o: f64, n: usize| {
+            (((v - o) / g.resolution).floor().max(0.0) as usize).min(n.saturating_sub(1))
+        };
+        let (i0, i1) = (
+            to_cell(lo[0], g.origin[0], g.width),
+            to_cell(hi[0], g.origin[0], g.width),
+        );
+        let (j0, j1) = (
+            to_cell(lo[1], g.origin[1], g.height),
+            to_cell(hi[1], g.origin[1], g.height),
+        );
         // A cell is covered when the rectangle grown by half a cell contains its centre.
-        let grown = OrientedRect::new(rect.pose, rect.half_x + g.resolution / 2.0, rect.half_y + g.resolution / 2.0);
+        let grown = OrientedRect::new(
+            rect.pose,
+            rect.half_x + g.resolution / 2.0,
+            rect.half_y + g.resolution / 2.0,
+        );
         for j in j0..=j1 {
             for i in i0..=i1 {
                 let c = g.center(i, j);
@@ -131,7 +159,10 @@ impl OccupancyGrid {
                     self.evidence[k] = self.config.clamp;
                     if !self.occupied[k] {
                         self.occupied[k] = true;
-                        changes.push(CellChange { index: k, occupied: true });
+                        changes.push(CellChange {
+                            index: k,
+                            occupied: true,
+                        });
                     }
                 }
             }
@@ -143,8 +174,13 @@ impl OccupancyGrid {
     /// whose occupied state changed. Returns inside any of `exclude` are not hits.
     pub fn integrate_scan(&mut self, scan: &ScanRays, exclude: &[OrientedRect]) -> Vec<CellChange> {
         let mut changes = Vec::new();
-        let Some(start) = self.geometry.cell_of(scan.origin[0], scan.origin[1]) else { return changes };
-        if !(scan.angle_increment.is_finite() && scan.angle_min.is_finite() && scan.heading.is_finite()) {
+        let Some(start) = self.geometry.cell_of(scan.origin[0], scan.origin[1]) else {
+            return changes;
+        };
+        if !(scan.angle_increment.is_finite()
+            && scan.angle_min.is_finite()
+            && scan.heading.is_finite())
+        {
             return changes;
         }
         self.scans = self.scans.wrapping_add(1).max(1);
@@ -156,10 +192,19 @@ impl OccupancyGrid {
             let (s, c) = angle.sin_cos();
             let r = r as f64;
             let hit = r.is_finite() && r >= scan.range_min && r <= scan.range_max;
-            let reach = if hit { r } else if r.is_nan() || self.config.clear_no_return <= 0.0 { continue } else { self.config.clear_no_return.min(scan.range_max) };
+            let reach = if hit {
+                r
+            } else if r.is_nan() || self.config.clear_no_return <= 0.0 {
+                continue;
+            } else {
+                self.config.clear_no_return.min(scan.range_max)
+            };
             let end = [scan.origin[0] + reach * c, scan.origin[1] + reach * s];
             let end_cell = self.cell_clamped(end);
-            let counts = hit && !exclude.iter().any(|e| e.contains(nalgebra::Vector2::new(end[0], end[1])));
+            let counts = hit
+                && !exclude
+                    .iter()
+                    .any(|e| e.contains(nalgebra::Vector2::new(end[0], end[1])));
             if let Some(k) = self.inside(end_cell).filter(|_| counts) {
                 self.hit_stamp[k] = stamp;
             }
@@ -178,7 +223,10 @@ impl OccupancyGrid {
 
     fn cell_clamped(&self, p: [f64; 2]) -> (i64, i64) {
         let g = &self.geometry;
-        (((p[0] - g.origin[0]) / g.resolution).floor() as i64, ((p[1] - g.origin[1]) / g.resolution).floor() as i64)
+        (
+            ((p[0] - g.origin[0]) / g.resolution).floor() as i64,
+            ((p[1] - g.origin[1]) / g.resolution).floor() as i64,
+        )
     }
 
     fn add_evidence(&mut self, k: usize, delta: i16, changes: &mut Vec<CellChange>) {
@@ -186,16 +234,29 @@ impl OccupancyGrid {
         self.known[k] = true;
         self.evidence[k] = (self.evidence[k] + delta).clamp(-cfg.clamp, cfg.clamp);
         let was = self.occupied[k];
-        let now = if was { self.evidence[k] > cfg.free_at } else { self.evidence[k] >= cfg.occupied_at };
+        let now = if was {
+            self.evidence[k] > cfg.free_at
+        } else {
+            self.evidence[k] >= cfg.occupied_at
+        };
         if now != was {
             self.occupied[k] = now;
-            changes.push(CellChange { index: k, occupied: now });
+            changes.push(CellChange {
+                index: k,
+                occupied: now,
+            });
         }
     }
 
     /// Bresenham from `from` to `to`: misses on the cells before the end, a hit on the end when
     /// `mark_end`. Cells outside the grid are skipped (the ray may leave and the end be outside).
-    fn trace(&mut self, from: (usize, usize), to: (i64, i64), mark_end: bool, changes: &mut Vec<CellChange>) {
+    fn trace(
+        &mut self,
+        from: (usize, usize),
+        to: (i64, i64),
+        mark_end: bool,
+        changes: &mut Vec<CellChange>,
+    ) {
         let (w, h) = (self.geometry.width as i64, self.geometry.height as i64);
         let (mut x, mut y) = (from.0 as i64, from.1 as i64);
         let (dx, dy) = ((to.0 - x).abs(), -(to.1 - y).abs());
@@ -237,28 +298,58 @@ mod tests {
     use push_models::Pose2;
 
     fn geometry() -> GridGeometry {
-        GridGeometry { resolution: 0.1, width: 100, height: 100, origin: [-5.0, -5.0] }
+        GridGeometry {
+            resolution: 0.1,
+            width: 100,
+            height: 100,
+            origin: [-5.0, -5.0],
+        }
     }
 
     #[test]
     fn a_return_marks_its_cell_and_clears_the_ray() {
         let mut g = OccupancyGrid::new(geometry(), OccupancyConfig::default());
         let ranges = [2.05f32];
-        let scan = ScanRays { origin: [0.05, 0.05], heading: 0.0, angle_min: 0.0, angle_increment: 0.0, range_min: 0.1, range_max: 10.0, ranges: &ranges };
+        let scan = ScanRays {
+            origin: [0.05, 0.05],
+            heading: 0.0,
+            angle_min: 0.0,
+            angle_increment: 0.0,
+            range_min: 0.1,
+            range_max: 10.0,
+            ranges: &ranges,
+        };
         let ch = g.integrate_scan(&scan, &[]);
         let hit = geometry().index_of(2.1, 0.05).unwrap_or(0);
-        assert_eq!(ch, vec![CellChange { index: hit, occupied: true }]);
+        assert_eq!(
+            ch,
+            vec![CellChange {
+                index: hit,
+                occupied: true
+            }]
+        );
         assert!(g.is_occupied(hit));
         for x in 0..20 {
-            let k = geometry().index_of(0.05 + x as f64 * 0.1, 0.05).unwrap_or(0);
-            assert!(g.is_known(k) && !g.is_occupied(k), "cell {x} on the ray is free");
+            let k = geometry()
+                .index_of(0.05 + x as f64 * 0.1, 0.05)
+                .unwrap_or(0);
+            assert!(
+                g.is_known(k) && !g.is_occupied(k),
+                "cell {x} on the ray is free"
+            );
         }
         // The obstacle goes away: beams now pass through, and after enough misses the cell clears.
         let far = [4.05f32];
-        let scan2 = ScanRays { ranges: &far, ..scan };
+        let scan2 = ScanRays {
+            ranges: &far,
+            ..scan
+        };
         let mut cleared = false;
         for _ in 0..5 {
-            cleared |= g.integrate_scan(&scan2, &[]).contains(&CellChange { index: hit, occupied: false });
+            cleared |= g.integrate_scan(&scan2, &[]).contains(&CellChange {
+                index: hit,
+                occupied: false,
+            });
         }
         assert!(cleared && !g.is_occupied(hit));
     }
@@ -267,7 +358,15 @@ mod tests {
     fn returns_on_the_pushed_box_are_not_obstacles() {
         let mut g = OccupancyGrid::new(geometry(), OccupancyConfig::default());
         let ranges = [1.0f32];
-        let scan = ScanRays { origin: [0.0, 0.0], heading: 0.0, angle_min: 0.0, angle_increment: 0.0, range_min: 0.1, range_max: 10.0, ranges: &ranges };
+        let scan = ScanRays {
+            origin: [0.0, 0.0],
+            heading: 0.0,
+            angle_min: 0.0,
+            angle_increment: 0.0,
+            range_min: 0.1,
+            range_max: 10.0,
+            ranges: &ranges,
+        };
         let boxed = OrientedRect::new(Pose2::new(1.1, 0.0, 0.0), 0.16, 0.24);
         assert!(g.integrate_scan(&scan, &[boxed]).is_empty());
         assert!(g.occupied().iter().all(|o| !o));

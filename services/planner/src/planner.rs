@@ -45,7 +45,12 @@ pub struct PlannerConfig {
 impl Default for PlannerConfig {
     fn default() -> Self {
         PlannerConfig {
-            grid: GridGeometry { resolution: 0.05, width: 400, height: 400, origin: [-6.0, -10.0] },
+            grid: GridGeometry {
+                resolution: 0.05,
+                width: 400,
+                height: 400,
+                origin: [-6.0, -10.0],
+            },
             occupancy: OccupancyConfig::default(),
             inflation: InflationConfig::default(),
             corridor: CorridorConfig::default(),
@@ -61,15 +66,30 @@ impl PlannerConfig {
     pub fn validate(&self) -> Result<(), String> {
         self.grid.validate().map_err(|e| format!("grid: {e}"))?;
         let c = &self.corridor;
-        if !(c.spacing > 0.0 && c.max_radius > 0.0 && c.cap > 1.0 && c.spacing.is_finite() && c.max_radius.is_finite() && c.cap.is_finite()) {
-            return Err(format!("corridor: spacing ({}) and max_radius ({}) must be > 0, cap ({}) > 1", c.spacing, c.max_radius, c.cap));
+        if !(c.spacing > 0.0
+            && c.max_radius > 0.0
+            && c.cap > 1.0
+            && c.spacing.is_finite()
+            && c.max_radius.is_finite()
+            && c.cap.is_finite())
+        {
+            return Err(format!(
+                "corridor: spacing ({}) and max_radius ({}) must be > 0, cap ({}) > 1",
+                c.spacing, c.max_radius, c.cap
+            ));
         }
         let i = &self.inflation;
-        if !(i.inscribed_radius >= 0.0 && i.inflation_radius >= i.inscribed_radius && i.cost_scaling_factor >= 0.0) {
+        if !(i.inscribed_radius >= 0.0
+            && i.inflation_radius >= i.inscribed_radius
+            && i.cost_scaling_factor >= 0.0)
+        {
             return Err("inflation: need 0 <= inscribed_radius <= inflation_radius and cost_scaling_factor >= 0".into());
         }
         if !(self.path_clearance >= 0.0 && self.path_clearance.is_finite()) {
-            return Err(format!("path_clearance ({}) must be >= 0", self.path_clearance));
+            return Err(format!(
+                "path_clearance ({}) must be >= 0",
+                self.path_clearance
+            ));
         }
         Ok(())
     }
@@ -126,7 +146,11 @@ pub struct Planner {
 impl Planner {
     /// An empty map.
     pub fn new(config: PlannerConfig) -> Self {
-        Planner { config, occupancy: OccupancyGrid::new(config.grid, config.occupancy), voronoi: DynamicVoronoi::new(config.grid) }
+        Planner {
+            config,
+            occupancy: OccupancyGrid::new(config.grid, config.occupancy),
+            voronoi: DynamicVoronoi::new(config.grid),
+        }
     }
 
     /// Settings.
@@ -147,7 +171,16 @@ impl Planner {
     /// Steps 1–3 for one scan: integrate it (returns on the pushed box `object` ignored), apply the
     /// changed cells to the distance map incrementally and update the diagram.
     pub fn integrate_scan(&mut self, scan: &ScanRays, object: Option<&OrientedRect>) -> MapUpdate {
-        let exclude: Vec<OrientedRect> = object.map(|o| OrientedRect::new(o.pose, o.half_x + self.config.object_margin, o.half_y + self.config.object_margin)).into_iter().collect();
+        let exclude: Vec<OrientedRect> = object
+            .map(|o| {
+                OrientedRect::new(
+                    o.pose,
+                    o.half_x + self.config.object_margin,
+                    o.half_y + self.config.object_margin,
+                )
+            })
+            .into_iter()
+            .collect();
         let changes = self.occupancy.integrate_scan(scan, &exclude);
         self.apply(changes)
     }
@@ -155,7 +188,10 @@ impl Planner {
     /// Draws rectangles into the map as obstacles (the thesis's simulation did this instead of
     /// using the LiDAR, Sec 4.4.1) and updates the layers.
     pub fn add_rectangles(&mut self, rects: &[OrientedRect]) -> MapUpdate {
-        let changes: Vec<CellChange> = rects.iter().flat_map(|r| self.occupancy.fill_rect(r)).collect();
+        let changes: Vec<CellChange> = rects
+            .iter()
+            .flat_map(|r| self.occupancy.fill_rect(r))
+            .collect();
         self.apply(changes)
     }
 
@@ -167,7 +203,11 @@ impl Planner {
                 self.voronoi.remove_obstacle(c.index);
             }
         }
-        let stats = if changes.is_empty() { UpdateStats::default() } else { self.voronoi.update() };
+        let stats = if changes.is_empty() {
+            UpdateStats::default()
+        } else {
+            self.voronoi.update()
+        };
         MapUpdate { changes, stats }
     }
 
@@ -179,18 +219,33 @@ impl Planner {
 
     /// The Nav2 costmap of the current map (row-major, x fastest).
     pub fn costmap(&self) -> Vec<u8> {
-        costmap(self.config.grid.len(), |i| self.voronoi.distance(i), |i| self.occupancy.is_known(i), &self.config.inflation)
+        costmap(
+            self.config.grid.len(),
+            |i| self.voronoi.distance(i),
+            |i| self.occupancy.is_known(i),
+            &self.config.inflation,
+        )
     }
 
     /// Steps 4–6: A* along the Voronoi skeleton from `start` to `goal` (connected to the skeleton
     /// by the shortest routes over cells with the path clearance), then the corridor.
     pub fn plan(&self, start: [f64; 2], goal: [f64; 2]) -> Result<CorridorField, PlanError> {
         let g = self.config.grid;
-        let cell = |what: &'static str, p: [f64; 2]| g.index_of(p[0], p[1]).ok_or(PlanError::OutsideMap { what, x: p[0], y: p[1] });
+        let cell = |what: &'static str, p: [f64; 2]| {
+            g.index_of(p[0], p[1]).ok_or(PlanError::OutsideMap {
+                what,
+                x: p[0],
+                y: p[1],
+            })
+        };
         let (s, t) = (cell("start", start)?, cell("goal", goal)?);
         for (what, c, p) in [("start", s, start), ("goal", t, goal)] {
             if self.voronoi.is_occupied(c) {
-                return Err(PlanError::Blocked { what, x: p[0], y: p[1] });
+                return Err(PlanError::Blocked {
+                    what,
+                    x: p[0],
+                    y: p[1],
+                });
             }
         }
         let clear = self.config.path_clearance;
@@ -217,11 +272,28 @@ impl Planner {
         };
         // Without a diagram between the ends (open space, or the ends in the same free region with
         // no obstacle between them) the shortest route with the clearance will do.
-        let cells = via_graph().or_else(|| astar(w, h, &|c| traversable(c) || c == s || c == t, s, t, Moves::NoCornerCutting).map(|p| p.0)).ok_or(PlanError::NoPath(start[0], start[1], goal[0], goal[1], clear))?;
-        let mut polyline: Vec<[f64; 2]> = cells.iter().map(|&c| {
-            let (i, j) = g.coords(c);
-            g.center(i, j)
-        }).collect();
+        let cells = via_graph()
+            .or_else(|| {
+                astar(
+                    w,
+                    h,
+                    &|c| traversable(c) || c == s || c == t,
+                    s,
+                    t,
+                    Moves::NoCornerCutting,
+                )
+                .map(|p| p.0)
+            })
+            .ok_or(PlanError::NoPath(
+                start[0], start[1], goal[0], goal[1], clear,
+            ))?;
+        let mut polyline: Vec<[f64; 2]> = cells
+            .iter()
+            .map(|&c| {
+                let (i, j) = g.coords(c);
+                g.center(i, j)
+            })
+            .collect();
         if let Some(first) = polyline.first_mut() {
             *first = start;
         }
@@ -229,7 +301,11 @@ impl Planner {
             *last = goal;
         }
         let roomy = |c: usize| v.distance(c) >= self.config.shortcut_clearance;
-        let polyline = shortcut(&polyline, &|p: [f64; 2]| g.index_of(p[0], p[1]).is_some_and(roomy), g.resolution);
+        let polyline = shortcut(
+            &polyline,
+            &|p: [f64; 2]| g.index_of(p[0], p[1]).is_some_and(roomy),
+            g.resolution,
+        );
         let mut points = resample_path(&polyline, self.config.corridor.spacing);
         for p in &mut points {
             // The distance map measures between cell centres; half a cell less keeps the circle
@@ -239,8 +315,15 @@ impl Planner {
         }
         // The clearance of every cell for the controller's collision check, with the same half
         // cell off as the radii and capped where it stops mattering.
-        let clearance = (0..g.len()).map(|c| (v.distance(c) - g.resolution / 2.0).clamp(0.0, self.config.corridor.max_radius) as f32).collect();
-        CorridorField::new(g, points, self.config.corridor.cap).with_clearance(clearance).map_err(PlanError::Corridor)
+        let clearance = (0..g.len())
+            .map(|c| {
+                (v.distance(c) - g.resolution / 2.0).clamp(0.0, self.config.corridor.max_radius)
+                    as f32
+            })
+            .collect();
+        CorridorField::new(g, points, self.config.corridor.cap)
+            .with_clearance(clearance)
+            .map_err(PlanError::Corridor)
     }
 }
 
@@ -265,7 +348,10 @@ fn shortcut(path: &[[f64; 2]], clear: &dyn Fn([f64; 2]) -> bool, step: f64) -> V
     let mut out = vec![path[0]];
     let mut i = 0;
     while i < n - 1 {
-        let j = (i + 2..n).rev().find(|&k| visible(path[i], path[k])).unwrap_or(i + 1);
+        let j = (i + 2..n)
+            .rev()
+            .find(|&k| visible(path[i], path[k]))
+            .unwrap_or(i + 1);
         out.push(path[j]);
         i = j;
     }
@@ -277,9 +363,19 @@ fn shortcut(path: &[[f64; 2]], clear: &dyn Fn([f64; 2]) -> bool, step: f64) -> V
 /// seen before), or the robot or the object left the corridor (M > 1). Other changes leave it as
 /// it is: cells that turned free only make the corridor conservative, and replanning on every
 /// change would move the corridor under the controller at every scan.
-pub fn replan_reason(field: Option<&CorridorField>, changes: &[CellChange], robot: [f64; 2], object: [f64; 2]) -> Option<&'static str> {
-    let Some(f) = field else { return Some("no corridor") };
-    if changes.iter().any(|c| c.occupied && f.normalized.get(c.index).is_some_and(|&m| m < 1.0)) {
+pub fn replan_reason(
+    field: Option<&CorridorField>,
+    changes: &[CellChange],
+    robot: [f64; 2],
+    object: [f64; 2],
+) -> Option<&'static str> {
+    let Some(f) = field else {
+        return Some("no corridor");
+    };
+    if changes
+        .iter()
+        .any(|c| c.occupied && f.normalized.get(c.index).is_some_and(|&m| m < 1.0))
+    {
         return Some("obstacle in the corridor");
     }
     if f.sample(robot[0], robot[1]).normalized > 1.0 {

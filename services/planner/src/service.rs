@@ -12,7 +12,10 @@ use push_models::geometry::OrientedRect;
 use push_models::Pose2;
 use push_proto::keys::Stream;
 use push_proto::msg;
-use push_proto::node::{now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, Sequencer, TypedPublisher, TypedSubscriber};
+use push_proto::node::{
+    now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, Sequencer, TypedPublisher,
+    TypedSubscriber,
+};
 use std::future::Future;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -48,7 +51,11 @@ pub struct ServiceStats {
 /// The scan as the map reads it; `None` for a malformed message.
 pub fn scan_rays(m: &msg::LaserScan) -> Option<ScanRays<'_>> {
     let p = m.sensor_pose.as_ref()?;
-    let ok = [p.x, p.y, p.theta].iter().all(|v| v.is_finite()) && m.angle_min.is_finite() && m.angle_increment.is_finite() && m.range_max.is_finite() && m.range_max > 0.0;
+    let ok = [p.x, p.y, p.theta].iter().all(|v| v.is_finite())
+        && m.angle_min.is_finite()
+        && m.angle_increment.is_finite()
+        && m.range_max.is_finite()
+        && m.range_max > 0.0;
     ok.then(|| ScanRays {
         origin: [p.x, p.y],
         heading: p.theta,
@@ -60,33 +67,65 @@ pub fn scan_rays(m: &msg::LaserScan) -> Option<ScanRays<'_>> {
     })
 }
 
-fn status_msg(header: msg::Header, status: msg::CorridorStatus, message: String, goal: [f64; 2]) -> msg::Corridor {
-    let goal = Some(msg::Goal { header: Some(header.clone()), x: goal[0], y: goal[1], tolerance: 0.0 });
-    msg::Corridor { header: Some(header), status: status as i32, message, path: Vec::new(), normalized: None, clearance: None, goal }
+fn status_msg(
+    header: msg::Header,
+    status: msg::CorridorStatus,
+    message: String,
+    goal: [f64; 2],
+) -> msg::Corridor {
+    let goal = Some(msg::Goal {
+        header: Some(header.clone()),
+        x: goal[0],
+        y: goal[1],
+        tolerance: 0.0,
+    });
+    msg::Corridor {
+        header: Some(header),
+        status: status as i32,
+        message,
+        path: Vec::new(),
+        normalized: None,
+        clearance: None,
+        goal,
+    }
 }
 
 /// Runs the planner until `shutdown` resolves.
-pub async fn run(node: &Node, cfg: ServiceConfig, shutdown: impl Future<Output = ()>) -> Result<ServiceStats, NodeError> {
+pub async fn run(
+    node: &Node,
+    cfg: ServiceConfig,
+    shutdown: impl Future<Output = ()>,
+) -> Result<ServiceStats, NodeError> {
     let state: Arc<Mutex<Option<msg::PushState>>> = Arc::new(Mutex::new(None));
     let sink = state.clone();
-    let _states = CallbackSubscriber::declare(node.session(), node.key(Stream::State), move |r: Received<msg::PushState>| {
-        if let Ok(mut s) = sink.lock() {
-            *s = Some(r.msg);
-        }
-    })
+    let _states = CallbackSubscriber::declare(
+        node.session(),
+        node.key(Stream::State),
+        move |r: Received<msg::PushState>| {
+            if let Ok(mut s) = sink.lock() {
+                *s = Some(r.msg);
+            }
+        },
+    )
     .await?;
     let goal_slot: Arc<Mutex<Option<[f64; 2]>>> = Arc::new(Mutex::new(cfg.goal));
     let goal_sink = goal_slot.clone();
-    let _goals = CallbackSubscriber::declare(node.session(), node.key(Stream::Goal), move |g: Received<msg::Goal>| {
-        if g.msg.x.is_finite() && g.msg.y.is_finite() {
-            if let Ok(mut s) = goal_sink.lock() {
-                *s = Some([g.msg.x, g.msg.y]);
+    let _goals = CallbackSubscriber::declare(
+        node.session(),
+        node.key(Stream::Goal),
+        move |g: Received<msg::Goal>| {
+            if g.msg.x.is_finite() && g.msg.y.is_finite() {
+                if let Ok(mut s) = goal_sink.lock() {
+                    *s = Some([g.msg.x, g.msg.y]);
+                }
             }
-        }
-    })
+        },
+    )
     .await?;
-    let scans: TypedSubscriber<msg::LaserScan> = TypedSubscriber::declare(node.session(), node.key(Stream::Scan)).await?;
-    let out: TypedPublisher<msg::Corridor> = TypedPublisher::declare(node.session(), node.key(Stream::Corridor), Qos::Reliable).await?;
+    let scans: TypedSubscriber<msg::LaserScan> =
+        TypedSubscriber::declare(node.session(), node.key(Stream::Scan)).await?;
+    let out: TypedPublisher<msg::Corridor> =
+        TypedPublisher::declare(node.session(), node.key(Stream::Corridor), Qos::Reliable).await?;
     let mut planner = Planner::new(cfg.planner);
     let mut corridor: Option<CorridorField> = None;
     let mut last_msg: Option<msg::Corridor> = None;
@@ -114,15 +153,28 @@ pub async fn run(node: &Node, cfg: ServiceConfig, shutdown: impl Future<Output =
             continue;
         };
         let current = state.lock().ok().and_then(|s| s.clone());
-        let Some((robot, object)) = current.as_ref().and_then(push_models::convert::push_state_from_msg) else {
+        let Some((robot, object)) = current
+            .as_ref()
+            .and_then(push_models::convert::push_state_from_msg)
+        else {
             continue; // without the box's pose its returns cannot be told from obstacles
         };
-        let footprint = OrientedRect::new(Pose2::new(object.pose.x, object.pose.y, object.pose.theta), cfg.object_size[0] / 2.0, cfg.object_size[1] / 2.0);
+        let footprint = OrientedRect::new(
+            Pose2::new(object.pose.x, object.pose.y, object.pose.theta),
+            cfg.object_size[0] / 2.0,
+            cfg.object_size[1] / 2.0,
+        );
         let update = planner.integrate_scan(&rays, Some(&footprint));
         stats.scans += 1;
-        let Some(goal) = goal_slot.lock().ok().and_then(|g| *g) else { continue };
+        let Some(goal) = goal_slot.lock().ok().and_then(|g| *g) else {
+            continue;
+        };
         let (r, o) = ([robot.pose.x, robot.pose.y], [object.pose.x, object.pose.y]);
-        let reason = if planned_for != Some(goal) { Some("new goal") } else { replan_reason(corridor.as_ref(), &update.changes, r, o) };
+        let reason = if planned_for != Some(goal) {
+            Some("new goal")
+        } else {
+            replan_reason(corridor.as_ref(), &update.changes, r, o)
+        };
         let Some(reason) = reason else { continue };
         stats.plans += 1;
         planned_for = Some(goal);

@@ -190,7 +190,11 @@ impl DynamicVoronoi {
     /// Runs the lower and raise waves for the obstacles set and removed since the last update,
     /// then recomputes the diagram and its skeleton.
     pub fn update(&mut self) -> UpdateStats {
-        let mut stats = UpdateStats { added: self.add_list.len(), removed: self.remove_list.len(), processed: 0 };
+        let mut stats = UpdateStats {
+            added: self.add_list.len(),
+            removed: self.remove_list.len(),
+            processed: 0,
+        };
         self.commit();
         let w = self.geometry.width as i32;
         let h = self.geometry.height as i32;
@@ -244,7 +248,10 @@ impl DynamicVoronoi {
                     let d = (nx - ox) * (nx - ox) + (ny - oy) * (ny - oy);
                     let current = self.obstacle[q];
                     let overwrite = d < self.sqdist[q]
-                        || (d == self.sqdist[q] && (current == INVALID || !self.occupied[current as usize] || o < current));
+                        || (d == self.sqdist[q]
+                            && (current == INVALID
+                                || !self.occupied[current as usize]
+                                || o < current));
                     if overwrite {
                         self.open.push(d, q as u32);
                         self.queueing[q] = Queueing::FwQueued;
@@ -363,11 +370,24 @@ impl DynamicVoronoi {
     fn removable(&self, p: usize, pass: usize, w: usize, h: usize) -> bool {
         let (x, y) = ((p % w) as i32, (p / w) as i32);
         // P2..P9 clockwise from north (y + 1 is "north" here; the test is symmetric in that choice).
-        const RING: [(i32, i32); 8] = [(0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1)];
+        const RING: [(i32, i32); 8] = [
+            (0, 1),
+            (1, 1),
+            (1, 0),
+            (1, -1),
+            (0, -1),
+            (-1, -1),
+            (-1, 0),
+            (-1, 1),
+        ];
         let mut n = [false; 8];
         for (k, (dx, dy)) in RING.iter().enumerate() {
             let (nx, ny) = (x + dx, y + dy);
-            n[k] = nx >= 0 && ny >= 0 && nx < w as i32 && ny < h as i32 && self.skeleton[(ny as usize) * w + nx as usize];
+            n[k] = nx >= 0
+                && ny >= 0
+                && nx < w as i32
+                && ny < h as i32
+                && self.skeleton[(ny as usize) * w + nx as usize];
         }
         let b = n.iter().filter(|v| **v).count();
         if !(2..=6).contains(&b) {

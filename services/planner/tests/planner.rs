@@ -11,12 +11,21 @@ use push_planner::{Planner, PlannerConfig};
 use rand::{Rng, SeedableRng};
 
 fn geometry(w: usize, h: usize) -> GridGeometry {
-    GridGeometry { resolution: 0.05, width: w, height: h, origin: [0.0, 0.0] }
+    GridGeometry {
+        resolution: 0.05,
+        width: w,
+        height: h,
+        origin: [0.0, 0.0],
+    }
 }
 
 #[test]
 fn inflation_costs_equal_the_nav2_formula_on_a_sweep() {
-    let cfg = InflationConfig { inscribed_radius: 0.3, inflation_radius: 0.8, cost_scaling_factor: 7.0 };
+    let cfg = InflationConfig {
+        inscribed_radius: 0.3,
+        inflation_radius: 0.8,
+        cost_scaling_factor: 7.0,
+    };
     for k in 0..=200 {
         let d = k as f64 * 0.005;
         let expected = if d == 0.0 {
@@ -32,7 +41,11 @@ fn inflation_costs_equal_the_nav2_formula_on_a_sweep() {
     }
     assert_eq!(inflation_cost(0.0, &cfg), LETHAL);
     assert_eq!(inflation_cost(0.2, &cfg), INSCRIBED);
-    assert_eq!(inflation_cost(0.30001, &cfg), 251, "just past the inscribed radius: ⌊252 e^(-7·1e-5)⌋");
+    assert_eq!(
+        inflation_cost(0.30001, &cfg),
+        251,
+        "just past the inscribed radius: ⌊252 e^(-7·1e-5)⌋"
+    );
     assert_eq!(inflation_cost(0.81, &cfg), 0);
 }
 
@@ -78,11 +91,28 @@ fn voronoi_cells_are_equidistant_from_their_two_nearest_obstacles() {
             continue;
         }
         let (x, y) = g.coords(c);
-        let mut d: Vec<f64> = objects.iter().map(|o| o.iter().map(|&(i, j)| ((i as f64 - x as f64).powi(2) + (j as f64 - y as f64).powi(2)).sqrt()).fold(f64::INFINITY, f64::min)).collect();
+        let mut d: Vec<f64> = objects
+            .iter()
+            .map(|o| {
+                o.iter()
+                    .map(|&(i, j)| {
+                        ((i as f64 - x as f64).powi(2) + (j as f64 - y as f64).powi(2)).sqrt()
+                    })
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect();
         d.sort_by(f64::total_cmp);
-        assert!(d[1] - d[0] <= 1.5, "cell ({x}, {y}): nearest objects at {:.2} and {:.2} cells", d[0], d[1]);
+        assert!(
+            d[1] - d[0] <= 1.5,
+            "cell ({x}, {y}): nearest objects at {:.2} and {:.2} cells",
+            d[0],
+            d[1]
+        );
         // The distance map is the exact distance to the nearest obstacle cell.
-        assert!(((v.squared_distance_cells(c) as f64).sqrt() - d[0]).abs() < 1e-9, "distance map at ({x}, {y})");
+        assert!(
+            ((v.squared_distance_cells(c) as f64).sqrt() - d[0]).abs() < 1e-9,
+            "distance map at ({x}, {y})"
+        );
         checked += 1;
     }
     assert!(checked > 60, "only {checked} skeleton cells");
@@ -101,8 +131,19 @@ fn the_skeleton_of_a_corridor_between_two_walls_is_its_centre_line() {
     }
     for c in 0..g.len() {
         let (i, _) = g.coords(c);
-        let expect = if i <= 10 { (10 - i) as i32 } else if i >= 40 { (i - 40) as i32 } else { (i as i32 - 10).min(40 - i as i32) };
-        assert_eq!(v.squared_distance_cells(c), expect * expect, "cell {:?}", g.coords(c));
+        let expect = if i <= 10 {
+            (10 - i) as i32
+        } else if i >= 40 {
+            (i - 40) as i32
+        } else {
+            (i as i32 - 10).min(40 - i as i32)
+        };
+        assert_eq!(
+            v.squared_distance_cells(c),
+            expect * expect,
+            "cell {:?}",
+            g.coords(c)
+        );
     }
 }
 
@@ -136,10 +177,18 @@ fn an_incremental_update_gives_the_diagram_of_a_rebuild() {
         let mut fresh = DynamicVoronoi::new(g);
         fresh.rebuild(&occ);
         for c in 0..g.len() {
-            assert_eq!(v.squared_distance_cells(c), fresh.squared_distance_cells(c), "round {round}: distance at {:?}", g.coords(c));
+            assert_eq!(
+                v.squared_distance_cells(c),
+                fresh.squared_distance_cells(c),
+                "round {round}: distance at {:?}",
+                g.coords(c)
+            );
         }
         assert_eq!(v.skeleton(), fresh.skeleton(), "round {round}: skeleton");
-        assert!(v.skeleton().iter().any(|s| *s), "round {round}: a diagram exists");
+        assert!(
+            v.skeleton().iter().any(|s| *s),
+            "round {round}: a diagram exists"
+        );
     }
 }
 
@@ -150,7 +199,8 @@ fn astar_finds_the_known_shortest_path_and_reports_none() {
     let wall = |c: usize| c % w == 5 && c / w <= 7;
     let passable = |c: usize| !wall(c);
     let (start, goal) = (2 * w + 2, 2 * w + 8);
-    let (path, len) = astar(w, h, &passable, start, goal, Moves::NoCornerCutting).expect("a path round the wall");
+    let (path, len) =
+        astar(w, h, &passable, start, goal, Moves::NoCornerCutting).expect("a path round the wall");
     // The optimum goes over the wall's end; an exhaustive relaxation with the same moves gives
     // its length independently.
     let brute = brute_force(w, h, &passable, start, goal).expect("reachable");
@@ -164,10 +214,19 @@ fn astar_finds_the_known_shortest_path_and_reports_none() {
     // Closed wall: no path.
     let closed = |c: usize| c % w != 5;
     assert!(astar(w, h, &closed, start, goal, Moves::NoCornerCutting).is_none());
-    assert!(astar(w, h, &passable, start, 5, Moves::NoCornerCutting).is_none(), "goal on the wall");
+    assert!(
+        astar(w, h, &passable, start, 5, Moves::NoCornerCutting).is_none(),
+        "goal on the wall"
+    );
 }
 
-fn brute_force(w: usize, h: usize, passable: &dyn Fn(usize) -> bool, s: usize, t: usize) -> Option<f64> {
+fn brute_force(
+    w: usize,
+    h: usize,
+    passable: &dyn Fn(usize) -> bool,
+    s: usize,
+    t: usize,
+) -> Option<f64> {
     // Bellman-Ford-style relaxation to a fixed point with the same moves (no corner cutting).
     let mut d = vec![f64::INFINITY; w * h];
     d[s] = 0.0;
@@ -178,16 +237,35 @@ fn brute_force(w: usize, h: usize, passable: &dyn Fn(usize) -> bool, s: usize, t
                 continue;
             }
             let (x, y) = ((c % w) as i64, (c / w) as i64);
-            for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+            for (dx, dy) in [
+                (1, 0),
+                (-1, 0),
+                (0, 1),
+                (0, -1),
+                (1, 1),
+                (1, -1),
+                (-1, 1),
+                (-1, -1),
+            ] {
                 let (nx, ny) = (x + dx, y + dy);
                 if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
                     continue;
                 }
                 let q = ny as usize * w + nx as usize;
-                if !passable(q) || (dx != 0 && dy != 0 && !(passable(y as usize * w + nx as usize) && passable(ny as usize * w + x as usize))) {
+                if !passable(q)
+                    || (dx != 0
+                        && dy != 0
+                        && !(passable(y as usize * w + nx as usize)
+                            && passable(ny as usize * w + x as usize)))
+                {
                     continue;
                 }
-                let nd = d[c] + if dx != 0 && dy != 0 { std::f64::consts::SQRT_2 } else { 1.0 };
+                let nd = d[c]
+                    + if dx != 0 && dy != 0 {
+                        std::f64::consts::SQRT_2
+                    } else {
+                        1.0
+                    };
                 if nd < d[q] - 1e-12 {
                     d[q] = nd;
                     changed = true;
@@ -203,7 +281,12 @@ fn brute_force(w: usize, h: usize, passable: &dyn Fn(usize) -> bool, s: usize, t
 
 #[test]
 fn the_normalised_corridor_is_zero_on_the_path_and_one_at_its_edge() {
-    let g = GridGeometry { resolution: 0.02, width: 300, height: 200, origin: [0.0, 0.0] };
+    let g = GridGeometry {
+        resolution: 0.02,
+        width: 300,
+        height: 200,
+        origin: [0.0, 0.0],
+    };
     let mut points = resample_path(&[[1.0, 2.0], [5.0, 2.0]], 0.1);
     for p in &mut points {
         p.radius = 0.8;
@@ -211,18 +294,36 @@ fn the_normalised_corridor_is_zero_on_the_path_and_one_at_its_edge() {
     let f = CorridorField::new(g, points, 2.0);
     for x in [1.5, 2.5, 3.5, 4.5] {
         let on = f.sample(x, 2.0 + 0.01);
-        assert!(on.normalized < 0.03, "on the path at x = {x}: {}", on.normalized);
+        assert!(
+            on.normalized < 0.03,
+            "on the path at x = {x}: {}",
+            on.normalized
+        );
         let edge = f.sample(x, 2.0 + 0.8 - 0.01);
-        assert!((edge.normalized - 1.0).abs() < 0.03, "edge at x = {x}: {}", edge.normalized);
+        assert!(
+            (edge.normalized - 1.0).abs() < 0.03,
+            "edge at x = {x}: {}",
+            edge.normalized
+        );
         let half = f.sample(x, 2.0 - 0.4 + 0.01);
-        assert!((half.normalized - 0.5).abs() < 0.03, "half way at x = {x}: {}", half.normalized);
-        assert!(f.sample(x, 2.0 + 1.9).normalized >= 2.0 - 1e-6, "capped outside");
+        assert!(
+            (half.normalized - 0.5).abs() < 0.03,
+            "half way at x = {x}: {}",
+            half.normalized
+        );
+        assert!(
+            f.sample(x, 2.0 + 1.9).normalized >= 2.0 - 1e-6,
+            "capped outside"
+        );
     }
     // θ_path and the distance still to go along a straight path.
     assert!(f.heading_error(3.0, 2.1, 0.0) < 1e-9);
     assert!((f.distance_to_go(3.0, 2.0) - 2.0).abs() < 0.06);
     let ig = f.intermediate_goal(2.0, 2.0, 1.0);
-    assert!((ig[0] - 3.0).abs() < 0.06 && (ig[1] - 2.0).abs() < 1e-9, "{ig:?}");
+    assert!(
+        (ig[0] - 3.0).abs() < 0.06 && (ig[1] - 2.0).abs() < 1e-9,
+        "{ig:?}"
+    );
     // Wire round trip.
     let m = f.to_msg(push_proto::msg::Header::default(), [5.0, 2.0]);
     let back = CorridorField::from_msg(&m, 2.0).expect("valid");
@@ -235,17 +336,34 @@ fn the_planner_routes_round_an_obstacle_and_reports_no_path_through_a_closed_wal
     let mut p = Planner::new(PlannerConfig::default());
     // A block straight between start and goal.
     p.add_rectangles(&[OrientedRect::new(Pose2::new(3.0, 0.0, 0.0), 0.5, 1.0)]);
-    let f = p.plan([0.0, 0.0], [6.0, 0.0]).expect("a path round the block");
+    let f = p
+        .plan([0.0, 0.0], [6.0, 0.0])
+        .expect("a path round the block");
     let pts = &f.points;
     assert!(pts.iter().all(|q| q.radius > 0.0), "every circle is free");
-    assert!(pts.iter().any(|q| q.y.abs() > 1.2), "the path leaves the straight line");
-    assert!(pts.iter().all(|q| !(q.x > 2.4 && q.x < 3.6 && q.y.abs() < 1.5)), "no point inside the inflated block");
+    assert!(
+        pts.iter().any(|q| q.y.abs() > 1.2),
+        "the path leaves the straight line"
+    );
+    assert!(
+        pts.iter()
+            .all(|q| !(q.x > 2.4 && q.x < 3.6 && q.y.abs() < 1.5)),
+        "no point inside the inflated block"
+    );
     // The clearance the controller's collision check uses: the distance to the block's nearest
     // face (less half a cell), on the wire and back; a grid of another size is refused.
     let clearance = |x: f64, y: f64| f.clearance_at(x, y).expect("the planner sends clearance");
     assert!(clearance(3.0, 0.0) == 0.0, "inside the block");
-    assert!((clearance(2.0, 0.0) - 0.5).abs() < 0.06, "0.5 m before its face: {}", clearance(2.0, 0.0));
-    assert!((clearance(3.0, 1.5) - 0.5).abs() < 0.06, "0.5 m beside it: {}", clearance(3.0, 1.5));
+    assert!(
+        (clearance(2.0, 0.0) - 0.5).abs() < 0.06,
+        "0.5 m before its face: {}",
+        clearance(2.0, 0.0)
+    );
+    assert!(
+        (clearance(3.0, 1.5) - 0.5).abs() < 0.06,
+        "0.5 m beside it: {}",
+        clearance(3.0, 1.5)
+    );
     let m = f.to_msg(push_proto::msg::Header::default(), [6.0, 0.0]);
     let back = CorridorField::from_msg(&m, 2.0).expect("valid");
     assert_eq!(back.clearance, f.clearance);
@@ -254,41 +372,83 @@ fn the_planner_routes_round_an_obstacle_and_reports_no_path_through_a_closed_wal
         c.values.pop();
         c.width -= 1;
     }
-    assert_eq!(CorridorField::from_msg(&short, 2.0).err(), Some(push_planner::corridor::CorridorError::ClearanceGrid));
+    assert_eq!(
+        CorridorField::from_msg(&short, 2.0).err(),
+        Some(push_planner::corridor::CorridorError::ClearanceGrid)
+    );
     let mut negative = m.clone();
     if let Some(c) = negative.clearance.as_mut() {
         c.values[7] = -1.0;
     }
-    assert_eq!(CorridorField::from_msg(&negative, 2.0).err(), Some(push_planner::corridor::CorridorError::BadClearance));
+    assert_eq!(
+        CorridorField::from_msg(&negative, 2.0).err(),
+        Some(push_planner::corridor::CorridorError::BadClearance)
+    );
     // A wall from y = -10 to 10: nothing gets past.
     p.add_rectangles(&[OrientedRect::new(Pose2::new(4.5, 0.0, 0.0), 0.1, 10.5)]);
-    assert!(matches!(p.plan([0.0, 0.0], [6.0, 0.0]), Err(push_planner::PlanError::NoPath(..))));
+    assert!(matches!(
+        p.plan([0.0, 0.0], [6.0, 0.0]),
+        Err(push_planner::PlanError::NoPath(..))
+    ));
 }
 
 #[test]
 fn the_narrowest_radius_is_taken_over_the_stretch_of_path_round_a_position() {
-    let g = GridGeometry { resolution: 0.05, width: 160, height: 80, origin: [-1.0, -2.0] };
+    let g = GridGeometry {
+        resolution: 0.05,
+        width: 160,
+        height: 80,
+        origin: [-1.0, -2.0],
+    };
     let mut points = resample_path(&[[0.0, 0.0], [6.0, 0.0]], 0.1);
     for p in &mut points {
         p.radius = if (3.0..4.0).contains(&p.x) { 0.5 } else { 1.5 };
     }
     let f = CorridorField::new(g, points, 2.0);
-    assert_eq!(f.narrowest_radius(1.0, 0.0, 1.0, 1.0), 1.5, "the passage is 2 m ahead");
-    assert_eq!(f.narrowest_radius(1.0, 0.0, 1.0, 2.5), 0.5, "within 2.5 m ahead");
-    assert_eq!(f.narrowest_radius(5.0, 0.0, 0.5, 1.0), 1.5, "1 m past the passage, looking 0.5 m back");
-    assert_eq!(f.narrowest_radius(5.0, 0.0, 1.5, 1.0), 0.5, "looking 1.5 m back");
+    assert_eq!(
+        f.narrowest_radius(1.0, 0.0, 1.0, 1.0),
+        1.5,
+        "the passage is 2 m ahead"
+    );
+    assert_eq!(
+        f.narrowest_radius(1.0, 0.0, 1.0, 2.5),
+        0.5,
+        "within 2.5 m ahead"
+    );
+    assert_eq!(
+        f.narrowest_radius(5.0, 0.0, 0.5, 1.0),
+        1.5,
+        "1 m past the passage, looking 0.5 m back"
+    );
+    assert_eq!(
+        f.narrowest_radius(5.0, 0.0, 1.5, 1.0),
+        0.5,
+        "looking 1.5 m back"
+    );
     let empty = CorridorField::new(g, Vec::new(), 2.0);
     assert_eq!(empty.narrowest_radius(1.0, 0.0, 1.0, 1.0), f64::INFINITY);
 }
 
 #[test]
 fn the_turning_ahead_sums_the_heading_changes_of_the_path_ahead() {
-    let g = GridGeometry { resolution: 0.05, width: 160, height: 160, origin: [-1.0, -1.0] };
+    let g = GridGeometry {
+        resolution: 0.05,
+        width: 160,
+        height: 160,
+        origin: [-1.0, -1.0],
+    };
     // East 3 m, then a left corner of 90° and north 3 m.
-    let f = CorridorField::new(g, resample_path(&[[0.0, 0.0], [3.0, 0.0], [3.0, 3.0]], 0.1), 2.0);
+    let f = CorridorField::new(
+        g,
+        resample_path(&[[0.0, 0.0], [3.0, 0.0], [3.0, 3.0]], 0.1),
+        2.0,
+    );
     assert!(f.turning_ahead(0.5, 0.0, 1.0) < 1e-9, "straight ahead");
     let corner = f.turning_ahead(2.5, 0.0, 1.0);
-    assert!((corner - std::f64::consts::FRAC_PI_2).abs() < 1e-6, "the corner 0.5 m ahead: {corner}");
+    assert!(
+        (corner - std::f64::consts::FRAC_PI_2).abs() < 1e-6,
+        "the corner 0.5 m ahead: {corner}"
+    );
     assert!(f.turning_ahead(3.0, 1.5, 1.0) < 1e-9, "past the corner");
     let empty = CorridorField::new(g, Vec::new(), 2.0);
     assert_eq!(empty.turning_ahead(1.0, 0.0, 1.0), 0.0);

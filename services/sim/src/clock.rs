@@ -31,7 +31,10 @@ pub struct CommandLatch {
 impl CommandLatch {
     /// A latch whose commands go stale after `timeout` seconds.
     pub fn new(timeout: f64) -> Self {
-        CommandLatch { latest: None, timeout }
+        CommandLatch {
+            latest: None,
+            timeout,
+        }
     }
 
     /// Records a command received at simulated time `at`.
@@ -79,7 +82,14 @@ impl RealtimeDriver {
     /// Wraps a simulator.
     pub fn new(sim: Simulator) -> Self {
         let timeout = sim.world().physics.command_timeout;
-        RealtimeDriver { sim, latch: CommandLatch::new(timeout), ticks: 0, pending: Vec::new(), next: 0, events: Vec::new() }
+        RealtimeDriver {
+            sim,
+            latch: CommandLatch::new(timeout),
+            ticks: 0,
+            pending: Vec::new(),
+            next: 0,
+            events: Vec::new(),
+        }
     }
 
     /// Simulated time of the last released state.
@@ -126,7 +136,13 @@ impl RealtimeDriver {
         let snapshot = self.pending[self.next];
         self.next += 1;
         self.ticks += 1;
-        let step_events = (self.next == self.pending.len()).then(|| std::mem::take(&mut self.events));
-        Tick { snapshot, step_events, starts_step, stale_command }
+        let step_events =
+            (self.next == self.pending.len()).then(|| std::mem::take(&mut self.events));
+        Tick {
+            snapshot,
+            step_events,
+            starts_step,
+            stale_command,
+        }
     }
 }

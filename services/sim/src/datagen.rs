@@ -77,13 +77,24 @@ fn draw_segment(rng: &mut Pcg64Mcg, cfg: &DatagenConfig, world: &WorldConfig) ->
     let lim = world.robot.limits;
     let total: f64 = cfg.segment_modes.iter().map(|w| w.max(0.0)).sum();
     let pick = uniform(rng, [0.0, total.max(1e-12)]);
-    let steps = uniform(rng, [cfg.segment_steps[0] as f64, cfg.segment_steps[1] as f64 + 1.0]).floor().max(1.0) as usize;
+    let steps = uniform(
+        rng,
+        [
+            cfg.segment_steps[0] as f64,
+            cfg.segment_steps[1] as f64 + 1.0,
+        ],
+    )
+    .floor()
+    .max(1.0) as usize;
     let seg = if pick < cfg.segment_modes[0].max(0.0) {
         Segment::GoToPoint(uniform(rng, [0.3, 1.0]))
     } else if pick < cfg.segment_modes[0].max(0.0) + cfg.segment_modes[1].max(0.0) {
         Segment::Turn(uniform(rng, [-lim.omega_max, lim.omega_max]))
     } else {
-        Segment::Constant(UnicycleCommand::new(uniform(rng, [lim.v_min, lim.v_max]), uniform(rng, [-lim.omega_max, lim.omega_max])))
+        Segment::Constant(UnicycleCommand::new(
+            uniform(rng, [lim.v_min, lim.v_max]),
+            uniform(rng, [-lim.omega_max, lim.omega_max]),
+        ))
     };
     (seg, steps)
 }
@@ -114,7 +125,10 @@ impl DatagenConfig {
             return Err("max_steps must be > 0".into());
         }
         if !self.relative_heading_deg.is_finite() || self.relative_heading_deg.abs() >= 90.0 {
-            return Err(format!("relative_heading_deg ({}) must be within ±90", self.relative_heading_deg));
+            return Err(format!(
+                "relative_heading_deg ({}) must be within ±90",
+                self.relative_heading_deg
+            ));
         }
         Ok(())
     }
@@ -145,13 +159,22 @@ pub struct DatagenSummary {
 }
 
 /// The go-to-point controller: turn towards the goal, slow down while the heading error is large.
-pub fn go_to_point(robot: &Pose2, goal: [f64; 2], speed: f64, heading_gain: f64) -> UnicycleCommand {
+pub fn go_to_point(
+    robot: &Pose2,
+    goal: [f64; 2],
+    speed: f64,
+    heading_gain: f64,
+) -> UnicycleCommand {
     let error = wrap_angle((goal[1] - robot.y).atan2(goal[0] - robot.x) - robot.theta);
     UnicycleCommand::new(speed * error.cos().max(0.0), heading_gain * error)
 }
 
 /// Collects trajectory `index` of a run.
-pub fn collect_trajectory(world: &WorldConfig, cfg: &DatagenConfig, index: usize) -> (Trajectory, EndReason) {
+pub fn collect_trajectory(
+    world: &WorldConfig,
+    cfg: &DatagenConfig,
+    index: usize,
+) -> (Trajectory, EndReason) {
     let seed = cfg.seed.wrapping_add(index as u64);
     let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0xda7a_9e4e_0000_0001);
     let (x, y) = loop {
@@ -162,7 +185,8 @@ pub fn collect_trajectory(world: &WorldConfig, cfg: &DatagenConfig, index: usize
         }
     };
     let towards_goal = (cfg.goal[1] - y).atan2(cfg.goal[0] - x);
-    let theta_o = wrap_angle(towards_goal + uniform(&mut rng, [-30f64.to_radians(), 30f64.to_radians()]));
+    let theta_o =
+        wrap_angle(towards_goal + uniform(&mut rng, [-30f64.to_radians(), 30f64.to_radians()]));
     let rel = cfg.relative_heading_deg.abs().to_radians();
     let theta_r = wrap_angle(theta_o + uniform(&mut rng, [-rel, rel]));
     let half_face = world.object.half_y();
@@ -190,7 +214,12 @@ pub fn collect_trajectory(world: &WorldConfig, cfg: &DatagenConfig, index: usize
         };
         cmd.omega += uniform(&mut rng, [-cfg.omega_noise, cfg.omega_noise]);
         let cmd = world.robot.limits.clamp_command(cmd);
-        samples.push(Sample { t: k as f64 * dt, robot: s.robot, object: s.object, command: cmd });
+        samples.push(Sample {
+            t: k as f64 * dt,
+            robot: s.robot,
+            object: s.object,
+            command: cmd,
+        });
         let events = sim.step(cmd);
         let after = sim.snapshot();
         let lost = events.iter().find_map(|e| match e {
@@ -198,7 +227,11 @@ pub fn collect_trajectory(world: &WorldConfig, cfg: &DatagenConfig, index: usize
             _ => None,
         });
         let done = if let Some(r) = lost {
-            reason = if r == "off_bumper" { EndReason::OffBumper } else { EndReason::Separated };
+            reason = if r == "off_bumper" {
+                EndReason::OffBumper
+            } else {
+                EndReason::Separated
+            };
             true
         } else if after.status != ContactStatus::OnBumper {
             reason = EndReason::Separated;
@@ -210,21 +243,39 @@ pub fn collect_trajectory(world: &WorldConfig, cfg: &DatagenConfig, index: usize
             false
         };
         if done || k + 1 == cfg.max_steps {
-            samples.push(Sample { t: (k + 1) as f64 * dt, robot: after.robot, object: after.object, command: UnicycleCommand::STOP });
+            samples.push(Sample {
+                t: (k + 1) as f64 * dt,
+                robot: after.robot,
+                object: after.object,
+                command: UnicycleCommand::STOP,
+            });
             break;
         }
     }
-    (Trajectory { id: index as u64, samples }, reason)
+    (
+        Trajectory {
+            id: index as u64,
+            samples,
+        },
+        reason,
+    )
 }
 
 /// Collects a whole run; `progress` is called after each trajectory.
-pub fn collect(world: &WorldConfig, cfg: &DatagenConfig, mut progress: impl FnMut(usize)) -> (Vec<Trajectory>, DatagenSummary) {
+pub fn collect(
+    world: &WorldConfig,
+    cfg: &DatagenConfig,
+    mut progress: impl FnMut(usize),
+) -> (Vec<Trajectory>, DatagenSummary) {
     let mut summary = DatagenSummary::default();
     let mut out = Vec::with_capacity(cfg.trajectories);
     for i in 0..cfg.trajectories {
         let (t, reason) = collect_trajectory(world, cfg, i);
         summary.samples += t.samples.len();
-        *summary.end_reasons.entry(format!("{reason:?}")).or_default() += 1;
+        *summary
+            .end_reasons
+            .entry(format!("{reason:?}"))
+            .or_default() += 1;
         out.push(t);
         progress(i + 1);
     }
@@ -242,18 +293,38 @@ mod tests {
         (0..cfg.trajectories)
             .map(|i| {
                 let samples = collect_trajectory(&world, cfg, i).0.samples;
-                (wrap_angle(samples[0].robot.pose.theta - samples[0].object.pose.theta).abs(), samples.len())
+                (
+                    wrap_angle(samples[0].robot.pose.theta - samples[0].object.pose.theta).abs(),
+                    samples.len(),
+                )
             })
             .unzip()
     }
 
     #[test]
     fn initial_relative_heading_follows_its_range_and_trajectories_their_length() {
-        let (narrow, _) = starts_and_lengths(&DatagenConfig { trajectories: 40, relative_heading_deg: 5.0, ..DatagenConfig::default() });
-        assert!(narrow.iter().all(|a| *a <= 5f64.to_radians() + 1e-9), "Table 3.1: within ±5°");
-        let (wide, lengths) = starts_and_lengths(&DatagenConfig { trajectories: 40, max_steps: 35, ..DatagenConfig::default() });
+        let (narrow, _) = starts_and_lengths(&DatagenConfig {
+            trajectories: 40,
+            relative_heading_deg: 5.0,
+            ..DatagenConfig::default()
+        });
+        assert!(
+            narrow.iter().all(|a| *a <= 5f64.to_radians() + 1e-9),
+            "Table 3.1: within ±5°"
+        );
+        let (wide, lengths) = starts_and_lengths(&DatagenConfig {
+            trajectories: 40,
+            max_steps: 35,
+            ..DatagenConfig::default()
+        });
         assert!(wide.iter().all(|a| *a <= 30f64.to_radians() + 1e-9));
-        assert!(wide.iter().filter(|a| **a > 10f64.to_radians()).count() >= 20, "about two thirds beyond 10°: {wide:?}");
-        assert!(lengths.iter().all(|n| *n <= 36) && lengths.iter().any(|n| *n > 21), "at most max_steps + 1 samples, some beyond the default 20: {lengths:?}");
+        assert!(
+            wide.iter().filter(|a| **a > 10f64.to_radians()).count() >= 20,
+            "about two thirds beyond 10°: {wide:?}"
+        );
+        assert!(
+            lengths.iter().all(|n| *n <= 36) && lengths.iter().any(|n| *n > 21),
+            "at most max_steps + 1 samples, some beyond the default 20: {lengths:?}"
+        );
     }
 }

@@ -36,6 +36,8 @@ pub async fn run_service(node: &push_proto::node::Node, args: &SimArgs) -> anyho
     use anyhow::Context;
     let world = WorldConfig::load_or_default(args.world.as_deref()).context("loading the world")?;
     let sim = Simulator::new(world, args.seed);
-    service::run(node, sim, args.clock, push_proto::node::shutdown_signal()).await.context("simulator service")?;
+    service::run(node, sim, args.clock, push_proto::node::shutdown_signal())
+        .await
+        .context("simulator service")?;
     Ok(())
 }

@@ -2,7 +2,10 @@
 use clap::Parser;
 
 #[derive(Parser)]
-#[command(name = "push-sim", about = "Quasi-static pushing simulator on the Zenoh mesh")]
+#[command(
+    name = "push-sim",
+    about = "Quasi-static pushing simulator on the Zenoh mesh"
+)]
 struct Cli {
     #[command(flatten)]
     mesh: push_proto::node::MeshArgs,

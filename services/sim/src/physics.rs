@@ -56,7 +56,14 @@ impl EpisodeParams {
         let floor_friction = uniform(&mut rng, v.floor_friction);
         let c = c_scale * limit_surface_c(world.object.half_x(), world.object.half_y(), cof);
         let f_max = floor_friction * world.object.mass * GRAVITY;
-        EpisodeParams { contact_friction, centre_of_friction: cof, c, floor_friction, f_max, m_max: c * f_max }
+        EpisodeParams {
+            contact_friction,
+            centre_of_friction: cof,
+            c,
+            floor_friction,
+            f_max,
+            m_max: c * f_max,
+        }
     }
 }
 
@@ -163,7 +170,12 @@ impl Simulator {
             step_index: 0,
             robot: RobotState::default(),
             object: ObjectState::default(),
-            contact: Contact { gap: f64::INFINITY, point: Vector2::zeros(), bumper_angle: 0.0, mode: ContactMode::Separating },
+            contact: Contact {
+                gap: f64::INFINITY,
+                point: Vector2::zeros(),
+                bumper_angle: 0.0,
+                mode: ContactMode::Separating,
+            },
             status: ContactStatus::Separated,
             lidar_rng: Pcg64Mcg::seed_from_u64(seed ^ 0x0001_1da5),
             noise_rng: Pcg64Mcg::seed_from_u64(seed ^ 0x0153),
@@ -195,7 +207,8 @@ impl Simulator {
 
     fn place(&mut self, robot: Pose2, object: Pose2) {
         self.robot = RobotState::at_rest(Pose2::new(robot.x, robot.y, wrap_angle(robot.theta)));
-        self.object = ObjectState::at_rest(Pose2::new(object.x, object.y, wrap_angle(object.theta)));
+        self.object =
+            ObjectState::at_rest(Pose2::new(object.x, object.y, wrap_angle(object.theta)));
         self.contact = self.measure_contact(ContactMode::Separating);
         self.status = self.classify(&self.contact);
         self.collisions = self.current_collisions();
@@ -237,30 +250,55 @@ impl Simulator {
     }
 
     fn snapshot_at(&self, time: f64) -> Snapshot {
-        Snapshot { time, robot: self.robot, object: self.object, contact: self.contact, status: self.status }
+        Snapshot {
+            time,
+            robot: self.robot,
+            object: self.object,
+            contact: self.contact,
+            status: self.status,
+        }
     }
 
     /// The box as a rectangle.
     pub fn object_rect(&self) -> OrientedRect {
-        OrientedRect::new(self.object.pose, self.world.object.half_x(), self.world.object.half_y())
+        OrientedRect::new(
+            self.object.pose,
+            self.world.object.half_x(),
+            self.world.object.half_y(),
+        )
     }
 
     /// The robot's footprint.
     pub fn robot_rect(&self) -> OrientedRect {
-        OrientedRect::new(self.robot.pose, self.world.robot.length / 2.0, self.world.robot.width / 2.0)
+        OrientedRect::new(
+            self.robot.pose,
+            self.world.robot.length / 2.0,
+            self.world.robot.width / 2.0,
+        )
     }
 
     /// Gap and closest point between the bumper circle and the box.
     fn measure_contact(&self, mode: ContactMode) -> Contact {
         let rect = self.object_rect();
-        let local = rect.pose.inverse_transform_point(self.robot.pose.position());
+        let local = rect
+            .pose
+            .inverse_transform_point(self.robot.pose.position());
         let b = rect.closest_boundary_point_local(local);
         let point = rect.pose.transform_point(b.point);
         let dist = (point - self.robot.pose.position()).norm();
         let radius = self.world.robot.bumper_radius();
-        let gap = if b.inside { -(radius + dist) } else { dist - radius };
+        let gap = if b.inside {
+            -(radius + dist)
+        } else {
+            dist - radius
+        };
         let rel = self.robot.pose.inverse_transform_point(point);
-        Contact { gap, point, bumper_angle: rel.y.atan2(rel.x), mode }
+        Contact {
+            gap,
+            point,
+            bumper_angle: rel.y.atan2(rel.x),
+            mode,
+        }
     }
 
     fn classify(&self, c: &Contact) -> ContactStatus {
@@ -276,10 +314,14 @@ impl Simulator {
     fn current_collisions(&self) -> Vec<[bool; 2]> {
         let robot = self.robot_rect();
         let object = self.object_rect();
-        self.world.obstacles.iter().map(|o| {
-            let r = o.rect();
-            [robot.overlaps(&r), object.overlaps(&r)]
-        }).collect()
+        self.world
+            .obstacles
+            .iter()
+            .map(|o| {
+                let r = o.rect();
+                [robot.overlaps(&r), object.overlaps(&r)]
+            })
+            .collect()
     }
 
     /// One substep of `dt`: the robot tracks the command (Eq 3.1, RK4), the bumper pushes the box
@@ -293,7 +335,9 @@ impl Simulator {
         let mut mode = ContactMode::Separating;
         if c.gap <= 1e-6 {
             // Displacement of the robot's material point at the contact over the substep.
-            let q_after = after.pose.transform_point(before.pose.inverse_transform_point(c.point));
+            let q_after = after
+                .pose
+                .transform_point(before.pose.inverse_transform_point(c.point));
             let v_p_world = (q_after - c.point) / dt;
             let normal_world = (c.point - before.pose.position()).normalize();
             let o = self.object.pose;
@@ -301,7 +345,8 @@ impl Simulator {
             let r = o.inverse_transform_point(c.point) - cof;
             let n = o.inverse_rotate(normal_world);
             let v_p = o.inverse_rotate(v_p_world);
-            let (tw, m) = pushed_object_twist(r, n, self.params.contact_friction, v_p, self.params.c);
+            let (tw, m) =
+                pushed_object_twist(r, n, self.params.contact_friction, v_p, self.params.c);
             mode = m;
             if m != ContactMode::Separating {
                 // Twist about the centre of friction -> velocity of the box centre (body frame).
@@ -331,11 +376,19 @@ impl Simulator {
 
     /// Like [`step`](Self::step), also appending the state after every substep to `substeps`
     /// (the 120 Hz stream of the real-time clock).
-    pub fn step_recording(&mut self, cmd: UnicycleCommand, substeps: &mut Vec<Snapshot>) -> Vec<SimEvent> {
+    pub fn step_recording(
+        &mut self,
+        cmd: UnicycleCommand,
+        substeps: &mut Vec<Snapshot>,
+    ) -> Vec<SimEvent> {
         self.step_inner(cmd, Some(substeps))
     }
 
-    fn step_inner(&mut self, cmd: UnicycleCommand, mut record: Option<&mut Vec<Snapshot>>) -> Vec<SimEvent> {
+    fn step_inner(
+        &mut self,
+        cmd: UnicycleCommand,
+        mut record: Option<&mut Vec<Snapshot>>,
+    ) -> Vec<SimEvent> {
         let n = self.world.physics.substeps;
         let dt = self.world.physics.substep_dt();
         let t0 = self.time();
@@ -343,16 +396,29 @@ impl Simulator {
             self.substep(cmd, dt);
             if let Some(rec) = record.as_deref_mut() {
                 let status = self.classify(&self.contact);
-                rec.push(Snapshot { status, ..self.snapshot_at(t0 + (i + 1) as f64 * dt) });
+                rec.push(Snapshot {
+                    status,
+                    ..self.snapshot_at(t0 + (i + 1) as f64 * dt)
+                });
             }
         }
         self.step_index += 1;
         let mut events = Vec::new();
         let status = self.classify(&self.contact);
         match (self.status, status) {
-            (ContactStatus::OnBumper, ContactStatus::Separated) => events.push(SimEvent::ContactLost { reason: "separated" }),
-            (ContactStatus::OnBumper, ContactStatus::OffBumper) => events.push(SimEvent::ContactLost { reason: "off_bumper" }),
-            (ContactStatus::Separated | ContactStatus::OffBumper, ContactStatus::OnBumper) => events.push(SimEvent::ContactMade),
+            (ContactStatus::OnBumper, ContactStatus::Separated) => {
+                events.push(SimEvent::ContactLost {
+                    reason: "separated",
+                })
+            }
+            (ContactStatus::OnBumper, ContactStatus::OffBumper) => {
+                events.push(SimEvent::ContactLost {
+                    reason: "off_bumper",
+                })
+            }
+            (ContactStatus::Separated | ContactStatus::OffBumper, ContactStatus::OnBumper) => {
+                events.push(SimEvent::ContactMade)
+            }
             _ => {}
         }
         self.status = status;
@@ -370,7 +436,9 @@ impl Simulator {
 
     /// Whether a scan is due after the current step (LiDAR rate relative to the control rate).
     pub fn scan_due(&self) -> bool {
-        let every = (1.0 / (self.world.lidar.rate_hz * self.world.physics.control_dt)).round().max(1.0) as u64;
+        let every = (1.0 / (self.world.lidar.rate_hz * self.world.physics.control_dt))
+            .round()
+            .max(1.0) as u64;
         self.step_index.is_multiple_of(every)
     }
 
@@ -381,11 +449,28 @@ impl Simulator {
         let fov = l.fov_deg.to_radians();
         let beams = l.beams as usize;
         let full_circle = (fov - std::f64::consts::TAU).abs() < 1e-9;
-        let increment = if beams > 1 { if full_circle { fov / beams as f64 } else { fov / (beams - 1) as f64 } } else { 0.0 };
-        let angle_min = if full_circle { -std::f64::consts::PI } else { -fov / 2.0 };
+        let increment = if beams > 1 {
+            if full_circle {
+                fov / beams as f64
+            } else {
+                fov / (beams - 1) as f64
+            }
+        } else {
+            0.0
+        };
+        let angle_min = if full_circle {
+            -std::f64::consts::PI
+        } else {
+            -fov / 2.0
+        };
         let pose = self.robot.pose;
         let origin = pose.position();
-        let mut targets: Vec<RayTarget> = self.world.obstacles.iter().map(|o| RayTarget::new(&o.rect(), origin)).collect();
+        let mut targets: Vec<RayTarget> = self
+            .world
+            .obstacles
+            .iter()
+            .map(|o| RayTarget::new(&o.rect(), origin))
+            .collect();
         if l.sees_object {
             targets.push(RayTarget::new(&self.object_rect(), origin));
         }
@@ -396,7 +481,10 @@ impl Simulator {
         let a0 = pose.theta + angle_min;
         let mut dir = Vector2::new(a0.cos(), a0.sin());
         for _ in 0..beams {
-            let hit = targets.iter().filter_map(|t| t.distance(dir)).fold(f64::INFINITY, f64::min);
+            let hit = targets
+                .iter()
+                .filter_map(|t| t.distance(dir))
+                .fold(f64::INFINITY, f64::min);
             let r = if hit.is_finite() && hit <= l.range_max {
                 let noisy = match (&noise, l.noise_std > 0.0) {
                     (Some(n), true) => hit + n.sample(&mut self.lidar_rng),
@@ -407,9 +495,18 @@ impl Simulator {
                 f32::INFINITY
             };
             ranges.push(r);
-            dir = Vector2::new(step_cos * dir.x - step_sin * dir.y, step_sin * dir.x + step_cos * dir.y);
+            dir = Vector2::new(
+                step_cos * dir.x - step_sin * dir.y,
+                step_sin * dir.x + step_cos * dir.y,
+            );
         }
-        Scan { time: self.time(), pose, angle_min, angle_increment: increment, ranges }
+        Scan {
+            time: self.time(),
+            pose,
+            angle_min,
+            angle_increment: increment,
+            ranges,
+        }
     }
 
     /// A snapshot with the world's mocap-like noise applied (identity when the noise is off).
@@ -420,20 +517,29 @@ impl Simulator {
             return *s;
         }
         let mut out = *s;
-        let g = |std: f64, rng: &mut Pcg64Mcg| Normal::new(0.0, std).map(|d| d.sample(rng)).unwrap_or(0.0);
+        let g = |std: f64, rng: &mut Pcg64Mcg| {
+            Normal::new(0.0, std).map(|d| d.sample(rng)).unwrap_or(0.0)
+        };
         out.robot.pose.x += g(n.position_std, &mut self.noise_rng);
         out.robot.pose.y += g(n.position_std, &mut self.noise_rng);
-        out.robot.pose.theta = wrap_angle(out.robot.pose.theta + g(n.angle_std, &mut self.noise_rng));
+        out.robot.pose.theta =
+            wrap_angle(out.robot.pose.theta + g(n.angle_std, &mut self.noise_rng));
         out.object.pose.x += g(n.position_std, &mut self.noise_rng);
         out.object.pose.y += g(n.position_std, &mut self.noise_rng);
-        out.object.pose.theta = wrap_angle(out.object.pose.theta + g(n.angle_std, &mut self.noise_rng));
+        out.object.pose.theta =
+            wrap_angle(out.object.pose.theta + g(n.angle_std, &mut self.noise_rng));
         out
     }
 }
 
 /// Robot pose that puts the robot's bumper in contact behind the box's pushed face, with the
 /// robot at lateral offset `y_in_object` in the object frame and heading `robot_theta`.
-pub fn robot_pose_in_contact(world: &WorldConfig, object: Pose2, y_in_object: f64, robot_theta: f64) -> Pose2 {
+pub fn robot_pose_in_contact(
+    world: &WorldConfig,
+    object: Pose2,
+    y_in_object: f64,
+    robot_theta: f64,
+) -> Pose2 {
     let back = -(world.object.half_x() + world.robot.bumper_radius());
     let p = object.transform_point(Vector2::new(back, y_in_object));
     Pose2::new(p.x, p.y, robot_theta)

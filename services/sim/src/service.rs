@@ -4,10 +4,14 @@
 
 use crate::clock::{ClockKind, RealtimeDriver};
 use crate::physics::{ContactStatus, Scan, SimEvent, Simulator, Snapshot};
-use push_models::convert::{command_from_msg, object_to_msg, pose_from_msg, pose_to_msg, robot_to_msg};
+use push_models::convert::{
+    command_from_msg, object_to_msg, pose_from_msg, pose_to_msg, robot_to_msg,
+};
 use push_proto::keys::Stream;
 use push_proto::msg;
-use push_proto::node::{now_ns, Node, NodeError, Qos, Sequencer, TypedPublisher, TypedQueryable, TypedSubscriber};
+use push_proto::node::{
+    now_ns, Node, NodeError, Qos, Sequencer, TypedPublisher, TypedQueryable, TypedSubscriber,
+};
 use std::future::Future;
 use std::time::Duration;
 
@@ -38,9 +42,21 @@ pub fn push_state_msg(s: &Snapshot, episode: u64, header: msg::Header) -> msg::P
             in_contact,
             point_x: if in_contact { rel.x } else { 0.0 },
             point_y: if in_contact { rel.y } else { 0.0 },
-            bumper_angle: if in_contact { s.contact.bumper_angle } else { 0.0 },
-            mode: if in_contact { s.contact.mode.as_str().to_string() } else { String::new() },
-            gap: if s.contact.gap.is_finite() { s.contact.gap } else { 0.0 },
+            bumper_angle: if in_contact {
+                s.contact.bumper_angle
+            } else {
+                0.0
+            },
+            mode: if in_contact {
+                s.contact.mode.as_str().to_string()
+            } else {
+                String::new()
+            },
+            gap: if s.contact.gap.is_finite() {
+                s.contact.gap
+            } else {
+                0.0
+            },
         }),
         episode,
         header: Some(header),
@@ -79,17 +95,27 @@ impl Outputs {
     async fn state(&mut self, sim: &mut Simulator, s: &Snapshot) -> Result<(), NodeError> {
         let observed = sim.observe(s);
         let header = self.state_seq.header(self.epoch_ns + ns(s.time), "world");
-        self.state.put(&push_state_msg(&observed, sim.episode(), header)).await
+        self.state
+            .put(&push_state_msg(&observed, sim.episode(), header))
+            .await
     }
 
     async fn scan(&mut self, sim: &mut Simulator) -> Result<(), NodeError> {
         let scan = sim.scan();
         let header = self.scan_seq.header(self.epoch_ns + ns(scan.time), "world");
         let l = &sim.world().lidar;
-        self.scan.put(&scan_msg(&scan, l.range_min, l.range_max, header)).await
+        self.scan
+            .put(&scan_msg(&scan, l.range_min, l.range_max, header))
+            .await
     }
 
-    async fn event(&mut self, sim: &Simulator, kind: msg::EventKind, reason: &str, detail: String) -> Result<(), NodeError> {
+    async fn event(
+        &mut self,
+        sim: &Simulator,
+        kind: msg::EventKind,
+        reason: &str,
+        detail: String,
+    ) -> Result<(), NodeError> {
         let s = sim.snapshot();
         let header = self.event_seq.header(self.epoch_ns + ns(s.time), "world");
         let ev = msg::EpisodeEvent {
@@ -107,13 +133,28 @@ impl Outputs {
     async fn sim_events(&mut self, sim: &Simulator, events: &[SimEvent]) -> Result<(), NodeError> {
         for e in events {
             match e {
-                SimEvent::ContactMade => self.event(sim, msg::EventKind::ContactMade, "", String::new()).await?,
+                SimEvent::ContactMade => {
+                    self.event(sim, msg::EventKind::ContactMade, "", String::new())
+                        .await?
+                }
                 SimEvent::ContactLost { reason } => {
-                    self.event(sim, msg::EventKind::ContactLost, reason, format!("contact lost: {reason}")).await?
+                    self.event(
+                        sim,
+                        msg::EventKind::ContactLost,
+                        reason,
+                        format!("contact lost: {reason}"),
+                    )
+                    .await?
                 }
                 SimEvent::Collision { body, obstacle } => {
                     let reason = format!("{body}:obstacle:{obstacle}");
-                    self.event(sim, msg::EventKind::Collision, &reason, format!("{body} hit obstacle {obstacle}")).await?
+                    self.event(
+                        sim,
+                        msg::EventKind::Collision,
+                        &reason,
+                        format!("{body} hit obstacle {obstacle}"),
+                    )
+                    .await?
                 }
             }
         }
@@ -131,7 +172,8 @@ impl Outputs {
             p.c,
             p.floor_friction
         );
-        self.event(sim, msg::EventKind::EpisodeStart, "", detail).await?;
+        self.event(sim, msg::EventKind::EpisodeStart, "", detail)
+            .await?;
         let s = sim.snapshot();
         self.state(sim, &s).await?;
         self.scan(sim).await
@@ -142,19 +184,38 @@ fn reset_start(req: &msg::ResetRequest) -> Option<(push_models::Pose2, push_mode
     if !req.has_start {
         return None;
     }
-    Some((pose_from_msg(req.robot.as_ref()?), pose_from_msg(req.object.as_ref()?)))
+    Some((
+        pose_from_msg(req.robot.as_ref()?),
+        pose_from_msg(req.object.as_ref()?),
+    ))
 }
 
 fn reset_reply(sim: &Simulator, epoch_ns: u64) -> msg::ResetReply {
     let s = sim.snapshot();
-    let header = msg::Header { stamp_ns: epoch_ns + ns(s.time), seq: sim.episode(), frame_id: "world".into() };
-    msg::ResetReply { header: Some(header.clone()), episode: sim.episode(), state: Some(push_state_msg(&s, sim.episode(), header)), error: String::new() }
+    let header = msg::Header {
+        stamp_ns: epoch_ns + ns(s.time),
+        seq: sim.episode(),
+        frame_id: "world".into(),
+    };
+    msg::ResetReply {
+        header: Some(header.clone()),
+        episode: sim.episode(),
+        state: Some(push_state_msg(&s, sim.episode(), header)),
+        error: String::new(),
+    }
 }
 
 /// Runs the simulator service until `shutdown` resolves.
-pub async fn run(node: &Node, sim: Simulator, clock: ClockKind, shutdown: impl Future<Output = ()>) -> Result<(), NodeError> {
-    let commands: TypedSubscriber<msg::VelocityCommand> = TypedSubscriber::declare(node.session(), node.key(Stream::CmdVel)).await?;
-    let resets: TypedQueryable<msg::ResetRequest> = TypedQueryable::declare(node.session(), node.key(Stream::SimReset)).await?;
+pub async fn run(
+    node: &Node,
+    sim: Simulator,
+    clock: ClockKind,
+    shutdown: impl Future<Output = ()>,
+) -> Result<(), NodeError> {
+    let commands: TypedSubscriber<msg::VelocityCommand> =
+        TypedSubscriber::declare(node.session(), node.key(Stream::CmdVel)).await?;
+    let resets: TypedQueryable<msg::ResetRequest> =
+        TypedQueryable::declare(node.session(), node.key(Stream::SimReset)).await?;
     tracing::info!(?clock, seed = sim.seed(), "simulator running");
     match clock {
         ClockKind::Lockstep => run_lockstep(node, sim, &commands, &resets, shutdown).await,
@@ -246,4 +307,3 @@ async fn run_realtime(
         }
     }
 }
-

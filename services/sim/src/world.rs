@@ -190,7 +190,11 @@ pub struct Obstacle {
 impl Obstacle {
     /// As a rectangle.
     pub fn rect(&self) -> OrientedRect {
-        OrientedRect::new(Pose2::new(self.x, self.y, self.theta), self.size_x / 2.0, self.size_y / 2.0)
+        OrientedRect::new(
+            Pose2::new(self.x, self.y, self.theta),
+            self.size_x / 2.0,
+            self.size_y / 2.0,
+        )
     }
 }
 
@@ -247,7 +251,10 @@ fn merge(base: &mut toml::Value, over: toml::Value) {
 fn parse_value(text: &str, origin: &str) -> Result<toml::Value, WorldError> {
     text.parse::<toml::Table>()
         .map(toml::Value::Table)
-        .map_err(|e| WorldError::Syntax { origin: origin.to_string(), message: e.to_string() })
+        .map_err(|e| WorldError::Syntax {
+            origin: origin.to_string(),
+            message: e.to_string(),
+        })
 }
 
 impl WorldConfig {
@@ -265,22 +272,28 @@ impl WorldConfig {
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, WorldError> {
         let mut value = parse_value(DEFAULT_WORLD_TOML, "default")?;
         merge(&mut value, parse_value(text, origin)?);
-        let world: WorldConfig = serde_path_to_error::deserialize(value).map_err(|e| WorldError::Field {
-            origin: origin.to_string(),
-            field: e.path().to_string(),
-            message: e.inner().to_string(),
-        })?;
+        let world: WorldConfig =
+            serde_path_to_error::deserialize(value).map_err(|e| WorldError::Field {
+                origin: origin.to_string(),
+                field: e.path().to_string(),
+                message: e.inner().to_string(),
+            })?;
         world.validate()?;
         Ok(world)
     }
 
     /// Loads a world file, or a built-in world by name ([`BUILTIN_WORLDS`]).
     pub fn load(path: &Path) -> Result<Self, WorldError> {
-        if let Some((name, text)) = BUILTIN_WORLDS.iter().find(|(n, _)| Some(*n) == path.to_str()) {
+        if let Some((name, text)) = BUILTIN_WORLDS
+            .iter()
+            .find(|(n, _)| Some(*n) == path.to_str())
+        {
             return Self::from_toml_str(text, name);
         }
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| WorldError::Read { path: path.display().to_string(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| WorldError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
@@ -298,20 +311,29 @@ impl WorldConfig {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(WorldError::Invalid { field, reason: format!("must be positive and finite, got {v}") })
+                Err(WorldError::Invalid {
+                    field,
+                    reason: format!("must be positive and finite, got {v}"),
+                })
             }
         }
         fn range(field: &'static str, r: [f64; 2], lo: f64, hi: f64) -> Result<(), WorldError> {
             if r[0].is_finite() && r[1].is_finite() && lo <= r[0] && r[0] <= r[1] && r[1] <= hi {
                 Ok(())
             } else {
-                Err(WorldError::Invalid { field, reason: format!("must be [min, max] within [{lo}, {hi}], got {r:?}") })
+                Err(WorldError::Invalid {
+                    field,
+                    reason: format!("must be [min, max] within [{lo}, {hi}], got {r:?}"),
+                })
             }
         }
         positive("robot.length", self.robot.length)?;
         positive("robot.width", self.robot.width)?;
         if !(0.0..=180.0).contains(&self.robot.bumper_half_angle_deg) {
-            return Err(WorldError::Invalid { field: "robot.bumper_half_angle_deg", reason: "must be within [0, 180]".into() });
+            return Err(WorldError::Invalid {
+                field: "robot.bumper_half_angle_deg",
+                reason: "must be within [0, 180]".into(),
+            });
         }
         let l = &self.robot.limits;
         positive("robot.limits.v_max", l.v_max)?;
@@ -319,15 +341,28 @@ impl WorldConfig {
         positive("robot.limits.accel_max", l.accel_max)?;
         positive("robot.limits.alpha_max", l.alpha_max)?;
         if !(l.v_min.is_finite() && l.v_min <= l.v_max) {
-            return Err(WorldError::Invalid { field: "robot.limits.v_min", reason: "must be finite and at most v_max".into() });
+            return Err(WorldError::Invalid {
+                field: "robot.limits.v_min",
+                reason: "must be finite and at most v_max".into(),
+            });
         }
         positive("object.length", self.object.length)?;
         positive("object.width", self.object.width)?;
         positive("object.height", self.object.height)?;
         positive("object.mass", self.object.mass)?;
-        range("variability.contact_friction", self.variability.contact_friction, 0.0, 10.0)?;
+        range(
+            "variability.contact_friction",
+            self.variability.contact_friction,
+            0.0,
+            10.0,
+        )?;
         range("variability.c_scale", self.variability.c_scale, 1e-3, 100.0)?;
-        range("variability.floor_friction", self.variability.floor_friction, 0.0, 10.0)?;
+        range(
+            "variability.floor_friction",
+            self.variability.floor_friction,
+            0.0,
+            10.0,
+        )?;
         let max_offset = self.object.half_x().min(self.object.half_y()) / 2.0;
         if !(0.0..=max_offset).contains(&self.variability.cof_offset) {
             return Err(WorldError::Invalid {
@@ -337,35 +372,62 @@ impl WorldConfig {
         }
         positive("physics.control_dt", self.physics.control_dt)?;
         if self.physics.substeps == 0 || self.physics.substeps > 10_000 {
-            return Err(WorldError::Invalid { field: "physics.substeps", reason: "must be within [1, 10000]".into() });
+            return Err(WorldError::Invalid {
+                field: "physics.substeps",
+                reason: "must be within [1, 10000]".into(),
+            });
         }
         positive("physics.command_timeout", self.physics.command_timeout)?;
-        positive("physics.contact_report_tolerance", self.physics.contact_report_tolerance)?;
+        positive(
+            "physics.contact_report_tolerance",
+            self.physics.contact_report_tolerance,
+        )?;
         if self.lidar.beams == 0 || self.lidar.beams > 100_000 {
-            return Err(WorldError::Invalid { field: "lidar.beams", reason: "must be within [1, 100000]".into() });
+            return Err(WorldError::Invalid {
+                field: "lidar.beams",
+                reason: "must be within [1, 100000]".into(),
+            });
         }
         positive("lidar.fov_deg", self.lidar.fov_deg)?;
         positive("lidar.range_max", self.lidar.range_max)?;
         positive("lidar.rate_hz", self.lidar.rate_hz)?;
         if !(self.lidar.range_min >= 0.0 && self.lidar.range_min < self.lidar.range_max) {
-            return Err(WorldError::Invalid { field: "lidar.range_min", reason: "must be within [0, range_max)".into() });
+            return Err(WorldError::Invalid {
+                field: "lidar.range_min",
+                reason: "must be within [0, range_max)".into(),
+            });
         }
         if !(self.lidar.noise_std >= 0.0 && self.lidar.noise_std.is_finite()) {
-            return Err(WorldError::Invalid { field: "lidar.noise_std", reason: "must be non-negative".into() });
+            return Err(WorldError::Invalid {
+                field: "lidar.noise_std",
+                reason: "must be non-negative".into(),
+            });
         }
         if !(self.state_noise.position_std >= 0.0 && self.state_noise.angle_std >= 0.0) {
-            return Err(WorldError::Invalid { field: "state_noise", reason: "standard deviations must be non-negative".into() });
+            return Err(WorldError::Invalid {
+                field: "state_noise",
+                reason: "standard deviations must be non-negative".into(),
+            });
         }
         for o in &self.obstacles {
             positive("obstacles.size_x", o.size_x)?;
             positive("obstacles.size_y", o.size_y)?;
             if !(o.x.is_finite() && o.y.is_finite() && o.theta.is_finite()) {
-                return Err(WorldError::Invalid { field: "obstacles", reason: "pose must be finite".into() });
+                return Err(WorldError::Invalid {
+                    field: "obstacles",
+                    reason: "pose must be finite".into(),
+                });
             }
         }
-        for (field, p) in [("start.robot", &self.start.robot), ("start.object", &self.start.object)] {
+        for (field, p) in [
+            ("start.robot", &self.start.robot),
+            ("start.object", &self.start.object),
+        ] {
             if !(p.x.is_finite() && p.y.is_finite() && p.theta.is_finite()) {
-                return Err(WorldError::Invalid { field, reason: "must be finite".into() });
+                return Err(WorldError::Invalid {
+                    field,
+                    reason: "must be finite".into(),
+                });
             }
         }
         Ok(())
@@ -381,7 +443,10 @@ impl WorldConfig {
         v.floor_friction = [mid(v.floor_friction); 2];
         v.cof_offset = 0.0;
         self.lidar.noise_std = 0.0;
-        self.state_noise = StateNoise { position_std: 0.0, angle_std: 0.0 };
+        self.state_noise = StateNoise {
+            position_std: 0.0,
+            angle_std: 0.0,
+        };
         self
     }
 }
@@ -399,15 +464,19 @@ mod tests {
         assert_eq!(w.physics.substeps, 12);
         assert!(w.obstacles.is_empty());
         for (name, _) in BUILTIN_WORLDS {
-            let b = WorldConfig::load(Path::new(name)).unwrap_or_else(|e| panic!("built-in world {name}: {e}"));
+            let b = WorldConfig::load(Path::new(name))
+                .unwrap_or_else(|e| panic!("built-in world {name}: {e}"));
             assert_eq!(b.obstacles.is_empty(), name == "default", "{name}");
         }
     }
 
     #[test]
     fn overlay_changes_only_what_it_states() {
-        let w = WorldConfig::from_toml_str("[[obstacles]]\nx = 2.0\ny = 1.0\nsize_x = 0.5\nsize_y = 0.5\n[object]\nmass = 5.0", "t")
-            .unwrap_or_else(|e| panic!("{e}"));
+        let w = WorldConfig::from_toml_str(
+            "[[obstacles]]\nx = 2.0\ny = 1.0\nsize_x = 0.5\nsize_y = 0.5\n[object]\nmass = 5.0",
+            "t",
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(w.obstacles.len(), 1);
         assert_eq!(w.object.mass, 5.0);
         assert_eq!(w.object.width, 0.32);
@@ -415,12 +484,25 @@ mod tests {
 
     #[test]
     fn errors_name_the_field() {
-        let e = WorldConfig::from_toml_str("[robot.limits]\nv_max = \"fast\"", "w.toml").err().map(|e| e.to_string());
-        assert!(e.as_deref().is_some_and(|m| m.contains("robot.limits.v_max")), "{e:?}");
-        let e = WorldConfig::from_toml_str("[object]\nmas = 4.0", "w.toml").err().map(|e| e.to_string());
+        let e = WorldConfig::from_toml_str("[robot.limits]\nv_max = \"fast\"", "w.toml")
+            .err()
+            .map(|e| e.to_string());
+        assert!(
+            e.as_deref()
+                .is_some_and(|m| m.contains("robot.limits.v_max")),
+            "{e:?}"
+        );
+        let e = WorldConfig::from_toml_str("[object]\nmas = 4.0", "w.toml")
+            .err()
+            .map(|e| e.to_string());
         assert!(e.as_deref().is_some_and(|m| m.contains("mas")), "{e:?}");
-        let e = WorldConfig::from_toml_str("[object]\nmass = -1.0", "w.toml").err().map(|e| e.to_string());
-        assert!(e.as_deref().is_some_and(|m| m.contains("object.mass")), "{e:?}");
+        let e = WorldConfig::from_toml_str("[object]\nmass = -1.0", "w.toml")
+            .err()
+            .map(|e| e.to_string());
+        assert!(
+            e.as_deref().is_some_and(|m| m.contains("object.mass")),
+            "{e:?}"
+        );
         let e = WorldConfig::from_toml_str("[object\nmass = 1", "w.toml").err();
         assert!(matches!(e, Some(WorldError::Syntax { .. })));
     }

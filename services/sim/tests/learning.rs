@@ -2,8 +2,14 @@
 //! predicting no change; save/load round trips; the hand-written inference equals candle's; bad
 //! model files are refused with a message that names the problem.
 
-use push_models::dataset::{preprocess, split_by_trajectory, transitions, ContactFilter, VelocityFilter, INPUT_DIM, OUTPUT_DIM};
-use push_models::ensemble::{candle_member_forward, load, save, train, Ensemble, ModelCard, TrainConfig, FEATURES, FORMAT_VERSION};
+use push_models::dataset::{
+    preprocess, split_by_trajectory, transitions, ContactFilter, VelocityFilter, INPUT_DIM,
+    OUTPUT_DIM,
+};
+use push_models::ensemble::{
+    candle_member_forward, load, save, train, Ensemble, ModelCard, TrainConfig, FEATURES,
+    FORMAT_VERSION,
+};
 use push_models::network::{MemberOutput, Scratch};
 use push_models::recording::{read_trajectories, write_dataset};
 use push_sim::datagen::{collect, DatagenConfig};
@@ -19,7 +25,11 @@ struct Trained {
 
 fn small_model() -> Trained {
     let world = WorldConfig::default_world();
-    let cfg = DatagenConfig { trajectories: 80, seed: 11, ..DatagenConfig::default() };
+    let cfg = DatagenConfig {
+        trajectories: 80,
+        seed: 11,
+        ..DatagenConfig::default()
+    };
     let (trajs, summary) = collect(&world, &cfg, |_| {});
     assert_eq!(summary.trajectories, 80);
     // Through the MCAP dataset format, as `pushctl datagen` / `pushctl train` do.
@@ -32,15 +42,31 @@ fn small_model() -> Trained {
     write_dataset(&path, "husky0", &trajs, BTreeMap::new()).unwrap_or_else(|e| panic!("{e}"));
     let back = read_trajectories(&path, 0.1, 0.25).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(back.len(), trajs.len());
-    assert_eq!(back[3].samples, trajs[3].samples, "MCAP round trip keeps every sample");
+    assert_eq!(
+        back[3].samples, trajs[3].samples,
+        "MCAP round trip keeps every sample"
+    );
     let (segments, _) = preprocess(&back, &ContactFilter::default(), &VelocityFilter::default());
     let split = split_by_trajectory(segments, 0.7, 0.1, 0);
     let (x, y) = transitions(&split.train);
     let (xv, yv) = transitions(&split.validation);
-    let tcfg = TrainConfig { members: 2, hidden: vec![32, 32], max_epochs: 12, patience: 50, seed: 5, ..TrainConfig::default() };
-    let (ensemble, log) = train(&tcfg, &x, &y, &xv, &yv, |_, _, _| {}).unwrap_or_else(|e| panic!("{e}"));
+    let tcfg = TrainConfig {
+        members: 2,
+        hidden: vec![32, 32],
+        max_epochs: 12,
+        patience: 50,
+        seed: 5,
+        ..TrainConfig::default()
+    };
+    let (ensemble, log) =
+        train(&tcfg, &x, &y, &xv, &yv, |_, _, _| {}).unwrap_or_else(|e| panic!("{e}"));
     let _ = std::fs::remove_dir_all(&dir);
-    Trained { ensemble, cfg: tcfg, nll: log.validation_nll, test: transitions(&split.test) }
+    Trained {
+        ensemble,
+        cfg: tcfg,
+        nll: log.validation_nll,
+        test: transitions(&split.test),
+    }
 }
 
 #[test]
@@ -59,7 +85,10 @@ fn training_lowers_validation_nll_and_beats_no_change() {
             mse_zero += (*truth as f64).powi(2);
         }
     }
-    assert!(mse_model < 0.2 * mse_zero, "model {mse_model} vs no-change {mse_zero}");
+    assert!(
+        mse_model < 0.2 * mse_zero,
+        "model {mse_model} vs no-change {mse_zero}"
+    );
 }
 
 fn card(e: &Ensemble, cfg: &TrainConfig) -> ModelCard {
@@ -90,11 +119,18 @@ fn save_load_predict_and_refuse_bad_files() {
     let (loaded, card_back) = load(&dir).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(card_back, c);
     for x in t.test.0.iter().take(50) {
-        assert_eq!(loaded.predict(x), t.ensemble.predict(x), "identical outputs after the round trip");
+        assert_eq!(
+            loaded.predict(x),
+            t.ensemble.predict(x),
+            "identical outputs after the round trip"
+        );
     }
     // Hand-written inference equals candle's forward pass.
     let n = 64.min(t.test.0.len());
-    let mut xs: Vec<f32> = t.test.0[..n].iter().flat_map(|r| r.iter().copied()).collect();
+    let mut xs: Vec<f32> = t.test.0[..n]
+        .iter()
+        .flat_map(|r| r.iter().copied())
+        .collect();
     for r in xs.chunks_exact_mut(INPUT_DIM) {
         t.ensemble.input_norm.apply(r);
     }
@@ -102,20 +138,41 @@ fn save_load_predict_and_refuse_bad_files() {
         let reference = candle_member_forward(m, &xs, n).unwrap_or_else(|e| panic!("{e}"));
         let mut ours = MemberOutput::default();
         m.forward(&xs, n, &mut Scratch::default(), &mut ours);
-        let diff = reference.mean.iter().chain(&reference.logvar).zip(ours.mean.iter().chain(&ours.logvar)).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        let diff = reference
+            .mean
+            .iter()
+            .chain(&reference.logvar)
+            .zip(ours.mean.iter().chain(&ours.logvar))
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
         assert!(diff < 1e-5, "max abs difference {diff}");
     }
     // A mismatched description: hidden widths that the weights do not have.
     let mut wrong = c.clone();
     wrong.hidden = vec![32, 16];
-    std::fs::write(dir.join("model.json"), serde_json::to_string(&wrong).unwrap_or_default()).unwrap_or_else(|e| panic!("{e}"));
+    std::fs::write(
+        dir.join("model.json"),
+        serde_json::to_string(&wrong).unwrap_or_default(),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     let msg = load(&dir).err().map(|e| e.to_string()).unwrap_or_default();
-    assert!(msg.contains("shape") && msg.contains("member0.layer1.weight"), "{msg}");
+    assert!(
+        msg.contains("shape") && msg.contains("member0.layer1.weight"),
+        "{msg}"
+    );
     // A corrupted weights file.
-    std::fs::write(dir.join("model.json"), serde_json::to_string(&c).unwrap_or_default()).unwrap_or_else(|e| panic!("{e}"));
-    std::fs::write(dir.join("weights.safetensors"), b"not safetensors").unwrap_or_else(|e| panic!("{e}"));
+    std::fs::write(
+        dir.join("model.json"),
+        serde_json::to_string(&c).unwrap_or_default(),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    std::fs::write(dir.join("weights.safetensors"), b"not safetensors")
+        .unwrap_or_else(|e| panic!("{e}"));
     let msg = load(&dir).err().map(|e| e.to_string()).unwrap_or_default();
-    assert!(msg.contains("weights.safetensors") && msg.contains("not a safetensors file"), "{msg}");
+    assert!(
+        msg.contains("weights.safetensors") && msg.contains("not a safetensors file"),
+        "{msg}"
+    );
     // A broken description.
     std::fs::write(dir.join("model.json"), b"{\"name\": 3}").unwrap_or_else(|e| panic!("{e}"));
     let msg = load(&dir).err().map(|e| e.to_string()).unwrap_or_default();

@@ -9,7 +9,13 @@ fn nominal() -> WorldConfig {
     WorldConfig::default_world().nominal()
 }
 
-fn sim_with(world: WorldConfig, seed: u64, object: Pose2, y_offset: f64, robot_theta: f64) -> Simulator {
+fn sim_with(
+    world: WorldConfig,
+    seed: u64,
+    object: Pose2,
+    y_offset: f64,
+    robot_theta: f64,
+) -> Simulator {
     let robot = robot_pose_in_contact(&world, object, y_offset, robot_theta);
     let mut sim = Simulator::new(world, seed);
     sim.reset(seed, Some((robot, object)));
@@ -24,8 +30,16 @@ fn centred_face_push_translates_straight() {
     while sim.snapshot().object.pose.x < 3.0 {
         sim.step(UnicycleCommand::new(0.3, 0.0));
         let s = sim.snapshot();
-        assert!(s.object.omega.abs() < 1e-6, "ω = {} at step {steps}", s.object.omega);
-        assert!(s.object.pose.y.abs() < 1e-3, "lateral drift {} at step {steps}", s.object.pose.y);
+        assert!(
+            s.object.omega.abs() < 1e-6,
+            "ω = {} at step {steps}",
+            s.object.omega
+        );
+        assert!(
+            s.object.pose.y.abs() < 1e-3,
+            "lateral drift {} at step {steps}",
+            s.object.pose.y
+        );
         assert_eq!(s.status, ContactStatus::OnBumper);
         steps += 1;
         assert!(steps < 200, "box did not reach 3 m");
@@ -39,7 +53,11 @@ fn centred_face_push_translates_straight() {
 fn voting_theorem_sign(r: (f64, f64), mu: f64, push_dir: (f64, f64)) -> f64 {
     let moment = |f: (f64, f64)| r.0 * f.1 - r.1 * f.0;
     let (l, rr) = (moment((1.0, mu)).signum(), moment((1.0, -mu)).signum());
-    if l == rr { l } else { moment(push_dir).signum() }
+    if l == rr {
+        l
+    } else {
+        moment(push_dir).signum()
+    }
 }
 
 #[test]
@@ -58,8 +76,16 @@ fn off_centre_pushes_rotate_as_the_voting_theorem_says() {
             }
             let s = sim.snapshot();
             let expected = voting_theorem_sign((-hx, y), mu, (phi.cos(), phi.sin()));
-            assert!(s.object.pose.theta.abs() > 1e-4, "y {y} φ {deg}°: no rotation");
-            assert_eq!(s.object.pose.theta.signum(), expected, "y {y} φ {deg}°: θ = {}", s.object.pose.theta);
+            assert!(
+                s.object.pose.theta.abs() > 1e-4,
+                "y {y} φ {deg}°: no rotation"
+            );
+            assert_eq!(
+                s.object.pose.theta.signum(),
+                expected,
+                "y {y} φ {deg}°: θ = {}",
+                s.object.pose.theta
+            );
             checked += 1;
         }
     }
@@ -83,7 +109,10 @@ fn a_robot_that_stops_leaves_the_box_at_rest() {
     }
     let later = sim.snapshot();
     assert_eq!(later.object.pose, stopped.object.pose);
-    assert_eq!((later.object.vx, later.object.vy, later.object.omega), (0.0, 0.0, 0.0));
+    assert_eq!(
+        (later.object.vx, later.object.vy, later.object.omega),
+        (0.0, 0.0, 0.0)
+    );
     assert_eq!(later.robot.v, 0.0);
 }
 
@@ -94,7 +123,10 @@ fn leaving_the_bumper_is_reported_as_contact_loss() {
     for _ in 0..100 {
         // Turning hard while creeping forward: the box slides off the bumper.
         let events = sim.step(UnicycleCommand::new(0.05, 0.5));
-        if let Some(SimEvent::ContactLost { reason }) = events.iter().find(|e| matches!(e, SimEvent::ContactLost { .. })) {
+        if let Some(SimEvent::ContactLost { reason }) = events
+            .iter()
+            .find(|e| matches!(e, SimEvent::ContactLost { .. }))
+        {
             lost = Some(*reason);
             break;
         }
@@ -106,18 +138,44 @@ fn leaving_the_bumper_is_reported_as_contact_loss() {
     let mut world = nominal();
     world.robot.limits.v_min = -0.3;
     let mut sim = sim_with(world, 5, Pose2::new(0.0, 0.0, 0.0), 0.0, 0.0);
-    let events: Vec<_> = (0..20).flat_map(|_| sim.step(UnicycleCommand::new(-0.3, 0.0))).collect();
-    assert!(events.contains(&SimEvent::ContactLost { reason: "separated" }), "{events:?}");
+    let events: Vec<_> = (0..20)
+        .flat_map(|_| sim.step(UnicycleCommand::new(-0.3, 0.0)))
+        .collect();
+    assert!(
+        events.contains(&SimEvent::ContactLost {
+            reason: "separated"
+        }),
+        "{events:?}"
+    );
     assert_eq!(sim.snapshot().object.pose, Pose2::new(0.0, 0.0, 0.0));
 }
 
 fn commands() -> Vec<UnicycleCommand> {
-    (0..80).map(|k| UnicycleCommand::new(0.25 + 0.1 * (k as f64 * 0.3).sin(), 0.3 * (k as f64 * 0.1).cos())).collect()
+    (0..80)
+        .map(|k| {
+            UnicycleCommand::new(
+                0.25 + 0.1 * (k as f64 * 0.3).sin(),
+                0.3 * (k as f64 * 0.1).cos(),
+            )
+        })
+        .collect()
 }
 
 fn run(seed: u64) -> Vec<push_sim::Snapshot> {
-    let mut sim = sim_with(WorldConfig::default_world(), seed, Pose2::new(0.0, 0.0, 0.2), 0.1, 0.15);
-    commands().into_iter().map(|c| { sim.step(c); sim.snapshot() }).collect()
+    let mut sim = sim_with(
+        WorldConfig::default_world(),
+        seed,
+        Pose2::new(0.0, 0.0, 0.2),
+        0.1,
+        0.15,
+    );
+    commands()
+        .into_iter()
+        .map(|c| {
+            sim.step(c);
+            sim.snapshot()
+        })
+        .collect()
 }
 
 #[test]
@@ -164,7 +222,13 @@ fn lockstep_and_real_time_give_the_same_trajectory() {
             }
         }
     }
-    let ls: Vec<_> = commands().into_iter().map(|c| { lockstep.step(c); lockstep.snapshot() }).collect();
+    let ls: Vec<_> = commands()
+        .into_iter()
+        .map(|c| {
+            lockstep.step(c);
+            lockstep.snapshot()
+        })
+        .collect();
     assert_eq!(rt_boundaries.len(), ls.len());
     for (a, b) in rt_boundaries.iter().zip(&ls) {
         assert_eq!(a.robot, b.robot);
@@ -187,7 +251,10 @@ fn a_stale_command_stops_the_robot() {
             stale_at = Some(t.snapshot.time);
         }
         if k == n * 2 {
-            assert!(t.snapshot.robot.v > 0.1, "moving while the command is fresh");
+            assert!(
+                t.snapshot.robot.v > 0.1,
+                "moving while the command is fresh"
+            );
         }
     }
     let at = stale_at.unwrap_or(f64::NAN);
@@ -203,21 +270,42 @@ fn lidar_sees_obstacles_at_the_right_range() {
     )
     .unwrap_or_else(|e| panic!("{e}"));
     let mut sim = Simulator::new(world, 0);
-    sim.reset(0, Some((Pose2::new(0.0, 0.0, 0.0), Pose2::new(-5.0, 0.0, 0.0))));
+    sim.reset(
+        0,
+        Some((Pose2::new(0.0, 0.0, 0.0), Pose2::new(-5.0, 0.0, 0.0))),
+    );
     let scan = sim.scan();
     assert_eq!(scan.ranges.len(), 360);
     let ahead = ((0.0 - scan.angle_min) / scan.angle_increment).round() as usize;
-    assert!((scan.ranges[ahead] - 2.5).abs() < 1e-5, "{}", scan.ranges[ahead]);
+    assert!(
+        (scan.ranges[ahead] - 2.5).abs() < 1e-5,
+        "{}",
+        scan.ranges[ahead]
+    );
     assert!(scan.ranges[0].is_infinite(), "nothing behind within range");
     let hits = scan.ranges.iter().filter(|r| r.is_finite()).count();
-    assert!(hits > 10 && hits < 80, "{hits} beams hit a 2 m wide obstacle 2.5 m away");
+    assert!(
+        hits > 10 && hits < 80,
+        "{hits} beams hit a 2 m wide obstacle 2.5 m away"
+    );
 }
 
 #[test]
 fn collisions_with_obstacles_are_reported() {
-    let world = WorldConfig::from_toml_str("[[obstacles]]\nx = 1.5\ny = 0.0\nsize_x = 0.2\nsize_y = 2.0\n", "test")
-        .unwrap_or_else(|e| panic!("{e}"));
+    let world = WorldConfig::from_toml_str(
+        "[[obstacles]]\nx = 1.5\ny = 0.0\nsize_x = 0.2\nsize_y = 2.0\n",
+        "test",
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     let mut sim = sim_with(world, 0, Pose2::new(0.0, 0.0, 0.0), 0.0, 0.0);
-    let events: Vec<_> = (0..60).flat_map(|_| sim.step(UnicycleCommand::new(0.4, 0.0))).collect();
-    assert!(events.contains(&SimEvent::Collision { body: "object", obstacle: 0 }), "{events:?}");
+    let events: Vec<_> = (0..60)
+        .flat_map(|_| sim.step(UnicycleCommand::new(0.4, 0.0)))
+        .collect();
+    assert!(
+        events.contains(&SimEvent::Collision {
+            body: "object",
+            obstacle: 0
+        }),
+        "{events:?}"
+    );
 }

@@ -7,7 +7,10 @@ use anyhow::{Context, Result};
 use indicatif::ProgressBar;
 use push_models::{Pose2, UnicycleCommand};
 use push_proto::msg;
-use push_proto::node::{free_loopback_endpoint, now_ns, CallbackSubscriber, MeshArgs, Qos, Received, Sequencer, TypedPublisher};
+use push_proto::node::{
+    free_loopback_endpoint, now_ns, CallbackSubscriber, MeshArgs, Qos, Received, Sequencer,
+    TypedPublisher,
+};
 use push_sim::physics::robot_pose_in_contact;
 use push_sim::{Simulator, WorldConfig};
 use serde::Serialize;
@@ -149,16 +152,31 @@ struct PlannerCase {
 fn bench_planner(world_path: &Path, grids: &[usize], reps: usize, out: &Path) -> Result<()> {
     use push_planner::grid::GridGeometry;
     use push_planner::{Planner, PlannerConfig};
-    let world = WorldConfig::load(world_path).with_context(|| format!("world {}", world_path.display()))?;
+    let world =
+        WorldConfig::load(world_path).with_context(|| format!("world {}", world_path.display()))?;
     let reps = reps.max(2);
     let mut cases = Vec::new();
     let bar = crate::data::bar((grids.len() * reps * 3) as u64, "planner cases");
     for &n in grids {
         let half = n as f64 * 0.05 / 2.0;
-        let cfg = PlannerConfig { grid: GridGeometry { resolution: 0.05, width: n, height: n, origin: [2.75 - half, -half] }, ..PlannerConfig::default() };
+        let cfg = PlannerConfig {
+            grid: GridGeometry {
+                resolution: 0.05,
+                width: n,
+                height: n,
+                origin: [2.75 - half, -half],
+            },
+            ..PlannerConfig::default()
+        };
         let mut planner = Planner::new(cfg);
         let mut sim = Simulator::new(world.clone(), 0);
-        let pose_at = |k: usize| Pose2::new(-0.655 + 0.05 * k as f64, -1.2 * (k as f64 / reps as f64), -0.3);
+        let pose_at = |k: usize| {
+            Pose2::new(
+                -0.655 + 0.05 * k as f64,
+                -1.2 * (k as f64 / reps as f64),
+                -0.3,
+            )
+        };
         // Warm-up: scans along the way, so the map holds what a robot has seen by mid-push.
         for k in 0..reps {
             sim.reset(0, Some((pose_at(k), Pose2::new(10.0, 10.0, 0.0))));
@@ -185,13 +203,26 @@ fn bench_planner(world_path: &Path, grids: &[usize], reps: usize, out: &Path) ->
             std::hint::black_box(p.ok());
             bar.inc(1);
         }
-        for (mode, v, cells) in [("rebuild", rebuild, rebuilt_cells), ("incremental", incremental, updated_cells), ("plan", plan, 0)] {
+        for (mode, v, cells) in [
+            ("rebuild", rebuild, rebuilt_cells),
+            ("incremental", incremental, updated_cells),
+            ("plan", plan, 0),
+        ] {
             let (p50, p99) = p50_p99(v);
-            cases.push(PlannerCase { grid: n, mode, ms_p50: p50, ms_p99: p99, cells_processed: cells as f64 / reps as f64 });
+            cases.push(PlannerCase {
+                grid: n,
+                mode,
+                ms_p50: p50,
+                ms_p99: p99,
+                cells_processed: cells as f64 / reps as f64,
+            });
         }
     }
     bar.finish_and_clear();
-    write_json(out, &serde_json::json!({ "world": world_path.display().to_string(), "resolution_m": 0.05, "reps": reps, "cases": cases }))
+    write_json(
+        out,
+        &serde_json::json!({ "world": world_path.display().to_string(), "resolution_m": 0.05, "reps": reps, "cases": cases }),
+    )
 }
 
 fn write_json<T: Serialize>(out: &Path, value: &T) -> Result<()> {
@@ -227,11 +258,19 @@ fn time_sim(world: &WorldConfig, steps: u64, lidar: bool, bar: &ProgressBar) -> 
     for k in 0..steps {
         if k % 300 == 0 {
             let object = Pose2::new(0.0, 0.0, ((k / 300) as f64 * 0.37).sin() * 0.5);
-            let robot = robot_pose_in_contact(world, object, ((k / 300) as f64 * 0.91).sin() * 0.2, object.theta);
+            let robot = robot_pose_in_contact(
+                world,
+                object,
+                ((k / 300) as f64 * 0.91).sin() * 0.2,
+                object.theta,
+            );
             sim.reset(k / 300, Some((robot, object)));
         }
         let phase = (k % 300) as f64 * 0.05;
-        sim.step(UnicycleCommand::new(0.3 + 0.15 * phase.sin(), 0.3 * (0.7 * phase).cos()));
+        sim.step(UnicycleCommand::new(
+            0.3 + 0.15 * phase.sin(),
+            0.3 * (0.7 * phase).cos(),
+        ));
         if lidar && sim.scan_due() {
             checksum += sim.scan().ranges[0].min(1.0) as f64;
         }
@@ -243,7 +282,11 @@ fn time_sim(world: &WorldConfig, steps: u64, lidar: bool, bar: &ProgressBar) -> 
     let seconds = start.elapsed().as_secs_f64();
     std::hint::black_box(checksum);
     let steps_per_s = steps as f64 / seconds;
-    SimRate { seconds, steps_per_s, realtime_factor: steps_per_s * world.physics.control_dt }
+    SimRate {
+        seconds,
+        steps_per_s,
+        realtime_factor: steps_per_s * world.physics.control_dt,
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -270,31 +313,47 @@ async fn bench_mesh(base: &MeshArgs, rate: f64, seconds: f64) -> Result<MeshBenc
         m.zenoh_config = base.zenoh_config.clone();
         m
     };
-    let pub_session = with_config(MeshArgs::loopback(robot, "peer", std::slice::from_ref(&endpoint), &[])).open().await?;
-    let sub_session = with_config(MeshArgs::loopback(robot, "client", &[], std::slice::from_ref(&endpoint))).open_with_retry(Duration::from_secs(5)).await?;
+    let pub_session = with_config(MeshArgs::loopback(
+        robot,
+        "peer",
+        std::slice::from_ref(&endpoint),
+        &[],
+    ))
+    .open()
+    .await?;
+    let sub_session = with_config(MeshArgs::loopback(
+        robot,
+        "client",
+        &[],
+        std::slice::from_ref(&endpoint),
+    ))
+    .open_with_retry(Duration::from_secs(5))
+    .await?;
     let key = push_proto::keys::stream("bench", push_proto::keys::Stream::State);
-    let publisher: TypedPublisher<msg::PushState> = TypedPublisher::declare(&pub_session, key.clone(), Qos::State).await?;
+    let publisher: TypedPublisher<msg::PushState> =
+        TypedPublisher::declare(&pub_session, key.clone(), Qos::State).await?;
     let warmup = rate as u64;
     let total = warmup + (rate * seconds) as u64;
     let latencies = std::sync::Arc::new(std::sync::Mutex::new(Vec::with_capacity(total as usize)));
     let (done_tx, done_rx) = tokio::sync::oneshot::channel::<()>();
     let done_tx = std::sync::Mutex::new(Some(done_tx));
     let sink = latencies.clone();
-    let _subscriber = CallbackSubscriber::declare(&sub_session, key, move |r: Received<msg::PushState>| {
-        let seq = r.msg.header.as_ref().map_or(0, |h| h.seq);
-        let stamp = r.msg.header.as_ref().map_or(0, |h| h.stamp_ns);
-        if seq >= warmup {
-            if let Ok(mut l) = sink.lock() {
-                l.push(r.received_ns.saturating_sub(stamp) as f64 / 1e3);
+    let _subscriber =
+        CallbackSubscriber::declare(&sub_session, key, move |r: Received<msg::PushState>| {
+            let seq = r.msg.header.as_ref().map_or(0, |h| h.seq);
+            let stamp = r.msg.header.as_ref().map_or(0, |h| h.stamp_ns);
+            if seq >= warmup {
+                if let Ok(mut l) = sink.lock() {
+                    l.push(r.received_ns.saturating_sub(stamp) as f64 / 1e3);
+                }
             }
-        }
-        if seq + 1 >= total {
-            if let Some(tx) = done_tx.lock().ok().and_then(|mut t| t.take()) {
-                let _ = tx.send(());
+            if seq + 1 >= total {
+                if let Some(tx) = done_tx.lock().ok().and_then(|mut t| t.take()) {
+                    let _ = tx.send(());
+                }
             }
-        }
-    })
-    .await?;
+        })
+        .await?;
     tokio::time::sleep(Duration::from_millis(500)).await;
     let bar = crate::data::bar(total, "mesh latency");
     let mut seq = Sequencer::default();
@@ -342,7 +401,9 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
             let with_lidar = time_sim(&w, *steps, true, &bar);
             bar.finish_and_clear();
             let result = SimBench {
-                world: world.as_ref().map_or("default".into(), |p| p.display().to_string()),
+                world: world
+                    .as_ref()
+                    .map_or("default".into(), |p| p.display().to_string()),
                 steps: *steps,
                 substeps_per_step: w.physics.substeps,
                 physics_only,
@@ -354,33 +415,56 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
             let result = bench_model(model, *reps).await?;
             write_json(out, &result)
         }
-        BenchKind::Mppi { model, reps, horizons, out } => {
+        BenchKind::Mppi {
+            model,
+            reps,
+            horizons,
+            out,
+        } => {
             if horizons.is_empty() || horizons.contains(&0) {
                 anyhow::bail!("--horizons needs values > 0");
             }
             let result = bench_mppi(model, *reps, horizons).await?;
             write_json(out, &result)
         }
-        BenchKind::Planner { world, grids, reps, out } => {
+        BenchKind::Planner {
+            world,
+            grids,
+            reps,
+            out,
+        } => {
             if grids.is_empty() || grids.iter().any(|g| *g < 20 || *g > 4000) {
                 anyhow::bail!("--grids needs sizes within 20..=4000 cells");
             }
             bench_planner(world, grids, *reps, out)
         }
-        BenchKind::Logger { messages, seconds, out } => {
+        BenchKind::Logger {
+            messages,
+            seconds,
+            out,
+        } => {
             if *messages == 0 || !(seconds.is_finite() && *seconds > 0.0) {
                 anyhow::bail!("--messages and --seconds must be > 0");
             }
             let result = crate::bench_logger::bench_logger(out, *messages, *seconds).await?;
             write_json(out, &result)
         }
-        BenchKind::Mocap { runs, bodies, seconds, out } => {
+        BenchKind::Mocap {
+            runs,
+            bodies,
+            seconds,
+            out,
+        } => {
             if *runs == 0 || *bodies == 0 || !(*seconds > 0.0) {
                 anyhow::bail!("--runs, --bodies and --seconds must be positive");
             }
             crate::bench_mocap::run(mesh, *runs, *bodies, *seconds, out).await
         }
-        BenchKind::Bridge { commands, kills, out } => {
+        BenchKind::Bridge {
+            commands,
+            kills,
+            out,
+        } => {
             if *commands == 0 {
                 anyhow::bail!("--commands must be positive");
             }
@@ -437,16 +521,31 @@ fn sgemm_peak() -> f64 {
     best
 }
 
-fn rollout_request(k: usize, t: usize) -> (push_models::RobotState, push_models::ObjectState, Vec<f32>) {
-    let robot = push_models::RobotState { pose: Pose2::new(-0.655, 0.0, 0.0), v: 0.2, omega: 0.0 };
-    let object = push_models::ObjectState { pose: Pose2::new(0.0, 0.0, 0.0), vx: 0.2, vy: 0.0, omega: 0.0 };
-    let controls = (0..k * t).flat_map(|i| [0.3f32, 0.2 * ((i % 7) as f32 / 7.0 - 0.5)]).collect();
+fn rollout_request(
+    k: usize,
+    t: usize,
+) -> (push_models::RobotState, push_models::ObjectState, Vec<f32>) {
+    let robot = push_models::RobotState {
+        pose: Pose2::new(-0.655, 0.0, 0.0),
+        v: 0.2,
+        omega: 0.0,
+    };
+    let object = push_models::ObjectState {
+        pose: Pose2::new(0.0, 0.0, 0.0),
+        vx: 0.2,
+        vy: 0.0,
+        omega: 0.0,
+    };
+    let controls = (0..k * t)
+        .flat_map(|i| [0.3f32, 0.2 * ((i % 7) as f32 / 7.0 - 0.5)])
+        .collect();
     (robot, object, controls)
 }
 
 async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
     use push_models::rollout::{rollout, RolloutSpec};
-    let (ensemble, card) = push_models::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
+    let (ensemble, card) =
+        push_models::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
     let world = WorldConfig::default_world();
     let members = ensemble.members.len();
     let sgemm = sgemm_peak();
@@ -456,7 +555,13 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
     for &k in &[150usize, 1024, 2048] {
         let t = 20;
         let (robot, object, controls) = rollout_request(k, t);
-        let spec = RolloutSpec { samples: k, horizon: t, dt: card.dt, substeps: world.physics.substeps as usize, limits: world.robot.limits };
+        let spec = RolloutSpec {
+            samples: k,
+            horizon: t,
+            dt: card.dt,
+            substeps: world.physics.substeps as usize,
+            limits: world.robot.limits,
+        };
         let _ = rollout(&ensemble, &robot, &object, &controls, &spec);
         let mut times = Vec::new();
         for _ in 0..reps {
@@ -468,9 +573,18 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
         let (p50, p99) = p50_p99(times);
         if k == 1024 {
             // Network FLOPs only (2 per multiply-add), at the median time of the whole rollout.
-            ensemble_gflops = 2.0 * (ensemble.macs_per_sample_member() * members * k * t) as f64 / (p50 / 1e3) / 1e9;
+            ensemble_gflops = 2.0 * (ensemble.macs_per_sample_member() * members * k * t) as f64
+                / (p50 / 1e3)
+                / 1e9;
         }
-        cases.push(ModelCase { k, t, members, mode: "in-process", ms_p50: p50, ms_p99: p99 });
+        cases.push(ModelCase {
+            k,
+            t,
+            members,
+            mode: "in-process",
+            ms_p50: p50,
+            ms_p99: p99,
+        });
     }
     // Remote: the model server on one loopback session, the client on another.
     let remote = LoopbackModelServer::start(&ensemble, &card, &world).await?;
@@ -479,18 +593,40 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
     for &k in &[150usize, 1024, 2048] {
         let t = 20;
         let (robot, object, controls) = rollout_request(k, t);
-        let spec = RolloutSpec { samples: k, horizon: t, dt: card.dt, substeps: world.physics.substeps as usize, limits: world.robot.limits };
-        let req = push_models::convert::rollout_request_to_msg(msg::Header::default(), &card.name, &robot, &object, &spec, controls);
-        let _: msg::RolloutReply = push_proto::node::query(client, &key, &req, Duration::from_secs(5)).await?;
+        let spec = RolloutSpec {
+            samples: k,
+            horizon: t,
+            dt: card.dt,
+            substeps: world.physics.substeps as usize,
+            limits: world.robot.limits,
+        };
+        let req = push_models::convert::rollout_request_to_msg(
+            msg::Header::default(),
+            &card.name,
+            &robot,
+            &object,
+            &spec,
+            controls,
+        );
+        let _: msg::RolloutReply =
+            push_proto::node::query(client, &key, &req, Duration::from_secs(5)).await?;
         let mut times = Vec::new();
         for _ in 0..reps {
             let start = Instant::now();
-            let _: msg::RolloutReply = push_proto::node::query(client, &key, &req, Duration::from_secs(5)).await?;
+            let _: msg::RolloutReply =
+                push_proto::node::query(client, &key, &req, Duration::from_secs(5)).await?;
             times.push(start.elapsed().as_secs_f64() * 1e3);
             bar.inc(1);
         }
         let (p50, p99) = p50_p99(times);
-        cases.push(ModelCase { k, t, members, mode: "remote", ms_p50: p50, ms_p99: p99 });
+        cases.push(ModelCase {
+            k,
+            t,
+            members,
+            mode: "remote",
+            ms_p50: p50,
+            ms_p99: p99,
+        });
     }
     bar.finish_and_clear();
     remote.stop().await;
@@ -511,7 +647,8 @@ struct MppiBench {
 
 async fn bench_mppi(dir: &Path, reps: usize, horizons: &[usize]) -> Result<MppiBench> {
     use push_mppi::{Mppi, MppiConfig};
-    let (ensemble, card) = push_models::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
+    let (ensemble, card) =
+        push_models::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
     let world = WorldConfig::default_world();
     let substeps = world.physics.substeps as usize;
     let members = ensemble.members.len();
@@ -520,31 +657,67 @@ async fn bench_mppi(dir: &Path, reps: usize, horizons: &[usize]) -> Result<MppiB
     let ks = [150usize, 512, 1024, 2048];
     let bar = crate::data::bar((ks.len() * horizons.len() * reps * 2) as u64, "mppi bench");
     let mut cases = Vec::new();
-    let grid: Vec<(usize, usize)> = horizons.iter().flat_map(|&t| ks.iter().map(move |&k| (k, t))).collect();
+    let grid: Vec<(usize, usize)> = horizons
+        .iter()
+        .flat_map(|&t| ks.iter().map(move |&k| (k, t)))
+        .collect();
     for &(k, t) in &grid {
-        let mut mppi = Mppi::new(MppiConfig { samples: k, horizon: t, ..MppiConfig::default() }, world.robot.limits);
-        let _ = push_mppi::controller::plan_in_process(&mut mppi, &ensemble, &robot, &object, goal, substeps);
+        let mut mppi = Mppi::new(
+            MppiConfig {
+                samples: k,
+                horizon: t,
+                ..MppiConfig::default()
+            },
+            world.robot.limits,
+        );
+        let _ = push_mppi::controller::plan_in_process(
+            &mut mppi, &ensemble, &robot, &object, goal, substeps,
+        );
         let mut times = Vec::new();
         for _ in 0..reps {
             let start = Instant::now();
-            std::hint::black_box(push_mppi::controller::plan_in_process(&mut mppi, &ensemble, &robot, &object, goal, substeps));
+            std::hint::black_box(push_mppi::controller::plan_in_process(
+                &mut mppi, &ensemble, &robot, &object, goal, substeps,
+            ));
             times.push(start.elapsed().as_secs_f64() * 1e3);
             bar.inc(1);
         }
         let (p50, p99) = p50_p99(times);
-        cases.push(ModelCase { k, t, members, mode: "in-process", ms_p50: p50, ms_p99: p99 });
+        cases.push(ModelCase {
+            k,
+            t,
+            members,
+            mode: "in-process",
+            ms_p50: p50,
+            ms_p99: p99,
+        });
     }
     let remote = LoopbackModelServer::start(&ensemble, &card, &world).await?;
     let client = &remote.client;
     let key = push_proto::keys::model_rollout(&card.name);
     for &(k, t) in &grid {
-        let mut mppi = Mppi::new(MppiConfig { samples: k, horizon: t, ..MppiConfig::default() }, world.robot.limits);
+        let mut mppi = Mppi::new(
+            MppiConfig {
+                samples: k,
+                horizon: t,
+                ..MppiConfig::default()
+            },
+            world.robot.limits,
+        );
         let mut times = Vec::new();
         for i in 0..=reps {
             let start = Instant::now();
             let controls = mppi.sample(&object).to_vec();
-            let req = push_models::convert::rollout_request_to_msg(msg::Header::default(), &card.name, &robot, &object, &mppi.spec(substeps), controls);
-            let reply: msg::RolloutReply = push_proto::node::query(client, &key, &req, Duration::from_secs(5)).await?;
+            let req = push_models::convert::rollout_request_to_msg(
+                msg::Header::default(),
+                &card.name,
+                &robot,
+                &object,
+                &mppi.spec(substeps),
+                controls,
+            );
+            let reply: msg::RolloutReply =
+                push_proto::node::query(client, &key, &req, Duration::from_secs(5)).await?;
             let out = push_models::convert::rollout_output_from_msg(reply);
             std::hint::black_box(mppi.update(&object, &out, goal));
             if i > 0 {
@@ -553,7 +726,14 @@ async fn bench_mppi(dir: &Path, reps: usize, horizons: &[usize]) -> Result<MppiB
             }
         }
         let (p50, p99) = p50_p99(times);
-        cases.push(ModelCase { k, t, members, mode: "remote", ms_p50: p50, ms_p99: p99 });
+        cases.push(ModelCase {
+            k,
+            t,
+            members,
+            mode: "remote",
+            ms_p50: p50,
+            ms_p99: p99,
+        });
     }
     bar.finish_and_clear();
     remote.stop().await;
@@ -569,10 +749,23 @@ struct LoopbackModelServer {
 }
 
 impl LoopbackModelServer {
-    async fn start(ensemble: &push_models::ensemble::Ensemble, card: &push_models::ensemble::ModelCard, world: &WorldConfig) -> Result<Self> {
+    async fn start(
+        ensemble: &push_models::ensemble::Ensemble,
+        card: &push_models::ensemble::ModelCard,
+        world: &WorldConfig,
+    ) -> Result<Self> {
         let endpoint = free_loopback_endpoint()?;
-        let node = push_proto::node::Node::start(&MeshArgs::loopback("bench", "peer", std::slice::from_ref(&endpoint), &[]), "model-server").await?;
-        let service = push_model_server::ModelService { ensemble: ensemble.clone(), card: card.clone(), substeps: world.physics.substeps as usize, limits: world.robot.limits };
+        let node = push_proto::node::Node::start(
+            &MeshArgs::loopback("bench", "peer", std::slice::from_ref(&endpoint), &[]),
+            "model-server",
+        )
+        .await?;
+        let service = push_model_server::ModelService {
+            ensemble: ensemble.clone(),
+            card: card.clone(),
+            substeps: world.physics.substeps as usize,
+            limits: world.robot.limits,
+        };
         let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let server = tokio::spawn(async move {
             let r = push_model_server::serve(&node, service, async {
@@ -582,8 +775,14 @@ impl LoopbackModelServer {
             let _ = node.close().await;
             r
         });
-        let client = MeshArgs::loopback("bench", "client", &[], std::slice::from_ref(&endpoint)).open_with_retry(Duration::from_secs(5)).await?;
-        Ok(LoopbackModelServer { client, stop, server })
+        let client = MeshArgs::loopback("bench", "client", &[], std::slice::from_ref(&endpoint))
+            .open_with_retry(Duration::from_secs(5))
+            .await?;
+        Ok(LoopbackModelServer {
+            client,
+            stop,
+            server,
+        })
     }
 
     async fn stop(self) {

@@ -9,7 +9,9 @@ use push_husky_bridge::BridgeConfig;
 use push_models::stats::percentile;
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
-use push_proto::node::{free_loopback_endpoint, now_ns, MeshArgs, Node, Qos, Sequencer, TypedPublisher};
+use push_proto::node::{
+    free_loopback_endpoint, now_ns, MeshArgs, Node, Qos, Sequencer, TypedPublisher,
+};
 use serde::Serialize;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
@@ -38,7 +40,11 @@ type Frames = Arc<Mutex<Vec<(Instant, f64)>>>;
 async fn first_zero_after(frames: &Frames, t: Instant, within: Duration) -> Option<Duration> {
     let start = Instant::now();
     while start.elapsed() < within {
-        if let Some(z) = frames.lock().ok().and_then(|f| f.iter().find(|(at, v)| *at > t && *v == 0.0).map(|(at, _)| at.duration_since(t))) {
+        if let Some(z) = frames.lock().ok().and_then(|f| {
+            f.iter()
+                .find(|(at, v)| *at > t && *v == 0.0)
+                .map(|(at, _)| at.duration_since(t))
+        }) {
             return Some(z);
         }
         tokio::time::sleep(Duration::from_millis(2)).await;
@@ -59,10 +65,15 @@ pub async fn run(base: &MeshArgs, commands: usize, kills: usize, out: &Path) -> 
     let mut cfg = BridgeConfig::default();
     cfg.limits.accel = 1e6;
     cfg.limits.yaw_accel = 1e6;
-    let cmd_key = cfg.naming().topic_key(&cfg.topics.cmd_vel, "geometry_msgs/msg/TwistStamped")?;
+    let cmd_key = cfg
+        .naming()
+        .topic_key(&cfg.topics.cmd_vel, "geometry_msgs/msg/TwistStamped")?;
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let bridge = tokio::spawn(async move {
-        let r = push_husky_bridge::run(&node, cfg, false, async { let _ = stop_rx.await; }).await;
+        let r = push_husky_bridge::run(&node, cfg, false, async {
+            let _ = stop_rx.await;
+        })
+        .await;
         let _ = node.close().await;
         r
     });
@@ -75,14 +86,22 @@ pub async fn run(base: &MeshArgs, commands: usize, kills: usize, out: &Path) -> 
         .declare_subscriber(cmd_key)
         .callback(move |s| {
             let at = Instant::now();
-            if let (Ok(t), Ok(mut f)) = (ros::from_cdr::<TwistStamped>(&s.payload().to_bytes()), sink.lock()) {
+            if let (Ok(t), Ok(mut f)) = (
+                ros::from_cdr::<TwistStamped>(&s.payload().to_bytes()),
+                sink.lock(),
+            ) {
                 f.push((at, t.twist.linear.x));
             }
         })
         .await
         .map_err(|e| anyhow::anyhow!("subscribe: {e}"))?;
-    let cmds: TypedPublisher<msg::VelocityCommand> = TypedPublisher::declare(&peer, keys::stream(&robot, Stream::CmdVel), Qos::Control).await?;
-    let token = peer.liveliness().declare_token(keys::alive(&robot, "mppi")).await.map_err(|e| anyhow::anyhow!("token: {e}"))?;
+    let cmds: TypedPublisher<msg::VelocityCommand> =
+        TypedPublisher::declare(&peer, keys::stream(&robot, Stream::CmdVel), Qos::Control).await?;
+    let token = peer
+        .liveliness()
+        .declare_token(keys::alive(&robot, "mppi"))
+        .await
+        .map_err(|e| anyhow::anyhow!("token: {e}"))?;
     tokio::time::sleep(Duration::from_millis(500)).await;
 
     // Latency: commands at 50 Hz, faster than the bridge's 20 Hz repeat, so every frame answers one
@@ -104,13 +123,20 @@ pub async fn run(base: &MeshArgs, commands: usize, kills: usize, out: &Path) -> 
             ticker.tick().await;
             let v = 0.05 + 0.0001 * (i % 2000) as f64;
             put_at.push(Instant::now());
-            cmds.put(&msg::VelocityCommand { header: Some(seq.header(now_ns(), "robot")), v, omega: 0.0 }).await?;
+            cmds.put(&msg::VelocityCommand {
+                header: Some(seq.header(now_ns(), "robot")),
+                v,
+                omega: 0.0,
+            })
+            .await?;
             if round == 0 {
                 bar.inc(1);
             }
         }
         let last = *put_at.last().unwrap_or(&Instant::now());
-        let z = first_zero_after(&frames, last, Duration::from_secs(2)).await.context("no zero after the commands stopped")?;
+        let z = first_zero_after(&frames, last, Duration::from_secs(2))
+            .await
+            .context("no zero after the commands stopped")?;
         timeout_to_zero_ms.push(z.as_secs_f64() * 1e3);
         if round == 0 {
             bar.finish_and_clear();
@@ -139,19 +165,39 @@ pub async fn run(base: &MeshArgs, commands: usize, kills: usize, out: &Path) -> 
         if let Ok(mut f) = frames.lock() {
             f.clear();
         }
-        let mut flags: Vec<String> = ["bridge", "drive", "--v", "0.1", "--as", "mppi"].iter().map(|s| s.to_string()).collect();
-        flags.extend(MeshArgs::loopback(&robot, "client", &[], std::slice::from_ref(&ep)).to_flags());
-        let mut child = std::process::Command::new(&exe).args(&flags).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().context("starting the controller")?;
+        let mut flags: Vec<String> = ["bridge", "drive", "--v", "0.1", "--as", "mppi"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        flags.extend(
+            MeshArgs::loopback(&robot, "client", &[], std::slice::from_ref(&ep)).to_flags(),
+        );
+        let mut child = std::process::Command::new(&exe)
+            .args(&flags)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .context("starting the controller")?;
         let start = Instant::now();
-        while start.elapsed() < Duration::from_secs(15) && frames.lock().map_or(0, |f| f.iter().filter(|(_, v)| *v > 0.0).count()) < 10 {
+        while start.elapsed() < Duration::from_secs(15)
+            && frames
+                .lock()
+                .map_or(0, |f| f.iter().filter(|(_, v)| *v > 0.0).count())
+                < 10
+        {
             tokio::time::sleep(Duration::from_millis(10)).await;
         }
         // Kill between two commands, at a random-ish phase of the 10 Hz cycle.
-        tokio::time::sleep(Duration::from_millis(37 * (kill_to_zero_ms.len() as u64 % 3))).await;
+        tokio::time::sleep(Duration::from_millis(
+            37 * (kill_to_zero_ms.len() as u64 % 3),
+        ))
+        .await;
         let killed = Instant::now();
         child.kill().context("kill -9")?;
         let _ = child.wait();
-        let z = first_zero_after(&frames, killed, Duration::from_secs(2)).await.context("no zero after kill -9")?;
+        let z = first_zero_after(&frames, killed, Duration::from_secs(2))
+            .await
+            .context("no zero after kill -9")?;
         kill_to_zero_ms.push(z.as_secs_f64() * 1e3);
         tokio::time::sleep(Duration::from_millis(700)).await;
     }

@@ -10,7 +10,9 @@
 
 use anyhow::{bail, Context, Result};
 use push_proto::msg;
-use push_proto::node::{free_loopback_endpoint, now_ns, wait_for_service, MeshArgs, Qos, TypedPublisher};
+use push_proto::node::{
+    free_loopback_endpoint, now_ns, wait_for_service, MeshArgs, Qos, TypedPublisher,
+};
 use push_proto::record::{recover_messages, McapRecorder};
 use serde::Serialize;
 use std::path::Path;
@@ -84,7 +86,12 @@ pub struct ReplayTiming {
     pub received_max: u64,
 }
 
-fn logger_process(exe: &Path, endpoint: &str, robot: &str, out: &Path) -> Result<std::process::Child> {
+fn logger_process(
+    exe: &Path,
+    endpoint: &str,
+    robot: &str,
+    out: &Path,
+) -> Result<std::process::Child> {
     std::process::Command::new(exe)
         .args(["log", "record", "--out"])
         .arg(out)
@@ -97,9 +104,15 @@ fn logger_process(exe: &Path, endpoint: &str, robot: &str, out: &Path) -> Result
 
 /// A mesh session here and the logger process joined to it, recording `file`, once its
 /// subscriptions are up.
-async fn start_logger(exe: &Path, robot: &str, file: &Path) -> Result<(push_proto::zenoh::Session, std::process::Child)> {
+async fn start_logger(
+    exe: &Path,
+    robot: &str,
+    file: &Path,
+) -> Result<(push_proto::zenoh::Session, std::process::Child)> {
     let endpoint = free_loopback_endpoint()?;
-    let session = MeshArgs::loopback(robot, "peer", std::slice::from_ref(&endpoint), &[]).open().await?;
+    let session = MeshArgs::loopback(robot, "peer", std::slice::from_ref(&endpoint), &[])
+        .open()
+        .await?;
     let mut child = logger_process(exe, &endpoint, robot, file)?;
     if !wait_for_service(&session, robot, "logger", Duration::from_secs(20)).await {
         let _ = child.kill();
@@ -125,10 +138,18 @@ fn stop(child: &mut std::process::Child) -> Result<()> {
 
 /// User + system CPU seconds of a process (Linux /proc).
 fn cpu_seconds(pid: u32) -> Result<f64> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).context("reading /proc/<pid>/stat")?;
-    let after = stat.rsplit_once(')').map(|(_, r)| r).context("malformed /proc stat")?;
+    let stat =
+        std::fs::read_to_string(format!("/proc/{pid}/stat")).context("reading /proc/<pid>/stat")?;
+    let after = stat
+        .rsplit_once(')')
+        .map(|(_, r)| r)
+        .context("malformed /proc stat")?;
     let f: Vec<&str> = after.split_whitespace().collect();
-    let ticks = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).context("malformed /proc stat");
+    let ticks = |i: usize| {
+        f.get(i)
+            .and_then(|v| v.parse::<f64>().ok())
+            .context("malformed /proc stat")
+    };
     // Fields after the command: state is 0, utime 11, stime 12 (clock ticks, 100 per second).
     Ok((ticks(11)? + ticks(12)?) / 100.0)
 }
@@ -142,19 +163,44 @@ async fn throughput(exe: &Path, dir: &Path, messages: u64) -> Result<Throughput>
     let robot = "benchlog";
     let file = dir.join("throughput.mcap");
     let (session, mut child) = start_logger(exe, robot, &file).await?;
-    let publisher: TypedPublisher<msg::VelocityCommand> = TypedPublisher::declare(&session, push_proto::keys::stream(robot, push_proto::keys::Stream::CmdVel), Qos::Reliable).await?;
-    let sample = msg::VelocityCommand { header: Some(msg::Header { stamp_ns: 1, seq: 1, frame_id: "robot".into() }), v: 0.3, omega: 0.1 };
+    let publisher: TypedPublisher<msg::VelocityCommand> = TypedPublisher::declare(
+        &session,
+        push_proto::keys::stream(robot, push_proto::keys::Stream::CmdVel),
+        Qos::Reliable,
+    )
+    .await?;
+    let sample = msg::VelocityCommand {
+        header: Some(msg::Header {
+            stamp_ns: 1,
+            seq: 1,
+            frame_id: "robot".into(),
+        }),
+        v: 0.3,
+        omega: 0.1,
+    };
     let payload_bytes = prost::Message::encoded_len(&sample);
     let start = Instant::now();
     for i in 0..messages {
-        let m = msg::VelocityCommand { header: Some(msg::Header { stamp_ns: now_ns(), seq: i, frame_id: "robot".into() }), ..sample.clone() };
+        let m = msg::VelocityCommand {
+            header: Some(msg::Header {
+                stamp_ns: now_ns(),
+                seq: i,
+                frame_id: "robot".into(),
+            }),
+            ..sample.clone()
+        };
         publisher.put(&m).await?;
     }
     let publish_rate = messages as f64 / start.elapsed().as_secs_f64();
     tokio::time::sleep(Duration::from_secs(2)).await;
     stop(&mut child)?;
     let _ = session.close().await;
-    Ok(Throughput { published: messages, recorded: count_recorded(&file)?, payload_bytes, publish_rate })
+    Ok(Throughput {
+        published: messages,
+        recorded: count_recorded(&file)?,
+        payload_bytes,
+        publish_rate,
+    })
 }
 
 async fn stack_cpu(exe: &Path, dir: &Path, seconds: f64) -> Result<StackCpu> {
@@ -163,28 +209,93 @@ async fn stack_cpu(exe: &Path, dir: &Path, seconds: f64) -> Result<StackCpu> {
     let (session, mut child) = start_logger(exe, robot, &file).await?;
     use push_proto::keys::Stream;
     let key = |s| push_proto::keys::stream(robot, s);
-    let state: TypedPublisher<msg::PushState> = TypedPublisher::declare(&session, key(Stream::State), Qos::State).await?;
-    let scan: TypedPublisher<msg::LaserScan> = TypedPublisher::declare(&session, key(Stream::Scan), Qos::Bulk).await?;
-    let cmd: TypedPublisher<msg::VelocityCommand> = TypedPublisher::declare(&session, key(Stream::CmdVel), Qos::Control).await?;
-    let diag: TypedPublisher<msg::ControllerDiagnostics> = TypedPublisher::declare(&session, key(Stream::MppiDiag), Qos::Bulk).await?;
-    let h = || Some(msg::Header { stamp_ns: now_ns(), seq: 0, frame_id: "world".into() });
-    let scan_msg = msg::LaserScan { header: h(), ranges: vec![4.2; 360], angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::PI / 180.0, range_min: 0.1, range_max: 10.0, ..Default::default() };
+    let state: TypedPublisher<msg::PushState> =
+        TypedPublisher::declare(&session, key(Stream::State), Qos::State).await?;
+    let scan: TypedPublisher<msg::LaserScan> =
+        TypedPublisher::declare(&session, key(Stream::Scan), Qos::Bulk).await?;
+    let cmd: TypedPublisher<msg::VelocityCommand> =
+        TypedPublisher::declare(&session, key(Stream::CmdVel), Qos::Control).await?;
+    let diag: TypedPublisher<msg::ControllerDiagnostics> =
+        TypedPublisher::declare(&session, key(Stream::MppiDiag), Qos::Bulk).await?;
+    let h = || {
+        Some(msg::Header {
+            stamp_ns: now_ns(),
+            seq: 0,
+            frame_id: "world".into(),
+        })
+    };
+    let scan_msg = msg::LaserScan {
+        header: h(),
+        ranges: vec![4.2; 360],
+        angle_min: -std::f32::consts::PI,
+        angle_increment: std::f32::consts::PI / 180.0,
+        range_min: 0.1,
+        range_max: 10.0,
+        ..Default::default()
+    };
     // Diagnostics as the MPPI service sends them: chosen + 8 sampled trajectories (T = 30, the
     // horizon when the README's logger figures were measured; the default is 40 now).
-    let traj = msg::Trajectory2D { robot: vec![msg::Pose2D { x: 1.0, y: 0.5, theta: 0.1 }; 30], object: vec![msg::Pose2D { x: 1.6, y: 0.5, theta: 0.1 }; 30], cost: 0.0, weight: 0.0 };
-    let diag_msg = msg::ControllerDiagnostics { header: h(), controller: "mppi".into(), chosen: Some(traj.clone()), samples: vec![traj; 8], cycle_ms: 35.0, ..Default::default() };
+    let traj = msg::Trajectory2D {
+        robot: vec![
+            msg::Pose2D {
+                x: 1.0,
+                y: 0.5,
+                theta: 0.1
+            };
+            30
+        ],
+        object: vec![
+            msg::Pose2D {
+                x: 1.6,
+                y: 0.5,
+                theta: 0.1
+            };
+            30
+        ],
+        cost: 0.0,
+        weight: 0.0,
+    };
+    let diag_msg = msg::ControllerDiagnostics {
+        header: h(),
+        controller: "mppi".into(),
+        chosen: Some(traj.clone()),
+        samples: vec![traj; 8],
+        cycle_ms: 35.0,
+        ..Default::default()
+    };
     let cpu0 = cpu_seconds(child.id())?;
     let start = Instant::now();
     let mut ticker = tokio::time::interval(Duration::from_secs_f64(1.0 / 120.0));
     let (mut n, mut published) = (0u64, 0u64);
     while start.elapsed().as_secs_f64() < seconds {
         ticker.tick().await;
-        state.put(&msg::PushState { header: h(), robot: Some(msg::RobotState::default()), object: Some(msg::ObjectState::default()), contact: None, episode: 1 }).await?;
+        state
+            .put(&msg::PushState {
+                header: h(),
+                robot: Some(msg::RobotState::default()),
+                object: Some(msg::ObjectState::default()),
+                contact: None,
+                episode: 1,
+            })
+            .await?;
         published += 1;
         if n % 12 == 0 {
-            scan.put(&msg::LaserScan { header: h(), ..scan_msg.clone() }).await?;
-            cmd.put(&msg::VelocityCommand { header: h(), v: 0.3, omega: 0.0 }).await?;
-            diag.put(&msg::ControllerDiagnostics { header: h(), ..diag_msg.clone() }).await?;
+            scan.put(&msg::LaserScan {
+                header: h(),
+                ..scan_msg.clone()
+            })
+            .await?;
+            cmd.put(&msg::VelocityCommand {
+                header: h(),
+                v: 0.3,
+                omega: 0.0,
+            })
+            .await?;
+            diag.put(&msg::ControllerDiagnostics {
+                header: h(),
+                ..diag_msg.clone()
+            })
+            .await?;
             published += 3;
         }
         n += 1;
@@ -194,18 +305,28 @@ async fn stack_cpu(exe: &Path, dir: &Path, seconds: f64) -> Result<StackCpu> {
     tokio::time::sleep(Duration::from_millis(500)).await;
     stop(&mut child)?;
     let _ = session.close().await;
-    Ok(StackCpu { seconds: wall, published, recorded: count_recorded(&file)?, cpu_percent_of_one_core: 100.0 * cpu / wall })
+    Ok(StackCpu {
+        seconds: wall,
+        published,
+        recorded: count_recorded(&file)?,
+        cpu_percent_of_one_core: 100.0 * cpu / wall,
+    })
 }
 
 /// Receives everything on `key` with arrival times; returns them after `pushctl replay` ends.
 async fn replay_into(exe: &Path, file: &Path, speed: &str, robot: &str) -> Result<Vec<u64>> {
     let endpoint = free_loopback_endpoint()?;
-    let session = MeshArgs::loopback(robot, "peer", std::slice::from_ref(&endpoint), &[]).open().await?;
+    let session = MeshArgs::loopback(robot, "peer", std::slice::from_ref(&endpoint), &[])
+        .open()
+        .await?;
     let arrivals: Arc<Mutex<Vec<u64>>> = Arc::new(Mutex::new(Vec::new()));
     let sink = arrivals.clone();
     // A raw subscriber: the timing of arrival is what is measured, not the payload.
     let _sub = session
-        .declare_subscriber(push_proto::keys::stream(robot, push_proto::keys::Stream::State))
+        .declare_subscriber(push_proto::keys::stream(
+            robot,
+            push_proto::keys::Stream::State,
+        ))
         .callback(move |_sample| {
             let t = now_ns();
             if let Ok(mut a) = sink.lock() {
@@ -241,33 +362,78 @@ async fn replay_timing(exe: &Path, dir: &Path, seconds: f64) -> Result<ReplayTim
         for i in 0..n {
             // 120 Hz with the jitter a real recording has (±1 ms, deterministic).
             let t = 1_000_000_000 + i * 8_333_333 + (i * 7919 % 2_000_000);
-            let m = msg::PushState { header: Some(msg::Header { stamp_ns: t, seq: i, frame_id: "world".into() }), robot: Some(msg::RobotState::default()), object: Some(msg::ObjectState::default()), contact: None, episode: 1 };
-            rec.write(&push_proto::keys::stream(robot, push_proto::keys::Stream::State), &m, t, t)?;
+            let m = msg::PushState {
+                header: Some(msg::Header {
+                    stamp_ns: t,
+                    seq: i,
+                    frame_id: "world".into(),
+                }),
+                robot: Some(msg::RobotState::default()),
+                object: Some(msg::ObjectState::default()),
+                contact: None,
+                episode: 1,
+            };
+            rec.write(
+                &push_proto::keys::stream(robot, push_proto::keys::Stream::State),
+                &m,
+                t,
+                t,
+            )?;
         }
         rec.finish()?;
     }
-    let recorded: Vec<u64> = (0..n).map(|i| 1_000_000_000 + i * 8_333_333 + (i * 7919 % 2_000_000)).collect();
+    let recorded: Vec<u64> = (0..n)
+        .map(|i| 1_000_000_000 + i * 8_333_333 + (i * 7919 % 2_000_000))
+        .collect();
     let at_1x = replay_into(exe, &file, "1", robot).await?;
-    let mut errors: Vec<f64> = at_1x.windows(2).zip(recorded.windows(2)).map(|(a, r)| ((a[1] - a[0]) as f64 - (r[1] - r[0]) as f64).abs() * 1e-6).collect();
+    let mut errors: Vec<f64> = at_1x
+        .windows(2)
+        .zip(recorded.windows(2))
+        .map(|(a, r)| ((a[1] - a[0]) as f64 - (r[1] - r[0]) as f64).abs() * 1e-6)
+        .collect();
     errors.sort_by(|a, b| a.total_cmp(b));
-    let pct = |p: f64| errors.get(((errors.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(f64::NAN);
+    let pct = |p: f64| {
+        errors
+            .get(((errors.len() as f64 - 1.0) * p).round() as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
     let at_max = replay_into(exe, &file, "max", robot).await?;
     let span = |v: &[u64]| v.last().zip(v.first()).map_or(0.0, |(l, f)| (l - f) as f64);
     let speed_max_factor = span(&recorded) / span(&at_max).max(1.0);
-    Ok(ReplayTiming { messages: n, interval_error_ms_p50: pct(0.5), interval_error_ms_p99: pct(0.99), received_1x: at_1x.len() as u64, speed_max_factor, received_max: at_max.len() as u64 })
+    Ok(ReplayTiming {
+        messages: n,
+        interval_error_ms_p50: pct(0.5),
+        interval_error_ms_p99: pct(0.99),
+        received_1x: at_1x.len() as u64,
+        speed_max_factor,
+        received_max: at_max.len() as u64,
+    })
 }
 
 async fn crash(exe: &Path, dir: &Path) -> Result<Crash> {
     let robot = "benchcrash";
     let file = dir.join("crash.mcap");
     let (session, mut child) = start_logger(exe, robot, &file).await?;
-    let publisher: TypedPublisher<msg::Goal> = TypedPublisher::declare(&session, push_proto::keys::stream(robot, push_proto::keys::Stream::Goal), Qos::Reliable).await?;
+    let publisher: TypedPublisher<msg::Goal> = TypedPublisher::declare(
+        &session,
+        push_proto::keys::stream(robot, push_proto::keys::Stream::Goal),
+        Qos::Reliable,
+    )
+    .await?;
     let mut sent = Vec::new();
     let start = Instant::now();
     let mut ticker = tokio::time::interval(Duration::from_millis(5));
     while start.elapsed() < Duration::from_secs(3) {
         ticker.tick().await;
-        publisher.put(&msg::Goal { header: None, x: sent.len() as f64, y: 0.0, tolerance: 0.0 }).await?;
+        publisher
+            .put(&msg::Goal {
+                header: None,
+                x: sent.len() as f64,
+                y: 0.0,
+                tolerance: 0.0,
+            })
+            .await?;
         sent.push(Instant::now());
     }
     let killed = Instant::now();
@@ -275,8 +441,14 @@ async fn crash(exe: &Path, dir: &Path) -> Result<Crash> {
     let _ = child.wait();
     let _ = session.close().await;
     let recovered = count_recorded(&file)?;
-    let lost_ms = sent.get(recovered as usize).map_or(0.0, |t| killed.duration_since(*t).as_secs_f64() * 1e3);
-    Ok(Crash { published: sent.len() as u64, recovered, lost_ms })
+    let lost_ms = sent
+        .get(recovered as usize)
+        .map_or(0.0, |t| killed.duration_since(*t).as_secs_f64() * 1e3);
+    Ok(Crash {
+        published: sent.len() as u64,
+        recovered,
+        lost_ms,
+    })
 }
 
 /// Runs the cases.
@@ -291,5 +463,10 @@ pub async fn bench_logger(out: &Path, messages: u64, seconds: f64) -> Result<Log
     let replay = replay_timing(&exe, out, seconds).await?;
     eprintln!("SIGKILL during recording ...");
     let crash = crash(&exe, out).await?;
-    Ok(LoggerBench { throughput, stack_cpu, replay, crash })
+    Ok(LoggerBench {
+        throughput,
+        stack_cpu,
+        replay,
+        crash,
+    })
 }

@@ -5,7 +5,9 @@
 
 use crate::plot::{color_name, line_plot, Series, BLUE, GREEN, RED};
 use anyhow::{Context, Result};
-use push_mocap::natnet::{Description, FrameOfData, ModelDef, RigidBody, RigidBodyDescription, Version};
+use push_mocap::natnet::{
+    Description, FrameOfData, ModelDef, RigidBody, RigidBodyDescription, Version,
+};
 use push_mocap::synth::{self, Accuracy, NeesConsistency, TruthConfig};
 use push_mocap::test_server::TestServer;
 use push_mocap::tracker::FilterConfig;
@@ -79,10 +81,24 @@ fn error_trace(filter: &FilterConfig, truth: &TruthConfig) -> Vec<(f64, f64)> {
     let sq: Vec<(f64, f64)> = frames
         .iter()
         .zip(&est)
-        .filter_map(|(f, e)| e.as_ref().map(|e| (f.t, (e.x[3] - f.truth[3]).powi(2) + (e.x[4] - f.truth[4]).powi(2))))
+        .filter_map(|(f, e)| {
+            e.as_ref().map(|e| {
+                (
+                    f.t,
+                    (e.x[3] - f.truth[3]).powi(2) + (e.x[4] - f.truth[4]).powi(2),
+                )
+            })
+        })
         .filter(|(t, _)| *t >= 1.0)
         .collect();
-    sq.chunks(12).map(|c| (c[c.len() / 2].0, 1e3 * (c.iter().map(|p| p.1).sum::<f64>() / c.len() as f64).sqrt())).collect()
+    sq.chunks(12)
+        .map(|c| {
+            (
+                c[c.len() / 2].0,
+                1e3 * (c.iter().map(|p| p.1).sum::<f64>() / c.len() as f64).sqrt(),
+            )
+        })
+        .collect()
 }
 
 fn frame_of(i: u64, bodies: usize, rate: f64) -> FrameOfData {
@@ -93,21 +109,57 @@ fn frame_of(i: u64, bodies: usize, rate: f64) -> FrameOfData {
             let s = synth::figure_eight(&truth, t + b as f64);
             // Mocap y-up: world (x, y) is mocap (x, −z); heading about mocap +y.
             let (h, w) = (0.5 * s[2]).sin_cos();
-            RigidBody { id: b as i32 + 1, position: [s[0] as f32, 0.2, -s[1] as f32], orientation: [0.0, h as f32, 0.0, w as f32], mean_error: 0.0003, params: 1 }
+            RigidBody {
+                id: b as i32 + 1,
+                position: [s[0] as f32, 0.2, -s[1] as f32],
+                orientation: [0.0, h as f32, 0.0, w as f32],
+                mean_error: 0.0003,
+                params: 1,
+            }
         })
         .collect();
-    FrameOfData { frame_number: i as i32, rigid_bodies, timestamp: t + 1.0, stamp_camera_mid_exposure: 1_000_000 + i * 83_333, stamp_data_received: 1_010_000 + i * 83_333, stamp_transmit: 1_020_000 + i * 83_333, ..FrameOfData::default() }
+    FrameOfData {
+        frame_number: i as i32,
+        rigid_bodies,
+        timestamp: t + 1.0,
+        stamp_camera_mid_exposure: 1_000_000 + i * 83_333,
+        stamp_data_received: 1_010_000 + i * 83_333,
+        stamp_transmit: 1_020_000 + i * 83_333,
+        ..FrameOfData::default()
+    }
 }
 
-async fn live(base: &MeshArgs, bodies: usize, rate: f64, seconds: f64) -> Result<(push_mocap::ServiceStats, u64, u64)> {
+async fn live(
+    base: &MeshArgs,
+    bodies: usize,
+    rate: f64,
+    seconds: f64,
+) -> Result<(push_mocap::ServiceStats, u64, u64)> {
     let names = ["husky", "box"];
     let model = ModelDef {
         descriptions: (0..bodies)
-            .map(|b| Description::RigidBody(RigidBodyDescription { name: names.get(b).map_or(format!("body{}", b + 1), |n| n.to_string()), id: b as i32 + 1, parent_id: -1, ..RigidBodyDescription::default() }))
+            .map(|b| {
+                Description::RigidBody(RigidBodyDescription {
+                    name: names
+                        .get(b)
+                        .map_or(format!("body{}", b + 1), |n| n.to_string()),
+                    id: b as i32 + 1,
+                    parent_id: -1,
+                    ..RigidBodyDescription::default()
+                })
+            })
             .collect(),
     };
-    let data_port = std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port();
-    let server = TestServer::start(SocketAddr::from((Ipv4Addr::LOCALHOST, 0)), Version::V4_1, model, data_port).await?;
+    let data_port = std::net::UdpSocket::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    let server = TestServer::start(
+        SocketAddr::from((Ipv4Addr::LOCALHOST, 0)),
+        Version::V4_1,
+        model,
+        data_port,
+    )
+    .await?;
     let mut cfg = MocapConfig::default();
     cfg.natnet.server = Ipv4Addr::LOCALHOST;
     cfg.natnet.local = Ipv4Addr::LOCALHOST;
@@ -118,19 +170,36 @@ async fn live(base: &MeshArgs, bodies: usize, rate: f64, seconds: f64) -> Result
     let mut mesh = MeshArgs::loopback(&base.robot, "peer", std::slice::from_ref(&endpoint), &[]);
     mesh.zenoh_config = base.zenoh_config.clone();
     let node = Node::start(&mesh, "mocap").await?;
-    let mut sub_mesh = MeshArgs::loopback(&base.robot, "client", &[], std::slice::from_ref(&endpoint));
+    let mut sub_mesh =
+        MeshArgs::loopback(&base.robot, "client", &[], std::slice::from_ref(&endpoint));
     sub_mesh.zenoh_config = base.zenoh_config.clone();
     let sub_session = sub_mesh.open_with_retry(Duration::from_secs(5)).await?;
     let received = Arc::new(AtomicU64::new(0));
     let counter = received.clone();
-    let _sub = CallbackSubscriber::declare(&sub_session, push_proto::keys::stream(&base.robot, Stream::MocapBodies), move |_: Received<msg::MocapFrame>| {
-        counter.fetch_add(1, Ordering::Relaxed);
-    })
+    let _sub = CallbackSubscriber::declare(
+        &sub_session,
+        push_proto::keys::stream(&base.robot, Stream::MocapBodies),
+        move |_: Received<msg::MocapFrame>| {
+            counter.fetch_add(1, Ordering::Relaxed);
+        },
+    )
     .await?;
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let service = {
         let cfg = cfg.clone();
-        async move { push_mocap::run(&node, cfg, push_mocap::Source::NatNet, push_mocap::Outputs::default(), async { let _ = stop_rx.await; }).await.map(|s| (s, node)) }
+        async move {
+            push_mocap::run(
+                &node,
+                cfg,
+                push_mocap::Source::NatNet,
+                push_mocap::Outputs::default(),
+                async {
+                    let _ = stop_rx.await;
+                },
+            )
+            .await
+            .map(|s| (s, node))
+        }
     };
     let streamer = async {
         let t0 = std::time::Instant::now();
@@ -161,24 +230,46 @@ async fn live(base: &MeshArgs, bodies: usize, rate: f64, seconds: f64) -> Result
 }
 
 /// Runs the benchmark and writes `out/bench.json`, `out/velocity_error.png` and `out/plot.md`.
-pub async fn run(mesh: &MeshArgs, runs: usize, bodies: usize, seconds: f64, out: &Path) -> Result<()> {
+pub async fn run(
+    mesh: &MeshArgs,
+    runs: usize,
+    bodies: usize,
+    seconds: f64,
+    out: &Path,
+) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let cfg = MocapConfig::default();
     let robot = cfg.robot_filter();
     let object = cfg.object_filter();
     let truth = TruthConfig::default();
-    let sliding = TruthConfig { heading_along_path: false, ..TruthConfig::default() };
+    let sliding = TruthConfig {
+        heading_along_path: false,
+        ..TruthConfig::default()
+    };
     let with = |f: FilterConfig, p: ProcessModel| FilterConfig { process: p, ..f };
     let mut models = Vec::new();
-    for p in [ProcessModel::ConstantVelocity, ProcessModel::CoordinatedTurn, ProcessModel::ConstantAcceleration] {
+    for p in [
+        ProcessModel::ConstantVelocity,
+        ProcessModel::CoordinatedTurn,
+        ProcessModel::ConstantAcceleration,
+    ] {
         models.push(case(&with(object, p), &truth, "robot figure-eight", runs));
         models.push(case(&with(robot, p), &truth, "robot figure-eight", runs));
-        models.push(case(&with(object, p), &sliding, "sliding box figure-eight", runs));
+        models.push(case(
+            &with(object, p),
+            &sliding,
+            "sliding box figure-eight",
+            runs,
+        ));
     }
     // The service's robot filter is one of the cases above (its own process model, non-holonomic).
     let main = models
         .iter()
-        .find(|m| m.process == robot.process && m.nonholonomic == robot.lateral_speed_sigma.is_some() && m.truth == "robot figure-eight")
+        .find(|m| {
+            m.process == robot.process
+                && m.nonholonomic == robot.lateral_speed_sigma.is_some()
+                && m.truth == "robot figure-eight"
+        })
         .context("the robot filter's case is missing")?;
     let (stats, sent, received) = live(mesh, bodies, 120.0, seconds).await?;
     let result = MocapBench {
@@ -198,12 +289,37 @@ pub async fn run(mesh: &MeshArgs, runs: usize, bodies: usize, seconds: f64, out:
         models,
     };
     let traces = [
-        (error_trace(&with(object, ProcessModel::ConstantVelocity), &truth), RED, "constant velocity"),
-        (error_trace(&with(robot, ProcessModel::CoordinatedTurn), &truth), GREEN, "coordinated turn + non-holonomic"),
-        (error_trace(&robot, &truth), BLUE, "constant acceleration + non-holonomic (service default)"),
+        (
+            error_trace(&with(object, ProcessModel::ConstantVelocity), &truth),
+            RED,
+            "constant velocity",
+        ),
+        (
+            error_trace(&with(robot, ProcessModel::CoordinatedTurn), &truth),
+            GREEN,
+            "coordinated turn + non-holonomic",
+        ),
+        (
+            error_trace(&robot, &truth),
+            BLUE,
+            "constant acceleration + non-holonomic (service default)",
+        ),
     ];
-    let series: Vec<Series> = traces.iter().map(|(p, c, n)| Series { points: p.clone(), color: *c, name: n }).collect();
-    line_plot(&out.join("velocity_error.png"), &series, (1.0, truth.duration), 60.0, 10.0)?;
+    let series: Vec<Series> = traces
+        .iter()
+        .map(|(p, c, n)| Series {
+            points: p.clone(),
+            color: *c,
+            name: n,
+        })
+        .collect();
+    line_plot(
+        &out.join("velocity_error.png"),
+        &series,
+        (1.0, truth.duration),
+        60.0,
+        10.0,
+    )?;
     let mut md = String::from("# velocity_error.png\n\nVelocity error of the robot filter on the figure-eight (seed 0, RMS over 0.1 s windows), t = 1..30 s on x, 0..60 mm/s on y, grid every 10 mm/s; the dropout is at 12.0–12.3 s.\n\n");
     for s in &series {
         md.push_str(&format!("- {}: {}\n", color_name(&s.color), s.name));

@@ -50,7 +50,13 @@ pub struct EpisodePlanner {
 impl EpisodePlanner {
     /// An empty map for a goal.
     pub fn new(config: PlannerConfig, goal: [f64; 2]) -> Self {
-        EpisodePlanner { planner: Planner::new(config), goal, corridor: None, plans: 0, last_error: None }
+        EpisodePlanner {
+            planner: Planner::new(config),
+            goal,
+            corridor: None,
+            plans: 0,
+            last_error: None,
+        }
     }
 
     /// One scan from the simulator; replans when needed. Returns whether the corridor changed.
@@ -58,7 +64,10 @@ impl EpisodePlanner {
         let scan = sim.scan();
         let s = sim.snapshot();
         let world = sim.world();
-        let update = self.planner.integrate_scan(&scan_rays(&scan, world), Some(&object_rect(world, s.object.pose)));
+        let update = self.planner.integrate_scan(
+            &scan_rays(&scan, world),
+            Some(&object_rect(world, s.object.pose)),
+        );
         let robot = [s.robot.pose.x, s.robot.pose.y];
         let object = [s.object.pose.x, s.object.pose.y];
         if replan_reason(self.corridor.as_deref(), &update.changes, robot, object).is_none() {

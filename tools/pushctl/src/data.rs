@@ -34,7 +34,11 @@ pub struct DatagenArgs {
 /// A progress bar for `n` items.
 pub fn bar(n: u64, what: &str) -> ProgressBar {
     let b = ProgressBar::new(n);
-    b.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({eta})").unwrap_or_else(|_| ProgressStyle::default_bar()).progress_chars("=> "));
+    b.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
     b.set_message(what.to_string());
     b
 }
@@ -42,8 +46,16 @@ pub fn bar(n: u64, what: &str) -> ProgressBar {
 /// `pushctl datagen`
 pub fn datagen(robot: &str, args: &DatagenArgs) -> Result<()> {
     let world = WorldConfig::load_or_default(args.world.as_deref())?;
-    let cfg = DatagenConfig { trajectories: args.trajectories, seed: args.seed, max_steps: args.max_steps, relative_heading_deg: args.relative_heading_deg, ..DatagenConfig::default() };
-    cfg.validate().map_err(|e| anyhow::anyhow!("datagen settings (--max-steps, --relative-heading-deg): {e}"))?;
+    let cfg = DatagenConfig {
+        trajectories: args.trajectories,
+        seed: args.seed,
+        max_steps: args.max_steps,
+        relative_heading_deg: args.relative_heading_deg,
+        ..DatagenConfig::default()
+    };
+    cfg.validate().map_err(|e| {
+        anyhow::anyhow!("datagen settings (--max-steps, --relative-heading-deg): {e}")
+    })?;
     let progress = bar(cfg.trajectories as u64, "collecting");
     let (trajectories, summary) = collect(&world, &cfg, |i| progress.set_position(i as u64));
     progress.finish_and_clear();
@@ -53,9 +65,15 @@ pub fn datagen(robot: &str, args: &DatagenArgs) -> Result<()> {
     let mut meta = BTreeMap::new();
     meta.insert("generator".into(), "pushctl datagen".into());
     meta.insert("version".into(), env!("CARGO_PKG_VERSION").into());
-    meta.insert("world".into(), args.world.as_ref().map_or("default".into(), |p| p.display().to_string()));
+    meta.insert(
+        "world".into(),
+        args.world
+            .as_ref()
+            .map_or("default".into(), |p| p.display().to_string()),
+    );
     meta.insert("config".into(), serde_json::to_string(&cfg)?);
-    write_dataset(&args.out, robot, &trajectories, meta).with_context(|| format!("writing {}", args.out.display()))?;
+    write_dataset(&args.out, robot, &trajectories, meta)
+        .with_context(|| format!("writing {}", args.out.display()))?;
     println!("{}", serde_json::to_string_pretty(&summary)?);
     println!("dataset written to {}", args.out.display());
     Ok(())

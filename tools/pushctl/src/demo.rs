@@ -67,32 +67,85 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         None => free_loopback_endpoint()?,
     };
     // The demo process is the mesh's router; every service connects to it.
-    let router = MeshArgs::loopback(&robot, "router", std::slice::from_ref(&endpoint), &[]).open().await.context("starting the demo mesh")?;
-    let child_flags = MeshArgs::loopback(&robot, "client", &[], std::slice::from_ref(&endpoint)).to_flags();
+    let router = MeshArgs::loopback(&robot, "router", std::slice::from_ref(&endpoint), &[])
+        .open()
+        .await
+        .context("starting the demo mesh")?;
+    let child_flags =
+        MeshArgs::loopback(&robot, "client", &[], std::slice::from_ref(&endpoint)).to_flags();
     let exe = std::env::current_exe().context("locating pushctl")?;
     let model = args.model.display().to_string();
     let goal = format!("{},{}", args.goal[0], args.goal[1]);
     let seed = args.seed.to_string();
-    let mut sim_cmd = vec!["sim".to_string(), "--clock".into(), "realtime".into(), "--seed".into(), seed.clone()];
+    let mut sim_cmd = vec![
+        "sim".to_string(),
+        "--clock".into(),
+        "realtime".into(),
+        "--seed".into(),
+        seed.clone(),
+    ];
     if let Some(w) = &args.world {
         sim_cmd.extend(["--world".into(), w.display().to_string()]);
     }
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     let recording = args.out.join("recording.mcap");
-    let world = push_sim::WorldConfig::load_or_default(args.world.as_deref()).context("loading the world")?;
+    let world = push_sim::WorldConfig::load_or_default(args.world.as_deref())
+        .context("loading the world")?;
     let mut services: Vec<(&str, Vec<String>)> = vec![
-        ("logger", vec!["log".into(), "record".into(), "--out".into(), recording.display().to_string()]),
-        ("model-server", vec!["model".into(), "serve".into(), model.clone()]),
-        ("mppi", vec!["mppi".into(), "--goal".into(), goal.clone(), "--remote-model".into(), "sim-box".into(), "--model".into(), model, "--seed".into(), seed]),
+        (
+            "logger",
+            vec![
+                "log".into(),
+                "record".into(),
+                "--out".into(),
+                recording.display().to_string(),
+            ],
+        ),
+        (
+            "model-server",
+            vec!["model".into(), "serve".into(), model.clone()],
+        ),
+        (
+            "mppi",
+            vec![
+                "mppi".into(),
+                "--goal".into(),
+                goal.clone(),
+                "--remote-model".into(),
+                "sim-box".into(),
+                "--model".into(),
+                model,
+                "--seed".into(),
+                seed,
+            ],
+        ),
         ("sim", sim_cmd),
     ];
     if !world.obstacles.is_empty() {
         let size = format!("{},{}", world.object.width, world.object.length);
-        services.insert(2, ("planner", vec!["planner".into(), "--goal".into(), goal, "--object-size".into(), size]));
+        services.insert(
+            2,
+            (
+                "planner",
+                vec![
+                    "planner".into(),
+                    "--goal".into(),
+                    goal,
+                    "--object-size".into(),
+                    size,
+                ],
+            ),
+        );
     }
     let mut children = Vec::new();
     for (name, cmd) in &services {
-        let child = tokio::process::Command::new(&exe).args(cmd).args(&child_flags).kill_on_drop(true).spawn().with_context(|| format!("starting {name}"))?;
+        let child = tokio::process::Command::new(&exe)
+            .args(cmd)
+            .args(&child_flags)
+            .kill_on_drop(true)
+            .spawn()
+            .with_context(|| format!("starting {name}"))?;
         println!("started {name} (pid {})", child.id().unwrap_or(0));
         children.push(child);
     }
@@ -101,14 +154,19 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
             bail!("{name} did not come up within 20 s");
         }
     }
-    let states: TypedSubscriber<msg::PushState> = TypedSubscriber::declare(&router, keys::stream(&robot, Stream::State)).await?;
-    let events: TypedSubscriber<msg::EpisodeEvent> = TypedSubscriber::declare(&router, keys::stream(&robot, Stream::Events)).await?;
+    let states: TypedSubscriber<msg::PushState> =
+        TypedSubscriber::declare(&router, keys::stream(&robot, Stream::State)).await?;
+    let events: TypedSubscriber<msg::EpisodeEvent> =
+        TypedSubscriber::declare(&router, keys::stream(&robot, Stream::Events)).await?;
     let start = Instant::now();
     let (mut robot_path, mut object_path) = (Vec::<Pose2>::new(), Vec::<Pose2>::new());
     let (mut lost, mut n_states) = (0u64, 0u64);
     let mut end = "timeout".to_string();
     let mut last_print = -1.0;
-    println!("{:>6} {:>8} {:>8} {:>8} {:>9}", "t [s]", "box x", "box y", "box θ", "to goal");
+    println!(
+        "{:>6} {:>8} {:>8} {:>8} {:>9}",
+        "t [s]", "box x", "box y", "box θ", "to goal"
+    );
     'outer: while start.elapsed().as_secs_f64() < args.time_limit {
         while let Some(s) = states.try_recv() {
             if let Some((r, o)) = push_state_from_msg(&s.msg) {
@@ -141,7 +199,13 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         let t = start.elapsed().as_secs_f64();
         if t - last_print >= 1.0 {
             if let Some(o) = object_path.last() {
-                println!("{t:>6.1} {:>8.3} {:>8.3} {:>8.3} {:>9.3}", o.x, o.y, o.theta, (o.x - args.goal[0]).hypot(o.y - args.goal[1]));
+                println!(
+                    "{t:>6.1} {:>8.3} {:>8.3} {:>8.3} {:>9.3}",
+                    o.x,
+                    o.y,
+                    o.theta,
+                    (o.x - args.goal[0]).hypot(o.y - args.goal[1])
+                );
                 last_print = t;
             }
         }
@@ -154,12 +218,18 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         }
     }
     for c in children.iter_mut() {
-        if tokio::time::timeout(Duration::from_secs(3), c.wait()).await.is_err() {
+        if tokio::time::timeout(Duration::from_secs(3), c.wait())
+            .await
+            .is_err()
+        {
             let _ = c.kill().await;
         }
     }
     let _ = router.close().await;
-    let (Some(first), Some(last)) = (object_path.first().copied(), object_path.last().copied()) else { bail!("no state received") };
+    let (Some(first), Some(last)) = (object_path.first().copied(), object_path.last().copied())
+    else {
+        bail!("no state received")
+    };
     let accuracy = (last.x - args.goal[0]).hypot(last.y - args.goal[1]);
     let result = DemoResult {
         goal: args.goal,
@@ -168,7 +238,10 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         accuracy_m: accuracy,
         time_s: elapsed,
         seed: args.seed,
-        world: args.world.as_ref().map_or("default".into(), |p| p.display().to_string()),
+        world: args
+            .world
+            .as_ref()
+            .map_or("default".into(), |p| p.display().to_string()),
         object_start: first,
         object_end: last,
         path_object_m: push_models::path_length(&object_path),
@@ -177,14 +250,31 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         states_received: n_states,
         recording: recording.display().to_string(),
     };
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    std::fs::write(args.out.join("result.json"), serde_json::to_string_pretty(&result)?)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::write(
+        args.out.join("result.json"),
+        serde_json::to_string_pretty(&result)?,
+    )?;
     let obstacles = crate::clutter::obstacle_rects(&world);
     trajectory_plot(
         &args.out.join("trajectory.png"),
-        &TrajectoryPlot { robot: &robot_path, object: &object_path, goal: args.goal, box_half: [world.object.half_x(), world.object.half_y()], outline_every: 10, obstacles: &obstacles, corridor: &[], extra_objects: &[], extra_robots: &[] },
+        &TrajectoryPlot {
+            robot: &robot_path,
+            object: &object_path,
+            goal: args.goal,
+            box_half: [world.object.half_x(), world.object.half_y()],
+            outline_every: 10,
+            obstacles: &obstacles,
+            corridor: &[],
+            extra_objects: &[],
+            extra_robots: &[],
+        },
     )?;
-    println!("recording: {} (pushctl log info / pushctl replay)", recording.display());
+    println!(
+        "recording: {} (pushctl log info / pushctl replay)",
+        recording.display()
+    );
     println!(
         "{}: box at ({:.3}, {:.3}), {:.3} m from the goal after {:.1} s; result in {}",
         if result.success { "success" } else { "failure" },

@@ -3,6 +3,7 @@
 //! method (and per-step CSV traces with `--traces`). `--mesh` drives the same episodes through the
 //! services instead (`eval_mesh.rs`).
 
+use crate::clutter::EpisodePlanner;
 use crate::plot::{trajectory_plot, TrajectoryPlot};
 use anyhow::{bail, Context, Result};
 use push_models::ensemble::load;
@@ -12,10 +13,9 @@ use push_mppi::costs::TERMS;
 use push_mppi::episode::{EpisodeRules, EpisodeTracker};
 use push_mppi::krivic::{Krivic, KrivicConfig};
 use push_mppi::{Mppi, MppiConfig};
+use push_planner::PlannerConfig;
 use push_sim::physics::{robot_pose_in_contact, ContactStatus, SimEvent};
 use push_sim::{Simulator, WorldConfig};
-use crate::clutter::EpisodePlanner;
-use push_planner::PlannerConfig;
 use rand::SeedableRng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -60,7 +60,10 @@ pub struct Suite {
 impl Suite {
     /// The world of goal `i`.
     pub fn world_of(&self, i: usize) -> Option<&Path> {
-        self.goal_worlds.get(i).or(self.world.as_ref()).map(|p| p.as_path())
+        self.goal_worlds
+            .get(i)
+            .or(self.world.as_ref())
+            .map(|p| p.as_path())
     }
 }
 
@@ -188,7 +191,10 @@ pub struct Stat {
 fn stat(v: &[f64]) -> Stat {
     let n = v.len().max(1) as f64;
     let mean = v.iter().sum::<f64>() / n;
-    Stat { mean, std: (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt() }
+    Stat {
+        mean,
+        std: (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt(),
+    }
 }
 
 /// Aggregate per goal and method.
@@ -238,14 +244,23 @@ struct Results {
 pub fn load_suite(name: &str) -> Result<Suite> {
     let text = match BUILTIN.iter().find(|(n, _)| *n == name) {
         Some((_, t)) => t.to_string(),
-        None => std::fs::read_to_string(name).with_context(|| format!("suite {name:?} is neither built in ({}) nor a readable file", BUILTIN.iter().map(|b| b.0).collect::<Vec<_>>().join(", ")))?,
+        None => std::fs::read_to_string(name).with_context(|| {
+            format!(
+                "suite {name:?} is neither built in ({}) nor a readable file",
+                BUILTIN.iter().map(|b| b.0).collect::<Vec<_>>().join(", ")
+            )
+        })?,
     };
     let suite: Suite = toml::from_str(&text).with_context(|| format!("suite {name}"))?;
     if suite.goals.is_empty() || suite.thresholds.is_empty() || suite.runs == 0 {
         bail!("suite {name}: needs goals, thresholds and runs > 0");
     }
     if !suite.goal_worlds.is_empty() && suite.goal_worlds.len() != suite.goals.len() {
-        bail!("suite {name}: {} goal_worlds for {} goals", suite.goal_worlds.len(), suite.goals.len());
+        bail!(
+            "suite {name}: {} goal_worlds for {} goals",
+            suite.goal_worlds.len(),
+            suite.goals.len()
+        );
     }
     Ok(suite)
 }
@@ -266,7 +281,14 @@ pub fn initial_poses(world: &WorldConfig, init: &Initial, seed: u64) -> (Pose2, 
 /// in-process). Ends when the episode rules say so, contact is lost or, in a world with obstacles,
 /// robot or box touches one. With `planner` settings the planner runs on every scan (Sec 4.1.3)
 /// and hands its corridor to the controller.
-pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usize, controller: &mut dyn Controller, planner: Option<PlannerConfig>) -> RunRecord {
+pub fn run_episode(
+    world: &WorldConfig,
+    suite: &Suite,
+    goal: [f64; 2],
+    run: usize,
+    controller: &mut dyn Controller,
+    planner: Option<PlannerConfig>,
+) -> RunRecord {
     let seed = suite.seed + run as u64;
     let (robot0, object0) = initial_poses(world, &suite.initial, seed);
     let mut sim = Simulator::new(world.clone(), seed);
@@ -276,7 +298,10 @@ pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usiz
     let mut clutter = planner.map(|cfg| EpisodePlanner::new(cfg, goal));
     let mut first_corridor: Vec<[f64; 3]> = Vec::new();
     let mut collision = false;
-    let rules = EpisodeRules { time_limit: suite.time_limit, ..EpisodeRules::default() };
+    let rules = EpisodeRules {
+        time_limit: suite.time_limit,
+        ..EpisodeRules::default()
+    };
     let mut tracker = EpisodeTracker::new(rules);
     let (mut robot_path, mut object_path) = (vec![robot0], vec![object0]);
     let mut commands = Vec::new();
@@ -292,7 +317,11 @@ pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usiz
         if let Some(p) = clutter.as_mut() {
             if sim.scan_due() && p.on_scan(&mut sim) {
                 if first_corridor.is_empty() {
-                    first_corridor = p.corridor.as_ref().map(|f| f.points.iter().map(|q| [q.x, q.y, q.radius]).collect()).unwrap_or_default();
+                    first_corridor = p
+                        .corridor
+                        .as_ref()
+                        .map(|f| f.points.iter().map(|q| [q.x, q.y, q.radius]).collect())
+                        .unwrap_or_default();
                 }
                 controller.set_corridor(p.corridor.clone());
             }
@@ -301,23 +330,44 @@ pub fn run_episode(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usiz
         commands.push(command);
         if let Some(r) = controller.last_report() {
             // The lowest sample cost is the best sample's total.
-            costs.push((r.v_max, r.terms.iter().map(|t| t.best).chain([r.min_cost]).collect()));
+            costs.push((
+                r.v_max,
+                r.terms.iter().map(|t| t.best).chain([r.min_cost]).collect(),
+            ));
         }
         let events = sim.step(command);
         let after = sim.snapshot();
         robot_path.push(after.robot.pose);
         object_path.push(after.object.pose);
-        if events.iter().any(|e| matches!(e, SimEvent::Collision { .. })) {
+        if events
+            .iter()
+            .any(|e| matches!(e, SimEvent::Collision { .. }))
+        {
             collision = true;
             outcome = "collision".to_string();
             break;
         }
-        if events.iter().any(|e| matches!(e, SimEvent::ContactLost { .. })) {
+        if events
+            .iter()
+            .any(|e| matches!(e, SimEvent::ContactLost { .. }))
+        {
             outcome = "contact_lost".to_string();
             break;
         }
     }
-    let mut rec = finish(suite, goal, controller.name(), run, seed, outcome, sim.snapshot().status, robot_path, object_path, commands, sim.time());
+    let mut rec = finish(
+        suite,
+        goal,
+        controller.name(),
+        run,
+        seed,
+        outcome,
+        sim.snapshot().status,
+        robot_path,
+        object_path,
+        commands,
+        sim.time(),
+    );
     rec.collision = collision;
     rec.plans = clutter.as_ref().map_or(0, |p| p.plans);
     rec.corridor = first_corridor;
@@ -341,8 +391,13 @@ pub(crate) fn finish(
 ) -> RunRecord {
     let last = object_path.last().copied().unwrap_or_default();
     let accuracy = (last.x - goal[0]).hypot(last.y - goal[1]);
-    let ok = !matches!(outcome.as_str(), "contact_lost" | "timeout" | "collision") && status == ContactStatus::OnBumper;
-    let success_at: Vec<bool> = suite.thresholds.iter().map(|t| ok && accuracy < *t).collect();
+    let ok = !matches!(outcome.as_str(), "contact_lost" | "timeout" | "collision")
+        && status == ContactStatus::OnBumper;
+    let success_at: Vec<bool> = suite
+        .thresholds
+        .iter()
+        .map(|t| ok && accuracy < *t)
+        .collect();
     RunRecord {
         goal,
         method: method.into(),
@@ -370,10 +425,14 @@ pub(crate) fn finish(
 /// top sampled speed and the cost terms of its lowest-cost sample (`cost_<term>`), which show
 /// what holds a controller still.
 fn write_trace(path: &Path, run: &RunRecord, dt: f64) -> Result<()> {
-    let mut out = String::from("t,robot_x,robot_y,robot_theta,object_x,object_y,object_theta,v,omega,y_r,theta_r_rel");
+    let mut out = String::from(
+        "t,robot_x,robot_y,robot_theta,object_x,object_y,object_theta,v,omega,y_r,theta_r_rel",
+    );
     if !run.costs.is_empty() {
         out.push_str(",v_max");
-        TERMS.iter().for_each(|t| out.push_str(&format!(",cost_{t}")));
+        TERMS
+            .iter()
+            .for_each(|t| out.push_str(&format!(",cost_{t}")));
     }
     out.push('\n');
     for (i, (r, o)) in run.robot_path.iter().zip(&run.object_path).enumerate() {
@@ -381,7 +440,20 @@ fn write_trace(path: &Path, run: &RunRecord, dt: f64) -> Result<()> {
         let (s, co) = o.theta.sin_cos();
         let y_r = -(r.x - o.x) * s + (r.y - o.y) * co;
         let rel = wrap_angle(r.theta - o.theta);
-        out.push_str(&format!("{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4}", i as f64 * dt, r.x, r.y, r.theta, o.x, o.y, o.theta, c.v, c.omega, y_r, rel));
+        out.push_str(&format!(
+            "{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4}",
+            i as f64 * dt,
+            r.x,
+            r.y,
+            r.theta,
+            o.x,
+            o.y,
+            o.theta,
+            c.v,
+            c.omega,
+            y_r,
+            rel
+        ));
         if !run.costs.is_empty() {
             // The last pose has no cycle after it: empty cells.
             match run.costs.get(i) {
@@ -405,7 +477,9 @@ fn aggregate(suite: &Suite, goal: [f64; 2], method: &str, runs: &[&RunRecord]) -
         method: method.into(),
         runs: runs.len(),
         success_rate: runs.iter().filter(|r| r.success).count() as f64 / n,
-        success_rate_at: (0..suite.thresholds.len()).map(|i| runs.iter().filter(|r| r.success_at[i]).count() as f64 / n).collect(),
+        success_rate_at: (0..suite.thresholds.len())
+            .map(|i| runs.iter().filter(|r| r.success_at[i]).count() as f64 / n)
+            .collect(),
         accuracy_m: f(|r| r.accuracy_m),
         time_s: f(|r| r.time_s),
         path_object_m: f(|r| r.path_object_m),
@@ -416,7 +490,8 @@ fn aggregate(suite: &Suite, goal: [f64; 2], method: &str, runs: &[&RunRecord]) -
 
 /// The MPPI settings of an evaluation: the file (or the defaults), then the flags.
 fn mppi_settings(args: &EvalArgs) -> Result<MppiConfig> {
-    let mut cfg: MppiConfig = push_mppi::read_settings(args.mppi_config.as_deref(), "MPPI settings")?;
+    let mut cfg: MppiConfig =
+        push_mppi::read_settings(args.mppi_config.as_deref(), "MPPI settings")?;
     if let Some(p) = &args.weights {
         cfg.weights = push_mppi::read_settings(Some(p), "weights")?;
     }
@@ -425,10 +500,13 @@ fn mppi_settings(args: &EvalArgs) -> Result<MppiConfig> {
     cfg.lambda = args.lambda.unwrap_or(cfg.lambda);
     cfg.noise_correlation = args.correlation.unwrap_or(cfg.noise_correlation);
     if let Some(s) = &args.sigma {
-        let [sv, sw] = s[..] else { bail!("--sigma takes two values: Σv,Σω") };
+        let [sv, sw] = s[..] else {
+            bail!("--sigma takes two values: Σv,Σω")
+        };
         cfg.sigma = [sv, sw];
     }
-    cfg.validate().map_err(|e| anyhow::anyhow!("MPPI settings: {e}"))?;
+    cfg.validate()
+        .map_err(|e| anyhow::anyhow!("MPPI settings: {e}"))?;
     Ok(cfg)
 }
 
@@ -439,21 +517,40 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         suite.runs = r;
     }
     let worlds: Vec<WorldConfig> = (0..suite.goals.len())
-        .map(|i| WorldConfig::load_or_default(suite.world_of(i)).with_context(|| format!("world of goal {i}")))
+        .map(|i| {
+            WorldConfig::load_or_default(suite.world_of(i))
+                .with_context(|| format!("world of goal {i}"))
+        })
         .collect::<Result<_>>()?;
     let world = &worlds[0];
     let planner_cfg = push_planner::read_config(suite.planner.as_deref())?;
     // The planner runs in worlds with obstacles.
     let planner_of = |i: usize| (!worlds[i].obstacles.is_empty()).then_some(planner_cfg);
-    let ensemble = if args.methods.iter().any(|m| m == "mppi") { Some(load(&args.model).with_context(|| format!("loading {}", args.model.display()))?.0) } else { None };
+    let ensemble = if args.methods.iter().any(|m| m == "mppi") {
+        Some(
+            load(&args.model)
+                .with_context(|| format!("loading {}", args.model.display()))?
+                .0,
+        )
+    } else {
+        None
+    };
     for m in &args.methods {
         if !matches!(m.as_str(), "mppi" | "krivic") {
             bail!("unknown method {m:?}: expected mppi or krivic");
         }
     }
     let base = mppi_settings(args)?;
-    let krivic: KrivicConfig = push_mppi::read_settings(args.krivic_config.as_deref(), "Krivic settings")?;
-    let jobs: Vec<(String, usize, usize)> = args.methods.iter().flat_map(|m| (0..suite.goals.len()).flat_map(move |g| (0..suite.runs).map(move |r| (m.clone(), g, r)))).collect();
+    let krivic: KrivicConfig =
+        push_mppi::read_settings(args.krivic_config.as_deref(), "Krivic settings")?;
+    let jobs: Vec<(String, usize, usize)> = args
+        .methods
+        .iter()
+        .flat_map(|m| {
+            (0..suite.goals.len())
+                .flat_map(move |g| (0..suite.runs).map(move |r| (m.clone(), g, r)))
+        })
+        .collect();
     let bar = crate::data::bar(jobs.len() as u64, "episodes");
     if args.mesh {
         if let Some(m) = args.methods.iter().find(|m| *m != "mppi") {
@@ -468,8 +565,17 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         let mut runs = Vec::new();
         for (_, gi, r) in &jobs {
             let g = &suite.goals[*gi];
-            let rec = tokio::task::block_in_place(|| tokio::runtime::Handle::current().block_on(crate::eval_mesh::run_episode_mesh(&worlds[*gi], &suite, *g, *r, base, ensemble)))
-                .with_context(|| format!("run {r} to ({}, {}) over the mesh", g[0], g[1]))?;
+            let rec = tokio::task::block_in_place(|| {
+                tokio::runtime::Handle::current().block_on(crate::eval_mesh::run_episode_mesh(
+                    &worlds[*gi],
+                    &suite,
+                    *g,
+                    *r,
+                    base,
+                    ensemble,
+                ))
+            })
+            .with_context(|| format!("run {r} to ({}, {}) over the mesh", g[0], g[1]))?;
             bar.inc(1);
             runs.push(rec);
         }
@@ -483,9 +589,28 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                     ("mppi", Some(e)) => {
                         let cfg = MppiConfig { seed, ..base };
                         let mppi = Mppi::new(cfg, world.robot.limits);
-                        run_episode(world, &suite, g, *r, &mut MppiController { mppi, ensemble: e, substeps: world.physics.substeps as usize, last: None }, planner_of(*gi))
+                        run_episode(
+                            world,
+                            &suite,
+                            g,
+                            *r,
+                            &mut MppiController {
+                                mppi,
+                                ensemble: e,
+                                substeps: world.physics.substeps as usize,
+                                last: None,
+                            },
+                            planner_of(*gi),
+                        )
                     }
-                    _ => run_episode(world, &suite, g, *r, &mut Krivic::new(krivic, world.robot.limits), planner_of(*gi)),
+                    _ => run_episode(
+                        world,
+                        &suite,
+                        g,
+                        *r,
+                        &mut Krivic::new(krivic, world.robot.limits),
+                        planner_of(*gi),
+                    ),
                 };
                 bar.inc(1);
                 rec
@@ -494,34 +619,63 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     };
     bar.finish_and_clear();
     let mut results = Vec::new();
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     for m in &args.methods {
         for (gi, g) in suite.goals.iter().enumerate() {
-            let these: Vec<&RunRecord> = runs.iter().filter(|r| &r.method == m && r.goal == *g).collect();
+            let these: Vec<&RunRecord> = runs
+                .iter()
+                .filter(|r| &r.method == m && r.goal == *g)
+                .collect();
             results.push(aggregate(&suite, *g, m, &these));
-            plot_goal(&args.out.join(format!("{}_{}_{}.png", m, g[0], g[1])), &these, &worlds[gi], *g)?;
+            plot_goal(
+                &args.out.join(format!("{}_{}_{}.png", m, g[0], g[1])),
+                &these,
+                &worlds[gi],
+                *g,
+            )?;
         }
     }
     if args.traces {
         let dir = args.out.join("traces");
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
         for r in &runs {
-            write_trace(&dir.join(format!("{}_{}_{}_{}.csv", r.method, r.goal[0], r.goal[1], r.run)), r, world.physics.control_dt)?;
+            write_trace(
+                &dir.join(format!(
+                    "{}_{}_{}_{}.csv",
+                    r.method, r.goal[0], r.goal[1], r.run
+                )),
+                r,
+                world.physics.control_dt,
+            )?;
         }
     }
     let report = Results {
         suite: suite.name.clone(),
         threshold_m: suite.thresholds[0],
         thresholds_m: suite.thresholds.clone(),
-        world: suite.world.as_ref().map_or("default".into(), |p| p.display().to_string()),
-        goal_worlds: suite.goal_worlds.iter().map(|p| p.display().to_string()).collect(),
-        planner: worlds.iter().any(|w| !w.obstacles.is_empty()).then_some(planner_cfg),
+        world: suite
+            .world
+            .as_ref()
+            .map_or("default".into(), |p| p.display().to_string()),
+        goal_worlds: suite
+            .goal_worlds
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect(),
+        planner: worlds
+            .iter()
+            .any(|w| !w.obstacles.is_empty())
+            .then_some(planner_cfg),
         mppi: args.methods.iter().any(|m| m == "mppi").then_some(base),
         krivic: args.methods.iter().any(|m| m == "krivic").then_some(krivic),
         results: results.clone(),
         runs,
     };
-    std::fs::write(args.out.join("results.json"), serde_json::to_string_pretty(&report)?)?;
+    std::fs::write(
+        args.out.join("results.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
     let md = markdown(&suite, &results);
     std::fs::write(args.out.join("results.md"), &md)?;
     println!("{md}");
@@ -551,7 +705,10 @@ fn plot_goal(path: &Path, runs: &[&RunRecord], world: &WorldConfig, goal: [f64; 
 }
 
 fn markdown(suite: &Suite, results: &[Aggregate]) -> String {
-    let mut md = format!("# {} ({} runs per goal, default world unless stated)\n\n", suite.name, suite.runs);
+    let mut md = format!(
+        "# {} ({} runs per goal, default world unless stated)\n\n",
+        suite.name, suite.runs
+    );
     md += &format!(
         "| goal | method | success @{} m | success @{} m | accuracy [m] | time [s] | object path [m] | robot path [m] | collisions |\n|---|---|---|---|---|---|---|---|---|\n",
         suite.thresholds[0],

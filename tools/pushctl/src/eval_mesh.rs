@@ -15,7 +15,10 @@ use push_mppi::service::ServiceConfig;
 use push_mppi::MppiConfig;
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
-use push_proto::node::{free_loopback_endpoint, query, wait_for_service, MeshArgs, Node, Qos, Sequencer, TypedPublisher, TypedSubscriber};
+use push_proto::node::{
+    free_loopback_endpoint, query, wait_for_service, MeshArgs, Node, Qos, Sequencer,
+    TypedPublisher, TypedSubscriber,
+};
 use push_sim::clock::ClockKind;
 use push_sim::physics::ContactStatus;
 use push_sim::{Simulator, WorldConfig};
@@ -30,7 +33,14 @@ fn wall_limit(suite: &Suite) -> Duration {
 }
 
 /// One episode through the services. Runs must be sequential (each starts its own services).
-pub async fn run_episode_mesh(world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usize, mppi: MppiConfig, ensemble: &Ensemble) -> Result<RunRecord> {
+pub async fn run_episode_mesh(
+    world: &WorldConfig,
+    suite: &Suite,
+    goal: [f64; 2],
+    run: usize,
+    mppi: MppiConfig,
+    ensemble: &Ensemble,
+) -> Result<RunRecord> {
     let seed = suite.seed + run as u64;
     let (robot0, object0) = initial_poses(world, &suite.initial, seed);
     let endpoint = free_loopback_endpoint()?;
@@ -54,7 +64,10 @@ pub async fn run_episode_mesh(world: &WorldConfig, suite: &Suite, goal: [f64; 2]
     let mppi_node = Node::start(&join, "mppi").await?;
     let cfg = ServiceConfig {
         mppi: MppiConfig { seed, ..mppi },
-        rules: EpisodeRules { time_limit: suite.time_limit, ..EpisodeRules::default() },
+        rules: EpisodeRules {
+            time_limit: suite.time_limit,
+            ..EpisodeRules::default()
+        },
         remote_model: None,
         goal: None,
         state_timeout: 0.25,
@@ -79,23 +92,53 @@ pub async fn run_episode_mesh(world: &WorldConfig, suite: &Suite, goal: [f64; 2]
     result
 }
 
-async fn drive(session: &push_proto::zenoh::Session, world: &WorldConfig, suite: &Suite, goal: [f64; 2], run: usize, seed: u64, start: (Pose2, Pose2)) -> Result<RunRecord> {
+async fn drive(
+    session: &push_proto::zenoh::Session,
+    world: &WorldConfig,
+    suite: &Suite,
+    goal: [f64; 2],
+    run: usize,
+    seed: u64,
+    start: (Pose2, Pose2),
+) -> Result<RunRecord> {
     for service in ["sim", "mppi"] {
         if !wait_for_service(session, ROBOT, service, Duration::from_secs(10)).await {
             bail!("{service} did not come up on the loopback mesh");
         }
     }
-    let states: TypedSubscriber<msg::PushState> = TypedSubscriber::declare(session, keys::stream(ROBOT, Stream::State)).await?;
-    let events: TypedSubscriber<msg::EpisodeEvent> = TypedSubscriber::declare(session, keys::stream(ROBOT, Stream::Events)).await?;
-    let goal_pub: TypedPublisher<msg::Goal> = TypedPublisher::declare(session, keys::stream(ROBOT, Stream::Goal), Qos::Reliable).await?;
-    let pose = |p: Pose2| Some(msg::Pose2D { x: p.x, y: p.y, theta: p.theta });
+    let states: TypedSubscriber<msg::PushState> =
+        TypedSubscriber::declare(session, keys::stream(ROBOT, Stream::State)).await?;
+    let events: TypedSubscriber<msg::EpisodeEvent> =
+        TypedSubscriber::declare(session, keys::stream(ROBOT, Stream::Events)).await?;
+    let goal_pub: TypedPublisher<msg::Goal> =
+        TypedPublisher::declare(session, keys::stream(ROBOT, Stream::Goal), Qos::Reliable).await?;
+    let pose = |p: Pose2| {
+        Some(msg::Pose2D {
+            x: p.x,
+            y: p.y,
+            theta: p.theta,
+        })
+    };
     let mut seq = Sequencer::default();
-    let reset = msg::ResetRequest { header: Some(seq.header(0, "world")), seed, has_start: true, robot: pose(start.0), object: pose(start.1) };
+    let reset = msg::ResetRequest {
+        header: Some(seq.header(0, "world")),
+        seed,
+        has_start: true,
+        robot: pose(start.0),
+        object: pose(start.1),
+    };
     // The liveliness token comes up with the node, the reset queryable a moment later: retry
     // (bounded) until the simulator answers.
     let mut tries = 0;
     let reply: msg::ResetReply = loop {
-        match query(session, &keys::stream(ROBOT, Stream::SimReset), &reset, Duration::from_secs(5)).await {
+        match query(
+            session,
+            &keys::stream(ROBOT, Stream::SimReset),
+            &reset,
+            Duration::from_secs(5),
+        )
+        .await
+        {
             Ok(r) => break r,
             Err(e) if tries < 50 => {
                 tries += 1;
@@ -109,7 +152,14 @@ async fn drive(session: &push_proto::zenoh::Session, world: &WorldConfig, suite:
         bail!("reset refused: {}", reply.error);
     }
     let episode = reply.episode;
-    goal_pub.put(&msg::Goal { header: Some(seq.header(0, "world")), x: goal[0], y: goal[1], tolerance: 0.0 }).await?;
+    goal_pub
+        .put(&msg::Goal {
+            header: Some(seq.header(0, "world")),
+            x: goal[0],
+            y: goal[1],
+            tolerance: 0.0,
+        })
+        .await?;
 
     let mut steps: Vec<Step> = Vec::new();
     let deadline = tokio::time::Instant::now() + wall_limit(suite);
@@ -139,14 +189,22 @@ async fn drive(session: &push_proto::zenoh::Session, world: &WorldConfig, suite:
     // it (the stop command steps the lockstep simulator once more) are not part of the run. The
     // event may overtake its state on the wire, so wait for it briefly.
     let at = at.context("end-of-episode event without the object pose")?;
-    let is_end = |st: &Step| st.object.x == at.x && st.object.y == at.y && st.object.theta == at.theta;
+    let is_end =
+        |st: &Step| st.object.x == at.x && st.object.y == at.y && st.object.theta == at.theta;
     let until = tokio::time::Instant::now() + Duration::from_secs(2);
     while !steps.iter().any(is_end) && tokio::time::Instant::now() < until {
-        if let Some(step) = states.recv_timeout(Duration::from_millis(200)).await.and_then(|s| Step::of(&s.msg, episode)) {
+        if let Some(step) = states
+            .recv_timeout(Duration::from_millis(200))
+            .await
+            .and_then(|s| Step::of(&s.msg, episode))
+        {
             steps.push(step);
         }
     }
-    let end = steps.iter().position(is_end).context("the episode's last state never arrived")?;
+    let end = steps
+        .iter()
+        .position(is_end)
+        .context("the episode's last state never arrived")?;
     steps.truncate(end + 1);
     let last = steps.last().context("no state recorded")?;
     let half = world.robot.bumper_half_angle_deg.to_radians();
@@ -162,7 +220,19 @@ async fn drive(session: &push_proto::zenoh::Session, world: &WorldConfig, suite:
     let time = (last.stamp_ns as f64 / 1e9 / dt).round() * dt;
     let robot_path = steps.iter().map(|s| s.robot).collect();
     let object_path = steps.iter().map(|s| s.object).collect();
-    Ok(finish(suite, goal, "mppi", run, seed, outcome, status, robot_path, object_path, Vec::new(), time))
+    Ok(finish(
+        suite,
+        goal,
+        "mppi",
+        run,
+        seed,
+        outcome,
+        status,
+        robot_path,
+        object_path,
+        Vec::new(),
+        time,
+    ))
 }
 
 /// One recorded state of the episode.
@@ -179,6 +249,11 @@ impl Step {
             return None;
         }
         let (r, o) = push_state_from_msg(m)?;
-        Some(Step { robot: r.pose, object: o.pose, stamp_ns: m.header.as_ref().map_or(0, |h| h.stamp_ns), contact: m.contact.clone() })
+        Some(Step {
+            robot: r.pose,
+            object: o.pose,
+            stamp_ns: m.header.as_ref().map_or(0, |h| h.stamp_ns),
+            contact: m.contact.clone(),
+        })
     }
 }

@@ -57,14 +57,20 @@ pub struct ServiceSection {
 
 /// Parses a launch file.
 pub fn load(path: &Path) -> Result<LaunchFile> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading launch file {}", path.display()))?;
-    let file: LaunchFile = toml::from_str(&text).with_context(|| format!("launch file {}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading launch file {}", path.display()))?;
+    let file: LaunchFile =
+        toml::from_str(&text).with_context(|| format!("launch file {}", path.display()))?;
     if file.services.is_empty() {
         bail!("launch file {}: no [[service]]", path.display());
     }
     for s in &file.services {
         if s.command.is_empty() {
-            bail!("launch file {}: service {:?} has an empty command", path.display(), s.name);
+            bail!(
+                "launch file {}: service {:?} has an empty command",
+                path.display(),
+                s.name
+            );
         }
     }
     Ok(file)
@@ -86,20 +92,44 @@ fn terminate(r: &Running) {
 /// Runs the launch file until Ctrl-C, SIGTERM, `--seconds`, or a service exits.
 pub async fn run(cli_mesh: &MeshArgs, args: &LaunchArgs) -> Result<()> {
     let file = load(&args.file)?;
-    let robot = if cli_mesh.robot != push_proto::keys::DEFAULT_ROBOT { cli_mesh.robot.clone() } else { file.mesh.robot.clone() };
-    let mut router_mesh = MeshArgs::loopback(&robot, "router", std::slice::from_ref(&file.mesh.listen), &[]);
+    let robot = if cli_mesh.robot != push_proto::keys::DEFAULT_ROBOT {
+        cli_mesh.robot.clone()
+    } else {
+        file.mesh.robot.clone()
+    };
+    let mut router_mesh = MeshArgs::loopback(
+        &robot,
+        "router",
+        std::slice::from_ref(&file.mesh.listen),
+        &[],
+    );
     router_mesh.zenoh_config = cli_mesh.zenoh_config.clone();
-    let router = router_mesh.open().await.with_context(|| format!("starting the router on {}", file.mesh.listen))?;
-    let child_mesh = MeshArgs::loopback(&robot, "client", &[], std::slice::from_ref(&file.mesh.listen));
+    let router = router_mesh
+        .open()
+        .await
+        .with_context(|| format!("starting the router on {}", file.mesh.listen))?;
+    let child_mesh = MeshArgs::loopback(
+        &robot,
+        "client",
+        &[],
+        std::slice::from_ref(&file.mesh.listen),
+    );
     let exe = std::env::current_exe().context("locating the pushctl executable")?;
     let mut running = Vec::new();
     for s in &file.services {
         let mut cmd = Command::new(&exe);
-        cmd.args(&s.command).args(child_mesh.to_flags()).kill_on_drop(true);
-        let child = cmd.spawn().with_context(|| format!("starting service {}", s.name))?;
+        cmd.args(&s.command)
+            .args(child_mesh.to_flags())
+            .kill_on_drop(true);
+        let child = cmd
+            .spawn()
+            .with_context(|| format!("starting service {}", s.name))?;
         tracing::info!(service = %s.name, pid = child.id(), "started");
         println!("started {} (pid {})", s.name, child.id().unwrap_or(0));
-        running.push(Running { name: s.name.clone(), child });
+        running.push(Running {
+            name: s.name.clone(),
+            child,
+        });
     }
     let deadline = async {
         match args.seconds {

@@ -92,7 +92,9 @@ pub fn info(path: &Path) -> Result<Info> {
     }
     let mut channels: BTreeMap<(String, String), (u64, u64, u64)> = BTreeMap::new();
     for m in &messages {
-        let e = channels.entry((m.topic.clone(), m.schema.clone())).or_insert((0, u64::MAX, 0));
+        let e = channels
+            .entry((m.topic.clone(), m.schema.clone()))
+            .or_insert((0, u64::MAX, 0));
         e.0 += 1;
         e.1 = e.1.min(m.log_time);
         e.2 = e.2.max(m.log_time);
@@ -109,7 +111,16 @@ pub fn info(path: &Path) -> Result<Info> {
             .into_iter()
             .map(|((topic, schema), (n, a, b))| {
                 let span = b.saturating_sub(a) as f64 * 1e-9;
-                ChannelInfo { topic, schema, messages: n, rate_hz: if span > 0.0 && n > 1 { (n - 1) as f64 / span } else { 0.0 } }
+                ChannelInfo {
+                    topic,
+                    schema,
+                    messages: n,
+                    rate_hz: if span > 0.0 && n > 1 {
+                        (n - 1) as f64 / span
+                    } else {
+                        0.0
+                    },
+                }
             })
             .collect(),
         metadata,
@@ -121,12 +132,18 @@ pub fn info(path: &Path) -> Result<Info> {
 pub fn recover(input: &Path, output: &Path) -> Result<(u64, Option<String>)> {
     let (_, messages, stopped) = read(input)?;
     if input.canonicalize().ok() == output.canonicalize().ok() && output.exists() {
-        bail!("recover writes a new file: {} is the input", output.display());
+        bail!(
+            "recover writes a new file: {} is the input",
+            output.display()
+        );
     }
     let mut rec = McapRecorder::create(output)?;
     let mut meta = BTreeMap::new();
     meta.insert("recovered_from".to_string(), input.display().to_string());
-    meta.insert("stopped".to_string(), stopped.clone().unwrap_or_else(|| "whole file".into()));
+    meta.insert(
+        "stopped".to_string(),
+        stopped.clone().unwrap_or_else(|| "whole file".into()),
+    );
     rec.metadata("push.recover", meta)?;
     for m in &messages {
         let schema = (!m.schema.is_empty()).then_some(m.schema.as_str());
@@ -145,13 +162,33 @@ pub async fn run(mesh: &MeshArgs, cmd: &LogCommand) -> Result<()> {
             if args.json {
                 println!("{}", serde_json::to_string_pretty(&i)?);
             } else {
-                println!("{}: {} messages over {:.3} s, summary: {}", i.file, i.messages, i.duration_s, if i.has_summary { "yes" } else { "no (cut off? try pushctl log recover)" });
+                println!(
+                    "{}: {} messages over {:.3} s, summary: {}",
+                    i.file,
+                    i.messages,
+                    i.duration_s,
+                    if i.has_summary {
+                        "yes"
+                    } else {
+                        "no (cut off? try pushctl log recover)"
+                    }
+                );
                 if let Some(d) = &i.damaged {
                     println!("stopped early: {d}");
                 }
                 println!("| topic | type | messages | rate [Hz] |\n|---|---|---|---|");
                 for c in &i.channels {
-                    println!("| {} | {} | {} | {:.1} |", c.topic, if c.schema.is_empty() { "(raw)" } else { &c.schema }, c.messages, c.rate_hz);
+                    println!(
+                        "| {} | {} | {} | {:.1} |",
+                        c.topic,
+                        if c.schema.is_empty() {
+                            "(raw)"
+                        } else {
+                            &c.schema
+                        },
+                        c.messages,
+                        c.rate_hz
+                    );
                 }
                 for (name, entries) in &i.metadata {
                     println!("metadata {name}: {entries:?}");
@@ -161,7 +198,13 @@ pub async fn run(mesh: &MeshArgs, cmd: &LogCommand) -> Result<()> {
         }
         LogCommand::Recover(args) => {
             let (n, stopped) = recover(&args.input, &args.output)?;
-            println!("{n} messages written to {} ({})", args.output.display(), stopped.map_or("the input was whole".into(), |s| format!("input stopped: {s}")));
+            println!(
+                "{n} messages written to {} ({})",
+                args.output.display(),
+                stopped.map_or("the input was whole".into(), |s| format!(
+                    "input stopped: {s}"
+                ))
+            );
             Ok(())
         }
     }
@@ -202,10 +245,20 @@ pub struct ReplayStats {
 }
 
 /// The messages a replay publishes, in log-time order.
-pub fn select(messages: Vec<RecordedMessage>, args: &ReplayArgs) -> Result<(Vec<RecordedMessage>, u64)> {
-    let re = args.topics.as_deref().map(regex::Regex::new).transpose().context("--topics")?;
+pub fn select(
+    messages: Vec<RecordedMessage>,
+    args: &ReplayArgs,
+) -> Result<(Vec<RecordedMessage>, u64)> {
+    let re = args
+        .topics
+        .as_deref()
+        .map(regex::Regex::new)
+        .transpose()
+        .context("--topics")?;
     let first = messages.iter().map(|m| m.log_time).min().unwrap_or(0);
-    let at = |s: Option<f64>, default: u64| s.map_or(default, |s| first.saturating_add((s.max(0.0) * 1e9) as u64));
+    let at = |s: Option<f64>, default: u64| {
+        s.map_or(default, |s| first.saturating_add((s.max(0.0) * 1e9) as u64))
+    };
     let (from, to) = (at(args.start, 0), at(args.end, u64::MAX));
     let command_suffix = format!("/{}", push_proto::keys::Stream::CmdVel.suffix());
     let mut skipped = 0;
@@ -227,7 +280,12 @@ pub fn select(messages: Vec<RecordedMessage>, args: &ReplayArgs) -> Result<(Vec<
 
 /// Publishes the selected messages with the recorded spacing divided by `speed` (`None`: as fast
 /// as possible). The last 2 ms before each message are spun, not slept, for sub-ms timing.
-pub async fn replay(session: &push_proto::zenoh::Session, messages: &[RecordedMessage], speed: Option<f64>, bar: &indicatif::ProgressBar) -> Result<u64> {
+pub async fn replay(
+    session: &push_proto::zenoh::Session,
+    messages: &[RecordedMessage],
+    speed: Option<f64>,
+    bar: &indicatif::ProgressBar,
+) -> Result<u64> {
     use push_proto::zenoh::bytes::Encoding;
     let mut publishers = std::collections::HashMap::new();
     let first = messages.first().map_or(0, |m| m.log_time);
@@ -246,11 +304,25 @@ pub async fn replay(session: &push_proto::zenoh::Session, messages: &[RecordedMe
         let p = match publishers.entry(key) {
             std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
             std::collections::hash_map::Entry::Vacant(v) => {
-                let encoding = if m.schema.is_empty() { Encoding::ZENOH_BYTES } else { Encoding::APPLICATION_PROTOBUF.with_schema(m.schema.clone()) };
-                v.insert(session.declare_publisher(m.topic.clone()).encoding(encoding).await.map_err(|e| anyhow::anyhow!("declaring a publisher on {}: {e}", m.topic))?)
+                let encoding = if m.schema.is_empty() {
+                    Encoding::ZENOH_BYTES
+                } else {
+                    Encoding::APPLICATION_PROTOBUF.with_schema(m.schema.clone())
+                };
+                v.insert(
+                    session
+                        .declare_publisher(m.topic.clone())
+                        .encoding(encoding)
+                        .await
+                        .map_err(|e| {
+                            anyhow::anyhow!("declaring a publisher on {}: {e}", m.topic)
+                        })?,
+                )
             }
         };
-        p.put(m.data.clone()).await.map_err(|e| anyhow::anyhow!("publishing on {}: {e}", m.topic))?;
+        p.put(m.data.clone())
+            .await
+            .map_err(|e| anyhow::anyhow!("publishing on {}: {e}", m.topic))?;
         bar.inc(1);
     }
     Ok(messages.len() as u64)
@@ -271,18 +343,30 @@ pub async fn run_replay(mesh: &MeshArgs, args: &ReplayArgs) -> Result<ReplayStat
     }
     let (messages, commands_skipped) = select(messages, args)?;
     if commands_skipped > 0 {
-        tracing::warn!(commands_skipped, "velocity commands not replayed (pass --allow-commands to drive a robot with them)");
+        tracing::warn!(
+            commands_skipped,
+            "velocity commands not replayed (pass --allow-commands to drive a robot with them)"
+        );
     }
     if messages.is_empty() {
-        bail!("nothing to replay from {} with these filters", args.file.display());
+        bail!(
+            "nothing to replay from {} with these filters",
+            args.file.display()
+        );
     }
     let session = mesh.open_with_retry(Duration::from_secs(10)).await?;
     // Give late subscribers a moment to see the publishers before the first message.
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let mut stats = ReplayStats { published: 0, commands_skipped };
+    let mut stats = ReplayStats {
+        published: 0,
+        commands_skipped,
+    };
     loop {
         let bar = indicatif::ProgressBar::new(messages.len() as u64).with_style(
-            indicatif::ProgressStyle::with_template("replay {bar:30} {pos}/{len} msgs {per_sec} elapsed {elapsed}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            indicatif::ProgressStyle::with_template(
+                "replay {bar:30} {pos}/{len} msgs {per_sec} elapsed {elapsed}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         let shutdown = push_proto::node::shutdown_signal();
         tokio::select! {
@@ -294,8 +378,16 @@ pub async fn run_replay(mesh: &MeshArgs, args: &ReplayArgs) -> Result<ReplayStat
             break;
         }
     }
-    let held = if stats.commands_skipped > 0 { format!(" ({} velocity commands held back)", stats.commands_skipped) } else { String::new() };
-    println!("replayed {} messages from {}{held}", stats.published, args.file.display());
+    let held = if stats.commands_skipped > 0 {
+        format!(" ({} velocity commands held back)", stats.commands_skipped)
+    } else {
+        String::new()
+    };
+    println!(
+        "replayed {} messages from {}{held}",
+        stats.published,
+        args.file.display()
+    );
     let _ = session.close().await;
     Ok(stats)
 }

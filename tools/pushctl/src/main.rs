@@ -20,7 +20,11 @@ use clap::{Parser, Subcommand};
 use push_proto::node::{init_tracing, MeshArgs, Node};
 
 #[derive(Parser)]
-#[command(name = "pushctl", version, about = "Zenoh-networked object pushing with a non-holonomic robot")]
+#[command(
+    name = "pushctl",
+    version,
+    about = "Zenoh-networked object pushing with a non-holonomic robot"
+)]
 struct Cli {
     #[command(flatten)]
     mesh: MeshArgs,
@@ -97,7 +101,13 @@ async fn main() -> anyhow::Result<()> {
         Command::Mppi(args) => {
             let world = push_sim::WorldConfig::load_or_default(args.world_limits.as_deref())?;
             let node = Node::start(&cli.mesh, "mppi").await?;
-            let result = push_mppi::run_service(&node, &args, world.robot.limits, world.physics.substeps as usize).await;
+            let result = push_mppi::run_service(
+                &node,
+                &args,
+                world.robot.limits,
+                world.physics.substeps as usize,
+            )
+            .await;
             node.close().await?;
             result
         }
@@ -107,9 +117,15 @@ async fn main() -> anyhow::Result<()> {
             node.close().await?;
             result
         }
-        Command::Mocap(MocapCommand { sub: Some(MocapSub::Filter(args)), .. }) => {
+        Command::Mocap(MocapCommand {
+            sub: Some(MocapSub::Filter(args)),
+            ..
+        }) => {
             let (rows, outliers) = push_mocap::filter_csv(&args)?;
-            println!("filtered {rows} poses into {} ({outliers} outliers gated)", args.out.display());
+            println!(
+                "filtered {rows} poses into {} ({outliers} outliers gated)",
+                args.out.display()
+            );
             Ok(())
         }
         Command::Mocap(MocapCommand { sub: None, run }) => {
@@ -125,7 +141,9 @@ async fn main() -> anyhow::Result<()> {
         Command::Datagen(args) => data::datagen(&cli.mesh.robot, &args),
         Command::Train(args) => model::run_train(&args),
         Command::Model(model::ModelCommand::Eval(args)) => model::run_eval(&args),
-        Command::Model(model::ModelCommand::Serve(args)) => push_model_server::run(&cli.mesh, &args).await,
+        Command::Model(model::ModelCommand::Serve(args)) => {
+            push_model_server::run(&cli.mesh, &args).await
+        }
         Command::Eval(args) => eval::run(&args),
         Command::Bench(args) => bench::run(&cli.mesh, &args).await,
         Command::Log(cmd) => log::run(&cli.mesh, &cmd).await,

@@ -4,7 +4,9 @@
 use crate::data::bar;
 use crate::plot::{color_name, line_plot, Series, BLUE, GREEN, GREY, RED};
 use anyhow::{bail, Context, Result};
-use push_models::dataset::{preprocess, split_by_trajectory, transitions, ContactFilter, Split, Trajectory, VelocityFilter};
+use push_models::dataset::{
+    preprocess, split_by_trajectory, transitions, ContactFilter, Split, Trajectory, VelocityFilter,
+};
 use push_models::ensemble::{load, save, train, ModelCard, TrainConfig, FEATURES, FORMAT_VERSION};
 use push_models::evaluation::{ensemble_predictor, open_loop_errors, StepError};
 use push_models::recording::read_trajectories;
@@ -117,9 +119,16 @@ fn sha256_file(path: &Path) -> Result<String> {
 
 /// Reads, filters and splits a dataset; prints what was dropped and why.
 pub fn load_split(opts: &DataOptions) -> Result<(Split, BTreeMap<String, serde_json::Value>)> {
-    let raw = read_trajectories(&opts.data, 0.1, 0.25).with_context(|| format!("reading {}", opts.data.display()))?;
-    let contact = ContactFilter { epsilon: opts.epsilon, ..ContactFilter::default() };
-    let velocity = VelocityFilter { max_linear: opts.max_linear, max_angular: opts.max_angular };
+    let raw = read_trajectories(&opts.data, 0.1, 0.25)
+        .with_context(|| format!("reading {}", opts.data.display()))?;
+    let contact = ContactFilter {
+        epsilon: opts.epsilon,
+        ..ContactFilter::default()
+    };
+    let velocity = VelocityFilter {
+        max_linear: opts.max_linear,
+        max_angular: opts.max_angular,
+    };
     let (segments, report) = preprocess(&raw, &contact, &velocity);
     eprintln!(
         "{}: {} trajectories, {} samples; dropped {} out of contact (Eq 3.16-3.17, eps {} m), {} velocity outliers; {} samples kept in {} segments",
@@ -132,7 +141,11 @@ pub fn load_split(opts: &DataOptions) -> Result<(Split, BTreeMap<String, serde_j
         report.kept,
         report.segments
     );
-    let ids = segments.iter().map(|t| t.id).collect::<std::collections::BTreeSet<_>>().len();
+    let ids = segments
+        .iter()
+        .map(|t| t.id)
+        .collect::<std::collections::BTreeSet<_>>()
+        .len();
     let samples: usize = segments.iter().map(|t| t.samples.len()).sum();
     let chunk = match opts.chunk_steps {
         // At least ten pieces, so that validation and test get some.
@@ -143,7 +156,10 @@ pub fn load_split(opts: &DataOptions) -> Result<(Split, BTreeMap<String, serde_j
     let segments = match chunk {
         Some(n) => {
             let pieces = push_models::dataset::chunk_trajectories(&segments, n);
-            eprintln!("{ids} trajectories cut into {} pieces of at most {n} samples for the split", pieces.len());
+            eprintln!(
+                "{ids} trajectories cut into {} pieces of at most {n} samples for the split",
+                pieces.len()
+            );
             pieces
         }
         None => segments,
@@ -151,7 +167,10 @@ pub fn load_split(opts: &DataOptions) -> Result<(Split, BTreeMap<String, serde_j
     let split = split_by_trajectory(segments, 0.7, 0.1, opts.split_seed);
     let mut info = BTreeMap::new();
     info.insert("chunk_steps".into(), serde_json::json!(chunk));
-    info.insert("path".into(), serde_json::json!(opts.data.display().to_string()));
+    info.insert(
+        "path".into(),
+        serde_json::json!(opts.data.display().to_string()),
+    );
     info.insert("sha256".into(), serde_json::json!(sha256_file(&opts.data)?));
     info.insert("trajectories".into(), serde_json::json!(raw.len()));
     info.insert("filter".into(), serde_json::to_value(report)?);
@@ -170,7 +189,12 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
     let (split, mut dataset) = load_split(&args.data)?;
     let (x, y) = transitions(&split.train);
     let (xv, yv) = transitions(&split.validation);
-    eprintln!("train {} / validation {} / test {} transitions", x.len(), xv.len(), count_transitions(&split.test));
+    eprintln!(
+        "train {} / validation {} / test {} transitions",
+        x.len(),
+        xv.len(),
+        count_transitions(&split.test)
+    );
     let cfg = TrainConfig {
         members: args.members,
         hidden: args.hidden.clone(),
@@ -189,12 +213,27 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
     })?;
     progress.finish_and_clear();
     let world = WorldConfig::default_world();
-    let errors = open_loop_errors(&split.test, 20, ensemble_predictor(&ensemble, 0.1, world.physics.substeps as usize, world.robot.limits));
+    let errors = open_loop_errors(
+        &split.test,
+        20,
+        ensemble_predictor(
+            &ensemble,
+            0.1,
+            world.physics.substeps as usize,
+            world.robot.limits,
+        ),
+    );
     dataset.insert("train_transitions".into(), serde_json::json!(x.len()));
     dataset.insert("validation_transitions".into(), serde_json::json!(xv.len()));
-    dataset.insert("test_transitions".into(), serde_json::json!(count_transitions(&split.test)));
+    dataset.insert(
+        "test_transitions".into(),
+        serde_json::json!(count_transitions(&split.test)),
+    );
     let mut metrics = BTreeMap::new();
-    metrics.insert("best_validation_nll".into(), serde_json::json!(log.best_validation_nll));
+    metrics.insert(
+        "best_validation_nll".into(),
+        serde_json::json!(log.best_validation_nll),
+    );
     metrics.insert("best_epoch".into(), serde_json::json!(log.best_epoch));
     metrics.insert("test_open_loop".into(), serde_json::to_value(&errors)?);
     let card = ModelCard {
@@ -215,9 +254,17 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
     };
     save(&args.out, &ensemble, &card)?;
     if let Some(e) = errors.last() {
-        println!("test split, {} steps: {:.1} mm, {:.2} deg ({} windows)", e.step, e.position_error_mm, e.angle_error_deg, e.count);
+        println!(
+            "test split, {} steps: {:.1} mm, {:.2} deg ({} windows)",
+            e.step, e.position_error_mm, e.angle_error_deg, e.count
+        );
     }
-    println!("best validation {} per member {:?} at epochs {:?}", if args.deterministic { "MSE" } else { "NLL" }, log.best_validation_nll, log.best_epoch);
+    println!(
+        "best validation {} per member {:?} at epochs {:?}",
+        if args.deterministic { "MSE" } else { "NLL" },
+        log.best_validation_nll,
+        log.best_epoch
+    );
     println!("model written to {}", args.out.display());
     Ok(())
 }
@@ -239,26 +286,47 @@ struct EvalReport {
 
 /// `pushctl model eval`
 pub fn run_eval(args: &EvalArgs) -> Result<()> {
-    let (ensemble, card) = load(&args.dir).with_context(|| format!("loading model {}", args.dir.display()))?;
+    let (ensemble, card) =
+        load(&args.dir).with_context(|| format!("loading model {}", args.dir.display()))?;
     let (split, _) = load_split(&args.data)?;
     if split.test.is_empty() {
         bail!("the test split is empty");
     }
     let world = WorldConfig::load_or_default(args.world.as_deref())?;
     let substeps = world.physics.substeps as usize;
-    let steps = open_loop_errors(&split.test, args.horizon, ensemble_predictor(&ensemble, card.dt, substeps, world.robot.limits));
+    let steps = open_loop_errors(
+        &split.test,
+        args.horizon,
+        ensemble_predictor(&ensemble, card.dt, substeps, world.robot.limits),
+    );
     let analytical = open_loop_errors(&split.test, args.horizon, analytical_predictor(&world));
     // Floor: spread of replays under fresh hidden parameters around their mean, per step.
     let mut sum = vec![(0.0, 0.0); args.horizon];
     let mut count = vec![0usize; args.horizon];
-    let windows: usize = split.test.iter().map(|s| s.samples.len().saturating_sub(1)).sum();
+    let windows: usize = split
+        .test
+        .iter()
+        .map(|s| s.samples.len().saturating_sub(1))
+        .sum();
     let progress = bar(windows as u64, "floor");
     let mut w = 0u64;
     for seg in &split.test {
         for start in 0..seg.samples.len().saturating_sub(1) {
             let n = args.horizon.min(seg.samples.len() - 1 - start);
-            let commands: Vec<_> = seg.samples[start..start + n].iter().map(|s| s.command).collect();
-            for (j, (p, a)) in floor_spread(&world, args.floor_draws, 1_000_003 + w, &seg.samples[start], &commands).into_iter().enumerate() {
+            let commands: Vec<_> = seg.samples[start..start + n]
+                .iter()
+                .map(|s| s.command)
+                .collect();
+            for (j, (p, a)) in floor_spread(
+                &world,
+                args.floor_draws,
+                1_000_003 + w,
+                &seg.samples[start],
+                &commands,
+            )
+            .into_iter()
+            .enumerate()
+            {
                 sum[j].0 += p * 1e3;
                 sum[j].1 += a.to_degrees();
                 count[j] += 1;
@@ -269,37 +337,88 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
     }
     progress.finish_and_clear();
     let floor: Vec<StepError> = (0..args.horizon)
-        .map(|j| StepError { step: j + 1, position_error_mm: sum[j].0 / count[j].max(1) as f64, angle_error_deg: sum[j].1 / count[j].max(1) as f64, count: count[j] })
+        .map(|j| StepError {
+            step: j + 1,
+            position_error_mm: sum[j].0 / count[j].max(1) as f64,
+            angle_error_deg: sum[j].1 / count[j].max(1) as f64,
+            count: count[j],
+        })
         .collect();
     let mut baselines = BTreeMap::new();
-    baselines.insert("analytical".to_string(), Steps { steps: analytical.clone() });
+    baselines.insert(
+        "analytical".to_string(),
+        Steps {
+            steps: analytical.clone(),
+        },
+    );
     let deterministic = if args.deterministic.join("model.json").exists() {
-        let (det, det_card) = load(&args.deterministic).with_context(|| format!("loading {}", args.deterministic.display()))?;
-        let e = open_loop_errors(&split.test, args.horizon, ensemble_predictor(&det, det_card.dt, substeps, world.robot.limits));
+        let (det, det_card) = load(&args.deterministic)
+            .with_context(|| format!("loading {}", args.deterministic.display()))?;
+        let e = open_loop_errors(
+            &split.test,
+            args.horizon,
+            ensemble_predictor(&det, det_card.dt, substeps, world.robot.limits),
+        );
         baselines.insert("deterministic".to_string(), Steps { steps: e.clone() });
         Some(e)
     } else {
-        eprintln!("no deterministic baseline at {} (train one with --deterministic --members 1)", args.deterministic.display());
+        eprintln!(
+            "no deterministic baseline at {} (train one with --deterministic --members 1)",
+            args.deterministic.display()
+        );
         None
     };
     let report = EvalReport {
         model: card.name.clone(),
         horizon: args.horizon,
-        world: args.world.as_ref().map_or("default".into(), |p| p.display().to_string()),
+        world: args
+            .world
+            .as_ref()
+            .map_or("default".into(), |p| p.display().to_string()),
         steps: steps.clone(),
-        floor: Steps { steps: floor.clone() },
+        floor: Steps {
+            steps: floor.clone(),
+        },
         baselines,
     };
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    std::fs::write(args.out.join("eval.json"), serde_json::to_string_pretty(&report)?)?;
-    let series = |e: &[StepError], color, name| Series { points: e.iter().map(|s| (s.step as f64, s.position_error_mm)).collect(), color, name };
-    let mut plotted = vec![series(&steps, RED, "model"), series(&floor, GREY, "floor"), series(&analytical, BLUE, "analytical")];
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::write(
+        args.out.join("eval.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
+    let series = |e: &[StepError], color, name| Series {
+        points: e
+            .iter()
+            .map(|s| (s.step as f64, s.position_error_mm))
+            .collect(),
+        color,
+        name,
+    };
+    let mut plotted = vec![
+        series(&steps, RED, "model"),
+        series(&floor, GREY, "floor"),
+        series(&analytical, BLUE, "analytical"),
+    ];
     if let Some(d) = &deterministic {
         plotted.push(series(d, GREEN, "deterministic"));
     }
-    let y_max = plotted.iter().flat_map(|s| s.points.iter().map(|p| p.1)).fold(1.0, f64::max) * 1.1;
-    line_plot(&args.out.join("eval.png"), &plotted, (0.0, args.horizon as f64), y_max, 5.0)?;
-    let mut md = format!("# Model evaluation: {}\n\nOpen-loop error on the test split ({} world).\n\n", card.name, report.world);
+    let y_max = plotted
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.1))
+        .fold(1.0, f64::max)
+        * 1.1;
+    line_plot(
+        &args.out.join("eval.png"),
+        &plotted,
+        (0.0, args.horizon as f64),
+        y_max,
+        5.0,
+    )?;
+    let mut md = format!(
+        "# Model evaluation: {}\n\nOpen-loop error on the test split ({} world).\n\n",
+        card.name, report.world
+    );
     md += &format!(
         "eval.png: position error (mm, y from 0 to {y_max:.1}, grid every 5 mm) against steps ahead (x from 0 to {}). Lines: {}.\n\n",
         args.horizon,
@@ -316,8 +435,12 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
             floor[j].angle_error_deg,
             analytical[j].position_error_mm,
             analytical[j].angle_error_deg,
-            deterministic.as_ref().map_or("-".into(), |d| format!("{:.2}", d[j].position_error_mm)),
-            deterministic.as_ref().map_or("-".into(), |d| format!("{:.3}", d[j].angle_error_deg)),
+            deterministic
+                .as_ref()
+                .map_or("-".into(), |d| format!("{:.2}", d[j].position_error_mm)),
+            deterministic
+                .as_ref()
+                .map_or("-".into(), |d| format!("{:.3}", d[j].angle_error_deg)),
             steps[j].count
         );
     }

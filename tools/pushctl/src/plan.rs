@@ -52,7 +52,10 @@ pub fn world_planner(world: &WorldConfig, cfg: PlannerConfig, source: MapSource)
             // A few scans, so the evidence of every return passes the occupied threshold.
             for _ in 0..3 {
                 let scan = sim.scan();
-                planner.integrate_scan(&scan_rays(&scan, world), Some(&object_rect(world, world.start.object)));
+                planner.integrate_scan(
+                    &scan_rays(&scan, world),
+                    Some(&object_rect(world, world.start.object)),
+                );
             }
         }
     }
@@ -61,7 +64,8 @@ pub fn world_planner(world: &WorldConfig, cfg: PlannerConfig, source: MapSource)
 
 /// `pushctl plan`
 pub fn run(args: &PlanArgs) -> Result<()> {
-    let world = WorldConfig::load(&args.world).with_context(|| format!("world {}", args.world.display()))?;
+    let world = WorldConfig::load(&args.world)
+        .with_context(|| format!("world {}", args.world.display()))?;
     let cfg = push_planner::read_config(args.config.as_deref())?;
     let t0 = std::time::Instant::now();
     let planner = world_planner(&world, cfg, args.source);
@@ -70,7 +74,8 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     let t1 = std::time::Instant::now();
     let plan = planner.plan(start, args.goal);
     let plan_ms = t1.elapsed().as_secs_f64() * 1e3;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     let png = args.out.join("plan.png");
     draw_layers(&png, &planner, plan.as_ref().ok())?;
     let summary = match &plan {
@@ -86,9 +91,14 @@ pub fn run(args: &PlanArgs) -> Result<()> {
             "plan_ms": plan_ms,
             "path": f.points,
         }),
-        Err(e) => serde_json::json!({ "status": "no_path", "message": e.to_string(), "world": args.world.display().to_string(), "goal": args.goal }),
+        Err(e) => {
+            serde_json::json!({ "status": "no_path", "message": e.to_string(), "world": args.world.display().to_string(), "goal": args.goal })
+        }
     };
-    std::fs::write(args.out.join("plan.json"), serde_json::to_string_pretty(&summary)?)?;
+    std::fs::write(
+        args.out.join("plan.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
     let md = "# pushctl plan\n\nplan.png, 2 × 2 panels (Figure 4.2 (b)–(e)), +y up:\n\n\
         - top left, costmap: black lethal, dark grey inscribed, grey shades the inflation decay, light blue unknown, white free;\n\
         - top right, Voronoi: black obstacles, red the one-cell skeleton;\n\
@@ -142,7 +152,13 @@ pub fn draw_layers(path: &Path, planner: &Planner, corridor: Option<&CorridorFie
                 }
             };
             let occupied = v.is_occupied(c);
-            let voronoi_colour = if occupied { RGBColor(0, 0, 0) } else if v.is_voronoi(c) { RGBColor(220, 30, 30) } else { RGBColor(255, 255, 255) };
+            let voronoi_colour = if occupied {
+                RGBColor(0, 0, 0)
+            } else if v.is_voronoi(c) {
+                RGBColor(220, 30, 30)
+            } else {
+                RGBColor(255, 255, 255)
+            };
             let (corr, norm) = match corridor {
                 Some(f) => {
                     let m = f.normalized[c] as f64;
@@ -157,32 +173,68 @@ pub fn draw_layers(path: &Path, planner: &Planner, corridor: Option<&CorridorFie
                         RGBColor(255, 255, 255)
                     };
                     let s = ((m / f.cap).clamp(0.0, 1.0) * 255.0) as u8;
-                    let norm = if occupied { RGBColor(0, 0, 120) } else if (m - 1.0).abs() < 0.04 { RGBColor(220, 30, 30) } else { RGBColor(s, s, s) };
+                    let norm = if occupied {
+                        RGBColor(0, 0, 120)
+                    } else if (m - 1.0).abs() < 0.04 {
+                        RGBColor(220, 30, 30)
+                    } else {
+                        RGBColor(s, s, s)
+                    };
                     (corr, norm)
                 }
-                None => (if occupied { RGBColor(0, 0, 0) } else { RGBColor(255, 255, 255) }, RGBColor(255, 255, 255)),
+                None => (
+                    if occupied {
+                        RGBColor(0, 0, 0)
+                    } else {
+                        RGBColor(255, 255, 255)
+                    },
+                    RGBColor(255, 255, 255),
+                ),
             };
             root.draw_pixel((px, py), &cost_colour).map_err(e)?;
-            root.draw_pixel((px + (w + gap) as i32, py), &voronoi_colour).map_err(e)?;
-            root.draw_pixel((px, py + (h + gap) as i32), &corr).map_err(e)?;
-            root.draw_pixel((px + (w + gap) as i32, py + (h + gap) as i32), &norm).map_err(e)?;
+            root.draw_pixel((px + (w + gap) as i32, py), &voronoi_colour)
+                .map_err(e)?;
+            root.draw_pixel((px, py + (h + gap) as i32), &corr)
+                .map_err(e)?;
+            root.draw_pixel((px + (w + gap) as i32, py + (h + gap) as i32), &norm)
+                .map_err(e)?;
         }
     }
     if let Some(f) = corridor {
         // Corridor circle outlines (every fifth) in the bottom-left panel.
-        let to_px = |x: f64, y: f64| (((x - g.origin[0]) / g.resolution) as i32, (h as f64 - (y - g.origin[1]) / g.resolution) as i32 + (h + gap) as i32);
+        let to_px = |x: f64, y: f64| {
+            (
+                ((x - g.origin[0]) / g.resolution) as i32,
+                (h as f64 - (y - g.origin[1]) / g.resolution) as i32 + (h + gap) as i32,
+            )
+        };
         for p in f.points.iter().step_by(5) {
-            let ring: Vec<(i32, i32)> = (0..=32).map(|k| {
-                let a = k as f64 / 32.0 * std::f64::consts::TAU;
-                to_px(p.x + p.radius * a.cos(), p.y + p.radius * a.sin())
-            }).filter(|&(x, y)| x >= 0 && x < w as i32 && y >= (h + gap) as i32 && y < (2 * h + gap) as i32).collect();
+            let ring: Vec<(i32, i32)> = (0..=32)
+                .map(|k| {
+                    let a = k as f64 / 32.0 * std::f64::consts::TAU;
+                    to_px(p.x + p.radius * a.cos(), p.y + p.radius * a.sin())
+                })
+                .filter(|&(x, y)| {
+                    x >= 0 && x < w as i32 && y >= (h + gap) as i32 && y < (2 * h + gap) as i32
+                })
+                .collect();
             for q in ring {
                 root.draw_pixel(q, &RGBColor(40, 160, 60)).map_err(e)?;
             }
         }
         if let (Some(s), Some(t)) = (f.points.first(), f.points.last()) {
-            root.draw(&Circle::new(to_px(s.x, s.y), 4, RGBColor(230, 150, 20).filled())).map_err(e)?;
-            root.draw(&Circle::new(to_px(t.x, t.y), 4, RGBColor(40, 160, 60).filled())).map_err(e)?;
+            root.draw(&Circle::new(
+                to_px(s.x, s.y),
+                4,
+                RGBColor(230, 150, 20).filled(),
+            ))
+            .map_err(e)?;
+            root.draw(&Circle::new(
+                to_px(t.x, t.y),
+                4,
+                RGBColor(40, 160, 60).filled(),
+            ))
+            .map_err(e)?;
         }
     }
     root.present().map_err(e)?;

@@ -55,11 +55,16 @@ pub async fn observe(session: &push_proto::zenoh::Session, seconds: f64) -> Resu
     let window = Duration::from_secs_f64(seconds.max(0.1));
     let mut counts: BTreeMap<String, (String, u64, u64)> = BTreeMap::new();
     while let Some(remaining) = window.checked_sub(start.elapsed()) {
-        let Ok(Ok(sample)) = tokio::time::timeout(remaining, sub.recv_async()).await else { break };
-        let entry = counts.entry(sample.key_expr().as_str().to_string()).or_insert_with(|| {
-            let schema = push_proto::node::message_type_of(sample.encoding()).unwrap_or_else(|| sample.encoding().to_string());
-            (schema, 0, 0)
-        });
+        let Ok(Ok(sample)) = tokio::time::timeout(remaining, sub.recv_async()).await else {
+            break;
+        };
+        let entry = counts
+            .entry(sample.key_expr().as_str().to_string())
+            .or_insert_with(|| {
+                let schema = push_proto::node::message_type_of(sample.encoding())
+                    .unwrap_or_else(|| sample.encoding().to_string());
+                (schema, 0, 0)
+            });
         entry.1 += 1;
         entry.2 += sample.payload().len() as u64;
     }
@@ -74,7 +79,14 @@ pub async fn observe(session: &push_proto::zenoh::Session, seconds: f64) -> Resu
             mean_bytes: bytes as f64 / n.max(1) as f64,
         })
         .collect();
-    Ok(TopicsReport { services: alive.iter().map(|a| format!("{}/{}", a.robot, a.service)).collect(), streams, window_s: elapsed })
+    Ok(TopicsReport {
+        services: alive
+            .iter()
+            .map(|a| format!("{}/{}", a.robot, a.service))
+            .collect(),
+        streams,
+        window_s: elapsed,
+    })
 }
 
 /// `pushctl topics`
@@ -89,9 +101,15 @@ pub async fn run(mesh: &MeshArgs, args: &TopicsArgs) -> Result<()> {
             println!("  {s}");
         }
         println!("streams over {:.1} s:", report.window_s);
-        println!("  {:<32} {:<34} {:>9} {:>8}", "key", "type", "rate Hz", "bytes");
+        println!(
+            "  {:<32} {:<34} {:>9} {:>8}",
+            "key", "type", "rate Hz", "bytes"
+        );
         for s in &report.streams {
-            println!("  {:<32} {:<34} {:>9.1} {:>8.0}", s.key, s.message_type, s.rate_hz, s.mean_bytes);
+            println!(
+                "  {:<32} {:<34} {:>9.1} {:>8.0}",
+                s.key, s.message_type, s.rate_hz, s.mean_bytes
+            );
         }
     }
     let _ = session.close().await;
