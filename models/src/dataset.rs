@@ -46,18 +46,26 @@ pub struct ContactFilter {
 }
 
 impl Default for ContactFilter {
+    /// The default world's robot and box, ε = 0.05 m.
     fn default() -> Self {
-        // Bumper chord of the ±35° arc of radius L/2 = 0.495 m: 2 · 0.495 · sin 35° ≈ 0.568 m.
-        ContactFilter {
-            robot_length: 0.99,
-            object_width: 0.32,
-            bumper_width: 2.0 * 0.495 * 35f64.to_radians().sin(),
-            epsilon: 0.05,
-        }
+        ContactFilter::for_geometry(&crate::world::PushGeometry::default(), 0.05)
     }
 }
 
 impl ContactFilter {
+    /// The filter for a robot and box of this geometry, with slack `epsilon`: W_bumper is the
+    /// chord the bumper's ±half-angle arc of radius L/2 covers (2 · 0.495 · sin 35° ≈ 0.568 m for
+    /// the Husky).
+    pub fn for_geometry(geometry: &crate::world::PushGeometry, epsilon: f64) -> Self {
+        let radius = geometry.robot_length / 2.0;
+        ContactFilter {
+            robot_length: geometry.robot_length,
+            object_width: geometry.object_size[0],
+            bumper_width: 2.0 * radius * geometry.bumper_half_angle_deg.to_radians().sin(),
+            epsilon,
+        }
+    }
+
     /// Eq 3.16 (d_ro < L_husky/2 + W_box/2 + ε) and Eq 3.17 (|ᴿy_o| < W_bumper/2 + ε).
     pub fn in_contact(&self, robot: &RobotState, object: &ObjectState) -> bool {
         let d = robot.pose.distance(&object.pose);

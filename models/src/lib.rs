@@ -2,26 +2,32 @@
 //!
 //! - [`types`]: poses, twists, robot and object states.
 //! - [`kinematics`]: the non-holonomic robot (Eq 3.1), RK4, velocity and acceleration limits.
-//! - [`convert`]: wire types <-> model types.
 //! - [`dataset`]: trajectories, preprocessing (Sec 3.3.2), features and split.
 //! - [`frames`]: world <-> object frame transforms (Eq 3.10–3.15).
+//! - [`corridor`]: the pushing corridor as a field of free space: M(x, y), path headings, the
+//!   distance still to go, the clearance (what the controllers read of the planner's corridor).
+//! - [`grid`]: grid geometry of the planner's layers and the corridor.
 //! - [`geometry`]: rectangles, circles, closest points, ray casts.
 //! - [`quasistatic`]: the analytical quasi-static pushing model (ellipsoidal limit surface and
 //!   the motion cone of Lynch et al.).
+//! - [`world`]: world files (TOML over the embedded default world): the robot and object
+//!   geometry and limits, variability, physics settings, LiDAR, obstacles, starts. The one
+//!   definition the simulator, the controllers, the planner and the model server read.
 //! - [`stats`]: percentiles and a bounded sample window for timing figures.
 
-pub mod convert;
+pub mod corridor;
 pub mod dataset;
 pub mod ensemble;
 pub mod evaluation;
 pub mod frames;
 pub mod geometry;
+pub mod grid;
 pub mod kinematics;
 pub mod network;
 pub mod quasistatic;
-pub mod recording;
 pub mod rollout;
 pub mod stats;
 pub mod types;
+pub mod world;
 
 pub use types::{path_length, wrap_angle, ObjectState, Pose2, RobotState, UnicycleCommand};

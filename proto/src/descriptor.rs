@@ -38,6 +38,7 @@ named!(
     CorridorPoint,
     Corridor,
     RolloutRequest,
+    RobotLimits,
     RolloutReply,
     ModelInfo,
     Trajectory2D,

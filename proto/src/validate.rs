@@ -297,7 +297,49 @@ impl Validate for RolloutRequest {
                 self.horizon
             )));
         }
-        all_finite32("controls", &self.controls)
+        all_finite32("controls", &self.controls)?;
+        match (self.substeps, &self.limits) {
+            (0, None) => Ok(()),
+            (1..=MAX_ROLLOUT_SUBSTEPS, Some(limits)) => limits.validate(),
+            (n, Some(_)) if n > MAX_ROLLOUT_SUBSTEPS => Err(ValidationError::Range {
+                field: "substeps",
+                detail: format!("{n} is more than {MAX_ROLLOUT_SUBSTEPS}"),
+            }),
+            _ => Err(ValidationError::Range {
+                field: "substeps/limits",
+                detail: "substeps and limits come together (both or neither)".into(),
+            }),
+        }
+    }
+}
+
+/// Most RK4 substeps per step a rollout request may ask for (bounded compute).
+pub const MAX_ROLLOUT_SUBSTEPS: u32 = 1000;
+
+impl Validate for RobotLimits {
+    fn validate(&self) -> Result<(), ValidationError> {
+        for (name, v) in [
+            ("limits.v_min", self.v_min),
+            ("limits.v_max", self.v_max),
+            ("limits.omega_max", self.omega_max),
+            ("limits.accel_max", self.accel_max),
+            ("limits.alpha_max", self.alpha_max),
+        ] {
+            finite(name, v)?;
+        }
+        if self.v_min > self.v_max
+            || self.omega_max < 0.0
+            || self.accel_max <= 0.0
+            || self.alpha_max <= 0.0
+        {
+            return Err(ValidationError::Range {
+                field: "limits",
+                detail: format!(
+                    "need v_min <= v_max, omega_max >= 0 and positive accelerations, got {self:?}"
+                ),
+            });
+        }
+        Ok(())
     }
 }
 

@@ -1,15 +1,10 @@
 //! Wire behaviour: every message round-trips through prost; bad payloads are rejected (decode or
-//! validation), never a panic; a typed subscriber logs and drops them and keeps going.
+//! validation), never a panic.
 
 use prost::Message;
 use push_proto::descriptor::{file_descriptor_set, Named, MESSAGE_NAMES};
 use push_proto::msg::*;
-use push_proto::node::{
-    decode_checked, free_loopback_endpoint, MeshArgs, Qos, TypedPublisher, TypedSubscriber,
-    WireError,
-};
-use push_proto::{Validate, ValidationError};
-use std::time::Duration;
+use push_proto::{decode_checked, Validate, ValidationError, WireError};
 
 fn header() -> Option<Header> {
     Some(Header {
@@ -89,7 +84,51 @@ fn rollout_request() -> RolloutRequest {
         horizon: 3,
         dt: 0.1,
         controls: (0..12).map(|i| i as f32 * 0.01).collect(),
+        substeps: 12,
+        limits: Some(RobotLimits {
+            v_min: 0.0,
+            v_max: 0.5,
+            omega_max: 0.5,
+            accel_max: 1.0,
+            alpha_max: 2.0,
+        }),
     }
+}
+
+#[test]
+fn a_rollout_request_carries_its_physics_whole_or_not_at_all() {
+    assert!(rollout_request().validate().is_ok());
+    let older = RolloutRequest {
+        substeps: 0,
+        limits: None,
+        ..rollout_request()
+    };
+    assert!(older.validate().is_ok(), "an older client's request");
+    let half = RolloutRequest {
+        limits: None,
+        ..rollout_request()
+    };
+    assert!(half.validate().is_err(), "substeps without limits");
+    let half = RolloutRequest {
+        substeps: 0,
+        ..rollout_request()
+    };
+    assert!(half.validate().is_err(), "limits without substeps");
+    let huge = RolloutRequest {
+        substeps: 1_000_000,
+        ..rollout_request()
+    };
+    assert!(huge.validate().is_err(), "unbounded substeps");
+    let mut nan = rollout_request();
+    if let Some(l) = nan.limits.as_mut() {
+        l.v_max = f64::NAN;
+    }
+    assert!(nan.validate().is_err(), "NaN limit");
+    let mut inverted = rollout_request();
+    if let Some(l) = inverted.limits.as_mut() {
+        l.v_min = 0.6;
+    }
+    assert!(inverted.validate().is_err(), "v_min above v_max");
 }
 
 fn rollout_reply() -> RolloutReply {
@@ -333,53 +372,4 @@ fn descriptor_set_names_every_message() {
         );
     }
     assert_eq!(names.len(), MESSAGE_NAMES.len());
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn subscriber_drops_bad_payloads_and_keeps_going() {
-    let ep = match free_loopback_endpoint() {
-        Ok(e) => e,
-        Err(e) => panic!("{e}"),
-    };
-    let a = MeshArgs::loopback("t", "peer", std::slice::from_ref(&ep), &[])
-        .open()
-        .await
-        .unwrap_or_else(|e| panic!("{e}"));
-    let b = MeshArgs::loopback("t", "client", &[], &[ep])
-        .open_with_retry(Duration::from_secs(5))
-        .await
-        .unwrap_or_else(|e| panic!("{e}"));
-    let key = push_proto::keys::stream("t", push_proto::keys::Stream::CmdVel);
-    let sub: TypedSubscriber<VelocityCommand> = TypedSubscriber::declare(&b, key.clone())
-        .await
-        .unwrap_or_else(|e| panic!("{e}"));
-    let publisher: TypedPublisher<VelocityCommand> =
-        TypedPublisher::declare(&a, key.clone(), Qos::Reliable)
-            .await
-            .unwrap_or_else(|e| panic!("{e}"));
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    // Raw garbage, then a message that decodes but is invalid, then a good one.
-    a.put(key.clone(), vec![0xffu8, 0xff, 0xff])
-        .await
-        .unwrap_or_else(|e| panic!("{e}"));
-    let nan = VelocityCommand {
-        header: header(),
-        v: f64::NAN,
-        omega: 0.0,
-    };
-    publisher.put(&nan).await.unwrap_or_else(|e| panic!("{e}"));
-    let good = VelocityCommand {
-        header: header(),
-        v: 0.25,
-        omega: 0.0,
-    };
-    publisher.put(&good).await.unwrap_or_else(|e| panic!("{e}"));
-    let got = sub
-        .recv_timeout(Duration::from_secs(5))
-        .await
-        .map(|r| r.msg);
-    assert_eq!(got, Some(good));
-    assert_eq!(sub.dropped(), 2);
-    let _ = a.close().await;
-    let _ = b.close().await;
 }

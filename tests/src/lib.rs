@@ -1,8 +1,8 @@
 //! Helpers for the cross-service tests: start `pushctl` services as real processes on a loopback
 //! mesh (explicit endpoints, multicast scouting off) and join that mesh as a client.
 
-use push_proto::node::{free_loopback_endpoint, MeshArgs};
-use push_proto::zenoh::Session;
+use push_node::zenoh::Session;
+use push_node::{free_loopback_endpoint, MeshArgs};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;

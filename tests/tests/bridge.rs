@@ -5,12 +5,12 @@
 //! controller process is killed.
 
 use push_husky_bridge::ros::{self, Bool, Odometry, Quaternion, Twist, TwistStamped, Vector3};
+use push_husky_bridge::ros_zenoh::{Attachment, Convention, Naming};
 use push_husky_bridge::typehash::Distro;
-use push_husky_bridge::wire::{Attachment, Convention, Naming};
+use push_node::zenoh::{self, Session};
+use push_node::{now_ns, wait_for_service, Qos, Sequencer, TypedPublisher, TypedSubscriber};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
-use push_proto::node::{now_ns, wait_for_service, Qos, Sequencer, TypedPublisher, TypedSubscriber};
-use push_proto::zenoh::{self, Session};
 use push_tests::{client, endpoint, listen_flags, Service};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -337,8 +337,7 @@ async fn ros2dds_peer_gets_plain_twists_and_a_killed_controller_stops_the_robot(
     .map(|s| s.to_string())
     .collect();
     drive_args.extend(
-        push_proto::node::MeshArgs::loopback(robot, "client", &[], std::slice::from_ref(&ep))
-            .to_flags(),
+        push_node::MeshArgs::loopback(robot, "client", &[], std::slice::from_ref(&ep)).to_flags(),
     );
     let mut drive = Service::start(&drive_args);
     let start = Instant::now();

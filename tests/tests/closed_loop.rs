@@ -2,14 +2,14 @@
 //! the model server mid-episode makes the controller fall back to in-process rollouts within a
 //! control period or so, without a panic, and the push goes on.
 
+use push_node::{wait_for_service, TypedSubscriber};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
-use push_proto::node::{wait_for_service, TypedSubscriber};
 use push_tests::{client, endpoint, listen_flags, Service};
 use std::time::{Duration, Instant};
 
 fn connect_flags(robot: &str, ep: &str) -> Vec<String> {
-    push_proto::node::MeshArgs::loopback(robot, "client", &[], &[ep.to_string()]).to_flags()
+    push_node::MeshArgs::loopback(robot, "client", &[], &[ep.to_string()]).to_flags()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

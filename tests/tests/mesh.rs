@@ -1,16 +1,16 @@
 //! Two processes on loopback: the simulator service publishes state, a client sends commands,
 //! the box moves; liveliness shows the simulator and goes away when it is killed.
 
-use push_models::convert::push_state_from_msg;
-use push_proto::keys::{self, Stream};
-use push_proto::msg;
-use push_proto::node::{
+use push_node::convert::push_state_from_msg;
+use push_node::{
     list_alive, now_ns, query, wait_for_service, Qos, Sequencer, TypedPublisher, TypedSubscriber,
 };
+use push_proto::keys::{self, Stream};
+use push_proto::msg;
 use push_tests::{client, endpoint, listen_flags, Service};
 use std::time::Duration;
 
-async fn alive_services(session: &push_proto::zenoh::Session) -> Vec<String> {
+async fn alive_services(session: &push_node::zenoh::Session) -> Vec<String> {
     list_alive(session, Duration::from_millis(500))
         .await
         .unwrap_or_default()

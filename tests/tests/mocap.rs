@@ -3,13 +3,13 @@
 //! subscriber here receives robot and box state with the velocities the bodies move at. Its
 //! capture replays through the filter offline; poses from the generic source work the same.
 
+use push_harness::natnet_server::TestServer;
 use push_mocap::natnet::{
     Description, FrameOfData, ModelDef, RigidBody, RigidBodyDescription, Version,
 };
-use push_mocap::test_server::TestServer;
+use push_node::{wait_for_service, Qos, TypedPublisher, TypedSubscriber};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
-use push_proto::node::{wait_for_service, Qos, TypedPublisher, TypedSubscriber};
 use push_tests::{client, endpoint, listen_flags, Service};
 use std::net::{Ipv4Addr, SocketAddr};
 use std::time::Duration;

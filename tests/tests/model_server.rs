@@ -1,9 +1,9 @@
 //! The model server answers rollout queries from another process over loopback; a malformed query
 //! gets an error reply that says what is wrong, and the next good query is still answered.
 
+use push_node::{query, wait_for_service, NodeError};
 use push_proto::keys;
 use push_proto::msg;
-use push_proto::node::{query, wait_for_service, NodeError};
 use push_tests::{client, endpoint, listen_flags, Service};
 use std::time::Duration;
 
@@ -37,7 +37,98 @@ fn request(k: u32, t: u32) -> msg::RolloutRequest {
         controls: (0..k * t)
             .flat_map(|i| [0.3f32, if i % 2 == 0 { 0.1 } else { -0.1 }])
             .collect(),
+        // No physics: rolled out with the server's own world, as an older client's request is.
+        substeps: 0,
+        limits: None,
     }
+}
+
+/// A remote rollout is the in-process one, bit for bit, also when the controller's world is not
+/// the server's: the request carries the physics (substeps and limits), and the server uses them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn remote_rollout_equals_the_in_process_one_bit_for_bit() {
+    use push_models::kinematics::RobotLimits;
+    use push_models::rollout::{rollout, RolloutSpec};
+    use push_models::{ObjectState, Pose2, RobotState};
+    let model_dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
+    let (ensemble, _) = push_models::ensemble::load(std::path::Path::new(model_dir))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let ep = endpoint();
+    // The server's own world is the default one (12 substeps, 0.5 m/s).
+    let mut args = vec!["model".to_string(), "serve".into(), model_dir.into()];
+    args.extend(listen_flags("husky0", &ep));
+    let _server = Service::start(&args);
+    let session = client("husky0", &ep).await;
+    assert!(
+        wait_for_service(&session, "husky0", "model-server", Duration::from_secs(20)).await,
+        "model server never came up"
+    );
+    let robot = RobotState {
+        pose: Pose2::new(-0.655, 0.02, 0.05),
+        v: 0.2,
+        omega: 0.01,
+    };
+    let object = ObjectState {
+        pose: Pose2::new(0.0, 0.0, 0.0),
+        ..ObjectState::default()
+    };
+    // Controls that hit the limits below, so a server that used its own limits would differ.
+    let (k, t) = (64usize, 20usize);
+    let controls: Vec<f32> = (0..k * t)
+        .flat_map(|i| {
+            [
+                0.1 + 0.4 * ((i % 7) as f32 / 6.0),
+                0.4 * ((i % 5) as f32 - 2.0) / 2.0,
+            ]
+        })
+        .collect();
+    for (substeps, v_max) in [(12usize, 0.5), (5, 0.3)] {
+        let spec = RolloutSpec {
+            samples: k,
+            horizon: t,
+            dt: 0.1,
+            substeps,
+            limits: RobotLimits {
+                v_max,
+                omega_max: 0.3,
+                ..RobotLimits::default()
+            },
+        };
+        let local = rollout(&ensemble, &robot, &object, &controls, &spec);
+        let request = push_node::convert::rollout_request_to_msg(
+            msg::Header::default(),
+            "sim-box",
+            &robot,
+            &object,
+            &spec,
+            controls.clone(),
+        );
+        let reply: msg::RolloutReply = query(
+            &session,
+            &keys::model_rollout("sim-box"),
+            &request,
+            Duration::from_secs(10),
+        )
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+        assert_eq!(
+            bits(&reply.robot),
+            bits(&local.robot),
+            "robot poses, {substeps} substeps"
+        );
+        assert_eq!(
+            bits(&reply.object_mean),
+            bits(&local.object_mean),
+            "object means, {substeps} substeps"
+        );
+        assert_eq!(
+            bits(&reply.object_var),
+            bits(&local.object_var),
+            "object variances, {substeps} substeps"
+        );
+    }
+    let _ = session.close().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -2,9 +2,9 @@
 //! scans and states, the planner publishes a corridor round the obstacles to the goal; a goal
 //! inside an obstacle gets a NO_PATH status, and garbage on the scan key does not stop it.
 
+use push_node::{wait_for_service, Qos, TypedPublisher, TypedSubscriber};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
-use push_proto::node::{wait_for_service, Qos, TypedPublisher, TypedSubscriber};
 use push_tests::{client, endpoint, listen_flags, Service};
 use std::time::{Duration, Instant};
 
@@ -45,9 +45,8 @@ async fn planner_service_publishes_a_corridor_round_the_obstacles_and_says_when_
         "sim never became alive"
     );
     let mut planner_args = vec!["planner".to_string(), "--goal".into(), "7.5,3.5".into()];
-    planner_args.extend(
-        push_proto::node::MeshArgs::loopback(robot, "client", &[], &[ep.clone()]).to_flags(),
-    );
+    planner_args
+        .extend(push_node::MeshArgs::loopback(robot, "client", &[], &[ep.clone()]).to_flags());
     let mut planner = Service::start(&planner_args);
     assert!(
         wait_for_service(&session, robot, "planner", Duration::from_secs(20)).await,
@@ -101,7 +100,7 @@ async fn planner_service_publishes_a_corridor_round_the_obstacles_and_says_when_
     // The clearance grid for the controller's collision check, on the same grid: the controller
     // gets it from the message. The box starts 2.3 m from the nearest block (the clearance is capped
     // at the largest corridor radius, 2 m).
-    let field = push_planner::CorridorField::from_msg(&c, 2.0).unwrap_or_else(|e| panic!("{e}"));
+    let field = push_node::convert::corridor_from_msg(&c, 2.0).unwrap_or_else(|e| panic!("{e}"));
     let at_start = field
         .clearance_at(0.0, 0.0)
         .unwrap_or_else(|| panic!("no clearance on the wire"));

@@ -2,9 +2,9 @@
 //! and with the recorded spacing; a logger killed with SIGKILL leaves a file from which all but
 //! about the last flush interval (1 s) reads back.
 
+use push_node::record::{recover_messages, McapRecorder};
+use push_node::{wait_for_service, MeshArgs, Qos, TypedPublisher, TypedSubscriber};
 use push_proto::msg;
-use push_proto::node::{wait_for_service, MeshArgs, Qos, TypedPublisher, TypedSubscriber};
-use push_proto::record::{recover_messages, McapRecorder};
 use push_tests::{endpoint, Service};
 use std::time::{Duration, Instant};
 

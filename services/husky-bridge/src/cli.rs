@@ -4,12 +4,12 @@
 
 use crate::config::BridgeConfig;
 use crate::ros;
+use crate::ros_zenoh::Convention;
 use crate::typehash::Distro;
-use crate::wire::Convention;
 use anyhow::{Context, Result};
+use push_node::{now_ns, MeshArgs, Node, Qos, Sequencer, TypedPublisher};
 use push_proto::keys::Stream;
 use push_proto::msg;
-use push_proto::node::{now_ns, MeshArgs, Node, Qos, Sequencer, TypedPublisher};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -123,7 +123,7 @@ async fn drive(mesh: &MeshArgs, v: f64, omega: f64, seconds: f64, name: &str) ->
     let mut seq = Sequencer::default();
     let mut ticker = tokio::time::interval(Duration::from_millis(100));
     let start = std::time::Instant::now();
-    let shutdown = push_proto::node::shutdown_signal();
+    let shutdown = push_node::shutdown_signal();
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
@@ -160,14 +160,9 @@ pub async fn run(mesh: &MeshArgs, args: &BridgeArgs) -> Result<()> {
         None => {
             let cfg = args.settings()?;
             let node = Node::start(mesh, "bridge").await?;
-            let stats = crate::service::run(
-                &node,
-                cfg,
-                args.dry_run,
-                push_proto::node::shutdown_signal(),
-            )
-            .await
-            .context("bridge");
+            let stats = crate::service::run(&node, cfg, args.dry_run, push_node::shutdown_signal())
+                .await
+                .context("bridge");
             node.close().await?;
             tracing::info!(?stats, "bridge stopped");
             stats.map(|_| ())

@@ -1,9 +1,9 @@
 //! The bridge's settings (TOML): the ROS side's convention, distribution, domain and namespace,
 //! the Clearpath A200 topics, the safety limits, the controller it obeys.
 
+use crate::ros_zenoh::{qualify, Convention, Naming};
 use crate::safety::{Limits, Timing};
 use crate::typehash::Distro;
-use crate::wire::{qualify, Convention, Naming};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 

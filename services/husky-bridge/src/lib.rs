@@ -4,17 +4,17 @@
 //!
 //! - [`ros`]: the ROS messages and their CDR (and JSON for the debugging tools).
 //! - [`typehash`]: ROS type names and REP-2011 type hashes per distribution.
-//! - [`wire`]: rmw_zenoh and zenoh-bridge-ros2dds keys, attachments, liveliness tokens.
+//! - [`ros_zenoh`]: rmw_zenoh and zenoh-bridge-ros2dds keys, attachments, liveliness tokens.
 //! - [`safety`]: the last-hop gate (limits, steady rate, timeout, e-stop, controller liveliness).
 //! - [`config`], [`service`], [`cli`].
 
 pub mod cli;
 pub mod config;
 pub mod ros;
+pub mod ros_zenoh;
 pub mod safety;
 pub mod service;
 pub mod typehash;
-pub mod wire;
 
 pub use cli::{BridgeArgs, BridgeCommand};
 pub use config::BridgeConfig;

@@ -8,14 +8,14 @@ use clap::Parser;
 )]
 struct Cli {
     #[command(flatten)]
-    mesh: push_proto::node::MeshArgs,
+    mesh: push_node::MeshArgs,
     #[command(flatten)]
     bridge: push_husky_bridge::BridgeArgs,
 }
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    push_proto::node::init_tracing();
+    push_node::init_tracing();
     let cli = Cli::parse();
     push_husky_bridge::cli::run(&cli.mesh, &cli.bridge).await
 }

@@ -8,17 +8,15 @@
 
 use crate::config::BridgeConfig;
 use crate::ros::{self, Header, Odometry, Time, TwistStamped, Vector3};
+use crate::ros_zenoh::{gid, qualify, Attachment, Convention, EntityKind, NodeIdentity};
 use crate::safety::{Action, Gate, StopReason};
-use crate::wire::{gid, qualify, Attachment, Convention, EntityKind, NodeIdentity};
 use nalgebra::Vector2;
 use push_models::stats::SampleWindow;
 use push_models::Pose2;
+use push_node::zenoh;
+use push_node::{now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, TypedPublisher};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
-use push_proto::node::{
-    now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, TypedPublisher,
-};
-use push_proto::zenoh;
 use push_proto::Validate;
 use std::future::Future;
 use std::sync::{Arc, Mutex};
@@ -37,7 +35,7 @@ pub enum BridgeError {
     Node(#[from] NodeError),
     /// A name does not fit the convention.
     #[error(transparent)]
-    Wire(#[from] crate::wire::WireError),
+    Wire(#[from] crate::ros_zenoh::WireError),
     /// A message could not be encoded.
     #[error(transparent)]
     Cdr(#[from] ros::CdrError),
@@ -328,7 +326,7 @@ pub async fn run(
     let own_ros_session = if cfg.ros_connect.is_empty() {
         None
     } else {
-        let m = push_proto::node::MeshArgs {
+        let m = push_node::MeshArgs {
             robot: robot.clone(),
             zenoh_config: None,
             mode: Some("client".into()),

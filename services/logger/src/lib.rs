@@ -1,5 +1,5 @@
 //! The logger service: subscribes to key expressions (default: the robot's whole prefix) and writes
-//! MCAP with `push_proto::record` — one channel per key expression, the protobuf schema of each
+//! MCAP with `push_node::record` — one channel per key expression, the protobuf schema of each
 //! message type named by its Zenoh encoding, `log_time` at receipt, `publish_time` from the
 //! message header, a sequence per channel, zstd chunks, a metadata record with the software version
 //! and the configuration.
@@ -10,8 +10,8 @@
 //! raw bytes on a channel without schema and counted, never dropped. The Zenoh callback only copies
 //! the sample into a queue; one writer thread owns the file.
 
-use push_proto::node::{message_type_of, now_ns, Node, NodeError};
-use push_proto::record::{McapRecorder, RecordError};
+use push_node::record::{McapRecorder, RecordError};
+use push_node::{message_type_of, now_ns, Node, NodeError};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::future::Future;
@@ -275,7 +275,7 @@ pub async fn run(
             .session()
             .declare_subscriber(key.clone())
             .callback(move |sample| {
-                if sample.kind() != push_proto::zenoh::sample::SampleKind::Put {
+                if sample.kind() != push_node::zenoh::sample::SampleKind::Put {
                     return;
                 }
                 received.fetch_add(1, Ordering::Relaxed);
@@ -379,7 +379,7 @@ impl LoggerArgs {
 
 /// Runs the logger service until Ctrl-C or SIGTERM and reports what it recorded.
 pub async fn run_service(
-    mesh: &push_proto::node::MeshArgs,
+    mesh: &push_node::MeshArgs,
     args: &LoggerArgs,
 ) -> anyhow::Result<LoggerStats> {
     let node = Node::start(mesh, "logger").await?;
@@ -387,7 +387,7 @@ pub async fn run_service(
     let stats = run(
         &node,
         cfg,
-        push_proto::node::shutdown_signal(),
+        push_node::shutdown_signal(),
         || tracing::info!(out = %args.out.display(), "recording"),
     )
     .await?;

@@ -5,14 +5,14 @@ use clap::Parser;
 #[command(name = "push-logger", about = "Record the Zenoh mesh to MCAP")]
 struct Cli {
     #[command(flatten)]
-    mesh: push_proto::node::MeshArgs,
+    mesh: push_node::MeshArgs,
     #[command(flatten)]
     logger: push_logger::LoggerArgs,
 }
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    push_proto::node::init_tracing();
+    push_node::init_tracing();
     let cli = Cli::parse();
     push_logger::run_service(&cli.mesh, &cli.logger)
         .await

@@ -2,10 +2,10 @@
 //! key's channel with its type's schema; unknown payloads as raw bytes; rotation by size.
 
 use push_logger::{run, LoggerConfig};
+use push_node::record::read_messages;
+use push_node::{free_loopback_endpoint, MeshArgs, Node, Qos, TypedPublisher};
 use push_proto::descriptor::Named;
 use push_proto::msg;
-use push_proto::node::{free_loopback_endpoint, MeshArgs, Node, Qos, TypedPublisher};
-use push_proto::record::read_messages;
 use std::time::Duration;
 
 async fn record(
@@ -114,7 +114,7 @@ async fn records_every_message_byte_for_byte_with_its_schema() {
         "unknown payloads are recorded raw and counted"
     );
     let back = read_messages(&out).unwrap_or_else(|e| panic!("{e}"));
-    let got_cmds: Vec<&push_proto::record::RecordedMessage> = back
+    let got_cmds: Vec<&push_node::record::RecordedMessage> = back
         .iter()
         .filter(|m| m.topic == "push/logbot/cmd_vel")
         .collect();

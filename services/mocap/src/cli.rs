@@ -86,21 +86,14 @@ impl MocapArgs {
 }
 
 /// Runs the service until Ctrl-C / SIGTERM (or the end of a replay).
-pub async fn run_service(node: &push_proto::node::Node, args: &MocapArgs) -> Result<()> {
+pub async fn run_service(node: &push_node::Node, args: &MocapArgs) -> Result<()> {
     let cfg = args.settings()?;
     let source = args.source()?;
     let outputs = Outputs {
         capture: args.capture.clone(),
         csv: args.out.clone(),
     };
-    let stats = service::run(
-        node,
-        cfg,
-        source,
-        outputs,
-        push_proto::node::shutdown_signal(),
-    )
-    .await?;
+    let stats = service::run(node, cfg, source, outputs, push_node::shutdown_signal()).await?;
     tracing::info!(?stats, "mocap stopped");
     Ok(())
 }

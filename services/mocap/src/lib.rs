@@ -7,9 +7,10 @@
 //! - [`frames`]: y-up mocap frame → z-up world, 3-D pose → planar pose.
 //! - [`ukf`]: the filter (Merwe sigma points, angles on the circle, CV and coordinated-turn models).
 //! - [`tracker`]: one body over time (dropouts, staleness, gating, restarts).
-//! - [`synth`]: synthetic truth and the accuracy measures of the benchmark.
-//! - [`config`], [`ingest`] (the logic without I/O), [`client`] (UDP sockets), [`service`] (the mesh),
-//!   [`test_server`] (a NatNet server for tests and trying the stack without Motive).
+//! - [`config`], [`ingest`] (the logic without I/O), [`client`] (UDP sockets), [`service`] (the mesh).
+//!
+//! The synthetic truth of the benchmark and the NatNet test server are the harness's
+//! (`push_harness::mocap_truth`, `push_harness::natnet_server`), not part of this library.
 
 pub mod client;
 pub mod config;
@@ -17,8 +18,6 @@ pub mod frames;
 pub mod ingest;
 pub mod natnet;
 pub mod service;
-pub mod synth;
-pub mod test_server;
 pub mod tracker;
 pub mod ukf;
 

@@ -8,16 +8,16 @@ use clap::Parser;
 )]
 struct Cli {
     #[command(flatten)]
-    mesh: push_proto::node::MeshArgs,
+    mesh: push_node::MeshArgs,
     #[command(flatten)]
     mocap: push_mocap::MocapArgs,
 }
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    push_proto::node::init_tracing();
+    push_node::init_tracing();
     let cli = Cli::parse();
-    let node = push_proto::node::Node::start(&cli.mesh, "mocap").await?;
+    let node = push_node::Node::start(&cli.mesh, "mocap").await?;
     let result = push_mocap::run_service(&node, &cli.mocap).await;
     node.close().await?;
     result

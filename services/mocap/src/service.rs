@@ -12,14 +12,12 @@ use crate::client::{Channel, NatNetClient};
 use crate::config::MocapConfig;
 use crate::ingest::{Handled, Ingest, Output};
 use crate::natnet;
-use push_models::convert::push_state_from_msg;
 use push_models::stats::SampleWindow;
+use push_node::convert::push_state_from_msg;
+use push_node::record::{read_messages, McapRecorder};
+use push_node::{now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, TypedPublisher};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
-use push_proto::node::{
-    now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, TypedPublisher,
-};
-use push_proto::record::{read_messages, McapRecorder};
 use std::collections::BTreeMap;
 use std::future::Future;
 use std::io::Write;
@@ -339,7 +337,7 @@ pub async fn run(
                 } else if m.schema == "push.v1.PushState"
                     && keys::parse_stream(&m.topic).is_some_and(|(_, s)| s == Stream::State)
                 {
-                    push_proto::node::decode_checked::<msg::PushState>(&m.data)
+                    push_node::decode_checked::<msg::PushState>(&m.data)
                         .ok()
                         .and_then(|s| {
                             let (r, o) = push_state_from_msg(&s)?;
@@ -352,7 +350,7 @@ pub async fn run(
                             ))
                         })
                 } else if m.schema == "push.v1.BodyPose" {
-                    push_proto::node::decode_checked::<msg::BodyPose>(&m.data)
+                    push_node::decode_checked::<msg::BodyPose>(&m.data)
                         .ok()
                         .map(|p| ingest.on_pose(&p, m.log_time))
                 } else {

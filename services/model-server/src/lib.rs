@@ -5,13 +5,13 @@
 //! serving. The rollout itself is [`push_models::rollout`], the same code controllers call
 //! in-process.
 
-use push_models::convert::{object_from_msg, robot_from_msg};
 use push_models::ensemble::{Ensemble, ModelCard};
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{rollout, RolloutSpec};
+use push_node::convert::{object_from_msg, robot_from_msg, rollout_spec_from_msg};
+use push_node::{now_ns, Node, NodeError, TypedQuery, TypedQueryable};
 use push_proto::keys;
 use push_proto::msg;
-use push_proto::node::{now_ns, Node, NodeError, TypedQuery, TypedQueryable};
 use rayon::prelude::*;
 use std::future::Future;
 use std::time::Instant;
@@ -25,9 +25,9 @@ pub struct ModelService {
     pub ensemble: Ensemble,
     /// Its description.
     pub card: ModelCard,
-    /// Kinematic substeps per step (the simulator's).
+    /// Kinematic substeps per step for requests that carry no physics (from `--world`).
     pub substeps: usize,
-    /// Robot limits for the kinematics.
+    /// Robot limits for requests that carry no physics (from `--world`).
     pub limits: RobotLimits,
 }
 
@@ -56,13 +56,15 @@ impl ModelService {
             (Some(r), Some(o)) => (robot_from_msg(r), object_from_msg(o)),
             _ => return Err("missing start state".into()),
         };
-        let spec = RolloutSpec {
+        // The request's physics (the controller's world), so that the remote rollout is the
+        // in-process one; an older client that sends none gets this server's world.
+        let spec = rollout_spec_from_msg(req).unwrap_or(RolloutSpec {
             samples: req.samples as usize,
             horizon: req.horizon as usize,
             dt: req.dt,
             substeps: self.substeps,
             limits: self.limits,
-        };
+        });
         let start = Instant::now();
         let out = rollout(&self.ensemble, &robot, &object, &req.controls, &spec);
         Ok(msg::RolloutReply {
@@ -162,17 +164,18 @@ pub struct ServeArgs {
     /// Model directory (model.json + weights.safetensors).
     #[arg(default_value = "models/trained/sim-box")]
     pub dir: std::path::PathBuf,
-    /// World whose robot limits and substeps the kinematics use (default world when omitted).
+    /// World whose robot limits and substeps the kinematics use for requests that carry no
+    /// physics of their own (default world when omitted; requests from this stack carry theirs).
     #[arg(long)]
     pub world: Option<std::path::PathBuf>,
 }
 
 /// Loads the model and serves it until Ctrl-C or SIGTERM.
-pub async fn run(mesh: &push_proto::node::MeshArgs, args: &ServeArgs) -> anyhow::Result<()> {
+pub async fn run(mesh: &push_node::MeshArgs, args: &ServeArgs) -> anyhow::Result<()> {
     use anyhow::Context;
     let (ensemble, card) = push_models::ensemble::load(&args.dir)
         .with_context(|| format!("loading model {}", args.dir.display()))?;
-    let world = push_sim::WorldConfig::load_or_default(args.world.as_deref())
+    let world = push_models::world::WorldConfig::load_or_default(args.world.as_deref())
         .context("loading the world")?;
     let service = ModelService {
         ensemble,
@@ -181,7 +184,7 @@ pub async fn run(mesh: &push_proto::node::MeshArgs, args: &ServeArgs) -> anyhow:
         limits: world.robot.limits,
     };
     let node = Node::start(mesh, "model-server").await?;
-    let result = serve(&node, service, push_proto::node::shutdown_signal()).await;
+    let result = serve(&node, service, push_node::shutdown_signal()).await;
     node.close().await?;
     Ok(result?)
 }

@@ -8,14 +8,14 @@ use clap::Parser;
 )]
 struct Cli {
     #[command(flatten)]
-    mesh: push_proto::node::MeshArgs,
+    mesh: push_node::MeshArgs,
     #[command(flatten)]
     serve: push_model_server::ServeArgs,
 }
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    push_proto::node::init_tracing();
+    push_node::init_tracing();
     let cli = Cli::parse();
     push_model_server::run(&cli.mesh, &cli.serve).await
 }

@@ -1,23 +1,20 @@
 //! Obstacle-aware pushing (Sec 4.1.3, 4.4.1): the robot builds the free pushing space from its
 //! LiDAR and the controller keeps robot and box inside it.
 //!
-//! - [`grid`]: grid geometry shared by the layers.
+//! - grid geometry and the corridor field (steps 5–6, what the controller reads) are
+//!   `push_models::grid` and `push_models::corridor`.
 //! - [`occupancy`]: occupancy grid from scans with ray clearing (step 1–2).
 //! - [`costmap`]: Nav2's inflation layer (step 2).
 //! - [`voronoi`]: dynamic Euclidean distance map and Voronoi diagram, Lau et al. (step 3).
 //! - [`astar`]: A* and the connectors to the diagram (step 4).
-//! - [`corridor`]: corridor circles, the normalised corridor M(x, y), θ_path (step 5–6).
 //! - [`planner`]: the pipeline; [`service`]: it on the Zenoh mesh (`push/<robot>/corridor`).
 
 pub mod astar;
-pub mod corridor;
 pub mod costmap;
-pub mod grid;
 pub mod occupancy;
 pub mod planner;
 pub mod voronoi;
 
-pub use corridor::CorridorField;
 pub use planner::{replan_reason, PlanError, Planner, PlannerConfig};
 pub mod service;
 
@@ -31,8 +28,9 @@ pub struct PlannerArgs {
     #[arg(long)]
     pub config: Option<std::path::PathBuf>,
     /// Box extents along its x and y axes, "X,Y" in m (its LiDAR returns are not obstacles).
-    #[arg(long, value_parser = push_models::types::parse_xy, default_value = "0.32,0.48")]
-    pub object_size: [f64; 2],
+    /// Default: the default world's box.
+    #[arg(long, value_parser = push_models::types::parse_xy)]
+    pub object_size: Option<[f64; 2]>,
 }
 
 /// Reads the planner settings file (or the defaults) and checks it.
@@ -52,14 +50,16 @@ pub fn read_config(path: Option<&std::path::Path>) -> anyhow::Result<PlannerConf
 }
 
 /// Runs the service with these arguments until Ctrl-C or SIGTERM.
-pub async fn run_service(node: &push_proto::node::Node, args: &PlannerArgs) -> anyhow::Result<()> {
+pub async fn run_service(node: &push_node::Node, args: &PlannerArgs) -> anyhow::Result<()> {
     let cfg = service::ServiceConfig {
         planner: read_config(args.config.as_deref())?,
         goal: args.goal,
-        object_size: args.object_size,
+        object_size: args
+            .object_size
+            .unwrap_or_else(|| push_models::world::PushGeometry::default().object_size),
         republish: std::time::Duration::from_secs(1),
     };
-    let stats = service::run(node, cfg, push_proto::node::shutdown_signal()).await?;
+    let stats = service::run(node, cfg, push_node::shutdown_signal()).await?;
     tracing::info!(?stats, "planner stopped");
     Ok(())
 }

@@ -8,16 +8,16 @@ use clap::Parser;
 )]
 struct Cli {
     #[command(flatten)]
-    mesh: push_proto::node::MeshArgs,
+    mesh: push_node::MeshArgs,
     #[command(flatten)]
     planner: push_planner::PlannerArgs,
 }
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    push_proto::node::init_tracing();
+    push_node::init_tracing();
     let cli = Cli::parse();
-    let node = push_proto::node::Node::start(&cli.mesh, "planner").await?;
+    let node = push_node::Node::start(&cli.mesh, "planner").await?;
     let result = push_planner::run_service(&node, &cli.planner).await;
     node.close().await?;
     result

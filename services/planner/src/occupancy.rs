@@ -8,8 +8,8 @@
 //! erased by the very beams that see them. Hits inside the pushed box (and any other excluded footprint)
 //! are not obstacles: the box is what we push, not what we avoid.
 
-use crate::grid::GridGeometry;
 use push_models::geometry::OrientedRect;
+use push_models::grid::GridGeometry;
 use serde::{Deserialize, Serialize};
 
 /// Evidence settings.

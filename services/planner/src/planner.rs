@@ -10,12 +10,12 @@
 //! the controller can check the corners of the robot and the box against M.
 
 use crate::astar::{astar, nearest, Moves};
-use crate::corridor::{resample_path, CorridorConfig, CorridorField};
 use crate::costmap::{costmap, InflationConfig};
-use crate::grid::GridGeometry;
 use crate::occupancy::{CellChange, OccupancyConfig, OccupancyGrid, ScanRays};
 use crate::voronoi::{DynamicVoronoi, UpdateStats};
+use push_models::corridor::{resample_path, CorridorConfig, CorridorField};
 use push_models::geometry::OrientedRect;
+use push_models::grid::GridGeometry;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -123,7 +123,7 @@ pub enum PlanError {
     NoPath(f64, f64, f64, f64, f64),
     /// The corridor could not be built from the path.
     #[error("corridor: {0}")]
-    Corridor(#[from] crate::corridor::CorridorError),
+    Corridor(#[from] push_models::corridor::CorridorError),
 }
 
 /// What the last scan did to the map.

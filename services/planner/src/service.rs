@@ -7,15 +7,15 @@
 
 use crate::occupancy::ScanRays;
 use crate::planner::{replan_reason, Planner, PlannerConfig};
-use crate::CorridorField;
+use push_models::corridor::CorridorField;
 use push_models::geometry::OrientedRect;
 use push_models::Pose2;
-use push_proto::keys::Stream;
-use push_proto::msg;
-use push_proto::node::{
+use push_node::{
     now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, Sequencer, TypedPublisher,
     TypedSubscriber,
 };
+use push_proto::keys::Stream;
+use push_proto::msg;
 use std::future::Future;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -155,7 +155,7 @@ pub async fn run(
         let current = state.lock().ok().and_then(|s| s.clone());
         let Some((robot, object)) = current
             .as_ref()
-            .and_then(push_models::convert::push_state_from_msg)
+            .and_then(push_node::convert::push_state_from_msg)
         else {
             continue; // without the box's pose its returns cannot be told from obstacles
         };
@@ -181,7 +181,7 @@ pub async fn run(
         let header = seq.header(now_ns(), "world");
         let m = match planner.plan(o, goal) {
             Ok(f) => {
-                let m = f.to_msg(header, goal);
+                let m = push_node::convert::corridor_to_msg(&f, header, goal);
                 tracing::debug!(reason, points = f.points.len(), "corridor planned");
                 corridor = Some(f);
                 m

@@ -15,7 +15,7 @@
 //!
 //! Written by hand: no maintained Rust crate implements the dynamic Voronoi update.
 
-use crate::grid::{GridGeometry, NEIGHBOURS_8};
+use push_models::grid::{GridGeometry, NEIGHBOURS_8};
 
 const INVALID: u32 = u32::MAX;
 const INF: i32 = i32::MAX;

@@ -1,11 +1,11 @@
 //! The planner's layers against what they must compute (issue 6's required tests).
 
+use push_models::corridor::{resample_path, CorridorField};
 use push_models::geometry::OrientedRect;
+use push_models::grid::GridGeometry;
 use push_models::Pose2;
 use push_planner::astar::{astar, octile, Moves};
-use push_planner::corridor::{resample_path, CorridorField};
 use push_planner::costmap::{inflation_cost, InflationConfig, INSCRIBED, LETHAL};
-use push_planner::grid::GridGeometry;
 use push_planner::voronoi::DynamicVoronoi;
 use push_planner::{Planner, PlannerConfig};
 use rand::{Rng, SeedableRng};
@@ -325,8 +325,8 @@ fn the_normalised_corridor_is_zero_on_the_path_and_one_at_its_edge() {
         "{ig:?}"
     );
     // Wire round trip.
-    let m = f.to_msg(push_proto::msg::Header::default(), [5.0, 2.0]);
-    let back = CorridorField::from_msg(&m, 2.0).expect("valid");
+    let m = push_node::convert::corridor_to_msg(&f, push_proto::msg::Header::default(), [5.0, 2.0]);
+    let back = push_node::convert::corridor_from_msg(&m, 2.0).expect("valid");
     assert_eq!(back.normalized, f.normalized);
     assert_eq!(back.nearest, f.nearest);
 }
@@ -364,8 +364,8 @@ fn the_planner_routes_round_an_obstacle_and_reports_no_path_through_a_closed_wal
         "0.5 m beside it: {}",
         clearance(3.0, 1.5)
     );
-    let m = f.to_msg(push_proto::msg::Header::default(), [6.0, 0.0]);
-    let back = CorridorField::from_msg(&m, 2.0).expect("valid");
+    let m = push_node::convert::corridor_to_msg(&f, push_proto::msg::Header::default(), [6.0, 0.0]);
+    let back = push_node::convert::corridor_from_msg(&m, 2.0).expect("valid");
     assert_eq!(back.clearance, f.clearance);
     let mut short = m.clone();
     if let Some(c) = short.clearance.as_mut() {
@@ -373,16 +373,16 @@ fn the_planner_routes_round_an_obstacle_and_reports_no_path_through_a_closed_wal
         c.width -= 1;
     }
     assert_eq!(
-        CorridorField::from_msg(&short, 2.0).err(),
-        Some(push_planner::corridor::CorridorError::ClearanceGrid)
+        push_node::convert::corridor_from_msg(&short, 2.0).err(),
+        Some(push_models::corridor::CorridorError::ClearanceGrid)
     );
     let mut negative = m.clone();
     if let Some(c) = negative.clearance.as_mut() {
         c.values[7] = -1.0;
     }
     assert_eq!(
-        CorridorField::from_msg(&negative, 2.0).err(),
-        Some(push_planner::corridor::CorridorError::BadClearance)
+        push_node::convert::corridor_from_msg(&negative, 2.0).err(),
+        Some(push_models::corridor::CorridorError::BadClearance)
     );
     // A wall from y = -10 to 10: nothing gets past.
     p.add_rectangles(&[OrientedRect::new(Pose2::new(4.5, 0.0, 0.0), 0.1, 10.5)]);

@@ -24,8 +24,9 @@
 //! would be lost at once.
 
 use crate::physics::{robot_pose_in_contact, uniform, ContactStatus, SimEvent};
-use crate::{Simulator, WorldConfig};
+use crate::Simulator;
 use push_models::dataset::{Sample, Trajectory};
+use push_models::world::WorldConfig;
 use push_models::{wrap_angle, Pose2, UnicycleCommand};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;

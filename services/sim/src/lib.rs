@@ -1,20 +1,21 @@
 //! The pushing simulator (stands in for robot, mocap and LiDAR).
 //!
-//! - [`world`]: world files (TOML over the embedded default world).
+//! - world files are `push_models::world` (the one definition of robot, object and limits).
 //! - [`physics`]: the quasi-static simulator itself, pure and deterministic for a seed.
 //! - [`clock`]: lockstep and real-time drivers.
+//! - [`open_loop`]: open-loop baselines of recorded pushes (the analytical model, the
+//!   prediction floor).
+//! - [`datagen`]: data collection (Sec 3.3.1).
 //! - [`service`]: the Zenoh service around them.
 
 pub mod clock;
 pub mod datagen;
+pub mod open_loop;
 pub mod physics;
-pub mod replay;
 pub mod service;
-pub mod world;
 
 pub use clock::ClockKind;
 pub use physics::{Simulator, Snapshot};
-pub use world::WorldConfig;
 
 /// Arguments of the simulator service (`push-sim` and `pushctl sim`).
 #[derive(Debug, Clone, clap::Args)]
@@ -32,11 +33,12 @@ pub struct SimArgs {
 
 /// Runs the simulator service with these arguments on an already started node until Ctrl-C or
 /// SIGTERM.
-pub async fn run_service(node: &push_proto::node::Node, args: &SimArgs) -> anyhow::Result<()> {
+pub async fn run_service(node: &push_node::Node, args: &SimArgs) -> anyhow::Result<()> {
     use anyhow::Context;
-    let world = WorldConfig::load_or_default(args.world.as_deref()).context("loading the world")?;
+    let world = push_models::world::WorldConfig::load_or_default(args.world.as_deref())
+        .context("loading the world")?;
     let sim = Simulator::new(world, args.seed);
-    service::run(node, sim, args.clock, push_proto::node::shutdown_signal())
+    service::run(node, sim, args.clock, push_node::shutdown_signal())
         .await
         .context("simulator service")?;
     Ok(())

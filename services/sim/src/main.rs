@@ -8,16 +8,16 @@ use clap::Parser;
 )]
 struct Cli {
     #[command(flatten)]
-    mesh: push_proto::node::MeshArgs,
+    mesh: push_node::MeshArgs,
     #[command(flatten)]
     sim: push_sim::SimArgs,
 }
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    push_proto::node::init_tracing();
+    push_node::init_tracing();
     let cli = Cli::parse();
-    let node = push_proto::node::Node::start(&cli.mesh, "sim").await?;
+    let node = push_node::Node::start(&cli.mesh, "sim").await?;
     let result = push_sim::run_service(&node, &cli.sim).await;
     node.close().await?;
     result

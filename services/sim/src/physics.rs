@@ -3,11 +3,11 @@
 //! substeps inside each control step, per-episode variability from a seed, rectangular obstacles
 //! and a 2D LiDAR. No I/O: the service, the CLI, tests and benchmarks all step this struct.
 
-use crate::world::WorldConfig;
 use nalgebra::Vector2;
 use push_models::geometry::{integrate_body_twist, OrientedRect, RayTarget};
 use push_models::kinematics::step_robot;
 use push_models::quasistatic::{limit_surface_c, pushed_object_twist, ContactMode};
+use push_models::world::WorldConfig;
 use push_models::{wrap_angle, ObjectState, Pose2, RobotState, UnicycleCommand};
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};

@@ -4,14 +4,14 @@
 
 use crate::clock::{ClockKind, RealtimeDriver};
 use crate::physics::{ContactStatus, Scan, SimEvent, Simulator, Snapshot};
-use push_models::convert::{
+use push_node::convert::{
     command_from_msg, object_to_msg, pose_from_msg, pose_to_msg, robot_to_msg,
+};
+use push_node::{
+    now_ns, Node, NodeError, Qos, Sequencer, TypedPublisher, TypedQueryable, TypedSubscriber,
 };
 use push_proto::keys::Stream;
 use push_proto::msg;
-use push_proto::node::{
-    now_ns, Node, NodeError, Qos, Sequencer, TypedPublisher, TypedQueryable, TypedSubscriber,
-};
 use std::future::Future;
 use std::time::Duration;
 

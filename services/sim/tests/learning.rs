@@ -11,9 +11,9 @@ use push_models::ensemble::{
     FORMAT_VERSION,
 };
 use push_models::network::{MemberOutput, Scratch};
-use push_models::recording::{read_trajectories, write_dataset};
+use push_models::world::WorldConfig;
+use push_node::recording::{read_trajectories, write_dataset};
 use push_sim::datagen::{collect, DatagenConfig};
-use push_sim::WorldConfig;
 use std::collections::BTreeMap;
 
 struct Trained {

@@ -1,9 +1,10 @@
 //! Behaviour of the simulator's physics (issue: foundation, "Tests that must exist: Physics").
 
+use push_models::world::WorldConfig;
 use push_models::{Pose2, UnicycleCommand};
 use push_sim::clock::RealtimeDriver;
 use push_sim::physics::{robot_pose_in_contact, ContactStatus, SimEvent};
-use push_sim::{Simulator, WorldConfig};
+use push_sim::Simulator;
 
 fn nominal() -> WorldConfig {
     WorldConfig::default_world().nominal()

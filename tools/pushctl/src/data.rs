@@ -1,10 +1,10 @@
 //! `pushctl datagen`: the thesis's data collection in the simulator, written as an MCAP dataset.
 
 use anyhow::{Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
-use push_models::recording::write_dataset;
+use push_harness::progress::bar;
+use push_models::world::WorldConfig;
+use push_node::recording::write_dataset;
 use push_sim::datagen::{collect, DatagenConfig};
-use push_sim::WorldConfig;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -29,18 +29,6 @@ pub struct DatagenArgs {
     /// Output MCAP file.
     #[arg(long, default_value = "out/data/sim.mcap")]
     pub out: PathBuf,
-}
-
-/// A progress bar for `n` items.
-pub fn bar(n: u64, what: &str) -> ProgressBar {
-    let b = ProgressBar::new(n);
-    b.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({eta})")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    b.set_message(what.to_string());
-    b
 }
 
 /// `pushctl datagen`

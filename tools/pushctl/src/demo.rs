@@ -3,15 +3,15 @@
 //! printed; a result JSON and a trajectory plot (like Figure 5.3) are written at the end. In a
 //! world with obstacles the planner service joins them and builds the corridor from the LiDAR.
 
-use crate::plot::{trajectory_plot, TrajectoryPlot};
 use anyhow::{bail, Context, Result};
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
-use push_models::convert::push_state_from_msg;
+use push_harness::plot::{trajectory_plot, TrajectoryPlot};
 use push_models::Pose2;
+use push_node::convert::push_state_from_msg;
+use push_node::{free_loopback_endpoint, wait_for_service, MeshArgs, TypedSubscriber};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
-use push_proto::node::{free_loopback_endpoint, wait_for_service, MeshArgs, TypedSubscriber};
 use serde::Serialize;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 #[derive(Debug, clap::Args)]
 pub struct DemoArgs {
     /// Goal of the box, "X,Y".
-    #[arg(long, value_parser = push_mppi::parse_goal, default_value = "3,0")]
+    #[arg(long, value_parser = push_controller::parse_goal, default_value = "3,0")]
     pub goal: [f64; 2],
     /// Seed of the episode (hidden friction parameters) and of the controller's sampling.
     #[arg(long, default_value_t = 0)]
@@ -90,7 +90,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let recording = args.out.join("recording.mcap");
-    let world = push_sim::WorldConfig::load_or_default(args.world.as_deref())
+    let world = push_models::world::WorldConfig::load_or_default(args.world.as_deref())
         .context("loading the world")?;
     let mut services: Vec<(&str, Vec<String>)> = vec![
         (
@@ -256,7 +256,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         args.out.join("result.json"),
         serde_json::to_string_pretty(&result)?,
     )?;
-    let obstacles = crate::clutter::obstacle_rects(&world);
+    let obstacles = push_harness::clutter::obstacle_rects(&world);
     trajectory_plot(
         &args.out.join("trajectory.png"),
         &TrajectoryPlot {

@@ -3,7 +3,7 @@
 use anyhow::{bail, Context, Result};
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
-use push_proto::node::{shutdown_signal, MeshArgs};
+use push_node::{shutdown_signal, MeshArgs};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::time::Duration;

@@ -1,23 +1,16 @@
 //! `pushctl`: the one command users type.
 
-mod bench;
-mod bench_bridge;
-mod bench_logger;
-mod bench_mocap;
-mod clutter;
 mod data;
 mod demo;
-mod eval;
-mod eval_mesh;
 mod launch;
-mod log;
 mod model;
 mod plan;
-mod plot;
 mod topics;
 
+use push_harness::{bench, eval, playback as log};
+
 use clap::{Parser, Subcommand};
-use push_proto::node::{init_tracing, MeshArgs, Node};
+use push_node::{init_tracing, MeshArgs, Node};
 
 #[derive(Parser)]
 #[command(
@@ -37,7 +30,7 @@ enum Command {
     /// Run the pushing simulator service.
     Sim(push_sim::SimArgs),
     /// Run the MPPI pushing controller service.
-    Mppi(push_mppi::MppiArgs),
+    Mppi(push_controller::MppiArgs),
     /// Run the obstacle-aware planner service (LiDAR -> pushing corridor).
     Planner(push_planner::PlannerArgs),
     /// Run the mocap service (NatNet + UKF), replay a capture or log through it, or filter a CSV.
@@ -99,15 +92,10 @@ async fn main() -> anyhow::Result<()> {
             result
         }
         Command::Mppi(args) => {
-            let world = push_sim::WorldConfig::load_or_default(args.world_limits.as_deref())?;
+            let world =
+                push_models::world::WorldConfig::load_or_default(args.world_limits.as_deref())?;
             let node = Node::start(&cli.mesh, "mppi").await?;
-            let result = push_mppi::run_service(
-                &node,
-                &args,
-                world.robot.limits,
-                world.physics.substeps as usize,
-            )
-            .await;
+            let result = push_controller::run_service(&node, &args, &world).await;
             node.close().await?;
             result
         }

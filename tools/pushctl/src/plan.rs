@@ -2,12 +2,14 @@
 //! (b)–(e)): costmap, Voronoi skeleton, path and corridor circles, normalised corridor. Text-free
 //! PNG (the legend is in plan.md beside it) and plan.json with the path.
 
-use crate::clutter::{object_rect, obstacle_rects, scan_rays};
 use anyhow::{anyhow, Context, Result};
 use plotters::prelude::*;
+use push_harness::clutter::{object_rect, obstacle_rects, scan_rays};
+use push_models::corridor::CorridorField;
+use push_models::world::WorldConfig;
 use push_planner::costmap::{INSCRIBED, LETHAL, UNKNOWN};
-use push_planner::{CorridorField, Planner, PlannerConfig};
-use push_sim::{Simulator, WorldConfig};
+use push_planner::{Planner, PlannerConfig};
+use push_sim::Simulator;
 use std::path::{Path, PathBuf};
 
 /// Where the map comes from.
@@ -26,7 +28,7 @@ pub struct PlanArgs {
     #[arg(long, default_value = "obstacles-1")]
     pub world: PathBuf,
     /// Goal of the object, "X,Y".
-    #[arg(long, value_parser = push_mppi::parse_goal, default_value = "7.5,3.5")]
+    #[arg(long, value_parser = push_controller::parse_goal, default_value = "7.5,3.5")]
     pub goal: [f64; 2],
     /// Where the map comes from.
     #[arg(long, value_enum, default_value = "scan")]

@@ -1,8 +1,8 @@
 //! `pushctl topics`: what is live on the mesh (liveliness tokens) and what flows (key, type, rate).
 
 use anyhow::{Context, Result};
+use push_node::{list_alive, MeshArgs};
 use push_proto::keys;
-use push_proto::node::{list_alive, MeshArgs};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -45,7 +45,7 @@ pub struct TopicsReport {
 }
 
 /// Lists live services and measures stream rates for `seconds`.
-pub async fn observe(session: &push_proto::zenoh::Session, seconds: f64) -> Result<TopicsReport> {
+pub async fn observe(session: &push_node::zenoh::Session, seconds: f64) -> Result<TopicsReport> {
     let sub = session
         .declare_subscriber(keys::everything())
         .await
@@ -61,7 +61,7 @@ pub async fn observe(session: &push_proto::zenoh::Session, seconds: f64) -> Resu
         let entry = counts
             .entry(sample.key_expr().as_str().to_string())
             .or_insert_with(|| {
-                let schema = push_proto::node::message_type_of(sample.encoding())
+                let schema = push_node::message_type_of(sample.encoding())
                     .unwrap_or_else(|| sample.encoding().to_string());
                 (schema, 0, 0)
             });

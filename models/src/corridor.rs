@@ -1,0 +1,354 @@
+//! Steps 5–6 of Sec 4.1.3: the pushing corridor (free circles along the path) and the normalised
+//! corridor M(x, y) the controller samples (Eq 4.17), with the path headings θ_path (Eq 4.18) and
+//! the arc length that remains to the goal from every point.
+//!
+//! M is the distance to a path point divided by that point's radius, minimised over the points:
+//! 0 on the path, 1 on the edge of the union of the circles, growing outside (capped at
+//! [`CorridorConfig::cap`]). Each cell also remembers which point gave its minimum, so the
+//! controller looks up θ_path and the distance still to go in O(1) per rollout step.
+
+use crate::grid::GridGeometry;
+use crate::wrap_angle;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Corridor settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CorridorConfig {
+    /// Spacing of the circles along the path, m.
+    pub spacing: f64,
+    /// Largest circle radius, m (open space would otherwise give circles the size of the room).
+    pub max_radius: f64,
+    /// Cap of M outside the corridor.
+    pub cap: f64,
+}
+
+impl Default for CorridorConfig {
+    fn default() -> Self {
+        CorridorConfig {
+            spacing: 0.1,
+            max_radius: 2.0,
+            cap: 2.0,
+        }
+    }
+}
+
+/// One circle of the corridor.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PathPoint {
+    /// Position, m.
+    pub x: f64,
+    /// Position, m.
+    pub y: f64,
+    /// θ_path: heading of the path here, rad.
+    pub heading: f64,
+    /// Radius of the free circle, m.
+    pub radius: f64,
+    /// Arc length from here to the goal, m.
+    pub remaining: f64,
+}
+
+/// Resamples a polyline every `spacing` metres (both ends kept) and fills headings and the
+/// remaining arc length; radii are left at 0 for the caller.
+pub fn resample_path(polyline: &[[f64; 2]], spacing: f64) -> Vec<PathPoint> {
+    let mut pts: Vec<[f64; 2]> = Vec::new();
+    let Some(&first) = polyline.first() else {
+        return Vec::new();
+    };
+    pts.push(first);
+    let mut carry = 0.0;
+    for seg in polyline.windows(2) {
+        let (a, b) = (seg[0], seg[1]);
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        let mut s = spacing - carry;
+        while s <= len + 1e-12 && len > 0.0 {
+            let f = s / len;
+            let q = [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])];
+            // The carry's rounding can put a point a hair after the one that ended the last
+            // segment; the pair's heading would be noise, so it is left out.
+            if pts
+                .last()
+                .is_none_or(|l| (q[0] - l[0]).hypot(q[1] - l[1]) > 1e-9)
+            {
+                pts.push(q);
+            }
+            s += spacing;
+        }
+        carry = (carry + len) % spacing;
+    }
+    if let (Some(last), Some(end)) = (pts.last().copied(), polyline.last().copied()) {
+        if (last[0] - end[0]).hypot(last[1] - end[1]) > 1e-6 {
+            pts.push(end);
+        }
+    }
+    let n = pts.len();
+    let mut out: Vec<PathPoint> = pts
+        .iter()
+        .map(|p| PathPoint {
+            x: p[0],
+            y: p[1],
+            heading: 0.0,
+            radius: 0.0,
+            remaining: 0.0,
+        })
+        .collect();
+    for i in 0..n {
+        let (a, b) = if i + 1 < n {
+            (pts[i], pts[i + 1])
+        } else if n >= 2 {
+            (pts[n - 2], pts[n - 1])
+        } else {
+            (pts[i], pts[i])
+        };
+        out[i].heading = (b[1] - a[1]).atan2(b[0] - a[0]);
+    }
+    for i in (0..n.saturating_sub(1)).rev() {
+        out[i].remaining =
+            out[i + 1].remaining + (pts[i + 1][0] - pts[i][0]).hypot(pts[i + 1][1] - pts[i][1]);
+    }
+    out
+}
+
+/// No nearest point (outside every circle's reach).
+pub const NO_POINT: u32 = u32::MAX;
+
+/// The normalised corridor over a grid: M per cell and the index of the point that gave it.
+pub fn normalized_corridor(
+    geometry: &GridGeometry,
+    points: &[PathPoint],
+    cap: f64,
+) -> (Vec<f32>, Vec<u32>) {
+    let n = geometry.len();
+    let mut m = vec![cap as f32; n];
+    let mut nearest = vec![NO_POINT; n];
+    let res = geometry.resolution;
+    for (k, p) in points.iter().enumerate() {
+        if p.radius <= 0.0 {
+            continue;
+        }
+        let reach = cap * p.radius;
+        let lo_i = (((p.x - reach - geometry.origin[0]) / res).floor().max(0.0)) as usize;
+        let lo_j = (((p.y - reach - geometry.origin[1]) / res).floor().max(0.0)) as usize;
+        let hi_i = ((((p.x + reach - geometry.origin[0]) / res).ceil()).max(0.0) as usize)
+            .min(geometry.width);
+        let hi_j = ((((p.y + reach - geometry.origin[1]) / res).ceil()).max(0.0) as usize)
+            .min(geometry.height);
+        let inv = 1.0 / p.radius;
+        for j in lo_j..hi_j {
+            let cy = geometry.origin[1] + (j as f64 + 0.5) * res - p.y;
+            for i in lo_i..hi_i {
+                let cx = geometry.origin[0] + (i as f64 + 0.5) * res - p.x;
+                let v = ((cx * cx + cy * cy).sqrt() * inv) as f32;
+                let c = j * geometry.width + i;
+                if v < m[c] {
+                    m[c] = v;
+                    nearest[c] = k as u32;
+                }
+            }
+        }
+    }
+    (m, nearest)
+}
+
+/// Why a corridor message cannot be used.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum CorridorError {
+    /// No normalised grid.
+    #[error("corridor without a normalised grid")]
+    NoGrid,
+    /// Grid geometry is invalid.
+    #[error("corridor grid: {0}")]
+    Geometry(String),
+    /// Values do not fill the grid.
+    #[error("corridor grid has {got} values for {width}×{height} cells")]
+    Size {
+        /// Values received.
+        got: usize,
+        /// Width.
+        width: u32,
+        /// Height.
+        height: u32,
+    },
+    /// No path points.
+    #[error("corridor without path points")]
+    NoPath,
+    /// A path point is not finite or has a negative radius.
+    #[error("corridor path point {0} is not finite or has a negative radius")]
+    BadPoint(usize),
+    /// A clearance value is not finite or negative.
+    #[error("corridor clearance has a value that is not finite or is negative")]
+    BadClearance,
+    /// The clearance grid's geometry differs from the normalised grid's.
+    #[error("corridor clearance grid does not have the geometry of the normalised grid")]
+    ClearanceGrid,
+}
+
+/// What the controller needs of a corridor: M(x, y), the nearest path point per cell, the points.
+#[derive(Debug, Clone)]
+pub struct CorridorField {
+    /// Grid geometry.
+    pub geometry: GridGeometry,
+    /// M per cell.
+    pub normalized: Vec<f32>,
+    /// Nearest path point per cell ([`NO_POINT`] outside the corridor's reach).
+    pub nearest: Vec<u32>,
+    /// The circles along the path.
+    pub points: Vec<PathPoint>,
+    /// M outside the grid and beyond the reach of every circle.
+    pub cap: f64,
+    /// Distance from each cell to the nearest occupied cell, m (empty: not known, as from a
+    /// planner that does not send it).
+    pub clearance: Vec<f32>,
+}
+
+/// What the corridor says about one position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CorridorSample {
+    /// M(x, y).
+    pub normalized: f64,
+    /// Index of the nearest path point, if within reach.
+    pub point: Option<usize>,
+}
+
+impl CorridorField {
+    /// Builds the field from the points (computing M and the nearest points).
+    pub fn new(geometry: GridGeometry, points: Vec<PathPoint>, cap: f64) -> Self {
+        let (normalized, nearest) = normalized_corridor(&geometry, &points, cap);
+        CorridorField {
+            geometry,
+            normalized,
+            nearest,
+            points,
+            cap,
+            clearance: Vec::new(),
+        }
+    }
+
+    /// The field with the clearance of every cell (m, the grid's layout); a grid of another size
+    /// is an error.
+    pub fn with_clearance(mut self, clearance: Vec<f32>) -> Result<Self, CorridorError> {
+        if clearance.len() != self.geometry.len() {
+            return Err(CorridorError::Size {
+                got: clearance.len(),
+                width: self.geometry.width as u32,
+                height: self.geometry.height as u32,
+            });
+        }
+        if clearance.iter().any(|c| !(c.is_finite() && *c >= 0.0)) {
+            return Err(CorridorError::BadClearance);
+        }
+        self.clearance = clearance;
+        Ok(self)
+    }
+
+    /// Distance from (x, y) to the nearest obstacle, m: `None` when the field has no clearance,
+    /// 0 outside the grid (nothing is known there).
+    pub fn clearance_at(&self, x: f64, y: f64) -> Option<f64> {
+        if self.clearance.is_empty() {
+            return None;
+        }
+        Some(
+            self.geometry
+                .index_of(x, y)
+                .and_then(|c| self.clearance.get(c))
+                .map_or(0.0, |v| *v as f64),
+        )
+    }
+
+    /// M and the nearest path point at a world position (outside the grid: the cap, no point).
+    pub fn sample(&self, x: f64, y: f64) -> CorridorSample {
+        match self.geometry.index_of(x, y) {
+            Some(c) => CorridorSample {
+                normalized: self.normalized[c] as f64,
+                point: (self.nearest[c] != NO_POINT).then_some(self.nearest[c] as usize),
+            },
+            None => CorridorSample {
+                normalized: self.cap,
+                point: None,
+            },
+        }
+    }
+
+    /// Distance still to go along the corridor from (x, y): to the nearest path point, then along
+    /// the path to its end; the straight distance to the path's end outside the corridor's reach.
+    pub fn distance_to_go(&self, x: f64, y: f64) -> f64 {
+        let s = self.sample(x, y);
+        match s.point.and_then(|k| self.points.get(k)) {
+            Some(p) => p.remaining + (x - p.x).hypot(y - p.y),
+            None => self.points.last().map_or(0.0, |e| (x - e.x).hypot(y - e.y)),
+        }
+    }
+
+    /// The intermediate pushing goal for a position (Krivic et al.): the path point `lookahead`
+    /// metres of arc beyond the nearest point (the path's end when less remains).
+    pub fn intermediate_goal(&self, x: f64, y: f64, lookahead: f64) -> [f64; 2] {
+        let Some(last) = self.points.last() else {
+            return [x, y];
+        };
+        let k = self.nearest_index(x, y);
+        let target = self.points[k].remaining - lookahead;
+        let j = self.points[k..]
+            .iter()
+            .position(|p| p.remaining <= target)
+            .map_or(self.points.len() - 1, |o| k + o);
+        let p = self.points.get(j).unwrap_or(last);
+        [p.x, p.y]
+    }
+
+    /// The narrowest circle of the stretch of path from `behind` metres of arc before to `ahead`
+    /// metres after the point nearest to (x, y) (infinite for an empty path).
+    pub fn narrowest_radius(&self, x: f64, y: f64, behind: f64, ahead: f64) -> f64 {
+        if self.points.is_empty() {
+            return f64::INFINITY;
+        }
+        let k = self.nearest_index(x, y);
+        let here = self.points[k].remaining;
+        self.points
+            .iter()
+            .filter(|p| p.remaining <= here + behind && p.remaining >= here - ahead)
+            .map(|p| p.radius)
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// How much the path turns over the `ahead` metres of arc after the point nearest to (x, y):
+    /// the sum of the heading changes between its points, rad (an S-bend counts both turns).
+    pub fn turning_ahead(&self, x: f64, y: f64, ahead: f64) -> f64 {
+        if self.points.is_empty() {
+            return 0.0;
+        }
+        let k = self.nearest_index(x, y);
+        let end = self.points[k].remaining - ahead;
+        self.points[k..]
+            .windows(2)
+            .take_while(|w| w[0].remaining > end)
+            .map(|w| wrap_angle(w[1].heading - w[0].heading).abs())
+            .sum()
+    }
+
+    /// Index of the path point nearest to (x, y): the field's, the closest by straight distance
+    /// outside its reach (0 for an empty path).
+    fn nearest_index(&self, x: f64, y: f64) -> usize {
+        self.sample(x, y)
+            .point
+            .unwrap_or_else(|| self.closest_point(x, y))
+    }
+
+    /// Index of the closest path point by straight distance (used outside the grid's reach).
+    pub fn closest_point(&self, x: f64, y: f64) -> usize {
+        self.points
+            .iter()
+            .enumerate()
+            .min_by(|a, b| ((a.1.x - x).hypot(a.1.y - y)).total_cmp(&(b.1.x - x).hypot(b.1.y - y)))
+            .map_or(0, |(k, _)| k)
+    }
+
+    /// Angle from the object's heading to the path heading at its nearest point (Eq 4.18's
+    /// |θ_o − θ_path|), 0 outside the corridor's reach.
+    pub fn heading_error(&self, x: f64, y: f64, theta: f64) -> f64 {
+        match self.sample(x, y).point.and_then(|k| self.points.get(k)) {
+            Some(p) => wrap_angle(theta - p.heading).abs(),
+            None => 0.0,
+        }
+    }
+}

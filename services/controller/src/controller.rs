@@ -1,0 +1,715 @@
+//! The MPPI controller (Sec 4.1): K sampled control sequences over horizon T with Gaussian noise
+//! (Eq 4.4), rollouts through a dynamics backend, importance weights with temperature λ (Eq 4.7,
+//! minimum cost subtracted before exponentiating), warm start by shifting, clamping to the limits
+//! with the clamped noise used in the update. Deterministic for a seed.
+
+use crate::costs::{
+    running_terms, terminal_cost, CostContext, CostWeights, Goal, PushGeometry, StepState, RUNNING,
+    TERMS,
+};
+use push_models::corridor::CorridorField;
+use push_models::kinematics::RobotLimits;
+use push_models::rollout::{RolloutOutput, RolloutSpec};
+use push_models::{ObjectState, RobotState, UnicycleCommand};
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+use rand_pcg::Pcg64Mcg;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// MPPI settings. The thesis's simulation settings (Sec 5.1.2: λ 2, Σ (0.1, 2.0)) with three
+/// changes that our simulator needs (see the cost weights too): horizon 40 instead of 20 (a 2 s
+/// horizon does not see that a box pushed on a wide arc misses the goal in Table 5.2; among
+/// obstacles a 3 s horizon left the box standing where it had to turn a long way round to the
+/// corridor, obstacle world 2 seed 26, which 4 s pushes to the goal), K = 512 instead
+/// of 150 (sharp turns to a close goal need the denser sampling; the cycle still takes well under
+/// the 100 ms period here), and time-correlated sampling noise (ρ = 0.8: white noise clamped to the
+/// velocity bounds never samples the sustained turn in place that re-aligns the robot behind the
+/// box).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MppiConfig {
+    /// Samples K.
+    pub samples: usize,
+    /// Horizon T.
+    pub horizon: usize,
+    /// Temperature λ.
+    pub lambda: f64,
+    /// Sampling variances Σ = (Σv, Σω) (Eq 4.4).
+    pub sigma: [f64; 2],
+    /// Correlation of the sampling noise between consecutive steps, in [0, 1): each step's noise
+    /// is `ρ δ_{t-1} + sqrt(1 − ρ²) ε_t`, so the marginal variance stays Σ. 0 is the white noise
+    /// of Eq 4.4.
+    pub noise_correlation: f64,
+    /// Control period, s.
+    pub dt: f64,
+    /// Cost weights.
+    pub weights: CostWeights,
+    /// Seed of the sampling noise.
+    pub seed: u64,
+    /// Highest forward speed sampled while a corridor is set and it is narrow near the box (or
+    /// turns ahead of it), m/s (the robot limit when larger): in a passage a slower push keeps
+    /// the box on the bumper through the turns. (One speed everywhere in clutter, with the
+    /// earlier collision check against the corridor circles, obstacle world 2, seeds 0–11: 10 of
+    /// 12 at 0.3, 4 of 12 at 0.5; world 1: 9 of 12 at 0.3, 11 of 12 at 0.5.)
+    pub corridor_v_max: f64,
+    /// Highest forward speed sampled where the corridor is roomy, m/s: with room to turn a slow
+    /// push only loses time. Between the two radii below the limit runs linearly from
+    /// `corridor_v_max` to this ([`corridor_speed_limit`]). Equal to `corridor_v_max`: one speed
+    /// everywhere in clutter.
+    pub corridor_v_max_open: f64,
+    /// Corridor radii (m) at and below which the corridor is narrow, and at and above which it
+    /// is roomy; the radius is the narrowest circle of the path from `corridor_speed_window[0]`
+    /// metres behind the box to `corridor_speed_window[1]` ahead of it.
+    pub corridor_radius_narrow_open: [f64; 2],
+    /// The stretch of path whose narrowest circle sets the speed, metres of arc behind and ahead
+    /// of the box's nearest path point (behind: the robot follows the box through a passage).
+    pub corridor_speed_window: [f64; 2],
+    /// The rate at which a pushed box can follow the corridor's turns, rad/s: where the box has
+    /// to turn by Δθ over the path ahead (`corridor_speed_window[1]` metres: its heading against
+    /// the path's, then the path's turns), the top speed is at most this × the window / Δθ (not
+    /// below `corridor_v_max`), so the box is not carried past a corner
+    /// ([`corridor_turn_speed_limit`]). 0: no turn limit.
+    pub corridor_turn_rate: f64,
+}
+
+/// The top speed at which a box pushed at `turn_rate` (rad/s) turns by `turning` (rad) within
+/// `length` metres of path: `turn_rate · length / turning` (infinite on a straight path or without
+/// a turn rate). (Extension.)
+pub fn corridor_turn_speed_limit(turning: f64, length: f64, turn_rate: f64) -> f64 {
+    if turn_rate <= 0.0 || turning <= 1e-9 {
+        return f64::INFINITY;
+    }
+    turn_rate * length / turning
+}
+
+/// The top speed sampled in a corridor whose narrowest circle near the box has radius `radius`:
+/// `v_narrow` at and below `radii[0]`, `v_open` at and above `radii[1]`, linear in between.
+/// (Extension; the thesis runs one speed limit throughout.)
+pub fn corridor_speed_limit(radius: f64, radii: [f64; 2], v_narrow: f64, v_open: f64) -> f64 {
+    if radius <= radii[0] || radii[1] <= radii[0] {
+        return if radius >= radii[1] { v_open } else { v_narrow };
+    }
+    let f = ((radius - radii[0]) / (radii[1] - radii[0])).min(1.0);
+    v_narrow + f * (v_open - v_narrow)
+}
+
+impl Default for MppiConfig {
+    fn default() -> Self {
+        MppiConfig {
+            samples: 512,
+            horizon: 40,
+            lambda: 2.0,
+            sigma: [0.1, 2.0],
+            noise_correlation: 0.8,
+            dt: 0.1,
+            weights: CostWeights::default(),
+            seed: 0,
+            corridor_v_max: 0.3,
+            corridor_v_max_open: 0.5,
+            corridor_radius_narrow_open: [0.8, 1.0],
+            corridor_speed_window: [1.0, 1.5],
+            corridor_turn_rate: 0.3,
+        }
+    }
+}
+
+impl MppiConfig {
+    /// Checks the settings a file or a flag can get wrong.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.samples == 0 || self.horizon == 0 {
+            return Err(format!(
+                "samples ({}) and horizon ({}) must be > 0",
+                self.samples, self.horizon
+            ));
+        }
+        if self.lambda.is_nan() || self.lambda <= 0.0 {
+            return Err(format!("lambda ({}) must be > 0", self.lambda));
+        }
+        if !self.sigma.iter().all(|s| s.is_finite() && *s >= 0.0) {
+            return Err(format!("sigma {:?} must be finite and >= 0", self.sigma));
+        }
+        if !(0.0..1.0).contains(&self.noise_correlation) {
+            return Err(format!(
+                "noise_correlation ({}) must be in [0, 1)",
+                self.noise_correlation
+            ));
+        }
+        if self.dt.is_nan() || self.dt <= 0.0 {
+            return Err(format!("dt ({}) must be > 0", self.dt));
+        }
+        if !(self.corridor_v_max >= 0.0 && self.corridor_v_max_open >= 0.0) {
+            return Err(format!(
+                "corridor_v_max ({}) and corridor_v_max_open ({}) must be >= 0",
+                self.corridor_v_max, self.corridor_v_max_open
+            ));
+        }
+        let [narrow, open] = self.corridor_radius_narrow_open;
+        if !(narrow >= 0.0 && open >= narrow && open.is_finite()) {
+            return Err(format!(
+                "corridor_radius_narrow_open {:?} must be finite with 0 <= narrow <= open",
+                self.corridor_radius_narrow_open
+            ));
+        }
+        if !(self.corridor_turn_rate.is_finite() && self.corridor_turn_rate >= 0.0) {
+            return Err(format!(
+                "corridor_turn_rate ({}) must be finite and >= 0",
+                self.corridor_turn_rate
+            ));
+        }
+        if !self
+            .corridor_speed_window
+            .iter()
+            .all(|w| w.is_finite() && *w >= 0.0)
+        {
+            return Err(format!(
+                "corridor_speed_window {:?} must be finite and >= 0",
+                self.corridor_speed_window
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Per-term statistics of one cycle (mean / min / max over samples, and on the chosen sequence).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TermStats {
+    /// Term name.
+    pub name: &'static str,
+    /// Mean over samples.
+    pub mean: f64,
+    /// Minimum.
+    pub min: f64,
+    /// Maximum.
+    pub max: f64,
+    /// Value on the weighted-best (lowest-cost) sample.
+    pub best: f64,
+}
+
+/// What one cycle decided, for the command and the diagnostics.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct CycleReport {
+    /// The command to execute.
+    pub command: UnicycleCommand,
+    /// Lowest sample cost.
+    pub min_cost: f64,
+    /// Effective sample size 1 / Σ w².
+    pub effective_samples: f64,
+    /// Per-term statistics, [`TERMS`] order.
+    pub terms: Vec<TermStats>,
+    /// Index of the lowest-cost sample.
+    pub best_sample: usize,
+    /// The top forward speed the cycle sampled, m/s (lower in a narrow corridor).
+    pub v_max: f64,
+}
+
+/// The controller state between cycles.
+#[derive(Debug, Clone)]
+pub struct Mppi {
+    config: MppiConfig,
+    limits: RobotLimits,
+    geometry: PushGeometry,
+    nominal: Vec<[f64; 2]>,
+    rng: Pcg64Mcg,
+    noise: Vec<f64>,
+    controls: Vec<f32>,
+    costs: Vec<f64>,
+    terms: Vec<[f64; RUNNING + 1]>,
+    corridor: Option<Arc<CorridorField>>,
+    /// The limits of the last [`sample`](Self::sample), which its update clamps to as well.
+    cycle_limits: RobotLimits,
+}
+
+impl Mppi {
+    /// A controller at rest (zero nominal sequence) for a robot with these limits pushing a box,
+    /// both of this geometry (the world's: [`push_models::world::WorldConfig::push_geometry`]).
+    pub fn new(config: MppiConfig, limits: RobotLimits, geometry: PushGeometry) -> Self {
+        let n = config.samples * config.horizon;
+        Mppi {
+            config,
+            limits,
+            geometry,
+            nominal: vec![[0.0, 0.0]; config.horizon],
+            rng: Pcg64Mcg::seed_from_u64(config.seed ^ 0x6d70_7069),
+            noise: vec![0.0; n * 2],
+            controls: vec![0.0; n * 2],
+            costs: vec![0.0; config.samples],
+            terms: vec![[0.0; RUNNING + 1]; config.samples],
+            corridor: None,
+            cycle_limits: limits,
+        }
+    }
+
+    /// The pushing corridor the clutter terms use (Eq 4.16–4.18); `None`: open space.
+    pub fn set_corridor(&mut self, corridor: Option<Arc<CorridorField>>) {
+        self.corridor = corridor;
+    }
+
+    /// The corridor in use.
+    pub fn corridor(&self) -> Option<&Arc<CorridorField>> {
+        self.corridor.as_ref()
+    }
+
+    /// Settings.
+    pub fn config(&self) -> &MppiConfig {
+        &self.config
+    }
+
+    /// The limits samples are clamped to when the box is at `object`: the robot's, slower while a
+    /// corridor is set, the slowest where the corridor is narrow near the box or turns ahead of it.
+    pub fn sampling_limits(&self, object: &ObjectState) -> RobotLimits {
+        let Some(f) = self.corridor.as_deref() else {
+            return self.limits;
+        };
+        let c = &self.config;
+        let (x, y) = (object.pose.x, object.pose.y);
+        let [behind, ahead] = c.corridor_speed_window;
+        let roomy = corridor_speed_limit(
+            f.narrowest_radius(x, y, behind, ahead),
+            c.corridor_radius_narrow_open,
+            c.corridor_v_max,
+            c.corridor_v_max_open,
+        );
+        // The turn still to make: the box's heading against the path's at its nearest point (a box
+        // that lags behind a corner still has to turn) and the path's turns ahead.
+        let turning = f.heading_error(x, y, object.pose.theta) + f.turning_ahead(x, y, ahead);
+        let turn = corridor_turn_speed_limit(turning, ahead, c.corridor_turn_rate);
+        let v = roomy.min(turn.max(c.corridor_v_max));
+        RobotLimits {
+            v_max: self.limits.v_max.min(v.max(self.limits.v_min)),
+            ..self.limits
+        }
+    }
+
+    /// Rollout shape for a backend.
+    pub fn spec(&self, substeps: usize) -> RolloutSpec {
+        RolloutSpec {
+            samples: self.config.samples,
+            horizon: self.config.horizon,
+            dt: self.config.dt,
+            substeps,
+            limits: self.limits,
+        }
+    }
+
+    /// Clears the warm start and restarts the noise stream from the seed (new episode), so an
+    /// episode's commands depend on its seed and states only, not on what ran before it.
+    pub fn reset(&mut self) {
+        self.nominal.iter_mut().for_each(|u| *u = [0.0, 0.0]);
+        self.rng = Pcg64Mcg::seed_from_u64(self.config.seed ^ 0x6d70_7069);
+    }
+
+    /// Draws the K × T perturbed, clamped control sequences (Eq 4.4) for a cycle that starts with
+    /// the box at `object` and returns them (K × T × 2, [v, ω]); the clamped noise and the limits
+    /// are kept for [`update`](Self::update).
+    pub fn sample(&mut self, object: &ObjectState) -> &[f32] {
+        let (k, t) = (self.config.samples, self.config.horizon);
+        let std = [
+            self.config.sigma[0].max(0.0).sqrt(),
+            self.config.sigma[1].max(0.0).sqrt(),
+        ];
+        let rho = self.config.noise_correlation.clamp(0.0, 0.999);
+        let limits = self.sampling_limits(object);
+        self.cycle_limits = limits;
+        let fresh = (1.0 - rho * rho).sqrt();
+        for i in 0..k {
+            let mut eps = [0.0f64; 2];
+            for j in 0..t {
+                let o = (i * t + j) * 2;
+                // Sample 0 is the nominal sequence itself (no noise), so a good plan is never lost.
+                let (dv, dw): (f64, f64) = if i == 0 {
+                    (0.0, 0.0)
+                } else {
+                    let a: f64 = StandardNormal.sample(&mut self.rng);
+                    let b: f64 = StandardNormal.sample(&mut self.rng);
+                    eps = if j == 0 {
+                        [a, b]
+                    } else {
+                        [rho * eps[0] + fresh * a, rho * eps[1] + fresh * b]
+                    };
+                    (std[0] * eps[0], std[1] * eps[1])
+                };
+                let u = limits.clamp_command(UnicycleCommand::new(
+                    self.nominal[j][0] + dv,
+                    self.nominal[j][1] + dw,
+                ));
+                self.noise[o] = u.v - self.nominal[j][0];
+                self.noise[o + 1] = u.omega - self.nominal[j][1];
+                self.controls[o] = u.v as f32;
+                self.controls[o + 1] = u.omega as f32;
+            }
+        }
+        &self.controls
+    }
+
+    /// The controls of the last [`sample`](Self::sample).
+    pub fn sampled(&self) -> &[f32] {
+        &self.controls
+    }
+
+    /// Scores the rollouts of the sampled controls, updates the sequence (Eq 4.7), shifts it for
+    /// the next cycle and returns the command to execute now.
+    pub fn update(
+        &mut self,
+        start_object: &ObjectState,
+        rollout: &RolloutOutput,
+        goal: [f64; 2],
+    ) -> CycleReport {
+        let (k, t) = (self.config.samples, self.config.horizon);
+        let w = self.config.weights;
+        let corridor = self.corridor.clone();
+        let goal = match corridor.as_deref() {
+            Some(f) => Goal::Corridor(goal, f),
+            None => Goal::Open(goal),
+        };
+        let aim = goal.aim(
+            [start_object.pose.x, start_object.pose.y],
+            w.corridor_lookahead,
+            w.corridor_lookahead_radii,
+        );
+        let start_bearing = (aim[1] - start_object.pose.y).atan2(aim[0] - start_object.pose.x);
+        let context = CostContext {
+            weights: &w,
+            geometry: &self.geometry,
+            goal: &goal,
+        };
+        for i in 0..k {
+            let mut sum = [0.0; RUNNING + 1];
+            let mut prev = [
+                start_object.pose.x,
+                start_object.pose.y,
+                start_object.pose.theta,
+            ];
+            for j in 0..t {
+                let o = (i * t + j) * 3;
+                let at = |v: &[f32]| [v[o] as f64, v[o + 1] as f64, v[o + 2] as f64];
+                let object = at(&rollout.object_mean);
+                let s = StepState {
+                    robot: at(&rollout.robot),
+                    command: [
+                        self.controls[(i * t + j) * 2] as f64,
+                        self.controls[(i * t + j) * 2 + 1] as f64,
+                    ],
+                    object,
+                    object_prev: prev,
+                    variance: (rollout.object_var[o] + rollout.object_var[o + 1]) as f64,
+                    start_bearing,
+                };
+                for (acc, v) in sum.iter_mut().zip(running_terms(&context, &s)) {
+                    *acc += v;
+                }
+                prev = object;
+            }
+            sum[RUNNING] = terminal_cost(&w, prev, &goal);
+            self.terms[i] = sum;
+            self.costs[i] = sum.iter().sum();
+        }
+        let (best, min_cost) =
+            self.costs
+                .iter()
+                .copied()
+                .enumerate()
+                .fold(
+                    (0, f64::INFINITY),
+                    |a, (i, c)| if c < a.1 { (i, c) } else { a },
+                );
+        let lambda = self.config.lambda.max(1e-9);
+        let mut weights: Vec<f64> = self
+            .costs
+            .iter()
+            .map(|c| (-(c - min_cost) / lambda).exp())
+            .collect();
+        let total: f64 = weights.iter().sum();
+        weights.iter_mut().for_each(|x| *x /= total);
+        let effective_samples = 1.0 / weights.iter().map(|x| x * x).sum::<f64>();
+        let limits = self.cycle_limits;
+        for j in 0..t {
+            let (mut dv, mut dw) = (0.0, 0.0);
+            for (i, wi) in weights.iter().enumerate() {
+                dv += wi * self.noise[(i * t + j) * 2];
+                dw += wi * self.noise[(i * t + j) * 2 + 1];
+            }
+            let u = limits.clamp_command(UnicycleCommand::new(
+                self.nominal[j][0] + dv,
+                self.nominal[j][1] + dw,
+            ));
+            self.nominal[j] = [u.v, u.omega];
+        }
+        let command = UnicycleCommand::new(self.nominal[0][0], self.nominal[0][1]);
+        // Warm start: shift by one step, repeat the last control.
+        self.nominal.rotate_left(1);
+        if let Some(last) = self.nominal.len().checked_sub(2).map(|i| self.nominal[i]) {
+            if let Some(end) = self.nominal.last_mut() {
+                *end = last;
+            }
+        }
+        let terms = (0..=RUNNING)
+            .map(|n| {
+                let vals = self.terms.iter().map(|t| t[n]);
+                let (mut mn, mut mx, mut sum) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
+                for v in vals {
+                    mn = mn.min(v);
+                    mx = mx.max(v);
+                    sum += v;
+                }
+                TermStats {
+                    name: TERMS[n],
+                    mean: sum / k as f64,
+                    min: mn,
+                    max: mx,
+                    best: self.terms[best][n],
+                }
+            })
+            .collect();
+        CycleReport {
+            command,
+            min_cost,
+            effective_samples,
+            terms,
+            best_sample: best,
+            v_max: limits.v_max,
+        }
+    }
+}
+
+/// What every pushing controller offers, so the evaluation harness and the services swap them
+/// without special cases.
+pub trait Controller: Send {
+    /// Method name, as in results.
+    fn name(&self) -> &'static str;
+    /// Forget everything episode-specific.
+    fn reset(&mut self);
+    /// The command for this control step.
+    fn command(
+        &mut self,
+        robot: &RobotState,
+        object: &ObjectState,
+        goal: [f64; 2],
+    ) -> UnicycleCommand;
+    /// The pushing corridor to stay in (`None`: open space).
+    fn set_corridor(&mut self, corridor: Option<Arc<CorridorField>>);
+    /// What the last [`command`](Self::command) decided, for traces (controllers without cost
+    /// terms: `None`).
+    fn last_report(&self) -> Option<&CycleReport> {
+        None
+    }
+}
+
+/// MPPI with an in-process ensemble as a [`Controller`].
+pub struct MppiController<'a> {
+    /// The controller.
+    pub mppi: Mppi,
+    /// The model.
+    pub ensemble: &'a push_models::ensemble::Ensemble,
+    /// Kinematic substeps.
+    pub substeps: usize,
+    /// The last cycle's report.
+    pub last: Option<CycleReport>,
+}
+
+impl Controller for MppiController<'_> {
+    fn name(&self) -> &'static str {
+        "mppi"
+    }
+    fn reset(&mut self) {
+        self.mppi.reset();
+    }
+    fn set_corridor(&mut self, corridor: Option<Arc<CorridorField>>) {
+        self.mppi.set_corridor(corridor);
+    }
+    fn command(
+        &mut self,
+        robot: &RobotState,
+        object: &ObjectState,
+        goal: [f64; 2],
+    ) -> UnicycleCommand {
+        let report = plan_in_process(
+            &mut self.mppi,
+            self.ensemble,
+            robot,
+            object,
+            goal,
+            self.substeps,
+        )
+        .0;
+        let command = report.command;
+        self.last = Some(report);
+        command
+    }
+    fn last_report(&self) -> Option<&CycleReport> {
+        self.last.as_ref()
+    }
+}
+
+/// Runs `sample → rollout → update` with an in-process backend.
+pub fn plan_in_process(
+    mppi: &mut Mppi,
+    ensemble: &push_models::ensemble::Ensemble,
+    robot: &RobotState,
+    object: &ObjectState,
+    goal: [f64; 2],
+    substeps: usize,
+) -> (CycleReport, RolloutOutput) {
+    let spec = mppi.spec(substeps);
+    let controls = mppi.sample(object).to_vec();
+    let out = push_models::rollout::rollout(ensemble, robot, object, &controls, &spec);
+    let report = mppi.update(object, &out, goal);
+    (report, out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use push_models::Pose2;
+
+    #[test]
+    fn corridor_speed_limit_runs_from_the_narrow_to_the_open_speed() {
+        let radii = [0.8, 1.0];
+        assert_eq!(corridor_speed_limit(0.5, radii, 0.3, 0.5), 0.3);
+        assert_eq!(corridor_speed_limit(0.8, radii, 0.3, 0.5), 0.3);
+        assert!((corridor_speed_limit(0.9, radii, 0.3, 0.5) - 0.4).abs() < 1e-12);
+        assert_eq!(corridor_speed_limit(1.0, radii, 0.3, 0.5), 0.5);
+        assert_eq!(corridor_speed_limit(f64::INFINITY, radii, 0.3, 0.5), 0.5);
+        // One radius for both: a step.
+        assert_eq!(corridor_speed_limit(0.79, [0.8, 0.8], 0.3, 0.5), 0.3);
+        assert_eq!(corridor_speed_limit(0.8, [0.8, 0.8], 0.3, 0.5), 0.5);
+    }
+
+    #[test]
+    fn the_turn_speed_limit_falls_with_the_turn_ahead() {
+        assert_eq!(
+            corridor_turn_speed_limit(0.0, 1.5, 0.3),
+            f64::INFINITY,
+            "straight"
+        );
+        assert_eq!(
+            corridor_turn_speed_limit(1.0, 1.5, 0.0),
+            f64::INFINITY,
+            "no turn rate"
+        );
+        assert!(
+            (corridor_turn_speed_limit(1.5, 1.5, 0.3) - 0.3).abs() < 1e-12,
+            "1.5 rad in 1.5 m at 0.3 rad/s"
+        );
+        assert!((corridor_turn_speed_limit(0.75, 1.5, 0.3) - 0.6).abs() < 1e-12);
+    }
+
+    #[test]
+    fn samples_are_slower_before_a_corner_and_while_the_box_lags_behind_it() {
+        let g = push_models::grid::GridGeometry {
+            resolution: 0.05,
+            width: 160,
+            height: 160,
+            origin: [-1.0, -1.0],
+        };
+        let mut points =
+            push_models::corridor::resample_path(&[[0.0, 0.0], [3.0, 0.0], [3.0, 3.0]], 0.1);
+        points.iter_mut().for_each(|p| p.radius = 2.0);
+        let config = MppiConfig {
+            samples: 64,
+            corridor_turn_rate: 0.3,
+            ..MppiConfig::default()
+        };
+        let mut mppi = Mppi::new(
+            config,
+            RobotLimits {
+                v_max: 1.0,
+                ..RobotLimits::default()
+            },
+            PushGeometry::default(),
+        );
+        mppi.set_corridor(Some(Arc::new(CorridorField::new(g, points, 2.0))));
+        let at = |x: f64, y: f64, theta: f64| ObjectState {
+            pose: Pose2::new(x, y, theta),
+            ..ObjectState::default()
+        };
+        let v_max = |mppi: &Mppi, o: ObjectState| mppi.sampling_limits(&o).v_max;
+        assert!(
+            (v_max(&mppi, at(0.5, 0.0, 0.0)) - 0.5).abs() < 1e-9,
+            "straight and roomy: the open speed"
+        );
+        let corner = v_max(&mppi, at(2.5, 0.0, 0.0));
+        assert!(corner < 0.32, "a 90° corner 0.5 m ahead: {corner}");
+        assert!(
+            (v_max(&mppi, at(3.0, 1.5, std::f64::consts::FRAC_PI_2)) - 0.5).abs() < 1e-9,
+            "past the corner, turned"
+        );
+        let lagging = v_max(&mppi, at(3.0, 1.5, 0.3));
+        assert!(
+            lagging < 0.4,
+            "past the corner but not turned yet: {lagging}"
+        );
+        // The sampled speeds keep to the limit.
+        assert!(fastest_sample(&mut mppi, 2.5) <= corner + 1e-6);
+    }
+
+    /// A straight corridor along y = 0 from x = 0 to x = 6 whose circles have radius 2 m up to
+    /// x = 3 and `passage` m beyond.
+    fn corridor(passage: f64) -> Arc<CorridorField> {
+        let g = push_models::grid::GridGeometry {
+            resolution: 0.05,
+            width: 200,
+            height: 120,
+            origin: [-1.0, -3.0],
+        };
+        let mut points = push_models::corridor::resample_path(&[[0.0, 0.0], [6.0, 0.0]], 0.1);
+        points
+            .iter_mut()
+            .for_each(|p| p.radius = if p.x < 3.0 { 2.0 } else { passage });
+        Arc::new(CorridorField::new(g, points, 2.0))
+    }
+
+    fn fastest_sample(mppi: &mut Mppi, x: f64) -> f64 {
+        let object = ObjectState {
+            pose: Pose2::new(x, 0.0, 0.0),
+            ..ObjectState::default()
+        };
+        mppi.sample(&object)
+            .chunks(2)
+            .map(|u| u[0] as f64)
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    #[test]
+    fn samples_are_slower_where_the_corridor_ahead_of_the_box_is_narrow() {
+        let limits = RobotLimits {
+            v_max: 1.0,
+            ..RobotLimits::default()
+        };
+        let mut mppi = Mppi::new(
+            MppiConfig {
+                samples: 64,
+                ..MppiConfig::default()
+            },
+            limits,
+            PushGeometry::default(),
+        );
+        let open_space = fastest_sample(&mut mppi, 0.5);
+        assert!(
+            open_space > 0.5,
+            "no corridor: the robot's limit ({open_space})"
+        );
+        mppi.set_corridor(Some(corridor(0.6)));
+        let roomy = fastest_sample(&mut mppi, 0.5);
+        assert!(
+            roomy > 0.45 && roomy <= 0.5 + 1e-6,
+            "2 m circles 2.5 m ahead and beyond: {roomy}"
+        );
+        let before_the_passage = fastest_sample(&mut mppi, 2.0);
+        assert!(
+            before_the_passage <= 0.3 + 1e-6,
+            "a 0.6 m passage 1 m ahead: {before_the_passage}"
+        );
+        let in_the_passage = fastest_sample(&mut mppi, 4.0);
+        assert!(
+            in_the_passage <= 0.3 + 1e-6,
+            "in the passage: {in_the_passage}"
+        );
+        mppi.set_corridor(Some(corridor(0.9)));
+        let half_way = fastest_sample(&mut mppi, 4.0);
+        assert!(
+            half_way > 0.35 && half_way <= 0.4 + 1e-6,
+            "0.9 m: half way between the speeds ({half_way})"
+        );
+    }
+}

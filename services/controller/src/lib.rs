@@ -1,0 +1,111 @@
+//! The pushing controllers behind one [`controller::Controller`] trait: MPPI with the learned
+//! ensemble (Sec 4.1) and the Krivic et al. baseline (Sec 4.2.1), and the MPPI service.
+//!
+//! - [`costs`]: the cost terms Eq 4.8–4.15, one function each.
+//! - [`controller`]: sampling, importance weighting, warm start.
+//! - [`krivic`]: the Krivic et al. baseline behind the same [`controller::Controller`] trait.
+//! - [`episode`]: when a push is done (goal reached, stalled near the goal, time limit).
+
+pub mod controller;
+pub mod costs;
+pub mod episode;
+pub mod krivic;
+
+pub use controller::{Mppi, MppiConfig};
+pub mod service;
+
+/// Arguments of the MPPI service (`pushctl mppi`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct MppiArgs {
+    /// Goal of the object, "X,Y" (also settable on push/<robot>/goal).
+    #[arg(long, value_parser = parse_goal)]
+    pub goal: Option<[f64; 2]>,
+    /// Model name served on the mesh; omit to roll out in-process only.
+    #[arg(long)]
+    pub remote_model: Option<String>,
+    /// Model directory for in-process rollouts (and the fallback).
+    #[arg(long, default_value = "models/trained/sim-box")]
+    pub model: std::path::PathBuf,
+    /// MPPI settings as a TOML file (fields of `MppiConfig`, with a `[weights]` table of
+    /// `CostWeights`; defaults for what is missing).
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
+    /// Samples K (overrides the config).
+    #[arg(long)]
+    pub samples: Option<usize>,
+    /// Horizon T (overrides the config).
+    #[arg(long)]
+    pub horizon: Option<usize>,
+    /// Seed of the sampling noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// World (robot limits and substeps of the kinematics).
+    #[arg(long)]
+    pub world_limits: Option<std::path::PathBuf>,
+}
+
+/// Parses "X,Y".
+pub fn parse_goal(s: &str) -> Result<[f64; 2], String> {
+    push_models::types::parse_xy(s).map_err(|e| format!("goal {e}"))
+}
+
+/// Reads a settings file (TOML; missing fields keep their defaults), or the defaults when there
+/// is no file: MPPI settings ([`MppiConfig`]), cost weights, Krivic settings. `what` names the
+/// kind of file in errors.
+pub fn read_settings<T: serde::de::DeserializeOwned + Default>(
+    path: Option<&std::path::Path>,
+    what: &str,
+) -> anyhow::Result<T> {
+    use anyhow::Context;
+    let Some(path) = path else {
+        return Ok(T::default());
+    };
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    toml::from_str(&text).with_context(|| format!("{what} {}", path.display()))
+}
+
+/// The MPPI settings the arguments describe: the file (or the defaults), then the overrides.
+pub fn config_from_args(args: &MppiArgs) -> anyhow::Result<MppiConfig> {
+    let mut cfg: MppiConfig = read_settings(args.config.as_deref(), "MPPI settings")?;
+    if let Some(k) = args.samples {
+        cfg.samples = k;
+    }
+    if let Some(t) = args.horizon {
+        cfg.horizon = t;
+    }
+    cfg.seed = args.seed;
+    cfg.validate()
+        .map_err(|e| anyhow::anyhow!("MPPI settings: {e}"))?;
+    Ok(cfg)
+}
+
+/// Runs the service with these arguments until Ctrl-C or SIGTERM.
+pub async fn run_service(
+    node: &push_node::Node,
+    args: &MppiArgs,
+    world: &push_models::world::WorldConfig,
+) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let ensemble = match push_models::ensemble::load(&args.model) {
+        Ok((e, _)) => Some(e),
+        Err(e) if args.remote_model.is_some() => {
+            tracing::warn!(error = %e, "no in-process model: no fallback if the model server stops");
+            None
+        }
+        Err(e) => return Err(e).with_context(|| format!("loading {}", args.model.display())),
+    };
+    let cfg = service::ServiceConfig {
+        mppi: config_from_args(args)?,
+        rules: episode::EpisodeRules::default(),
+        remote_model: args.remote_model.clone(),
+        goal: args.goal,
+        state_timeout: 0.25,
+        substeps: world.physics.substeps as usize,
+        limits: world.robot.limits,
+        geometry: world.push_geometry(),
+    };
+    let stats = service::run(node, cfg, ensemble, push_node::shutdown_signal()).await?;
+    tracing::info!(?stats, "mppi stopped");
+    Ok(())
+}

@@ -1,0 +1,197 @@
+//! Joining the mesh: the flags every service takes, the Zenoh config they build, the node.
+
+use crate::error::zerr;
+use crate::*;
+use push_proto::keys;
+use std::path::PathBuf;
+use std::time::Duration;
+use zenoh::Session;
+
+/// How the mesh is joined. Flattened into every service's and `pushctl`'s arguments.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct MeshArgs {
+    /// Robot name: the `<robot>` in `push/<robot>/...`.
+    #[arg(long, env = "PUSH_ROBOT", default_value = keys::DEFAULT_ROBOT, global = true)]
+    pub robot: String,
+    /// Zenoh json5 configuration file (CLI flags below override it).
+    #[arg(long, env = "PUSH_ZENOH_CONFIG", global = true)]
+    pub zenoh_config: Option<PathBuf>,
+    /// Zenoh mode: peer, client or router.
+    #[arg(long, env = "PUSH_ZENOH_MODE", global = true)]
+    pub mode: Option<String>,
+    /// Endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable).
+    #[arg(
+        long = "connect",
+        env = "PUSH_ZENOH_CONNECT",
+        value_delimiter = ',',
+        global = true
+    )]
+    pub connect: Vec<String>,
+    /// Endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable).
+    #[arg(
+        long = "listen",
+        env = "PUSH_ZENOH_LISTEN",
+        value_delimiter = ',',
+        global = true
+    )]
+    pub listen: Vec<String>,
+    /// Multicast scouting. Default: off when endpoints are given on the command line, otherwise
+    /// whatever the config file (or Zenoh's default, on) says.
+    #[arg(long, env = "PUSH_ZENOH_MULTICAST", global = true)]
+    pub multicast: Option<bool>,
+}
+
+impl MeshArgs {
+    /// Loopback-only arguments for tests and `pushctl launch`: explicit endpoints, no scouting.
+    pub fn loopback(robot: &str, mode: &str, listen: &[String], connect: &[String]) -> Self {
+        MeshArgs {
+            robot: robot.to_string(),
+            zenoh_config: None,
+            mode: Some(mode.to_string()),
+            connect: connect.to_vec(),
+            listen: listen.to_vec(),
+            multicast: Some(false),
+        }
+    }
+
+    /// The same arguments as command-line flags, to hand to a child process.
+    pub fn to_flags(&self) -> Vec<String> {
+        let mut flags = vec!["--robot".to_string(), self.robot.clone()];
+        if let Some(p) = &self.zenoh_config {
+            flags.extend(["--zenoh-config".to_string(), p.display().to_string()]);
+        }
+        if let Some(m) = &self.mode {
+            flags.extend(["--mode".to_string(), m.clone()]);
+        }
+        for c in &self.connect {
+            flags.extend(["--connect".to_string(), c.clone()]);
+        }
+        for l in &self.listen {
+            flags.extend(["--listen".to_string(), l.clone()]);
+        }
+        if let Some(m) = self.multicast {
+            flags.extend(["--multicast".to_string(), m.to_string()]);
+        }
+        flags
+    }
+
+    /// Builds the Zenoh configuration: the file (if any), then the overrides.
+    pub fn zenoh_config(&self) -> Result<zenoh::Config, NodeError> {
+        let mut config = match &self.zenoh_config {
+            Some(path) => zenoh::Config::from_file(path)
+                .map_err(|e| NodeError::Config(format!("{}: {e}", path.display())))?,
+            None => zenoh::Config::default(),
+        };
+        let set = |config: &mut zenoh::Config, key: &str, value: String| {
+            config
+                .insert_json5(key, &value)
+                .map_err(|e| NodeError::Config(format!("{key} = {value}: {e}")))
+        };
+        if let Some(mode) = &self.mode {
+            if !matches!(mode.as_str(), "peer" | "client" | "router") {
+                return Err(NodeError::Config(format!(
+                    "mode {mode:?}: expected peer, client or router"
+                )));
+            }
+            set(&mut config, "mode", format!("{mode:?}"))?;
+        }
+        let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
+        if !self.connect.is_empty() {
+            set(&mut config, "connect/endpoints", list(&self.connect))?;
+        }
+        if !self.listen.is_empty() {
+            set(&mut config, "listen/endpoints", list(&self.listen))?;
+        }
+        let explicit = !self.connect.is_empty() || !self.listen.is_empty();
+        let multicast = self.multicast.or(if explicit { Some(false) } else { None });
+        if let Some(on) = multicast {
+            set(&mut config, "scouting/multicast/enabled", on.to_string())?;
+        }
+        Ok(config)
+    }
+
+    /// Opens a Zenoh session with this configuration.
+    pub async fn open(&self) -> Result<Session, NodeError> {
+        keys::check_name("robot", &self.robot)?;
+        let config = self.zenoh_config()?;
+        zenoh::open(config).await.map_err(zerr("open"))
+    }
+}
+
+impl MeshArgs {
+    /// Opens a session, retrying while the endpoints it connects to are not up yet (a client
+    /// started together with the service it talks to), for at most `timeout`.
+    pub async fn open_with_retry(&self, timeout: Duration) -> Result<Session, NodeError> {
+        let start = std::time::Instant::now();
+        // Wait for TCP endpoints to accept first, so Zenoh does not log a failed connect per try.
+        for ep in &self.connect {
+            let Some(addr) = ep.strip_prefix("tcp/") else {
+                continue;
+            };
+            while start.elapsed() < timeout && tokio::net::TcpStream::connect(addr).await.is_err() {
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        }
+        loop {
+            match self.open().await {
+                Ok(s) => return Ok(s),
+                Err(e @ (NodeError::Config(_) | NodeError::Name(_))) => return Err(e),
+                Err(e) if start.elapsed() >= timeout => return Err(e),
+                Err(_) => tokio::time::sleep(Duration::from_millis(100)).await,
+            }
+        }
+    }
+}
+
+/// A running service on the mesh: its session, its name and its liveliness token.
+pub struct Node {
+    session: Session,
+    robot: String,
+    service: String,
+    _token: zenoh::liveliness::LivelinessToken,
+}
+
+impl Node {
+    /// Opens the session and declares `push/<robot>/alive/<service>`.
+    pub async fn start(mesh: &MeshArgs, service: &str) -> Result<Node, NodeError> {
+        keys::check_name("service", service)?;
+        let session = mesh.open().await?;
+        let token = session
+            .liveliness()
+            .declare_token(keys::alive(&mesh.robot, service))
+            .await
+            .map_err(zerr("declare liveliness token"))?;
+        tracing::info!(robot = %mesh.robot, service, zid = %session.zid(), "node started");
+        Ok(Node {
+            session,
+            robot: mesh.robot.clone(),
+            service: service.to_string(),
+            _token: token,
+        })
+    }
+
+    /// The Zenoh session.
+    pub fn session(&self) -> &Session {
+        &self.session
+    }
+
+    /// The robot this node serves.
+    pub fn robot(&self) -> &str {
+        &self.robot
+    }
+
+    /// The service name of this node.
+    pub fn service(&self) -> &str {
+        &self.service
+    }
+
+    /// Key of one of this robot's streams.
+    pub fn key(&self, stream: keys::Stream) -> String {
+        keys::stream(&self.robot, stream)
+    }
+
+    /// Closes the session (the liveliness token goes with it).
+    pub async fn close(self) -> Result<(), NodeError> {
+        self.session.close().await.map_err(zerr("close"))
+    }
+}

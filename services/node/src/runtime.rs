@@ -1,0 +1,81 @@
+//! Headers, clocks, shutdown, logging and loopback endpoints.
+
+use crate::*;
+use push_proto::msg;
+
+/// Hands out headers with a per-publisher sequence number.
+#[derive(Debug, Default)]
+pub struct Sequencer {
+    next: u64,
+}
+
+impl Sequencer {
+    /// Next header for a message stamped `stamp_ns` in `frame`.
+    pub fn header(&mut self, stamp_ns: u64, frame: &str) -> msg::Header {
+        let seq = self.next;
+        self.next += 1;
+        msg::Header {
+            stamp_ns,
+            seq,
+            frame_id: frame.to_string(),
+        }
+    }
+}
+
+/// Current Unix time in nanoseconds.
+pub fn now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
+/// Resolves on Ctrl-C or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        if let Err(e) = tokio::signal::ctrl_c().await {
+            tracing::warn!(error = %e, "cannot listen for Ctrl-C");
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(e) => {
+                tracing::warn!(error = %e, "cannot listen for SIGTERM");
+                std::future::pending::<()>().await;
+            }
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => tracing::info!("Ctrl-C: shutting down"),
+        _ = term => tracing::info!("SIGTERM: shutting down"),
+    }
+}
+
+/// Installs the tracing subscriber (RUST_LOG, default `info`), logging to stderr.
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+/// A free TCP endpoint on 127.0.0.1 (the port is released before returning; tests and the demo
+/// use it to give each mesh its own listener).
+pub fn free_loopback_endpoint() -> Result<String, NodeError> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0")
+        .map_err(|e| NodeError::Config(format!("cannot bind a loopback port: {e}")))?;
+    let port = listener
+        .local_addr()
+        .map_err(|e| NodeError::Config(e.to_string()))?
+        .port();
+    Ok(format!("tcp/127.0.0.1:{port}"))
+}

@@ -1,0 +1,739 @@
+//! `pushctl eval`: the benchmark suites (Table 5.2) run in lockstep, in-process, all cores; the same
+//! seeds for every method. Writes results.json, results.md and one trajectory plot per goal and
+//! method (and per-step CSV traces with `--traces`). `--mesh` drives the same episodes through the
+//! services instead (`eval_mesh.rs`).
+
+use crate::clutter::EpisodePlanner;
+use crate::plot::{trajectory_plot, TrajectoryPlot};
+use anyhow::{bail, Context, Result};
+use push_controller::controller::{Controller, MppiController};
+use push_controller::costs::TERMS;
+use push_controller::episode::{EpisodeRules, EpisodeTracker};
+use push_controller::krivic::{Krivic, KrivicConfig};
+use push_controller::{Mppi, MppiConfig};
+use push_models::ensemble::load;
+use push_models::world::WorldConfig;
+use push_models::{wrap_angle, Pose2, UnicycleCommand};
+use push_planner::PlannerConfig;
+use push_sim::physics::{robot_pose_in_contact, ContactStatus, SimEvent};
+use push_sim::Simulator;
+use rand::SeedableRng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Built-in suites.
+const BUILTIN: &[(&str, &str)] = &[
+    ("table-5.2", include_str!("../suites/table-5.2.toml")),
+    ("table-5.3", include_str!("../suites/table-5.3.toml")),
+    ("smoke", include_str!("../suites/smoke.toml")),
+];
+
+/// A suite file.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Suite {
+    /// Name.
+    pub name: String,
+    /// Runs per goal.
+    pub runs: usize,
+    /// First seed; run i uses seed + i for every goal and method.
+    pub seed: u64,
+    /// Time limit, s.
+    pub time_limit: f64,
+    /// Success thresholds, m; the first is the headline.
+    pub thresholds: Vec<f64>,
+    /// Goals of the object.
+    pub goals: Vec<[f64; 2]>,
+    /// Initial-condition ranges.
+    pub initial: Initial,
+    /// World file (default world when absent).
+    #[serde(default)]
+    pub world: Option<PathBuf>,
+    /// A world per goal (built-in names or files), overriding `world`; as many as goals.
+    #[serde(default)]
+    pub goal_worlds: Vec<PathBuf>,
+    /// Planner settings file for worlds with obstacles (defaults when absent).
+    #[serde(default)]
+    pub planner: Option<PathBuf>,
+}
+
+impl Suite {
+    /// The world of goal `i`.
+    pub fn world_of(&self, i: usize) -> Option<&Path> {
+        self.goal_worlds
+            .get(i)
+            .or(self.world.as_ref())
+            .map(|p| p.as_path())
+    }
+}
+
+/// Table 4.2 ranges.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Initial {
+    /// Object position.
+    pub object: [f64; 2],
+    /// Object heading range, degrees.
+    pub theta_o_deg: [f64; 2],
+    /// Robot heading relative to the object, degrees.
+    pub theta_r_deg: [f64; 2],
+    /// Robot offset along the pushed face, m.
+    pub y_r: [f64; 2],
+}
+
+/// Arguments of `pushctl eval`.
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// Suite name (table-5.2) or a suite file.
+    #[arg(long, default_value = "table-5.2")]
+    pub suite: String,
+    /// Methods, comma separated (mppi, krivic).
+    #[arg(long, value_delimiter = ',', default_value = "mppi")]
+    pub methods: Vec<String>,
+    /// Runs per goal (overrides the suite's).
+    #[arg(long)]
+    pub runs: Option<usize>,
+    /// Model directory for MPPI.
+    #[arg(long, default_value = "models/trained/sim-box")]
+    pub model: PathBuf,
+    /// MPPI settings as a TOML file (fields of MppiConfig with a [weights] table; defaults for
+    /// what is missing). The flags below override it.
+    #[arg(long)]
+    pub mppi_config: Option<PathBuf>,
+    /// MPPI samples K.
+    #[arg(long)]
+    pub samples: Option<usize>,
+    /// MPPI horizon T.
+    #[arg(long)]
+    pub horizon: Option<usize>,
+    /// MPPI temperature λ.
+    #[arg(long)]
+    pub lambda: Option<f64>,
+    /// MPPI sampling variances Σv,Σω.
+    #[arg(long, value_delimiter = ',')]
+    pub sigma: Option<Vec<f64>>,
+    /// Correlation of MPPI's sampling noise between steps (0: white, Eq 4.4).
+    #[arg(long)]
+    pub correlation: Option<f64>,
+    /// MPPI cost weights as a TOML file (fields of CostWeights; defaults for missing ones);
+    /// replaces the config's [weights].
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Krivic et al. settings as a TOML file (fields of KrivicConfig; defaults for what is missing).
+    #[arg(long)]
+    pub krivic_config: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long, default_value = "out/eval-suite")]
+    pub out: PathBuf,
+    /// Drive MPPI runs through the services over a loopback Zenoh mesh (simulator in lockstep,
+    /// MPPI service) instead of in-process; one run at a time, at the controller's 10 Hz.
+    #[arg(long)]
+    pub mesh: bool,
+    /// Also write every run's per-step trace (poses, command, contact offset) as CSV under
+    /// OUT/traces/.
+    #[arg(long)]
+    pub traces: bool,
+}
+
+/// One run's record.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunRecord {
+    /// Goal.
+    pub goal: [f64; 2],
+    /// Method.
+    pub method: String,
+    /// Run index.
+    pub run: usize,
+    /// Seed (world parameters, initial conditions, controller noise).
+    pub seed: u64,
+    /// Success at the headline threshold.
+    pub success: bool,
+    /// Success at each threshold.
+    pub success_at: Vec<bool>,
+    /// How it ended: reached, stalled, timeout, contact_lost, collision.
+    pub outcome: String,
+    /// Whether robot or box touched an obstacle.
+    pub collision: bool,
+    /// Corridors planned (0 in open space).
+    pub plans: usize,
+    /// Final distance of the object to the goal, m.
+    pub accuracy_m: f64,
+    /// Time to the end, s.
+    pub time_s: f64,
+    /// Object path length, m.
+    pub path_object_m: f64,
+    /// Robot path length, m.
+    pub path_robot_m: f64,
+    #[serde(skip)]
+    robot_path: Vec<Pose2>,
+    #[serde(skip)]
+    object_path: Vec<Pose2>,
+    #[serde(skip)]
+    commands: Vec<UnicycleCommand>,
+    /// Per control step: the cycle's top sampled speed and the cost terms ([`TERMS`], the last
+    /// their total) of its lowest-cost sample (empty for controllers without cost terms).
+    #[serde(skip)]
+    costs: Vec<(f64, Vec<f64>)>,
+    /// The first corridor's circles (x, y, r), for the plot.
+    #[serde(skip)]
+    corridor: Vec<[f64; 3]>,
+}
+
+/// Mean and standard deviation.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Stat {
+    /// Mean.
+    pub mean: f64,
+    /// Standard deviation.
+    pub std: f64,
+}
+
+fn stat(v: &[f64]) -> Stat {
+    let n = v.len().max(1) as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    Stat {
+        mean,
+        std: (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt(),
+    }
+}
+
+/// Aggregate per goal and method.
+#[derive(Debug, Clone, Serialize)]
+pub struct Aggregate {
+    /// Goal.
+    pub goal: [f64; 2],
+    /// Method.
+    pub method: String,
+    /// Runs.
+    pub runs: usize,
+    /// Success rate at the headline threshold.
+    pub success_rate: f64,
+    /// Success rate at every threshold.
+    pub success_rate_at: Vec<f64>,
+    /// Final distance.
+    pub accuracy_m: Stat,
+    /// Time.
+    pub time_s: Stat,
+    /// Object path length.
+    pub path_object_m: Stat,
+    /// Robot path length.
+    pub path_robot_m: Stat,
+    /// Runs in which robot or box touched an obstacle.
+    pub collisions: usize,
+}
+
+#[derive(Debug, Serialize)]
+struct Results {
+    suite: String,
+    threshold_m: f64,
+    thresholds_m: Vec<f64>,
+    world: String,
+    /// World per goal, where the suite names them.
+    goal_worlds: Vec<String>,
+    /// Planner settings used in worlds with obstacles.
+    planner: Option<PlannerConfig>,
+    /// The MPPI settings every MPPI run used (seed aside: run i uses suite seed + i).
+    mppi: Option<MppiConfig>,
+    /// The Krivic et al. settings.
+    krivic: Option<KrivicConfig>,
+    results: Vec<Aggregate>,
+    runs: Vec<RunRecord>,
+}
+
+/// Loads a built-in suite by name or a suite file by path.
+pub fn load_suite(name: &str) -> Result<Suite> {
+    let text = match BUILTIN.iter().find(|(n, _)| *n == name) {
+        Some((_, t)) => t.to_string(),
+        None => std::fs::read_to_string(name).with_context(|| {
+            format!(
+                "suite {name:?} is neither built in ({}) nor a readable file",
+                BUILTIN.iter().map(|b| b.0).collect::<Vec<_>>().join(", ")
+            )
+        })?,
+    };
+    let suite: Suite = toml::from_str(&text).with_context(|| format!("suite {name}"))?;
+    if suite.goals.is_empty() || suite.thresholds.is_empty() || suite.runs == 0 {
+        bail!("suite {name}: needs goals, thresholds and runs > 0");
+    }
+    if !suite.goal_worlds.is_empty() && suite.goal_worlds.len() != suite.goals.len() {
+        bail!(
+            "suite {name}: {} goal_worlds for {} goals",
+            suite.goal_worlds.len(),
+            suite.goals.len()
+        );
+    }
+    Ok(suite)
+}
+
+/// Initial poses of run `seed` (Table 4.2): object at the suite's position with a random heading,
+/// robot in contact behind it at a random offset and relative heading.
+pub fn initial_poses(world: &WorldConfig, init: &Initial, seed: u64) -> (Pose2, Pose2) {
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed ^ 0x1a17_1a1c);
+    let mut u = |r: [f64; 2]| push_sim::physics::uniform(&mut rng, r);
+    let theta_o = u(init.theta_o_deg).to_radians();
+    let theta_r = wrap_angle(theta_o + u(init.theta_r_deg).to_radians());
+    let y_r = u(init.y_r);
+    let object = Pose2::new(init.object[0], init.object[1], theta_o);
+    (robot_pose_in_contact(world, object, y_r, theta_r), object)
+}
+
+/// One closed-loop episode in lockstep with any controller (the services' controller code,
+/// in-process). Ends when the episode rules say so, contact is lost or, in a world with obstacles,
+/// robot or box touches one. With `planner` settings the planner runs on every scan (Sec 4.1.3)
+/// and hands its corridor to the controller.
+pub fn run_episode(
+    world: &WorldConfig,
+    suite: &Suite,
+    goal: [f64; 2],
+    run: usize,
+    controller: &mut dyn Controller,
+    planner: Option<PlannerConfig>,
+) -> RunRecord {
+    let seed = suite.seed + run as u64;
+    let (robot0, object0) = initial_poses(world, &suite.initial, seed);
+    let mut sim = Simulator::new(world.clone(), seed);
+    sim.reset(seed, Some((robot0, object0)));
+    controller.reset();
+    controller.set_corridor(None);
+    let mut clutter = planner.map(|cfg| EpisodePlanner::new(cfg, goal));
+    let mut first_corridor: Vec<[f64; 3]> = Vec::new();
+    let mut collision = false;
+    let rules = EpisodeRules {
+        time_limit: suite.time_limit,
+        ..EpisodeRules::default()
+    };
+    let mut tracker = EpisodeTracker::new(rules);
+    let (mut robot_path, mut object_path) = (vec![robot0], vec![object0]);
+    let mut commands = Vec::new();
+    let mut costs = Vec::new();
+    let outcome;
+    loop {
+        let s = sim.snapshot();
+        let d = (s.object.pose.x - goal[0]).hypot(s.object.pose.y - goal[1]);
+        if let Some(end) = tracker.observe(d, s.time) {
+            outcome = end.as_str().to_string();
+            break;
+        }
+        if let Some(p) = clutter.as_mut() {
+            if sim.scan_due() && p.on_scan(&mut sim) {
+                if first_corridor.is_empty() {
+                    first_corridor = p
+                        .corridor
+                        .as_ref()
+                        .map(|f| f.points.iter().map(|q| [q.x, q.y, q.radius]).collect())
+                        .unwrap_or_default();
+                }
+                controller.set_corridor(p.corridor.clone());
+            }
+        }
+        let command = controller.command(&s.robot, &s.object, goal);
+        commands.push(command);
+        if let Some(r) = controller.last_report() {
+            // The lowest sample cost is the best sample's total.
+            costs.push((
+                r.v_max,
+                r.terms.iter().map(|t| t.best).chain([r.min_cost]).collect(),
+            ));
+        }
+        let events = sim.step(command);
+        let after = sim.snapshot();
+        robot_path.push(after.robot.pose);
+        object_path.push(after.object.pose);
+        if events
+            .iter()
+            .any(|e| matches!(e, SimEvent::Collision { .. }))
+        {
+            collision = true;
+            outcome = "collision".to_string();
+            break;
+        }
+        if events
+            .iter()
+            .any(|e| matches!(e, SimEvent::ContactLost { .. }))
+        {
+            outcome = "contact_lost".to_string();
+            break;
+        }
+    }
+    let mut rec = finish(
+        suite,
+        goal,
+        controller.name(),
+        run,
+        seed,
+        outcome,
+        sim.snapshot().status,
+        robot_path,
+        object_path,
+        commands,
+        sim.time(),
+    );
+    rec.collision = collision;
+    rec.plans = clutter.as_ref().map_or(0, |p| p.plans);
+    rec.corridor = first_corridor;
+    rec.costs = costs;
+    rec
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn finish(
+    suite: &Suite,
+    goal: [f64; 2],
+    method: &str,
+    run: usize,
+    seed: u64,
+    outcome: String,
+    status: ContactStatus,
+    robot_path: Vec<Pose2>,
+    object_path: Vec<Pose2>,
+    commands: Vec<UnicycleCommand>,
+    time: f64,
+) -> RunRecord {
+    let last = object_path.last().copied().unwrap_or_default();
+    let accuracy = (last.x - goal[0]).hypot(last.y - goal[1]);
+    let ok = !matches!(outcome.as_str(), "contact_lost" | "timeout" | "collision")
+        && status == ContactStatus::OnBumper;
+    let success_at: Vec<bool> = suite
+        .thresholds
+        .iter()
+        .map(|t| ok && accuracy < *t)
+        .collect();
+    RunRecord {
+        goal,
+        method: method.into(),
+        run,
+        seed,
+        success: success_at[0],
+        success_at,
+        outcome,
+        collision: false,
+        plans: 0,
+        accuracy_m: accuracy,
+        time_s: time,
+        path_object_m: push_models::path_length(&object_path),
+        path_robot_m: push_models::path_length(&robot_path),
+        robot_path,
+        object_path,
+        commands,
+        costs: Vec::new(),
+        corridor: Vec::new(),
+    }
+}
+
+/// Per-step CSV of one run: time, robot and object poses, the command that followed, the robot's
+/// offset along the pushed face and its heading relative to the object; for MPPI also the cycle's
+/// top sampled speed and the cost terms of its lowest-cost sample (`cost_<term>`), which show
+/// what holds a controller still.
+fn write_trace(path: &Path, run: &RunRecord, dt: f64) -> Result<()> {
+    let mut out = String::from(
+        "t,robot_x,robot_y,robot_theta,object_x,object_y,object_theta,v,omega,y_r,theta_r_rel",
+    );
+    if !run.costs.is_empty() {
+        out.push_str(",v_max");
+        TERMS
+            .iter()
+            .for_each(|t| out.push_str(&format!(",cost_{t}")));
+    }
+    out.push('\n');
+    for (i, (r, o)) in run.robot_path.iter().zip(&run.object_path).enumerate() {
+        let c = run.commands.get(i).copied().unwrap_or_default();
+        let (s, co) = o.theta.sin_cos();
+        let y_r = -(r.x - o.x) * s + (r.y - o.y) * co;
+        let rel = wrap_angle(r.theta - o.theta);
+        out.push_str(&format!(
+            "{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4}",
+            i as f64 * dt,
+            r.x,
+            r.y,
+            r.theta,
+            o.x,
+            o.y,
+            o.theta,
+            c.v,
+            c.omega,
+            y_r,
+            rel
+        ));
+        if !run.costs.is_empty() {
+            // The last pose has no cycle after it: empty cells.
+            match run.costs.get(i) {
+                Some((v_max, terms)) => {
+                    out.push_str(&format!(",{v_max:.3}"));
+                    terms.iter().for_each(|x| out.push_str(&format!(",{x:.4}")));
+                }
+                None => out.push_str(&",".repeat(TERMS.len() + 1)),
+            }
+        }
+        out.push('\n');
+    }
+    std::fs::write(path, out).with_context(|| format!("writing {}", path.display()))
+}
+
+fn aggregate(suite: &Suite, goal: [f64; 2], method: &str, runs: &[&RunRecord]) -> Aggregate {
+    let n = runs.len().max(1) as f64;
+    let f = |g: fn(&RunRecord) -> f64| stat(&runs.iter().map(|r| g(r)).collect::<Vec<_>>());
+    Aggregate {
+        goal,
+        method: method.into(),
+        runs: runs.len(),
+        success_rate: runs.iter().filter(|r| r.success).count() as f64 / n,
+        success_rate_at: (0..suite.thresholds.len())
+            .map(|i| runs.iter().filter(|r| r.success_at[i]).count() as f64 / n)
+            .collect(),
+        accuracy_m: f(|r| r.accuracy_m),
+        time_s: f(|r| r.time_s),
+        path_object_m: f(|r| r.path_object_m),
+        path_robot_m: f(|r| r.path_robot_m),
+        collisions: runs.iter().filter(|r| r.collision).count(),
+    }
+}
+
+/// The MPPI settings of an evaluation: the file (or the defaults), then the flags.
+fn mppi_settings(args: &EvalArgs) -> Result<MppiConfig> {
+    let mut cfg: MppiConfig =
+        push_controller::read_settings(args.mppi_config.as_deref(), "MPPI settings")?;
+    if let Some(p) = &args.weights {
+        cfg.weights = push_controller::read_settings(Some(p), "weights")?;
+    }
+    cfg.samples = args.samples.unwrap_or(cfg.samples);
+    cfg.horizon = args.horizon.unwrap_or(cfg.horizon);
+    cfg.lambda = args.lambda.unwrap_or(cfg.lambda);
+    cfg.noise_correlation = args.correlation.unwrap_or(cfg.noise_correlation);
+    if let Some(s) = &args.sigma {
+        let [sv, sw] = s[..] else {
+            bail!("--sigma takes two values: Σv,Σω")
+        };
+        cfg.sigma = [sv, sw];
+    }
+    cfg.validate()
+        .map_err(|e| anyhow::anyhow!("MPPI settings: {e}"))?;
+    Ok(cfg)
+}
+
+/// `pushctl eval`
+pub fn run(args: &EvalArgs) -> Result<()> {
+    let mut suite = load_suite(&args.suite)?;
+    if let Some(r) = args.runs {
+        suite.runs = r;
+    }
+    let worlds: Vec<WorldConfig> = (0..suite.goals.len())
+        .map(|i| {
+            WorldConfig::load_or_default(suite.world_of(i))
+                .with_context(|| format!("world of goal {i}"))
+        })
+        .collect::<Result<_>>()?;
+    let world = &worlds[0];
+    let planner_cfg = push_planner::read_config(suite.planner.as_deref())?;
+    // The planner runs in worlds with obstacles.
+    let planner_of = |i: usize| (!worlds[i].obstacles.is_empty()).then_some(planner_cfg);
+    let ensemble = if args.methods.iter().any(|m| m == "mppi") {
+        Some(
+            load(&args.model)
+                .with_context(|| format!("loading {}", args.model.display()))?
+                .0,
+        )
+    } else {
+        None
+    };
+    for m in &args.methods {
+        if !matches!(m.as_str(), "mppi" | "krivic") {
+            bail!("unknown method {m:?}: expected mppi or krivic");
+        }
+    }
+    let base = mppi_settings(args)?;
+    let krivic: KrivicConfig =
+        push_controller::read_settings(args.krivic_config.as_deref(), "Krivic settings")?;
+    let jobs: Vec<(String, usize, usize)> = args
+        .methods
+        .iter()
+        .flat_map(|m| {
+            (0..suite.goals.len())
+                .flat_map(move |g| (0..suite.runs).map(move |r| (m.clone(), g, r)))
+        })
+        .collect();
+    let bar = crate::progress::bar(jobs.len() as u64, "episodes");
+    if args.mesh {
+        if let Some(m) = args.methods.iter().find(|m| *m != "mppi") {
+            bail!("--mesh drives the MPPI service only, not {m:?}");
+        }
+        if worlds.iter().any(|w| !w.obstacles.is_empty()) {
+            bail!("--mesh runs obstacle-free suites only (the planner service is not in its mesh)");
+        }
+    }
+    let runs: Vec<RunRecord> = if args.mesh {
+        let ensemble = ensemble.as_ref().context("no model loaded")?;
+        let mut runs = Vec::new();
+        for (_, gi, r) in &jobs {
+            let g = &suite.goals[*gi];
+            let rec = tokio::task::block_in_place(|| {
+                tokio::runtime::Handle::current().block_on(crate::eval_mesh::run_episode_mesh(
+                    &worlds[*gi],
+                    &suite,
+                    *g,
+                    *r,
+                    base,
+                    ensemble,
+                ))
+            })
+            .with_context(|| format!("run {r} to ({}, {}) over the mesh", g[0], g[1]))?;
+            bar.inc(1);
+            runs.push(rec);
+        }
+        runs
+    } else {
+        jobs.par_iter()
+            .map(|(m, gi, r)| {
+                let seed = suite.seed + *r as u64;
+                let (world, g) = (&worlds[*gi], suite.goals[*gi]);
+                let rec = match (m.as_str(), ensemble.as_ref()) {
+                    ("mppi", Some(e)) => {
+                        let cfg = MppiConfig { seed, ..base };
+                        let mppi = Mppi::new(cfg, world.robot.limits, world.push_geometry());
+                        run_episode(
+                            world,
+                            &suite,
+                            g,
+                            *r,
+                            &mut MppiController {
+                                mppi,
+                                ensemble: e,
+                                substeps: world.physics.substeps as usize,
+                                last: None,
+                            },
+                            planner_of(*gi),
+                        )
+                    }
+                    _ => run_episode(
+                        world,
+                        &suite,
+                        g,
+                        *r,
+                        &mut Krivic::new(krivic, world.robot.limits),
+                        planner_of(*gi),
+                    ),
+                };
+                bar.inc(1);
+                rec
+            })
+            .collect()
+    };
+    bar.finish_and_clear();
+    let mut results = Vec::new();
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    for m in &args.methods {
+        for (gi, g) in suite.goals.iter().enumerate() {
+            let these: Vec<&RunRecord> = runs
+                .iter()
+                .filter(|r| &r.method == m && r.goal == *g)
+                .collect();
+            results.push(aggregate(&suite, *g, m, &these));
+            plot_goal(
+                &args.out.join(format!("{}_{}_{}.png", m, g[0], g[1])),
+                &these,
+                &worlds[gi],
+                *g,
+            )?;
+        }
+    }
+    if args.traces {
+        let dir = args.out.join("traces");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        for r in &runs {
+            write_trace(
+                &dir.join(format!(
+                    "{}_{}_{}_{}.csv",
+                    r.method, r.goal[0], r.goal[1], r.run
+                )),
+                r,
+                world.physics.control_dt,
+            )?;
+        }
+    }
+    let report = Results {
+        suite: suite.name.clone(),
+        threshold_m: suite.thresholds[0],
+        thresholds_m: suite.thresholds.clone(),
+        world: suite
+            .world
+            .as_ref()
+            .map_or("default".into(), |p| p.display().to_string()),
+        goal_worlds: suite
+            .goal_worlds
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect(),
+        planner: worlds
+            .iter()
+            .any(|w| !w.obstacles.is_empty())
+            .then_some(planner_cfg),
+        mppi: args.methods.iter().any(|m| m == "mppi").then_some(base),
+        krivic: args.methods.iter().any(|m| m == "krivic").then_some(krivic),
+        results: results.clone(),
+        runs,
+    };
+    std::fs::write(
+        args.out.join("results.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
+    let md = markdown(&suite, &results);
+    std::fs::write(args.out.join("results.md"), &md)?;
+    println!("{md}");
+    println!("written to {}", args.out.display());
+    Ok(())
+}
+
+fn plot_goal(path: &Path, runs: &[&RunRecord], world: &WorldConfig, goal: [f64; 2]) -> Result<()> {
+    // Every run's box path (red) and robot path (blue); box outlines of the first run (grey).
+    let first = runs.first();
+    let others: Vec<Vec<Pose2>> = runs.iter().skip(1).map(|r| r.object_path.clone()).collect();
+    let other_robots: Vec<Vec<Pose2>> = runs.iter().skip(1).map(|r| r.robot_path.clone()).collect();
+    trajectory_plot(
+        path,
+        &TrajectoryPlot {
+            robot: first.map_or(&[][..], |r| &r.robot_path[..]),
+            object: first.map_or(&[][..], |r| &r.object_path[..]),
+            goal,
+            box_half: [world.object.half_x(), world.object.half_y()],
+            outline_every: 10,
+            obstacles: &crate::clutter::obstacle_rects(world),
+            corridor: first.map_or(&[][..], |r| &r.corridor[..]),
+            extra_objects: &others,
+            extra_robots: &other_robots,
+        },
+    )
+}
+
+fn markdown(suite: &Suite, results: &[Aggregate]) -> String {
+    let mut md = format!(
+        "# {} ({} runs per goal, default world unless stated)\n\n",
+        suite.name, suite.runs
+    );
+    md += &format!(
+        "| goal | method | success @{} m | success @{} m | accuracy [m] | time [s] | object path [m] | robot path [m] | collisions |\n|---|---|---|---|---|---|---|---|---|\n",
+        suite.thresholds[0],
+        suite.thresholds.get(1).copied().unwrap_or(suite.thresholds[0])
+    );
+    for a in results {
+        md += &format!(
+            "| ({}, {}) | {} | {:.2} | {:.2} | {:.3} ± {:.3} | {:.1} ± {:.1} | {:.2} ± {:.2} | {:.2} ± {:.2} | {} |\n",
+            a.goal[0],
+            a.goal[1],
+            a.method,
+            a.success_rate_at[0],
+            a.success_rate_at.get(1).copied().unwrap_or(a.success_rate_at[0]),
+            a.accuracy_m.mean,
+            a.accuracy_m.std,
+            a.time_s.mean,
+            a.time_s.std,
+            a.path_object_m.mean,
+            a.path_object_m.std,
+            a.path_robot_m.mean,
+            a.path_robot_m.std,
+            a.collisions
+        );
+    }
+    md += "\nPlots: `<method>_<gx>_<gy>.png`, box paths of every run (red), robot paths (blue), box outlines of the first run (grey), goal (green), obstacles (black), the first run's first corridor (green circles).\n";
+    md
+}

@@ -1,0 +1,262 @@
+//! `pushctl eval --mesh`: the same episodes as the in-process harness, but driven through the
+//! services over a loopback Zenoh mesh: the simulator service in lockstep and the MPPI service
+//! (in-process rollouts), each on its own session, with this harness resetting the simulator to the
+//! run's start poses, setting the goal and recording the states it publishes. A seed gives the
+//! same result both ways (the test `tests/tests/eval_mesh.rs` checks it), which is what makes the
+//! fast in-process evaluation stand for the services.
+
+use crate::eval::{finish, initial_poses, RunRecord, Suite};
+use anyhow::{bail, Context, Result};
+use push_controller::episode::EpisodeRules;
+use push_controller::service::ServiceConfig;
+use push_controller::MppiConfig;
+use push_models::ensemble::Ensemble;
+use push_models::world::WorldConfig;
+use push_models::Pose2;
+use push_node::convert::push_state_from_msg;
+use push_node::{
+    free_loopback_endpoint, query, wait_for_service, MeshArgs, Node, Qos, Sequencer,
+    TypedPublisher, TypedSubscriber,
+};
+use push_proto::keys::{self, Stream};
+use push_proto::msg;
+use push_sim::clock::ClockKind;
+use push_sim::physics::ContactStatus;
+use push_sim::Simulator;
+use std::time::Duration;
+
+const ROBOT: &str = "evalbot";
+
+/// How long one episode may take on the wall clock before the harness gives up: the lockstep
+/// loop runs at the controller's 10 Hz.
+fn wall_limit(suite: &Suite) -> Duration {
+    Duration::from_secs_f64(suite.time_limit * 1.5 + 20.0)
+}
+
+/// One episode through the services. Runs must be sequential (each starts its own services).
+pub async fn run_episode_mesh(
+    world: &WorldConfig,
+    suite: &Suite,
+    goal: [f64; 2],
+    run: usize,
+    mppi: MppiConfig,
+    ensemble: &Ensemble,
+) -> Result<RunRecord> {
+    let seed = suite.seed + run as u64;
+    let (robot0, object0) = initial_poses(world, &suite.initial, seed);
+    let endpoint = free_loopback_endpoint()?;
+    let listen = MeshArgs::loopback(ROBOT, "peer", std::slice::from_ref(&endpoint), &[]);
+    let join = MeshArgs::loopback(ROBOT, "peer", &[], std::slice::from_ref(&endpoint));
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let stopped = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+        let _ = rx.wait_for(|s| *s).await;
+    };
+
+    let sim_node = Node::start(&listen, "sim").await?;
+    let sim = Simulator::new(world.clone(), seed);
+    let sim_task = tokio::spawn({
+        let rx = stop_rx.clone();
+        async move {
+            let r = push_sim::service::run(&sim_node, sim, ClockKind::Lockstep, stopped(rx)).await;
+            let _ = sim_node.close().await;
+            r
+        }
+    });
+    let mppi_node = Node::start(&join, "mppi").await?;
+    let cfg = ServiceConfig {
+        mppi: MppiConfig { seed, ..mppi },
+        rules: EpisodeRules {
+            time_limit: suite.time_limit,
+            ..EpisodeRules::default()
+        },
+        remote_model: None,
+        goal: None,
+        state_timeout: 0.25,
+        substeps: world.physics.substeps as usize,
+        limits: world.robot.limits,
+        geometry: world.push_geometry(),
+    };
+    let mppi_task = tokio::spawn({
+        let rx = stop_rx.clone();
+        let ensemble = ensemble.clone();
+        async move {
+            let r =
+                push_controller::service::run(&mppi_node, cfg, Some(ensemble), stopped(rx)).await;
+            let _ = mppi_node.close().await;
+            r
+        }
+    });
+    let harness = join.open_with_retry(Duration::from_secs(5)).await?;
+    let result = drive(&harness, world, suite, goal, run, seed, (robot0, object0)).await;
+    let _ = stop_tx.send(true);
+    let _ = sim_task.await;
+    let _ = mppi_task.await;
+    let _ = harness.close().await;
+    result
+}
+
+async fn drive(
+    session: &push_node::zenoh::Session,
+    world: &WorldConfig,
+    suite: &Suite,
+    goal: [f64; 2],
+    run: usize,
+    seed: u64,
+    start: (Pose2, Pose2),
+) -> Result<RunRecord> {
+    for service in ["sim", "mppi"] {
+        if !wait_for_service(session, ROBOT, service, Duration::from_secs(10)).await {
+            bail!("{service} did not come up on the loopback mesh");
+        }
+    }
+    let states: TypedSubscriber<msg::PushState> =
+        TypedSubscriber::declare(session, keys::stream(ROBOT, Stream::State)).await?;
+    let events: TypedSubscriber<msg::EpisodeEvent> =
+        TypedSubscriber::declare(session, keys::stream(ROBOT, Stream::Events)).await?;
+    let goal_pub: TypedPublisher<msg::Goal> =
+        TypedPublisher::declare(session, keys::stream(ROBOT, Stream::Goal), Qos::Reliable).await?;
+    let pose = |p: Pose2| {
+        Some(msg::Pose2D {
+            x: p.x,
+            y: p.y,
+            theta: p.theta,
+        })
+    };
+    let mut seq = Sequencer::default();
+    let reset = msg::ResetRequest {
+        header: Some(seq.header(0, "world")),
+        seed,
+        has_start: true,
+        robot: pose(start.0),
+        object: pose(start.1),
+    };
+    // The liveliness token comes up with the node, the reset queryable a moment later: retry
+    // (bounded) until the simulator answers.
+    let mut tries = 0;
+    let reply: msg::ResetReply = loop {
+        match query(
+            session,
+            &keys::stream(ROBOT, Stream::SimReset),
+            &reset,
+            Duration::from_secs(5),
+        )
+        .await
+        {
+            Ok(r) => break r,
+            Err(e) if tries < 50 => {
+                tries += 1;
+                tracing::debug!(error = %e, tries, "simulator reset not answered yet");
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            Err(e) => return Err(e).context("resetting the simulator"),
+        }
+    };
+    if !reply.error.is_empty() {
+        bail!("reset refused: {}", reply.error);
+    }
+    let episode = reply.episode;
+    goal_pub
+        .put(&msg::Goal {
+            header: Some(seq.header(0, "world")),
+            x: goal[0],
+            y: goal[1],
+            tolerance: 0.0,
+        })
+        .await?;
+
+    let mut steps: Vec<Step> = Vec::new();
+    let deadline = tokio::time::Instant::now() + wall_limit(suite);
+    let (outcome, at) = loop {
+        tokio::select! {
+            s = states.recv() => {
+                let Some(s) = s else { bail!("state stream closed") };
+                if let Some(step) = Step::of(&s.msg, episode) {
+                    steps.push(step);
+                }
+            }
+            e = events.recv() => {
+                let Some(e) = e else { bail!("event stream closed") };
+                if e.msg.episode != episode {
+                    continue;
+                }
+                match msg::EventKind::try_from(e.msg.kind).unwrap_or(msg::EventKind::Unspecified) {
+                    msg::EventKind::GoalReached | msg::EventKind::Timeout => break (e.msg.reason.clone(), e.msg.object),
+                    msg::EventKind::ContactLost => break ("contact_lost".to_string(), e.msg.object),
+                    _ => {}
+                }
+            }
+            _ = tokio::time::sleep_until(deadline) => bail!("run {run}: no end of episode within {:?}", wall_limit(suite)),
+        }
+    };
+    // The episode ended on the state whose object pose the event carries; states published after
+    // it (the stop command steps the lockstep simulator once more) are not part of the run. The
+    // event may overtake its state on the wire, so wait for it briefly.
+    let at = at.context("end-of-episode event without the object pose")?;
+    let is_end =
+        |st: &Step| st.object.x == at.x && st.object.y == at.y && st.object.theta == at.theta;
+    let until = tokio::time::Instant::now() + Duration::from_secs(2);
+    while !steps.iter().any(is_end) && tokio::time::Instant::now() < until {
+        if let Some(step) = states
+            .recv_timeout(Duration::from_millis(200))
+            .await
+            .and_then(|s| Step::of(&s.msg, episode))
+        {
+            steps.push(step);
+        }
+    }
+    let end = steps
+        .iter()
+        .position(is_end)
+        .context("the episode's last state never arrived")?;
+    steps.truncate(end + 1);
+    let last = steps.last().context("no state recorded")?;
+    let half = world.robot.bumper_half_angle_deg.to_radians();
+    let status = match &last.contact {
+        Some(c) if c.in_contact && c.bumper_angle.abs() <= half => ContactStatus::OnBumper,
+        Some(c) if c.in_contact => ContactStatus::OffBumper,
+        _ => ContactStatus::Separated,
+    };
+    // The lockstep simulator stamps whole control steps; counting them and multiplying by the
+    // period, as the in-process harness does (`Simulator::time`), gives the same f64 to the bit
+    // (nanoseconds × 1e-9 would not: 7.5 s came back as 7.500000000000001).
+    let dt = world.physics.control_dt;
+    let time = (last.stamp_ns as f64 / 1e9 / dt).round() * dt;
+    let robot_path = steps.iter().map(|s| s.robot).collect();
+    let object_path = steps.iter().map(|s| s.object).collect();
+    Ok(finish(
+        suite,
+        goal,
+        "mppi",
+        run,
+        seed,
+        outcome,
+        status,
+        robot_path,
+        object_path,
+        Vec::new(),
+        time,
+    ))
+}
+
+/// One recorded state of the episode.
+struct Step {
+    robot: Pose2,
+    object: Pose2,
+    stamp_ns: u64,
+    contact: Option<msg::ContactInfo>,
+}
+
+impl Step {
+    fn of(m: &msg::PushState, episode: u64) -> Option<Step> {
+        if m.episode != episode {
+            return None;
+        }
+        let (r, o) = push_state_from_msg(m)?;
+        Some(Step {
+            robot: r.pose,
+            object: o.pose,
+            stamp_ns: m.header.as_ref().map_or(0, |h| h.stamp_ns),
+            contact: m.contact.clone(),
+        })
+    }
+}

@@ -1,0 +1,24 @@
+//! The evaluation harness: what `pushctl eval`, `pushctl bench` and the data commands run, as a
+//! library with its own tests.
+//!
+//! - [`eval`]: the benchmark suites (Table 5.2, 5.3), the episode runner, per-run records,
+//!   aggregates and reports; lockstep, in-process, on all cores.
+//! - [`eval_mesh`]: the same episodes through the services over a loopback mesh.
+//! - [`clutter`]: the planner in the loop of an in-process episode (scan → replan → corridor).
+//! - [`bench`]: benchmarks (simulator, mesh, model, MPPI, planner, logger, mocap, bridge).
+//! - [`mocap_truth`]: synthetic rigid-body truth and the filter accuracy measures;
+//!   [`natnet_server`]: a NatNet server for tests and for trying the stack without Motive.
+//! - [`dataset`]: a dataset or recording read, filtered and split for training.
+//! - [`playback`]: recordings: inspect, recover, and play back into the mesh.
+//! - [`plot`]: the figures the reports carry; [`progress`]: progress bars.
+
+pub mod bench;
+pub mod clutter;
+pub mod dataset;
+pub mod eval;
+pub mod eval_mesh;
+pub mod mocap_truth;
+pub mod natnet_server;
+pub mod playback;
+pub mod plot;
+pub mod progress;

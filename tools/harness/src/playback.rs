@@ -1,0 +1,393 @@
+//! `pushctl log record | info | recover` and `pushctl replay`: recordings of the mesh (written by
+//! the logger service, `services/logger`) inspected, repaired and played back into the mesh.
+
+use anyhow::{bail, Context, Result};
+use push_node::record::{recover_messages, McapRecorder, RecordedMessage};
+use push_node::MeshArgs;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// `pushctl log ...`
+#[derive(Debug, clap::Subcommand)]
+pub enum LogCommand {
+    /// Record the mesh to MCAP (the logger service) until Ctrl-C.
+    Record(push_logger::LoggerArgs),
+    /// Channels, schemas, message counts, rates and duration of a recording.
+    Info(InfoArgs),
+    /// Rewrite a recording that was cut off (no summary, half a chunk) as a whole file.
+    Recover(RecoverArgs),
+}
+
+/// Arguments of `pushctl log info`.
+#[derive(Debug, clap::Args)]
+pub struct InfoArgs {
+    /// The recording.
+    pub file: PathBuf,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `pushctl log recover`.
+#[derive(Debug, clap::Args)]
+pub struct RecoverArgs {
+    /// The damaged recording.
+    pub input: PathBuf,
+    /// Where to write the repaired one.
+    pub output: PathBuf,
+}
+
+/// One channel of [`Info`].
+#[derive(Debug, Serialize)]
+pub struct ChannelInfo {
+    /// Topic (key expression).
+    pub topic: String,
+    /// Protobuf type, empty for raw bytes.
+    pub schema: String,
+    /// Messages.
+    pub messages: u64,
+    /// Mean rate over the channel's own span, Hz.
+    pub rate_hz: f64,
+}
+
+/// What `pushctl log info` reports.
+#[derive(Debug, Serialize)]
+pub struct Info {
+    /// File.
+    pub file: String,
+    /// Whether the file has its summary and indexes (a whole recording).
+    pub has_summary: bool,
+    /// Why reading stopped early, for a cut-off file.
+    pub damaged: Option<String>,
+    /// Messages.
+    pub messages: u64,
+    /// First to last log time, s.
+    pub duration_s: f64,
+    /// Channels by topic.
+    pub channels: Vec<ChannelInfo>,
+    /// Metadata records by name.
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+}
+
+fn read(path: &Path) -> Result<(Vec<u8>, Vec<RecordedMessage>, Option<String>)> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let rec = recover_messages(&bytes);
+    Ok((bytes, rec.messages, rec.stopped))
+}
+
+/// Inspects a recording (whole or cut off).
+pub fn info(path: &Path) -> Result<Info> {
+    let (bytes, messages, damaged) = read(path)?;
+    let summary = mcap::Summary::read(&bytes).ok().flatten();
+    let has_summary = summary.is_some();
+    let mut metadata = BTreeMap::new();
+    if let Some(summary) = &summary {
+        for idx in &summary.metadata_indexes {
+            if let Ok(m) = mcap::read::metadata(&bytes, idx) {
+                metadata.insert(m.name, m.metadata);
+            }
+        }
+    }
+    let mut channels: BTreeMap<(String, String), (u64, u64, u64)> = BTreeMap::new();
+    for m in &messages {
+        let e = channels
+            .entry((m.topic.clone(), m.schema.clone()))
+            .or_insert((0, u64::MAX, 0));
+        e.0 += 1;
+        e.1 = e.1.min(m.log_time);
+        e.2 = e.2.max(m.log_time);
+    }
+    let first = messages.iter().map(|m| m.log_time).min().unwrap_or(0);
+    let last = messages.iter().map(|m| m.log_time).max().unwrap_or(0);
+    Ok(Info {
+        file: path.display().to_string(),
+        has_summary,
+        damaged,
+        messages: messages.len() as u64,
+        duration_s: last.saturating_sub(first) as f64 * 1e-9,
+        channels: channels
+            .into_iter()
+            .map(|((topic, schema), (n, a, b))| {
+                let span = b.saturating_sub(a) as f64 * 1e-9;
+                ChannelInfo {
+                    topic,
+                    schema,
+                    messages: n,
+                    rate_hz: if span > 0.0 && n > 1 {
+                        (n - 1) as f64 / span
+                    } else {
+                        0.0
+                    },
+                }
+            })
+            .collect(),
+        metadata,
+    })
+}
+
+/// Writes the messages readable in `input` to a whole file `output`; returns (messages, why the
+/// input stopped early).
+pub fn recover(input: &Path, output: &Path) -> Result<(u64, Option<String>)> {
+    let (_, messages, stopped) = read(input)?;
+    if input.canonicalize().ok() == output.canonicalize().ok() && output.exists() {
+        bail!(
+            "recover writes a new file: {} is the input",
+            output.display()
+        );
+    }
+    let mut rec = McapRecorder::create(output)?;
+    let mut meta = BTreeMap::new();
+    meta.insert("recovered_from".to_string(), input.display().to_string());
+    meta.insert(
+        "stopped".to_string(),
+        stopped.clone().unwrap_or_else(|| "whole file".into()),
+    );
+    rec.metadata("push.recover", meta)?;
+    for m in &messages {
+        let schema = (!m.schema.is_empty()).then_some(m.schema.as_str());
+        rec.write_raw(&m.topic, schema, &m.data, m.log_time, m.publish_time)?;
+    }
+    rec.finish()?;
+    Ok((messages.len() as u64, stopped))
+}
+
+/// `pushctl log ...`
+pub async fn run(mesh: &MeshArgs, cmd: &LogCommand) -> Result<()> {
+    match cmd {
+        LogCommand::Record(args) => push_logger::run_service(mesh, args).await.map(|_| ()),
+        LogCommand::Info(args) => {
+            let i = info(&args.file)?;
+            if args.json {
+                println!("{}", serde_json::to_string_pretty(&i)?);
+            } else {
+                println!(
+                    "{}: {} messages over {:.3} s, summary: {}",
+                    i.file,
+                    i.messages,
+                    i.duration_s,
+                    if i.has_summary {
+                        "yes"
+                    } else {
+                        "no (cut off? try pushctl log recover)"
+                    }
+                );
+                if let Some(d) = &i.damaged {
+                    println!("stopped early: {d}");
+                }
+                println!("| topic | type | messages | rate [Hz] |\n|---|---|---|---|");
+                for c in &i.channels {
+                    println!(
+                        "| {} | {} | {} | {:.1} |",
+                        c.topic,
+                        if c.schema.is_empty() {
+                            "(raw)"
+                        } else {
+                            &c.schema
+                        },
+                        c.messages,
+                        c.rate_hz
+                    );
+                }
+                for (name, entries) in &i.metadata {
+                    println!("metadata {name}: {entries:?}");
+                }
+            }
+            Ok(())
+        }
+        LogCommand::Recover(args) => {
+            let (n, stopped) = recover(&args.input, &args.output)?;
+            println!(
+                "{n} messages written to {} ({})",
+                args.output.display(),
+                stopped.map_or("the input was whole".into(), |s| format!(
+                    "input stopped: {s}"
+                ))
+            );
+            Ok(())
+        }
+    }
+}
+
+/// Arguments of `pushctl replay`.
+#[derive(Debug, clap::Args)]
+pub struct ReplayArgs {
+    /// The recording.
+    pub file: PathBuf,
+    /// Speed factor (2 = twice as fast), or "max" for no waiting.
+    #[arg(long, default_value = "1")]
+    pub speed: String,
+    /// Play the recording again and again until Ctrl-C.
+    #[arg(long = "loop")]
+    pub repeat: bool,
+    /// Only topics matching this regular expression.
+    #[arg(long)]
+    pub topics: Option<String>,
+    /// Start this many seconds into the recording.
+    #[arg(long)]
+    pub start: Option<f64>,
+    /// End this many seconds into the recording.
+    #[arg(long)]
+    pub end: Option<f64>,
+    /// Also publish recorded velocity commands (`.../cmd_vel`): they drive whatever robot listens.
+    #[arg(long)]
+    pub allow_commands: bool,
+}
+
+/// What a replay did.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct ReplayStats {
+    /// Messages published.
+    pub published: u64,
+    /// Velocity commands held back (no `--allow-commands`).
+    pub commands_skipped: u64,
+}
+
+/// The messages a replay publishes, in log-time order.
+pub fn select(
+    messages: Vec<RecordedMessage>,
+    args: &ReplayArgs,
+) -> Result<(Vec<RecordedMessage>, u64)> {
+    let re = args
+        .topics
+        .as_deref()
+        .map(regex::Regex::new)
+        .transpose()
+        .context("--topics")?;
+    let first = messages.iter().map(|m| m.log_time).min().unwrap_or(0);
+    let at = |s: Option<f64>, default: u64| {
+        s.map_or(default, |s| first.saturating_add((s.max(0.0) * 1e9) as u64))
+    };
+    let (from, to) = (at(args.start, 0), at(args.end, u64::MAX));
+    let command_suffix = format!("/{}", push_proto::keys::Stream::CmdVel.suffix());
+    let mut skipped = 0;
+    let mut out: Vec<RecordedMessage> = messages
+        .into_iter()
+        .filter(|m| m.log_time >= from && m.log_time <= to)
+        .filter(|m| re.as_ref().is_none_or(|r| r.is_match(&m.topic)))
+        .filter(|m| {
+            let command = m.topic.ends_with(&command_suffix);
+            if command && !args.allow_commands {
+                skipped += 1;
+            }
+            !command || args.allow_commands
+        })
+        .collect();
+    out.sort_by_key(|m| m.log_time);
+    Ok((out, skipped))
+}
+
+/// Publishes the selected messages with the recorded spacing divided by `speed` (`None`: as fast
+/// as possible). The last 2 ms before each message are spun, not slept, for sub-ms timing.
+pub async fn replay(
+    session: &push_node::zenoh::Session,
+    messages: &[RecordedMessage],
+    speed: Option<f64>,
+    bar: &indicatif::ProgressBar,
+) -> Result<u64> {
+    use push_node::zenoh::bytes::Encoding;
+    let mut publishers = std::collections::HashMap::new();
+    let first = messages.first().map_or(0, |m| m.log_time);
+    let t0 = tokio::time::Instant::now();
+    for m in messages {
+        if let Some(s) = speed {
+            let target = t0 + Duration::from_secs_f64((m.log_time - first) as f64 * 1e-9 / s);
+            if let Some(coarse) = target.checked_sub(Duration::from_millis(2)) {
+                tokio::time::sleep_until(coarse).await;
+            }
+            while tokio::time::Instant::now() < target {
+                std::hint::spin_loop();
+            }
+        }
+        let key = (m.topic.clone(), m.schema.clone());
+        let p = match publishers.entry(key) {
+            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::hash_map::Entry::Vacant(v) => {
+                let encoding = if m.schema.is_empty() {
+                    Encoding::ZENOH_BYTES
+                } else {
+                    Encoding::APPLICATION_PROTOBUF.with_schema(m.schema.clone())
+                };
+                v.insert(
+                    session
+                        .declare_publisher(m.topic.clone())
+                        .encoding(encoding)
+                        .await
+                        .map_err(|e| {
+                            anyhow::anyhow!("declaring a publisher on {}: {e}", m.topic)
+                        })?,
+                )
+            }
+        };
+        p.put(m.data.clone())
+            .await
+            .map_err(|e| anyhow::anyhow!("publishing on {}: {e}", m.topic))?;
+        bar.inc(1);
+    }
+    Ok(messages.len() as u64)
+}
+
+/// `pushctl replay`
+pub async fn run_replay(mesh: &MeshArgs, args: &ReplayArgs) -> Result<ReplayStats> {
+    let speed = match args.speed.as_str() {
+        "max" => None,
+        s => match s.parse::<f64>() {
+            Ok(v) if v.is_finite() && v > 0.0 => Some(v),
+            _ => bail!("--speed {s:?}: a factor > 0 or \"max\""),
+        },
+    };
+    let (_, messages, stopped) = read(&args.file)?;
+    if let Some(s) = stopped {
+        tracing::warn!(file = %args.file.display(), stopped = %s, "recording is cut off: replaying what is readable");
+    }
+    let (messages, commands_skipped) = select(messages, args)?;
+    if commands_skipped > 0 {
+        tracing::warn!(
+            commands_skipped,
+            "velocity commands not replayed (pass --allow-commands to drive a robot with them)"
+        );
+    }
+    if messages.is_empty() {
+        bail!(
+            "nothing to replay from {} with these filters",
+            args.file.display()
+        );
+    }
+    let session = mesh.open_with_retry(Duration::from_secs(10)).await?;
+    // Give late subscribers a moment to see the publishers before the first message.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let mut stats = ReplayStats {
+        published: 0,
+        commands_skipped,
+    };
+    loop {
+        let bar = indicatif::ProgressBar::new(messages.len() as u64).with_style(
+            indicatif::ProgressStyle::with_template(
+                "replay {bar:30} {pos}/{len} msgs {per_sec} elapsed {elapsed}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        let shutdown = push_node::shutdown_signal();
+        tokio::select! {
+            r = replay(&session, &messages, speed, &bar) => stats.published += r?,
+            _ = shutdown => { bar.finish_and_clear(); break; }
+        }
+        bar.finish_and_clear();
+        if !args.repeat {
+            break;
+        }
+    }
+    let held = if stats.commands_skipped > 0 {
+        format!(" ({} velocity commands held back)", stats.commands_skipped)
+    } else {
+        String::new()
+    };
+    println!(
+        "replayed {} messages from {}{held}",
+        stats.published,
+        args.file.display()
+    );
+    let _ = session.close().await;
+    Ok(stats)
+}
