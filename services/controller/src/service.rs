@@ -1,4 +1,5 @@
-//! The MPPI controller as a Zenoh service: at 10 Hz on the latest state, one rollout query per
+//! The MPPI controller as a Zenoh service, as a core without I/O ([`ControlLoop`]) and a thin
+//! driver ([`run`]): at 10 Hz on the latest state, one rollout query per
 //! cycle to the model server (or in-process when none is configured, and as the fallback when the
 //! server does not answer within the cycle), the command at real-time priority and diagnostics
 //! beside it. Stale state (older than `state_timeout`) stops the robot; missed deadlines are counted.
@@ -22,15 +23,14 @@ use push_models::kinematics::RobotLimits;
 use push_models::rollout::{rollout, RolloutOutput};
 use push_models::{ObjectState, RobotState, UnicycleCommand};
 use push_node::convert::{
-    command_to_msg, push_state_from_msg, rollout_output_from_msg, rollout_request_to_msg,
+    command_to_msg, pose_to_msg, push_state_from_msg, rollout_output_from_msg,
+    rollout_request_to_msg,
 };
-use push_node::{
-    now_ns, query, CallbackSubscriber, Node, NodeError, Qos, Received, Sequencer, TypedPublisher,
-};
+use push_node::{now_ns, query, Latest, Node, NodeError, Qos, Received, Sequencer, TypedPublisher};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
 use std::future::Future;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Settings of the service.
@@ -54,15 +54,6 @@ pub struct ServiceConfig {
     pub geometry: push_models::world::PushGeometry,
 }
 
-/// The latest corridor from the planner.
-#[derive(Debug, Default)]
-struct CorridorSlot {
-    version: u64,
-    field: Option<Arc<CorridorField>>,
-    blocked: bool,
-    goal: Option<[f64; 2]>,
-}
-
 /// Where this cycle's rollouts came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RolloutSource {
@@ -83,33 +74,6 @@ pub struct ServiceStats {
     pub fallbacks: u64,
     /// Cycles that stopped the robot because the state was stale or missing.
     pub stale_stops: u64,
-}
-
-async fn remote_rollout(
-    node: &Node,
-    model: &str,
-    mppi: &Mppi,
-    robot: &RobotState,
-    object: &ObjectState,
-    substeps: usize,
-    timeout: Duration,
-) -> Result<RolloutOutput, NodeError> {
-    let h = msg::Header {
-        stamp_ns: now_ns(),
-        seq: 0,
-        frame_id: "world".into(),
-    };
-    let req = rollout_request_to_msg(
-        h,
-        model,
-        robot,
-        object,
-        &mppi.spec(substeps),
-        mppi.sampled().to_vec(),
-    );
-    let reply: msg::RolloutReply =
-        query(node.session(), &keys::model_rollout(model), &req, timeout).await?;
-    Ok(rollout_output_from_msg(reply))
 }
 
 fn diagnostics(
@@ -178,7 +142,314 @@ fn diagnostics(
     }
 }
 
-/// Runs the controller until `shutdown` resolves. `ensemble` is the in-process model (required
+/// What the planner's corridor message means to the controller: a field to push through, or
+/// "no path" (stand still), for the goal it was planned for. `None` for a corridor that cannot be
+/// used (logged) or an unknown status.
+pub fn corridor_update(c: &msg::Corridor) -> Option<CorridorUpdate> {
+    let goal = c.goal.as_ref().map(|g| [g.x, g.y]);
+    let (field, blocked) = match msg::CorridorStatus::try_from(c.status) {
+        Ok(msg::CorridorStatus::Ok) => {
+            match push_node::convert::corridor_from_msg(c, CorridorConfig::default().cap) {
+                Ok(f) => (Some(Arc::new(f)), false),
+                Err(e) => {
+                    tracing::warn!(error = %e, "corridor dropped");
+                    return None;
+                }
+            }
+        }
+        Ok(msg::CorridorStatus::NoPath) => (None, true),
+        _ => return None,
+    };
+    Some(CorridorUpdate {
+        field,
+        blocked,
+        goal,
+    })
+}
+
+/// The latest corridor from the planner.
+#[derive(Debug, Clone, Default)]
+pub struct CorridorUpdate {
+    /// The field (`None` with `blocked`).
+    pub field: Option<Arc<CorridorField>>,
+    /// The planner found no path.
+    pub blocked: bool,
+    /// The goal it was planned for.
+    pub goal: Option<[f64; 2]>,
+}
+
+/// What one cycle of the core sees.
+#[derive(Debug, Clone)]
+pub struct LoopInputs {
+    /// Now, Unix ns (the state's age is measured against it).
+    pub now_ns: u64,
+    /// The latest state.
+    pub state: Option<Received<msg::PushState>>,
+    /// The goal.
+    pub goal: Option<[f64; 2]>,
+    /// The latest corridor with its version (0: none yet).
+    pub corridor: (u64, Option<CorridorUpdate>),
+}
+
+/// What the core asks the driver to do this cycle.
+#[derive(Debug, Clone)]
+pub enum CycleStep {
+    /// Nothing to send.
+    Idle,
+    /// Stop the robot; publish the event first when there is one (the episode just ended; its
+    /// header is the driver's).
+    Stop {
+        /// The episode's end.
+        event: Option<msg::EpisodeEvent>,
+    },
+    /// The samples are drawn: roll them out (through the model server when `remote`) and hand
+    /// the rollouts to [`ControlLoop::update`].
+    Rollout(RolloutJob),
+}
+
+/// A cycle's rollout to do.
+#[derive(Debug, Clone)]
+pub struct RolloutJob {
+    /// Robot at the cycle's start.
+    pub robot: RobotState,
+    /// Box at the cycle's start.
+    pub object: ObjectState,
+    /// The goal.
+    pub goal: [f64; 2],
+    /// Ask the model server (configured and not down).
+    pub remote: bool,
+}
+
+/// The MPPI service's core, without I/O: states, goals and corridors in; stop commands, episode
+/// events, rollout jobs, commands and diagnostics out. Unit-tested without a mesh; the driver
+/// ([`run`]) only moves messages.
+///
+/// A cycle plans only on a state it has not planned on before, and sends nothing while it has no
+/// goal or after the episode ended (one stop command on the way out).
+pub struct ControlLoop {
+    cfg: ServiceConfig,
+    mppi: Mppi,
+    tracker: EpisodeTracker,
+    stats: ServiceStats,
+    episode: Option<u64>,
+    goal_seen: Option<[f64; 2]>,
+    ended: Option<EpisodeEnd>,
+    episode_t0: f64,
+    remote_down_until: u64,
+    last_planned: Option<(u64, u64)>,
+    corridor_version: u64,
+    corridor_goal: Option<[f64; 2]>,
+    blocked: bool,
+}
+
+impl ControlLoop {
+    /// A core at rest.
+    pub fn new(cfg: &ServiceConfig) -> Self {
+        ControlLoop {
+            cfg: cfg.clone(),
+            mppi: Mppi::new(cfg.mppi, cfg.limits, cfg.geometry),
+            tracker: EpisodeTracker::new(cfg.rules),
+            stats: ServiceStats::default(),
+            episode: None,
+            goal_seen: None,
+            ended: None,
+            episode_t0: 0.0,
+            remote_down_until: 0,
+            last_planned: None,
+            corridor_version: 0,
+            corridor_goal: None,
+            blocked: false,
+        }
+    }
+
+    /// The control period.
+    pub fn period(&self) -> Duration {
+        Duration::from_secs_f64(self.cfg.mppi.dt)
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> ServiceStats {
+        self.stats
+    }
+
+    /// The controller.
+    pub fn mppi(&self) -> &Mppi {
+        &self.mppi
+    }
+
+    /// Starts a cycle: decides from the inputs whether to stay quiet, stop, or plan (then the
+    /// samples are drawn).
+    pub fn begin(&mut self, inputs: LoopInputs) -> CycleStep {
+        self.stats.cycles += 1;
+        let fresh = inputs.state.as_ref().filter(|s| {
+            inputs.now_ns.saturating_sub(s.received_ns) as f64 * 1e-9 <= self.cfg.state_timeout
+        });
+        let Some(goal) = inputs.goal else {
+            return CycleStep::Idle;
+        };
+        let Some(s) = fresh else {
+            if inputs.state.is_some() {
+                self.stats.stale_stops += 1;
+            }
+            return CycleStep::Stop { event: None };
+        };
+        let id = (s.msg.episode, s.received_ns);
+        if self.last_planned == Some(id) {
+            return CycleStep::Idle;
+        }
+        self.last_planned = Some(id);
+        let Some((robot, object)) = push_state_from_msg(&s.msg) else {
+            return CycleStep::Idle;
+        };
+        let stamp = s.msg.header.as_ref().map_or(0, |h| h.stamp_ns) as f64 * 1e-9;
+        if self.episode != Some(s.msg.episode) || self.goal_seen != Some(goal) {
+            self.episode = Some(s.msg.episode);
+            self.goal_seen = Some(goal);
+            self.mppi.reset();
+            self.tracker = EpisodeTracker::new(self.cfg.rules);
+            self.ended = None;
+            self.episode_t0 = stamp;
+        }
+        let distance = (object.pose.x - goal[0]).hypot(object.pose.y - goal[1]);
+        if self.ended.is_none() {
+            if let Some(end) = self.tracker.observe(distance, stamp - self.episode_t0) {
+                self.ended = Some(end);
+                return CycleStep::Stop {
+                    event: Some(episode_event(
+                        end,
+                        s.msg.episode,
+                        distance,
+                        goal,
+                        &robot,
+                        &object,
+                    )),
+                };
+            }
+        }
+        if self.ended.is_some() {
+            return CycleStep::Idle;
+        }
+        let (version, corridor) = inputs.corridor;
+        // A corridor counts for the goal it was planned for only: on a new corridor, and when the
+        // goal moves before the planner has answered it.
+        if version != self.corridor_version || self.goal_seen != self.corridor_goal {
+            self.corridor_version = version;
+            self.corridor_goal = self.goal_seen;
+            let c = corridor.unwrap_or_default();
+            let for_this_goal = c
+                .goal
+                .is_some_and(|g| (g[0] - goal[0]).hypot(g[1] - goal[1]) < 0.01);
+            self.blocked = c.blocked && for_this_goal;
+            self.mppi.set_corridor(c.field.filter(|_| for_this_goal));
+        }
+        if self.blocked {
+            return CycleStep::Stop { event: None };
+        }
+        self.mppi.sample(&object);
+        CycleStep::Rollout(RolloutJob {
+            robot,
+            object,
+            goal,
+            remote: self.cfg.remote_model.is_some() && self.stats.cycles >= self.remote_down_until,
+        })
+    }
+
+    /// The rollout query of this cycle (the drawn samples, the start state, the physics).
+    pub fn rollout_request(
+        &self,
+        job: &RolloutJob,
+        model: &str,
+        header: msg::Header,
+    ) -> msg::RolloutRequest {
+        rollout_request_to_msg(
+            header,
+            model,
+            &job.robot,
+            &job.object,
+            &self.mppi.spec(self.cfg.substeps),
+            self.mppi.sampled().to_vec(),
+        )
+    }
+
+    /// The model server did not answer: in-process rollouts for this cycle and the next ten.
+    pub fn remote_failed(&mut self) {
+        self.stats.fallbacks += 1;
+        self.remote_down_until = self.stats.cycles + 10;
+    }
+
+    /// This cycle's rollouts in-process.
+    pub fn rollout_in_process(&self, ensemble: &Ensemble, job: &RolloutJob) -> RolloutOutput {
+        let spec = self.mppi.spec(self.cfg.substeps);
+        rollout(
+            ensemble,
+            &job.robot,
+            &job.object,
+            self.mppi.sampled(),
+            &spec,
+        )
+    }
+
+    /// Scores the rollouts and updates the sequence: the report holds the command to send now.
+    pub fn update(&mut self, job: &RolloutJob, out: &RolloutOutput) -> CycleReport {
+        self.mppi.update(&job.object, out, job.goal)
+    }
+
+    /// Ends the cycle after its command went out `elapsed` after the cycle started: counts a
+    /// missed deadline and returns the diagnostics.
+    pub fn finish(
+        &mut self,
+        report: &CycleReport,
+        out: &RolloutOutput,
+        source: RolloutSource,
+        elapsed: Duration,
+        header: msg::Header,
+    ) -> msg::ControllerDiagnostics {
+        let cycle_ms = elapsed.as_secs_f64() * 1e3;
+        if elapsed > self.period() {
+            self.stats.missed_deadlines += 1;
+        }
+        diagnostics(
+            report,
+            out,
+            &self.mppi,
+            header,
+            cycle_ms,
+            &self.stats,
+            source,
+        )
+    }
+}
+
+/// The event of an episode's end (the header is the publisher's).
+fn episode_event(
+    end: EpisodeEnd,
+    episode: u64,
+    distance: f64,
+    goal: [f64; 2],
+    robot: &RobotState,
+    object: &ObjectState,
+) -> msg::EpisodeEvent {
+    let kind = if end == EpisodeEnd::Timeout {
+        msg::EventKind::Timeout
+    } else {
+        msg::EventKind::GoalReached
+    };
+    msg::EpisodeEvent {
+        header: None,
+        kind: kind as i32,
+        episode,
+        reason: end.as_str().to_string(),
+        detail: format!(
+            "object {distance:.3} m from the goal ({:.2}, {:.2})",
+            goal[0], goal[1]
+        ),
+        robot: Some(pose_to_msg(&robot.pose)),
+        object: Some(pose_to_msg(&object.pose)),
+    }
+}
+
+/// The driver: the inputs on [`Latest`] slots, a 10 Hz tick, the core's steps, the outputs on
+/// their publishers. Runs until `shutdown` resolves. `ensemble` is the in-process model (required
 /// when `remote_model` is `None`; the fallback otherwise).
 pub async fn run(
     node: &Node,
@@ -186,255 +457,311 @@ pub async fn run(
     ensemble: Option<Ensemble>,
     shutdown: impl Future<Output = ()>,
 ) -> Result<ServiceStats, NodeError> {
-    let latest: Arc<Mutex<Option<Received<msg::PushState>>>> = Arc::new(Mutex::new(None));
-    let sink = latest.clone();
-    let _states = CallbackSubscriber::declare(
+    let states = Latest::subscribe(
         node.session(),
         node.key(Stream::State),
-        move |r: Received<msg::PushState>| {
-            if let Ok(mut l) = sink.lock() {
-                *l = Some(r);
-            }
-        },
+        None,
+        |r: Received<msg::PushState>| Some(r),
     )
     .await?;
-    let goal_slot: Arc<Mutex<Option<[f64; 2]>>> = Arc::new(Mutex::new(cfg.goal));
-    let goal_sink = goal_slot.clone();
-    let _goals = CallbackSubscriber::declare(
+    let goals = Latest::subscribe(
         node.session(),
         node.key(Stream::Goal),
-        move |g: Received<msg::Goal>| {
-            if let Ok(mut s) = goal_sink.lock() {
-                *s = Some([g.msg.x, g.msg.y]);
-            }
-        },
+        cfg.goal,
+        |g: Received<msg::Goal>| Some([g.msg.x, g.msg.y]),
     )
     .await?;
-    let corridor_slot: Arc<Mutex<CorridorSlot>> = Arc::new(Mutex::new(CorridorSlot::default()));
-    let corridor_sink = corridor_slot.clone();
-    let _corridors = CallbackSubscriber::declare(
+    let corridors = Latest::subscribe(
         node.session(),
         node.key(Stream::Corridor),
-        move |c: Received<msg::Corridor>| {
-            let goal = c.msg.goal.as_ref().map(|g| [g.x, g.y]);
-            let update = match msg::CorridorStatus::try_from(c.msg.status) {
-                Ok(msg::CorridorStatus::Ok) => {
-                    match push_node::convert::corridor_from_msg(
-                        &c.msg,
-                        CorridorConfig::default().cap,
-                    ) {
-                        Ok(f) => Some((Some(Arc::new(f)), false)),
-                        Err(e) => {
-                            tracing::warn!(error = %e, "corridor dropped");
-                            None
-                        }
-                    }
-                }
-                Ok(msg::CorridorStatus::NoPath) => Some((None, true)),
-                _ => None,
-            };
-            if let (Some((field, blocked)), Ok(mut s)) = (update, corridor_sink.lock()) {
-                s.version += 1;
-                s.field = field;
-                s.blocked = blocked;
-                s.goal = goal;
-            }
-        },
+        None,
+        |c: Received<msg::Corridor>| corridor_update(&c.msg),
     )
     .await?;
-    let mut corridor_version = 0u64;
-    let mut corridor_goal: Option<[f64; 2]> = None;
-    let mut blocked = false;
     let cmd_pub: TypedPublisher<msg::VelocityCommand> =
         TypedPublisher::declare(node.session(), node.key(Stream::CmdVel), Qos::Control).await?;
     let diag_pub: TypedPublisher<msg::ControllerDiagnostics> =
         TypedPublisher::declare(node.session(), node.key(Stream::MppiDiag), Qos::Bulk).await?;
     let event_pub: TypedPublisher<msg::EpisodeEvent> =
         TypedPublisher::declare(node.session(), node.key(Stream::Events), Qos::Reliable).await?;
-    let mut mppi = Mppi::new(cfg.mppi, cfg.limits, cfg.geometry);
-    let mut tracker = EpisodeTracker::new(cfg.rules);
-    let mut stats = ServiceStats::default();
+    let mut core = ControlLoop::new(&cfg);
     let (mut cmd_seq, mut diag_seq, mut ev_seq) = (
         Sequencer::default(),
         Sequencer::default(),
         Sequencer::default(),
     );
-    let period = Duration::from_secs_f64(cfg.mppi.dt);
+    let stop =
+        |seq: &mut Sequencer| command_to_msg(&UnicycleCommand::STOP, seq.header(now_ns(), "robot"));
+    let period = core.period();
     let mut ticker = tokio::time::interval(period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut episode: Option<u64> = None;
-    let mut goal_seen: Option<[f64; 2]> = None;
-    let mut ended: Option<EpisodeEnd> = None;
-    let mut episode_t0 = 0.0;
-    let mut remote_down_until = 0u64;
-    let mut last_planned: Option<(u64, u64)> = None;
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
             _ = &mut shutdown => {
-                let _ = cmd_pub.put(&command_to_msg(&UnicycleCommand::STOP, cmd_seq.header(now_ns(), "robot"))).await;
-                return Ok(stats);
+                let _ = cmd_pub.put(&stop(&mut cmd_seq)).await;
+                return Ok(core.stats());
             }
             _ = ticker.tick() => {}
         }
         let start = Instant::now();
-        stats.cycles += 1;
-        let state = latest.lock().ok().and_then(|l| l.clone());
-        let goal = goal_slot.lock().ok().and_then(|g| *g);
-        let fresh = state
-            .as_ref()
-            .filter(|s| now_ns().saturating_sub(s.received_ns) as f64 * 1e-9 <= cfg.state_timeout);
-        let Some(goal) = goal else { continue };
-        let Some(s) = fresh else {
-            if state.is_some() {
-                stats.stale_stops += 1;
-            }
-            cmd_pub
-                .put(&command_to_msg(
-                    &UnicycleCommand::STOP,
-                    cmd_seq.header(now_ns(), "robot"),
-                ))
-                .await?;
-            continue;
+        let inputs = LoopInputs {
+            now_ns: now_ns(),
+            state: states.get(),
+            goal: goals.get(),
+            corridor: corridors.versioned(),
         };
-        let id = (s.msg.episode, s.received_ns);
-        if last_planned == Some(id) {
-            continue;
-        }
-        last_planned = Some(id);
-        let Some((robot, object)) = push_state_from_msg(&s.msg) else {
-            continue;
+        let job = match core.begin(inputs) {
+            CycleStep::Idle => continue,
+            CycleStep::Stop { event } => {
+                if let Some(mut ev) = event {
+                    ev.header = Some(ev_seq.header(now_ns(), "world"));
+                    event_pub.put(&ev).await?;
+                }
+                cmd_pub.put(&stop(&mut cmd_seq)).await?;
+                continue;
+            }
+            CycleStep::Rollout(job) => job,
         };
-        if episode != Some(s.msg.episode) || goal_seen != Some(goal) {
-            episode = Some(s.msg.episode);
-            goal_seen = Some(goal);
-            mppi.reset();
-            tracker = EpisodeTracker::new(cfg.rules);
-            ended = None;
-            episode_t0 = s.msg.header.as_ref().map_or(0, |h| h.stamp_ns) as f64 * 1e-9;
-        }
-        let t = s.msg.header.as_ref().map_or(0, |h| h.stamp_ns) as f64 * 1e-9;
-        let distance = (object.pose.x - goal[0]).hypot(object.pose.y - goal[1]);
-        if ended.is_none() {
-            if let Some(end) = tracker.observe(distance, t - episode_t0) {
-                ended = Some(end);
-                let kind = if end == EpisodeEnd::Timeout {
-                    msg::EventKind::Timeout
-                } else {
-                    msg::EventKind::GoalReached
-                };
-                let ev = msg::EpisodeEvent {
-                    header: Some(ev_seq.header(now_ns(), "world")),
-                    kind: kind as i32,
-                    episode: s.msg.episode,
-                    reason: end.as_str().to_string(),
-                    detail: format!(
-                        "object {distance:.3} m from the goal ({:.2}, {:.2})",
-                        goal[0], goal[1]
-                    ),
-                    robot: Some(msg::Pose2D {
-                        x: robot.pose.x,
-                        y: robot.pose.y,
-                        theta: robot.pose.theta,
-                    }),
-                    object: Some(msg::Pose2D {
-                        x: object.pose.x,
-                        y: object.pose.y,
-                        theta: object.pose.theta,
-                    }),
-                };
-                event_pub.put(&ev).await?;
-                cmd_pub
-                    .put(&command_to_msg(
-                        &UnicycleCommand::STOP,
-                        cmd_seq.header(now_ns(), "robot"),
-                    ))
-                    .await?;
-            }
-        }
-        if ended.is_some() {
-            continue;
-        }
-        if let Ok(c) = corridor_slot.lock() {
-            // A corridor counts for the goal it was planned for only: on a new corridor, and when
-            // the goal moves before the planner has answered it.
-            if c.version != corridor_version || goal_seen != corridor_goal {
-                corridor_version = c.version;
-                corridor_goal = goal_seen;
-                let for_this_goal = c
-                    .goal
-                    .is_some_and(|g| (g[0] - goal[0]).hypot(g[1] - goal[1]) < 0.01);
-                blocked = c.blocked && for_this_goal;
-                mppi.set_corridor(c.field.clone().filter(|_| for_this_goal));
-            }
-        }
-        if blocked {
-            cmd_pub
-                .put(&command_to_msg(
-                    &UnicycleCommand::STOP,
-                    cmd_seq.header(now_ns(), "robot"),
-                ))
-                .await?;
-            continue;
-        }
-        mppi.sample(&object);
         let budget = period.mul_f64(0.7).saturating_sub(start.elapsed());
-        let mut source = RolloutSource::Local;
-        let mut out = None;
-        if let Some(model) = &cfg.remote_model {
-            if stats.cycles >= remote_down_until {
-                match remote_rollout(node, model, &mppi, &robot, &object, cfg.substeps, budget)
-                    .await
-                {
-                    Ok(o) => {
-                        out = Some(o);
-                        source = RolloutSource::Remote;
-                    }
-                    Err(e) => {
-                        tracing::warn!(error = %e, "model server did not answer; in-process rollouts for this cycle");
-                        stats.fallbacks += 1;
-                        remote_down_until = stats.cycles + 10;
-                    }
+        let mut remote = None;
+        if let (Some(model), true) = (&cfg.remote_model, job.remote) {
+            let header = msg::Header {
+                stamp_ns: now_ns(),
+                seq: 0,
+                frame_id: "world".into(),
+            };
+            let req = core.rollout_request(&job, model, header);
+            match query::<_, msg::RolloutReply>(
+                node.session(),
+                &keys::model_rollout(model),
+                &req,
+                budget,
+            )
+            .await
+            {
+                Ok(reply) => remote = Some(rollout_output_from_msg(reply)),
+                Err(e) => {
+                    tracing::warn!(error = %e, "model server did not answer; in-process rollouts for this cycle");
+                    core.remote_failed();
                 }
             }
         }
-        let out = match (out, &ensemble) {
-            (Some(o), _) => o,
-            (None, Some(e)) => {
-                let spec = mppi.spec(cfg.substeps);
-                tokio::task::block_in_place(|| rollout(e, &robot, &object, mppi.sampled(), &spec))
-            }
+        let (out, source) = match (remote, &ensemble) {
+            (Some(o), _) => (o, RolloutSource::Remote),
+            (None, Some(e)) => (
+                tokio::task::block_in_place(|| core.rollout_in_process(e, &job)),
+                RolloutSource::Local,
+            ),
             (None, None) => {
                 // No model at all this cycle: stop safely and try again next cycle.
-                cmd_pub
-                    .put(&command_to_msg(
-                        &UnicycleCommand::STOP,
-                        cmd_seq.header(now_ns(), "robot"),
-                    ))
-                    .await?;
+                cmd_pub.put(&stop(&mut cmd_seq)).await?;
                 continue;
             }
         };
-        let report = mppi.update(&object, &out, goal);
+        let report = core.update(&job, &out);
         cmd_pub
             .put(&command_to_msg(
                 &report.command,
                 cmd_seq.header(now_ns(), "robot"),
             ))
             .await?;
-        let cycle_ms = start.elapsed().as_secs_f64() * 1e3;
-        if start.elapsed() > period {
-            stats.missed_deadlines += 1;
-        }
-        let d = diagnostics(
+        let diagnostics = core.finish(
             &report,
             &out,
-            &mppi,
-            diag_seq.header(now_ns(), "world"),
-            cycle_ms,
-            &stats,
             source,
+            start.elapsed(),
+            diag_seq.header(now_ns(), "world"),
         );
-        diag_pub.put(&d).await?;
+        diag_pub.put(&diagnostics).await?;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use push_models::Pose2;
+    use push_node::convert::{object_to_msg, robot_to_msg};
+
+    fn config(remote: bool) -> ServiceConfig {
+        ServiceConfig {
+            mppi: MppiConfig {
+                samples: 16,
+                horizon: 5,
+                ..MppiConfig::default()
+            },
+            rules: EpisodeRules::default(),
+            remote_model: remote.then(|| "sim-box".to_string()),
+            goal: None,
+            state_timeout: 0.25,
+            substeps: 12,
+            limits: RobotLimits::default(),
+            geometry: push_models::world::PushGeometry::default(),
+        }
+    }
+
+    /// The box at (x, 0) with the robot behind it, received at `received_ns`.
+    fn state(x: f64, stamp_s: f64, received_ns: u64, episode: u64) -> Received<msg::PushState> {
+        let header = msg::Header {
+            stamp_ns: (stamp_s * 1e9) as u64,
+            seq: 0,
+            frame_id: "world".into(),
+        };
+        let robot = RobotState::at_rest(Pose2::new(x - 0.655, 0.0, 0.0));
+        let object = ObjectState {
+            pose: Pose2::new(x, 0.0, 0.0),
+            ..ObjectState::default()
+        };
+        Received {
+            key: "push/husky0/state".into(),
+            msg: msg::PushState {
+                header: Some(header.clone()),
+                robot: Some(robot_to_msg(&robot, header.clone())),
+                object: Some(object_to_msg(&object, header)),
+                contact: None,
+                episode,
+            },
+            received_ns,
+        }
+    }
+
+    fn inputs(
+        now_ns: u64,
+        state: Option<Received<msg::PushState>>,
+        goal: Option<[f64; 2]>,
+    ) -> LoopInputs {
+        LoopInputs {
+            now_ns,
+            state,
+            goal,
+            corridor: (0, None),
+        }
+    }
+
+    const S: u64 = 1_000_000_000;
+
+    #[test]
+    fn quiet_without_a_goal_stops_on_stale_state_and_plans_each_state_once() {
+        let mut core = ControlLoop::new(&config(false));
+        let s = state(0.0, 0.0, 10 * S, 0);
+        assert!(matches!(
+            core.begin(inputs(10 * S, Some(s.clone()), None)),
+            CycleStep::Idle
+        ));
+        // 0.3 s old: stale, stop and count it.
+        assert!(matches!(
+            core.begin(inputs(
+                10 * S + 300_000_000,
+                Some(s.clone()),
+                Some([3.0, 0.0])
+            )),
+            CycleStep::Stop { event: None }
+        ));
+        assert_eq!(core.stats().stale_stops, 1);
+        // No state at all: stop, not counted as stale.
+        assert!(matches!(
+            core.begin(inputs(10 * S, None, Some([3.0, 0.0]))),
+            CycleStep::Stop { event: None }
+        ));
+        assert_eq!(core.stats().stale_stops, 1);
+        let fresh = state(0.0, 0.0, 20 * S, 0);
+        match core.begin(inputs(20 * S, Some(fresh.clone()), Some([3.0, 0.0]))) {
+            CycleStep::Rollout(job) => {
+                assert_eq!(job.goal, [3.0, 0.0]);
+                assert!(!job.remote, "no model server configured");
+                assert_eq!(core.mppi().sampled().len(), 16 * 5 * 2);
+            }
+            other => panic!("expected a rollout, got {other:?}"),
+        }
+        // The same state again: nothing new to plan on.
+        assert!(matches!(
+            core.begin(inputs(20 * S, Some(fresh), Some([3.0, 0.0]))),
+            CycleStep::Idle
+        ));
+        assert_eq!(core.stats().cycles, 5);
+    }
+
+    #[test]
+    fn the_episode_ends_once_with_an_event_at_the_goal() {
+        let mut core = ControlLoop::new(&config(false));
+        match core.begin(inputs(S, Some(state(2.99, 1.0, S, 3)), Some([3.0, 0.0]))) {
+            CycleStep::Stop { event: Some(ev) } => {
+                assert_eq!(ev.kind, msg::EventKind::GoalReached as i32);
+                assert_eq!(ev.episode, 3);
+                assert!(ev.header.is_none(), "the driver stamps it");
+            }
+            other => panic!("expected the end of the episode, got {other:?}"),
+        }
+        // After the end: quiet, until a new episode starts.
+        assert!(matches!(
+            core.begin(inputs(
+                2 * S,
+                Some(state(2.99, 1.1, 2 * S, 3)),
+                Some([3.0, 0.0])
+            )),
+            CycleStep::Idle
+        ));
+        assert!(matches!(
+            core.begin(inputs(
+                3 * S,
+                Some(state(0.0, 0.0, 3 * S, 4)),
+                Some([3.0, 0.0])
+            )),
+            CycleStep::Rollout(_)
+        ));
+    }
+
+    #[test]
+    fn a_no_path_corridor_stops_the_robot_only_for_its_own_goal() {
+        let no_path = |goal: [f64; 2]| msg::Corridor {
+            goal: Some(msg::Goal {
+                header: None,
+                x: goal[0],
+                y: goal[1],
+                tolerance: 0.0,
+            }),
+            status: msg::CorridorStatus::NoPath as i32,
+            ..msg::Corridor::default()
+        };
+        let update = corridor_update(&no_path([3.0, 0.0]));
+        assert!(update
+            .as_ref()
+            .is_some_and(|u| u.blocked && u.field.is_none()));
+        let mut core = ControlLoop::new(&config(false));
+        let mut i = inputs(S, Some(state(0.0, 0.0, S, 0)), Some([3.0, 0.0]));
+        i.corridor = (1, update);
+        assert!(matches!(core.begin(i), CycleStep::Stop { event: None }));
+        // The same blocked corridor, but the goal moved: it no longer counts.
+        let mut i = inputs(2 * S, Some(state(0.0, 0.1, 2 * S, 0)), Some([4.0, 0.0]));
+        i.corridor = (1, corridor_update(&no_path([3.0, 0.0])));
+        assert!(matches!(core.begin(i), CycleStep::Rollout(_)));
+    }
+
+    #[test]
+    fn a_failed_model_server_is_left_alone_for_ten_cycles() {
+        let mut core = ControlLoop::new(&config(true));
+        let job = |core: &mut ControlLoop, n: u64| match core.begin(inputs(
+            n * S,
+            Some(state(0.0, n as f64 * 0.1, n * S, 0)),
+            Some([3.0, 0.0]),
+        )) {
+            CycleStep::Rollout(job) => job,
+            other => panic!("expected a rollout, got {other:?}"),
+        };
+        assert!(job(&mut core, 1).remote);
+        core.remote_failed();
+        assert_eq!(core.stats().fallbacks, 1);
+        for n in 2..11 {
+            assert!(!job(&mut core, n).remote, "cycle {n}");
+        }
+        assert!(job(&mut core, 11).remote);
+        let last = job(&mut core, 12);
+        let request = core.rollout_request(&last, "sim-box", msg::Header::default());
+        assert_eq!(
+            (request.samples, request.horizon, request.substeps),
+            (16, 5, 12)
+        );
+        assert_eq!(request.controls.len(), 16 * 5 * 2);
+        assert!(push_proto::Validate::validate(&request).is_ok());
     }
 }

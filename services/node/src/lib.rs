@@ -26,7 +26,7 @@ pub use error::NodeError;
 pub use liveliness::{list_alive, wait_for_service, AliveService};
 pub use mesh::{MeshArgs, Node};
 pub use pubsub::{
-    query, CallbackSubscriber, Qos, Received, TypedPublisher, TypedQuery, TypedQueryable,
+    query, CallbackSubscriber, Latest, Qos, Received, TypedPublisher, TypedQuery, TypedQueryable,
     TypedSubscriber,
 };
 pub use push_proto::{decode_checked, WireError};

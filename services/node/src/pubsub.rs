@@ -223,6 +223,74 @@ impl CallbackSubscriber {
     }
 }
 
+/// The latest value of a subscription, kept for a service loop that reads it once per cycle:
+/// Zenoh's receive thread writes, the loop reads. Every service's inputs sit on this one slot
+/// (instead of an `Arc<Mutex<Option<…>>>` and a callback written out in each service). Each write
+/// bumps a version, so a loop can tell a new value from the one it already used.
+pub struct Latest<T> {
+    slot: Arc<std::sync::Mutex<(u64, Option<T>)>>,
+    subscriber: Option<CallbackSubscriber>,
+}
+
+impl<T: Clone + Send + 'static> Latest<T> {
+    /// A slot holding `initial` (version 0) and no subscription yet.
+    pub fn new(initial: Option<T>) -> Self {
+        Latest {
+            slot: Arc::new(std::sync::Mutex::new((0, initial))),
+            subscriber: None,
+        }
+    }
+
+    /// Subscribes to messages of type `M` on `key`; each one that `extract` maps to `Some`
+    /// becomes the latest value (`None` keeps what was there). Bad payloads are dropped and
+    /// counted as by [`CallbackSubscriber`].
+    pub async fn subscribe<M, F>(
+        session: &Session,
+        key: String,
+        initial: Option<T>,
+        extract: F,
+    ) -> Result<Self, NodeError>
+    where
+        M: prost::Message + Default + Validate + Named,
+        F: Fn(Received<M>) -> Option<T> + Send + Sync + 'static,
+    {
+        let mut latest = Latest::new(initial);
+        let sink = latest.slot.clone();
+        latest.subscriber = Some(
+            CallbackSubscriber::declare(session, key, move |r: Received<M>| {
+                if let Some(v) = extract(r) {
+                    if let Ok(mut s) = sink.lock() {
+                        s.0 += 1;
+                        s.1 = Some(v);
+                    }
+                }
+            })
+            .await?,
+        );
+        Ok(latest)
+    }
+
+    /// The latest value (a clone).
+    pub fn get(&self) -> Option<T> {
+        self.slot.lock().ok().and_then(|s| s.1.clone())
+    }
+
+    /// The latest value with its version (0 until the first message).
+    pub fn versioned(&self) -> (u64, Option<T>) {
+        self.slot
+            .lock()
+            .map(|s| (s.0, s.1.clone()))
+            .unwrap_or((0, None))
+    }
+
+    /// Messages dropped because they did not decode or validate.
+    pub fn dropped(&self) -> u64 {
+        self.subscriber
+            .as_ref()
+            .map_or(0, CallbackSubscriber::dropped)
+    }
+}
+
 /// A query that arrived at a [`TypedQueryable`], with its decoded request.
 pub struct TypedQuery<Req> {
     query: zenoh::query::Query,
