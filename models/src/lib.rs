@@ -15,6 +15,8 @@
 //!   definition the simulator, the controllers, the planner and the model server read.
 //! - [`stats`]: percentiles and a bounded sample window for timing figures.
 
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
 pub mod corridor;
 pub mod dataset;
 pub mod ensemble;

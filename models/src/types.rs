@@ -149,6 +149,20 @@ impl ObjectState {
     }
 }
 
+/// Parses "X,Y" (a goal, a size) into two finite numbers, for command-line flags.
+pub fn parse_xy(s: &str) -> Result<[f64; 2], String> {
+    let (x, y) = s
+        .split_once(',')
+        .ok_or_else(|| format!("{s:?}: expected X,Y"))?;
+    let p = |v: &str| v.trim().parse::<f64>().map_err(|e| format!("{s:?}: {e}"));
+    let g = [p(x)?, p(y)?];
+    if g.iter().all(|v| v.is_finite()) {
+        Ok(g)
+    } else {
+        Err(format!("{s:?}: not finite"))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -175,19 +189,5 @@ mod tests {
         let q = Vector2::new(0.3, 0.4);
         let back = p.inverse_transform_point(p.transform_point(q));
         assert!((back - q).norm() < 1e-12);
-    }
-}
-
-/// Parses "X,Y" (a goal, a size) into two finite numbers, for command-line flags.
-pub fn parse_xy(s: &str) -> Result<[f64; 2], String> {
-    let (x, y) = s
-        .split_once(',')
-        .ok_or_else(|| format!("{s:?}: expected X,Y"))?;
-    let p = |v: &str| v.trim().parse::<f64>().map_err(|e| format!("{s:?}: {e}"));
-    let g = [p(x)?, p(y)?];
-    if g.iter().all(|v| v.is_finite()) {
-        Ok(g)
-    } else {
-        Err(format!("{s:?}: not finite"))
     }
 }

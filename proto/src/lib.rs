@@ -8,6 +8,8 @@
 //!
 //! No Zenoh and no I/O here: the runtime that carries these messages is `push-node`.
 
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
 #[allow(clippy::all, missing_docs)]
 pub mod msg {
     include!(concat!(env!("OUT_DIR"), "/push.v1.rs"));

@@ -1,6 +1,8 @@
 //! Wire behaviour: every message round-trips through prost; bad payloads are rejected (decode or
 //! validation), never a panic.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use prost::Message;
 use push_proto::descriptor::{file_descriptor_set, Named, MESSAGE_NAMES};
 use push_proto::msg::*;

@@ -1,6 +1,8 @@
 //! Helpers for the cross-service tests: start `pushctl` services as real processes on a loopback
 //! mesh (explicit endpoints, multicast scouting off) and join that mesh as a client.
 
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
 use push_node::zenoh::Session;
 use push_node::{free_loopback_endpoint, MeshArgs};
 use std::path::PathBuf;

@@ -4,6 +4,8 @@
 //! state; the watchdog stops the robot when the commands stop, on the e-stop, and when the
 //! controller process is killed.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_husky_bridge::ros::{self, Bool, Odometry, Quaternion, Twist, TwistStamped, Vector3};
 use push_husky_bridge::ros_zenoh::{Attachment, Convention, Naming};
 use push_husky_bridge::typehash::Distro;

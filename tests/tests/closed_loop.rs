@@ -2,6 +2,8 @@
 //! the model server mid-episode makes the controller fall back to in-process rollouts within a
 //! control period or so, without a panic, and the push goes on.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_node::{wait_for_service, TypedSubscriber};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;

@@ -3,6 +3,8 @@
 //! it (`pushctl eval`, the services' code in-process). The box must reach the goal without robot
 //! or box touching an obstacle, and the results must carry the collision count.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_tests::pushctl;
 
 #[test]

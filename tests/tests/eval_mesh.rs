@@ -2,6 +2,8 @@
 //! lockstep, MPPI service) give the same run for a seed, bit for bit: the in-process harness that
 //! makes Table 5.2 fast stands for the services.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_tests::pushctl;
 use std::path::Path;
 

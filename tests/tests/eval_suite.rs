@@ -1,6 +1,8 @@
 //! `pushctl eval` end to end on the smoke suite: both methods, the results layout users script
 //! against, the per-step traces, and a push that reaches its short goal.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_tests::pushctl;
 
 #[test]

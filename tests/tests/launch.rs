@@ -1,5 +1,7 @@
 //! `pushctl launch` starts services as processes on one mesh; `pushctl topics` sees them live.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_tests::{endpoint, pushctl, Service};
 use std::time::Duration;
 

@@ -1,6 +1,8 @@
 //! Two processes on loopback: the simulator service publishes state, a client sends commands,
 //! the box moves; liveliness shows the simulator and goes away when it is killed.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_node::convert::push_state_from_msg;
 use push_node::{
     list_alive, now_ns, query, wait_for_service, Qos, Sequencer, TypedPublisher, TypedSubscriber,

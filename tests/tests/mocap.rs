@@ -3,6 +3,8 @@
 //! subscriber here receives robot and box state with the velocities the bodies move at. Its
 //! capture replays through the filter offline; poses from the generic source work the same.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_harness::natnet_server::TestServer;
 use push_mocap::natnet::{
     Description, FrameOfData, ModelDef, RigidBody, RigidBodyDescription, Version,

@@ -1,6 +1,8 @@
 //! The model server answers rollout queries from another process over loopback; a malformed query
 //! gets an error reply that says what is wrong, and the next good query is still answered.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_node::{query, wait_for_service, NodeError};
 use push_proto::keys;
 use push_proto::msg;

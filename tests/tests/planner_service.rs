@@ -2,6 +2,8 @@
 //! scans and states, the planner publishes a corridor round the obstacles to the goal; a goal
 //! inside an obstacle gets a NO_PATH status, and garbage on the scan key does not stop it.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_node::{wait_for_service, Qos, TypedPublisher, TypedSubscriber};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
@@ -45,8 +47,9 @@ async fn planner_service_publishes_a_corridor_round_the_obstacles_and_says_when_
         "sim never became alive"
     );
     let mut planner_args = vec!["planner".to_string(), "--goal".into(), "7.5,3.5".into()];
-    planner_args
-        .extend(push_node::MeshArgs::loopback(robot, "client", &[], &[ep.clone()]).to_flags());
+    planner_args.extend(
+        push_node::MeshArgs::loopback(robot, "client", &[], std::slice::from_ref(&ep)).to_flags(),
+    );
     let mut planner = Service::start(&planner_args);
     assert!(
         wait_for_service(&session, robot, "planner", Duration::from_secs(20)).await,

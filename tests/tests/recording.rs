@@ -2,6 +2,8 @@
 //! and with the recorded spacing; a logger killed with SIGKILL leaves a file from which all but
 //! about the last flush interval (1 s) reads back.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_node::record::{recover_messages, McapRecorder};
 use push_node::{wait_for_service, MeshArgs, Qos, TypedPublisher, TypedSubscriber};
 use push_proto::msg;

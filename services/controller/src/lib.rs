@@ -6,6 +6,8 @@
 //! - [`krivic`]: the Krivic et al. baseline behind the same [`controller::Controller`] trait.
 //! - [`episode`]: when a push is done (goal reached, stalled near the goal, time limit).
 
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
 pub mod controller;
 pub mod costs;
 pub mod episode;

@@ -1,5 +1,7 @@
 //! MPPI with the shipped ensemble pushes the box in the simulator, in lockstep, in-process.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_controller::controller::plan_in_process;
 use push_controller::episode::{EpisodeEnd, EpisodeRules, EpisodeTracker};
 use push_controller::{Mppi, MppiConfig};

@@ -8,6 +8,8 @@
 //! - [`safety`]: the last-hop gate (limits, steady rate, timeout, e-stop, controller liveliness).
 //! - [`config`], [`service`], [`cli`].
 
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
 pub mod cli;
 pub mod config;
 pub mod ros;

@@ -346,7 +346,7 @@ pub fn from_hex(text: &str) -> Result<Vec<u8>, CdrError> {
         .chars()
         .filter(|c| !c.is_whitespace() && *c != ':')
         .collect();
-    if clean.len() % 2 != 0 {
+    if !clean.len().is_multiple_of(2) {
         return Err(CdrError::Hex(format!(
             "odd number of digits ({})",
             clean.len()

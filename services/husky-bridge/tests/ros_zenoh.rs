@@ -3,6 +3,8 @@
 //! hashes against the ones a Jazzy install publishes, keys, liveliness tokens and attachments of
 //! both conventions against fixed strings.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_husky_bridge::ros::*;
 use push_husky_bridge::ros_zenoh::*;
 use push_husky_bridge::typehash::{dds_type_name, rihs01, type_hash, Distro};
@@ -14,7 +16,7 @@ impl Cdr {
         Cdr(vec![0x00, 0x01, 0x00, 0x00])
     }
     fn align(&mut self, n: usize) {
-        while (self.0.len() - 4) % n != 0 {
+        while !(self.0.len() - 4).is_multiple_of(n) {
             self.0.push(0);
         }
     }

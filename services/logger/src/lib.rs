@@ -10,6 +10,8 @@
 //! raw bytes on a channel without schema and counted, never dropped. The Zenoh callback only copies
 //! the sample into a queue; one writer thread owns the file.
 
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
 use push_node::record::{McapRecorder, RecordError};
 use push_node::{message_type_of, now_ns, Node, NodeError};
 use std::collections::BTreeMap;

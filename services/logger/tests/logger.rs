@@ -1,6 +1,8 @@
 //! The logger on a real loopback mesh: every message recorded byte for byte, in order, on its
 //! key's channel with its type's schema; unknown payloads as raw bytes; rotation by size.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_logger::{run, LoggerConfig};
 use push_node::record::read_messages;
 use push_node::{free_loopback_endpoint, MeshArgs, Node, Qos, TypedPublisher};

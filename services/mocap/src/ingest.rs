@@ -60,6 +60,7 @@ pub struct Output {
 
 /// What a datagram was.
 #[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)] // one per datagram, handed straight to the publisher
 pub enum Handled {
     /// A frame of data, filtered.
     Frame(Output),

@@ -12,6 +12,8 @@
 //! The synthetic truth of the benchmark and the NatNet test server are the harness's
 //! (`push_harness::mocap_truth`, `push_harness::natnet_server`), not part of this library.
 
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
 pub mod client;
 pub mod config;
 pub mod frames;

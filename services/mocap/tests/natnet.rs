@@ -1,6 +1,8 @@
 //! NatNet wire: round trips for every layout, bytes pinned against frames assembled by hand from
 //! the layout, and a fuzz of truncated, oversized and random datagrams (errors, never a panic).
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_mocap::natnet::*;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;

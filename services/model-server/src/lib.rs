@@ -5,6 +5,8 @@
 //! serving. The rollout itself is [`push_models::rollout`], the same code controllers call
 //! in-process.
 
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
 use push_models::ensemble::{Ensemble, ModelCard};
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{rollout, RolloutSpec};

@@ -11,6 +11,8 @@
 //! - [`record`]: MCAP record I/O (write, read, recover a cut-off file).
 //! - [`recording`]: pushing datasets as MCAP recordings.
 
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
 pub mod codec;
 pub mod convert;
 pub mod error;

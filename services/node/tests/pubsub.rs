@@ -1,6 +1,8 @@
 //! The typed subscriber on a real loopback mesh: bad payloads are logged and dropped, and it keeps
 //! going.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_node::{free_loopback_endpoint, MeshArgs, Qos, TypedPublisher, TypedSubscriber};
 use push_proto::msg::*;
 use std::time::Duration;

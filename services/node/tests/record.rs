@@ -1,6 +1,8 @@
 //! MCAP recordings: byte-exact round trip, the file's structure (summary, schemas before use,
 //! chunk and message indexes, indexed access), and recovery of files cut at random offsets.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_node::record::{read_messages, recover_messages, McapRecorder};
 use push_proto::descriptor::Named;
 use push_proto::msg;

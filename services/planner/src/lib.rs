@@ -9,6 +9,8 @@
 //! - [`astar`]: A* and the connectors to the diagram (step 4).
 //! - [`planner`]: the pipeline; [`service`]: it on the Zenoh mesh (`push/<robot>/corridor`).
 
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
 pub mod astar;
 pub mod costmap;
 pub mod occupancy;

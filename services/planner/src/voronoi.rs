@@ -367,6 +367,7 @@ impl DynamicVoronoi {
     }
 
     /// The Zhang–Suen deletion test for skeleton cell `p` in sub-iteration `pass`.
+    #[allow(clippy::nonminimal_bool)]
     fn removable(&self, p: usize, pass: usize, w: usize, h: usize) -> bool {
         let (x, y) = ((p % w) as i32, (p / w) as i32);
         // P2..P9 clockwise from north (y + 1 is "north" here; the test is symmetric in that choice).
@@ -398,6 +399,7 @@ impl DynamicVoronoi {
             return false;
         }
         let (p2, p4, p6, p8) = (n[0], n[2], n[4], n[6]);
+        // Zhang–Suen's two conditions of each sub-iteration, written as the paper states them.
         if pass == 0 {
             !(p2 && p4 && p6) && !(p4 && p6 && p8)
         } else {

@@ -1,5 +1,7 @@
 //! The planner's layers against what they must compute (issue 6's required tests).
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_models::corridor::{resample_path, CorridorField};
 use push_models::geometry::OrientedRect;
 use push_models::grid::GridGeometry;
@@ -166,9 +168,9 @@ fn an_incremental_update_gives_the_diagram_of_a_rebuild() {
             }
         }
         if round > 2 {
-            for c in 0..g.len() {
-                if occ[c] && rng.random_bool(0.3) {
-                    occ[c] = false;
+            for (c, cell) in occ.iter_mut().enumerate() {
+                if *cell && rng.random_bool(0.3) {
+                    *cell = false;
                     v.remove_obstacle(c);
                 }
             }

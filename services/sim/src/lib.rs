@@ -8,6 +8,8 @@
 //! - [`datagen`]: data collection (Sec 3.3.1).
 //! - [`service`]: the Zenoh service around them.
 
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
 pub mod clock;
 pub mod datagen;
 pub mod open_loop;

@@ -2,6 +2,8 @@
 //! predicting no change; save/load round trips; the hand-written inference equals candle's; bad
 //! model files are refused with a message that names the problem.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_models::dataset::{
     preprocess, split_by_trajectory, transitions, ContactFilter, VelocityFilter, INPUT_DIM,
     OUTPUT_DIM,

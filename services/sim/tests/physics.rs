@@ -1,5 +1,7 @@
 //! Behaviour of the simulator's physics (issue: foundation, "Tests that must exist: Physics").
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_models::world::WorldConfig;
 use push_models::{Pose2, UnicycleCommand};
 use push_sim::clock::RealtimeDriver;

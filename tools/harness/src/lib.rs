@@ -12,6 +12,8 @@
 //! - [`playback`]: recordings: inspect, recover, and play back into the mesh.
 //! - [`plot`]: the figures the reports carry; [`progress`]: progress bars.
 
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
 pub mod bench;
 pub mod clutter;
 pub mod dataset;

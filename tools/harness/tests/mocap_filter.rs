@@ -1,6 +1,8 @@
 //! The UKF on synthetic truth: converges within (looser) bounds of the benchmark's goals, no jump
 //! across ±π, a 0.5 s dropout is bridged and a longer one marks the state invalid, spikes are gated.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use push_harness::mocap_truth::{self as synth, TruthConfig};
 use push_mocap::tracker::{BodyTracker, FilterConfig};
 use push_mocap::MocapConfig;

@@ -1,5 +1,7 @@
 //! `pushctl`: the one command users type.
 
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
 mod data;
 mod demo;
 mod launch;

@@ -442,7 +442,8 @@ impl ModelDef {
     }
 }
 
-/// A decoded datagram.
+/// A decoded datagram. (Not boxed: one per datagram, moved to its consumer, never stored.)
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Packet {
     /// SERVER_INFO.

@@ -460,7 +460,10 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
             seconds,
             out,
         } => {
-            if *runs == 0 || *bodies == 0 || !(*seconds > 0.0) {
+            if *runs == 0
+                || *bodies == 0
+                || seconds.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+            {
                 anyhow::bail!("--runs, --bodies and --seconds must be positive");
             }
             crate::bench::mocap::run(mesh, *runs, *bodies, *seconds, out).await
