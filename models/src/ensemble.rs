@@ -604,8 +604,34 @@ pub fn save(dir: &Path, ensemble: &Ensemble, card: &ModelCard) -> Result<(), Mod
     Ok(())
 }
 
+/// Where the shipped models live: `models/trained/` of this source tree.
+pub const SHIPPED_MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/trained");
+
+/// The model directory `dir` names: `dir` itself when it holds a model card; otherwise, for a
+/// relative path such as the default `models/trained/sim-box` or a bare name such as `sim-box`,
+/// the shipped model of that name, so that commands work from any working directory. A path
+/// that names neither is returned as given (and loading it reports what is missing).
+pub fn resolve_model_dir(dir: &Path) -> std::path::PathBuf {
+    if dir.join("model.json").is_file() || dir.is_absolute() {
+        return dir.to_path_buf();
+    }
+    let shipped = Path::new(SHIPPED_MODELS);
+    let candidates = [
+        dir.strip_prefix("models/trained")
+            .ok()
+            .map(|rest| shipped.join(rest)),
+        (dir.components().count() == 1).then(|| shipped.join(dir)),
+    ];
+    candidates
+        .into_iter()
+        .flatten()
+        .find(|c| c.join("model.json").is_file())
+        .unwrap_or_else(|| dir.to_path_buf())
+}
+
 /// Loads a model directory, checking every tensor's presence, type and shape against model.json.
 pub fn load(dir: &Path) -> Result<(Ensemble, ModelCard), ModelError> {
+    let dir = &resolve_model_dir(dir);
     let card_path = dir.join("model.json");
     let cp = card_path.display().to_string();
     let text = std::fs::read_to_string(&card_path).map_err(|source| ModelError::Io {
@@ -716,4 +742,26 @@ pub fn load(dir: &Path) -> Result<(Ensemble, ModelCard), ModelError> {
         output_norm: card.output_normalizer.clone(),
     };
     Ok((ensemble, card))
+}
+
+#[cfg(test)]
+mod resolve_tests {
+    use super::*;
+
+    #[test]
+    fn shipped_models_are_found_from_any_working_directory() {
+        // Tests run in `models/`, where `models/trained/sim-box` does not exist as a relative path.
+        for name in ["models/trained/sim-box", "sim-box"] {
+            let dir = resolve_model_dir(Path::new(name));
+            assert!(
+                dir.join("model.json").is_file(),
+                "{name} -> {}",
+                dir.display()
+            );
+        }
+        // Anything else stays as given, so its error names the path the user typed.
+        for name in ["elsewhere/sim-box", "models/trained/no-such-model"] {
+            assert_eq!(resolve_model_dir(Path::new(name)), Path::new(name));
+        }
+    }
 }

@@ -7,7 +7,9 @@
 //! - [`costmap`]: Nav2's inflation layer (step 2).
 //! - [`voronoi`]: dynamic Euclidean distance map and Voronoi diagram, Lau et al. (step 3).
 //! - [`astar`]: A* and the connectors to the diagram (step 4).
-//! - [`planner`]: the pipeline; [`service`]: it on the Zenoh mesh (`push/<robot>/corridor`).
+//! - [`planner`]: the pipeline; [`replan`]: the scan → replan loop without I/O (the service's
+//!   core, and what the in-process evaluation runs); [`service`]: it on the Zenoh mesh
+//!   (`push/<robot>/corridor`).
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
@@ -15,9 +17,11 @@ pub mod astar;
 pub mod costmap;
 pub mod occupancy;
 pub mod planner;
+pub mod replan;
 pub mod voronoi;
 
 pub use planner::{replan_reason, PlanError, Planner, PlannerConfig};
+pub use replan::{OnNoPath, Replan, Replanner};
 pub mod service;
 
 /// Arguments of the planner service (`pushctl planner`).

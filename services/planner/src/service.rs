@@ -1,23 +1,21 @@
 //! The planner as a Zenoh service: LiDAR scans (`push/<robot>/scan`) and the robot and box state
 //! (`push/<robot>/state`) in, the pushing corridor (`push/<robot>/corridor`) out for the goal on
 //! `push/<robot>/goal` (or the configured one). Every scan updates the map incrementally; the
-//! corridor is planned again when [`replan_reason`] says so, and the latest is republished every
+//! corridor is planned again when [`crate::replan_reason`] says so ([`Replanner`], the core), and the latest is republished every
 //! second for controllers that join late. No path is a `CORRIDOR_STATUS_NO_PATH` message with the
 //! reason, never a crash; a malformed scan is counted and dropped.
 
 use crate::occupancy::ScanRays;
-use crate::planner::{replan_reason, Planner, PlannerConfig};
-use push_models::corridor::CorridorField;
+use crate::planner::PlannerConfig;
+use crate::replan::{OnNoPath, Replan, Replanner};
 use push_models::geometry::OrientedRect;
 use push_models::Pose2;
 use push_node::{
-    now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, Sequencer, TypedPublisher,
-    TypedSubscriber,
+    now_ns, Latest, Node, NodeError, Qos, Received, Sequencer, TypedPublisher, TypedSubscriber,
 };
 use push_proto::keys::Stream;
 use push_proto::msg;
 use std::future::Future;
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Settings of the service.
@@ -96,29 +94,19 @@ pub async fn run(
     cfg: ServiceConfig,
     shutdown: impl Future<Output = ()>,
 ) -> Result<ServiceStats, NodeError> {
-    let state: Arc<Mutex<Option<msg::PushState>>> = Arc::new(Mutex::new(None));
-    let sink = state.clone();
-    let _states = CallbackSubscriber::declare(
+    let state = Latest::subscribe(
         node.session(),
         node.key(Stream::State),
-        move |r: Received<msg::PushState>| {
-            if let Ok(mut s) = sink.lock() {
-                *s = Some(r.msg);
-            }
-        },
+        None,
+        |r: Received<msg::PushState>| Some(r.msg),
     )
     .await?;
-    let goal_slot: Arc<Mutex<Option<[f64; 2]>>> = Arc::new(Mutex::new(cfg.goal));
-    let goal_sink = goal_slot.clone();
-    let _goals = CallbackSubscriber::declare(
+    let goals = Latest::subscribe(
         node.session(),
         node.key(Stream::Goal),
-        move |g: Received<msg::Goal>| {
-            if g.msg.x.is_finite() && g.msg.y.is_finite() {
-                if let Ok(mut s) = goal_sink.lock() {
-                    *s = Some([g.msg.x, g.msg.y]);
-                }
-            }
+        cfg.goal,
+        |g: Received<msg::Goal>| {
+            (g.msg.x.is_finite() && g.msg.y.is_finite()).then_some([g.msg.x, g.msg.y])
         },
     )
     .await?;
@@ -126,10 +114,8 @@ pub async fn run(
         TypedSubscriber::declare(node.session(), node.key(Stream::Scan)).await?;
     let out: TypedPublisher<msg::Corridor> =
         TypedPublisher::declare(node.session(), node.key(Stream::Corridor), Qos::Reliable).await?;
-    let mut planner = Planner::new(cfg.planner);
-    let mut corridor: Option<CorridorField> = None;
+    let mut replanner = Replanner::new(cfg.planner, OnNoPath::Drop);
     let mut last_msg: Option<msg::Corridor> = None;
-    let mut planned_for: Option<[f64; 2]> = None;
     let mut stats = ServiceStats::default();
     let mut seq = Sequencer::default();
     let mut last_sent = Instant::now();
@@ -152,7 +138,7 @@ pub async fn run(
             tracing::warn!("malformed scan dropped (no sensor pose or non-finite angles)");
             continue;
         };
-        let current = state.lock().ok().and_then(|s| s.clone());
+        let current = state.get();
         let Some((robot, object)) = current
             .as_ref()
             .and_then(push_node::convert::push_state_from_msg)
@@ -164,34 +150,23 @@ pub async fn run(
             cfg.object_size[0] / 2.0,
             cfg.object_size[1] / 2.0,
         );
-        let update = planner.integrate_scan(&rays, Some(&footprint));
-        stats.scans += 1;
-        let Some(goal) = goal_slot.lock().ok().and_then(|g| *g) else {
-            continue;
-        };
+        let goal = goals.get();
         let (r, o) = ([robot.pose.x, robot.pose.y], [object.pose.x, object.pose.y]);
-        let reason = if planned_for != Some(goal) {
-            Some("new goal")
-        } else {
-            replan_reason(corridor.as_ref(), &update.changes, r, o)
-        };
-        let Some(reason) = reason else { continue };
-        stats.plans += 1;
-        planned_for = Some(goal);
-        let header = seq.header(now_ns(), "world");
-        let m = match planner.plan(o, goal) {
-            Ok(f) => {
-                let m = push_node::convert::corridor_to_msg(&f, header, goal);
-                tracing::debug!(reason, points = f.points.len(), "corridor planned");
-                corridor = Some(f);
-                m
+        let outcome = replanner.on_scan(&rays, &footprint, r, o, goal);
+        stats.scans += 1;
+        stats.plans = replanner.plans as u64;
+        stats.no_path = replanner.no_path as u64;
+        let m = match (outcome, goal) {
+            (Replan::Planned { reason, field }, Some(goal)) => {
+                tracing::debug!(reason, points = field.points.len(), "corridor planned");
+                push_node::convert::corridor_to_msg(&field, seq.header(now_ns(), "world"), goal)
             }
-            Err(e) => {
-                stats.no_path += 1;
-                tracing::warn!(error = %e, reason, "no corridor");
-                corridor = None;
-                status_msg(header, msg::CorridorStatus::NoPath, e.to_string(), goal)
+            (Replan::NoPath { reason, error }, Some(goal)) => {
+                tracing::warn!(%error, reason, "no corridor");
+                let header = seq.header(now_ns(), "world");
+                status_msg(header, msg::CorridorStatus::NoPath, error.to_string(), goal)
             }
+            _ => continue,
         };
         out.put(&m).await?;
         last_msg = Some(m);

@@ -6,7 +6,7 @@ use push_models::geometry::OrientedRect;
 use push_models::world::WorldConfig;
 use push_models::Pose2;
 use push_planner::occupancy::ScanRays;
-use push_planner::{replan_reason, PlanError, Planner, PlannerConfig};
+use push_planner::{OnNoPath, PlannerConfig, Replan, Replanner};
 use push_sim::physics::Scan;
 use push_sim::Simulator;
 use std::sync::Arc;
@@ -34,31 +34,27 @@ pub fn obstacle_rects(world: &WorldConfig) -> Vec<OrientedRect> {
     world.obstacles.iter().map(|o| o.rect()).collect()
 }
 
-/// The planner of one episode: integrates every scan, replans by [`replan_reason`], keeps the
-/// latest corridor.
+/// The planner of one episode: the planner service's core ([`Replanner`]) fed with the
+/// simulator's scans. A failed replan keeps the last corridor (the controller goes on inside it).
 pub struct EpisodePlanner {
-    /// The pipeline.
-    pub planner: Planner,
+    /// The scan → replan loop.
+    pub replanner: Replanner,
     /// Goal of the object.
     pub goal: [f64; 2],
-    /// The current corridor.
-    pub corridor: Option<Arc<CorridorField>>,
-    /// Plans made.
-    pub plans: usize,
-    /// The last planning error, if the last attempt failed.
-    pub last_error: Option<PlanError>,
 }
 
 impl EpisodePlanner {
     /// An empty map for a goal.
     pub fn new(config: PlannerConfig, goal: [f64; 2]) -> Self {
         EpisodePlanner {
-            planner: Planner::new(config),
+            replanner: Replanner::new(config, OnNoPath::KeepLast),
             goal,
-            corridor: None,
-            plans: 0,
-            last_error: None,
         }
+    }
+
+    /// The current corridor.
+    pub fn corridor(&self) -> Option<&Arc<CorridorField>> {
+        self.replanner.corridor()
     }
 
     /// One scan from the simulator; replans when needed. Returns whether the corridor changed.
@@ -66,27 +62,13 @@ impl EpisodePlanner {
         let scan = sim.scan();
         let s = sim.snapshot();
         let world = sim.world();
-        let update = self.planner.integrate_scan(
+        let outcome = self.replanner.on_scan(
             &scan_rays(&scan, world),
-            Some(&object_rect(world, s.object.pose)),
+            &object_rect(world, s.object.pose),
+            [s.robot.pose.x, s.robot.pose.y],
+            [s.object.pose.x, s.object.pose.y],
+            Some(self.goal),
         );
-        let robot = [s.robot.pose.x, s.robot.pose.y];
-        let object = [s.object.pose.x, s.object.pose.y];
-        if replan_reason(self.corridor.as_deref(), &update.changes, robot, object).is_none() {
-            return false;
-        }
-        self.plans += 1;
-        match self.planner.plan(object, self.goal) {
-            Ok(f) => {
-                self.corridor = Some(Arc::new(f));
-                self.last_error = None;
-                true
-            }
-            Err(e) => {
-                // Keep the last corridor (if any): the controller goes on inside it.
-                self.last_error = Some(e);
-                false
-            }
-        }
+        matches!(outcome, Replan::Planned { .. })
     }
 }

@@ -319,12 +319,11 @@ pub fn run_episode(
             if sim.scan_due() && p.on_scan(&mut sim) {
                 if first_corridor.is_empty() {
                     first_corridor = p
-                        .corridor
-                        .as_ref()
+                        .corridor()
                         .map(|f| f.points.iter().map(|q| [q.x, q.y, q.radius]).collect())
                         .unwrap_or_default();
                 }
-                controller.set_corridor(p.corridor.clone());
+                controller.set_corridor(p.corridor().cloned());
             }
         }
         let command = controller.command(&s.robot, &s.object, goal);
@@ -370,7 +369,7 @@ pub fn run_episode(
         sim.time(),
     );
     rec.collision = collision;
-    rec.plans = clutter.as_ref().map_or(0, |p| p.plans);
+    rec.plans = clutter.as_ref().map_or(0, |p| p.replanner.plans);
     rec.corridor = first_corridor;
     rec.costs = costs;
     rec
