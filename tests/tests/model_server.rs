@@ -45,6 +45,23 @@ fn request(k: u32, t: u32) -> msg::RolloutRequest {
     }
 }
 
+const MODEL_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
+
+/// `pushctl model serve` of the shipped model on a fresh loopback endpoint, and a client session
+/// that has seen it come up.
+async fn start_model_server() -> (Service, push_node::zenoh::Session) {
+    let ep = endpoint();
+    let mut args = vec!["model".to_string(), "serve".into(), MODEL_DIR.into()];
+    args.extend(listen_flags("husky0", &ep));
+    let server = Service::start(&args);
+    let session = client("husky0", &ep).await;
+    assert!(
+        wait_for_service(&session, "husky0", "model-server", Duration::from_secs(20)).await,
+        "model server never came up"
+    );
+    (server, session)
+}
+
 /// A remote rollout is the in-process one, bit for bit, also when the controller's world is not
 /// the server's: the request carries the physics (substeps and limits), and the server uses them.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -52,19 +69,10 @@ async fn remote_rollout_equals_the_in_process_one_bit_for_bit() {
     use push_models::kinematics::RobotLimits;
     use push_models::rollout::{rollout, RolloutSpec};
     use push_models::{ObjectState, Pose2, RobotState};
-    let model_dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
-    let (ensemble, _) = push_models::ensemble::load(std::path::Path::new(model_dir))
+    let (ensemble, _) = push_models::ensemble::load(std::path::Path::new(MODEL_DIR))
         .unwrap_or_else(|e| panic!("{e}"));
-    let ep = endpoint();
     // The server's own world is the default one (12 substeps, 0.5 m/s).
-    let mut args = vec!["model".to_string(), "serve".into(), model_dir.into()];
-    args.extend(listen_flags("husky0", &ep));
-    let _server = Service::start(&args);
-    let session = client("husky0", &ep).await;
-    assert!(
-        wait_for_service(&session, "husky0", "model-server", Duration::from_secs(20)).await,
-        "model server never came up"
-    );
+    let (_server, session) = start_model_server().await;
     let robot = RobotState {
         pose: Pose2::new(-0.655, 0.02, 0.05),
         v: 0.2,
@@ -135,16 +143,7 @@ async fn remote_rollout_equals_the_in_process_one_bit_for_bit() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn model_server_serves_rollouts_across_processes() {
-    let model_dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
-    let ep = endpoint();
-    let mut args = vec!["model".to_string(), "serve".into(), model_dir.into()];
-    args.extend(listen_flags("husky0", &ep));
-    let _server = Service::start(&args);
-    let session = client("husky0", &ep).await;
-    assert!(
-        wait_for_service(&session, "husky0", "model-server", Duration::from_secs(20)).await,
-        "model server never came up"
-    );
+    let (_server, session) = start_model_server().await;
     let key = keys::model_rollout("sim-box");
 
     let good = request(8, 20);

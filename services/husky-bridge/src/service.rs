@@ -14,12 +14,14 @@ use nalgebra::Vector2;
 use push_models::stats::SampleWindow;
 use push_models::Pose2;
 use push_node::zenoh;
-use push_node::{now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, TypedPublisher};
+use push_node::{
+    now_ns, CallbackSubscriber, Latest, Node, NodeError, Qos, Received, TypedPublisher,
+};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
 use push_proto::Validate;
 use std::future::Future;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 use zenoh::bytes::Encoding;
@@ -497,16 +499,11 @@ pub async fn run(
         })
         .await
         .map_err(zerr("declare liveliness subscriber"))?;
-    let latest_state: Arc<Mutex<Option<[f64; 3]>>> = Arc::new(Mutex::new(None));
-    let sink = latest_state.clone();
-    let _state = CallbackSubscriber::declare(
+    let latest_state = Latest::subscribe(
         node.session(),
         keys::stream(&robot, Stream::State),
-        move |s: Received<msg::PushState>| {
-            if let (Some(r), Ok(mut slot)) = (s.msg.robot.as_ref(), sink.lock()) {
-                *slot = Some([r.x, r.y, r.theta]);
-            }
-        },
+        None,
+        |s: Received<msg::PushState>| s.msg.robot.as_ref().map(|r| [r.x, r.y, r.theta]),
     )
     .await?;
     let odom_pub: TypedPublisher<msg::RobotState> = TypedPublisher::declare(
@@ -602,7 +599,7 @@ pub async fn run(
                     }
                     RosInput::Scan(b) => {
                         if let Some(s) = decode_ros::<ros::LaserScan>(&b, "scan", &mut stats) {
-                            match latest_state.lock().ok().and_then(|p| *p).or(last_odom_pose) {
+                            match latest_state.get().or(last_odom_pose) {
                                 Some(pose) => {
                                     let mut m = scan_from_ros(&s, pose, cfg.lidar_mount);
                                     set_seq(&mut m.header, &mut scan_seq);

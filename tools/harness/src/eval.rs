@@ -736,3 +736,114 @@ fn markdown(suite: &Suite, results: &[Aggregate]) -> String {
     md += "\nPlots: `<method>_<gx>_<gy>.png`, box paths of every run (red), robot paths (blue), box outlines of the first run (grey), goal (green), obstacles (black), the first run's first corridor (green circles).\n";
     md
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_built_in_suites_are_the_thesis_benchmark() {
+        let t52 = load_suite("table-5.2").unwrap();
+        assert_eq!(t52.runs, 30);
+        assert_eq!(
+            t52.goals,
+            vec![
+                [3.0, 0.0],
+                [2.0, 1.0],
+                [4.0, 2.0],
+                [5.5, 2.0],
+                [3.0, -1.0],
+                [3.0, -1.5]
+            ]
+        );
+        assert_eq!(t52.time_limit, 30.0);
+        assert!(t52.world_of(0).is_none(), "the default world");
+        let t53 = load_suite("table-5.3").unwrap();
+        assert_eq!(t53.goals, vec![[7.5, 3.5], [5.5, 0.0]]);
+        assert_eq!(t53.world_of(1), Some(Path::new("obstacles-2")));
+        assert_eq!(t53.time_limit, 90.0);
+    }
+
+    #[test]
+    fn bad_suites_are_refused_with_the_reason() {
+        let err = load_suite("no-such-suite").unwrap_err().to_string();
+        assert!(
+            err.contains("table-5.2"),
+            "names the built-in suites: {err}"
+        );
+        let dir = std::env::temp_dir().join(format!("push-harness-suite-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("bad.toml");
+        let text = include_str!("../suites/smoke.toml").replace(
+            "goals = [[1.5, 0.0]]",
+            "goals = [[1.5, 0.0]]\ngoal_worlds = [\"a\", \"b\"]",
+        );
+        std::fs::write(&path, text).unwrap();
+        let err = load_suite(path.to_str().unwrap()).unwrap_err().to_string();
+        assert!(err.contains("2 goal_worlds for 1 goals"), "{err}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn initial_poses_follow_table_4_2_and_the_seed() {
+        let world = WorldConfig::default_world();
+        let init = load_suite("table-5.2").unwrap().initial;
+        let (robot, object) = initial_poses(&world, &init, 7);
+        assert_eq!(
+            initial_poses(&world, &init, 7),
+            (robot, object),
+            "same seed, same start"
+        );
+        assert_ne!(
+            initial_poses(&world, &init, 8).0,
+            robot,
+            "another seed, another start"
+        );
+        for seed in 0..50 {
+            let (r, o) = initial_poses(&world, &init, seed);
+            let th_o = o.theta.to_degrees();
+            assert!(
+                (init.theta_o_deg[0]..=init.theta_o_deg[1]).contains(&th_o),
+                "{th_o}"
+            );
+            let rel = wrap_angle(r.theta - o.theta).to_degrees();
+            assert!((init.theta_r_deg[0] - 1e-9..=init.theta_r_deg[1] + 1e-9).contains(&rel));
+            // The bumper touches the pushed face: the robot centre is L/2 behind the face.
+            let local = o.inverse_transform_point(r.position());
+            let behind = -local.x - world.object.half_x();
+            assert!(
+                behind > world.robot.bumper_radius() - 0.05,
+                "seed {seed}: {behind}"
+            );
+        }
+    }
+
+    #[test]
+    fn an_episode_is_recorded_and_aggregated() {
+        let world = WorldConfig::default_world();
+        let suite = load_suite("smoke").unwrap();
+        let mut krivic = Krivic::new(KrivicConfig::default(), world.robot.limits);
+        let rec = run_episode(&world, &suite, suite.goals[0], 0, &mut krivic, None);
+        assert_eq!((rec.method.as_str(), rec.run, rec.seed), ("krivic", 0, 0));
+        assert!(rec.time_s > 0.0 && rec.time_s <= suite.time_limit + 1e-9);
+        assert!(rec.path_robot_m > 0.0, "the robot moved");
+        assert_eq!(rec.success_at.len(), suite.thresholds.len());
+        assert_eq!(rec.success, rec.success_at[0]);
+        // The same seed gives the same run.
+        let mut again = Krivic::new(KrivicConfig::default(), world.robot.limits);
+        let rec2 = run_episode(&world, &suite, suite.goals[0], 0, &mut again, None);
+        assert_eq!(rec.accuracy_m, rec2.accuracy_m);
+        assert_eq!(rec.outcome, rec2.outcome);
+        let mut failed = rec.clone();
+        failed.success = false;
+        failed.success_at = vec![false; suite.thresholds.len()];
+        failed.accuracy_m = rec.accuracy_m + 1.0;
+        let agg = aggregate(&suite, suite.goals[0], "krivic", &[&rec, &failed]);
+        assert_eq!(agg.runs, 2);
+        assert_eq!(agg.success_rate, if rec.success { 0.5 } else { 0.0 });
+        assert!((agg.accuracy_m.mean - (rec.accuracy_m + 0.5)).abs() < 1e-12);
+        assert!((agg.accuracy_m.std - 0.5).abs() < 1e-12);
+        let md = markdown(&suite, &[agg]);
+        assert!(md.contains("| (1.5, 0) | krivic |"), "{md}");
+    }
+}
