@@ -1,7 +1,6 @@
 //! The Zenoh encoding that names a message type (decoding with validation is
 //! [`push_proto::decode_checked`]).
 
-use crate::*;
 use push_proto::descriptor::Named;
 use zenoh::bytes::Encoding;
 

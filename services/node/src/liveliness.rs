@@ -1,7 +1,7 @@
 //! Liveliness: which services are on the mesh.
 
 use crate::error::zerr;
-use crate::*;
+use crate::error::NodeError;
 use push_proto::keys;
 use std::time::Duration;
 use zenoh::Session;

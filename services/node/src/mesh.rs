@@ -1,7 +1,7 @@
 //! Joining the mesh: the flags every service takes, the Zenoh config they build, the node.
 
 use crate::error::zerr;
-use crate::*;
+use crate::error::NodeError;
 use push_proto::keys;
 use std::path::PathBuf;
 use std::time::Duration;

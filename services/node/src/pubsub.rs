@@ -1,7 +1,10 @@
 //! Typed publish, subscribe and query over prost messages, with the stack's QoS classes.
 
+use crate::codec::encoding_of;
 use crate::error::zerr;
-use crate::*;
+use crate::error::NodeError;
+use crate::runtime::now_ns;
+use push_proto::decode_checked;
 use push_proto::descriptor::Named;
 use push_proto::validate::Validate;
 use std::marker::PhantomData;

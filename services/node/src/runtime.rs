@@ -1,6 +1,6 @@
 //! Headers, clocks, shutdown, logging and loopback endpoints.
 
-use crate::*;
+use crate::error::NodeError;
 use push_proto::msg;
 
 /// Hands out headers with a per-publisher sequence number.

@@ -8,7 +8,9 @@
 //! - [`bench`]: benchmarks (simulator, mesh, model, MPPI, planner, logger, mocap, bridge).
 //! - [`mocap_truth`]: synthetic rigid-body truth and the filter accuracy measures;
 //!   [`natnet_server`]: a NatNet server for tests and for trying the stack without Motive.
-//! - [`dataset`]: a dataset or recording read, filtered and split for training.
+//! - [`datagen`]: data collection in the simulator (Sec 3.3.1) written as MCAP;
+//!   [`dataset`]: a dataset or recording read, filtered and split for training;
+//!   [`training`]: training the ensemble and evaluating a model against the prediction floor.
 //! - [`playback`]: recordings: inspect, recover, and play back into the mesh.
 //! - [`plot`]: the figures the reports carry; [`progress`]: progress bars.
 
@@ -16,6 +18,7 @@
 
 pub mod bench;
 pub mod clutter;
+pub mod datagen;
 pub mod dataset;
 pub mod eval;
 pub mod eval_mesh;
@@ -24,3 +27,4 @@ pub mod natnet_server;
 pub mod playback;
 pub mod plot;
 pub mod progress;
+pub mod training;

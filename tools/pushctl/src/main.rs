@@ -2,14 +2,12 @@
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
-mod data;
 mod demo;
 mod launch;
-mod model;
 mod plan;
 mod topics;
 
-use push_harness::{bench, eval, playback as log};
+use push_harness::{bench, datagen as data, eval, playback as log, training as model};
 
 use clap::{Parser, Subcommand};
 use push_node::{init_tracing, MeshArgs, Node};

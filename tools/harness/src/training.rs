@@ -1,10 +1,10 @@
 //! `pushctl train` and `pushctl model eval`: learn the object dynamics from a dataset (or a logger
 //! recording) and measure the model against the prediction floor and the baselines.
 
+use crate::dataset::{load_split, DataOptions};
+use crate::plot::{color_name, line_plot, Series, BLUE, GREEN, GREY, RED};
+use crate::progress::bar;
 use anyhow::{bail, Context, Result};
-use push_harness::dataset::{load_split, DataOptions};
-use push_harness::plot::{color_name, line_plot, Series, BLUE, GREEN, GREY, RED};
-use push_harness::progress::bar;
 use push_models::dataset::{transitions, Trajectory};
 use push_models::ensemble::{load, save, train, ModelCard, TrainConfig, FEATURES, FORMAT_VERSION};
 use push_models::evaluation::{ensemble_predictor, open_loop_errors, StepError};

@@ -1,7 +1,7 @@
 //! `pushctl datagen`: the thesis's data collection in the simulator, written as an MCAP dataset.
 
+use crate::progress::bar;
 use anyhow::{Context, Result};
-use push_harness::progress::bar;
 use push_models::world::WorldConfig;
 use push_node::recording::write_dataset;
 use push_sim::datagen::{collect, DatagenConfig};
