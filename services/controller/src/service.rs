@@ -86,27 +86,22 @@ fn diagnostics(
     source: RolloutSource,
 ) -> msg::ControllerDiagnostics {
     let (k, t) = (mppi.config().samples, mppi.config().horizon);
+    // Sample i's poses (K × T × 3 values, [k][t][x, y, θ]) as wire poses.
+    let poses = |v: &[f32], i: usize| -> Vec<msg::Pose2D> {
+        (0..t)
+            .map(|j| {
+                let o = (i * t + j) * 3;
+                msg::Pose2D {
+                    x: v[o] as f64,
+                    y: v[o + 1] as f64,
+                    theta: v[o + 2] as f64,
+                }
+            })
+            .collect()
+    };
     let traj = |i: usize| msg::Trajectory2D {
-        robot: (0..t)
-            .map(|j| {
-                let o = (i * t + j) * 3;
-                msg::Pose2D {
-                    x: out.robot[o] as f64,
-                    y: out.robot[o + 1] as f64,
-                    theta: out.robot[o + 2] as f64,
-                }
-            })
-            .collect(),
-        object: (0..t)
-            .map(|j| {
-                let o = (i * t + j) * 3;
-                msg::Pose2D {
-                    x: out.object_mean[o] as f64,
-                    y: out.object_mean[o + 1] as f64,
-                    theta: out.object_mean[o + 2] as f64,
-                }
-            })
-            .collect(),
+        robot: poses(&out.robot, i),
+        object: poses(&out.object_mean, i),
         cost: 0.0,
         weight: 0.0,
     };
