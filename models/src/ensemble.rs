@@ -609,22 +609,34 @@ pub const SHIPPED_MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/trained")
 
 /// The model directory `dir` names: `dir` itself when it holds a model card; otherwise, for a
 /// relative path such as the default `models/trained/sim-box` or a bare name such as `sim-box`,
-/// the shipped model of that name, so that commands work from any working directory. A path
+/// the shipped model of that name (in the source tree this was built from, or in the checkout the
+/// running binary sits in), so that commands work from any working directory. A path
 /// that names neither is returned as given (and loading it reports what is missing).
 pub fn resolve_model_dir(dir: &Path) -> std::path::PathBuf {
     if dir.join("model.json").is_file() || dir.is_absolute() {
         return dir.to_path_buf();
     }
-    let shipped = Path::new(SHIPPED_MODELS);
-    let candidates = [
-        dir.strip_prefix("models/trained")
-            .ok()
-            .map(|rest| shipped.join(rest)),
-        (dir.components().count() == 1).then(|| shipped.join(dir)),
-    ];
-    candidates
-        .into_iter()
-        .flatten()
+    let Some(name) = dir
+        .strip_prefix("models/trained")
+        .ok()
+        .or((dir.components().count() == 1).then_some(dir))
+    else {
+        return dir.to_path_buf();
+    };
+    // The source tree this was built from, then the checkouts above the running binary
+    // (`target/release/pushctl` of a checkout that moved since it was built).
+    let exe_roots = std::env::current_exe()
+        .ok()
+        .map(|exe| {
+            exe.ancestors()
+                .skip(1)
+                .map(|a| a.join("models/trained"))
+                .collect::<Vec<_>>()
+        })
+        .unwrap_or_default();
+    std::iter::once(std::path::PathBuf::from(SHIPPED_MODELS))
+        .chain(exe_roots)
+        .map(|root| root.join(name))
         .find(|c| c.join("model.json").is_file())
         .unwrap_or_else(|| dir.to_path_buf())
 }

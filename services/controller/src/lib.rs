@@ -44,6 +44,10 @@ pub struct MppiArgs {
     /// World (robot limits and substeps of the kinematics).
     #[arg(long)]
     pub world_limits: Option<std::path::PathBuf>,
+    /// Episode time limit, s: the episode ends with a timeout event after this long (Sec 5.1.2:
+    /// 30 s in open space; Table 5.3's suite uses 90 s).
+    #[arg(long, default_value_t = episode::EpisodeRules::default().time_limit)]
+    pub time_limit: f64,
 }
 
 /// Parses "X,Y".
@@ -97,9 +101,18 @@ pub async fn run_service(
         }
         Err(e) => return Err(e).with_context(|| format!("loading {}", args.model.display())),
     };
+    if !(args.time_limit.is_finite() && args.time_limit > 0.0) {
+        anyhow::bail!(
+            "--time-limit {} must be a positive number of seconds",
+            args.time_limit
+        );
+    }
     let cfg = service::ServiceConfig {
         mppi: config_from_args(args)?,
-        rules: episode::EpisodeRules::default(),
+        rules: episode::EpisodeRules {
+            time_limit: args.time_limit,
+            ..episode::EpisodeRules::default()
+        },
         remote_model: args.remote_model.clone(),
         goal: args.goal,
         state_timeout: 0.25,
@@ -110,4 +123,31 @@ pub async fn run_service(
     let stats = service::run(node, cfg, ensemble, push_node::shutdown_signal()).await?;
     tracing::info!(?stats, "mppi stopped");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        mppi: MppiArgs,
+    }
+
+    #[test]
+    fn the_episode_time_limit_is_a_flag_with_the_thesis_default() {
+        let default = Cli::try_parse_from(["mppi"]).unwrap().mppi;
+        assert_eq!(
+            default.time_limit,
+            episode::EpisodeRules::default().time_limit
+        );
+        assert_eq!(default.time_limit, 30.0);
+        let longer = Cli::try_parse_from(["mppi", "--time-limit", "90"])
+            .unwrap()
+            .mppi;
+        assert_eq!(longer.time_limit, 90.0);
+        assert!(Cli::try_parse_from(["mppi", "--time-limit", "soon"]).is_err());
+    }
 }

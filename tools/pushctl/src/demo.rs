@@ -31,7 +31,8 @@ pub struct DemoArgs {
     /// World file (default: the embedded default world).
     #[arg(long)]
     pub world: Option<PathBuf>,
-    /// Give up after this many seconds.
+    /// The episode's time limit, s: the controller ends the push with a timeout after this long
+    /// (the demo waits 2 s more for its event).
     #[arg(long, default_value_t = 40.0)]
     pub time_limit: f64,
     /// Output folder for result.json and trajectory.png.
@@ -62,6 +63,12 @@ struct DemoResult {
 pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     let robot = mesh.robot.clone();
     keys::check_name("robot", &robot)?;
+    if !(args.time_limit.is_finite() && args.time_limit > 0.0) {
+        anyhow::bail!(
+            "--time-limit {} must be a positive number of seconds",
+            args.time_limit
+        );
+    }
     let endpoint = match mesh.listen.first() {
         Some(l) => l.clone(),
         None => free_loopback_endpoint()?,
@@ -118,6 +125,8 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
                 model,
                 "--seed".into(),
                 seed,
+                "--time-limit".into(),
+                args.time_limit.to_string(),
             ],
         ),
         ("sim", sim_cmd),
@@ -167,7 +176,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         "{:>6} {:>8} {:>8} {:>8} {:>9}",
         "t [s]", "box x", "box y", "box θ", "to goal"
     );
-    'outer: while start.elapsed().as_secs_f64() < args.time_limit {
+    'outer: while start.elapsed().as_secs_f64() < args.time_limit + 2.0 {
         while let Some(s) = states.try_recv() {
             if let Some((r, o)) = push_state_from_msg(&s.msg) {
                 n_states += 1;
