@@ -261,6 +261,8 @@ fn every_message_round_trips() {
         }),
         rollout_source: "remote".into(),
         v_max: 0.3,
+        sample_count: 512,
+        horizon: 40,
     });
     round_trip(EpisodeEvent {
         header: header(),

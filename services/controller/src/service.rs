@@ -128,6 +128,8 @@ fn diagnostics(
         min_cost: report.min_cost,
         effective_samples: report.effective_samples,
         v_max: report.v_max,
+        sample_count: k as u32,
+        horizon: t as u32,
         command: Some(command_to_msg(&report.command, header)),
         rollout_source: match source {
             RolloutSource::Remote => "remote",

@@ -4,6 +4,7 @@
 //! - [`eval`]: the benchmark suites (Table 5.2, 5.3), the episode runner, per-run records,
 //!   aggregates and reports; lockstep, in-process, on all cores.
 //! - [`eval_mesh`]: the same episodes through the services over a loopback mesh.
+//! - [`cycles`]: the controller's cycle statistics of a live run, from its diagnostics.
 //! - [`clutter`]: the planner in the loop of an in-process episode (scan → replan → corridor).
 //! - [`bench`]: benchmarks (simulator, mesh, model, MPPI, planner, logger, mocap, bridge).
 //! - [`mocap_truth`]: synthetic rigid-body truth and the filter accuracy measures;
@@ -18,6 +19,7 @@
 
 pub mod bench;
 pub mod clutter;
+pub mod cycles;
 pub mod datagen;
 pub mod dataset;
 pub mod eval;

@@ -6,10 +6,14 @@
 use anyhow::{bail, Context, Result};
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
+use push_harness::cycles::{CycleLog, CycleStats};
 use push_harness::plot::{trajectory_plot, TrajectoryPlot};
 use push_models::Pose2;
 use push_node::convert::push_state_from_msg;
-use push_node::{free_loopback_endpoint, wait_for_service, MeshArgs, TypedSubscriber};
+use push_node::{
+    free_loopback_endpoint, wait_for_service, CallbackSubscriber, MeshArgs, Received,
+    TypedSubscriber,
+};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
 use serde::Serialize;
@@ -57,6 +61,8 @@ struct DemoResult {
     states_received: u64,
     /// The logger's recording of the whole demo (MCAP).
     recording: String,
+    /// The controller's control cycles (from its diagnostics).
+    controller: CycleStats,
 }
 
 /// `pushctl demo`
@@ -167,6 +173,18 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         TypedSubscriber::declare(&router, keys::stream(&robot, Stream::State)).await?;
     let events: TypedSubscriber<msg::EpisodeEvent> =
         TypedSubscriber::declare(&router, keys::stream(&robot, Stream::Events)).await?;
+    let cycles = std::sync::Arc::new(std::sync::Mutex::new(CycleLog::default()));
+    let sink = cycles.clone();
+    let _diagnostics = CallbackSubscriber::declare(
+        &router,
+        keys::stream(&robot, Stream::MppiDiag),
+        move |d: Received<msg::ControllerDiagnostics>| {
+            if let Ok(mut log) = sink.lock() {
+                log.observe(&d.msg);
+            }
+        },
+    )
+    .await?;
     let start = Instant::now();
     let (mut robot_path, mut object_path) = (Vec::<Pose2>::new(), Vec::<Pose2>::new());
     let (mut lost, mut n_states) = (0u64, 0u64);
@@ -258,6 +276,10 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         contact_lost_events: lost,
         states_received: n_states,
         recording: recording.display().to_string(),
+        controller: cycles
+            .lock()
+            .map(|c| c.stats())
+            .unwrap_or_else(|_| CycleLog::default().stats()),
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -292,6 +314,11 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         accuracy,
         elapsed,
         args.out.display()
+    );
+    let c = result.controller;
+    println!(
+        "controller: {} cycles at K = {}, T = {}: {} missed the period, {} remote / {} in-process, cycle {:.1} ms p50 / {:.1} ms p99",
+        c.cycles, c.samples, c.horizon, c.missed_periods, c.remote, c.local, c.cycle_ms_p50, c.cycle_ms_p99
     );
     Ok(())
 }

@@ -1,0 +1,120 @@
+//! The controller's cycle statistics of a live run, gathered from its diagnostics
+//! (`push/<robot>/mppi/diag`): what a demo or a real-time run reports beside its result.
+
+use push_models::stats::SampleWindow;
+use push_proto::msg;
+use serde::Serialize;
+
+/// Cycles seen so far (times of the latest 100 000, a run of almost three hours at 10 Hz).
+#[derive(Debug, Clone)]
+pub struct CycleLog {
+    cycle_ms: SampleWindow,
+    cycles: u64,
+    local: u64,
+    remote: u64,
+    missed: u64,
+    samples: u32,
+    horizon: u32,
+}
+
+/// The summary of a run's control cycles.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CycleStats {
+    /// Cycles that planned (one diagnostics message each).
+    pub cycles: u64,
+    /// Cycles longer than the control period, as the controller counted them.
+    pub missed_periods: u64,
+    /// Cycles rolled out through the model server.
+    pub remote: u64,
+    /// Cycles rolled out in-process (the fallback, when a model server is configured).
+    pub local: u64,
+    /// Cycle time, ms, median.
+    pub cycle_ms_p50: f64,
+    /// Cycle time, ms, 99th percentile.
+    pub cycle_ms_p99: f64,
+    /// Samples K of the last cycle.
+    pub samples: u32,
+    /// Horizon T of the last cycle.
+    pub horizon: u32,
+}
+
+impl Default for CycleLog {
+    fn default() -> Self {
+        CycleLog {
+            cycle_ms: SampleWindow::new(100_000),
+            cycles: 0,
+            local: 0,
+            remote: 0,
+            missed: 0,
+            samples: 0,
+            horizon: 0,
+        }
+    }
+}
+
+impl CycleLog {
+    /// Takes one cycle's diagnostics.
+    pub fn observe(&mut self, d: &msg::ControllerDiagnostics) {
+        self.cycles += 1;
+        self.cycle_ms.push(d.cycle_ms);
+        match d.rollout_source.as_str() {
+            "remote" => self.remote += 1,
+            _ => self.local += 1,
+        }
+        self.missed = self.missed.max(d.missed_deadlines);
+        self.samples = d.sample_count;
+        self.horizon = d.horizon;
+    }
+
+    /// The summary so far (zeros before the first cycle).
+    pub fn stats(&self) -> CycleStats {
+        CycleStats {
+            cycles: self.cycles,
+            missed_periods: self.missed,
+            remote: self.remote,
+            local: self.local,
+            cycle_ms_p50: self.cycle_ms.percentile(0.5).unwrap_or(0.0),
+            cycle_ms_p99: self.cycle_ms.percentile(0.99).unwrap_or(0.0),
+            samples: self.samples,
+            horizon: self.horizon,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn diag(ms: f64, missed: u64, source: &str) -> msg::ControllerDiagnostics {
+        msg::ControllerDiagnostics {
+            cycle_ms: ms,
+            missed_deadlines: missed,
+            rollout_source: source.into(),
+            sample_count: 512,
+            horizon: 40,
+            ..msg::ControllerDiagnostics::default()
+        }
+    }
+
+    #[test]
+    fn a_run_of_cycles_is_summarised() {
+        let mut log = CycleLog::default();
+        assert_eq!(log.stats().cycles, 0);
+        for i in 0..99 {
+            log.observe(&diag(40.0 + i as f64 * 0.1, 0, "remote"));
+        }
+        log.observe(&diag(130.0, 1, "local"));
+        let s = log.stats();
+        assert_eq!(
+            (s.cycles, s.missed_periods, s.remote, s.local),
+            (100, 1, 99, 1)
+        );
+        assert_eq!((s.samples, s.horizon), (512, 40));
+        assert!(
+            s.cycle_ms_p50 > 44.0 && s.cycle_ms_p50 < 46.0,
+            "{}",
+            s.cycle_ms_p50
+        );
+        assert!(s.cycle_ms_p99 >= 49.0, "{}", s.cycle_ms_p99);
+    }
+}
