@@ -499,6 +499,9 @@ struct ModelCase {
 struct ModelBench {
     sgemm_gflops: f64,
     sgemm_note: &'static str,
+    /// f32 GEMM rates of the inference kernel and of a reference kernel, at 1024³ and at the
+    /// network's layer shape.
+    gemm_rates: Vec<GemmRate>,
     ensemble_gflops: f64,
     ensemble_note: &'static str,
     cases: Vec<ModelCase>,
@@ -509,24 +512,72 @@ fn p50_p99(mut v: Vec<f64>) -> (f64, f64) {
 }
 
 /// sgemm throughput of the same kernel the inference uses, one 1024³ product per core at once.
-fn sgemm_peak() -> f64 {
+/// One measured f32 GEMM rate.
+#[derive(Debug, Serialize)]
+struct GemmRate {
+    /// Which kernel.
+    kernel: &'static str,
+    /// m × k by k × n.
+    shape: [usize; 3],
+    /// Best of the repetitions, GFLOP/s.
+    gflops: f64,
+    /// How it was run.
+    how: &'static str,
+}
+
+/// The f32 GEMM rate of the kernel the inference uses (matrixmultiply: one product per rayon
+/// thread at once, as the rollout chunks run) and of candle's CPU matmul (the `gemm` crate, one
+/// product at a time on all threads), at 1024³ and at the layer shape 2048 × 128 by 128 × 128:
+/// what the network's GFLOP/s should be compared with.
+fn gemm_rates() -> Result<Vec<GemmRate>> {
     use rayon::prelude::*;
-    let n = 1024;
     let threads = rayon::current_num_threads().max(1);
-    let a = vec![0.5f32; n * n];
-    let b = vec![0.25f32; n * n];
-    let mut best = 0.0f64;
-    for _ in 0..3 {
-        let start = Instant::now();
-        (0..threads).into_par_iter().for_each(|_| {
-            let mut c = vec![0.0f32; n * n];
-            push_models::network::sgemm_checked(n, n, n, &a, &b, &mut c);
-            std::hint::black_box(&c);
+    let mut rates = Vec::new();
+    for [m, k, n] in [[1024usize, 1024, 1024], [2048, 128, 128]] {
+        let a = vec![0.5f32; m * k];
+        let b = vec![0.25f32; k * n];
+        let flops = 2.0 * (m * k * n) as f64;
+        // Enough products that each timing lasts tens of milliseconds.
+        let reps = (2e9 / flops).ceil().max(1.0) as usize;
+        let mut best = 0.0f64;
+        for _ in 0..5 {
+            let start = Instant::now();
+            (0..threads).into_par_iter().for_each(|_| {
+                let mut c = vec![0.0f32; m * n];
+                for _ in 0..reps {
+                    push_models::network::sgemm_checked(m, k, n, &a, &b, &mut c);
+                }
+                std::hint::black_box(&c);
+            });
+            let s = start.elapsed().as_secs_f64();
+            best = best.max(flops * (reps * threads) as f64 / s / 1e9);
+        }
+        rates.push(GemmRate {
+            kernel: "matrixmultiply (the inference's)",
+            shape: [m, k, n],
+            gflops: best,
+            how: "one product per rayon thread at once",
         });
-        let s = start.elapsed().as_secs_f64();
-        best = best.max(2.0 * (n * n * n * threads) as f64 / s / 1e9);
+        let dev = candle_core::Device::Cpu;
+        let ta = candle_core::Tensor::from_slice(&a, (m, k), &dev)?;
+        let tb = candle_core::Tensor::from_slice(&b, (k, n), &dev)?;
+        let mut best = 0.0f64;
+        for _ in 0..5 {
+            let start = Instant::now();
+            for _ in 0..reps * threads {
+                std::hint::black_box(ta.matmul(&tb)?);
+            }
+            let s = start.elapsed().as_secs_f64();
+            best = best.max(flops * (reps * threads) as f64 / s / 1e9);
+        }
+        rates.push(GemmRate {
+            kernel: "gemm crate via candle",
+            shape: [m, k, n],
+            gflops: best,
+            how: "one product at a time on all threads (allocates its output)",
+        });
     }
-    best
+    Ok(rates)
 }
 
 fn rollout_request(
@@ -556,7 +607,9 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
         push_models::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
     let world = WorldConfig::default_world();
     let members = ensemble.members.len();
-    let sgemm = sgemm_peak();
+    // Measured first, on an idle machine: the rates the network's GFLOP/s is compared with.
+    let gemm_rates = gemm_rates()?;
+    let sgemm = gemm_rates.first().map_or(0.0, |r| r.gflops);
     let mut cases = Vec::new();
     let mut ensemble_gflops = 0.0;
     let bar = crate::progress::bar((3 * reps * 2) as u64, "model bench");
@@ -640,7 +693,8 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
     remote.stop().await;
     Ok(ModelBench {
         sgemm_gflops: sgemm,
-        sgemm_note: "matrixmultiply sgemm 1024^3, one product per rayon thread at once (the kernel the inference uses)",
+        gemm_rates,
+        sgemm_note: "matrixmultiply sgemm 1024^3, one product per rayon thread at once, repeated for tens of ms and best of 5 (one product with a fresh output, as measured before, reads a third lower): the kernel the inference uses; gemm_rates has the layer shape and a reference kernel",
         ensemble_gflops,
         ensemble_note: "network FLOPs of the K=1024, T=20 rollout divided by its median wall time (includes kinematics and features)",
         cases,
