@@ -313,8 +313,9 @@ impl Validate for RolloutRequest {
     }
 }
 
-/// Most RK4 substeps per step a rollout request may ask for (bounded compute).
-pub const MAX_ROLLOUT_SUBSTEPS: u32 = 1000;
+/// Most RK4 substeps per step a rollout request may ask for (bounded compute: the simulator uses
+/// 12, and 100 is a 1 ms substep at the 0.1 s control step).
+pub const MAX_ROLLOUT_SUBSTEPS: u32 = 100;
 
 impl Validate for RobotLimits {
     fn validate(&self) -> Result<(), ValidationError> {

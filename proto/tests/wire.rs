@@ -121,6 +121,16 @@ fn a_rollout_request_carries_its_physics_whole_or_not_at_all() {
         ..rollout_request()
     };
     assert!(huge.validate().is_err(), "unbounded substeps");
+    let just_over = RolloutRequest {
+        substeps: push_proto::validate::MAX_ROLLOUT_SUBSTEPS + 1,
+        ..rollout_request()
+    };
+    assert!(just_over.validate().is_err(), "one substep over the bound");
+    let at_bound = RolloutRequest {
+        substeps: push_proto::validate::MAX_ROLLOUT_SUBSTEPS,
+        ..rollout_request()
+    };
+    assert!(at_bound.validate().is_ok(), "at the bound");
     let mut nan = rollout_request();
     if let Some(l) = nan.limits.as_mut() {
         l.v_max = f64::NAN;
