@@ -99,48 +99,41 @@ fn rollout_request() -> RolloutRequest {
 
 #[test]
 fn a_rollout_request_carries_its_physics_whole_or_not_at_all() {
-    assert!(rollout_request().validate().is_ok());
-    let older = RolloutRequest {
-        substeps: 0,
-        limits: None,
-        ..rollout_request()
+    use push_proto::validate::MAX_ROLLOUT_SUBSTEPS;
+    // Whether the request, changed by `edit`, validates.
+    let valid = |edit: &dyn Fn(&mut RolloutRequest)| {
+        let mut r = rollout_request();
+        edit(&mut r);
+        r.validate().is_ok()
     };
-    assert!(older.validate().is_ok(), "an older client's request");
-    let half = RolloutRequest {
-        limits: None,
-        ..rollout_request()
+    let limits = |edit: fn(&mut RobotLimits)| {
+        move |r: &mut RolloutRequest| {
+            if let Some(l) = r.limits.as_mut() {
+                edit(l)
+            }
+        }
     };
-    assert!(half.validate().is_err(), "substeps without limits");
-    let half = RolloutRequest {
-        substeps: 0,
-        ..rollout_request()
-    };
-    assert!(half.validate().is_err(), "limits without substeps");
-    let huge = RolloutRequest {
-        substeps: 1_000_000,
-        ..rollout_request()
-    };
-    assert!(huge.validate().is_err(), "unbounded substeps");
-    let just_over = RolloutRequest {
-        substeps: push_proto::validate::MAX_ROLLOUT_SUBSTEPS + 1,
-        ..rollout_request()
-    };
-    assert!(just_over.validate().is_err(), "one substep over the bound");
-    let at_bound = RolloutRequest {
-        substeps: push_proto::validate::MAX_ROLLOUT_SUBSTEPS,
-        ..rollout_request()
-    };
-    assert!(at_bound.validate().is_ok(), "at the bound");
-    let mut nan = rollout_request();
-    if let Some(l) = nan.limits.as_mut() {
-        l.v_max = f64::NAN;
-    }
-    assert!(nan.validate().is_err(), "NaN limit");
-    let mut inverted = rollout_request();
-    if let Some(l) = inverted.limits.as_mut() {
-        l.v_min = 0.6;
-    }
-    assert!(inverted.validate().is_err(), "v_min above v_max");
+    assert!(valid(&|_| {}));
+    assert!(
+        valid(&|r| {
+            r.substeps = 0;
+            r.limits = None;
+        }),
+        "an older client's request"
+    );
+    assert!(!valid(&|r| r.limits = None), "substeps without limits");
+    assert!(!valid(&|r| r.substeps = 0), "limits without substeps");
+    assert!(!valid(&|r| r.substeps = 1_000_000), "unbounded substeps");
+    assert!(
+        !valid(&|r| r.substeps = MAX_ROLLOUT_SUBSTEPS + 1),
+        "one substep over the bound"
+    );
+    assert!(
+        valid(&|r| r.substeps = MAX_ROLLOUT_SUBSTEPS),
+        "at the bound"
+    );
+    assert!(!valid(&limits(|l| l.v_max = f64::NAN)), "NaN limit");
+    assert!(!valid(&limits(|l| l.v_min = 0.6)), "v_min above v_max");
 }
 
 fn rollout_reply() -> RolloutReply {

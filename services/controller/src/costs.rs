@@ -300,12 +300,14 @@ impl CostWeights {
 }
 
 /// Eq 4.9: C1 v² + C2 ω².
+#[inline]
 pub fn velocity_cost(c: &CostContext, s: &StepState) -> f64 {
     let w = c.weights;
     w.velocity_linear * s.command[0].powi(2) + w.velocity_angular * s.command[1].powi(2)
 }
 
 /// Eq 4.10: C3 σ̂².
+#[inline]
 pub fn variance_cost(c: &CostContext, s: &StepState) -> f64 {
     let w = c.weights;
     w.variance * s.variance
@@ -313,6 +315,7 @@ pub fn variance_cost(c: &CostContext, s: &StepState) -> f64 {
 
 /// Eq 4.11: C4 |θ_o − atan2(y_g − y_o, x_g − x_o)|, faded near the goal (`angle_fade_radius`);
 /// in clutter towards the intermediate pushing goal.
+#[inline]
 pub fn angle_to_goal_cost(c: &CostContext, s: &StepState) -> f64 {
     let (w, goal) = (c.weights, c.goal);
     let g = goal.point();
@@ -344,6 +347,7 @@ pub fn angle_to_goal_cost(c: &CostContext, s: &StepState) -> f64 {
 
 /// Eq 4.12: C5 when the object is within `overshoot_radius` of the goal and moves away from it
 /// (by more than the deadband).
+#[inline]
 pub fn overshoot_cost(c: &CostContext, s: &StepState) -> f64 {
     let (w, goal) = (c.weights, c.goal);
     let d = goal.distance(s.object);
@@ -356,6 +360,7 @@ pub fn overshoot_cost(c: &CostContext, s: &StepState) -> f64 {
 }
 
 /// Eq 4.13: C6 when the object's lateral offset in the robot frame exceeds W_husky / 2.
+#[inline]
 pub fn contact_cost(c: &CostContext, s: &StepState) -> f64 {
     let (w, g) = (c.weights, c.geometry);
     let (sin, cos) = s.robot[2].sin_cos();
@@ -368,6 +373,7 @@ pub fn contact_cost(c: &CostContext, s: &StepState) -> f64 {
 }
 
 /// Eq 4.14: C7 when |θ_r − θ_o| exceeds the bumper's half angle.
+#[inline]
 pub fn bumper_angle_cost(c: &CostContext, s: &StepState) -> f64 {
     let (w, g) = (c.weights, c.geometry);
     if wrap_angle(s.robot[2] - s.object[2]).abs() > g.bumper_half_angle_deg.to_radians() {
@@ -378,18 +384,21 @@ pub fn bumper_angle_cost(c: &CostContext, s: &StepState) -> f64 {
 }
 
 /// Extension: C_dist ‖p_o,t − p_g‖ on every step (the running form of Eq 4.15).
+#[inline]
 pub fn distance_cost(c: &CostContext, s: &StepState) -> f64 {
     let (w, goal) = (c.weights, c.goal);
     w.distance * goal.distance(s.object)
 }
 
 /// Extension: C_align |θ_r − θ_o|, the continuous counterpart of Eq 4.14.
+#[inline]
 pub fn alignment_cost(c: &CostContext, s: &StepState) -> f64 {
     let w = c.weights;
     w.alignment * wrap_angle(s.robot[2] - s.object[2]).abs()
 }
 
 /// Eq 4.17, the robot's part of C_grid: C9 M(x_r, y_r) (0 in open space).
+#[inline]
 pub fn corridor_robot_cost(c: &CostContext, s: &StepState) -> f64 {
     match c.goal {
         Goal::Open(_) => 0.0,
@@ -400,6 +409,7 @@ pub fn corridor_robot_cost(c: &CostContext, s: &StepState) -> f64 {
 }
 
 /// Eq 4.17, the object's part of C_grid: C10 M(x_o, y_o) (0 in open space).
+#[inline]
 pub fn corridor_object_cost(c: &CostContext, s: &StepState) -> f64 {
     match c.goal {
         Goal::Open(_) => 0.0,
@@ -410,6 +420,7 @@ pub fn corridor_object_cost(c: &CostContext, s: &StepState) -> f64 {
 }
 
 /// Eq 4.18: C_a,grid = C11 |θ_o − θ_path| (0 in open space).
+#[inline]
 pub fn path_heading_cost(c: &CostContext, s: &StepState) -> f64 {
     let (w, goal) = (c.weights, c.goal);
     match goal {
@@ -466,6 +477,7 @@ fn footprint_hits(pose: [f64; 3], hx: f64, hy: f64, blocked: impl Fn([f64; 2]) -
 /// towards the outside of a turn then finds every move forward "in collision" and stands still.
 /// (A graded form of the circle check, by how far points reach past M = 0.85, did worse in
 /// environment 1: 4 of 8 runs against 8 of 8.)
+#[inline]
 pub fn corridor_exit_cost(c: &CostContext, s: &StepState) -> f64 {
     let (w, g, goal) = (c.weights, c.geometry, c.goal);
     let Goal::Corridor(_, f) = goal else {

@@ -40,6 +40,32 @@ pub enum EpisodeEnd {
     Timeout,
 }
 
+impl EpisodeRules {
+    /// Checks that the rules can end an episode: a positive goal tolerance and time limit,
+    /// a stall radius of at least 0 (all finite).
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.time_limit.is_finite() && self.time_limit > 0.0) {
+            return Err(format!(
+                "time_limit ({} s) must be a positive number of seconds",
+                self.time_limit
+            ));
+        }
+        if !(self.goal_tolerance.is_finite() && self.goal_tolerance > 0.0) {
+            return Err(format!(
+                "goal_tolerance ({} m) must be finite and > 0",
+                self.goal_tolerance
+            ));
+        }
+        if !(self.stall_radius.is_finite() && self.stall_radius >= 0.0) {
+            return Err(format!(
+                "stall_radius ({} m) must be finite and >= 0",
+                self.stall_radius
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl EpisodeEnd {
     /// The name results and events use: "reached", "stalled", "timeout".
     pub fn as_str(self) -> &'static str {

@@ -101,18 +101,16 @@ pub async fn run_service(
         }
         Err(e) => return Err(e).with_context(|| format!("loading {}", args.model.display())),
     };
-    if !(args.time_limit.is_finite() && args.time_limit > 0.0) {
-        anyhow::bail!(
-            "--time-limit {} must be a positive number of seconds",
-            args.time_limit
-        );
-    }
+    let rules = episode::EpisodeRules {
+        time_limit: args.time_limit,
+        ..episode::EpisodeRules::default()
+    };
+    rules
+        .validate()
+        .map_err(|e| anyhow::anyhow!("episode rules (--time-limit): {e}"))?;
     let cfg = service::ServiceConfig {
         mppi: config_from_args(args)?,
-        rules: episode::EpisodeRules {
-            time_limit: args.time_limit,
-            ..episode::EpisodeRules::default()
-        },
+        rules,
         remote_model: args.remote_model.clone(),
         goal: args.goal,
         state_timeout: 0.25,

@@ -232,21 +232,13 @@ impl CallbackSubscriber {
 /// bumps a version, so a loop can tell a new value from the one it already used.
 pub struct Latest<T> {
     slot: Arc<std::sync::Mutex<(u64, Option<T>)>>,
-    subscriber: Option<CallbackSubscriber>,
+    _subscriber: CallbackSubscriber,
 }
 
 impl<T: Clone + Send + 'static> Latest<T> {
-    /// A slot holding `initial` (version 0) and no subscription yet.
-    pub fn new(initial: Option<T>) -> Self {
-        Latest {
-            slot: Arc::new(std::sync::Mutex::new((0, initial))),
-            subscriber: None,
-        }
-    }
-
-    /// Subscribes to messages of type `M` on `key`; each one that `extract` maps to `Some`
-    /// becomes the latest value (`None` keeps what was there). Bad payloads are dropped and
-    /// counted as by [`CallbackSubscriber`].
+    /// Subscribes to messages of type `M` on `key`, starting from `initial` (version 0); each
+    /// message that `extract` maps to `Some` becomes the latest value (`None` keeps what was
+    /// there). Bad payloads are dropped and counted as by [`CallbackSubscriber`].
     pub async fn subscribe<M, F>(
         session: &Session,
         key: String,
@@ -257,20 +249,21 @@ impl<T: Clone + Send + 'static> Latest<T> {
         M: prost::Message + Default + Validate + Named,
         F: Fn(Received<M>) -> Option<T> + Send + Sync + 'static,
     {
-        let mut latest = Latest::new(initial);
-        let sink = latest.slot.clone();
-        latest.subscriber = Some(
-            CallbackSubscriber::declare(session, key, move |r: Received<M>| {
-                if let Some(v) = extract(r) {
-                    if let Ok(mut s) = sink.lock() {
-                        s.0 += 1;
-                        s.1 = Some(v);
-                    }
+        let slot = Arc::new(std::sync::Mutex::new((0, initial)));
+        let sink = slot.clone();
+        let subscriber = CallbackSubscriber::declare(session, key, move |r: Received<M>| {
+            if let Some(v) = extract(r) {
+                if let Ok(mut s) = sink.lock() {
+                    s.0 += 1;
+                    s.1 = Some(v);
                 }
-            })
-            .await?,
-        );
-        Ok(latest)
+            }
+        })
+        .await?;
+        Ok(Latest {
+            slot,
+            _subscriber: subscriber,
+        })
     }
 
     /// The latest value (a clone).
@@ -284,13 +277,6 @@ impl<T: Clone + Send + 'static> Latest<T> {
             .lock()
             .map(|s| (s.0, s.1.clone()))
             .unwrap_or((0, None))
-    }
-
-    /// Messages dropped because they did not decode or validate.
-    pub fn dropped(&self) -> u64 {
-        self.subscriber
-            .as_ref()
-            .map_or(0, CallbackSubscriber::dropped)
     }
 }
 

@@ -50,8 +50,6 @@ pub struct Replanner {
     pub plans: usize,
     /// Plans that found no path.
     pub no_path: usize,
-    /// The last planning error, if the last attempt failed.
-    pub last_error: Option<PlanError>,
 }
 
 impl Replanner {
@@ -64,7 +62,6 @@ impl Replanner {
             on_no_path,
             plans: 0,
             no_path: 0,
-            last_error: None,
         }
     }
 
@@ -102,7 +99,6 @@ impl Replanner {
             Ok(f) => {
                 let field = Arc::new(f);
                 self.corridor = Some(field.clone());
-                self.last_error = None;
                 Replan::Planned { reason, field }
             }
             Err(error) => {
@@ -110,7 +106,6 @@ impl Replanner {
                 if self.on_no_path == OnNoPath::Drop {
                     self.corridor = None;
                 }
-                self.last_error = Some(error.clone());
                 Replan::NoPath { reason, error }
             }
         }

@@ -731,7 +731,7 @@ async fn bench_mppi(dir: &Path, reps: usize, horizons: &[usize]) -> Result<MppiB
                 ..MppiConfig::default()
             },
             world.robot.limits,
-            push_models::world::PushGeometry::default(),
+            world.push_geometry(),
         );
         let _ = push_controller::controller::plan_in_process(
             &mut mppi, &ensemble, &robot, &object, goal, substeps,
@@ -766,7 +766,7 @@ async fn bench_mppi(dir: &Path, reps: usize, horizons: &[usize]) -> Result<MppiB
                 ..MppiConfig::default()
             },
             world.robot.limits,
-            push_models::world::PushGeometry::default(),
+            world.push_geometry(),
         );
         let mut times = Vec::new();
         for i in 0..=reps {
