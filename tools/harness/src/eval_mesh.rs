@@ -71,7 +71,11 @@ pub async fn run_episode_mesh(
         },
         remote_model: None,
         goal: None,
-        state_timeout: 0.25,
+        // In lockstep the simulator waits for the controller, so a state's wall-clock age says
+        // nothing about the robot: a cycle slowed by a loaded machine must not turn into a stop
+        // command (which the simulator would then execute, and the run would no longer be the
+        // in-process one). The real-time stack keeps the 0.25 s of the base's own timeout.
+        state_timeout: 2.0,
         substeps: world.physics.substeps as usize,
         limits: world.robot.limits,
         geometry: world.push_geometry(),
