@@ -3,7 +3,7 @@
 //! and compare with the recorded poses.
 
 use crate::dataset::{angle_error, Sample, Trajectory};
-use crate::ensemble::Ensemble;
+use crate::inference::Predictor;
 use crate::kinematics::RobotLimits;
 use crate::rollout::{rollout, RolloutSpec};
 use crate::types::{Pose2, UnicycleCommand};
@@ -58,9 +58,63 @@ pub fn open_loop_errors(
         .collect()
 }
 
+/// How far apart two predictors' object positions are, per step ahead.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StepGap {
+    /// Steps ahead.
+    pub step: usize,
+    /// Mean distance, mm.
+    pub mean_mm: f64,
+    /// Largest distance, mm.
+    pub max_mm: f64,
+    /// Windows compared.
+    pub count: usize,
+}
+
+/// The gap between predictors `a` and `b` on the windows of [`open_loop_errors`] (every start
+/// sample, the recorded commands): e.g. a reduced-precision network against f32.
+pub fn open_loop_gap(
+    segments: &[Trajectory],
+    horizon: usize,
+    mut a: impl FnMut(&Sample, &[UnicycleCommand]) -> Vec<Pose2>,
+    mut b: impl FnMut(&Sample, &[UnicycleCommand]) -> Vec<Pose2>,
+) -> Vec<StepGap> {
+    let mut sum = vec![0.0; horizon];
+    let mut max = vec![0.0f64; horizon];
+    let mut count = vec![0usize; horizon];
+    for seg in segments {
+        let n = seg.samples.len();
+        for start in 0..n.saturating_sub(1) {
+            let steps = horizon.min(n - 1 - start);
+            let commands: Vec<UnicycleCommand> = seg.samples[start..start + steps]
+                .iter()
+                .map(|s| s.command)
+                .collect();
+            let (pa, pb) = (
+                a(&seg.samples[start], &commands),
+                b(&seg.samples[start], &commands),
+            );
+            for (j, (x, y)) in pa.iter().zip(&pb).take(steps).enumerate() {
+                let d = x.distance(y) * 1e3;
+                sum[j] += d;
+                max[j] = max[j].max(d);
+                count[j] += 1;
+            }
+        }
+    }
+    (0..horizon)
+        .map(|j| StepGap {
+            step: j + 1,
+            mean_mm: sum[j] / count[j].max(1) as f64,
+            max_mm: max[j],
+            count: count[j],
+        })
+        .collect()
+}
+
 /// The ensemble as an open-loop predictor: robot by kinematics, object by the ensemble mean.
 pub fn ensemble_predictor<'a>(
-    ensemble: &'a Ensemble,
+    predictor: &'a Predictor,
     dt: f64,
     substeps: usize,
     limits: RobotLimits,
@@ -77,7 +131,7 @@ pub fn ensemble_predictor<'a>(
             .iter()
             .flat_map(|c| [c.v as f32, c.omega as f32])
             .collect();
-        let out = rollout(ensemble, &start.robot, &start.object, &controls, &spec);
+        let out = rollout(predictor, &start.robot, &start.object, &controls, &spec);
         out.object_mean
             .chunks_exact(3)
             .map(|p| Pose2::new(p[0] as f64, p[1] as f64, p[2] as f64))

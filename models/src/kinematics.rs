@@ -139,6 +139,249 @@ pub fn step_robot(
     next
 }
 
+/// sin δ and cos δ: Taylor series to δ⁹ / δ¹⁰ for |δ| ≤ 0.05 (exact to rounding there, a
+/// fraction of `sin_cos`'s cost), `sin_cos` beyond.
+fn small_sin_cos(d: f64) -> (f64, f64) {
+    if d.abs() > 0.05 {
+        return d.sin_cos();
+    }
+    let d2 = d * d;
+    let sin = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0))));
+    let cos = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)));
+    (sin, cos)
+}
+
+/// (sin(θ + δ), cos(θ + δ)) from (sin θ, cos θ): the angle-addition formulas.
+fn rotate_sin_cos((s, c): (f64, f64), d: f64) -> (f64, f64) {
+    let (sd, cd) = small_sin_cos(d);
+    (s * cd + c * sd, c * cd - s * sd)
+}
+
+/// Wraps an angle that is at most one turn outside (−π, π] back into it.
+fn wrap_near(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    if a > PI {
+        a - TAU
+    } else if a <= -PI {
+        a + TAU
+    } else {
+        a
+    }
+}
+
+/// Advances the robot over one control period `dt` of `substeps` equal substeps under a held
+/// velocity command: what [`step_robot`] computes `substeps` times over `dt / substeps` (the
+/// tracking action, then RK4 of Eq 3.1, or the exact arc once the velocities are at the
+/// command), with the heading's sine and cosine carried from stage to stage and substep to
+/// substep by rotation through small angles: one `sin_cos` per period instead of four per RK4
+/// substep. Agrees with the repeated [`step_robot`] to rounding (tested to 1e-9 m); the rollouts'
+/// robot model.
+pub fn step_robot_period(
+    state: &RobotState,
+    cmd: UnicycleCommand,
+    limits: &RobotLimits,
+    dt: f64,
+    substeps: usize,
+) -> RobotState {
+    let n = substeps.max(1);
+    let h = dt / n as f64;
+    let target = limits.clamp_command(cmd);
+    let (mut x, mut y, mut th) = (state.pose.x, state.pose.y, state.pose.theta);
+    let (mut v, mut w) = (state.v, state.omega);
+    let mut sc = th.sin_cos();
+    for _ in 0..n {
+        let a = ((target.v - v) / h).clamp(-limits.accel_max, limits.accel_max);
+        let xi = ((target.omega - w) / h).clamp(-limits.alpha_max, limits.alpha_max);
+        let (s, c) = sc;
+        let dth;
+        if a == 0.0 && xi == 0.0 {
+            // The exact arc at constant v, ω (crate::geometry::integrate_body_twist, vy = 0).
+            dth = w * h;
+            let (bx, by) = if dth.abs() < 1e-9 {
+                (v * h, 0.5 * v * w * h * h)
+            } else {
+                let (sd, cd) = small_sin_cos(dth);
+                (sd * v / w, (1.0 - cd) * v / w)
+            };
+            x += c * bx - s * by;
+            y += s * bx + c * by;
+        } else {
+            // RK4 with the action held (rk4_step): the stages' headings θ + h/2 ω, θ + h/2 ω₂,
+            // θ + h ω₂ with ω₂ = ω + h/2 ξ.
+            let (v2, w2) = (v + h / 2.0 * a, w + h / 2.0 * xi);
+            let (v4, w4) = (v + h * a, w + h * xi);
+            let (s2, c2) = rotate_sin_cos(sc, h / 2.0 * w);
+            let (s3, c3) = rotate_sin_cos(sc, h / 2.0 * w2);
+            let (s4, c4) = rotate_sin_cos(sc, h * w2);
+            x += h / 6.0 * (v * c + 2.0 * (v2 * c2) + 2.0 * (v2 * c3) + v4 * c4);
+            y += h / 6.0 * (v * s + 2.0 * (v2 * s2) + 2.0 * (v2 * s3) + v4 * s4);
+            dth = h / 6.0 * (w + 2.0 * w2 + 2.0 * w2 + w4);
+            v += h / 6.0 * (a + 2.0 * a + 2.0 * a + a);
+            w += h / 6.0 * (xi + 2.0 * xi + 2.0 * xi + xi);
+            if (v - target.v).abs() < 1e-12 {
+                v = target.v;
+            }
+            if (w - target.omega).abs() < 1e-12 {
+                w = target.omega;
+            }
+        }
+        th = wrap_near(th + dth);
+        sc = rotate_sin_cos(sc, dth);
+    }
+    let mut out = RobotState::default();
+    out.pose.x = x;
+    out.pose.y = y;
+    out.pose.theta = if th.is_finite() { th } else { wrap_angle(th) };
+    out.v = v;
+    out.omega = w;
+    out
+}
+
+/// Robots advanced together, [`LANES`] at a time.
+const LANES: usize = 8;
+
+/// Advances every robot `robots[i]` over one control period under its command `commands[i]`:
+/// [`step_robot_period`] for each, computed [`LANES`] robots at a time in vector lanes (RK4 on
+/// every substep, also where the velocities already are at the command and `step_robot` takes
+/// the exact arc: RK4's error on a constant-velocity arc over a substep is below 1e-15 m). A
+/// robot whose heading turns by more than 0.04 rad in a substep goes alone. Each robot's result
+/// depends on its own state and command only (the last group is padded), and agrees with the
+/// simulator's substeps to 1e-9 m (tested); the rollouts' robot model.
+pub fn step_robots_period(
+    robots: &mut [RobotState],
+    commands: &[UnicycleCommand],
+    limits: &RobotLimits,
+    dt: f64,
+    substeps: usize,
+) {
+    let n = robots.len().min(commands.len());
+    for start in (0..n).step_by(LANES) {
+        let end = (start + LANES).min(n);
+        let mut group = [robots[start]; LANES];
+        let mut cmds = [commands[start]; LANES];
+        group[..end - start].copy_from_slice(&robots[start..end]);
+        cmds[..end - start].copy_from_slice(&commands[start..end]);
+        let ok = step_lanes_dispatch(&mut group, &cmds, limits, dt, substeps);
+        for l in 0..end - start {
+            robots[start + l] = if ok[l] {
+                group[l]
+            } else {
+                step_robot_period(&robots[start + l], cmds[l], limits, dt, substeps)
+            };
+        }
+    }
+}
+
+/// [`step_lanes`] compiled for AVX-512 where the CPU has it.
+#[allow(unsafe_code)]
+fn step_lanes_dispatch(
+    group: &mut [RobotState; LANES],
+    cmds: &[UnicycleCommand; LANES],
+    limits: &RobotLimits,
+    dt: f64,
+    substeps: usize,
+) -> [bool; LANES] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f")]
+        fn step_lanes_avx512(
+            group: &mut [RobotState; LANES],
+            cmds: &[UnicycleCommand; LANES],
+            limits: &RobotLimits,
+            dt: f64,
+            substeps: usize,
+        ) -> [bool; LANES] {
+            step_lanes(group, cmds, limits, dt, substeps)
+        }
+        if is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked on the line above).
+            return unsafe { step_lanes_avx512(group, cmds, limits, dt, substeps) };
+        }
+    }
+    step_lanes(group, cmds, limits, dt, substeps)
+}
+
+/// One period for [`LANES`] robots in lanes; false for a lane whose heading turns too fast for
+/// the small-angle series (its result is not to be used).
+#[inline(always)]
+fn step_lanes(
+    group: &mut [RobotState; LANES],
+    cmds: &[UnicycleCommand; LANES],
+    limits: &RobotLimits,
+    dt: f64,
+    substeps: usize,
+) -> [bool; LANES] {
+    let n = substeps.max(1);
+    let h = dt / n as f64;
+    let inv_h = 1.0 / h;
+    let mut x = [0.0; LANES];
+    let mut y = [0.0; LANES];
+    let mut th = [0.0; LANES];
+    let mut v = [0.0; LANES];
+    let mut w = [0.0; LANES];
+    let mut s = [0.0; LANES];
+    let mut c = [0.0; LANES];
+    let mut tv = [0.0; LANES];
+    let mut tw = [0.0; LANES];
+    let mut ok = [true; LANES];
+    for l in 0..LANES {
+        let t = limits.clamp_command(cmds[l]);
+        // |ω| moves from the start towards the command: the largest turn per substep.
+        ok[l] = h * group[l].omega.abs().max(t.omega.abs()) <= 0.04;
+        (x[l], y[l], th[l]) = (group[l].pose.x, group[l].pose.y, group[l].pose.theta);
+        (v[l], w[l]) = (group[l].v, group[l].omega);
+        (s[l], c[l]) = th[l].sin_cos();
+        (tv[l], tw[l]) = (t.v, t.omega);
+    }
+    let series = |d: f64| {
+        let d2 = d * d;
+        (
+            d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0)))),
+            1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0))),
+        )
+    };
+    for _ in 0..n {
+        for l in 0..LANES {
+            let a = ((tv[l] - v[l]) * inv_h).clamp(-limits.accel_max, limits.accel_max);
+            let xi = ((tw[l] - w[l]) * inv_h).clamp(-limits.alpha_max, limits.alpha_max);
+            let (v2, w2) = (v[l] + h / 2.0 * a, w[l] + h / 2.0 * xi);
+            let (v4, w4) = (v[l] + h * a, w[l] + h * xi);
+            let rot = |d: f64| {
+                let (sd, cd) = series(d);
+                (s[l] * cd + c[l] * sd, c[l] * cd - s[l] * sd)
+            };
+            let (s2, c2) = rot(h / 2.0 * w[l]);
+            let (s3, c3) = rot(h / 2.0 * w2);
+            let (s4, c4) = rot(h * w2);
+            x[l] += h / 6.0 * (v[l] * c[l] + 2.0 * (v2 * c2) + 2.0 * (v2 * c3) + v4 * c4);
+            y[l] += h / 6.0 * (v[l] * s[l] + 2.0 * (v2 * s2) + 2.0 * (v2 * s3) + v4 * s4);
+            let dth = h / 6.0 * (w[l] + 2.0 * w2 + 2.0 * w2 + w4);
+            let (nv, nw) = (v[l] + h * a, w[l] + h * xi);
+            v[l] = if (nv - tv[l]).abs() < 1e-12 {
+                tv[l]
+            } else {
+                nv
+            };
+            w[l] = if (nw - tw[l]).abs() < 1e-12 {
+                tw[l]
+            } else {
+                nw
+            };
+            let (sd, cd) = series(dth);
+            (s[l], c[l]) = (s[l] * cd + c[l] * sd, c[l] * cd - s[l] * sd);
+            th[l] = wrap_near(th[l] + dth);
+        }
+    }
+    for l in 0..LANES {
+        group[l].pose.x = x[l];
+        group[l].pose.y = y[l];
+        group[l].pose.theta = th[l];
+        group[l].v = v[l];
+        group[l].omega = w[l];
+    }
+    ok
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -191,5 +434,108 @@ mod tests {
         assert!((s.omega + 0.2).abs() < 1e-12, "α_max 2 rad/s² for 0.1 s");
         let clamped = lim.clamp_command(UnicycleCommand::new(-1.0, 9.0));
         assert_eq!(clamped, UnicycleCommand::new(0.0, 0.5));
+    }
+
+    #[test]
+    fn a_period_at_once_is_the_simulators_substeps_to_1e_9_m() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(7);
+        let lim = RobotLimits::default();
+        for episode in 0..200 {
+            let mut a = RobotState {
+                pose: Pose2::new(
+                    0.0,
+                    0.0,
+                    rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+                ),
+                v: rng.random_range(0.0..0.5),
+                omega: rng.random_range(-0.5..0.5),
+            };
+            let mut b = a;
+            // Held commands and repeated ones (the exact arc), across the ±π seam.
+            for step in 0..60 {
+                let cmd = if step % 3 == 0 && episode % 2 == 0 {
+                    UnicycleCommand::new(a.v, a.omega)
+                } else {
+                    UnicycleCommand::new(rng.random_range(-0.2..0.7), rng.random_range(-1.5..1.5))
+                };
+                for _ in 0..12 {
+                    a = step_robot(&a, cmd, &lim, 0.1 / 12.0);
+                }
+                b = step_robot_period(&b, cmd, &lim, 0.1, 12);
+                let d = (a.pose.x - b.pose.x).hypot(a.pose.y - b.pose.y);
+                let dth = wrap_angle(a.pose.theta - b.pose.theta).abs();
+                assert!(
+                    d < 1e-9 && dth < 1e-9,
+                    "episode {episode} step {step}: {d} m, {dth} rad"
+                );
+                assert!((a.v - b.v).abs() < 1e-12 && (a.omega - b.omega).abs() < 1e-12);
+                assert!(
+                    b.pose.theta > -std::f64::consts::PI && b.pose.theta <= std::f64::consts::PI
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn robots_in_lanes_are_the_simulators_substeps_to_1e_9_m() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(11);
+        let lim = RobotLimits::default();
+        // 8 lanes twice and a remainder of 5; one robot that turns fast (one by one).
+        let n = 21;
+        let mut sim: Vec<RobotState> = (0..n)
+            .map(|i| RobotState {
+                pose: Pose2::new(0.0, 0.0, rng.random_range(-3.0..3.0)),
+                v: rng.random_range(0.0..0.5),
+                omega: if i == 3 {
+                    6.0
+                } else {
+                    rng.random_range(-0.5..0.5)
+                },
+            })
+            .collect();
+        let mut lanes = sim.clone();
+        for step in 0..50 {
+            let cmds: Vec<UnicycleCommand> = (0..n)
+                .map(|i| {
+                    if step % 4 == 0 {
+                        UnicycleCommand::new(sim[i].v, sim[i].omega)
+                    } else {
+                        UnicycleCommand::new(
+                            rng.random_range(-0.2..0.7),
+                            rng.random_range(-1.0..1.0),
+                        )
+                    }
+                })
+                .collect();
+            for (r, c) in sim.iter_mut().zip(&cmds) {
+                for _ in 0..12 {
+                    *r = step_robot(r, *c, &lim, 0.1 / 12.0);
+                }
+            }
+            step_robots_period(&mut lanes, &cmds, &lim, 0.1, 12);
+            for (i, (a, b)) in sim.iter().zip(&lanes).enumerate() {
+                let d = (a.pose.x - b.pose.x).hypot(a.pose.y - b.pose.y);
+                let dth = wrap_angle(a.pose.theta - b.pose.theta).abs();
+                assert!(
+                    d < 1e-9 && dth < 1e-9,
+                    "robot {i} step {step}: {d} m, {dth} rad"
+                );
+                assert!((a.v - b.v).abs() < 1e-12 && (a.omega - b.omega).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn small_angle_sine_and_cosine_are_exact_to_rounding() {
+        for i in -100..=100 {
+            let d = i as f64 * 0.0006;
+            let (s, c) = small_sin_cos(d);
+            assert!(
+                (s - d.sin()).abs() < 1e-16 && (c - d.cos()).abs() < 1e-16,
+                "{d}"
+            );
+        }
     }
 }

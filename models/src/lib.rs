@@ -13,6 +13,8 @@
 //! - [`world`]: world files (TOML over the embedded default world): the robot and object
 //!   geometry and limits, variability, physics settings, LiDAR, obstacles, starts. The one
 //!   definition the simulator, the controllers, the planner and the model server read.
+//! - [`inference`]: the ensemble packed for batched prediction (AVX-512 f32 or bf16 kernels,
+//!   portable fallback), the rollouts' hot path.
 //! - [`stats`]: percentiles and a bounded sample window for timing figures.
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
@@ -24,6 +26,7 @@ pub mod evaluation;
 pub mod frames;
 pub mod geometry;
 pub mod grid;
+pub mod inference;
 pub mod kinematics;
 pub mod network;
 pub mod quasistatic;

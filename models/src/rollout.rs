@@ -4,9 +4,9 @@
 //! prediction is reported beside it. The model server and in-process controllers call the same code.
 
 use crate::dataset::{delta_from_output, input_features, INPUT_DIM, OUTPUT_DIM};
-use crate::ensemble::{Ensemble, PredictScratch};
 use crate::frames::{apply_world_delta, object_delta_to_world};
-use crate::kinematics::{step_robot, RobotLimits};
+use crate::inference::{Predictor, PredictorScratch};
+use crate::kinematics::{step_robots_period, RobotLimits};
 use crate::types::{ObjectState, RobotState, UnicycleCommand};
 use rayon::prelude::*;
 
@@ -39,8 +39,11 @@ pub struct RolloutOutput {
     pub robot: Vec<f32>,
 }
 
+/// Variances the rollout reports: those of the (x, y, θ) change.
+const VAR_DIMS: usize = 3;
+
 fn rollout_chunk(
-    ensemble: &Ensemble,
+    predictor: &Predictor,
     robot0: &RobotState,
     object0: &ObjectState,
     controls: &[f32],
@@ -57,8 +60,7 @@ fn rollout_chunk(
     };
     let mut inputs = vec![0.0f32; k * INPUT_DIM];
     let (mut mean, mut var) = (Vec::new(), Vec::new());
-    let mut buf = PredictScratch::default();
-    let sub_dt = spec.dt / spec.substeps.max(1) as f64;
+    let mut buf = PredictorScratch::default();
     let mut commands = vec![UnicycleCommand::STOP; k];
     for t in 0..t_len {
         for i in 0..k {
@@ -72,20 +74,17 @@ fn rollout_chunk(
                 &commands[i],
             ));
         }
-        ensemble.predict_batch(&inputs, k, &mut buf, &mut mean, &mut var);
+        predictor.predict_batch(&inputs, k, VAR_DIMS, &mut buf, &mut mean, &mut var);
+        step_robots_period(&mut robots, &commands, &spec.limits, spec.dt, spec.substeps);
         for i in 0..k {
-            let cmd = commands[i];
             let th = objects[i].pose.theta;
             let d = object_delta_to_world(
                 &delta_from_output(&mean[i * OUTPUT_DIM..(i + 1) * OUTPUT_DIM]),
                 th,
             );
             objects[i] = apply_world_delta(&objects[i], &d);
-            for _ in 0..spec.substeps.max(1) {
-                robots[i] = step_robot(&robots[i], cmd, &spec.limits, sub_dt);
-            }
             let o = (i * t_len + t) * 3;
-            let v = &var[i * OUTPUT_DIM..];
+            let v = &var[i * VAR_DIMS..];
             let (s, c2) = th.sin_cos();
             out.object_mean[o] = objects[i].pose.x as f32;
             out.object_mean[o + 1] = objects[i].pose.y as f32;
@@ -105,7 +104,7 @@ fn rollout_chunk(
 /// split evenly over the worker threads. Each sample's result depends only on its own controls
 /// (every row of a batched product is computed the same way), so the split does not change it.
 pub fn rollout(
-    ensemble: &Ensemble,
+    predictor: &Predictor,
     robot0: &RobotState,
     object0: &ObjectState,
     controls: &[f32],
@@ -116,7 +115,7 @@ pub fn rollout(
     let chunk = spec.samples.div_ceil(threads).max(MIN_CHUNK);
     let chunks: Vec<RolloutOutput> = controls[..spec.samples * per_sample]
         .par_chunks(chunk * per_sample)
-        .map(|c| rollout_chunk(ensemble, robot0, object0, c, spec, c.len() / per_sample))
+        .map(|c| rollout_chunk(predictor, robot0, object0, c, spec, c.len() / per_sample))
         .collect();
     let mut out = RolloutOutput::default();
     for c in chunks {
@@ -133,7 +132,7 @@ mod tests {
     use crate::network::{Dense, Member, Normalizer};
     use crate::types::Pose2;
 
-    fn tiny_ensemble() -> Ensemble {
+    fn tiny_ensemble() -> Predictor {
         let layer = |i: usize, o: usize, s: f32| Dense {
             inputs: i,
             outputs: o,
@@ -151,14 +150,15 @@ mod tests {
             mean: vec![0.0; d],
             std: vec![1.0; d],
         };
-        Ensemble {
+        let e = crate::ensemble::Ensemble {
             members: vec![member.clone(), member],
             input_norm: norm(INPUT_DIM),
             output_norm: Normalizer {
                 mean: vec![0.0; OUTPUT_DIM],
                 std: vec![0.01; OUTPUT_DIM],
             },
-        }
+        };
+        Predictor::new(&e, crate::inference::Precision::F32)
     }
 
     #[test]

@@ -266,6 +266,7 @@ fn every_message_round_trips() {
         v_max: 0.3,
         sample_count: 512,
         horizon: 40,
+        fallbacks: 2,
     });
     round_trip(EpisodeEvent {
         header: header(),

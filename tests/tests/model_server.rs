@@ -71,6 +71,9 @@ async fn remote_rollout_equals_the_in_process_one_bit_for_bit() {
     use push_models::{ObjectState, Pose2, RobotState};
     let (ensemble, _) = push_models::ensemble::load(std::path::Path::new(MODEL_DIR))
         .unwrap_or_else(|e| panic!("{e}"));
+    // The server's default precision (f32) on this CPU's kernels.
+    let predictor =
+        push_models::inference::Predictor::new(&ensemble, push_models::inference::Precision::F32);
     // The server's own world is the default one (12 substeps, 0.5 m/s).
     let (_server, session) = start_model_server().await;
     let robot = RobotState {
@@ -104,7 +107,7 @@ async fn remote_rollout_equals_the_in_process_one_bit_for_bit() {
                 ..RobotLimits::default()
             },
         };
-        let local = rollout(&ensemble, &robot, &object, &controls, &spec);
+        let local = rollout(&predictor, &robot, &object, &controls, &spec);
         let request = push_node::convert::rollout_request_to_msg(
             msg::Header::default(),
             "sim-box",

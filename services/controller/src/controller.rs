@@ -218,6 +218,8 @@ pub struct Mppi {
     corridor: Option<Arc<CorridorField>>,
     /// The limits of the last [`sample`](Self::sample), which its update clamps to as well.
     cycle_limits: RobotLimits,
+    /// Samples the cycles draw now (at most `config.samples`; fewer when a deadline asks).
+    samples: usize,
 }
 
 impl Mppi {
@@ -237,7 +239,25 @@ impl Mppi {
             terms: vec![[0.0; RUNNING + 1]; config.samples],
             corridor: None,
             cycle_limits: limits,
+            samples: config.samples,
         }
+    }
+
+    /// Samples K the next cycles draw: at most the configured K, at least 1 (anytime MPPI: a
+    /// cycle that would overrun its deadline draws fewer).
+    pub fn set_samples(&mut self, k: usize) {
+        self.samples = k.clamp(1, self.config.samples);
+    }
+
+    /// Samples K the cycles draw now.
+    pub fn samples(&self) -> usize {
+        self.samples
+    }
+
+    /// Keeps only the first `k` of the samples just drawn for this cycle's rollout and update
+    /// (a late cycle's fallback rolls out fewer; sample 0, the nominal sequence, always stays).
+    pub fn truncate_cycle(&mut self, k: usize) {
+        self.samples = k.clamp(1, self.samples);
     }
 
     /// The pushing corridor the clutter terms use (Eq 4.16–4.18); `None`: open space.
@@ -284,7 +304,7 @@ impl Mppi {
     /// Rollout shape for a backend.
     pub fn spec(&self, substeps: usize) -> RolloutSpec {
         RolloutSpec {
-            samples: self.config.samples,
+            samples: self.samples,
             horizon: self.config.horizon,
             dt: self.config.dt,
             substeps,
@@ -303,7 +323,7 @@ impl Mppi {
     /// the box at `object` and returns them (K × T × 2, [v, ω]); the clamped noise and the limits
     /// are kept for [`update`](Self::update).
     pub fn sample(&mut self, object: &ObjectState) -> &[f32] {
-        let (k, t) = (self.config.samples, self.config.horizon);
+        let (k, t) = (self.samples, self.config.horizon);
         let std = [
             self.config.sigma[0].max(0.0).sqrt(),
             self.config.sigma[1].max(0.0).sqrt(),
@@ -339,12 +359,12 @@ impl Mppi {
                 self.controls[o + 1] = u.omega as f32;
             }
         }
-        &self.controls
+        &self.controls[..k * t * 2]
     }
 
-    /// The controls of the last [`sample`](Self::sample).
+    /// The controls of the last [`sample`](Self::sample) (K × T × 2).
     pub fn sampled(&self) -> &[f32] {
-        &self.controls
+        &self.controls[..self.samples * self.config.horizon * 2]
     }
 
     /// Scores the rollouts of the sampled controls, updates the sequence (Eq 4.7), shifts it for
@@ -355,7 +375,7 @@ impl Mppi {
         rollout: &RolloutOutput,
         goal: [f64; 2],
     ) -> CycleReport {
-        let (k, t) = (self.config.samples, self.config.horizon);
+        let (k, t) = (self.samples, self.config.horizon);
         let w = self.config.weights;
         let corridor = self.corridor.clone();
         let goal = match corridor.as_deref() {
@@ -405,7 +425,7 @@ impl Mppi {
             self.costs[i] = sum.iter().sum();
         }
         let (best, min_cost) =
-            self.costs
+            self.costs[..k]
                 .iter()
                 .copied()
                 .enumerate()
@@ -414,8 +434,7 @@ impl Mppi {
                     |a, (i, c)| if c < a.1 { (i, c) } else { a },
                 );
         let lambda = self.config.lambda.max(1e-9);
-        let mut weights: Vec<f64> = self
-            .costs
+        let mut weights: Vec<f64> = self.costs[..k]
             .iter()
             .map(|c| (-(c - min_cost) / lambda).exp())
             .collect();
@@ -445,7 +464,7 @@ impl Mppi {
         }
         let terms = (0..=RUNNING)
             .map(|n| {
-                let vals = self.terms.iter().map(|t| t[n]);
+                let vals = self.terms[..k].iter().map(|t| t[n]);
                 let (mut mn, mut mx, mut sum) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
                 for v in vals {
                     mn = mn.min(v);
@@ -499,8 +518,8 @@ pub trait Controller: Send {
 pub struct MppiController<'a> {
     /// The controller.
     pub mppi: Mppi,
-    /// The model.
-    pub ensemble: &'a push_models::ensemble::Ensemble,
+    /// The model, packed for inference.
+    pub predictor: &'a push_models::inference::Predictor,
     /// Kinematic substeps.
     pub substeps: usize,
     /// The last cycle's report.
@@ -525,7 +544,7 @@ impl Controller for MppiController<'_> {
     ) -> UnicycleCommand {
         let report = plan_in_process(
             &mut self.mppi,
-            self.ensemble,
+            self.predictor,
             robot,
             object,
             goal,
@@ -544,7 +563,7 @@ impl Controller for MppiController<'_> {
 /// Runs `sample → rollout → update` with an in-process backend.
 pub fn plan_in_process(
     mppi: &mut Mppi,
-    ensemble: &push_models::ensemble::Ensemble,
+    predictor: &push_models::inference::Predictor,
     robot: &RobotState,
     object: &ObjectState,
     goal: [f64; 2],
@@ -552,7 +571,7 @@ pub fn plan_in_process(
 ) -> (CycleReport, RolloutOutput) {
     let spec = mppi.spec(substeps);
     let controls = mppi.sample(object).to_vec();
-    let out = push_models::rollout::rollout(ensemble, robot, object, &controls, &spec);
+    let out = push_models::rollout::rollout(predictor, robot, object, &controls, &spec);
     let report = mppi.update(object, &out, goal);
     (report, out)
 }

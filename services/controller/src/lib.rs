@@ -4,12 +4,14 @@
 //! - [`costs`]: the cost terms Eq 4.8–4.15, one function each.
 //! - [`controller`]: sampling, importance weighting, warm start.
 //! - [`krivic`]: the Krivic et al. baseline behind the same [`controller::Controller`] trait.
+//! - [`deadline`]: anytime MPPI, the samples K a live cycle can afford.
 //! - [`episode`]: when a push is done (goal reached, stalled near the goal, time limit).
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
 pub mod controller;
 pub mod costs;
+pub mod deadline;
 pub mod episode;
 pub mod krivic;
 
@@ -48,6 +50,20 @@ pub struct MppiArgs {
     /// 30 s in open space; Table 5.3's suite uses 90 s).
     #[arg(long, default_value_t = episode::EpisodeRules::default().time_limit)]
     pub time_limit: f64,
+    /// Precision of the in-process network's products: f32, or bf16 where the CPU has
+    /// AVX512-BF16.
+    #[arg(long, default_value = "f32")]
+    pub precision: push_models::inference::Precision,
+    /// A cycle's compute budget as a share of the control period: K shrinks when a cycle takes
+    /// longer and grows back when there is room (anytime MPPI).
+    #[arg(long, default_value_t = deadline::DeadlineConfig::default().budget_share)]
+    pub cycle_budget: f64,
+    /// Fewest samples K the deadline may cut to.
+    #[arg(long, default_value_t = deadline::DeadlineConfig::default().min_samples)]
+    pub min_samples: usize,
+    /// Every cycle draws the configured K, whatever it costs (no anytime MPPI).
+    #[arg(long)]
+    pub fixed_samples: bool,
 }
 
 /// Parses "X,Y".
@@ -93,8 +109,12 @@ pub async fn run_service(
     world: &push_models::world::WorldConfig,
 ) -> anyhow::Result<()> {
     use anyhow::Context;
-    let ensemble = match push_models::ensemble::load(&args.model) {
-        Ok((e, _)) => Some(e),
+    let predictor = match push_models::ensemble::load(&args.model) {
+        Ok((e, _)) => {
+            let p = push_models::inference::Predictor::new(&e, args.precision);
+            tracing::info!(kernel = p.kernel_name(), "in-process inference kernels");
+            Some(p)
+        }
         Err(e) if args.remote_model.is_some() => {
             tracing::warn!(error = %e, "no in-process model: no fallback if the model server stops");
             None
@@ -108,6 +128,15 @@ pub async fn run_service(
     rules
         .validate()
         .map_err(|e| anyhow::anyhow!("episode rules (--time-limit): {e}"))?;
+    let deadline = deadline::DeadlineConfig {
+        adaptive: !args.fixed_samples,
+        budget_share: args.cycle_budget,
+        min_samples: args.min_samples,
+        ..deadline::DeadlineConfig::default()
+    };
+    deadline
+        .validate()
+        .map_err(|e| anyhow::anyhow!("deadline (--cycle-budget, --min-samples): {e}"))?;
     let cfg = service::ServiceConfig {
         mppi: config_from_args(args)?,
         rules,
@@ -117,8 +146,9 @@ pub async fn run_service(
         substeps: world.physics.substeps as usize,
         limits: world.robot.limits,
         geometry: world.push_geometry(),
+        deadline,
     };
-    let stats = service::run(node, cfg, ensemble, push_node::shutdown_signal()).await?;
+    let stats = service::run(node, cfg, predictor, push_node::shutdown_signal()).await?;
     tracing::info!(?stats, "mppi stopped");
     Ok(())
 }

@@ -14,11 +14,12 @@
 //! stands still rather than push blind.
 
 use crate::controller::{CycleReport, Mppi};
+use crate::deadline::{DeadlineConfig, SampleBudget};
 use crate::episode::{EpisodeEnd, EpisodeRules, EpisodeTracker};
 use crate::MppiConfig;
 use push_models::corridor::CorridorConfig;
 use push_models::corridor::CorridorField;
-use push_models::ensemble::Ensemble;
+use push_models::inference::Predictor;
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{rollout, RolloutOutput};
 use push_models::{ObjectState, RobotState, UnicycleCommand};
@@ -52,6 +53,8 @@ pub struct ServiceConfig {
     pub limits: RobotLimits,
     /// Robot and box geometry (the world's).
     pub geometry: push_models::world::PushGeometry,
+    /// The cycle's compute budget and how K adapts to it (anytime MPPI).
+    pub deadline: DeadlineConfig,
 }
 
 /// Where this cycle's rollouts came from.
@@ -74,6 +77,10 @@ pub struct ServiceStats {
     pub fallbacks: u64,
     /// Cycles that stopped the robot because the state was stale or missing.
     pub stale_stops: u64,
+    /// Times the deadline cut K.
+    pub samples_cut: u64,
+    /// Remote replies refused for their shape or values (then served in-process).
+    pub bad_replies: u64,
 }
 
 fn diagnostics(
@@ -85,7 +92,7 @@ fn diagnostics(
     stats: &ServiceStats,
     source: RolloutSource,
 ) -> msg::ControllerDiagnostics {
-    let (k, t) = (mppi.config().samples, mppi.config().horizon);
+    let (k, t) = (mppi.samples(), mppi.config().horizon);
     // Sample i's poses (K × T × 3 values, [k][t][x, y, θ]) as wire poses.
     let poses = |v: &[f32], i: usize| -> Vec<msg::Pose2D> {
         (0..t)
@@ -125,6 +132,7 @@ fn diagnostics(
             .collect(),
         cycle_ms,
         missed_deadlines: stats.missed_deadlines,
+        fallbacks: stats.fallbacks,
         min_cost: report.min_cost,
         effective_samples: report.effective_samples,
         v_max: report.v_max,
@@ -237,6 +245,7 @@ pub struct ControlLoop {
     corridor_version: u64,
     corridor_goal: Option<[f64; 2]>,
     blocked: bool,
+    budget: SampleBudget,
 }
 
 impl ControlLoop {
@@ -256,7 +265,13 @@ impl ControlLoop {
             corridor_version: 0,
             corridor_goal: None,
             blocked: false,
+            budget: SampleBudget::new(cfg.deadline, cfg.mppi.samples),
         }
+    }
+
+    /// The compute budget of a cycle (the deadline K adapts to).
+    pub fn budget(&self) -> Duration {
+        self.period().mul_f64(self.cfg.deadline.budget_share)
     }
 
     /// The control period.
@@ -342,6 +357,7 @@ impl ControlLoop {
         if self.blocked {
             return CycleStep::Stop { event: None };
         }
+        self.mppi.set_samples(self.budget.samples());
         self.mppi.sample(&object);
         CycleStep::Rollout(RolloutJob {
             robot,
@@ -368,22 +384,55 @@ impl ControlLoop {
         )
     }
 
-    /// The model server did not answer: in-process rollouts for this cycle and the next ten.
-    pub fn remote_failed(&mut self) {
+    /// The model server did not answer in time (or answered garbage) and `remaining` is left
+    /// of the cycle: in-process rollouts for this cycle, of as many of the drawn samples as fit
+    /// the time left, and for the next ten cycles.
+    pub fn remote_failed(&mut self, remaining: Duration) {
         self.stats.fallbacks += 1;
         self.remote_down_until = self.stats.cycles + 10;
+        let k = self
+            .budget
+            .fallback_samples(self.mppi.samples(), remaining.as_secs_f64() * 1e3);
+        self.mppi.truncate_cycle(k);
     }
 
-    /// This cycle's rollouts in-process.
-    pub fn rollout_in_process(&self, ensemble: &Ensemble, job: &RolloutJob) -> RolloutOutput {
+    /// Checks a remote reply against this cycle's samples: K × T × 3 finite values in each array
+    /// (a reply of another shape would index out of bounds, a non-finite one would reach the
+    /// command).
+    pub fn check_reply(&mut self, out: &RolloutOutput) -> Result<(), String> {
+        let n = self.mppi.samples() * self.cfg.mppi.horizon * 3;
+        let arrays = [
+            ("object_mean", &out.object_mean),
+            ("object_var", &out.object_var),
+            ("robot", &out.robot),
+        ];
+        for (name, a) in arrays {
+            if a.len() != n {
+                self.stats.bad_replies += 1;
+                return Err(format!("{name} has {} values, expected {n}", a.len()));
+            }
+            if let Some(i) = a.iter().position(|v| !v.is_finite()) {
+                self.stats.bad_replies += 1;
+                return Err(format!("{name}[{i}] is not finite"));
+            }
+        }
+        Ok(())
+    }
+
+    /// This cycle's rollouts in-process (timed: the fallback's estimate of what fits).
+    pub fn rollout_in_process(&mut self, predictor: &Predictor, job: &RolloutJob) -> RolloutOutput {
         let spec = self.mppi.spec(self.cfg.substeps);
-        rollout(
-            ensemble,
+        let start = Instant::now();
+        let out = rollout(
+            predictor,
             &job.robot,
             &job.object,
             self.mppi.sampled(),
             &spec,
-        )
+        );
+        self.budget
+            .observe_local(spec.samples, start.elapsed().as_secs_f64() * 1e3);
+        out
     }
 
     /// Scores the rollouts and updates the sequence: the report holds the command to send now.
@@ -405,6 +454,13 @@ impl ControlLoop {
         if elapsed > self.period() {
             self.stats.missed_deadlines += 1;
         }
+        let cuts = self.budget.shrinks();
+        self.budget.observe(
+            self.mppi.samples(),
+            cycle_ms,
+            self.budget().as_secs_f64() * 1e3,
+        );
+        self.stats.samples_cut += self.budget.shrinks() - cuts;
         diagnostics(
             report,
             out,
@@ -446,12 +502,12 @@ fn episode_event(
 }
 
 /// The driver: the inputs on [`Latest`] slots, a 10 Hz tick, the core's steps, the outputs on
-/// their publishers. Runs until `shutdown` resolves. `ensemble` is the in-process model (required
+/// their publishers. Runs until `shutdown` resolves. `predictor` is the in-process model (required
 /// when `remote_model` is `None`; the fallback otherwise).
 pub async fn run(
     node: &Node,
     cfg: ServiceConfig,
-    ensemble: Option<Ensemble>,
+    predictor: Option<Predictor>,
     shutdown: impl Future<Output = ()>,
 ) -> Result<ServiceStats, NodeError> {
     let states = Latest::subscribe(
@@ -520,7 +576,9 @@ pub async fn run(
             }
             CycleStep::Rollout(job) => job,
         };
-        let budget = period.mul_f64(0.7).saturating_sub(start.elapsed());
+        // The remote reply may take three quarters of the budget; a later one is not waited for,
+        // and the fallback rolls out what fits the rest of the period.
+        let budget = core.budget().mul_f64(0.75).saturating_sub(start.elapsed());
         let mut remote = None;
         if let (Some(model), true) = (&cfg.remote_model, job.remote) {
             let header = msg::Header {
@@ -537,14 +595,23 @@ pub async fn run(
             )
             .await
             {
-                Ok(reply) => remote = Some(rollout_output_from_msg(reply)),
+                Ok(reply) => {
+                    let out = rollout_output_from_msg(reply);
+                    match core.check_reply(&out) {
+                        Ok(()) => remote = Some(out),
+                        Err(e) => {
+                            tracing::warn!(error = %e, "model server reply refused; in-process rollouts for this cycle");
+                            core.remote_failed(period.mul_f64(0.9).saturating_sub(start.elapsed()));
+                        }
+                    }
+                }
                 Err(e) => {
                     tracing::warn!(error = %e, "model server did not answer; in-process rollouts for this cycle");
-                    core.remote_failed();
+                    core.remote_failed(period.mul_f64(0.9).saturating_sub(start.elapsed()));
                 }
             }
         }
-        let (out, source) = match (remote, &ensemble) {
+        let (out, source) = match (remote, &predictor) {
             (Some(o), _) => (o, RolloutSource::Remote),
             (None, Some(e)) => (
                 tokio::task::block_in_place(|| core.rollout_in_process(e, &job)),
@@ -594,6 +661,7 @@ mod tests {
             substeps: 12,
             limits: RobotLimits::default(),
             geometry: push_models::world::PushGeometry::default(),
+            deadline: DeadlineConfig::default(),
         }
     }
 
@@ -746,7 +814,7 @@ mod tests {
             other => panic!("expected a rollout, got {other:?}"),
         };
         assert!(job(&mut core, 1).remote);
-        core.remote_failed();
+        core.remote_failed(Duration::from_millis(50));
         assert_eq!(core.stats().fallbacks, 1);
         for n in 2..11 {
             assert!(!job(&mut core, n).remote, "cycle {n}");
@@ -760,5 +828,133 @@ mod tests {
         );
         assert_eq!(request.controls.len(), 16 * 5 * 2);
         assert!(push_proto::Validate::validate(&request).is_ok());
+    }
+
+    fn zeros(core: &ControlLoop) -> RolloutOutput {
+        let n = core.mppi().samples() * core.mppi().config().horizon * 3;
+        RolloutOutput {
+            object_mean: vec![0.0; n],
+            object_var: vec![0.0; n],
+            robot: vec![0.0; n],
+        }
+    }
+
+    fn big(remote: bool) -> ServiceConfig {
+        let mut cfg = config(remote);
+        cfg.mppi.samples = 512;
+        cfg
+    }
+
+    fn rollout_job(core: &mut ControlLoop, n: u64) -> RolloutJob {
+        match core.begin(inputs(
+            n * S,
+            Some(state(0.0, n as f64 * 0.01, n * S, 0)),
+            Some([3.0, 0.0]),
+        )) {
+            CycleStep::Rollout(job) => job,
+            other => panic!("expected a rollout, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_cycle_over_its_budget_draws_fewer_samples_next_and_says_so() {
+        let mut core = ControlLoop::new(&big(false));
+        assert_eq!(core.budget(), Duration::from_millis(60));
+        let job = rollout_job(&mut core, 1);
+        assert_eq!(core.mppi().sampled().len(), 512 * 5 * 2);
+        let out = zeros(&core);
+        let report = core.update(&job, &out);
+        let d = core.finish(
+            &report,
+            &out,
+            RolloutSource::Local,
+            Duration::from_millis(120),
+            msg::Header::default(),
+        );
+        assert_eq!(d.sample_count, 512, "this cycle's K");
+        assert_eq!(core.stats().missed_deadlines, 1);
+        assert_eq!(core.stats().samples_cut, 1);
+        // 512 samples in 120 ms against 60 ms: 0.9 · 60 / (120 / 512) = 230 → 224.
+        let job = rollout_job(&mut core, 2);
+        assert_eq!(core.mppi().samples(), 224);
+        assert_eq!(core.mppi().sampled().len(), 224 * 5 * 2);
+        let out = zeros(&core);
+        let report = core.update(&job, &out);
+        let d = core.finish(
+            &report,
+            &out,
+            RolloutSource::Local,
+            Duration::from_millis(10),
+            msg::Header::default(),
+        );
+        assert_eq!(d.sample_count, 224);
+        assert_eq!(core.stats().missed_deadlines, 1);
+    }
+
+    #[test]
+    fn fixed_samples_ignore_the_budget() {
+        let mut cfg = big(false);
+        cfg.deadline.adaptive = false;
+        let mut core = ControlLoop::new(&cfg);
+        let job = rollout_job(&mut core, 1);
+        let out = zeros(&core);
+        let report = core.update(&job, &out);
+        core.finish(
+            &report,
+            &out,
+            RolloutSource::Local,
+            Duration::from_millis(500),
+            msg::Header::default(),
+        );
+        rollout_job(&mut core, 2);
+        assert_eq!(core.mppi().samples(), 512);
+    }
+
+    #[test]
+    fn a_late_remote_cycle_falls_back_to_the_samples_that_fit_the_time_left() {
+        let mut core = ControlLoop::new(&big(true));
+        let job = rollout_job(&mut core, 1);
+        let out = zeros(&core);
+        let report = core.update(&job, &out);
+        // A slow cycle: 120 ms for 512 samples, 0.23 ms a sample.
+        core.finish(
+            &report,
+            &out,
+            RolloutSource::Remote,
+            Duration::from_millis(120),
+            msg::Header::default(),
+        );
+        let job = rollout_job(&mut core, 2);
+        assert!(job.remote);
+        assert_eq!(core.mppi().samples(), 224);
+        // 20 ms left: 0.8 · 20 / 0.23 = 68 → 64 samples, not the 224 drawn.
+        core.remote_failed(Duration::from_millis(20));
+        assert_eq!(core.mppi().samples(), 64);
+        assert_eq!(core.mppi().sampled().len(), 64 * 5 * 2);
+        let out = zeros(&core);
+        let report = core.update(&job, &out);
+        assert!(report.best_sample < 64);
+        assert_eq!(core.stats().fallbacks, 1);
+    }
+
+    #[test]
+    fn a_reply_of_the_wrong_shape_or_with_non_finite_values_is_refused() {
+        let mut core = ControlLoop::new(&config(true));
+        rollout_job(&mut core, 1);
+        let good = zeros(&core);
+        assert!(core.check_reply(&good).is_ok());
+        let mut short = good.clone();
+        short.robot.pop();
+        assert!(core.check_reply(&short).unwrap_err().contains("robot has"));
+        let mut nan = good.clone();
+        nan.object_mean[7] = f32::NAN;
+        assert!(core
+            .check_reply(&nan)
+            .unwrap_err()
+            .contains("object_mean[7]"));
+        let mut inf = good;
+        inf.object_var[0] = f32::INFINITY;
+        assert!(core.check_reply(&inf).is_err());
+        assert_eq!(core.stats().bad_replies, 3);
     }
 }

@@ -6,12 +6,14 @@ use push_controller::controller::plan_in_process;
 use push_controller::episode::{EpisodeEnd, EpisodeRules, EpisodeTracker};
 use push_controller::{Mppi, MppiConfig};
 use push_models::ensemble::load;
+use push_models::inference::{Precision, Predictor};
 use push_models::world::WorldConfig;
 use push_sim::Simulator;
 
 fn push(goal: [f64; 2], seed: u64, steps: usize) -> (Option<EpisodeEnd>, f64, bool) {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/trained/sim-box");
     let (ensemble, _) = load(std::path::Path::new(dir)).unwrap_or_else(|e| panic!("{e}"));
+    let predictor = Predictor::new(&ensemble, Precision::F32);
     let world = WorldConfig::default_world();
     let substeps = world.physics.substeps as usize;
     let mut sim = Simulator::new(world.clone(), seed);
@@ -32,7 +34,7 @@ fn push(goal: [f64; 2], seed: u64, steps: usize) -> (Option<EpisodeEnd>, f64, bo
             return (Some(end), d, lost);
         }
         let (report, _) =
-            plan_in_process(&mut mppi, &ensemble, &s.robot, &s.object, goal, substeps);
+            plan_in_process(&mut mppi, &predictor, &s.robot, &s.object, goal, substeps);
         let events = sim.step(report.command);
         lost |= events
             .iter()

@@ -7,7 +7,8 @@
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
-use push_models::ensemble::{Ensemble, ModelCard};
+use push_models::ensemble::ModelCard;
+use push_models::inference::{Precision, Predictor};
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{rollout, RolloutSpec};
 use push_node::convert::{object_from_msg, robot_from_msg, rollout_spec_from_msg};
@@ -23,8 +24,8 @@ pub const MAX_SAMPLE_STEPS: u64 = 2048 * 50;
 
 /// A loaded model ready to serve.
 pub struct ModelService {
-    /// The ensemble.
-    pub ensemble: Ensemble,
+    /// The ensemble, packed for inference.
+    pub predictor: Predictor,
     /// Its description.
     pub card: ModelCard,
     /// Kinematic substeps per step for requests that carry no physics (from `--world`).
@@ -68,7 +69,7 @@ impl ModelService {
             limits: self.limits,
         });
         let start = Instant::now();
-        let out = rollout(&self.ensemble, &robot, &object, &req.controls, &spec);
+        let out = rollout(&self.predictor, &robot, &object, &req.controls, &spec);
         Ok(msg::RolloutReply {
             header: Some(msg::Header {
                 stamp_ns: now_ns(),
@@ -170,6 +171,9 @@ pub struct ServeArgs {
     /// physics of their own (default world when omitted; requests from this stack carry theirs).
     #[arg(long)]
     pub world: Option<std::path::PathBuf>,
+    /// Precision of the network's products: f32, or bf16 where the CPU has AVX512-BF16.
+    #[arg(long, default_value = "f32")]
+    pub precision: Precision,
 }
 
 /// Loads the model and serves it until Ctrl-C or SIGTERM.
@@ -179,8 +183,10 @@ pub async fn run(mesh: &push_node::MeshArgs, args: &ServeArgs) -> anyhow::Result
         .with_context(|| format!("loading model {}", args.dir.display()))?;
     let world = push_models::world::WorldConfig::load_or_default(args.world.as_deref())
         .context("loading the world")?;
+    let predictor = Predictor::new(&ensemble, args.precision);
+    tracing::info!(kernel = predictor.kernel_name(), "inference kernels");
     let service = ModelService {
-        ensemble,
+        predictor,
         card,
         substeps: world.physics.substeps as usize,
         limits: world.robot.limits,

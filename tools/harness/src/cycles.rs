@@ -13,7 +13,8 @@ pub struct CycleLog {
     local: u64,
     remote: u64,
     missed: u64,
-    samples: u32,
+    fallbacks: u64,
+    samples: SampleWindow,
     horizon: u32,
 }
 
@@ -32,8 +33,15 @@ pub struct CycleStats {
     pub cycle_ms_p50: f64,
     /// Cycle time, ms, 99th percentile.
     pub cycle_ms_p99: f64,
-    /// Samples K of the last cycle.
-    pub samples: u32,
+    /// Cycles served in-process because the model server was late or its reply refused, as
+    /// the controller counted them.
+    pub fallbacks: u64,
+    /// Samples K the cycles used (the deadline may cut it): fewest, median, most.
+    pub samples_min: u32,
+    /// Median K.
+    pub samples_p50: u32,
+    /// Most K.
+    pub samples_max: u32,
     /// Horizon T of the last cycle.
     pub horizon: u32,
 }
@@ -46,7 +54,8 @@ impl Default for CycleLog {
             local: 0,
             remote: 0,
             missed: 0,
-            samples: 0,
+            fallbacks: 0,
+            samples: SampleWindow::new(100_000),
             horizon: 0,
         }
     }
@@ -62,7 +71,8 @@ impl CycleLog {
             _ => self.local += 1,
         }
         self.missed = self.missed.max(d.missed_deadlines);
-        self.samples = d.sample_count;
+        self.fallbacks = self.fallbacks.max(d.fallbacks);
+        self.samples.push(d.sample_count as f64);
         self.horizon = d.horizon;
     }
 
@@ -75,7 +85,10 @@ impl CycleLog {
             local: self.local,
             cycle_ms_p50: self.cycle_ms.percentile(0.5).unwrap_or(0.0),
             cycle_ms_p99: self.cycle_ms.percentile(0.99).unwrap_or(0.0),
-            samples: self.samples,
+            fallbacks: self.fallbacks,
+            samples_min: self.samples.percentile(0.0).unwrap_or(0.0) as u32,
+            samples_p50: self.samples.percentile(0.5).unwrap_or(0.0) as u32,
+            samples_max: self.samples.percentile(1.0).unwrap_or(0.0) as u32,
             horizon: self.horizon,
         }
     }
@@ -89,8 +102,9 @@ mod tests {
         msg::ControllerDiagnostics {
             cycle_ms: ms,
             missed_deadlines: missed,
+            fallbacks: missed,
             rollout_source: source.into(),
-            sample_count: 512,
+            sample_count: if source == "local" { 256 } else { 512 },
             horizon: 40,
             ..msg::ControllerDiagnostics::default()
         }
@@ -109,7 +123,11 @@ mod tests {
             (s.cycles, s.missed_periods, s.remote, s.local),
             (100, 1, 99, 1)
         );
-        assert_eq!((s.samples, s.horizon), (512, 40));
+        assert_eq!(
+            (s.samples_min, s.samples_p50, s.samples_max, s.horizon),
+            (256, 512, 512, 40)
+        );
+        assert_eq!(s.fallbacks, 1);
         assert!(
             s.cycle_ms_p50 > 44.0 && s.cycle_ms_p50 < 46.0,
             "{}",

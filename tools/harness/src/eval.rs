@@ -12,6 +12,7 @@ use push_controller::episode::{EpisodeRules, EpisodeTracker};
 use push_controller::krivic::{Krivic, KrivicConfig};
 use push_controller::{Mppi, MppiConfig};
 use push_models::ensemble::load;
+use push_models::inference::{Precision, Predictor};
 use push_models::world::WorldConfig;
 use push_models::{wrap_angle, Pose2, UnicycleCommand};
 use push_planner::PlannerConfig;
@@ -130,6 +131,9 @@ pub struct EvalArgs {
     /// MPPI service) instead of in-process; one run at a time, at the controller's 10 Hz.
     #[arg(long)]
     pub mesh: bool,
+    /// Precision of the network's products: f32, or bf16 where the CPU has AVX512-BF16.
+    #[arg(long, default_value = "f32")]
+    pub precision: Precision,
     /// Also write every run's per-step trace (poses, command, contact offset) as CSV under
     /// OUT/traces/.
     #[arg(long)]
@@ -527,11 +531,10 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     // The planner runs in worlds with obstacles.
     let planner_of = |i: usize| (!worlds[i].obstacles.is_empty()).then_some(planner_cfg);
     let ensemble = if args.methods.iter().any(|m| m == "mppi") {
-        Some(
-            load(&args.model)
-                .with_context(|| format!("loading {}", args.model.display()))?
-                .0,
-        )
+        let e = load(&args.model)
+            .with_context(|| format!("loading {}", args.model.display()))?
+            .0;
+        Some(Predictor::new(&e, args.precision))
     } else {
         None
     };
@@ -596,7 +599,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                             *r,
                             &mut MppiController {
                                 mppi,
-                                ensemble: e,
+                                predictor: e,
                                 substeps: world.physics.substeps as usize,
                                 last: None,
                             },

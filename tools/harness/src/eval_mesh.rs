@@ -10,7 +10,7 @@ use anyhow::{bail, Context, Result};
 use push_controller::episode::EpisodeRules;
 use push_controller::service::ServiceConfig;
 use push_controller::MppiConfig;
-use push_models::ensemble::Ensemble;
+use push_models::inference::Predictor;
 use push_models::world::WorldConfig;
 use push_models::Pose2;
 use push_node::convert::push_state_from_msg;
@@ -40,7 +40,7 @@ pub async fn run_episode_mesh(
     goal: [f64; 2],
     run: usize,
     mppi: MppiConfig,
-    ensemble: &Ensemble,
+    predictor: &Predictor,
 ) -> Result<RunRecord> {
     let seed = suite.seed + run as u64;
     let (robot0, object0) = initial_poses(world, &suite.initial, seed);
@@ -79,13 +79,19 @@ pub async fn run_episode_mesh(
         substeps: world.physics.substeps as usize,
         limits: world.robot.limits,
         geometry: world.push_geometry(),
+        // In lockstep the controller's time is free: every cycle draws the configured K, as the
+        // in-process evaluation does.
+        deadline: push_controller::deadline::DeadlineConfig {
+            adaptive: false,
+            ..Default::default()
+        },
     };
     let mppi_task = tokio::spawn({
         let rx = stop_rx.clone();
-        let ensemble = ensemble.clone();
+        let predictor = predictor.clone();
         async move {
             let r =
-                push_controller::service::run(&mppi_node, cfg, Some(ensemble), stopped(rx)).await;
+                push_controller::service::run(&mppi_node, cfg, Some(predictor), stopped(rx)).await;
             let _ = mppi_node.close().await;
             r
         }

@@ -7,7 +7,10 @@ use crate::progress::bar;
 use anyhow::{bail, Context, Result};
 use push_models::dataset::{transitions, Trajectory};
 use push_models::ensemble::{load, save, train, ModelCard, TrainConfig, FEATURES, FORMAT_VERSION};
-use push_models::evaluation::{ensemble_predictor, open_loop_errors, StepError};
+use push_models::evaluation::{
+    ensemble_predictor, open_loop_errors, open_loop_gap, StepError, StepGap,
+};
+use push_models::inference::{Precision, Predictor};
 use push_models::world::WorldConfig;
 use push_sim::open_loop::{analytical_predictor, floor_spread};
 use serde::Serialize;
@@ -73,6 +76,9 @@ pub struct EvalArgs {
     /// World the data came from (for the floor and the analytical baseline).
     #[arg(long)]
     pub world: Option<PathBuf>,
+    /// Precision of the network's products (bf16 also reports its gap to f32).
+    #[arg(long, default_value = "f32")]
+    pub precision: Precision,
 }
 
 /// `pushctl model ...`
@@ -121,7 +127,7 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
         &split.test,
         20,
         ensemble_predictor(
-            &ensemble,
+            &Predictor::new(&ensemble, Precision::F32),
             0.1,
             world.physics.substeps as usize,
             world.robot.limits,
@@ -186,6 +192,11 @@ struct EvalReport {
     steps: Vec<StepError>,
     floor: Steps,
     baselines: BTreeMap<String, Steps>,
+    /// Precision of the network's products, and the kernels that ran.
+    precision: Precision,
+    kernel: &'static str,
+    /// Below f32: how far this precision's predictions are from the f32 ones, per step.
+    gap_to_f32: Option<Vec<StepGap>>,
 }
 
 /// `pushctl model eval`
@@ -198,10 +209,20 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
     }
     let world = WorldConfig::load_or_default(args.world.as_deref())?;
     let substeps = world.physics.substeps as usize;
+    let predictor = Predictor::new(&ensemble, args.precision);
+    let gap_to_f32 = (predictor.precision() != Precision::F32).then(|| {
+        let reference = Predictor::new(&ensemble, Precision::F32);
+        open_loop_gap(
+            &split.test,
+            args.horizon,
+            ensemble_predictor(&predictor, card.dt, substeps, world.robot.limits),
+            ensemble_predictor(&reference, card.dt, substeps, world.robot.limits),
+        )
+    });
     let steps = open_loop_errors(
         &split.test,
         args.horizon,
-        ensemble_predictor(&ensemble, card.dt, substeps, world.robot.limits),
+        ensemble_predictor(&predictor, card.dt, substeps, world.robot.limits),
     );
     let analytical = open_loop_errors(&split.test, args.horizon, analytical_predictor(&world));
     // Floor: spread of replays under fresh hidden parameters around their mean, per step.
@@ -261,7 +282,12 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         let e = open_loop_errors(
             &split.test,
             args.horizon,
-            ensemble_predictor(&det, det_card.dt, substeps, world.robot.limits),
+            ensemble_predictor(
+                &Predictor::new(&det, Precision::F32),
+                det_card.dt,
+                substeps,
+                world.robot.limits,
+            ),
         );
         baselines.insert("deterministic".to_string(), Steps { steps: e.clone() });
         Some(e)
@@ -284,6 +310,9 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
             steps: floor.clone(),
         },
         baselines,
+        precision: predictor.precision(),
+        kernel: predictor.kernel_name(),
+        gap_to_f32,
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -347,6 +376,18 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
                 .map_or("-".into(), |d| format!("{:.3}", d[j].angle_error_deg)),
             steps[j].count
         );
+    }
+    if let Some(gap) = &report.gap_to_f32 {
+        md += &format!(
+            "\n## {} against f32 ({})\n\nDistance between the two paths' predicted box positions on the same windows.\n\n| step | mean mm | max mm | windows |\n|---|---|---|---|\n",
+            report.precision, report.kernel
+        );
+        for g in gap {
+            md += &format!(
+                "| {} | {:.4} | {:.4} | {} |\n",
+                g.step, g.mean_mm, g.max_mm, g.count
+            );
+        }
     }
     std::fs::write(args.out.join("eval.md"), &md)?;
     if let (Some(m), Some(f)) = (steps.last(), floor.last()) {

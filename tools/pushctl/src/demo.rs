@@ -42,6 +42,10 @@ pub struct DemoArgs {
     /// Output folder for result.json and trajectory.png.
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
+    /// Precision of the network's products in the model server and the controller's fallback:
+    /// f32, or bf16 where the CPU has AVX512-BF16 (AMX where it has that).
+    #[arg(long, default_value = "f32")]
+    pub precision: push_models::inference::Precision,
 }
 
 #[derive(Debug, Serialize)]
@@ -117,7 +121,13 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         ),
         (
             "model-server",
-            vec!["model".into(), "serve".into(), model.clone()],
+            vec![
+                "model".into(),
+                "serve".into(),
+                model.clone(),
+                "--precision".into(),
+                args.precision.to_string(),
+            ],
         ),
         (
             "mppi",
@@ -133,6 +143,8 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
                 seed,
                 "--time-limit".into(),
                 args.time_limit.to_string(),
+                "--precision".into(),
+                args.precision.to_string(),
             ],
         ),
         ("sim", sim_cmd),
@@ -317,8 +329,18 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     );
     let c = result.controller;
     println!(
-        "controller: {} cycles at K = {}, T = {}: {} missed the period, {} remote / {} in-process, cycle {:.1} ms p50 / {:.1} ms p99",
-        c.cycles, c.samples, c.horizon, c.missed_periods, c.remote, c.local, c.cycle_ms_p50, c.cycle_ms_p99
+        "controller: {} cycles at K = {}..{} (median {}), T = {}: {} missed the period, {} remote / {} in-process ({} fallbacks), cycle {:.1} ms p50 / {:.1} ms p99",
+        c.cycles,
+        c.samples_min,
+        c.samples_max,
+        c.samples_p50,
+        c.horizon,
+        c.missed_periods,
+        c.remote,
+        c.local,
+        c.fallbacks,
+        c.cycle_ms_p50,
+        c.cycle_ms_p99
     );
     Ok(())
 }

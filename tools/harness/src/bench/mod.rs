@@ -6,6 +6,7 @@
 pub mod bridge;
 pub mod logger;
 pub mod mocap;
+pub mod mppi;
 
 use anyhow::{Context, Result};
 use indicatif::ProgressBar;
@@ -67,6 +68,9 @@ pub enum BenchKind {
         /// Horizons T (20: the thesis's and the case; 40: the controller's default).
         #[arg(long, value_delimiter = ',', default_values_t = [20usize, 40])]
         horizons: Vec<usize>,
+        /// Rounds of all cases, interleaved; a case's p50 is the median of its rounds' p50s.
+        #[arg(long, default_value_t = 3)]
+        rounds: usize,
         /// Output folder for bench.json.
         #[arg(long, default_value = "out/bench/mppi")]
         out: PathBuf,
@@ -423,14 +427,23 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
         BenchKind::Mppi {
             model,
             reps,
+            rounds,
             horizons,
             out,
         } => {
             if horizons.is_empty() || horizons.contains(&0) {
                 anyhow::bail!("--horizons needs values > 0");
             }
-            let result = bench_mppi(model, *reps, horizons).await?;
-            write_json(out, &result)
+            if *rounds == 0 || *reps == 0 {
+                anyhow::bail!("--rounds and --reps must be > 0");
+            }
+            let result = mppi::bench_mppi(model, *reps, *rounds, horizons).await?;
+            write_json(out, &result)?;
+            let md = out.join("bench.md");
+            std::fs::write(&md, mppi::markdown(&result))
+                .with_context(|| format!("writing {}", md.display()))?;
+            println!("written to {}", md.display());
+            Ok(())
         }
         BenchKind::Planner {
             world,
@@ -486,13 +499,14 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
 }
 
 #[derive(Debug, Serialize)]
-struct ModelCase {
-    k: usize,
-    t: usize,
-    members: usize,
-    mode: &'static str,
-    ms_p50: f64,
-    ms_p99: f64,
+pub(super) struct ModelCase {
+    pub(super) k: usize,
+    pub(super) t: usize,
+    pub(super) members: usize,
+    pub(super) mode: &'static str,
+    pub(super) precision: push_models::inference::Precision,
+    pub(super) ms_p50: f64,
+    pub(super) ms_p99: f64,
 }
 
 #[derive(Debug, Serialize)]
@@ -507,7 +521,7 @@ struct ModelBench {
     cases: Vec<ModelCase>,
 }
 
-fn p50_p99(mut v: Vec<f64>) -> (f64, f64) {
+pub(super) fn p50_p99(mut v: Vec<f64>) -> (f64, f64) {
     (percentile(&mut v, 0.5), percentile(&mut v, 0.99))
 }
 
@@ -525,12 +539,36 @@ struct GemmRate {
     how: &'static str,
 }
 
+/// The f32 GEMM rate of matrixmultiply at `[m, k, n]`, one product per rayon thread at once,
+/// repeated for tens of milliseconds, best of 5, GFLOP/s.
+fn gemm_rate_at([m, k, n]: [usize; 3]) -> f64 {
+    use rayon::prelude::*;
+    let threads = rayon::current_num_threads().max(1);
+    let a = vec![0.5f32; m * k];
+    let b = vec![0.25f32; k * n];
+    let flops = 2.0 * (m * k * n) as f64;
+    let reps = (2e9 / flops).ceil().max(1.0) as usize;
+    let mut best = 0.0f64;
+    for _ in 0..5 {
+        let start = Instant::now();
+        (0..threads).into_par_iter().for_each(|_| {
+            let mut c = vec![0.0f32; m * n];
+            for _ in 0..reps {
+                push_models::network::sgemm_checked(m, k, n, &a, &b, &mut c);
+            }
+            std::hint::black_box(&c);
+        });
+        let s = start.elapsed().as_secs_f64();
+        best = best.max(flops * (reps * threads) as f64 / s / 1e9);
+    }
+    best
+}
+
 /// The f32 GEMM rate of the kernel the inference uses (matrixmultiply: one product per rayon
 /// thread at once, as the rollout chunks run) and of candle's CPU matmul (the `gemm` crate, one
 /// product at a time on all threads), at 1024³ and at the layer shape 2048 × 128 by 128 × 128:
 /// what the network's GFLOP/s should be compared with.
 fn gemm_rates() -> Result<Vec<GemmRate>> {
-    use rayon::prelude::*;
     let threads = rayon::current_num_threads().max(1);
     let mut rates = Vec::new();
     for [m, k, n] in [[1024usize, 1024, 1024], [2048, 128, 128]] {
@@ -539,23 +577,10 @@ fn gemm_rates() -> Result<Vec<GemmRate>> {
         let flops = 2.0 * (m * k * n) as f64;
         // Enough products that each timing lasts tens of milliseconds.
         let reps = (2e9 / flops).ceil().max(1.0) as usize;
-        let mut best = 0.0f64;
-        for _ in 0..5 {
-            let start = Instant::now();
-            (0..threads).into_par_iter().for_each(|_| {
-                let mut c = vec![0.0f32; m * n];
-                for _ in 0..reps {
-                    push_models::network::sgemm_checked(m, k, n, &a, &b, &mut c);
-                }
-                std::hint::black_box(&c);
-            });
-            let s = start.elapsed().as_secs_f64();
-            best = best.max(flops * (reps * threads) as f64 / s / 1e9);
-        }
         rates.push(GemmRate {
-            kernel: "matrixmultiply (the inference's)",
+            kernel: "matrixmultiply (the portable inference path's)",
             shape: [m, k, n],
-            gflops: best,
+            gflops: gemm_rate_at([m, k, n]),
             how: "one product per rayon thread at once",
         });
         let dev = candle_core::Device::Cpu;
@@ -580,7 +605,7 @@ fn gemm_rates() -> Result<Vec<GemmRate>> {
     Ok(rates)
 }
 
-fn rollout_request(
+pub(super) fn rollout_request(
     k: usize,
     t: usize,
 ) -> (push_models::RobotState, push_models::ObjectState, Vec<f32>) {
@@ -607,6 +632,8 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
         push_models::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
     let world = WorldConfig::default_world();
     let members = ensemble.members.len();
+    let predictor =
+        push_models::inference::Predictor::new(&ensemble, push_models::inference::Precision::F32);
     // Measured first, on an idle machine: the rates the network's GFLOP/s is compared with.
     let gemm_rates = gemm_rates()?;
     let sgemm = gemm_rates.first().map_or(0.0, |r| r.gflops);
@@ -623,11 +650,11 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
             substeps: world.physics.substeps as usize,
             limits: world.robot.limits,
         };
-        let _ = rollout(&ensemble, &robot, &object, &controls, &spec);
+        let _ = rollout(&predictor, &robot, &object, &controls, &spec);
         let mut times = Vec::new();
         for _ in 0..reps {
             let start = Instant::now();
-            std::hint::black_box(rollout(&ensemble, &robot, &object, &controls, &spec));
+            std::hint::black_box(rollout(&predictor, &robot, &object, &controls, &spec));
             times.push(start.elapsed().as_secs_f64() * 1e3);
             bar.inc(1);
         }
@@ -643,6 +670,7 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
             t,
             members,
             mode: "in-process",
+            precision: push_models::inference::Precision::F32,
             ms_p50: p50,
             ms_p99: p99,
         });
@@ -685,6 +713,7 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
             t,
             members,
             mode: "remote",
+            precision: push_models::inference::Precision::F32,
             ms_p50: p50,
             ms_p99: p99,
         });
@@ -701,119 +730,16 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
     })
 }
 
-#[derive(Debug, Serialize)]
-struct MppiBench {
-    note: &'static str,
-    cases: Vec<ModelCase>,
-}
-
-async fn bench_mppi(dir: &Path, reps: usize, horizons: &[usize]) -> Result<MppiBench> {
-    use push_controller::{Mppi, MppiConfig};
-    let (ensemble, card) =
-        push_models::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
-    let world = WorldConfig::default_world();
-    let substeps = world.physics.substeps as usize;
-    let members = ensemble.members.len();
-    let (robot, object, _) = rollout_request(1, 1);
-    let goal = [3.0, 0.0];
-    let ks = [150usize, 512, 1024, 2048];
-    let bar = crate::progress::bar((ks.len() * horizons.len() * reps * 2) as u64, "mppi bench");
-    let mut cases = Vec::new();
-    let grid: Vec<(usize, usize)> = horizons
-        .iter()
-        .flat_map(|&t| ks.iter().map(move |&k| (k, t)))
-        .collect();
-    for &(k, t) in &grid {
-        let mut mppi = Mppi::new(
-            MppiConfig {
-                samples: k,
-                horizon: t,
-                ..MppiConfig::default()
-            },
-            world.robot.limits,
-            world.push_geometry(),
-        );
-        let _ = push_controller::controller::plan_in_process(
-            &mut mppi, &ensemble, &robot, &object, goal, substeps,
-        );
-        let mut times = Vec::new();
-        for _ in 0..reps {
-            let start = Instant::now();
-            std::hint::black_box(push_controller::controller::plan_in_process(
-                &mut mppi, &ensemble, &robot, &object, goal, substeps,
-            ));
-            times.push(start.elapsed().as_secs_f64() * 1e3);
-            bar.inc(1);
-        }
-        let (p50, p99) = p50_p99(times);
-        cases.push(ModelCase {
-            k,
-            t,
-            members,
-            mode: "in-process",
-            ms_p50: p50,
-            ms_p99: p99,
-        });
-    }
-    let remote = LoopbackModelServer::start(&ensemble, &card, &world).await?;
-    let client = &remote.client;
-    let key = push_proto::keys::model_rollout(&card.name);
-    for &(k, t) in &grid {
-        let mut mppi = Mppi::new(
-            MppiConfig {
-                samples: k,
-                horizon: t,
-                ..MppiConfig::default()
-            },
-            world.robot.limits,
-            world.push_geometry(),
-        );
-        let mut times = Vec::new();
-        for i in 0..=reps {
-            let start = Instant::now();
-            let controls = mppi.sample(&object).to_vec();
-            let req = push_node::convert::rollout_request_to_msg(
-                msg::Header::default(),
-                &card.name,
-                &robot,
-                &object,
-                &mppi.spec(substeps),
-                controls,
-            );
-            let reply: msg::RolloutReply =
-                push_node::query(client, &key, &req, Duration::from_secs(5)).await?;
-            let out = push_node::convert::rollout_output_from_msg(reply);
-            std::hint::black_box(mppi.update(&object, &out, goal));
-            if i > 0 {
-                times.push(start.elapsed().as_secs_f64() * 1e3);
-                bar.inc(1);
-            }
-        }
-        let (p50, p99) = p50_p99(times);
-        cases.push(ModelCase {
-            k,
-            t,
-            members,
-            mode: "remote",
-            ms_p50: p50,
-            ms_p99: p99,
-        });
-    }
-    bar.finish_and_clear();
-    remote.stop().await;
-    Ok(MppiBench { note: "one full control cycle: sampling, rollout (in-process or one query to the model server on loopback), costs, weights, update", cases })
-}
-
 /// A model server on its own loopback session inside this process, and a client session joined
 /// to it: the "remote" case of the benchmarks.
-struct LoopbackModelServer {
-    client: push_node::zenoh::Session,
+pub(super) struct LoopbackModelServer {
+    pub(super) client: push_node::zenoh::Session,
     stop: tokio::sync::oneshot::Sender<()>,
     server: tokio::task::JoinHandle<Result<(), push_node::NodeError>>,
 }
 
 impl LoopbackModelServer {
-    async fn start(
+    pub(super) async fn start(
         ensemble: &push_models::ensemble::Ensemble,
         card: &push_models::ensemble::ModelCard,
         world: &WorldConfig,
@@ -825,7 +751,10 @@ impl LoopbackModelServer {
         )
         .await?;
         let service = push_model_server::ModelService {
-            ensemble: ensemble.clone(),
+            predictor: push_models::inference::Predictor::new(
+                ensemble,
+                push_models::inference::Precision::F32,
+            ),
             card: card.clone(),
             substeps: world.physics.substeps as usize,
             limits: world.robot.limits,
@@ -849,7 +778,7 @@ impl LoopbackModelServer {
         })
     }
 
-    async fn stop(self) {
+    pub(super) async fn stop(self) {
         let _ = self.stop.send(());
         let _ = self.server.await;
         let _ = self.client.close().await;

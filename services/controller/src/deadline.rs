@@ -1,0 +1,274 @@
+//! Anytime MPPI: the samples K a live cycle can afford. A cycle that overran its compute budget
+//! shrinks K for the next ones in proportion (the cycle's time is close to linear in K); after a
+//! run of cycles with room K grows back, never beyond what the measured time per sample
+//! predicts fits, nor beyond the configured K. A late remote reply's fallback gets the K that fits
+//! the time left instead of repeating the whole cycle's work. (Extension: the thesis runs a fixed
+//! K.)
+
+use serde::{Deserialize, Serialize};
+
+/// Settings of the deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DeadlineConfig {
+    /// Adapt K to the budget (off: every cycle draws the configured K, as in lockstep where the
+    /// controller's time is free).
+    pub adaptive: bool,
+    /// A cycle's compute budget, as a share of the control period (0.6: 60 ms of 100 ms).
+    pub budget_share: f64,
+    /// Fewest samples K.
+    pub min_samples: usize,
+    /// K is a multiple of this (the rollout's thread split and the AMX blocks of 32 rows).
+    pub granularity: usize,
+    /// Cycles in a row within 75 % of the budget before K grows.
+    pub grow_after: u32,
+    /// Factor K grows by.
+    pub grow_factor: f64,
+}
+
+impl Default for DeadlineConfig {
+    fn default() -> Self {
+        DeadlineConfig {
+            adaptive: true,
+            budget_share: 0.6,
+            min_samples: 64,
+            granularity: 32,
+            grow_after: 5,
+            grow_factor: 1.25,
+        }
+    }
+}
+
+impl DeadlineConfig {
+    /// Checks what a file or a flag can get wrong.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.budget_share > 0.0 && self.budget_share <= 1.0) {
+            return Err(format!(
+                "budget_share ({}) must be in (0, 1]",
+                self.budget_share
+            ));
+        }
+        if self.min_samples == 0 || self.granularity == 0 {
+            return Err("min_samples and granularity must be > 0".into());
+        }
+        if !(self.grow_factor.is_finite() && self.grow_factor > 1.0) {
+            return Err(format!("grow_factor ({}) must be > 1", self.grow_factor));
+        }
+        Ok(())
+    }
+}
+
+/// The K of the next cycle, from the times of the last ones.
+#[derive(Debug, Clone)]
+pub struct SampleBudget {
+    cfg: DeadlineConfig,
+    max: usize,
+    k: usize,
+    /// Smoothed cycle time per sample, ms.
+    per_sample_ms: Option<f64>,
+    /// Smoothed in-process rollout time per sample, ms (the fallback's estimate).
+    local_per_sample_ms: Option<f64>,
+    calm: u32,
+    shrinks: u64,
+}
+
+/// Weight of the newest measurement in the smoothed times.
+const SMOOTHING: f64 = 0.3;
+
+fn smooth(old: Option<f64>, new: f64) -> Option<f64> {
+    Some(old.map_or(new, |o| (1.0 - SMOOTHING) * o + SMOOTHING * new))
+}
+
+impl SampleBudget {
+    /// Starts at the configured K (`max`).
+    pub fn new(cfg: DeadlineConfig, max: usize) -> Self {
+        SampleBudget {
+            cfg,
+            max: max.max(1),
+            k: max.max(1),
+            per_sample_ms: None,
+            local_per_sample_ms: None,
+            calm: 0,
+            shrinks: 0,
+        }
+    }
+
+    /// K for the next cycle.
+    pub fn samples(&self) -> usize {
+        self.k
+    }
+
+    /// Times K was cut so far.
+    pub fn shrinks(&self) -> u64 {
+        self.shrinks
+    }
+
+    /// The fewest samples allowed (the configured K when that is smaller).
+    fn floor(&self) -> usize {
+        self.cfg.min_samples.min(self.max)
+    }
+
+    /// `k` rounded down to the granularity, within [floor, max].
+    fn fit(&self, k: f64) -> usize {
+        let g = self.cfg.granularity;
+        let k = if k.is_finite() {
+            k.max(0.0) as usize
+        } else {
+            0
+        };
+        (k / g * g).clamp(self.floor(), self.max)
+    }
+
+    /// A cycle of `k` samples took `cycle_ms` against a budget of `budget_ms`: sets the next K.
+    pub fn observe(&mut self, k: usize, cycle_ms: f64, budget_ms: f64) {
+        if !self.cfg.adaptive || k == 0 || !cycle_ms.is_finite() || cycle_ms < 0.0 {
+            return;
+        }
+        let per = cycle_ms / k as f64;
+        self.per_sample_ms = smooth(self.per_sample_ms, per);
+        if cycle_ms > budget_ms {
+            // Shrink at once, to what this cycle's own rate says fits with 10 % to spare.
+            let next = self.fit(0.9 * budget_ms / per).min(k);
+            if next < self.k {
+                self.shrinks += 1;
+            }
+            self.k = next;
+            self.calm = 0;
+        } else if cycle_ms < 0.75 * budget_ms {
+            self.calm += 1;
+            if self.calm >= self.cfg.grow_after && self.k < self.max {
+                let per = self.per_sample_ms.unwrap_or(per);
+                let grown = (self.k as f64 * self.cfg.grow_factor).min(0.9 * budget_ms / per);
+                self.k = self.fit(grown).max(self.k);
+                self.calm = 0;
+            }
+        } else {
+            self.calm = 0;
+        }
+    }
+
+    /// An in-process rollout of `k` samples took `rollout_ms` (the fallback's estimate).
+    pub fn observe_local(&mut self, k: usize, rollout_ms: f64) {
+        if k > 0 && rollout_ms.is_finite() && rollout_ms >= 0.0 {
+            self.local_per_sample_ms = smooth(self.local_per_sample_ms, rollout_ms / k as f64);
+        }
+    }
+
+    /// The samples an in-process fallback may roll out in `remaining_ms`, of the `k` drawn:
+    /// all of them when nothing is known yet or adaptation is off, otherwise what the measured
+    /// in-process rate (or the cycle rate) says fits, at least the floor.
+    pub fn fallback_samples(&self, k: usize, remaining_ms: f64) -> usize {
+        if !self.cfg.adaptive {
+            return k;
+        }
+        let Some(per) = self.local_per_sample_ms.or(self.per_sample_ms) else {
+            return k;
+        };
+        self.fit(0.8 * remaining_ms / per)
+            .min(k)
+            .max(self.floor().min(k))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_overrun_shrinks_k_in_proportion_and_room_grows_it_back_to_the_configured_k() {
+        let mut b = SampleBudget::new(DeadlineConfig::default(), 512);
+        assert_eq!(b.samples(), 512);
+        // 512 samples in 120 ms against 60 ms: 0.9 · 60 / (120 / 512) = 230 → 224.
+        b.observe(512, 120.0, 60.0);
+        assert_eq!(b.samples(), 224);
+        assert_eq!(b.shrinks(), 1);
+        // Four calm cycles: not yet.
+        for _ in 0..4 {
+            b.observe(224, 20.0, 60.0);
+        }
+        assert_eq!(b.samples(), 224);
+        b.observe(224, 20.0, 60.0);
+        assert_eq!(b.samples(), 256, "224 · 1.25 = 280 → 256 (granularity 32)");
+        for _ in 0..40 {
+            let k = b.samples();
+            b.observe(k, k as f64 * 20.0 / 224.0, 60.0);
+        }
+        assert_eq!(b.samples(), 512, "back to the configured K, never above");
+    }
+
+    #[test]
+    fn growth_stops_where_the_measured_rate_says_the_budget_ends() {
+        let mut b = SampleBudget::new(DeadlineConfig::default(), 2048);
+        b.observe(2048, 400.0, 60.0);
+        let k = b.samples();
+        assert!((64..2048).contains(&k));
+        // 0.2 ms per sample: 0.9 · 60 / 0.2 = 270 samples fit.
+        for _ in 0..100 {
+            let k = b.samples();
+            b.observe(k, 0.2 * k as f64, 60.0);
+            assert!(0.2 * b.samples() as f64 <= 60.0, "{}", b.samples());
+        }
+    }
+
+    #[test]
+    fn k_never_falls_below_the_floor_and_bad_times_are_ignored() {
+        let mut b = SampleBudget::new(DeadlineConfig::default(), 512);
+        b.observe(512, 10_000.0, 60.0);
+        assert_eq!(b.samples(), 64);
+        b.observe(64, f64::NAN, 60.0);
+        b.observe(64, -1.0, 60.0);
+        assert_eq!(b.samples(), 64);
+        // A configured K below the floor stays as it is.
+        let mut small = SampleBudget::new(DeadlineConfig::default(), 16);
+        small.observe(16, 500.0, 60.0);
+        assert_eq!(small.samples(), 16);
+    }
+
+    #[test]
+    fn off_it_keeps_the_configured_k() {
+        let cfg = DeadlineConfig {
+            adaptive: false,
+            ..DeadlineConfig::default()
+        };
+        let mut b = SampleBudget::new(cfg, 512);
+        b.observe(512, 500.0, 60.0);
+        assert_eq!(b.samples(), 512);
+        assert_eq!(b.fallback_samples(512, 5.0), 512);
+    }
+
+    #[test]
+    fn a_fallback_rolls_out_what_fits_the_time_left() {
+        let mut b = SampleBudget::new(DeadlineConfig::default(), 512);
+        assert_eq!(b.fallback_samples(512, 30.0), 512, "nothing measured yet");
+        b.observe_local(512, 51.2);
+        // 0.1 ms per sample, 30 ms left: 0.8 · 30 / 0.1 = 240 → 224.
+        assert_eq!(b.fallback_samples(512, 30.0), 224);
+        assert_eq!(b.fallback_samples(512, 0.0), 64, "the floor");
+        assert_eq!(
+            b.fallback_samples(100, 1000.0),
+            100,
+            "never more than drawn"
+        );
+    }
+
+    #[test]
+    fn settings_are_checked() {
+        assert!(DeadlineConfig::default().validate().is_ok());
+        for bad in [
+            DeadlineConfig {
+                budget_share: 0.0,
+                ..DeadlineConfig::default()
+            },
+            DeadlineConfig {
+                min_samples: 0,
+                ..DeadlineConfig::default()
+            },
+            DeadlineConfig {
+                grow_factor: 1.0,
+                ..DeadlineConfig::default()
+            },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
+        }
+    }
+}

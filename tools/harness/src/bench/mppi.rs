@@ -1,0 +1,375 @@
+//! `pushctl bench mppi`: the full MPPI control cycle (sampling, rollout, costs, weights, update)
+//! in-process in f32 and bf16 and through the model server on loopback, as the median of
+//! interleaved rounds (this machine's timing drifts by up to 2× within minutes: one round is not
+//! a figure), with the cycle split into its parts and the network's GFLOP/s beside a GEMM rate
+//! measured at the layer's own shape.
+
+use super::{gemm_rate_at, p50_p99, rollout_request, LoopbackModelServer, ModelCase};
+use anyhow::{Context, Result};
+use push_controller::controller::plan_in_process;
+use push_controller::{Mppi, MppiConfig};
+use push_models::dataset::{input_features, INPUT_DIM};
+use push_models::inference::{Precision, Predictor, PredictorScratch};
+use push_models::kinematics::step_robots_period;
+use push_models::world::WorldConfig;
+use push_models::UnicycleCommand;
+use push_proto::msg;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// Where one cycle's time goes, each part timed alone on the cycle's own data and thread split,
+/// p50 ms.
+#[derive(Debug, Clone, Serialize)]
+pub struct CycleSplit {
+    /// K.
+    pub k: usize,
+    /// T.
+    pub t: usize,
+    /// Precision of the network.
+    pub precision: Precision,
+    /// The whole cycle.
+    pub cycle_ms: f64,
+    /// Drawing the K × T perturbed controls.
+    pub sampling_ms: f64,
+    /// The ensemble's predictions (T batched calls per thread).
+    pub network_ms: f64,
+    /// The robot's kinematics (one period of substeps per sample and step).
+    pub kinematics_ms: f64,
+    /// The network's input features.
+    pub features_ms: f64,
+    /// Costs, importance weights and the update of the sequence.
+    pub costs_update_ms: f64,
+    /// What the parts do not account for (the rollout's bookkeeping: the object's frame
+    /// changes, the output arrays).
+    pub other_ms: f64,
+    /// Network FLOPs (2 per multiply-add) over `network_ms`.
+    pub network_gflops: f64,
+    /// Share of the cycle outside the network.
+    pub not_network_share: f64,
+}
+
+/// The benchmark's output.
+#[derive(Debug, Serialize)]
+pub struct MppiBench {
+    note: &'static str,
+    /// Rounds each case's p50 is the median of.
+    rounds: usize,
+    /// Kernels used per precision.
+    kernels: Vec<(Precision, &'static str)>,
+    /// f32 GEMM rate at the hidden layers' shape (K/threads × 128 by 128 × 128, one product per
+    /// thread at once, matrixmultiply), the rate the network's GFLOP/s compares with.
+    gemm_gflops_at_layer_shape: Vec<(usize, f64)>,
+    cases: Vec<ModelCase>,
+    splits: Vec<CycleSplit>,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+/// Runs the benchmark; writes nothing (the caller writes bench.json).
+pub async fn bench_mppi(
+    dir: &Path,
+    reps: usize,
+    rounds: usize,
+    horizons: &[usize],
+) -> Result<MppiBench> {
+    let (ensemble, card) =
+        push_models::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
+    let world = WorldConfig::default_world();
+    let substeps = world.physics.substeps as usize;
+    let members = ensemble.members.len();
+    let f32p = Predictor::new(&ensemble, Precision::F32);
+    let bf16p = Predictor::new(&ensemble, Precision::Bf16);
+    let mut predictors = vec![(Precision::F32, &f32p)];
+    if bf16p.precision() == Precision::Bf16 {
+        predictors.push((Precision::Bf16, &bf16p));
+    } else {
+        eprintln!("this CPU has no AVX512-BF16: bf16 cases skipped");
+    }
+    let (robot, object, _) = rollout_request(1, 1);
+    let goal = [3.0, 0.0];
+    let ks = [150usize, 512, 1024, 2048];
+    let grid: Vec<(usize, usize)> = horizons
+        .iter()
+        .flat_map(|&t| ks.iter().map(move |&k| (k, t)))
+        .collect();
+    let per_round = grid.len() * (predictors.len() + 1);
+    let bar = crate::progress::bar((rounds * per_round) as u64, "mppi bench");
+    let remote = LoopbackModelServer::start(&ensemble, &card, &world).await?;
+    let key = push_proto::keys::model_rollout(&card.name);
+    let new_mppi = |k: usize, t: usize| {
+        Mppi::new(
+            MppiConfig {
+                samples: k,
+                horizon: t,
+                ..MppiConfig::default()
+            },
+            world.robot.limits,
+            world.push_geometry(),
+        )
+    };
+    // (case index) → p50 of each round, and every sample for the p99.
+    let n_cases = per_round;
+    let mut round_p50 = vec![Vec::new(); n_cases];
+    let mut all = vec![Vec::new(); n_cases];
+    for _ in 0..rounds {
+        let mut c = 0;
+        for &(k, t) in &grid {
+            for (_, p) in &predictors {
+                let mut mppi = new_mppi(k, t);
+                let _ = plan_in_process(&mut mppi, p, &robot, &object, goal, substeps);
+                let mut times = Vec::new();
+                for _ in 0..reps {
+                    let start = Instant::now();
+                    std::hint::black_box(plan_in_process(
+                        &mut mppi, p, &robot, &object, goal, substeps,
+                    ));
+                    times.push(start.elapsed().as_secs_f64() * 1e3);
+                }
+                round_p50[c].push(p50_p99(times.clone()).0);
+                all[c].extend(times);
+                c += 1;
+                bar.inc(1);
+            }
+            let mut mppi = new_mppi(k, t);
+            let mut times = Vec::new();
+            for i in 0..=reps {
+                let start = Instant::now();
+                let controls = mppi.sample(&object).to_vec();
+                let req = push_node::convert::rollout_request_to_msg(
+                    msg::Header::default(),
+                    &card.name,
+                    &robot,
+                    &object,
+                    &mppi.spec(substeps),
+                    controls,
+                );
+                let reply: msg::RolloutReply =
+                    push_node::query(&remote.client, &key, &req, Duration::from_secs(5)).await?;
+                let out = push_node::convert::rollout_output_from_msg(reply);
+                std::hint::black_box(mppi.update(&object, &out, goal));
+                if i > 0 {
+                    times.push(start.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+            round_p50[c].push(p50_p99(times.clone()).0);
+            all[c].extend(times);
+            c += 1;
+            bar.inc(1);
+        }
+    }
+    remote.stop().await;
+    let mut cases = Vec::new();
+    let mut c = 0;
+    for &(k, t) in &grid {
+        let modes = predictors
+            .iter()
+            .map(|(pr, _)| (*pr, "in-process"))
+            .chain([(Precision::F32, "remote")]);
+        for (precision, mode) in modes {
+            cases.push(ModelCase {
+                k,
+                t,
+                members,
+                mode,
+                precision,
+                ms_p50: median(std::mem::take(&mut round_p50[c])),
+                ms_p99: p50_p99(std::mem::take(&mut all[c])).1,
+            });
+            c += 1;
+        }
+    }
+    bar.finish_and_clear();
+    let mut splits = Vec::new();
+    for &(k, t) in &grid {
+        for (precision, p) in &predictors {
+            let cycle = cases
+                .iter()
+                .find(|c| {
+                    c.k == k && c.t == t && c.mode == "in-process" && c.precision == *precision
+                })
+                .map_or(f64::NAN, |c| c.ms_p50);
+            splits.push(cycle_split(
+                p,
+                &new_mppi(k, t),
+                reps,
+                substeps,
+                cycle,
+                goal,
+            )?);
+        }
+    }
+    let threads = rayon::current_num_threads().max(1);
+    let mut gemm = Vec::new();
+    for k in ks {
+        gemm.push((k, gemm_rate_at([k.div_ceil(threads), 128, 128])));
+    }
+    Ok(MppiBench {
+        note: "one full control cycle: sampling, rollout (in-process, or one query to the model server on loopback running f32), costs, weights, update; p50 = median over rounds of each round's p50, p99 over all cycles",
+        rounds,
+        kernels: predictors.iter().map(|(pr, p)| (*pr, p.kernel_name())).collect(),
+        gemm_gflops_at_layer_shape: gemm,
+        cases,
+        splits,
+    })
+}
+
+/// Times the parts of a cycle alone, on the data of a cycle (the samples the controller draws
+/// from the benchmark's start state), with the rollout's thread split.
+fn cycle_split(
+    predictor: &Predictor,
+    fresh: &Mppi,
+    reps: usize,
+    substeps: usize,
+    cycle_ms: f64,
+    goal: [f64; 2],
+) -> Result<CycleSplit> {
+    let (robot, object, _) = rollout_request(1, 1);
+    let mut mppi = fresh.clone();
+    let spec = mppi.spec(substeps);
+    let (k, t) = (spec.samples, spec.horizon);
+    let threads = rayon::current_num_threads().max(1);
+    let rows = k.div_ceil(threads).max(32);
+    let time = |f: &mut dyn FnMut()| -> f64 {
+        f();
+        let times: Vec<f64> = (0..reps)
+            .map(|_| {
+                let s = Instant::now();
+                f();
+                s.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        p50_p99(times).0
+    };
+    let sampling_ms = time(&mut || {
+        std::hint::black_box(mppi.sample(&object));
+    });
+    let controls = mppi.sampled().to_vec();
+    let out = push_models::rollout::rollout(predictor, &robot, &object, &controls, &spec);
+    let inputs: Vec<f32> = (0..k)
+        .flat_map(|i| {
+            let c = &controls[i * t * 2..i * t * 2 + 2];
+            input_features(
+                &robot,
+                &object,
+                &UnicycleCommand::new(c[0] as f64, c[1] as f64),
+            )
+        })
+        .collect();
+    let chunks: Vec<&[f32]> = inputs.chunks(rows * INPUT_DIM).collect();
+    let network_ms = time(&mut || {
+        chunks.par_iter().for_each(|x| {
+            let n = x.len() / INPUT_DIM;
+            let mut buf = PredictorScratch::default();
+            let (mut m, mut v) = (Vec::new(), Vec::new());
+            for _ in 0..t {
+                predictor.predict_batch(x, n, 3, &mut buf, &mut m, &mut v);
+            }
+            std::hint::black_box((m, v));
+        })
+    });
+    let control_chunks: Vec<&[f32]> = controls.chunks(rows * t * 2).collect();
+    let kinematics_ms = time(&mut || {
+        control_chunks.par_iter().for_each(|c| {
+            // As the rollout: all of the chunk's robots one step at a time.
+            let n = c.len() / (t * 2);
+            let mut robots = vec![robot; n];
+            let mut cmds = vec![UnicycleCommand::STOP; n];
+            for j in 0..t {
+                for (i, cmd) in cmds.iter_mut().enumerate() {
+                    let u = &c[(i * t + j) * 2..(i * t + j) * 2 + 2];
+                    *cmd = spec
+                        .limits
+                        .clamp_command(UnicycleCommand::new(u[0] as f64, u[1] as f64));
+                }
+                step_robots_period(&mut robots, &cmds, &spec.limits, spec.dt, spec.substeps);
+            }
+            std::hint::black_box(robots);
+        })
+    });
+    let features_ms = time(&mut || {
+        control_chunks.par_iter().for_each(|c| {
+            for seq in c.chunks_exact(t * 2) {
+                for u in seq.chunks_exact(2) {
+                    let cmd = UnicycleCommand::new(u[0] as f64, u[1] as f64);
+                    std::hint::black_box(input_features(&robot, &object, &cmd));
+                }
+            }
+        })
+    });
+    let mut scored = fresh.clone();
+    scored.sample(&object);
+    let costs_update_ms = time(&mut || {
+        let mut m = scored.clone();
+        std::hint::black_box(m.update(&object, &out, goal));
+    });
+    let flops = 2.0
+        * (predictor.ensemble().macs_per_sample_member()
+            * predictor.ensemble().members.len()
+            * k
+            * t) as f64;
+    let parts = sampling_ms + network_ms + kinematics_ms + features_ms + costs_update_ms;
+    Ok(CycleSplit {
+        k,
+        t,
+        precision: predictor.precision(),
+        cycle_ms,
+        sampling_ms,
+        network_ms,
+        kinematics_ms,
+        features_ms,
+        costs_update_ms,
+        other_ms: (cycle_ms - parts).max(0.0),
+        network_gflops: flops / (network_ms / 1e3) / 1e9,
+        not_network_share: 1.0 - network_ms / cycle_ms,
+    })
+}
+
+/// The benchmark as a Markdown table.
+pub fn markdown(b: &MppiBench) -> String {
+    let mut md = format!(
+        "# MPPI control cycle\n\n{}; {} rounds.\n\nKernels: {}.\n\n| K | T | mode | precision | p50 ms | p99 ms |\n|---|---|---|---|---|---|\n",
+        b.note,
+        b.rounds,
+        b.kernels
+            .iter()
+            .map(|(p, k)| format!("{p}: {k}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    for c in &b.cases {
+        md += &format!(
+            "| {} | {} | {} | {} | {:.1} | {:.1} |\n",
+            c.k, c.t, c.mode, c.precision, c.ms_p50, c.ms_p99
+        );
+    }
+    md += "\n## Where the cycle goes (p50 ms, each part timed alone)\n\n| K | T | precision | cycle | network | kinematics | features | sampling | costs + update | other | network GFLOP/s | GEMM GFLOP/s at the layer shape | not network |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    for s in &b.splits {
+        let gemm = b
+            .gemm_gflops_at_layer_shape
+            .iter()
+            .find(|(k, _)| *k == s.k)
+            .map_or(f64::NAN, |g| g.1);
+        md += &format!(
+            "| {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} | {:.0} | {:.0} % |\n",
+            s.k,
+            s.t,
+            s.precision,
+            s.cycle_ms,
+            s.network_ms,
+            s.kinematics_ms,
+            s.features_ms,
+            s.sampling_ms,
+            s.costs_update_ms,
+            s.other_ms,
+            s.network_gflops,
+            gemm,
+            100.0 * s.not_network_share
+        );
+    }
+    md
+}
