@@ -521,10 +521,11 @@ mod tests {
     }
 
     #[test]
-    fn the_amx_and_the_avx512_bf16_kernels_agree() {
+    fn both_bf16_kernels_stay_close_to_f32_and_amx_with_its_residual_weights_closer() {
         let e = random_ensemble(3, &[128, 128, 128, 128], 8);
         let amx = Predictor::build(&e, Precision::Bf16, true);
         let dot = Predictor::build(&e, Precision::Bf16, false);
+        let f32p = Predictor::new(&e, Precision::F32);
         if amx.kernel_name() != "amx-bf16" || dot.kernel_name() != "avx512-bf16" {
             eprintln!(
                 "skipped: this CPU runs {} and {}",
@@ -536,12 +537,18 @@ mod tests {
         // Row counts below, at and across the AMX block of 32 rows.
         for n in [1, 31, 32, 33, 200] {
             let x = inputs(n, 9 + n as u64);
-            let (m, v) = predict(&amx, &x, n, 3);
-            let (rm, rv) = predict(&dot, &x, n, 3);
-            // Both round the same activations to bf16; only the f32 sums' order differs (and
-            // with it, now and then, one activation's last bf16 bit).
-            assert!(relative_gap(&m, &rm) < 2e-3, "n={n}: means");
-            assert!(relative_gap(&v, &rv) < 1e-2, "n={n}: variances");
+            let (rm, rv) = predict(&f32p, &x, n, 3);
+            let (am, av) = predict(&amx, &x, n, 3);
+            let (dm, _) = predict(&dot, &x, n, 3);
+            let (ga, gd) = (relative_gap(&am, &rm), relative_gap(&dm, &rm));
+            assert!(
+                ga < 0.02 && gd < 0.05,
+                "n={n}: means {ga} (AMX), {gd} (dot)"
+            );
+            assert!(relative_gap(&av, &rv) < 0.05, "n={n}: variances");
+            if n == 200 {
+                assert!(ga < gd, "residual weights: AMX {ga} against {gd}");
+            }
         }
     }
 

@@ -89,6 +89,11 @@ pub(super) fn layer(l: &PackedLayer, rows: usize, input: &[u16], lda: usize, out
     let Weights::Bf16(w) = &l.weights else {
         panic!("AMX layer with f32 weights");
     };
+    assert_eq!(
+        w.len(),
+        l.residual.len(),
+        "AMX layer without its residual weights"
+    );
     assert!(
         available() && fits(l.k, l.n_pad) && rows.is_multiple_of(BLOCK),
         "AMX layer shape"
@@ -117,13 +122,14 @@ pub(super) fn layer(l: &PackedLayer, rows: usize, input: &[u16], lda: usize, out
         for col0 in (0..l.n_pad).step_by(PANEL) {
             let pw = PANEL.min(l.n_pad - col0);
             let panel = w.as_ptr().add(l.k_rows * col0);
+            let residual = l.residual.as_ptr().add(l.k_rows * col0);
             for c0 in (0..pw).step_by(BLOCK) {
                 let bias = l.bias.as_ptr().add(col0 + c0);
                 for i0 in (0..rows).step_by(BLOCK) {
                     block(
                         input.as_ptr().add(i0 * lda),
                         lda,
-                        panel.add(2 * c0),
+                        [panel.add(2 * c0), residual.add(2 * c0)],
                         pw,
                         l.k,
                         scratch.as_mut_ptr(),
@@ -146,9 +152,17 @@ pub(super) fn layer(l: &PackedLayer, rows: usize, input: &[u16], lda: usize, out
 }
 
 /// 32 × 32 f32 products of 32 input rows (bf16, stride `lda` elements) and 32 pair-interleaved
-/// weight columns (row stride `pw` pairs) over `k` inputs, into `c` (stride 32 f32).
+/// weight columns (row stride `pw` pairs; the rounded weights and their residuals, summed) over
+/// `k` inputs, into `c` (stride 32 f32).
 #[inline]
-unsafe fn block(a: *const u16, lda: usize, b: *const u16, pw: usize, k: usize, c: *mut f32) {
+unsafe fn block(
+    a: *const u16,
+    lda: usize,
+    weights: [*const u16; 2],
+    pw: usize,
+    k: usize,
+    c: *mut f32,
+) {
     let a_stride = lda * 2;
     let b_stride = pw * 4;
     asm!(
@@ -161,28 +175,33 @@ unsafe fn block(a: *const u16, lda: usize, b: *const u16, pw: usize, k: usize, c
     for kk in 0..k / BLOCK {
         let a0 = a.add(kk * BLOCK);
         let a1 = a0.add(16 * lda);
-        let b0 = b.add(kk * 16 * pw * 2);
-        let b1 = b0.add(32);
         asm!(
             // A tiles: rows 0–15 and 16–31 of this block, inputs 32·kk..32·kk+32.
             "tileloadd tmm4, [{a0} + {sa}*1]",
             "tileloadd tmm5, [{a1} + {sa}*1]",
-            // B tiles: the 16 pair-rows of these inputs, columns 0–15 and 16–31.
-            "tileloadd tmm6, [{b0} + {sb}*1]",
-            "tileloadd tmm7, [{b1} + {sb}*1]",
-            // C += A · B for the four quarters.
-            "tdpbf16ps tmm0, tmm4, tmm6",
-            "tdpbf16ps tmm1, tmm4, tmm7",
-            "tdpbf16ps tmm2, tmm5, tmm6",
-            "tdpbf16ps tmm3, tmm5, tmm7",
             a0 = in(reg) a0,
             a1 = in(reg) a1,
-            b0 = in(reg) b0,
-            b1 = in(reg) b1,
             sa = in(reg) a_stride,
-            sb = in(reg) b_stride,
             options(nostack, readonly)
         );
+        for b in weights {
+            let b0 = b.add(kk * 16 * pw * 2);
+            let b1 = b0.add(32);
+            asm!(
+                // B tiles: the 16 pair-rows of these inputs, columns 0–15 and 16–31.
+                "tileloadd tmm6, [{b0} + {sb}*1]",
+                "tileloadd tmm7, [{b1} + {sb}*1]",
+                // C += A · B for the four quarters.
+                "tdpbf16ps tmm0, tmm4, tmm6",
+                "tdpbf16ps tmm1, tmm4, tmm7",
+                "tdpbf16ps tmm2, tmm5, tmm6",
+                "tdpbf16ps tmm3, tmm5, tmm7",
+                b0 = in(reg) b0,
+                b1 = in(reg) b1,
+                sb = in(reg) b_stride,
+                options(nostack, readonly)
+            );
+        }
     }
     let row = BLOCK * 4;
     asm!(

@@ -82,6 +82,10 @@ pub(super) struct PackedLayer {
     /// Runs on AMX tiles ([`super::amx`]): bf16 weights of a shape in whole tiles, on a CPU
     /// and kernel that grant AMX.
     pub amx: bool,
+    /// For AMX: what bf16 rounding left of each weight (W − bf16(W), in bf16, the same layout),
+    /// multiplied as a second product so that the weights count to about 16 bits; the
+    /// activations stay bf16.
+    pub residual: Vec<u16>,
 }
 
 /// f32 → bf16 bits, round to nearest even (the rounding of `vcvtneps2bf16`).
@@ -122,13 +126,22 @@ impl PackedLayer {
         padded_bias[..outputs].copy_from_slice(&bias[..outputs]);
         let mut f = Vec::with_capacity(k_rows * n_pad);
         let mut h = Vec::with_capacity(k_rows * n_pad);
+        let mut r = Vec::with_capacity(k_rows * n_pad);
+        let split = |x: f32| {
+            let hi = bf16_bits(x);
+            let lo = bf16_bits(x - f32::from_bits((hi as u32) << 16));
+            (hi, lo)
+        };
         for col0 in (0..n_pad).step_by(PANEL) {
             let w = PANEL.min(n_pad - col0);
             if bf16 {
                 for p2 in 0..k_rows / 2 {
                     for j in col0..col0 + w {
-                        h.push(bf16_bits(w_at(2 * p2, j)));
-                        h.push(bf16_bits(w_at(2 * p2 + 1, j)));
+                        for p in [2 * p2, 2 * p2 + 1] {
+                            let (hi, lo) = split(w_at(p, j));
+                            h.push(hi);
+                            r.push(lo);
+                        }
                     }
                 }
             } else {
@@ -151,6 +164,7 @@ impl PackedLayer {
                 Weights::F32(f)
             },
             amx: bf16 && super::amx::fits(inputs, n_pad) && super::amx::available(),
+            residual: r,
         }
     }
 }
