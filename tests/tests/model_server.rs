@@ -50,8 +50,14 @@ const MODEL_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/
 /// `pushctl model serve` of the shipped model on a fresh loopback endpoint, and a client session
 /// that has seen it come up.
 async fn start_model_server() -> (Service, push_node::zenoh::Session) {
+    start_model_server_with(&[]).await
+}
+
+/// [`start_model_server`] with extra flags.
+async fn start_model_server_with(flags: &[&str]) -> (Service, push_node::zenoh::Session) {
     let ep = endpoint();
     let mut args = vec!["model".to_string(), "serve".into(), MODEL_DIR.into()];
+    args.extend(flags.iter().map(|f| f.to_string()));
     args.extend(listen_flags("husky0", &ep));
     let server = Service::start(&args);
     let session = client("husky0", &ep).await;
@@ -62,20 +68,31 @@ async fn start_model_server() -> (Service, push_node::zenoh::Session) {
     (server, session)
 }
 
-/// A remote rollout is the in-process one, bit for bit, also when the controller's world is not
-/// the server's: the request carries the physics (substeps and limits), and the server uses them.
+/// A remote rollout is the in-process one, bit for bit, in f32 and in bf16 (on this CPU's
+/// kernels for each), also when the controller's world is not the server's: the request carries
+/// the physics (substeps and limits), and the server uses them.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn remote_rollout_equals_the_in_process_one_bit_for_bit() {
+    use push_models::inference::{Precision, Predictor};
+    let (ensemble, _) = push_models::ensemble::load(std::path::Path::new(MODEL_DIR))
+        .unwrap_or_else(|e| panic!("{e}"));
+    for precision in [Precision::F32, Precision::Bf16] {
+        let predictor = Predictor::new(&ensemble, precision);
+        // The server's own world is the default one (12 substeps, 0.5 m/s).
+        let name = precision.to_string();
+        let (_server, session) = start_model_server_with(&["--precision", &name]).await;
+        remote_equals_local(&predictor, &session).await;
+        let _ = session.close().await;
+    }
+}
+
+async fn remote_equals_local(
+    predictor: &push_models::inference::Predictor,
+    session: &push_node::zenoh::Session,
+) {
     use push_models::kinematics::RobotLimits;
     use push_models::rollout::{rollout, RolloutSpec};
     use push_models::{ObjectState, Pose2, RobotState};
-    let (ensemble, _) = push_models::ensemble::load(std::path::Path::new(MODEL_DIR))
-        .unwrap_or_else(|e| panic!("{e}"));
-    // The server's default precision (f32) on this CPU's kernels.
-    let predictor =
-        push_models::inference::Predictor::new(&ensemble, push_models::inference::Precision::F32);
-    // The server's own world is the default one (12 substeps, 0.5 m/s).
-    let (_server, session) = start_model_server().await;
     let robot = RobotState {
         pose: Pose2::new(-0.655, 0.02, 0.05),
         v: 0.2,
@@ -107,7 +124,7 @@ async fn remote_rollout_equals_the_in_process_one_bit_for_bit() {
                 ..RobotLimits::default()
             },
         };
-        let local = rollout(&predictor, &robot, &object, &controls, &spec);
+        let local = rollout(predictor, &robot, &object, &controls, &spec);
         let request = push_node::convert::rollout_request_to_msg(
             msg::Header::default(),
             "sim-box",
@@ -117,7 +134,7 @@ async fn remote_rollout_equals_the_in_process_one_bit_for_bit() {
             controls.clone(),
         );
         let reply: msg::RolloutReply = query(
-            &session,
+            session,
             &keys::model_rollout("sim-box"),
             &request,
             Duration::from_secs(10),
@@ -138,10 +155,10 @@ async fn remote_rollout_equals_the_in_process_one_bit_for_bit() {
         assert_eq!(
             bits(&reply.object_var),
             bits(&local.object_var),
-            "object variances, {substeps} substeps"
+            "object variances, {substeps} substeps, {}",
+            predictor.kernel_name()
         );
     }
-    let _ = session.close().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -138,8 +138,10 @@ impl SampleBudget {
             self.calm += 1;
             if self.calm >= self.cfg.grow_after && self.k < self.max {
                 let per = self.per_sample_ms.unwrap_or(per);
-                let grown = (self.k as f64 * self.cfg.grow_factor).min(0.9 * budget_ms / per);
-                self.k = self.fit(grown).max(self.k);
+                // At least one granule more (1.25 · 64 would round back down to 64).
+                let step = (self.k as f64 * self.cfg.grow_factor)
+                    .max((self.k + self.cfg.granularity) as f64);
+                self.k = self.fit(step.min(0.9 * budget_ms / per)).max(self.k);
                 self.calm = 0;
             }
         } else {
@@ -155,14 +157,15 @@ impl SampleBudget {
     }
 
     /// The samples an in-process fallback may roll out in `remaining_ms`, of the `k` drawn:
-    /// all of them when nothing is known yet or adaptation is off, otherwise what the measured
-    /// in-process rate (or the cycle rate) says fits, at least the floor.
+    /// all of them when adaptation is off, the floor while nothing is measured yet (the first
+    /// cycle), otherwise what the measured in-process rate (or the cycle rate) says fits, at
+    /// least the floor.
     pub fn fallback_samples(&self, k: usize, remaining_ms: f64) -> usize {
         if !self.cfg.adaptive {
             return k;
         }
         let Some(per) = self.local_per_sample_ms.or(self.per_sample_ms) else {
-            return k;
+            return self.floor().min(k);
         };
         self.fit(0.8 * remaining_ms / per)
             .min(k)
@@ -194,6 +197,22 @@ mod tests {
             b.observe(k, k as f64 * 20.0 / 224.0, 60.0);
         }
         assert_eq!(b.samples(), 512, "back to the configured K, never above");
+    }
+
+    #[test]
+    fn k_grows_back_from_the_floor() {
+        let mut b = SampleBudget::new(DeadlineConfig::default(), 512);
+        // 1.05 ms a sample: 0.9 · 60 / 1.05 = 51 samples fit, the floor is 64.
+        b.observe(512, 540.0, 60.0);
+        assert_eq!(b.samples(), 64);
+        for _ in 0..5 {
+            b.observe(64, 5.0, 60.0);
+        }
+        assert_eq!(
+            b.samples(),
+            96,
+            "1.25 · 64 = 80 rounds to 64: one granule more"
+        );
     }
 
     #[test]
@@ -239,7 +258,11 @@ mod tests {
     #[test]
     fn a_fallback_rolls_out_what_fits_the_time_left() {
         let mut b = SampleBudget::new(DeadlineConfig::default(), 512);
-        assert_eq!(b.fallback_samples(512, 30.0), 512, "nothing measured yet");
+        assert_eq!(
+            b.fallback_samples(512, 30.0),
+            64,
+            "nothing measured yet: the floor"
+        );
         b.observe_local(512, 51.2);
         // 0.1 ms per sample, 30 ms left: 0.8 · 30 / 0.1 = 240 → 224.
         assert_eq!(b.fallback_samples(512, 30.0), 224);

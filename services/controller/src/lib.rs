@@ -50,9 +50,9 @@ pub struct MppiArgs {
     /// 30 s in open space; Table 5.3's suite uses 90 s).
     #[arg(long, default_value_t = episode::EpisodeRules::default().time_limit)]
     pub time_limit: f64,
-    /// Precision of the in-process network's products: f32, or bf16 where the CPU has
-    /// AVX512-BF16.
-    #[arg(long, default_value = "f32")]
+    /// Precision of the network's products: bf16 (the hidden layers on AMX tiles, or with
+    /// AVX512-BF16 dot products, where the CPU has them; f32 on other CPUs) or f32.
+    #[arg(long, default_value = "bf16")]
     pub precision: push_models::inference::Precision,
     /// A cycle's compute budget as a share of the control period: K shrinks when a cycle takes
     /// longer and grows back when there is room (anytime MPPI).

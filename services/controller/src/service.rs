@@ -246,6 +246,9 @@ pub struct ControlLoop {
     corridor_goal: Option<[f64; 2]>,
     blocked: bool,
     budget: SampleBudget,
+    /// This cycle fell back to in-process rollouts (its time, mostly the wait for the late
+    /// reply, says nothing about what K costs).
+    fell_back: bool,
 }
 
 impl ControlLoop {
@@ -266,6 +269,7 @@ impl ControlLoop {
             corridor_goal: None,
             blocked: false,
             budget: SampleBudget::new(cfg.deadline, cfg.mppi.samples),
+            fell_back: false,
         }
     }
 
@@ -293,6 +297,7 @@ impl ControlLoop {
     /// samples are drawn).
     pub fn begin(&mut self, inputs: LoopInputs) -> CycleStep {
         self.stats.cycles += 1;
+        self.fell_back = false;
         let fresh = inputs.state.as_ref().filter(|s| {
             inputs.now_ns.saturating_sub(s.received_ns) as f64 * 1e-9 <= self.cfg.state_timeout
         });
@@ -389,6 +394,7 @@ impl ControlLoop {
     /// the time left, and for the next ten cycles.
     pub fn remote_failed(&mut self, remaining: Duration) {
         self.stats.fallbacks += 1;
+        self.fell_back = true;
         self.remote_down_until = self.stats.cycles + 10;
         let k = self
             .budget
@@ -454,13 +460,15 @@ impl ControlLoop {
         if elapsed > self.period() {
             self.stats.missed_deadlines += 1;
         }
-        let cuts = self.budget.shrinks();
-        self.budget.observe(
-            self.mppi.samples(),
-            cycle_ms,
-            self.budget().as_secs_f64() * 1e3,
-        );
-        self.stats.samples_cut += self.budget.shrinks() - cuts;
+        if !self.fell_back {
+            let cuts = self.budget.shrinks();
+            self.budget.observe(
+                self.mppi.samples(),
+                cycle_ms,
+                self.budget().as_secs_f64() * 1e3,
+            );
+            self.stats.samples_cut += self.budget.shrinks() - cuts;
+        }
         diagnostics(
             report,
             out,
@@ -935,6 +943,17 @@ mod tests {
         let report = core.update(&job, &out);
         assert!(report.best_sample < 64);
         assert_eq!(core.stats().fallbacks, 1);
+        // The fallback cycle's time (mostly the wait) does not cut K further.
+        let d = core.finish(
+            &report,
+            &out,
+            RolloutSource::Local,
+            Duration::from_millis(95),
+            msg::Header::default(),
+        );
+        assert_eq!(d.sample_count, 64);
+        rollout_job(&mut core, 3);
+        assert_eq!(core.mppi().samples(), 224);
     }
 
     #[test]

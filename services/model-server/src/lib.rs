@@ -171,8 +171,9 @@ pub struct ServeArgs {
     /// physics of their own (default world when omitted; requests from this stack carry theirs).
     #[arg(long)]
     pub world: Option<std::path::PathBuf>,
-    /// Precision of the network's products: f32, or bf16 where the CPU has AVX512-BF16.
-    #[arg(long, default_value = "f32")]
+    /// Precision of the network's products: bf16 (the hidden layers on AMX tiles, or with
+    /// AVX512-BF16 dot products, where the CPU has them; f32 on other CPUs) or f32.
+    #[arg(long, default_value = "bf16")]
     pub precision: Precision,
 }
 

@@ -42,9 +42,9 @@ pub struct DemoArgs {
     /// Output folder for result.json and trajectory.png.
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
-    /// Precision of the network's products in the model server and the controller's fallback:
-    /// f32, or bf16 where the CPU has AVX512-BF16 (AMX where it has that).
-    #[arg(long, default_value = "f32")]
+    /// Precision of the network's products: bf16 (the hidden layers on AMX tiles, or with
+    /// AVX512-BF16 dot products, where the CPU has them; f32 on other CPUs) or f32.
+    #[arg(long, default_value = "bf16")]
     pub precision: push_models::inference::Precision,
 }
 
