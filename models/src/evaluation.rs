@@ -22,6 +22,30 @@ pub struct StepError {
     pub count: usize,
 }
 
+/// Calls `f(start, commands, after)` for every window of the segments: each start sample, the
+/// recorded commands of up to `horizon` steps from it, and the samples those commands led to.
+fn for_each_window(
+    segments: &[Trajectory],
+    horizon: usize,
+    mut f: impl FnMut(&Sample, &[UnicycleCommand], &[Sample]),
+) {
+    for seg in segments {
+        let n = seg.samples.len();
+        for start in 0..n.saturating_sub(1) {
+            let steps = horizon.min(n - 1 - start);
+            let commands: Vec<UnicycleCommand> = seg.samples[start..start + steps]
+                .iter()
+                .map(|s| s.command)
+                .collect();
+            f(
+                &seg.samples[start],
+                &commands,
+                &seg.samples[start + 1..start + 1 + steps],
+            );
+        }
+    }
+}
+
 /// Errors per step of `predict(start, commands) -> poses after each command`.
 pub fn open_loop_errors(
     segments: &[Trajectory],
@@ -31,23 +55,15 @@ pub fn open_loop_errors(
     let mut sum_pos = vec![0.0; horizon];
     let mut sum_ang = vec![0.0; horizon];
     let mut count = vec![0usize; horizon];
-    for seg in segments {
-        let n = seg.samples.len();
-        for start in 0..n.saturating_sub(1) {
-            let steps = horizon.min(n - 1 - start);
-            let commands: Vec<UnicycleCommand> = seg.samples[start..start + steps]
-                .iter()
-                .map(|s| s.command)
-                .collect();
-            let poses = predict(&seg.samples[start], &commands);
-            for (j, p) in poses.iter().take(steps).enumerate() {
-                let truth = seg.samples[start + j + 1].object.pose;
-                sum_pos[j] += p.distance(&truth) * 1e3;
-                sum_ang[j] += angle_error(p.theta, truth.theta).to_degrees();
-                count[j] += 1;
-            }
+    for_each_window(segments, horizon, |start, commands, after| {
+        let poses = predict(start, commands);
+        for (j, (p, truth)) in poses.iter().zip(after).enumerate() {
+            let truth = truth.object.pose;
+            sum_pos[j] += p.distance(&truth) * 1e3;
+            sum_ang[j] += angle_error(p.theta, truth.theta).to_degrees();
+            count[j] += 1;
         }
-    }
+    });
     (0..horizon)
         .map(|j| StepError {
             step: j + 1,
@@ -82,26 +98,15 @@ pub fn open_loop_gap(
     let mut sum = vec![0.0; horizon];
     let mut max = vec![0.0f64; horizon];
     let mut count = vec![0usize; horizon];
-    for seg in segments {
-        let n = seg.samples.len();
-        for start in 0..n.saturating_sub(1) {
-            let steps = horizon.min(n - 1 - start);
-            let commands: Vec<UnicycleCommand> = seg.samples[start..start + steps]
-                .iter()
-                .map(|s| s.command)
-                .collect();
-            let (pa, pb) = (
-                a(&seg.samples[start], &commands),
-                b(&seg.samples[start], &commands),
-            );
-            for (j, (x, y)) in pa.iter().zip(&pb).take(steps).enumerate() {
-                let d = x.distance(y) * 1e3;
-                sum[j] += d;
-                max[j] = max[j].max(d);
-                count[j] += 1;
-            }
+    for_each_window(segments, horizon, |start, commands, _| {
+        let (pa, pb) = (a(start, commands), b(start, commands));
+        for (j, (x, y)) in pa.iter().zip(&pb).take(commands.len()).enumerate() {
+            let d = x.distance(y) * 1e3;
+            sum[j] += d;
+            max[j] = max[j].max(d);
+            count[j] += 1;
         }
-    }
+    });
     (0..horizon)
         .map(|j| StepGap {
             step: j + 1,
