@@ -60,7 +60,12 @@ enum Kernel {
     #[cfg(target_arch = "x86_64")]
     Avx512 {
         members: Vec<Vec<avx512::PackedLayer>>,
+        /// The hidden layers are bf16.
         bf16: bool,
+        /// Some of them run on AMX (then the rows are padded to whole AMX blocks).
+        amx: bool,
+        /// Eq 3.4–3.5's per-lane constants (boxed: three 64-byte arrays).
+        combine: Box<avx512::Combine>,
     },
 }
 
@@ -99,32 +104,35 @@ impl Predictor {
         {
             if avx512::has_f32() {
                 let bf16 = precision == Precision::Bf16 && avx512::has_bf16();
+                let members: Vec<Vec<avx512::PackedLayer>> = ensemble
+                    .members
+                    .iter()
+                    .map(|m| {
+                        let last = m.layers.len().saturating_sub(1);
+                        m.layers
+                            .iter()
+                            .enumerate()
+                            .map(|(i, l)| {
+                                let mut p = avx512::PackedLayer::pack(
+                                    l.inputs,
+                                    l.outputs,
+                                    &l.weight,
+                                    &l.bias,
+                                    i != last,
+                                    bf16 && i > 0 && i < last,
+                                );
+                                p.amx &= allow_amx;
+                                p
+                            })
+                            .collect()
+                    })
+                    .collect();
                 return Predictor {
                     kernel: Kernel::Avx512 {
-                        members: ensemble
-                            .members
-                            .iter()
-                            .map(|m| {
-                                let last = m.layers.len().saturating_sub(1);
-                                m.layers
-                                    .iter()
-                                    .enumerate()
-                                    .map(|(i, l)| {
-                                        let mut p = avx512::PackedLayer::pack(
-                                            l.inputs,
-                                            l.outputs,
-                                            &l.weight,
-                                            &l.bias,
-                                            i != last,
-                                            bf16 && i > 0 && i < last,
-                                        );
-                                        p.amx &= allow_amx;
-                                        p
-                                    })
-                                    .collect()
-                            })
-                            .collect(),
+                        amx: members.iter().flatten().any(|l| l.amx),
+                        members,
                         bf16,
+                        combine: Box::new(avx512::Combine::new(ensemble)),
                     },
                     ensemble: ensemble.clone(),
                 };
@@ -159,16 +167,9 @@ impl Predictor {
             #[cfg(target_arch = "x86_64")]
             Kernel::Avx512 { bf16: false, .. } => "avx512-f32",
             #[cfg(target_arch = "x86_64")]
-            Kernel::Avx512 {
-                members,
-                bf16: true,
-            } => {
-                if members.iter().flatten().any(|l| l.amx) {
-                    "amx-bf16"
-                } else {
-                    "avx512-bf16"
-                }
-            }
+            Kernel::Avx512 { amx: true, .. } => "amx-bf16",
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 { .. } => "avx512-bf16",
         }
     }
 
@@ -207,40 +208,46 @@ impl Predictor {
                 }
             }
             #[cfg(target_arch = "x86_64")]
-            Kernel::Avx512 { members, .. } => {
-                self.predict_packed(members, inputs, n, vd, buf, mean, variance)
+            Kernel::Avx512 {
+                members,
+                amx,
+                combine,
+                ..
+            } => {
+                // AMX layers run whole blocks of rows: pad with zero rows (their outputs are
+                // not read).
+                let rows = if *amx {
+                    n.div_ceil(amx::BLOCK) * amx::BLOCK
+                } else {
+                    n
+                };
+                self.forward_members(members, inputs, n, rows, buf);
+                // The output layer has 2 · OUTPUT_DIM = 12 outputs: one 16-lane row per sample.
+                combine.run(&buf.outs, n, vd, mean, variance);
             }
         }
     }
 
+    /// The normalised inputs (`rows` ≥ n, zero-padded) through every member's packed layers
+    /// into `buf.outs`.
     #[cfg(target_arch = "x86_64")]
-    #[allow(clippy::too_many_arguments)]
-    fn predict_packed(
+    fn forward_members(
         &self,
         members: &[Vec<avx512::PackedLayer>],
         inputs: &[f32],
         n: usize,
-        vd: usize,
+        rows: usize,
         buf: &mut PredictorScratch,
-        mean: &mut Vec<f32>,
-        variance: &mut Vec<f32>,
     ) {
-        let e = &self.ensemble;
-        // AMX layers run whole blocks of rows: pad with zero rows (their outputs are not read).
-        let rows = if members.iter().flatten().any(|l| l.amx) {
-            n.div_ceil(amx::BLOCK) * amx::BLOCK
-        } else {
-            n
-        };
         buf.x.clear();
         buf.x.resize(rows * X_STRIDE, 0.0);
         for (row, raw) in buf
             .x
             .chunks_exact_mut(X_STRIDE)
-            .zip(inputs.chunks_exact(INPUT_DIM))
+            .zip(inputs[..n * INPUT_DIM].chunks_exact(INPUT_DIM))
         {
             row[..INPUT_DIM].copy_from_slice(raw);
-            e.input_norm.apply(&mut row[..INPUT_DIM]);
+            self.ensemble.input_norm.apply(&mut row[..INPUT_DIM]);
         }
         buf.outs.resize(members.len(), Vec::new());
         for (layers, out) in members.iter().zip(buf.outs.iter_mut()) {
@@ -253,8 +260,6 @@ impl Predictor {
                 out,
             );
         }
-        // The output layer has 2 · OUTPUT_DIM = 12 outputs: one 16-lane row per sample.
-        avx512::combine(e, &buf.outs, n, vd, mean, variance);
     }
 }
 
@@ -312,9 +317,12 @@ pub(crate) fn soft_bound_logvar_f32(raw: f32, min: f32, max: f32) -> f32 {
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
 enum Act {
+    /// The normalised inputs.
     Input,
     F32(usize),
     Bf16(usize),
+    /// The member's output (the last layer's).
+    Output,
 }
 
 /// One member's forward pass through its packed layers into `out` (n × the last layer's padded
@@ -345,7 +353,7 @@ fn forward_packed(
         let mut taken_f32 = Vec::new();
         let mut taken_bf16 = Vec::new();
         let input = match cur {
-            Act::Input => Input::F32(x),
+            Act::Input | Act::Output => Input::F32(x),
             Act::F32(j) => {
                 taken_f32 = std::mem::take(&mut f32_act[j]);
                 Input::F32(&taken_f32)
@@ -359,7 +367,7 @@ fn forward_packed(
         let next = if i + 1 == layers.len() {
             out.resize(len, 0.0);
             run(l, input, lda, Output::F32(out));
-            Act::F32(usize::MAX)
+            Act::Output
         } else if next_bf16 {
             let j = match cur {
                 Act::Bf16(j) => 1 - j,
@@ -380,7 +388,7 @@ fn forward_packed(
         match cur {
             Act::F32(j) => f32_act[j] = taken_f32,
             Act::Bf16(j) => bf16_act[j] = taken_bf16,
-            Act::Input => {}
+            Act::Input | Act::Output => {}
         }
         cur = next;
         lda = l.n_pad;

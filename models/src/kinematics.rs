@@ -139,22 +139,15 @@ pub fn step_robot(
     next
 }
 
-/// sin δ and cos δ: Taylor series to δ⁹ / δ¹⁰ for |δ| ≤ 0.05 (exact to rounding there, a
-/// fraction of `sin_cos`'s cost), `sin_cos` beyond.
-fn small_sin_cos(d: f64) -> (f64, f64) {
-    if d.abs() > 0.05 {
-        return d.sin_cos();
-    }
+/// sin δ and cos δ by their Taylor series to δ⁹ / δ¹⁰: exact to rounding for |δ| ≤ 0.05, a
+/// fraction of `sin_cos`'s cost, and without a branch (so it vectorises).
+#[inline(always)]
+fn sin_cos_series(d: f64) -> (f64, f64) {
     let d2 = d * d;
-    let sin = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0))));
-    let cos = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)));
-    (sin, cos)
-}
-
-/// (sin(θ + δ), cos(θ + δ)) from (sin θ, cos θ): the angle-addition formulas.
-fn rotate_sin_cos((s, c): (f64, f64), d: f64) -> (f64, f64) {
-    let (sd, cd) = small_sin_cos(d);
-    (s * cd + c * sd, c * cd - s * sd)
+    (
+        d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0)))),
+        1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0))),
+    )
 }
 
 /// Wraps an angle that is at most one turn outside (−π, π] back into it.
@@ -169,82 +162,17 @@ fn wrap_near(a: f64) -> f64 {
     }
 }
 
-/// Advances the robot over one control period `dt` of `substeps` equal substeps under a held
-/// velocity command: what [`step_robot`] computes `substeps` times over `dt / substeps` (the
-/// tracking action, then RK4 of Eq 3.1, or the exact arc once the velocities are at the
-/// command), with the heading's sine and cosine carried from stage to stage and substep to
-/// substep by rotation through small angles: one `sin_cos` per period instead of four per RK4
-/// substep. Agrees with the repeated [`step_robot`] to rounding (tested to 1e-9 m); the rollouts'
-/// robot model.
-pub fn step_robot_period(
-    state: &RobotState,
-    cmd: UnicycleCommand,
-    limits: &RobotLimits,
-    dt: f64,
-    substeps: usize,
-) -> RobotState {
-    let n = substeps.max(1);
-    let h = dt / n as f64;
-    let target = limits.clamp_command(cmd);
-    let (mut x, mut y, mut th) = (state.pose.x, state.pose.y, state.pose.theta);
-    let (mut v, mut w) = (state.v, state.omega);
-    let mut sc = th.sin_cos();
-    for _ in 0..n {
-        let a = ((target.v - v) / h).clamp(-limits.accel_max, limits.accel_max);
-        let xi = ((target.omega - w) / h).clamp(-limits.alpha_max, limits.alpha_max);
-        let (s, c) = sc;
-        let dth;
-        if a == 0.0 && xi == 0.0 {
-            // The exact arc at constant v, ω (crate::geometry::integrate_body_twist, vy = 0).
-            dth = w * h;
-            let (bx, by) = if dth.abs() < 1e-9 {
-                (v * h, 0.5 * v * w * h * h)
-            } else {
-                let (sd, cd) = small_sin_cos(dth);
-                (sd * v / w, (1.0 - cd) * v / w)
-            };
-            x += c * bx - s * by;
-            y += s * bx + c * by;
-        } else {
-            // RK4 with the action held (rk4_step): the stages' headings θ + h/2 ω, θ + h/2 ω₂,
-            // θ + h ω₂ with ω₂ = ω + h/2 ξ.
-            let (v2, w2) = (v + h / 2.0 * a, w + h / 2.0 * xi);
-            let (v4, w4) = (v + h * a, w + h * xi);
-            let (s2, c2) = rotate_sin_cos(sc, h / 2.0 * w);
-            let (s3, c3) = rotate_sin_cos(sc, h / 2.0 * w2);
-            let (s4, c4) = rotate_sin_cos(sc, h * w2);
-            x += h / 6.0 * (v * c + 2.0 * (v2 * c2) + 2.0 * (v2 * c3) + v4 * c4);
-            y += h / 6.0 * (v * s + 2.0 * (v2 * s2) + 2.0 * (v2 * s3) + v4 * s4);
-            dth = h / 6.0 * (w + 2.0 * w2 + 2.0 * w2 + w4);
-            v += h / 6.0 * (a + 2.0 * a + 2.0 * a + a);
-            w += h / 6.0 * (xi + 2.0 * xi + 2.0 * xi + xi);
-            if (v - target.v).abs() < 1e-12 {
-                v = target.v;
-            }
-            if (w - target.omega).abs() < 1e-12 {
-                w = target.omega;
-            }
-        }
-        th = wrap_near(th + dth);
-        sc = rotate_sin_cos(sc, dth);
-    }
-    let mut out = RobotState::default();
-    out.pose.x = x;
-    out.pose.y = y;
-    out.pose.theta = if th.is_finite() { th } else { wrap_angle(th) };
-    out.v = v;
-    out.omega = w;
-    out
-}
-
 /// Robots advanced together, [`LANES`] at a time.
 const LANES: usize = 8;
 
-/// Advances every robot `robots[i]` over one control period under its command `commands[i]`:
-/// [`step_robot_period`] for each, computed [`LANES`] robots at a time in vector lanes (RK4 on
-/// every substep, also where the velocities already are at the command and `step_robot` takes
-/// the exact arc: RK4's error on a constant-velocity arc over a substep is below 1e-15 m). A
-/// robot whose heading turns by more than 0.04 rad in a substep goes alone. Each robot's result
+/// Advances every robot `robots[i]` over one control period `dt` of `substeps` equal substeps
+/// under its command `commands[i]`: what [`step_robot`] computes `substeps` times (the tracking
+/// action, then RK4 of Eq 3.1), [`LANES`] robots at a time in vector lanes, with the heading's
+/// sine and cosine carried from stage to stage and substep to substep by rotation through small
+/// angles (one `sin_cos` per period instead of four per substep). RK4 runs on every substep,
+/// also where the velocities already are at the command and `step_robot` takes the exact arc:
+/// RK4's error on a constant-velocity arc over a substep is below 1e-15 m. A robot whose heading
+/// turns by more than 0.04 rad in a substep goes through `step_robot` itself. Each robot's result
 /// depends on its own state and command only (the last group is padded), and agrees with the
 /// simulator's substeps to 1e-9 m (tested); the rollouts' robot model.
 pub fn step_robots_period(
@@ -263,11 +191,15 @@ pub fn step_robots_period(
         cmds[..end - start].copy_from_slice(&commands[start..end]);
         let ok = step_lanes_dispatch(&mut group, &cmds, limits, dt, substeps);
         for l in 0..end - start {
-            robots[start + l] = if ok[l] {
-                group[l]
+            if ok[l] {
+                robots[start + l] = group[l];
             } else {
-                step_robot_period(&robots[start + l], cmds[l], limits, dt, substeps)
-            };
+                let n = substeps.max(1);
+                for _ in 0..n {
+                    robots[start + l] =
+                        step_robot(&robots[start + l], cmds[l], limits, dt / n as f64);
+                }
+            }
         }
     }
 }
@@ -333,13 +265,6 @@ fn step_lanes(
         (s[l], c[l]) = th[l].sin_cos();
         (tv[l], tw[l]) = (t.v, t.omega);
     }
-    let series = |d: f64| {
-        let d2 = d * d;
-        (
-            d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0)))),
-            1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0))),
-        )
-    };
     for _ in 0..n {
         for l in 0..LANES {
             let a = ((tv[l] - v[l]) * inv_h).clamp(-limits.accel_max, limits.accel_max);
@@ -347,7 +272,7 @@ fn step_lanes(
             let (v2, w2) = (v[l] + h / 2.0 * a, w[l] + h / 2.0 * xi);
             let (v4, w4) = (v[l] + h * a, w[l] + h * xi);
             let rot = |d: f64| {
-                let (sd, cd) = series(d);
+                let (sd, cd) = sin_cos_series(d);
                 (s[l] * cd + c[l] * sd, c[l] * cd - s[l] * sd)
             };
             let (s2, c2) = rot(h / 2.0 * w[l]);
@@ -367,7 +292,7 @@ fn step_lanes(
             } else {
                 nw
             };
-            let (sd, cd) = series(dth);
+            let (sd, cd) = sin_cos_series(dth);
             (s[l], c[l]) = (s[l] * cd + c[l] * sd, c[l] * cd - s[l] * sd);
             th[l] = wrap_near(th[l] + dth);
         }
@@ -462,7 +387,9 @@ mod tests {
                 for _ in 0..12 {
                     a = step_robot(&a, cmd, &lim, 0.1 / 12.0);
                 }
-                b = step_robot_period(&b, cmd, &lim, 0.1, 12);
+                let mut one = [b];
+                step_robots_period(&mut one, &[cmd], &lim, 0.1, 12);
+                b = one[0];
                 let d = (a.pose.x - b.pose.x).hypot(a.pose.y - b.pose.y);
                 let dth = wrap_angle(a.pose.theta - b.pose.theta).abs();
                 assert!(
@@ -531,7 +458,7 @@ mod tests {
     fn small_angle_sine_and_cosine_are_exact_to_rounding() {
         for i in -100..=100 {
             let d = i as f64 * 0.0006;
-            let (s, c) = small_sin_cos(d);
+            let (s, c) = sin_cos_series(d);
             assert!(
                 (s - d.sin()).abs() < 1e-16 && (c - d.cos()).abs() < 1e-16,
                 "{d}"

@@ -28,6 +28,13 @@ pub struct RolloutSpec {
 /// Smallest number of rows per parallel chunk.
 const MIN_CHUNK: usize = 32;
 
+/// Samples per parallel chunk of a rollout of `samples` (an even split over the worker threads,
+/// at least [`MIN_CHUNK`]).
+pub fn chunk_rows(samples: usize) -> usize {
+    let threads = rayon::current_num_threads().max(1);
+    samples.div_ceil(threads).max(MIN_CHUNK)
+}
+
 /// Rollout result, each K × T × 3 row-major [k][t][x, y, θ] (state after step t).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct RolloutOutput {
@@ -111,8 +118,7 @@ pub fn rollout(
     spec: &RolloutSpec,
 ) -> RolloutOutput {
     let per_sample = spec.horizon * 2;
-    let threads = rayon::current_num_threads().max(1);
-    let chunk = spec.samples.div_ceil(threads).max(MIN_CHUNK);
+    let chunk = chunk_rows(spec.samples);
     let chunks: Vec<RolloutOutput> = controls[..spec.samples * per_sample]
         .par_chunks(chunk * per_sample)
         .map(|c| rollout_chunk(predictor, robot0, object0, c, spec, c.len() / per_sample))
@@ -132,7 +138,7 @@ mod tests {
     use crate::network::{Dense, Member, Normalizer};
     use crate::types::Pose2;
 
-    fn tiny_ensemble() -> Predictor {
+    fn tiny_predictor() -> Predictor {
         let layer = |i: usize, o: usize, s: f32| Dense {
             inputs: i,
             outputs: o,
@@ -163,7 +169,7 @@ mod tests {
 
     #[test]
     fn a_sample_does_not_depend_on_the_batch_it_is_in() {
-        let e = tiny_ensemble();
+        let e = tiny_predictor();
         let robot = RobotState {
             pose: Pose2::new(-0.655, 0.0, 0.0),
             v: 0.1,

@@ -15,7 +15,7 @@
 
 #![allow(unsafe_code)]
 
-use super::avx512::{Output, PackedLayer, Weights, PANEL};
+use super::avx512::{store_tile, Out, Output, PackedLayer, Weights, PANEL};
 use std::arch::asm;
 use std::arch::x86_64::*;
 use std::sync::OnceLock;
@@ -136,10 +136,10 @@ pub(super) fn layer(l: &PackedLayer, rows: usize, input: &[u16], lda: usize, out
                     );
                     let out = match &output {
                         Output::F32(c) => {
-                            Dst::F32(c.as_ptr().add(i0 * ldc + col0 + c0) as *mut f32)
+                            Out::F32(c.as_ptr().add(i0 * ldc + col0 + c0) as *mut f32)
                         }
                         Output::Bf16(c) => {
-                            Dst::Bf16(c.as_ptr().add(i0 * ldc + col0 + c0) as *mut u16)
+                            Out::Bf16(c.as_ptr().add(i0 * ldc + col0 + c0) as *mut u16)
                         }
                     };
                     epilogue(scratch.as_ptr(), bias, out, ldc, l.relu);
@@ -218,28 +218,15 @@ unsafe fn block(
     );
 }
 
-#[derive(Clone, Copy)]
-enum Dst {
-    F32(*mut f32),
-    Bf16(*mut u16),
-}
-
-/// Bias, ReLU and the store of a 32 × 32 block from the scratch.
+/// Bias, ReLU and the store of a 32 × 32 block from the scratch, through the f32 tiles' store.
 #[target_feature(enable = "avx512f")]
-unsafe fn epilogue(c: *const f32, bias: *const f32, out: Dst, ldc: usize, relu: bool) {
-    let zero = _mm512_setzero_ps();
+unsafe fn epilogue(c: *const f32, bias: *const f32, out: Out, ldc: usize, relu: bool) {
     let b = [_mm512_loadu_ps(bias), _mm512_loadu_ps(bias.add(16))];
-    for r in 0..BLOCK {
-        for (v, bv) in b.iter().enumerate() {
-            let x = _mm512_add_ps(_mm512_loadu_ps(c.add(r * BLOCK + 16 * v)), *bv);
-            let x = if relu { _mm512_max_ps(x, zero) } else { x };
-            match out {
-                Dst::F32(o) => _mm512_storeu_ps(o.add(r * ldc + 16 * v), x),
-                Dst::Bf16(o) => _mm256_storeu_si256(
-                    o.add(r * ldc + 16 * v) as *mut __m256i,
-                    super::avx512::round_to_bf16(x),
-                ),
-            }
+    let mut acc = [[_mm512_setzero_ps(); 2]; BLOCK];
+    for (r, row) in acc.iter_mut().enumerate() {
+        for (v, x) in row.iter_mut().enumerate() {
+            *x = _mm512_add_ps(_mm512_loadu_ps(c.add(r * BLOCK + 16 * v)), b[v]);
         }
     }
+    store_tile::<BLOCK, 2>(&acc, out, ldc, relu);
 }

@@ -254,9 +254,9 @@ pub(super) fn layer(
     }
 }
 
-/// Where a tile writes.
+/// Where a tile writes (the AMX epilogue's blocks too).
 #[derive(Clone, Copy)]
-enum Out {
+pub(super) enum Out {
     F32(*mut f32),
     Bf16(*mut u16),
 }
@@ -264,7 +264,7 @@ enum Out {
 /// Applies ReLU to the tile (bias already in `acc`) and stores it.
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn store_tile<const R: usize, const NV: usize>(
+pub(super) unsafe fn store_tile<const R: usize, const NV: usize>(
     acc: &[[__m512; NV]; R],
     out: Out,
     ldc: usize,
@@ -277,14 +277,7 @@ unsafe fn store_tile<const R: usize, const NV: usize>(
             match out {
                 Out::F32(c) => _mm512_storeu_ps(c.add(r * ldc + 16 * v), x),
                 Out::Bf16(c) => {
-                    // Round to nearest even, as `bf16_bits` (finite values: the inputs of a
-                    // layer are finite products of finite weights).
-                    let b = _mm512_castps_si512(x);
-                    let lsb = _mm512_and_si512(_mm512_srli_epi32::<16>(b), _mm512_set1_epi32(1));
-                    let rounded =
-                        _mm512_add_epi32(_mm512_add_epi32(b, _mm512_set1_epi32(0x7fff)), lsb);
-                    let hi = _mm512_cvtepi32_epi16(_mm512_srli_epi32::<16>(rounded));
-                    _mm256_storeu_si256(c.add(r * ldc + 16 * v) as *mut __m256i, hi);
+                    _mm256_storeu_si256(c.add(r * ldc + 16 * v) as *mut __m256i, round_to_bf16(x))
                 }
             }
         }
@@ -295,11 +288,22 @@ unsafe fn store_tile<const R: usize, const NV: usize>(
 /// activations are finite products of finite weights).
 #[target_feature(enable = "avx512f")]
 #[inline]
-pub(super) fn round_to_bf16(x: __m512) -> __m256i {
+fn round_to_bf16(x: __m512) -> __m256i {
     let b = _mm512_castps_si512(x);
     let lsb = _mm512_and_si512(_mm512_srli_epi32::<16>(b), _mm512_set1_epi32(1));
     let rounded = _mm512_add_epi32(_mm512_add_epi32(b, _mm512_set1_epi32(0x7fff)), lsb);
     _mm512_cvtepi32_epi16(_mm512_srli_epi32::<16>(rounded))
+}
+
+/// A tile of R rows, each the bias of its 16·NV columns (the accumulators' start).
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn bias_tile<const R: usize, const NV: usize>(bias: *const f32) -> [[__m512; NV]; R] {
+    let mut row = [_mm512_setzero_ps(); NV];
+    for (v, x) in row.iter_mut().enumerate() {
+        *x = _mm512_loadu_ps(bias.add(16 * v));
+    }
+    [row; R]
 }
 
 /// One f32 tile: R rows × 16·NV columns over k inputs.
@@ -316,13 +320,7 @@ unsafe fn tile_f32<const R: usize, const NV: usize>(
     relu: bool,
 ) {
     let w = 16 * NV;
-    let mut acc = [[_mm512_setzero_ps(); NV]; R];
-    for v in 0..NV {
-        let bv = _mm512_loadu_ps(bias.add(16 * v));
-        for row in acc.iter_mut() {
-            row[v] = bv;
-        }
-    }
+    let mut acc = bias_tile::<R, NV>(bias);
     for p in 0..k {
         let mut bv = [_mm512_setzero_ps(); NV];
         for (v, x) in bv.iter_mut().enumerate() {
@@ -352,13 +350,7 @@ unsafe fn tile_bf16<const R: usize, const NV: usize>(
     relu: bool,
 ) {
     let w = 16 * NV;
-    let mut acc = [[_mm512_setzero_ps(); NV]; R];
-    for v in 0..NV {
-        let bv = _mm512_loadu_ps(bias.add(16 * v));
-        for row in acc.iter_mut() {
-            row[v] = bv;
-        }
-    }
+    let mut acc = bias_tile::<R, NV>(bias);
     for p2 in 0..k2 {
         let mut bv = [_mm512_setzero_si512(); NV];
         for (v, x) in bv.iter_mut().enumerate() {
@@ -420,86 +412,100 @@ dispatch!(tile_bf16_dispatch, tile_bf16, u16);
 /// Lanes of an output row: mean (0–5), raw log-variance (6–11), padding.
 const LANES: usize = 16;
 
-/// Eq 3.4–3.5 over the members' output rows (`outs[m]`: rows × 16 lanes, the output layer's
-/// padded width): the ensemble mean (n × OUTPUT_DIM) and the variances of the first `vd`
-/// outputs (n × vd), physical units. One row is one 16-lane vector: the loops over its lanes
-/// vectorise under AVX-512.
-pub(super) fn combine(
-    e: &Ensemble,
-    outs: &[Vec<f32>],
-    n: usize,
-    vd: usize,
-    mean: &mut Vec<f32>,
-    variance: &mut Vec<f32>,
-) {
-    assert!(has_f32(), "combine without AVX-512");
-    assert!(
-        outs.len() == e.members.len() && outs.iter().all(|o| o.len() >= n * LANES),
-        "combine: member outputs shorter than their shape"
-    );
-    let d = OUTPUT_DIM;
-    mean.clear();
-    variance.clear();
-    mean.resize(n * d, 0.0);
-    variance.resize(n * vd, 0.0);
-    // SAFETY: AVX-512F checked above; the body is safe code.
-    unsafe { combine_rows(e, outs, n, vd.min(d), mean, variance) }
+/// What Eq 3.4–3.5 need per lane of an output row, built once per ensemble: the output scale
+/// and shift of the mean lanes, the squared scale of the log-variance lanes, each member's
+/// log-variance bounds (dummy finite bounds on the other lanes).
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct Combine {
+    scale: [f32; LANES],
+    shift: [f32; LANES],
+    scale_sq: [f32; LANES],
+    bounds: Vec<([f32; LANES], [f32; LANES])>,
 }
 
-#[target_feature(enable = "avx512f")]
-fn combine_rows(
-    e: &Ensemble,
-    outs: &[Vec<f32>],
-    n: usize,
-    vd: usize,
-    mean: &mut [f32],
-    variance: &mut [f32],
-) {
-    let d = OUTPUT_DIM;
-    // Per-lane constants: the output scale and shift of the mean lanes, the squared scale of the
-    // log-variance lanes, each member's bounds (dummy finite bounds on the other lanes).
-    let mut scale = [0.0f32; LANES];
-    let mut shift = [0.0f32; LANES];
-    let mut scale_sq = [0.0f32; LANES];
-    for j in 0..d {
-        scale[j] = e.output_norm.std[j];
-        shift[j] = e.output_norm.mean[j];
-        scale_sq[d + j] = e.output_norm.std[j] * e.output_norm.std[j];
-    }
-    let bounds: Vec<([f32; LANES], [f32; LANES])> = e
-        .members
-        .iter()
-        .map(|m| {
-            let (mut lo, mut hi) = ([-10.0f32; LANES], [0.5f32; LANES]);
-            lo[d..2 * d].copy_from_slice(&m.min_logvar[..d]);
-            hi[d..2 * d].copy_from_slice(&m.max_logvar[..d]);
-            (lo, hi)
-        })
-        .collect();
-    let mm = outs.len() as f32;
-    for i in 0..n {
-        let mut sum = [0.0f32; LANES];
-        let mut sum_sq = [0.0f32; LANES];
-        for (o, (lo, hi)) in outs.iter().zip(&bounds) {
-            let row = &o[i * LANES..(i + 1) * LANES];
-            let mut m = [0.0f32; LANES];
-            for l in 0..LANES {
-                m[l] = row[l] * scale[l] + shift[l];
-                sum[l] += m[l];
-            }
-            // The mean of output j beside its log-variance (lane d + j).
-            let mut m_at = [0.0f32; LANES];
-            m_at[d..2 * d].copy_from_slice(&m[..d]);
-            for l in 0..LANES {
-                let lv = super::soft_bound_logvar_f32(row[l], lo[l], hi[l]);
-                sum_sq[l] += super::exp_f32(lv) * scale_sq[l] + m_at[l] * m_at[l];
-            }
-        }
+impl Combine {
+    pub(super) fn new(e: &Ensemble) -> Self {
+        let d = OUTPUT_DIM;
+        let mut scale = [0.0f32; LANES];
+        let mut shift = [0.0f32; LANES];
+        let mut scale_sq = [0.0f32; LANES];
         for j in 0..d {
-            let m = sum[j] / mm;
-            mean[i * d + j] = m;
-            if j < vd {
-                variance[i * vd + j] = (sum_sq[d + j] / mm - m * m).max(0.0);
+            scale[j] = e.output_norm.std[j];
+            shift[j] = e.output_norm.mean[j];
+            scale_sq[d + j] = e.output_norm.std[j] * e.output_norm.std[j];
+        }
+        let bounds = e
+            .members
+            .iter()
+            .map(|m| {
+                let (mut lo, mut hi) = ([-10.0f32; LANES], [0.5f32; LANES]);
+                lo[d..2 * d].copy_from_slice(&m.min_logvar[..d]);
+                hi[d..2 * d].copy_from_slice(&m.max_logvar[..d]);
+                (lo, hi)
+            })
+            .collect();
+        Combine {
+            scale,
+            shift,
+            scale_sq,
+            bounds,
+        }
+    }
+
+    /// Eq 3.4–3.5 over the members' output rows (`outs[m]`: rows × 16 lanes, the output
+    /// layer's padded width): the ensemble mean (n × OUTPUT_DIM) and the variances of the first
+    /// `vd` outputs (n × vd), physical units. One row is one 16-lane vector: the loops over its
+    /// lanes vectorise under AVX-512.
+    pub(super) fn run(
+        &self,
+        outs: &[Vec<f32>],
+        n: usize,
+        vd: usize,
+        mean: &mut Vec<f32>,
+        variance: &mut Vec<f32>,
+    ) {
+        assert!(has_f32(), "combine without AVX-512");
+        assert!(
+            outs.len() == self.bounds.len() && outs.iter().all(|o| o.len() >= n * LANES),
+            "combine: member outputs shorter than their shape"
+        );
+        let d = OUTPUT_DIM;
+        mean.clear();
+        variance.clear();
+        mean.resize(n * d, 0.0);
+        variance.resize(n * vd, 0.0);
+        // SAFETY: AVX-512F checked above; the body is safe code.
+        unsafe { self.rows(outs, n, vd.min(d), mean, variance) }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    fn rows(&self, outs: &[Vec<f32>], n: usize, vd: usize, mean: &mut [f32], variance: &mut [f32]) {
+        let d = OUTPUT_DIM;
+        let mm = outs.len() as f32;
+        for i in 0..n {
+            let mut sum = [0.0f32; LANES];
+            let mut sum_sq = [0.0f32; LANES];
+            for (o, (lo, hi)) in outs.iter().zip(&self.bounds) {
+                let row = &o[i * LANES..(i + 1) * LANES];
+                let mut m = [0.0f32; LANES];
+                for l in 0..LANES {
+                    m[l] = row[l] * self.scale[l] + self.shift[l];
+                    sum[l] += m[l];
+                }
+                // The mean of output j beside its log-variance (lane d + j).
+                let mut m_at = [0.0f32; LANES];
+                m_at[d..2 * d].copy_from_slice(&m[..d]);
+                for l in 0..LANES {
+                    let lv = super::soft_bound_logvar_f32(row[l], lo[l], hi[l]);
+                    sum_sq[l] += super::exp_f32(lv) * self.scale_sq[l] + m_at[l] * m_at[l];
+                }
+            }
+            for j in 0..d {
+                let m = sum[j] / mm;
+                mean[i * d + j] = m;
+                if j < vd {
+                    variance[i * vd + j] = (sum_sq[d + j] / mm - m * m).max(0.0);
+                }
             }
         }
     }

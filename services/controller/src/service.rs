@@ -285,7 +285,10 @@ impl ControlLoop {
 
     /// Counters so far.
     pub fn stats(&self) -> ServiceStats {
-        self.stats
+        ServiceStats {
+            samples_cut: self.budget.shrinks(),
+            ..self.stats
+        }
     }
 
     /// The controller.
@@ -461,13 +464,11 @@ impl ControlLoop {
             self.stats.missed_deadlines += 1;
         }
         if !self.fell_back {
-            let cuts = self.budget.shrinks();
             self.budget.observe(
                 self.mppi.samples(),
                 cycle_ms,
                 self.budget().as_secs_f64() * 1e3,
             );
-            self.stats.samples_cut += self.budget.shrinks() - cuts;
         }
         diagnostics(
             report,
@@ -595,26 +596,26 @@ pub async fn run(
                 frame_id: "world".into(),
             };
             let req = core.rollout_request(&job, model, header);
-            match query::<_, msg::RolloutReply>(
+            let reply = query::<_, msg::RolloutReply>(
                 node.session(),
                 &keys::model_rollout(model),
                 &req,
                 budget,
             )
-            .await
-            {
+            .await;
+            let checked = match reply {
                 Ok(reply) => {
                     let out = rollout_output_from_msg(reply);
-                    match core.check_reply(&out) {
-                        Ok(()) => remote = Some(out),
-                        Err(e) => {
-                            tracing::warn!(error = %e, "model server reply refused; in-process rollouts for this cycle");
-                            core.remote_failed(period.mul_f64(0.9).saturating_sub(start.elapsed()));
-                        }
-                    }
+                    core.check_reply(&out)
+                        .map(|()| out)
+                        .map_err(|e| format!("model server reply refused: {e}"))
                 }
+                Err(e) => Err(format!("model server did not answer: {e}")),
+            };
+            match checked {
+                Ok(out) => remote = Some(out),
                 Err(e) => {
-                    tracing::warn!(error = %e, "model server did not answer; in-process rollouts for this cycle");
+                    tracing::warn!(error = %e, "in-process rollouts for this cycle");
                     core.remote_failed(period.mul_f64(0.9).saturating_sub(start.elapsed()));
                 }
             }
@@ -813,14 +814,7 @@ mod tests {
     #[test]
     fn a_failed_model_server_is_left_alone_for_ten_cycles() {
         let mut core = ControlLoop::new(&config(true));
-        let job = |core: &mut ControlLoop, n: u64| match core.begin(inputs(
-            n * S,
-            Some(state(0.0, n as f64 * 0.1, n * S, 0)),
-            Some([3.0, 0.0]),
-        )) {
-            CycleStep::Rollout(job) => job,
-            other => panic!("expected a rollout, got {other:?}"),
-        };
+        let job = rollout_job;
         assert!(job(&mut core, 1).remote);
         core.remote_failed(Duration::from_millis(50));
         assert_eq!(core.stats().fallbacks, 1);
@@ -864,21 +858,32 @@ mod tests {
         }
     }
 
+    /// Ends the cycle of `job` on zero rollouts after `ms`: its report and diagnostics.
+    fn end_cycle(
+        core: &mut ControlLoop,
+        job: &RolloutJob,
+        source: RolloutSource,
+        ms: u64,
+    ) -> (CycleReport, msg::ControllerDiagnostics) {
+        let out = zeros(core);
+        let report = core.update(job, &out);
+        let d = core.finish(
+            &report,
+            &out,
+            source,
+            Duration::from_millis(ms),
+            msg::Header::default(),
+        );
+        (report, d)
+    }
+
     #[test]
     fn a_cycle_over_its_budget_draws_fewer_samples_next_and_says_so() {
         let mut core = ControlLoop::new(&big(false));
         assert_eq!(core.budget(), Duration::from_millis(60));
         let job = rollout_job(&mut core, 1);
         assert_eq!(core.mppi().sampled().len(), 512 * 5 * 2);
-        let out = zeros(&core);
-        let report = core.update(&job, &out);
-        let d = core.finish(
-            &report,
-            &out,
-            RolloutSource::Local,
-            Duration::from_millis(120),
-            msg::Header::default(),
-        );
+        let (_, d) = end_cycle(&mut core, &job, RolloutSource::Local, 120);
         assert_eq!(d.sample_count, 512, "this cycle's K");
         assert_eq!(core.stats().missed_deadlines, 1);
         assert_eq!(core.stats().samples_cut, 1);
@@ -886,15 +891,7 @@ mod tests {
         let job = rollout_job(&mut core, 2);
         assert_eq!(core.mppi().samples(), 224);
         assert_eq!(core.mppi().sampled().len(), 224 * 5 * 2);
-        let out = zeros(&core);
-        let report = core.update(&job, &out);
-        let d = core.finish(
-            &report,
-            &out,
-            RolloutSource::Local,
-            Duration::from_millis(10),
-            msg::Header::default(),
-        );
+        let (_, d) = end_cycle(&mut core, &job, RolloutSource::Local, 10);
         assert_eq!(d.sample_count, 224);
         assert_eq!(core.stats().missed_deadlines, 1);
     }
@@ -905,15 +902,7 @@ mod tests {
         cfg.deadline.adaptive = false;
         let mut core = ControlLoop::new(&cfg);
         let job = rollout_job(&mut core, 1);
-        let out = zeros(&core);
-        let report = core.update(&job, &out);
-        core.finish(
-            &report,
-            &out,
-            RolloutSource::Local,
-            Duration::from_millis(500),
-            msg::Header::default(),
-        );
+        end_cycle(&mut core, &job, RolloutSource::Local, 500);
         rollout_job(&mut core, 2);
         assert_eq!(core.mppi().samples(), 512);
     }
@@ -922,16 +911,8 @@ mod tests {
     fn a_late_remote_cycle_falls_back_to_the_samples_that_fit_the_time_left() {
         let mut core = ControlLoop::new(&big(true));
         let job = rollout_job(&mut core, 1);
-        let out = zeros(&core);
-        let report = core.update(&job, &out);
         // A slow cycle: 120 ms for 512 samples, 0.23 ms a sample.
-        core.finish(
-            &report,
-            &out,
-            RolloutSource::Remote,
-            Duration::from_millis(120),
-            msg::Header::default(),
-        );
+        end_cycle(&mut core, &job, RolloutSource::Remote, 120);
         let job = rollout_job(&mut core, 2);
         assert!(job.remote);
         assert_eq!(core.mppi().samples(), 224);
@@ -939,18 +920,10 @@ mod tests {
         core.remote_failed(Duration::from_millis(20));
         assert_eq!(core.mppi().samples(), 64);
         assert_eq!(core.mppi().sampled().len(), 64 * 5 * 2);
-        let out = zeros(&core);
-        let report = core.update(&job, &out);
+        // The fallback cycle's time (mostly the wait) does not cut K further.
+        let (report, d) = end_cycle(&mut core, &job, RolloutSource::Local, 95);
         assert!(report.best_sample < 64);
         assert_eq!(core.stats().fallbacks, 1);
-        // The fallback cycle's time (mostly the wait) does not cut K further.
-        let d = core.finish(
-            &report,
-            &out,
-            RolloutSource::Local,
-            Duration::from_millis(95),
-            msg::Header::default(),
-        );
         assert_eq!(d.sample_count, 64);
         rollout_job(&mut core, 3);
         assert_eq!(core.mppi().samples(), 224);

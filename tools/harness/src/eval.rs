@@ -530,7 +530,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let planner_cfg = push_planner::read_config(suite.planner.as_deref())?;
     // The planner runs in worlds with obstacles.
     let planner_of = |i: usize| (!worlds[i].obstacles.is_empty()).then_some(planner_cfg);
-    let ensemble = if args.methods.iter().any(|m| m == "mppi") {
+    let predictor = if args.methods.iter().any(|m| m == "mppi") {
         let e = load(&args.model)
             .with_context(|| format!("loading {}", args.model.display()))?
             .0;
@@ -564,7 +564,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
     }
     let runs: Vec<RunRecord> = if args.mesh {
-        let ensemble = ensemble.as_ref().context("no model loaded")?;
+        let predictor = predictor.as_ref().context("no model loaded")?;
         let mut runs = Vec::new();
         for (_, gi, r) in &jobs {
             let g = &suite.goals[*gi];
@@ -575,7 +575,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                     *g,
                     *r,
                     base,
-                    ensemble,
+                    predictor,
                 ))
             })
             .with_context(|| format!("run {r} to ({}, {}) over the mesh", g[0], g[1]))?;
@@ -588,8 +588,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             .map(|(m, gi, r)| {
                 let seed = suite.seed + *r as u64;
                 let (world, g) = (&worlds[*gi], suite.goals[*gi]);
-                let rec = match (m.as_str(), ensemble.as_ref()) {
-                    ("mppi", Some(e)) => {
+                let rec = match (m.as_str(), predictor.as_ref()) {
+                    ("mppi", Some(p)) => {
                         let cfg = MppiConfig { seed, ..base };
                         let mppi = Mppi::new(cfg, world.robot.limits, world.push_geometry());
                         run_episode(
@@ -599,7 +599,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                             *r,
                             &mut MppiController {
                                 mppi,
-                                predictor: e,
+                                predictor: p,
                                 substeps: world.physics.substeps as usize,
                                 last: None,
                             },

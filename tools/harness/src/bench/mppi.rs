@@ -193,21 +193,16 @@ pub async fn bench_mppi(
                     c.k == k && c.t == t && c.mode == "in-process" && c.precision == *precision
                 })
                 .map_or(f64::NAN, |c| c.ms_p50);
-            splits.push(cycle_split(
-                p,
-                &new_mppi(k, t),
-                reps,
-                substeps,
-                cycle,
-                goal,
-            )?);
+            splits.push(cycle_split(p, new_mppi(k, t), reps, substeps, cycle, goal));
         }
     }
-    let threads = rayon::current_num_threads().max(1);
-    let mut gemm = Vec::new();
-    for k in ks {
-        gemm.push((k, gemm_rate_at([k.div_ceil(threads), 128, 128])));
-    }
+    let gemm = ks
+        .iter()
+        .map(|&k| {
+            let rows = push_models::rollout::chunk_rows(k);
+            (k, gemm_rate_at([rows, 128, 128]))
+        })
+        .collect();
     Ok(MppiBench {
         note: "one full control cycle: sampling, rollout (in-process, or one query to the model server on loopback running f32), costs, weights, update; p50 = median over rounds of each round's p50, p99 over all cycles",
         rounds,
@@ -222,18 +217,16 @@ pub async fn bench_mppi(
 /// from the benchmark's start state), with the rollout's thread split.
 fn cycle_split(
     predictor: &Predictor,
-    fresh: &Mppi,
+    mut mppi: Mppi,
     reps: usize,
     substeps: usize,
     cycle_ms: f64,
     goal: [f64; 2],
-) -> Result<CycleSplit> {
+) -> CycleSplit {
     let (robot, object, _) = rollout_request(1, 1);
-    let mut mppi = fresh.clone();
     let spec = mppi.spec(substeps);
     let (k, t) = (spec.samples, spec.horizon);
-    let threads = rayon::current_num_threads().max(1);
-    let rows = k.div_ceil(threads).max(32);
+    let rows = push_models::rollout::chunk_rows(k);
     let time = |f: &mut dyn FnMut()| -> f64 {
         f();
         let times: Vec<f64> = (0..reps)
@@ -301,8 +294,8 @@ fn cycle_split(
             }
         })
     });
-    let mut scored = fresh.clone();
-    scored.sample(&object);
+    // The controller whose last draw the rollout `out` is of.
+    let scored = mppi.clone();
     let costs_update_ms = time(&mut || {
         let mut m = scored.clone();
         std::hint::black_box(m.update(&object, &out, goal));
@@ -313,7 +306,7 @@ fn cycle_split(
             * k
             * t) as f64;
     let parts = sampling_ms + network_ms + kinematics_ms + features_ms + costs_update_ms;
-    Ok(CycleSplit {
+    CycleSplit {
         k,
         t,
         precision: predictor.precision(),
@@ -326,7 +319,7 @@ fn cycle_split(
         other_ms: (cycle_ms - parts).max(0.0),
         network_gflops: flops / (network_ms / 1e3) / 1e9,
         not_network_share: 1.0 - network_ms / cycle_ms,
-    })
+    }
 }
 
 /// The benchmark as a Markdown table.
