@@ -276,9 +276,11 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
             steps: analytical.clone(),
         },
     );
-    let deterministic = if args.deterministic.join("model.json").exists() {
-        let (det, det_card) = load(&args.deterministic)
-            .with_context(|| format!("loading {}", args.deterministic.display()))?;
+    // The shipped baseline is found from any working directory, as the model itself is.
+    let deterministic_dir = push_models::ensemble::resolve_model_dir(&args.deterministic);
+    let deterministic = if deterministic_dir.join("model.json").exists() {
+        let (det, det_card) = load(&deterministic_dir)
+            .with_context(|| format!("loading {}", deterministic_dir.display()))?;
         let e = open_loop_errors(
             &split.test,
             args.horizon,
