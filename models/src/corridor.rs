@@ -212,6 +212,29 @@ pub struct CorridorSample {
 }
 
 impl CorridorField {
+    /// A fingerprint of everything the costs read of the field (grid, M, clearance, the path's
+    /// circles, the cap): equal for a corridor sent again unchanged, different (but for a 64-bit
+    /// collision) when anything changed.
+    pub fn fingerprint(&self) -> u64 {
+        use std::hash::{Hash, Hasher};
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        let g = &self.geometry;
+        (g.width, g.height).hash(&mut h);
+        for v in [g.resolution, g.origin[0], g.origin[1], self.cap] {
+            v.to_bits().hash(&mut h);
+        }
+        for p in &self.points {
+            for v in [p.x, p.y, p.heading, p.radius] {
+                v.to_bits().hash(&mut h);
+            }
+        }
+        for grid in [&self.normalized, &self.clearance] {
+            grid.len().hash(&mut h);
+            grid.iter().for_each(|v| v.to_bits().hash(&mut h));
+        }
+        h.finish()
+    }
+
     /// Builds the field from the points (computing M and the nearest points).
     pub fn new(geometry: GridGeometry, points: Vec<PathPoint>, cap: f64) -> Self {
         let (normalized, nearest) = normalized_corridor(&geometry, &points, cap);

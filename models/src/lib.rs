@@ -15,11 +15,16 @@
 //!   definition the simulator, the controllers, the planner and the model server read.
 //! - [`inference`]: the ensemble packed for batched prediction (AVX-512 f32 or bf16 kernels,
 //!   portable fallback), the rollouts' hot path.
+//! - [`costs`]: the MPPI cost terms (Eq 4.8–4.18), one function each, as one table.
+//! - [`sampling`]: MPPI's perturbed control sequences (Eq 4.4), one seeded stream per sample.
+//! - [`scoring`]: a cycle's rollouts scored (Eq 4.8–4.15): the costs, the per-term statistics,
+//!   the trajectories the diagnostics show; what a controller or a model server computes.
 //! - [`stats`]: percentiles and a bounded sample window for timing figures.
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
 pub mod corridor;
+pub mod costs;
 pub mod dataset;
 pub mod ensemble;
 pub mod evaluation;
@@ -31,6 +36,8 @@ pub mod kinematics;
 pub mod network;
 pub mod quasistatic;
 pub mod rollout;
+pub mod sampling;
+pub mod scoring;
 pub mod stats;
 pub mod types;
 pub mod world;

@@ -288,16 +288,36 @@ impl Validate for RolloutRequest {
                 detail: "must be positive".into(),
             });
         }
-        let expected = self.samples as u64 * self.horizon as u64 * 2;
-        if self.controls.len() as u64 != expected {
-            return Err(ValidationError::Size(format!(
-                "{} controls for K={} x T={} x 2",
-                self.controls.len(),
-                self.samples,
-                self.horizon
-            )));
+        match &self.sampling {
+            None => {
+                let expected = self.samples as u64 * self.horizon as u64 * 2;
+                if self.controls.len() as u64 != expected {
+                    return Err(ValidationError::Size(format!(
+                        "{} controls for K={} x T={} x 2",
+                        self.controls.len(),
+                        self.samples,
+                        self.horizon
+                    )));
+                }
+                all_finite32("controls", &self.controls)?;
+            }
+            Some(sampling) => {
+                if !self.controls.is_empty() {
+                    return Err(ValidationError::Size(
+                        "controls and sampling exclude each other".into(),
+                    ));
+                }
+                if sampling.nominal.len() as u64 != self.horizon as u64 * 2 {
+                    return Err(ValidationError::Size(format!(
+                        "{} nominal values for T={} x 2",
+                        sampling.nominal.len(),
+                        self.horizon
+                    )));
+                }
+                sampling.validate()?;
+            }
         }
-        all_finite32("controls", &self.controls)?;
+        optional(&self.scoring)?;
         match (self.substeps, &self.limits) {
             (0, None) => Ok(()),
             (1..=MAX_ROLLOUT_SUBSTEPS, Some(limits)) => limits.validate(),
@@ -310,6 +330,61 @@ impl Validate for RolloutRequest {
                 detail: "substeps and limits come together (both or neither)".into(),
             }),
         }
+    }
+}
+
+impl Validate for ControlSampling {
+    fn validate(&self) -> Result<(), ValidationError> {
+        all_finite64("sampling.nominal", &self.nominal)?;
+        all_finite64(
+            "sampling std and correlation",
+            &[self.std_v, self.std_omega, self.correlation],
+        )?;
+        if self.std_v < 0.0 || self.std_omega < 0.0 || !(0.0..1.0).contains(&self.correlation) {
+            return Err(ValidationError::Range {
+                field: "sampling",
+                detail: format!(
+                    "need std >= 0 and correlation in [0, 1), got std ({}, {}), correlation {}",
+                    self.std_v, self.std_omega, self.correlation
+                ),
+            });
+        }
+        required("sampling.limits", &self.limits)?;
+        Ok(())
+    }
+}
+
+impl Validate for ScoringRequest {
+    fn validate(&self) -> Result<(), ValidationError> {
+        optional(&self.context)
+    }
+}
+
+impl Validate for ScoringContext {
+    fn validate(&self) -> Result<(), ValidationError> {
+        all_finite64(
+            "scoring context",
+            &[
+                self.robot_length,
+                self.robot_width,
+                self.bumper_half_angle_deg,
+                self.object_size_x,
+                self.object_size_y,
+                self.goal_x,
+                self.goal_y,
+            ],
+        )?;
+        if self.robot_length <= 0.0
+            || self.robot_width <= 0.0
+            || self.object_size_x <= 0.0
+            || self.object_size_y <= 0.0
+        {
+            return Err(ValidationError::Range {
+                field: "scoring context",
+                detail: "body sizes must be positive".into(),
+            });
+        }
+        optional(&self.corridor)
     }
 }
 
@@ -347,8 +422,27 @@ impl Validate for RobotLimits {
 impl Validate for RolloutReply {
     fn validate(&self) -> Result<(), ValidationError> {
         header(&self.header)?;
-        if !self.error.is_empty() {
+        if !self.error.is_empty() || self.context_unknown {
             return Ok(());
+        }
+        if !self.costs.is_empty() {
+            // A scored reply: one cost per sample, no arrays.
+            if self.costs.len() as u64 != self.samples as u64 {
+                return Err(ValidationError::Size(format!(
+                    "{} costs for K={}",
+                    self.costs.len(),
+                    self.samples
+                )));
+            }
+            all_finite64("costs", &self.costs)?;
+            if self.best_sample >= self.samples {
+                return Err(ValidationError::Range {
+                    field: "best_sample",
+                    detail: format!("{} of K={}", self.best_sample, self.samples),
+                });
+            }
+            self.terms.iter().try_for_each(Validate::validate)?;
+            return self.trajectories.iter().try_for_each(Validate::validate);
         }
         let expected = self.samples as u64 * self.horizon as u64 * 3;
         for (name, v) in [

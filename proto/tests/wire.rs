@@ -94,7 +94,105 @@ fn rollout_request() -> RolloutRequest {
             accel_max: 1.0,
             alpha_max: 2.0,
         }),
+        sampling: None,
+        scoring: None,
     }
+}
+
+#[test]
+fn a_sampled_scored_request_is_checked_and_a_scored_reply_has_one_cost_per_sample() {
+    let limits = rollout_request().limits;
+    let sampled = |edit: &dyn Fn(&mut RolloutRequest)| {
+        let mut r = rollout_request();
+        r.controls.clear();
+        r.sampling = Some(ControlSampling {
+            nominal: vec![0.1; 6],
+            std_v: 0.3,
+            std_omega: 1.4,
+            correlation: 0.8,
+            generator_lo: 7,
+            generator_hi: 1,
+            limits,
+        });
+        r.scoring = Some(ScoringRequest {
+            context_id: 3,
+            context: None,
+            trajectory_stride: 1,
+        });
+        edit(&mut r);
+        r.validate().is_ok()
+    };
+    assert!(sampled(&|_| {}));
+    assert!(
+        !sampled(&|r| r.controls = vec![0.0; 12]),
+        "controls and sampling"
+    );
+    let nominal = |edit: fn(&mut ControlSampling)| {
+        move |r: &mut RolloutRequest| {
+            if let Some(s) = r.sampling.as_mut() {
+                edit(s)
+            }
+        }
+    };
+    assert!(
+        !sampled(&nominal(|s| s.nominal.truncate(5))),
+        "a nominal sequence too short"
+    );
+    assert!(
+        !sampled(&nominal(|s| s.nominal[2] = f64::NAN)),
+        "NaN nominal"
+    );
+    assert!(!sampled(&nominal(|s| s.correlation = 1.0)), "correlation 1");
+    assert!(!sampled(&nominal(|s| s.std_v = -0.1)), "negative std");
+    assert!(!sampled(&nominal(|s| s.limits = None)), "no limits");
+    let context = |edit: fn(&mut ScoringContext)| {
+        move |r: &mut RolloutRequest| {
+            let mut c = ScoringContext {
+                weights_json: "{}".into(),
+                robot_length: 0.99,
+                robot_width: 0.67,
+                bumper_half_angle_deg: 35.0,
+                object_size_x: 0.32,
+                object_size_y: 0.48,
+                goal_x: 3.0,
+                goal_y: 0.0,
+                corridor: None,
+            };
+            edit(&mut c);
+            if let Some(s) = r.scoring.as_mut() {
+                s.context = Some(c);
+            }
+        }
+    };
+    assert!(sampled(&context(|_| {})));
+    assert!(
+        !sampled(&context(|c| c.goal_x = f64::INFINITY)),
+        "goal at infinity"
+    );
+    assert!(!sampled(&context(|c| c.robot_width = 0.0)), "no robot");
+
+    let scored = |edit: &dyn Fn(&mut RolloutReply)| {
+        let mut r = rollout_reply();
+        r.object_mean.clear();
+        r.object_var.clear();
+        r.robot.clear();
+        r.costs = vec![1.0, 2.0];
+        r.best_sample = 0;
+        r.trajectories = vec![trajectory()];
+        edit(&mut r);
+        r.validate().is_ok()
+    };
+    assert!(scored(&|_| {}));
+    assert!(!scored(&|r| r.costs.push(3.0)), "three costs for K = 2");
+    assert!(!scored(&|r| r.costs[1] = f64::NAN), "NaN cost");
+    assert!(!scored(&|r| r.best_sample = 2), "best out of range");
+    assert!(
+        scored(&|r| {
+            r.costs.clear();
+            r.context_unknown = true;
+        }),
+        "the server asks for the context"
+    );
 }
 
 #[test]
@@ -147,6 +245,7 @@ fn rollout_reply() -> RolloutReply {
         robot: vec![0.1; 18],
         compute_ms: 1.5,
         error: String::new(),
+        ..Default::default()
     }
 }
 
@@ -164,6 +263,7 @@ fn trajectory() -> Trajectory2D {
         }],
         cost: 3.0,
         weight: 0.2,
+        sample: 1,
     }
 }
 

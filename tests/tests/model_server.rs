@@ -42,6 +42,8 @@ fn request(k: u32, t: u32) -> msg::RolloutRequest {
         // No physics: rolled out with the server's own world, as an older client's request is.
         substeps: 0,
         limits: None,
+        sampling: None,
+        scoring: None,
     }
 }
 
@@ -82,6 +84,7 @@ async fn remote_rollout_equals_the_in_process_one_bit_for_bit() {
         let name = precision.to_string();
         let (_server, session) = start_model_server_with(&["--precision", &name]).await;
         remote_equals_local(&predictor, &session).await;
+        scored_remotely_equals_scored_in_process(&predictor, &session).await;
         let _ = session.close().await;
     }
 }
@@ -158,6 +161,155 @@ async fn remote_equals_local(
             "object variances, {substeps} substeps, {}",
             predictor.kernel_name()
         );
+    }
+}
+
+/// The controller's own query (its cycle's noise, not its controls; scored on the server against
+/// its scoring context, a corridor included) comes back with the scores the controller computes
+/// in-process from its own rollouts, bit for bit, at K = 1024, T = 20 in a reply of at most
+/// 100 KB; the second cycle refers to the context by id only.
+async fn scored_remotely_equals_scored_in_process(
+    predictor: &push_models::inference::Predictor,
+    session: &push_node::zenoh::Session,
+) {
+    use prost::Message;
+    use push_controller::service::{
+        ControlLoop, CorridorUpdate, CycleStep, LoopInputs, ServiceConfig,
+    };
+    use push_controller::MppiConfig;
+    use push_models::corridor::{resample_path, CorridorField};
+    use push_models::grid::GridGeometry;
+    use push_models::kinematics::RobotLimits;
+    use push_models::rollout::rollout;
+    use push_node::convert::{object_to_msg, robot_to_msg};
+    use push_node::Received;
+    use std::sync::Arc;
+    let goal = [4.0, 1.0];
+    let limits = RobotLimits {
+        v_max: 0.4,
+        ..RobotLimits::default()
+    };
+    let cfg = ServiceConfig {
+        mppi: MppiConfig {
+            samples: 1024,
+            horizon: 20,
+            ..MppiConfig::default()
+        },
+        rules: push_controller::episode::EpisodeRules::default(),
+        remote_model: Some("sim-box".into()),
+        goal: Some(goal),
+        state_timeout: 10.0,
+        substeps: 12,
+        limits,
+        geometry: push_models::world::PushGeometry::default(),
+        deadline: push_controller::deadline::DeadlineConfig {
+            adaptive: false,
+            ..Default::default()
+        },
+    };
+    let geometry = GridGeometry {
+        resolution: 0.05,
+        width: 120,
+        height: 60,
+        origin: [-1.0, -1.0],
+    };
+    let mut points = resample_path(&[[0.0, 0.0], [2.0, 0.0], [4.0, 1.0]], 0.1);
+    points.iter_mut().for_each(|p| p.radius = 0.6);
+    let field = Arc::new(CorridorField::new(geometry, points, 2.0));
+    let mut core = ControlLoop::new(&cfg);
+    for cycle in 0..2u64 {
+        let robot = push_models::RobotState {
+            pose: push_models::Pose2::new(-0.655 + 0.05 * cycle as f64, 0.02, 0.05),
+            v: 0.2,
+            omega: 0.01,
+        };
+        let object = push_models::ObjectState::at_rest(push_models::Pose2::new(
+            0.05 * cycle as f64,
+            0.0,
+            0.0,
+        ));
+        let now = push_node::now_ns();
+        let h = msg::Header {
+            stamp_ns: now,
+            seq: cycle,
+            frame_id: "world".into(),
+        };
+        let state = Received {
+            key: "push/husky0/state".into(),
+            msg: msg::PushState {
+                header: Some(h.clone()),
+                robot: Some(robot_to_msg(&robot, h.clone())),
+                object: Some(object_to_msg(&object, h.clone())),
+                contact: None,
+                episode: 1,
+            },
+            received_ns: now,
+        };
+        let corridor = CorridorUpdate {
+            field: Some(field.clone()),
+            blocked: false,
+            goal: Some(goal),
+        };
+        let job = match core.begin(LoopInputs {
+            now_ns: now,
+            state: Some(state),
+            goal: Some(goal),
+            corridor: (1, Some(corridor)),
+            server_alive: true,
+        }) {
+            CycleStep::Rollout(job) => job,
+            other => panic!("expected a rollout, got {other:?}"),
+        };
+        let request = core.rollout_request(&job, "sim-box", h);
+        assert_eq!(
+            request.scoring.as_ref().map(|s| s.context.is_some()),
+            Some(cycle == 0),
+            "the context goes once"
+        );
+        if cycle == 1 {
+            assert!(request.encoded_len() < 2_000, "{} B", request.encoded_len());
+        }
+        let reply: msg::RolloutReply = query(
+            session,
+            &keys::model_rollout("sim-box"),
+            &request,
+            Duration::from_secs(20),
+        )
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+        assert!(
+            reply.encoded_len() <= 100_000,
+            "reply of {} B",
+            reply.encoded_len()
+        );
+        let remote = core.check_reply(reply).unwrap_or_else(|e| panic!("{e}"));
+        let out = rollout(
+            predictor,
+            &job.robot,
+            &job.object,
+            core.mppi().sampled(),
+            &core.mppi().spec(cfg.substeps),
+        );
+        let local = core.mppi().score(&job.object, &out, goal);
+        assert_eq!(remote.costs.len(), 1024);
+        assert!(
+            remote
+                .costs
+                .iter()
+                .zip(&local.costs)
+                .all(|(a, b)| a.to_bits() == b.to_bits()),
+            "costs, cycle {cycle}, {}",
+            predictor.kernel_name()
+        );
+        assert_eq!(remote, local, "scores, cycle {cycle}");
+        // The corridor terms counted: the context reached the server.
+        let corridor_term = local
+            .terms
+            .iter()
+            .find(|t| t.name == "corridor_object")
+            .map_or(0.0, |t| t.max);
+        assert!(corridor_term > 0.0);
+        core.apply(remote);
     }
 }
 

@@ -3,16 +3,15 @@
 //! minimum cost subtracted before exponentiating), warm start by shifting, clamping to the limits
 //! with the clamped noise used in the update. Deterministic for a seed.
 
-use crate::costs::{
-    running_terms, terminal_cost, CostContext, CostWeights, Goal, PushGeometry, StepState, RUNNING,
-    TERMS,
-};
+use crate::costs::{CostWeights, PushGeometry};
 use push_models::corridor::CorridorField;
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{RolloutOutput, RolloutSpec};
+use push_models::sampling::{perturbed_controls, NoiseSpec};
+pub use push_models::scoring::TermStats;
+use push_models::scoring::{score_rollouts, SampleTrajectory, Scores, ScoringContext};
 use push_models::{ObjectState, RobotState, UnicycleCommand};
 use rand::SeedableRng;
-use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -171,21 +170,6 @@ impl MppiConfig {
     }
 }
 
-/// Per-term statistics of one cycle (mean / min / max over samples, and on the chosen sequence).
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct TermStats {
-    /// Term name.
-    pub name: &'static str,
-    /// Mean over samples.
-    pub mean: f64,
-    /// Minimum.
-    pub min: f64,
-    /// Maximum.
-    pub max: f64,
-    /// Value on the weighted-best (lowest-cost) sample.
-    pub best: f64,
-}
-
 /// What one cycle decided, for the command and the diagnostics.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct CycleReport {
@@ -201,6 +185,8 @@ pub struct CycleReport {
     pub best_sample: usize,
     /// The top forward speed the cycle sampled, m/s (lower in a narrow corridor).
     pub v_max: f64,
+    /// The trajectories the diagnostics show: every K/8-th sample, the lowest-cost one last.
+    pub trajectories: Vec<SampleTrajectory>,
 }
 
 /// The controller state between cycles.
@@ -213,8 +199,8 @@ pub struct Mppi {
     rng: Pcg64Mcg,
     noise: Vec<f64>,
     controls: Vec<f32>,
-    costs: Vec<f64>,
-    terms: Vec<[f64; RUNNING + 1]>,
+    /// The noise of the last [`sample`](Self::sample) (its seed drawn from `rng`).
+    cycle_noise: NoiseSpec,
     corridor: Option<Arc<CorridorField>>,
     /// The limits of the last [`sample`](Self::sample), which its update clamps to as well.
     cycle_limits: RobotLimits,
@@ -235,8 +221,11 @@ impl Mppi {
             rng: Pcg64Mcg::seed_from_u64(config.seed ^ 0x6d70_7069),
             noise: vec![0.0; n * 2],
             controls: vec![0.0; n * 2],
-            costs: vec![0.0; config.samples],
-            terms: vec![[0.0; RUNNING + 1]; config.samples],
+            cycle_noise: NoiseSpec {
+                std: [0.0, 0.0],
+                correlation: 0.0,
+                generator: Pcg64Mcg::seed_from_u64(config.seed ^ 0x6d70_7069),
+            },
             corridor: None,
             cycle_limits: limits,
             samples: config.samples,
@@ -321,45 +310,59 @@ impl Mppi {
 
     /// Draws the K × T perturbed, clamped control sequences (Eq 4.4) for a cycle that starts with
     /// the box at `object` and returns them (K × T × 2, [v, ω]); the clamped noise and the limits
-    /// are kept for [`update`](Self::update).
+    /// are kept for [`update`](Self::update). The cycle's noise is fixed by the state of the
+    /// controller's generator as the draw begins ([`noise`](Self::noise)), so a model server given
+    /// that state draws the same controls.
     pub fn sample(&mut self, object: &ObjectState) -> &[f32] {
-        let (k, t) = (self.samples, self.config.horizon);
-        let std = [
-            self.config.sigma[0].max(0.0).sqrt(),
-            self.config.sigma[1].max(0.0).sqrt(),
-        ];
-        let rho = self.config.noise_correlation.clamp(0.0, 0.999);
-        let limits = self.sampling_limits(object);
-        self.cycle_limits = limits;
-        let fresh = (1.0 - rho * rho).sqrt();
-        for i in 0..k {
-            let mut eps = [0.0f64; 2];
-            for j in 0..t {
-                let o = (i * t + j) * 2;
-                // Sample 0 is the nominal sequence itself (no noise), so a good plan is never lost.
-                let (dv, dw): (f64, f64) = if i == 0 {
-                    (0.0, 0.0)
-                } else {
-                    let a: f64 = StandardNormal.sample(&mut self.rng);
-                    let b: f64 = StandardNormal.sample(&mut self.rng);
-                    eps = if j == 0 {
-                        [a, b]
-                    } else {
-                        [rho * eps[0] + fresh * a, rho * eps[1] + fresh * b]
-                    };
-                    (std[0] * eps[0], std[1] * eps[1])
-                };
-                let u = limits.clamp_command(UnicycleCommand::new(
-                    self.nominal[j][0] + dv,
-                    self.nominal[j][1] + dw,
-                ));
-                self.noise[o] = u.v - self.nominal[j][0];
-                self.noise[o + 1] = u.omega - self.nominal[j][1];
-                self.controls[o] = u.v as f32;
-                self.controls[o + 1] = u.omega as f32;
-            }
+        let k = self.samples;
+        self.cycle_limits = self.sampling_limits(object);
+        self.cycle_noise = NoiseSpec {
+            std: [
+                self.config.sigma[0].max(0.0).sqrt(),
+                self.config.sigma[1].max(0.0).sqrt(),
+            ],
+            correlation: self.config.noise_correlation,
+            generator: self.rng.clone(),
+        };
+        self.rng = perturbed_controls(
+            &self.nominal,
+            &self.cycle_noise,
+            &self.cycle_limits,
+            k,
+            &mut self.controls,
+            &mut self.noise,
+        );
+        self.sampled()
+    }
+
+    /// The noise of the last [`sample`](Self::sample).
+    pub fn noise(&self) -> &NoiseSpec {
+        &self.cycle_noise
+    }
+
+    /// The nominal sequence ū the samples perturb (T × [v, ω]).
+    pub fn nominal(&self) -> &[[f64; 2]] {
+        &self.nominal
+    }
+
+    /// The limits the last [`sample`](Self::sample) clamped to.
+    pub fn cycle_limits(&self) -> RobotLimits {
+        self.cycle_limits
+    }
+
+    /// What this controller's costs measure against for `goal`.
+    pub fn scoring_context(&self, goal: [f64; 2]) -> ScoringContext {
+        ScoringContext {
+            weights: self.config.weights,
+            geometry: self.geometry,
+            goal,
+            corridor: self.corridor.clone(),
         }
-        &self.controls[..k * t * 2]
+    }
+
+    /// Every how many samples the diagnostics show a trajectory (K / 8).
+    pub fn shown_stride(&self) -> usize {
+        (self.samples / 8).max(1)
     }
 
     /// The controls of the last [`sample`](Self::sample) (K × T × 2).
@@ -367,74 +370,45 @@ impl Mppi {
         &self.controls[..self.samples * self.config.horizon * 2]
     }
 
-    /// Scores the rollouts of the sampled controls, updates the sequence (Eq 4.7), shifts it for
-    /// the next cycle and returns the command to execute now.
+    /// Scores the rollouts of the sampled controls (Eq 4.8–4.15), updates the sequence (Eq 4.7),
+    /// shifts it for the next cycle and returns the command to execute now.
     pub fn update(
         &mut self,
         start_object: &ObjectState,
         rollout: &RolloutOutput,
         goal: [f64; 2],
     ) -> CycleReport {
-        let (k, t) = (self.samples, self.config.horizon);
-        let w = self.config.weights;
-        let corridor = self.corridor.clone();
-        let goal = match corridor.as_deref() {
-            Some(f) => Goal::Corridor(goal, f),
-            None => Goal::Open(goal),
-        };
-        let aim = goal.aim(
-            [start_object.pose.x, start_object.pose.y],
-            w.corridor_lookahead,
-            w.corridor_lookahead_radii,
-        );
-        let start_bearing = (aim[1] - start_object.pose.y).atan2(aim[0] - start_object.pose.x);
-        let context = CostContext {
-            weights: &w,
-            geometry: &self.geometry,
-            goal: &goal,
-        };
-        for i in 0..k {
-            let mut sum = [0.0; RUNNING + 1];
-            let mut prev = [
-                start_object.pose.x,
-                start_object.pose.y,
-                start_object.pose.theta,
-            ];
-            for j in 0..t {
-                let o = (i * t + j) * 3;
-                let at = |v: &[f32]| [v[o] as f64, v[o + 1] as f64, v[o + 2] as f64];
-                let object = at(&rollout.object_mean);
-                let s = StepState {
-                    robot: at(&rollout.robot),
-                    command: [
-                        self.controls[(i * t + j) * 2] as f64,
-                        self.controls[(i * t + j) * 2 + 1] as f64,
-                    ],
-                    object,
-                    object_prev: prev,
-                    variance: (rollout.object_var[o] + rollout.object_var[o + 1]) as f64,
-                    start_bearing,
-                };
-                for (acc, v) in sum.iter_mut().zip(running_terms(&context, &s)) {
-                    *acc += v;
-                }
-                prev = object;
-            }
-            sum[RUNNING] = terminal_cost(&w, prev, &goal);
-            self.terms[i] = sum;
-            self.costs[i] = sum.iter().sum();
-        }
-        let (best, min_cost) =
-            self.costs[..k]
-                .iter()
-                .copied()
-                .enumerate()
-                .fold(
-                    (0, f64::INFINITY),
-                    |a, (i, c)| if c < a.1 { (i, c) } else { a },
-                );
+        let scores = self.score(start_object, rollout, goal);
+        self.apply(scores)
+    }
+
+    /// Scores the rollouts of this cycle's samples (what a model server does for a controller
+    /// that asks it to).
+    pub fn score(
+        &self,
+        start_object: &ObjectState,
+        rollout: &RolloutOutput,
+        goal: [f64; 2],
+    ) -> Scores {
+        score_rollouts(
+            &self.scoring_context(goal),
+            start_object,
+            self.sampled(),
+            rollout,
+            self.samples,
+            self.config.horizon,
+            self.shown_stride(),
+        )
+    }
+
+    /// Updates the sequence from this cycle's scores (Eq 4.7: importance weights with the minimum
+    /// cost subtracted), shifts it for the next cycle and returns the command to execute now.
+    /// `scores` holds one cost per sample of this cycle.
+    pub fn apply(&mut self, scores: Scores) -> CycleReport {
+        let (k, t) = (self.samples.min(scores.costs.len()), self.config.horizon);
+        let min_cost = scores.min_cost();
         let lambda = self.config.lambda.max(1e-9);
-        let mut weights: Vec<f64> = self.costs[..k]
+        let mut weights: Vec<f64> = scores.costs[..k]
             .iter()
             .map(|c| (-(c - min_cost) / lambda).exp())
             .collect();
@@ -462,31 +436,14 @@ impl Mppi {
                 *end = last;
             }
         }
-        let terms = (0..=RUNNING)
-            .map(|n| {
-                let vals = self.terms[..k].iter().map(|t| t[n]);
-                let (mut mn, mut mx, mut sum) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
-                for v in vals {
-                    mn = mn.min(v);
-                    mx = mx.max(v);
-                    sum += v;
-                }
-                TermStats {
-                    name: TERMS[n],
-                    mean: sum / k as f64,
-                    min: mn,
-                    max: mx,
-                    best: self.terms[best][n],
-                }
-            })
-            .collect();
         CycleReport {
             command,
             min_cost,
             effective_samples,
-            terms,
-            best_sample: best,
+            terms: scores.terms,
+            best_sample: scores.best,
             v_max: limits.v_max,
+            trajectories: scores.trajectories,
         }
     }
 }

@@ -149,6 +149,21 @@ impl SampleBudget {
         }
     }
 
+    /// The model server did not answer a cycle of `k` samples within the wait: K is too large
+    /// for it now (it is busy, or shares its cores), so the next cycles draw a step fewer
+    /// (K / `grow_factor`), and grow back when there is room.
+    pub fn late(&mut self, k: usize) {
+        if !self.cfg.adaptive || k == 0 {
+            return;
+        }
+        let next = self.fit(k as f64 / self.cfg.grow_factor.max(1.0)).min(k);
+        if next < self.k {
+            self.shrinks += 1;
+        }
+        self.k = next;
+        self.calm = 0;
+    }
+
     /// An in-process rollout of `k` samples took `rollout_ms` (the fallback's estimate).
     pub fn observe_local(&mut self, k: usize, rollout_ms: f64) {
         if k > 0 && rollout_ms.is_finite() && rollout_ms >= 0.0 {
@@ -293,5 +308,26 @@ mod tests {
         ] {
             assert!(bad.validate().is_err(), "{bad:?}");
         }
+    }
+
+    #[test]
+    fn a_late_remote_reply_cuts_k_a_step_and_calm_cycles_grow_it_back() {
+        let mut b = SampleBudget::new(DeadlineConfig::default(), 512);
+        b.late(512);
+        assert_eq!(b.samples(), 384, "512 / 1.25 = 409.6 → 384");
+        assert_eq!(b.shrinks(), 1);
+        for _ in 0..5 {
+            b.observe(384, 20.0, 60.0);
+        }
+        assert!(b.samples() > 384, "{}", b.samples());
+        let mut fixed = SampleBudget::new(
+            DeadlineConfig {
+                adaptive: false,
+                ..DeadlineConfig::default()
+            },
+            512,
+        );
+        fixed.late(512);
+        assert_eq!(fixed.samples(), 512);
     }
 }

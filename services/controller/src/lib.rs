@@ -1,7 +1,7 @@
 //! The pushing controllers behind one [`controller::Controller`] trait: MPPI with the learned
 //! ensemble (Sec 4.1) and the Krivic et al. baseline (Sec 4.2.1), and the MPPI service.
 //!
-//! - [`costs`]: the cost terms Eq 4.8–4.15, one function each.
+//! - [`costs`]: the cost terms Eq 4.8–4.15, one function each (from `push_models`).
 //! - [`controller`]: sampling, importance weighting, warm start.
 //! - [`krivic`]: the Krivic et al. baseline behind the same [`controller::Controller`] trait.
 //! - [`deadline`]: anytime MPPI, the samples K a live cycle can afford.
@@ -10,7 +10,9 @@
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
 pub mod controller;
-pub mod costs;
+/// The cost terms (Eq 4.8–4.18): they live in `push_models` so that a model server scores rollouts
+/// with the code a controller scores them with.
+pub use push_models::costs;
 pub mod deadline;
 pub mod episode;
 pub mod krivic;

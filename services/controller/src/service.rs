@@ -1,7 +1,9 @@
 //! The MPPI controller as a Zenoh service, as a core without I/O ([`ControlLoop`]) and a thin
 //! driver ([`run`]): at 10 Hz on the latest state, one rollout query per
 //! cycle to the model server (or in-process when none is configured, and as the fallback when the
-//! server does not answer within the cycle), the command at real-time priority and diagnostics
+//! server does not answer within the cycle). The query carries the cycle's noise, not its K × T
+//! controls, and asks for the rollouts scored on the server, which holds the cycle's scoring
+//! context (weights, bodies, goal, corridor) by id: a few hundred bytes out, K costs back; the command at real-time priority and diagnostics
 //! beside it. Stale state (older than `state_timeout`) stops the robot; missed deadlines are counted.
 //!
 //! A cycle plans only on a state it has not planned on before, and sends nothing while it has no
@@ -19,13 +21,15 @@ use crate::episode::{EpisodeEnd, EpisodeRules, EpisodeTracker};
 use crate::MppiConfig;
 use push_models::corridor::CorridorConfig;
 use push_models::corridor::CorridorField;
+use push_models::costs::RUNNING;
 use push_models::inference::Predictor;
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{rollout, RolloutOutput};
+use push_models::scoring::Scores;
 use push_models::{ObjectState, RobotState, UnicycleCommand};
 use push_node::convert::{
-    command_to_msg, pose_to_msg, push_state_from_msg, rollout_output_from_msg,
-    rollout_request_to_msg,
+    command_to_msg, pose_to_msg, push_state_from_msg, rollout_request_to_msg, sampling_to_msg,
+    scores_from_reply, scoring_context_to_msg, trajectory_to_msg,
 };
 use push_node::{now_ns, query, Latest, Node, NodeError, Qos, Received, Sequencer, TypedPublisher};
 use push_proto::keys::{self, Stream};
@@ -85,7 +89,6 @@ pub struct ServiceStats {
 
 fn diagnostics(
     report: &CycleReport,
-    out: &RolloutOutput,
     mppi: &Mppi,
     header: msg::Header,
     cycle_ms: f64,
@@ -93,31 +96,20 @@ fn diagnostics(
     source: RolloutSource,
 ) -> msg::ControllerDiagnostics {
     let (k, t) = (mppi.samples(), mppi.config().horizon);
-    // Sample i's poses (K × T × 3 values, [k][t][x, y, θ]) as wire poses.
-    let poses = |v: &[f32], i: usize| -> Vec<msg::Pose2D> {
-        (0..t)
-            .map(|j| {
-                let o = (i * t + j) * 3;
-                msg::Pose2D {
-                    x: v[o] as f64,
-                    y: v[o + 1] as f64,
-                    theta: v[o + 2] as f64,
-                }
-            })
-            .collect()
-    };
-    let traj = |i: usize| msg::Trajectory2D {
-        robot: poses(&out.robot, i),
-        object: poses(&out.object_mean, i),
-        cost: 0.0,
-        weight: 0.0,
+    // The report's trajectories: every K/8-th sample, then the lowest-cost one.
+    let (chosen, samples) = match report.trajectories.split_last() {
+        Some((c, rest)) => (
+            Some(trajectory_to_msg(c)),
+            rest.iter().map(trajectory_to_msg).collect(),
+        ),
+        None => (None, Vec::new()),
     };
     let w = mppi.config().weights;
     msg::ControllerDiagnostics {
         header: Some(header.clone()),
         controller: "mppi".into(),
-        chosen: Some(traj(report.best_sample)),
-        samples: (0..k).step_by((k / 8).max(1)).map(traj).collect(),
+        chosen,
+        samples,
         costs: report
             .terms
             .iter()
@@ -194,6 +186,9 @@ pub struct LoopInputs {
     pub goal: Option<[f64; 2]>,
     /// The latest corridor with its version (0: none yet).
     pub corridor: (u64, Option<CorridorUpdate>),
+    /// A model server's liveliness token is on the mesh (without one the cycle does not wait
+    /// for a reply that cannot come).
+    pub server_alive: bool,
 }
 
 /// What the core asks the driver to do this cycle.
@@ -241,6 +236,10 @@ pub struct ControlLoop {
     ended: Option<EpisodeEnd>,
     episode_t0: f64,
     remote_down_until: u64,
+    /// Remote cycles failed in a row (three leave the server alone for ten cycles).
+    remote_failures: u32,
+    /// Fingerprint of the corridor in use.
+    corridor_fingerprint: Option<u64>,
     last_planned: Option<(u64, u64)>,
     corridor_version: u64,
     corridor_goal: Option<[f64; 2]>,
@@ -249,6 +248,115 @@ pub struct ControlLoop {
     /// This cycle fell back to in-process rollouts (its time, mostly the wait for the late
     /// reply, says nothing about what K costs).
     fell_back: bool,
+    /// The scoring context the model server scores against.
+    scoring: ScoringSession,
+}
+
+/// The scoring context as the model server knows it: its id, what it was made of, and whether
+/// the server has confirmed holding it (until then every query carries it).
+#[derive(Debug, Clone)]
+struct ScoringSession {
+    /// This controller's ids start here (distinct from other controllers on the same server).
+    base: u64,
+    /// Contexts made so far.
+    generation: u64,
+    /// What the current context was made of: the corridor's fingerprint and the goal.
+    made_of: Option<(Option<u64>, [u64; 2])>,
+    /// The server answered a query of the current context.
+    confirmed: bool,
+}
+
+impl ScoringSession {
+    fn new() -> Self {
+        // Distinct per process and start: the pid and the clock, mixed.
+        let seed = (std::process::id() as u64) << 32 ^ now_ns();
+        ScoringSession {
+            base: seed,
+            generation: 0,
+            made_of: None,
+            confirmed: false,
+        }
+    }
+
+    fn id(&self) -> u64 {
+        self.base.wrapping_add(self.generation)
+    }
+
+    /// A new context when the corridor or the goal changed (a corridor the planner sends again
+    /// unchanged, as it does every second, is the same context).
+    fn track(&mut self, corridor: Option<u64>, goal: [f64; 2]) {
+        let key = (corridor, [goal[0].to_bits(), goal[1].to_bits()]);
+        if self.made_of != Some(key) {
+            self.made_of = Some(key);
+            self.generation += 1;
+            self.confirmed = false;
+        }
+    }
+}
+
+/// The rollout query of a cycle `mppi` has just sampled from `robot` and `object`: the start
+/// state, the physics, the cycle's noise (the server draws the same samples, not sent) and the
+/// scoring against the context `context.0`, which the query carries when `context.1` (the server
+/// has not confirmed holding it yet).
+#[allow(clippy::too_many_arguments)]
+pub fn scored_rollout_request(
+    mppi: &Mppi,
+    robot: &RobotState,
+    object: &ObjectState,
+    goal: [f64; 2],
+    substeps: usize,
+    model: &str,
+    header: msg::Header,
+    context: (u64, bool),
+) -> msg::RolloutRequest {
+    let mut req = rollout_request_to_msg(
+        header,
+        model,
+        robot,
+        object,
+        &mppi.spec(substeps),
+        Vec::new(),
+    );
+    match sampling_to_msg(mppi.nominal(), mppi.noise(), &mppi.cycle_limits()) {
+        Some(s) => req.sampling = Some(s),
+        None => req.controls = mppi.sampled().to_vec(),
+    }
+    req.scoring = Some(msg::ScoringRequest {
+        context_id: context.0,
+        context: context
+            .1
+            .then(|| scoring_context_to_msg(&mppi.scoring_context(goal))),
+        trajectory_stride: mppi.shown_stride() as u32,
+    });
+    req
+}
+
+/// Remote cycles that may fail in a row before the model server is left alone for ten cycles (each
+/// late reply cuts K a step: after five, K is a third of what it was).
+pub const MAX_REMOTE_FAILURES: u32 = 5;
+
+/// Why a remote reply is not used.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ReplyProblem {
+    /// The server does not hold this cycle's scoring context (restarted, or evicted it): sent
+    /// again with the next query; the server is not left alone for it.
+    ContextUnknown,
+    /// No reply within the wait (late, or the server is gone).
+    Late(String),
+    /// The reply is of the wrong shape or carries non-finite values.
+    Bad(String),
+}
+
+impl std::fmt::Display for ReplyProblem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ReplyProblem::ContextUnknown => {
+                write!(f, "the server does not hold the scoring context")
+            }
+            ReplyProblem::Late(e) => write!(f, "no answer: {e}"),
+            ReplyProblem::Bad(e) => write!(f, "{e}"),
+        }
+    }
 }
 
 impl ControlLoop {
@@ -264,12 +372,15 @@ impl ControlLoop {
             ended: None,
             episode_t0: 0.0,
             remote_down_until: 0,
+            remote_failures: 0,
+            corridor_fingerprint: None,
             last_planned: None,
             corridor_version: 0,
             corridor_goal: None,
             blocked: false,
             budget: SampleBudget::new(cfg.deadline, cfg.mppi.samples),
             fell_back: false,
+            scoring: ScoringSession::new(),
         }
     }
 
@@ -360,72 +471,114 @@ impl ControlLoop {
                 .goal
                 .is_some_and(|g| (g[0] - goal[0]).hypot(g[1] - goal[1]) < 0.01);
             self.blocked = c.blocked && for_this_goal;
-            self.mppi.set_corridor(c.field.filter(|_| for_this_goal));
+            let field = c.field.filter(|_| for_this_goal);
+            self.corridor_fingerprint = field.as_deref().map(CorridorField::fingerprint);
+            self.mppi.set_corridor(field);
         }
         if self.blocked {
             return CycleStep::Stop { event: None };
         }
+        self.scoring.track(self.corridor_fingerprint, goal);
         self.mppi.set_samples(self.budget.samples());
         self.mppi.sample(&object);
         CycleStep::Rollout(RolloutJob {
             robot,
             object,
             goal,
-            remote: self.cfg.remote_model.is_some() && self.stats.cycles >= self.remote_down_until,
+            remote: self.cfg.remote_model.is_some()
+                && inputs.server_alive
+                && self.stats.cycles >= self.remote_down_until,
         })
     }
 
-    /// The rollout query of this cycle (the drawn samples, the start state, the physics).
+    /// The rollout query of this cycle: the start state, the physics, the cycle's noise (the
+    /// server draws the same samples) and the scoring (the context itself until the server has
+    /// confirmed it).
     pub fn rollout_request(
         &self,
         job: &RolloutJob,
         model: &str,
         header: msg::Header,
     ) -> msg::RolloutRequest {
-        rollout_request_to_msg(
-            header,
-            model,
+        scored_rollout_request(
+            &self.mppi,
             &job.robot,
             &job.object,
-            &self.mppi.spec(self.cfg.substeps),
-            self.mppi.sampled().to_vec(),
+            job.goal,
+            self.cfg.substeps,
+            model,
+            header,
+            (self.scoring.id(), !self.scoring.confirmed),
         )
     }
 
-    /// The model server did not answer in time (or answered garbage) and `remaining` is left
-    /// of the cycle: in-process rollouts for this cycle, of as many of the drawn samples as fit
-    /// the time left, and for the next ten cycles.
-    pub fn remote_failed(&mut self, remaining: Duration) {
+    /// The model server did not answer in time (or answered what cannot be used) and `remaining`
+    /// is left of the cycle: in-process rollouts for this cycle, of as many of the drawn samples
+    /// as fit the time left. A late reply also cuts K for the next cycles (anytime MPPI for the
+    /// server's time). The [`MAX_REMOTE_FAILURES`]th failure in a row (a server that did not
+    /// answer or answered garbage, not one that only asked for the scoring context again) leaves
+    /// the server alone for the next ten cycles: a late reply costs its own cycle only. (A server
+    /// that is gone is not asked at all: its liveliness token is gone.)
+    pub fn remote_failed(&mut self, remaining: Duration, problem: &ReplyProblem) {
         self.stats.fallbacks += 1;
         self.fell_back = true;
-        self.remote_down_until = self.stats.cycles + 10;
+        if let ReplyProblem::Late(_) = problem {
+            self.budget.late(self.mppi.samples());
+        }
+        if *problem != ReplyProblem::ContextUnknown {
+            self.remote_failures += 1;
+            if self.remote_failures >= MAX_REMOTE_FAILURES {
+                self.remote_failures = 0;
+                self.remote_down_until = self.stats.cycles + 10;
+            }
+        }
         let k = self
             .budget
             .fallback_samples(self.mppi.samples(), remaining.as_secs_f64() * 1e3);
         self.mppi.truncate_cycle(k);
     }
 
-    /// Checks a remote reply against this cycle's samples: K × T × 3 finite values in each array
-    /// (a reply of another shape would index out of bounds, a non-finite one would reach the
-    /// command).
-    pub fn check_reply(&mut self, out: &RolloutOutput) -> Result<(), String> {
-        let n = self.mppi.samples() * self.cfg.mppi.horizon * 3;
-        let arrays = [
-            ("object_mean", &out.object_mean),
-            ("object_var", &out.object_var),
-            ("robot", &out.robot),
-        ];
-        for (name, a) in arrays {
-            if a.len() != n {
-                self.stats.bad_replies += 1;
-                return Err(format!("{name} has {} values, expected {n}", a.len()));
+    /// Checks a scored remote reply against this cycle: one finite cost per sample drawn, every
+    /// term's statistics, trajectories of this horizon (a reply of another shape would index out
+    /// of bounds, a non-finite one would reach the command). A reply that says the server lacks
+    /// the scoring context makes the next query carry it.
+    pub fn check_reply(&mut self, reply: msg::RolloutReply) -> Result<Scores, ReplyProblem> {
+        if reply.context_unknown {
+            self.scoring.confirmed = false;
+            return Err(ReplyProblem::ContextUnknown);
+        }
+        let k = self.mppi.samples();
+        let bad = |e: String| ReplyProblem::Bad(e);
+        let problem = if reply.costs.len() != k {
+            Some(format!("{} costs, expected {k}", reply.costs.len()))
+        } else if let Some(i) = reply.costs.iter().position(|c| !c.is_finite()) {
+            Some(format!("costs[{i}] is not finite"))
+        } else if reply.best_sample as usize >= k {
+            Some(format!("best sample {} of {k}", reply.best_sample))
+        } else if reply.terms.len() != RUNNING + 1 {
+            Some(format!(
+                "{} cost terms, expected {}",
+                reply.terms.len(),
+                RUNNING + 1
+            ))
+        } else {
+            None
+        };
+        let checked = match problem {
+            Some(e) => Err(bad(e)),
+            None => scores_from_reply(reply, self.cfg.mppi.horizon).map_err(|e| bad(e.to_string())),
+        };
+        match checked {
+            Ok(scores) => {
+                self.scoring.confirmed = true;
+                self.remote_failures = 0;
+                Ok(scores)
             }
-            if let Some(i) = a.iter().position(|v| !v.is_finite()) {
+            Err(e) => {
                 self.stats.bad_replies += 1;
-                return Err(format!("{name}[{i}] is not finite"));
+                Err(e)
             }
         }
-        Ok(())
     }
 
     /// This cycle's rollouts in-process (timed: the fallback's estimate of what fits).
@@ -449,12 +602,16 @@ impl ControlLoop {
         self.mppi.update(&job.object, out, job.goal)
     }
 
+    /// Updates the sequence from scores the model server computed.
+    pub fn apply(&mut self, scores: Scores) -> CycleReport {
+        self.mppi.apply(scores)
+    }
+
     /// Ends the cycle after its command went out `elapsed` after the cycle started: counts a
     /// missed deadline and returns the diagnostics.
     pub fn finish(
         &mut self,
         report: &CycleReport,
-        out: &RolloutOutput,
         source: RolloutSource,
         elapsed: Duration,
         header: msg::Header,
@@ -470,15 +627,7 @@ impl ControlLoop {
                 self.budget().as_secs_f64() * 1e3,
             );
         }
-        diagnostics(
-            report,
-            out,
-            &self.mppi,
-            header,
-            cycle_ms,
-            &self.stats,
-            source,
-        )
+        diagnostics(report, &self.mppi, header, cycle_ms, &self.stats, source)
     }
 }
 
@@ -540,6 +689,8 @@ pub async fn run(
         |c: Received<msg::Corridor>| corridor_update(&c.msg),
     )
     .await?;
+    // Any model server on the mesh (one may serve several robots' controllers).
+    let server = push_node::AliveWatch::declare(node.session(), "*", "model-server").await?;
     let cmd_pub: TypedPublisher<msg::VelocityCommand> =
         TypedPublisher::declare(node.session(), node.key(Stream::CmdVel), Qos::Control).await?;
     let diag_pub: TypedPublisher<msg::ControllerDiagnostics> =
@@ -572,6 +723,7 @@ pub async fn run(
             state: states.get(),
             goal: goals.get(),
             corridor: corridors.versioned(),
+            server_alive: server.alive(),
         };
         let job = match core.begin(inputs) {
             CycleStep::Idle => continue,
@@ -585,9 +737,10 @@ pub async fn run(
             }
             CycleStep::Rollout(job) => job,
         };
-        // The remote reply may take three quarters of the budget; a later one is not waited for,
-        // and the fallback rolls out what fits the rest of the period.
-        let budget = core.budget().mul_f64(0.75).saturating_sub(start.elapsed());
+        // The remote reply (rollouts and scores) may take 95 % of the budget (what is left to do
+        // after it is the update, well under a millisecond); a later one is not waited for, and
+        // the fallback rolls out what fits the rest of the period.
+        let budget = core.budget().mul_f64(0.95).saturating_sub(start.elapsed());
         let mut remote = None;
         if let (Some(model), true) = (&cfg.remote_model, job.remote) {
             let header = msg::Header {
@@ -604,35 +757,29 @@ pub async fn run(
             )
             .await;
             let checked = match reply {
-                Ok(reply) => {
-                    let out = rollout_output_from_msg(reply);
-                    core.check_reply(&out)
-                        .map(|()| out)
-                        .map_err(|e| format!("model server reply refused: {e}"))
-                }
-                Err(e) => Err(format!("model server did not answer: {e}")),
+                Ok(reply) => core.check_reply(reply),
+                Err(e) => Err(ReplyProblem::Late(e.to_string())),
             };
             match checked {
-                Ok(out) => remote = Some(out),
+                Ok(scores) => remote = Some(scores),
                 Err(e) => {
-                    tracing::warn!(error = %e, "in-process rollouts for this cycle");
-                    core.remote_failed(period.mul_f64(0.9).saturating_sub(start.elapsed()));
+                    tracing::warn!(error = %e, "model server: in-process rollouts for this cycle");
+                    core.remote_failed(period.mul_f64(0.9).saturating_sub(start.elapsed()), &e);
                 }
             }
         }
-        let (out, source) = match (remote, &predictor) {
-            (Some(o), _) => (o, RolloutSource::Remote),
-            (None, Some(e)) => (
-                tokio::task::block_in_place(|| core.rollout_in_process(e, &job)),
-                RolloutSource::Local,
-            ),
+        let (report, source) = match (remote, &predictor) {
+            (Some(scores), _) => (core.apply(scores), RolloutSource::Remote),
+            (None, Some(e)) => {
+                let out = tokio::task::block_in_place(|| core.rollout_in_process(e, &job));
+                (core.update(&job, &out), RolloutSource::Local)
+            }
             (None, None) => {
                 // No model at all this cycle: stop safely and try again next cycle.
                 cmd_pub.put(&stop(&mut cmd_seq)).await?;
                 continue;
             }
         };
-        let report = core.update(&job, &out);
         cmd_pub
             .put(&command_to_msg(
                 &report.command,
@@ -641,7 +788,6 @@ pub async fn run(
             .await?;
         let diagnostics = core.finish(
             &report,
-            &out,
             source,
             start.elapsed(),
             diag_seq.header(now_ns(), "world"),
@@ -709,6 +855,7 @@ mod tests {
             state,
             goal,
             corridor: (0, None),
+            server_alive: true,
         }
     }
 
@@ -812,24 +959,106 @@ mod tests {
     }
 
     #[test]
-    fn a_failed_model_server_is_left_alone_for_ten_cycles() {
+    fn a_model_server_that_fails_five_cycles_in_a_row_is_left_alone_for_ten_and_a_gone_one_is_not_asked(
+    ) {
         let mut core = ControlLoop::new(&config(true));
         let job = rollout_job;
+        // One late reply, then an answer: the next cycle asks again.
         assert!(job(&mut core, 1).remote);
-        core.remote_failed(Duration::from_millis(50));
-        assert_eq!(core.stats().fallbacks, 1);
-        for n in 2..11 {
+        core.remote_failed(Duration::from_millis(50), &late());
+        assert!(job(&mut core, 2).remote);
+        assert!(core.check_reply(scored(&core)).is_ok());
+        // Five in a row: ten cycles in-process.
+        for n in 3..8 {
+            assert!(job(&mut core, n).remote, "cycle {n}");
+            core.remote_failed(Duration::from_millis(50), &late());
+        }
+        assert_eq!(core.stats().fallbacks, 6);
+        for n in 8..17 {
             assert!(!job(&mut core, n).remote, "cycle {n}");
         }
-        assert!(job(&mut core, 11).remote);
-        let last = job(&mut core, 12);
+        assert!(job(&mut core, 17).remote);
+        // Without a model server's token on the mesh: not asked.
+        let mut i = inputs(18 * S, Some(state(0.0, 0.18, 18 * S, 0)), Some([3.0, 0.0]));
+        i.server_alive = false;
+        assert!(matches!(
+            core.begin(i),
+            CycleStep::Rollout(RolloutJob { remote: false, .. })
+        ));
+        let last = job(&mut core, 19);
         let request = core.rollout_request(&last, "sim-box", msg::Header::default());
         assert_eq!(
             (request.samples, request.horizon, request.substeps),
             (16, 5, 12)
         );
-        assert_eq!(request.controls.len(), 16 * 5 * 2);
+        // The noise, not the controls; the scoring context by id (confirmed in cycle 2).
+        assert!(request.controls.is_empty());
+        assert_eq!(request.sampling.as_ref().map(|s| s.nominal.len()), Some(10));
+        assert!(request
+            .scoring
+            .as_ref()
+            .is_some_and(|s| s.context.is_none()));
         assert!(push_proto::Validate::validate(&request).is_ok());
+    }
+
+    fn late() -> ReplyProblem {
+        ReplyProblem::Late("timeout".into())
+    }
+
+    /// A scored reply to this cycle: every cost zero.
+    fn scored(core: &ControlLoop) -> msg::RolloutReply {
+        let mut reply = msg::RolloutReply {
+            samples: core.mppi().samples() as u32,
+            horizon: core.mppi().config().horizon as u32,
+            ..Default::default()
+        };
+        let scores = core
+            .mppi()
+            .score(&ObjectState::default(), &zeros(core), [3.0, 0.0]);
+        push_node::convert::scores_to_reply(&mut reply, &scores, &core.mppi().config().weights);
+        reply
+    }
+
+    #[test]
+    fn the_scoring_context_is_sent_until_the_server_confirms_it_and_again_when_it_changes() {
+        let mut core = ControlLoop::new(&config(true));
+        let carries = |core: &ControlLoop, job: &RolloutJob| {
+            let r = core.rollout_request(job, "sim-box", msg::Header::default());
+            let s = r.scoring.expect("scored");
+            (s.context_id, s.context.is_some())
+        };
+        let job = rollout_job(&mut core, 1);
+        let (id, sent) = carries(&core, &job);
+        assert!(sent);
+        // No answer: the next query carries it again.
+        core.remote_failed(Duration::from_millis(50), &late());
+        let job = rollout_job(&mut core, 12);
+        assert_eq!(carries(&core, &job), (id, true));
+        assert!(core.check_reply(scored(&core)).is_ok());
+        let job = rollout_job(&mut core, 13);
+        assert_eq!(carries(&core, &job), (id, false), "confirmed: the id only");
+        // The server lost it: sent again, and the server is not left alone for that.
+        let lost = msg::RolloutReply {
+            context_unknown: true,
+            ..Default::default()
+        };
+        assert_eq!(core.check_reply(lost), Err(ReplyProblem::ContextUnknown));
+        core.remote_failed(Duration::from_millis(50), &ReplyProblem::ContextUnknown);
+        let job = rollout_job(&mut core, 14);
+        assert!(job.remote);
+        assert_eq!(carries(&core, &job), (id, true));
+        assert!(core.check_reply(scored(&core)).is_ok());
+        // A new goal is a new context.
+        let job = match core.begin(inputs(
+            15 * S,
+            Some(state(0.0, 0.15, 15 * S, 0)),
+            Some([4.0, 1.0]),
+        )) {
+            CycleStep::Rollout(job) => job,
+            other => panic!("expected a rollout, got {other:?}"),
+        };
+        let (new_id, sent) = carries(&core, &job);
+        assert!(sent && new_id != id);
     }
 
     fn zeros(core: &ControlLoop) -> RolloutOutput {
@@ -869,7 +1098,6 @@ mod tests {
         let report = core.update(job, &out);
         let d = core.finish(
             &report,
-            &out,
             source,
             Duration::from_millis(ms),
             msg::Header::default(),
@@ -917,36 +1145,56 @@ mod tests {
         assert!(job.remote);
         assert_eq!(core.mppi().samples(), 224);
         // 20 ms left: 0.8 · 20 / 0.23 = 68 → 64 samples, not the 224 drawn.
-        core.remote_failed(Duration::from_millis(20));
+        core.remote_failed(Duration::from_millis(20), &late());
         assert_eq!(core.mppi().samples(), 64);
         assert_eq!(core.mppi().sampled().len(), 64 * 5 * 2);
-        // The fallback cycle's time (mostly the wait) does not cut K further.
+        // The late reply cuts K one step (224 / 1.25 = 179 → 160); the fallback cycle's time
+        // (mostly the wait) does not cut it further.
         let (report, d) = end_cycle(&mut core, &job, RolloutSource::Local, 95);
         assert!(report.best_sample < 64);
         assert_eq!(core.stats().fallbacks, 1);
         assert_eq!(d.sample_count, 64);
         rollout_job(&mut core, 3);
-        assert_eq!(core.mppi().samples(), 224);
+        assert_eq!(core.mppi().samples(), 160);
     }
 
     #[test]
     fn a_reply_of_the_wrong_shape_or_with_non_finite_values_is_refused() {
         let mut core = ControlLoop::new(&config(true));
         rollout_job(&mut core, 1);
-        let good = zeros(&core);
-        assert!(core.check_reply(&good).is_ok());
+        let good = scored(&core);
+        assert!(core.check_reply(good.clone()).is_ok());
+        let refused = |core: &mut ControlLoop, r: msg::RolloutReply| match core.check_reply(r) {
+            Err(ReplyProblem::Bad(e)) => e,
+            other => panic!("expected a refusal, got {other:?}"),
+        };
         let mut short = good.clone();
-        short.robot.pop();
-        assert!(core.check_reply(&short).unwrap_err().contains("robot has"));
+        short.costs.pop();
+        assert!(refused(&mut core, short).contains("15 costs, expected 16"));
         let mut nan = good.clone();
-        nan.object_mean[7] = f32::NAN;
-        assert!(core
-            .check_reply(&nan)
-            .unwrap_err()
-            .contains("object_mean[7]"));
-        let mut inf = good;
-        inf.object_var[0] = f32::INFINITY;
-        assert!(core.check_reply(&inf).is_err());
-        assert_eq!(core.stats().bad_replies, 3);
+        nan.costs[7] = f64::NAN;
+        assert!(refused(&mut core, nan).contains("costs[7]"));
+        let mut best = good.clone();
+        best.best_sample = 16;
+        assert!(refused(&mut core, best).contains("best sample"));
+        let mut term = good.clone();
+        term.terms[2].name = "telepathy".into();
+        assert!(refused(&mut core, term).contains("telepathy"));
+        let mut traj = good;
+        traj.trajectories[0].object.pop();
+        assert!(refused(&mut core, traj).contains("trajectory"));
+        assert_eq!(core.stats().bad_replies, 5);
+    }
+
+    #[test]
+    fn the_diagnostics_show_the_reports_trajectories_with_the_best_as_chosen() {
+        let mut core = ControlLoop::new(&big(false));
+        let job = rollout_job(&mut core, 1);
+        let (report, d) = end_cycle(&mut core, &job, RolloutSource::Local, 10);
+        assert_eq!(d.samples.len(), 8, "every K/8-th of 512");
+        let chosen = d.chosen.expect("chosen");
+        assert_eq!(chosen.sample as usize, report.best_sample);
+        assert_eq!(chosen.object.len(), 5);
+        assert_eq!(d.samples[1].sample, 64);
     }
 }

@@ -1,26 +1,74 @@
 //! The model server: loads a model directory and serves `push/model/<name>/rollout` (one query per
 //! control cycle: start state + K×T controls → robot poses, object means and variances for every
-//! sample and step) and `push/model/<name>/info`. Queries that arrive together are served as one
+//! sample and step) and `push/model/<name>/info`. A controller may send its cycle's noise instead
+//! of the controls (the server draws the same samples, [`push_models::sampling`]) and ask for the
+//! rollouts scored (the server runs the controller's cost terms, [`push_models::scoring`], on a
+//! scoring context it keeps by id): then a query of a few hundred bytes gets K costs back instead
+//! of K × T × 9 values. Queries that arrive together are served as one
 //! parallel batch. A malformed query gets an error reply that says what is wrong; the server keeps
 //! serving. The rollout itself is [`push_models::rollout`], the same code controllers call
 //! in-process.
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
+use push_models::corridor::CorridorConfig;
 use push_models::ensemble::ModelCard;
 use push_models::inference::{Precision, Predictor};
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{rollout, RolloutSpec};
-use push_node::convert::{object_from_msg, robot_from_msg, rollout_spec_from_msg};
+use push_models::sampling::perturbed_controls;
+use push_models::scoring::{score_rollouts, ScoringContext};
+use push_node::convert::{
+    object_from_msg, robot_from_msg, rollout_spec_from_msg, sampling_from_msg, scores_to_reply,
+    scoring_context_from_msg,
+};
 use push_node::{now_ns, Node, NodeError, TypedQuery, TypedQueryable};
 use push_proto::keys;
 use push_proto::msg;
 use rayon::prelude::*;
+use std::collections::VecDeque;
 use std::future::Future;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// Largest K × T a query may ask for (bounded memory: 2048 × 50).
 pub const MAX_SAMPLE_STEPS: u64 = 2048 * 50;
+
+/// Scoring contexts a server keeps (the most recently sent; one or two per controller).
+pub const MAX_CONTEXTS: usize = 32;
+
+/// The scoring contexts clients sent, by id, the most recent first (bounded: [`MAX_CONTEXTS`]).
+#[derive(Debug, Default)]
+pub struct ContextCache {
+    entries: VecDeque<(u64, Arc<ScoringContext>)>,
+}
+
+impl ContextCache {
+    /// The context of this id, if held.
+    pub fn get(&self, id: u64) -> Option<Arc<ScoringContext>> {
+        self.entries
+            .iter()
+            .find(|(i, _)| *i == id)
+            .map(|(_, c)| c.clone())
+    }
+
+    /// Keeps a context under its id (replacing one of the same id; the oldest goes when full).
+    pub fn insert(&mut self, id: u64, context: Arc<ScoringContext>) {
+        self.entries.retain(|(i, _)| *i != id);
+        self.entries.push_front((id, context));
+        self.entries.truncate(MAX_CONTEXTS);
+    }
+
+    /// Contexts held.
+    pub fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    /// No context held.
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
+}
 
 /// A loaded model ready to serve.
 pub struct ModelService {
@@ -32,9 +80,53 @@ pub struct ModelService {
     pub substeps: usize,
     /// Robot limits for requests that carry no physics (from `--world`).
     pub limits: RobotLimits,
+    /// Scoring contexts sent by clients.
+    pub contexts: Mutex<ContextCache>,
 }
 
 impl ModelService {
+    /// A service of this model; `substeps` and `limits` serve requests that carry no physics.
+    pub fn new(
+        predictor: Predictor,
+        card: ModelCard,
+        substeps: usize,
+        limits: RobotLimits,
+    ) -> Self {
+        ModelService {
+            predictor,
+            card,
+            substeps,
+            limits,
+            contexts: Mutex::new(ContextCache::default()),
+        }
+    }
+
+    /// The scoring context a request refers to (inserting the one it carries); `Ok(None)` when it
+    /// refers to one this server does not hold.
+    fn scoring_context(
+        &self,
+        s: &msg::ScoringRequest,
+    ) -> Result<Option<Arc<ScoringContext>>, String> {
+        // A poisoned lock only means another query panicked mid-insert; the cache is still a
+        // list of whole entries.
+        let mut cache = self.contexts.lock().unwrap_or_else(|p| p.into_inner());
+        // An id names one context: one sent again (its first reply was late) is not rebuilt.
+        if let Some(c) = cache.get(s.context_id) {
+            return Ok(Some(c));
+        }
+        match &s.context {
+            Some(m) => {
+                let c = Arc::new(
+                    scoring_context_from_msg(m, CorridorConfig::default().cap)
+                        .map_err(|e| e.to_string())?,
+                );
+                cache.insert(s.context_id, c.clone());
+                Ok(Some(c))
+            }
+            None => Ok(cache.get(s.context_id)),
+        }
+    }
+
     /// Serves one request: the reply, or an error text naming what is wrong.
     pub fn handle(&self, req: &msg::RolloutRequest) -> Result<msg::RolloutReply, String> {
         if !req.model.is_empty() && req.model != self.card.name {
@@ -68,9 +160,57 @@ impl ModelService {
             substeps: self.substeps,
             limits: self.limits,
         });
+        let context = match &req.scoring {
+            Some(sr) => match self.scoring_context(sr)? {
+                Some(c) => Some((c, sr.trajectory_stride as usize)),
+                None => {
+                    let mut reply = self.reply(req, 0.0);
+                    reply.context_unknown = true;
+                    return Ok(reply);
+                }
+            },
+            None => None,
+        };
         let start = Instant::now();
-        let out = rollout(&self.predictor, &robot, &object, &req.controls, &spec);
-        Ok(msg::RolloutReply {
+        let drawn;
+        let controls = match &req.sampling {
+            Some(sm) => {
+                let (nominal, noise, limits) =
+                    sampling_from_msg(sm).ok_or("sampling without limits")?;
+                let (mut c, mut e) = (Vec::new(), Vec::new());
+                perturbed_controls(&nominal, &noise, &limits, spec.samples, &mut c, &mut e);
+                drawn = c;
+                &drawn[..]
+            }
+            None => &req.controls[..],
+        };
+        let out = rollout(&self.predictor, &robot, &object, controls, &spec);
+        let Some((context, stride)) = context else {
+            let mut reply = self.reply(req, 0.0);
+            reply.object_mean = out.object_mean;
+            reply.object_var = out.object_var;
+            reply.robot = out.robot;
+            reply.compute_ms = start.elapsed().as_secs_f64() * 1e3;
+            return Ok(reply);
+        };
+        let scores = score_rollouts(
+            &context,
+            &object,
+            controls,
+            &out,
+            spec.samples,
+            spec.horizon,
+            stride,
+        );
+        let mut reply = self.reply(req, 0.0);
+        scores_to_reply(&mut reply, &scores, &context.weights);
+        reply.compute_ms = start.elapsed().as_secs_f64() * 1e3;
+        Ok(reply)
+    }
+
+    /// An empty reply to `req`.
+    fn reply(&self, req: &msg::RolloutRequest, compute_ms: f64) -> msg::RolloutReply {
+        msg::RolloutReply {
             header: Some(msg::Header {
                 stamp_ns: now_ns(),
                 seq: req.header.as_ref().map_or(0, |h| h.seq),
@@ -79,12 +219,9 @@ impl ModelService {
             model: self.card.name.clone(),
             samples: req.samples,
             horizon: req.horizon,
-            object_mean: out.object_mean,
-            object_var: out.object_var,
-            robot: out.robot,
-            compute_ms: start.elapsed().as_secs_f64() * 1e3,
-            error: String::new(),
-        })
+            compute_ms,
+            ..Default::default()
+        }
     }
 
     /// The model's description on the wire.
@@ -186,12 +323,12 @@ pub async fn run(mesh: &push_node::MeshArgs, args: &ServeArgs) -> anyhow::Result
         .context("loading the world")?;
     let predictor = Predictor::new(&ensemble, args.precision);
     tracing::info!(kernel = predictor.kernel_name(), "inference kernels");
-    let service = ModelService {
+    let service = ModelService::new(
         predictor,
         card,
-        substeps: world.physics.substeps as usize,
-        limits: world.robot.limits,
-    };
+        world.physics.substeps as usize,
+        world.robot.limits,
+    );
     let node = Node::start(mesh, "model-server").await?;
     let result = serve(&node, service, push_node::shutdown_signal()).await;
     node.close().await?;

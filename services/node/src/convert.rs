@@ -1,11 +1,15 @@
 //! Conversions between the wire types and the model types of `push-models`.
 
 use push_models::corridor::{normalized_corridor, CorridorError, CorridorField, PathPoint};
+use push_models::costs::{CostWeights, PushGeometry, TERMS};
 use push_models::grid::GridGeometry;
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{RolloutOutput, RolloutSpec};
+use push_models::sampling::{generator_state, NoiseSpec};
+use push_models::scoring::{SampleTrajectory, Scores, ScoringContext, TermStats};
 use push_models::types::{ObjectState, Pose2, RobotState, UnicycleCommand};
 use push_proto::msg;
+use std::sync::Arc;
 
 /// Wire pose from a model pose.
 pub fn pose_to_msg(p: &Pose2) -> msg::Pose2D {
@@ -110,6 +114,8 @@ pub fn rollout_request_to_msg(
         controls,
         substeps: spec.substeps as u32,
         limits: Some(limits_to_msg(&spec.limits)),
+        sampling: None,
+        scoring: None,
     }
 }
 
@@ -267,4 +273,180 @@ pub fn corridor_to_msg(
         normalized: Some(grid(&field.normalized)),
         clearance: (!field.clearance.is_empty()).then(|| grid(&field.clearance)),
     }
+}
+
+/// A scoring context or a scored reply that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ScoringWireError {
+    /// The weights do not parse as `CostWeights`.
+    #[error("scoring weights: {0}")]
+    Weights(String),
+    /// The corridor is not a usable field.
+    #[error("scoring corridor: {0}")]
+    Corridor(#[from] CorridorError),
+    /// A term the client does not know.
+    #[error("unknown cost term {0:?}")]
+    UnknownTerm(String),
+    /// A trajectory of the wrong length or sample.
+    #[error("trajectory: {0}")]
+    Trajectory(String),
+}
+
+/// A cycle's noise on the wire (the nominal sequence, the noise, the sampling limits); `None`
+/// when the generator's state cannot be read (then send the controls).
+pub fn sampling_to_msg(
+    nominal: &[[f64; 2]],
+    noise: &NoiseSpec,
+    limits: &RobotLimits,
+) -> Option<msg::ControlSampling> {
+    let state = generator_state(&noise.generator)?;
+    Some(msg::ControlSampling {
+        nominal: nominal.iter().flatten().copied().collect(),
+        std_v: noise.std[0],
+        std_omega: noise.std[1],
+        correlation: noise.correlation,
+        generator_lo: state as u64,
+        generator_hi: (state >> 64) as u64,
+        limits: Some(limits_to_msg(limits)),
+    })
+}
+
+/// A cycle's nominal sequence, noise and sampling limits from the wire (`None` without limits).
+pub fn sampling_from_msg(
+    s: &msg::ControlSampling,
+) -> Option<(Vec<[f64; 2]>, NoiseSpec, RobotLimits)> {
+    let limits = limits_from_msg(s.limits.as_ref()?);
+    let nominal = s.nominal.chunks_exact(2).map(|u| [u[0], u[1]]).collect();
+    let state = (s.generator_hi as u128) << 64 | s.generator_lo as u128;
+    let noise = NoiseSpec {
+        std: [s.std_v, s.std_omega],
+        correlation: s.correlation,
+        generator: rand_pcg::Pcg64Mcg::new(state),
+    };
+    Some((nominal, noise, limits))
+}
+
+/// A scoring context on the wire (its corridor as the planner sends one).
+pub fn scoring_context_to_msg(c: &ScoringContext) -> msg::ScoringContext {
+    let g = &c.geometry;
+    msg::ScoringContext {
+        // Serialising a struct of numbers cannot fail.
+        weights_json: serde_json::to_string(&c.weights).unwrap_or_default(),
+        robot_length: g.robot_length,
+        robot_width: g.robot_width,
+        bumper_half_angle_deg: g.bumper_half_angle_deg,
+        object_size_x: g.object_size[0],
+        object_size_y: g.object_size[1],
+        goal_x: c.goal[0],
+        goal_y: c.goal[1],
+        corridor: c
+            .corridor
+            .as_deref()
+            .map(|f| corridor_to_msg(f, msg::Header::default(), c.goal)),
+    }
+}
+
+/// A scoring context from the wire; `cap` is the corridor's M beyond reach (the controller's).
+pub fn scoring_context_from_msg(
+    c: &msg::ScoringContext,
+    cap: f64,
+) -> Result<ScoringContext, ScoringWireError> {
+    let weights: CostWeights = serde_json::from_str(&c.weights_json)
+        .map_err(|e| ScoringWireError::Weights(e.to_string()))?;
+    let corridor = match &c.corridor {
+        Some(m) => Some(Arc::new(corridor_from_msg(m, cap)?)),
+        None => None,
+    };
+    Ok(ScoringContext {
+        weights,
+        geometry: PushGeometry {
+            robot_length: c.robot_length,
+            robot_width: c.robot_width,
+            bumper_half_angle_deg: c.bumper_half_angle_deg,
+            object_size: [c.object_size_x, c.object_size_y],
+        },
+        goal: [c.goal_x, c.goal_y],
+        corridor,
+    })
+}
+
+/// A sample's trajectory on the wire.
+pub fn trajectory_to_msg(t: &SampleTrajectory) -> msg::Trajectory2D {
+    msg::Trajectory2D {
+        robot: t.robot.iter().map(pose_to_msg).collect(),
+        object: t.object.iter().map(pose_to_msg).collect(),
+        cost: t.cost,
+        weight: 0.0,
+        sample: t.index as u32,
+    }
+}
+
+/// The scores of a scored rollout reply into it (its arrays stay empty). `weights` gives each
+/// term's weight beside its statistics.
+pub fn scores_to_reply(reply: &mut msg::RolloutReply, scores: &Scores, weights: &CostWeights) {
+    reply.costs = scores.costs.clone();
+    reply.best_sample = scores.best as u32;
+    reply.terms = scores
+        .terms
+        .iter()
+        .map(|s| msg::CostTermStats {
+            name: s.name.into(),
+            weight: weights.weight_of(s.name),
+            mean: s.mean,
+            min: s.min,
+            max: s.max,
+            chosen: s.best,
+        })
+        .collect();
+    reply.trajectories = scores.trajectories.iter().map(trajectory_to_msg).collect();
+}
+
+/// The scores of a scored rollout reply (validated: K finite costs, the best in range), checked
+/// against the samples `k` and horizon `t` the client asked for: every term known, every
+/// trajectory T poses long and of a sample in range.
+pub fn scores_from_reply(reply: msg::RolloutReply, t: usize) -> Result<Scores, ScoringWireError> {
+    let k = reply.costs.len();
+    let terms = reply
+        .terms
+        .into_iter()
+        .map(|s| {
+            let name = TERMS
+                .iter()
+                .find(|n| **n == s.name)
+                .ok_or(ScoringWireError::UnknownTerm(s.name))?;
+            Ok(TermStats {
+                name,
+                mean: s.mean,
+                min: s.min,
+                max: s.max,
+                best: s.chosen,
+            })
+        })
+        .collect::<Result<Vec<_>, ScoringWireError>>()?;
+    let trajectories = reply
+        .trajectories
+        .into_iter()
+        .map(|m| {
+            if m.robot.len() != t || m.object.len() != t || m.sample as usize >= k {
+                return Err(ScoringWireError::Trajectory(format!(
+                    "sample {} with {} robot and {} object poses (K={k}, T={t})",
+                    m.sample,
+                    m.robot.len(),
+                    m.object.len()
+                )));
+            }
+            Ok(SampleTrajectory {
+                index: m.sample as usize,
+                cost: m.cost,
+                robot: m.robot.iter().map(pose_from_msg).collect(),
+                object: m.object.iter().map(pose_from_msg).collect(),
+            })
+        })
+        .collect::<Result<Vec<_>, ScoringWireError>>()?;
+    Ok(Scores {
+        costs: reply.costs,
+        terms,
+        best: reply.best_sample as usize,
+        trajectories,
+    })
 }

@@ -25,7 +25,7 @@ pub mod runtime;
 
 pub use codec::{encoding_of, message_type_of};
 pub use error::NodeError;
-pub use liveliness::{list_alive, wait_for_service, AliveService};
+pub use liveliness::{list_alive, wait_for_service, AliveService, AliveWatch};
 pub use mesh::{MeshArgs, Node};
 pub use pubsub::{
     query, CallbackSubscriber, Latest, Qos, Received, TypedPublisher, TypedQuery, TypedQueryable,

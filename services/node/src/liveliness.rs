@@ -63,3 +63,39 @@ pub async fn wait_for_service(
     }
     false
 }
+
+/// Whether a service's liveliness token is on the mesh, kept current by a liveliness subscriber
+/// (with history: a token already there counts at once).
+pub struct AliveWatch {
+    alive: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+}
+
+impl AliveWatch {
+    /// Watches `push/<robot>/alive/<service>` (`robot` may be `*`: any robot's).
+    pub async fn declare(session: &Session, robot: &str, service: &str) -> Result<Self, NodeError> {
+        let alive = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = alive.clone();
+        let subscriber = session
+            .liveliness()
+            .declare_subscriber(keys::alive(robot, service))
+            .history(true)
+            .callback(move |s| {
+                flag.store(
+                    s.kind() == zenoh::sample::SampleKind::Put,
+                    std::sync::atomic::Ordering::Relaxed,
+                );
+            })
+            .await
+            .map_err(zerr("declare liveliness subscriber"))?;
+        Ok(AliveWatch {
+            alive,
+            _subscriber: subscriber,
+        })
+    }
+
+    /// The token is on the mesh now.
+    pub fn alive(&self) -> bool {
+        self.alive.load(std::sync::atomic::Ordering::Relaxed)
+    }
+}

@@ -61,6 +61,26 @@ impl Default for CycleLog {
     }
 }
 
+impl CycleStats {
+    /// The summary as one line.
+    pub fn line(&self) -> String {
+        format!(
+            "{} cycles at K = {}..{} (median {}), T = {}: {} missed the period, {} remote / {} in-process ({} fallbacks), cycle {:.1} ms p50 / {:.1} ms p99",
+            self.cycles,
+            self.samples_min,
+            self.samples_max,
+            self.samples_p50,
+            self.horizon,
+            self.missed_periods,
+            self.remote,
+            self.local,
+            self.fallbacks,
+            self.cycle_ms_p50,
+            self.cycle_ms_p99
+        )
+    }
+}
+
 impl CycleLog {
     /// Takes one cycle's diagnostics.
     pub fn observe(&mut self, d: &msg::ControllerDiagnostics) {

@@ -2,8 +2,11 @@
 //! the logger service, `services/logger`) inspected, repaired and played back into the mesh.
 
 use anyhow::{bail, Context, Result};
+use prost::Message;
 use push_node::record::{recover_messages, McapRecorder, RecordedMessage};
 use push_node::MeshArgs;
+use push_proto::descriptor::Named;
+use push_proto::msg;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -69,6 +72,25 @@ pub struct Info {
     pub channels: Vec<ChannelInfo>,
     /// Metadata records by name.
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// The controller's cycles, from its recorded diagnostics (`None`: none recorded).
+    pub controller: Option<crate::cycles::CycleStats>,
+    /// Episode events (goal reached, timeout, contact lost, collision), in order.
+    pub events: Vec<EventInfo>,
+}
+
+/// One recorded episode event.
+#[derive(Debug, Serialize)]
+pub struct EventInfo {
+    /// Seconds after the recording's first message.
+    pub t_s: f64,
+    /// Topic.
+    pub topic: String,
+    /// Kind (`EVENT_KIND_GOAL_REACHED`, ...).
+    pub kind: String,
+    /// Reason.
+    pub reason: String,
+    /// Detail.
+    pub detail: String,
 }
 
 fn read(path: &Path) -> Result<(Vec<u8>, Vec<RecordedMessage>, Option<String>)> {
@@ -101,7 +123,33 @@ pub fn info(path: &Path) -> Result<Info> {
     }
     let first = messages.iter().map(|m| m.log_time).min().unwrap_or(0);
     let last = messages.iter().map(|m| m.log_time).max().unwrap_or(0);
+    let mut cycles = crate::cycles::CycleLog::default();
+    let mut any_cycle = false;
+    let mut events = Vec::new();
+    for m in &messages {
+        // A payload that does not decode as its schema says is left out of both (it is counted
+        // in its channel above).
+        if m.schema == <msg::ControllerDiagnostics as Named>::FULL_NAME {
+            if let Ok(d) = msg::ControllerDiagnostics::decode(m.data.as_slice()) {
+                cycles.observe(&d);
+                any_cycle = true;
+            }
+        } else if m.schema == <msg::EpisodeEvent as Named>::FULL_NAME {
+            if let Ok(e) = msg::EpisodeEvent::decode(m.data.as_slice()) {
+                events.push(EventInfo {
+                    t_s: m.log_time.saturating_sub(first) as f64 * 1e-9,
+                    topic: m.topic.clone(),
+                    kind: msg::EventKind::try_from(e.kind)
+                        .map_or_else(|_| e.kind.to_string(), |k| k.as_str_name().to_string()),
+                    reason: e.reason,
+                    detail: e.detail,
+                });
+            }
+        }
+    }
     Ok(Info {
+        controller: any_cycle.then(|| cycles.stats()),
+        events,
         file: path.display().to_string(),
         has_summary,
         damaged,
@@ -192,6 +240,15 @@ pub async fn run(mesh: &MeshArgs, cmd: &LogCommand) -> Result<()> {
                 }
                 for (name, entries) in &i.metadata {
                     println!("metadata {name}: {entries:?}");
+                }
+                if let Some(c) = &i.controller {
+                    println!("controller: {}", c.line());
+                }
+                for e in &i.events {
+                    println!(
+                        "{:>8.2} s {} {} ({}) {}",
+                        e.t_s, e.topic, e.kind, e.reason, e.detail
+                    );
                 }
             }
             Ok(())

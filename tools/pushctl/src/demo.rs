@@ -327,20 +327,6 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         elapsed,
         args.out.display()
     );
-    let c = result.controller;
-    println!(
-        "controller: {} cycles at K = {}..{} (median {}), T = {}: {} missed the period, {} remote / {} in-process ({} fallbacks), cycle {:.1} ms p50 / {:.1} ms p99",
-        c.cycles,
-        c.samples_min,
-        c.samples_max,
-        c.samples_p50,
-        c.horizon,
-        c.missed_periods,
-        c.remote,
-        c.local,
-        c.fallbacks,
-        c.cycle_ms_p50,
-        c.cycle_ms_p99
-    );
+    println!("controller: {}", result.controller.line());
     Ok(())
 }

@@ -252,6 +252,7 @@ async fn stack_cpu(exe: &Path, dir: &Path, seconds: f64) -> Result<StackCpu> {
         ],
         cost: 0.0,
         weight: 0.0,
+        sample: 0,
     };
     let diag_msg = msg::ControllerDiagnostics {
         header: h(),

@@ -71,6 +71,13 @@ pub enum BenchKind {
         /// Rounds of all cases, interleaved; a case's p50 is the median of its rounds' p50s.
         #[arg(long, default_value_t = 3)]
         rounds: usize,
+        /// Samples K.
+        #[arg(long, value_delimiter = ',', default_values_t = [150usize, 512, 1024, 2048])]
+        samples: Vec<usize>,
+        /// Query a model server reached through this endpoint (e.g. one in another network
+        /// namespace, `scripts/bench-link.sh`) instead of one started in this process.
+        #[arg(long)]
+        connect: Vec<String>,
         /// Output folder for bench.json.
         #[arg(long, default_value = "out/bench/mppi")]
         out: PathBuf,
@@ -429,15 +436,21 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
             reps,
             rounds,
             horizons,
+            samples,
+            connect,
             out,
         } => {
             if horizons.is_empty() || horizons.contains(&0) {
                 anyhow::bail!("--horizons needs values > 0");
             }
+            if samples.is_empty() || samples.contains(&0) {
+                anyhow::bail!("--samples needs values > 0");
+            }
             if *rounds == 0 || *reps == 0 {
                 anyhow::bail!("--rounds and --reps must be > 0");
             }
-            let result = mppi::bench_mppi(model, *reps, *rounds, horizons).await?;
+            let result =
+                mppi::bench_mppi(model, *reps, *rounds, horizons, samples, connect).await?;
             write_json(out, &result)?;
             let md = out.join("bench.md");
             std::fs::write(&md, mppi::markdown(&result))
@@ -507,6 +520,9 @@ pub(super) struct ModelCase {
     pub(super) precision: push_models::inference::Precision,
     pub(super) ms_p50: f64,
     pub(super) ms_p99: f64,
+    /// Bytes of a query and of its reply on the wire (remote cases).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub(super) wire_bytes: Option<[usize; 2]>,
 }
 
 #[derive(Debug, Serialize)]
@@ -673,6 +689,7 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
             precision: push_models::inference::Precision::F32,
             ms_p50: p50,
             ms_p99: p99,
+            wire_bytes: None,
         });
     }
     // Remote: the model server on one loopback session, the client on another.
@@ -716,6 +733,7 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
             precision: push_models::inference::Precision::F32,
             ms_p50: p50,
             ms_p99: p99,
+            wire_bytes: None,
         });
     }
     bar.finish_and_clear();
@@ -731,11 +749,12 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
 }
 
 /// A model server on its own loopback session inside this process, and a client session joined
-/// to it: the "remote" case of the benchmarks.
+/// to it: the "remote" case of the benchmarks; or only a client session connected to a model
+/// server elsewhere (another process, another network namespace).
 pub(super) struct LoopbackModelServer {
     pub(super) client: push_node::zenoh::Session,
-    stop: tokio::sync::oneshot::Sender<()>,
-    server: tokio::task::JoinHandle<Result<(), push_node::NodeError>>,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    server: Option<tokio::task::JoinHandle<Result<(), push_node::NodeError>>>,
 }
 
 impl LoopbackModelServer {
@@ -750,15 +769,15 @@ impl LoopbackModelServer {
             "model-server",
         )
         .await?;
-        let service = push_model_server::ModelService {
-            predictor: push_models::inference::Predictor::new(
+        let service = push_model_server::ModelService::new(
+            push_models::inference::Predictor::new(
                 ensemble,
                 push_models::inference::Precision::F32,
             ),
-            card: card.clone(),
-            substeps: world.physics.substeps as usize,
-            limits: world.robot.limits,
-        };
+            card.clone(),
+            world.physics.substeps as usize,
+            world.robot.limits,
+        );
         let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let server = tokio::spawn(async move {
             let r = push_model_server::serve(&node, service, async {
@@ -773,14 +792,50 @@ impl LoopbackModelServer {
             .await?;
         Ok(LoopbackModelServer {
             client,
-            stop,
-            server,
+            stop: Some(stop),
+            server: Some(server),
+        })
+    }
+
+    /// A client of the model server `model` reached through `connect` (it must be up).
+    pub(super) async fn connect(connect: &[String], model: &str) -> Result<Self> {
+        let client = MeshArgs::loopback("bench", "client", &[], connect)
+            .open_with_retry(Duration::from_secs(10))
+            .await?;
+        let key = push_proto::keys::model_info(model);
+        let mut up = false;
+        for _ in 0..50 {
+            let h = push_proto::msg::Header::default();
+            if push_node::query::<_, push_proto::msg::ModelInfo>(
+                &client,
+                &key,
+                &h,
+                Duration::from_millis(500),
+            )
+            .await
+            .is_ok()
+            {
+                up = true;
+                break;
+            }
+        }
+        if !up {
+            anyhow::bail!("no model server {model:?} answers through {connect:?}");
+        }
+        Ok(LoopbackModelServer {
+            client,
+            stop: None,
+            server: None,
         })
     }
 
     pub(super) async fn stop(self) {
-        let _ = self.stop.send(());
-        let _ = self.server.await;
+        if let Some(s) = self.stop {
+            let _ = s.send(());
+        }
+        if let Some(s) = self.server {
+            let _ = s.await;
+        }
         let _ = self.client.close().await;
     }
 }

@@ -7,6 +7,7 @@
 use super::{gemm_rate_at, p50_p99, rollout_request, LoopbackModelServer, ModelCase};
 use anyhow::{Context, Result};
 use push_controller::controller::plan_in_process;
+use push_controller::service::scored_rollout_request;
 use push_controller::{Mppi, MppiConfig};
 use push_models::dataset::{input_features, INPUT_DIM};
 use push_models::inference::{Precision, Predictor, PredictorScratch};
@@ -76,6 +77,8 @@ pub async fn bench_mppi(
     reps: usize,
     rounds: usize,
     horizons: &[usize],
+    ks: &[usize],
+    connect: &[String],
 ) -> Result<MppiBench> {
     let (ensemble, card) =
         push_models::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
@@ -92,14 +95,17 @@ pub async fn bench_mppi(
     }
     let (robot, object, _) = rollout_request(1, 1);
     let goal = [3.0, 0.0];
-    let ks = [150usize, 512, 1024, 2048];
     let grid: Vec<(usize, usize)> = horizons
         .iter()
         .flat_map(|&t| ks.iter().map(move |&k| (k, t)))
         .collect();
-    let per_round = grid.len() * (predictors.len() + 1);
+    let per_round = grid.len() * (predictors.len() + REMOTE_MODES.len());
     let bar = crate::progress::bar((rounds * per_round) as u64, "mppi bench");
-    let remote = LoopbackModelServer::start(&ensemble, &card, &world).await?;
+    let remote = if connect.is_empty() {
+        LoopbackModelServer::start(&ensemble, &card, &world).await?
+    } else {
+        LoopbackModelServer::connect(connect, &card.name).await?
+    };
     let key = push_proto::keys::model_rollout(&card.name);
     let new_mppi = |k: usize, t: usize| {
         Mppi::new(
@@ -116,6 +122,7 @@ pub async fn bench_mppi(
     let n_cases = per_round;
     let mut round_p50 = vec![Vec::new(); n_cases];
     let mut all = vec![Vec::new(); n_cases];
+    let mut wire = vec![None; n_cases];
     for _ in 0..rounds {
         let mut c = 0;
         for &(k, t) in &grid {
@@ -135,31 +142,26 @@ pub async fn bench_mppi(
                 c += 1;
                 bar.inc(1);
             }
-            let mut mppi = new_mppi(k, t);
-            let mut times = Vec::new();
-            for i in 0..=reps {
-                let start = Instant::now();
-                let controls = mppi.sample(&object).to_vec();
-                let req = push_node::convert::rollout_request_to_msg(
-                    msg::Header::default(),
-                    &card.name,
-                    &robot,
-                    &object,
-                    &mppi.spec(substeps),
-                    controls,
-                );
-                let reply: msg::RolloutReply =
-                    push_node::query(&remote.client, &key, &req, Duration::from_secs(5)).await?;
-                let out = push_node::convert::rollout_output_from_msg(reply);
-                std::hint::black_box(mppi.update(&object, &out, goal));
-                if i > 0 {
-                    times.push(start.elapsed().as_secs_f64() * 1e3);
+            for mode in REMOTE_MODES {
+                let mut mppi = new_mppi(k, t);
+                let mut times = Vec::new();
+                let mut bytes = [0, 0];
+                for i in 0..=reps {
+                    let start = Instant::now();
+                    let (request, reply) =
+                        remote_cycle(&remote.client, &key, &mut mppi, mode, i, goal, substeps)
+                            .await?;
+                    if i > 0 {
+                        times.push(start.elapsed().as_secs_f64() * 1e3);
+                        bytes = [request, reply];
+                    }
                 }
+                round_p50[c].push(p50_p99(times.clone()).0);
+                all[c].extend(times);
+                wire[c] = Some(bytes);
+                c += 1;
+                bar.inc(1);
             }
-            round_p50[c].push(p50_p99(times.clone()).0);
-            all[c].extend(times);
-            c += 1;
-            bar.inc(1);
         }
     }
     remote.stop().await;
@@ -169,7 +171,7 @@ pub async fn bench_mppi(
         let modes = predictors
             .iter()
             .map(|(pr, _)| (*pr, "in-process"))
-            .chain([(Precision::F32, "remote")]);
+            .chain(REMOTE_MODES.iter().map(|m| (Precision::F32, *m)));
         for (precision, mode) in modes {
             cases.push(ModelCase {
                 k,
@@ -179,6 +181,7 @@ pub async fn bench_mppi(
                 precision,
                 ms_p50: median(std::mem::take(&mut round_p50[c])),
                 ms_p99: p50_p99(std::mem::take(&mut all[c])).1,
+                wire_bytes: wire[c],
             });
             c += 1;
         }
@@ -204,13 +207,72 @@ pub async fn bench_mppi(
         })
         .collect();
     Ok(MppiBench {
-        note: "one full control cycle: sampling, rollout (in-process, or one query to the model server on loopback running f32), costs, weights, update; p50 = median over rounds of each round's p50, p99 over all cycles",
+        note: "one full control cycle: sampling, rollout (in-process, or one query to a model server running f32: on loopback in this process, or the one --connect reaches), costs, weights, update; remote: the controller's query (the cycle's noise out, scored on the server, K costs back), remote-arrays: the K x T controls out and the K x T x 9 arrays back, scored here; p50 = median over rounds of each round's p50, p99 over all cycles",
         rounds,
         kernels: predictors.iter().map(|(pr, p)| (*pr, p.kernel_name())).collect(),
         gemm_gflops_at_layer_shape: gemm,
         cases,
         splits,
     })
+}
+
+/// The remote cases: the controller's query, and the query that ships the arrays.
+const REMOTE_MODES: [&str; 2] = ["remote", "remote-arrays"];
+
+/// One remote cycle of `mppi` (sample, query, update) in `mode`; the bytes of the query and the
+/// reply. The scored query sends its scoring context on the first cycle only, as the controller
+/// does once the server has it.
+async fn remote_cycle(
+    client: &push_node::zenoh::Session,
+    key: &str,
+    mppi: &mut Mppi,
+    mode: &str,
+    cycle: usize,
+    goal: [f64; 2],
+    substeps: usize,
+) -> Result<(usize, usize)> {
+    use prost::Message;
+    let (robot, object, _) = rollout_request(1, 1);
+    let controls = mppi.sample(&object).to_vec();
+    let timeout = Duration::from_secs(5);
+    if mode == "remote" {
+        let req = scored_rollout_request(
+            mppi,
+            &robot,
+            &object,
+            goal,
+            substeps,
+            "",
+            msg::Header::default(),
+            (1, cycle == 0),
+        );
+        let reply: msg::RolloutReply = push_node::query(client, key, &req, timeout).await?;
+        let sizes = (req.encoded_len(), reply.encoded_len());
+        let t = mppi.config().horizon;
+        let scores = push_node::convert::scores_from_reply(reply, t)?;
+        if scores.costs.len() != mppi.samples() {
+            anyhow::bail!(
+                "the server scored {} samples of {}",
+                scores.costs.len(),
+                mppi.samples()
+            );
+        }
+        std::hint::black_box(mppi.apply(scores));
+        return Ok(sizes);
+    }
+    let req = push_node::convert::rollout_request_to_msg(
+        msg::Header::default(),
+        "",
+        &robot,
+        &object,
+        &mppi.spec(substeps),
+        controls,
+    );
+    let reply: msg::RolloutReply = push_node::query(client, key, &req, timeout).await?;
+    let sizes = (req.encoded_len(), reply.encoded_len());
+    let out = push_node::convert::rollout_output_from_msg(reply);
+    std::hint::black_box(mppi.update(&object, &out, goal));
+    Ok(sizes)
 }
 
 /// Times the parts of a cycle alone, on the data of a cycle (the samples the controller draws
@@ -325,7 +387,7 @@ fn cycle_split(
 /// The benchmark as a Markdown table.
 pub fn markdown(b: &MppiBench) -> String {
     let mut md = format!(
-        "# MPPI control cycle\n\n{}; {} rounds.\n\nKernels: {}.\n\n| K | T | mode | precision | p50 ms | p99 ms |\n|---|---|---|---|---|---|\n",
+        "# MPPI control cycle\n\n{}; {} rounds.\n\nKernels: {}.\n\n| K | T | mode | precision | p50 ms | p99 ms | over in-process f32, ms p50 | query B | reply B |\n|---|---|---|---|---|---|---|---|---|\n",
         b.note,
         b.rounds,
         b.kernels
@@ -335,8 +397,23 @@ pub fn markdown(b: &MppiBench) -> String {
             .join(", ")
     );
     for c in &b.cases {
+        let local = b
+            .cases
+            .iter()
+            .find(|l| {
+                l.k == c.k && l.t == c.t && l.mode == "in-process" && l.precision == Precision::F32
+            })
+            .map_or(f64::NAN, |l| l.ms_p50);
+        let (over, query, reply) = match c.wire_bytes {
+            Some([q, r]) => (
+                format!("{:+.2}", c.ms_p50 - local),
+                q.to_string(),
+                r.to_string(),
+            ),
+            None => Default::default(),
+        };
         md += &format!(
-            "| {} | {} | {} | {} | {:.1} | {:.1} |\n",
+            "| {} | {} | {} | {} | {:.2} | {:.2} | {over} | {query} | {reply} |\n",
             c.k, c.t, c.mode, c.precision, c.ms_p50, c.ms_p99
         );
     }

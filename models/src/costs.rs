@@ -9,9 +9,9 @@
 //! the distance still to go along the path, and C4 points at the intermediate pushing goal. A
 //! straight-line distance would reward pushing into the obstacle that stands between box and goal.
 
-use push_models::corridor::CorridorField;
-pub use push_models::world::PushGeometry;
-use push_models::wrap_angle;
+use crate::corridor::CorridorField;
+pub use crate::world::PushGeometry;
+use crate::wrap_angle;
 use serde::{Deserialize, Serialize};
 
 /// One predicted step of one sample, as the costs see it.
@@ -431,15 +431,6 @@ pub fn path_heading_cost(c: &CostContext, s: &StepState) -> f64 {
     }
 }
 
-/// A point given in the frame of a body at `pose` (x, y, θ), in the world frame.
-fn to_world(pose: [f64; 3], local: [f64; 2]) -> [f64; 2] {
-    let (sin, cos) = pose[2].sin_cos();
-    [
-        pose[0] + cos * local[0] - sin * local[1],
-        pose[1] + sin * local[0] + cos * local[1],
-    ]
-}
-
 /// The points of a rectangle of half extents (hx, hy) the collision check looks at: the corners,
 /// the middles of the sides and, on the long sides of the robot, the quarter points.
 fn footprint_points(hx: f64, hy: f64) -> [[f64; 2]; 12] {
@@ -463,9 +454,14 @@ fn footprint_points(hx: f64, hy: f64) -> [[f64; 2]; 12] {
 /// Whether any of the collision check's points of a body at `pose` with half extents (hx, hy)
 /// is `blocked`.
 fn footprint_hits(pose: [f64; 3], hx: f64, hy: f64, blocked: impl Fn([f64; 2]) -> bool) -> bool {
-    footprint_points(hx, hy)
-        .iter()
-        .any(|p| blocked(to_world(pose, *p)))
+    // The points in the world frame, one sine and cosine for all twelve.
+    let (sin, cos) = pose[2].sin_cos();
+    footprint_points(hx, hy).iter().any(|p| {
+        blocked([
+            pose[0] + cos * p[0] - sin * p[1],
+            pose[1] + sin * p[0] + cos * p[1],
+        ])
+    })
 }
 
 /// Extension: the collision check, C_exit when a point of the robot's or the box's footprint
@@ -722,13 +718,13 @@ mod tests {
 
     /// A straight corridor along y = 0 from x = 0 to x = 6, radius 1 m.
     fn straight_corridor() -> CorridorField {
-        let g = push_models::grid::GridGeometry {
+        let g = crate::grid::GridGeometry {
             resolution: 0.05,
             width: 200,
             height: 100,
             origin: [-1.0, -2.5],
         };
-        let mut points = push_models::corridor::resample_path(&[[0.0, 0.0], [6.0, 0.0]], 0.1);
+        let mut points = crate::corridor::resample_path(&[[0.0, 0.0], [6.0, 0.0]], 0.1);
         points.iter_mut().for_each(|p| p.radius = 1.0);
         CorridorField::new(g, points, 2.0)
     }

@@ -1,0 +1,146 @@
+//! MPPI's sampled control sequences (Eq 4.4): the nominal sequence plus time-correlated Gaussian
+//! noise, clamped to the velocity limits. The noise comes from one generator (PCG64, the
+//! controller's seeded stream), sample after sample; a cycle's draw is fixed by the generator's
+//! state when it begins ([`NoiseSpec`]), so a model server given that state draws exactly the
+//! controls the controller drew (and the controller sends 16 bytes, not K × T × 2 values).
+
+use crate::kinematics::RobotLimits;
+use crate::types::UnicycleCommand;
+use rand_distr::{Distribution, StandardNormal};
+use rand_pcg::Pcg64Mcg;
+
+/// The noise of one cycle: what, with the nominal sequence and the limits, fixes every sample.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NoiseSpec {
+    /// Standard deviations of the (v, ω) noise (√Σ of Eq 4.4).
+    pub std: [f64; 2],
+    /// Correlation ρ of a sample's noise from one step to the next (0: white noise).
+    pub correlation: f64,
+    /// The noise generator as the cycle's draw begins.
+    pub generator: Pcg64Mcg,
+}
+
+/// The state of a noise generator (128 bits), to send to another machine, where
+/// `Pcg64Mcg::new(state)` restarts it. rand_pcg exposes the state only through its serde
+/// support, so it is read from there.
+pub fn generator_state(g: &Pcg64Mcg) -> Option<u128> {
+    #[derive(serde::Deserialize)]
+    struct State {
+        state: u128,
+    }
+    let text = serde_json::to_string(g).ok()?;
+    serde_json::from_str::<State>(&text).ok().map(|s| s.state)
+}
+
+/// Draws the first `k` samples of a cycle (Eq 4.4) into `controls` (K × T × 2 [k][t][v, ω],
+/// clamped to `limits`) and `noise` (the clamped perturbation u − ū that the update of Eq 4.7
+/// weights), and returns the generator after the draw. Sample 0 is the nominal sequence itself
+/// (no noise, nothing drawn), so a good plan is never lost; each other sample draws its T × 2
+/// normals in step order, so the first `k` samples of a larger draw are the same.
+pub fn perturbed_controls(
+    nominal: &[[f64; 2]],
+    spec: &NoiseSpec,
+    limits: &RobotLimits,
+    k: usize,
+    controls: &mut Vec<f32>,
+    noise: &mut Vec<f64>,
+) -> Pcg64Mcg {
+    let t = nominal.len();
+    controls.resize(k * t * 2, 0.0);
+    noise.resize(k * t * 2, 0.0);
+    let rho = spec.correlation.clamp(0.0, 0.999);
+    let fresh = (1.0 - rho * rho).sqrt();
+    let std = [spec.std[0].max(0.0), spec.std[1].max(0.0)];
+    let mut rng = spec.generator.clone();
+    for i in 0..k {
+        let mut eps = [0.0f64; 2];
+        for (j, u0) in nominal.iter().enumerate() {
+            let o = (i * t + j) * 2;
+            let (dv, dw): (f64, f64) = if i == 0 {
+                (0.0, 0.0)
+            } else {
+                let a: f64 = StandardNormal.sample(&mut rng);
+                let b: f64 = StandardNormal.sample(&mut rng);
+                eps = if j == 0 {
+                    [a, b]
+                } else {
+                    [rho * eps[0] + fresh * a, rho * eps[1] + fresh * b]
+                };
+                (std[0] * eps[0], std[1] * eps[1])
+            };
+            let u = limits.clamp_command(UnicycleCommand::new(u0[0] + dv, u0[1] + dw));
+            noise[o] = u.v - u0[0];
+            noise[o + 1] = u.omega - u0[1];
+            controls[o] = u.v as f32;
+            controls[o + 1] = u.omega as f32;
+        }
+    }
+    rng
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    use rand::SeedableRng;
+
+    fn spec() -> NoiseSpec {
+        NoiseSpec {
+            std: [0.3, 1.4],
+            correlation: 0.8,
+            generator: Pcg64Mcg::seed_from_u64(42),
+        }
+    }
+
+    #[test]
+    fn a_generator_restarts_from_its_state() {
+        let mut g = Pcg64Mcg::seed_from_u64(7);
+        let _: f64 = StandardNormal.sample(&mut g);
+        let state = generator_state(&g).expect("state");
+        let mut h = Pcg64Mcg::new(state);
+        let (a, b): (f64, f64) = (StandardNormal.sample(&mut g), StandardNormal.sample(&mut h));
+        assert_eq!(a.to_bits(), b.to_bits());
+        assert_eq!(g, h);
+    }
+
+    #[test]
+    fn a_sample_is_the_same_whatever_k_it_is_drawn_with() {
+        let nominal = vec![[0.2, 0.1]; 10];
+        let limits = RobotLimits::default();
+        let (mut c1, mut n1, mut c2, mut n2) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        perturbed_controls(&nominal, &spec(), &limits, 50, &mut c1, &mut n1);
+        perturbed_controls(&nominal, &spec(), &limits, 7, &mut c2, &mut n2);
+        assert_eq!(&c1[..7 * 20], &c2[..]);
+        assert_eq!(&n1[..7 * 20], &n2[..]);
+        // Sample 0 is the nominal sequence; the others are not, and differ from each other.
+        assert!(n1[..20].iter().all(|e| *e == 0.0));
+        assert!(c1[20..40] != c1[40..60]);
+        let mut other = spec();
+        other.generator = Pcg64Mcg::seed_from_u64(43);
+        perturbed_controls(&nominal, &other, &limits, 50, &mut c2, &mut n2);
+        assert!(c1[20..] != c2[20..]);
+    }
+
+    #[test]
+    fn samples_stay_within_the_limits_and_the_noise_is_what_was_added() {
+        let nominal = vec![[0.4, 0.0]; 20];
+        let limits = RobotLimits {
+            omega_max: 10.0,
+            ..RobotLimits::default()
+        };
+        let (mut c, mut n) = (Vec::new(), Vec::new());
+        perturbed_controls(&nominal, &spec(), &limits, 200, &mut c, &mut n);
+        for (u, e) in c.chunks(2).zip(n.chunks(2)) {
+            assert!(u[0] as f64 >= limits.v_min - 1e-6 && u[0] as f64 <= limits.v_max + 1e-6);
+            assert!((u[1] as f64).abs() <= limits.omega_max + 1e-6);
+            assert!((u[0] as f64 - (0.4 + e[0])).abs() < 1e-6);
+            assert!((u[1] as f64 - e[1]).abs() < 1e-6);
+        }
+        // The noise has the requested spread where the limits do not cut it (ω).
+        let w: Vec<f64> = n.chunks(2).skip(20).map(|e| e[1]).collect();
+        let sd = (w.iter().map(|x| x * x).sum::<f64>() / w.len() as f64).sqrt();
+        assert!((sd - 1.4).abs() < 0.1, "ω noise sd {sd}");
+        // v is cut at v_max = 0.5: 0.1 above the nominal 0.4.
+        assert!(n.chunks(2).any(|e| (e[0] - 0.1).abs() < 1e-9));
+    }
+}
