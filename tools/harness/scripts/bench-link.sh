@@ -45,7 +45,6 @@ ip -n "$CTL" link set pl-ctl up
 tc -n "$SRV" qdisc add dev pl-srv root tbf rate "$RATE" burst 32kb latency 50ms
 tc -n "$CTL" qdisc add dev pl-ctl root tbf rate "$RATE" burst 32kb latency 50ms
 tc -n "$SRV" qdisc show dev pl-srv
-ip netns exec "$CTL" ping -c 3 -q "$SRV_IP"
 
 ip netns exec "$SRV" "$PUSHCTL" model serve --precision f32 --mode peer \
   --listen "tcp/$SRV_IP:7447" --multicast false &
