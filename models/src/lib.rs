@@ -19,6 +19,8 @@
 //! - [`sampling`]: MPPI's perturbed control sequences (Eq 4.4), one seeded stream per sample.
 //! - [`scoring`]: a cycle's rollouts scored (Eq 4.8–4.15): the costs, the per-term statistics,
 //!   the trajectories the diagnostics show; what a controller or a model server computes.
+//! - [`envelope`]: the physical envelope inputs and outputs are checked against (finite, on the
+//!   floor, within the limits).
 //! - [`stats`]: percentiles and a bounded sample window for timing figures.
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
@@ -27,6 +29,7 @@ pub mod corridor;
 pub mod costs;
 pub mod dataset;
 pub mod ensemble;
+pub mod envelope;
 pub mod evaluation;
 pub mod frames;
 pub mod geometry;

@@ -206,6 +206,7 @@ async fn scored_remotely_equals_scored_in_process(
             adaptive: false,
             ..Default::default()
         },
+        envelope: push_models::envelope::Envelope::default(),
     };
     let geometry = GridGeometry {
         resolution: 0.05,

@@ -149,6 +149,7 @@ pub async fn run_service(
         limits: world.robot.limits,
         geometry: world.push_geometry(),
         deadline,
+        envelope: push_models::envelope::Envelope::default(),
     };
     let stats = service::run(node, cfg, predictor, push_node::shutdown_signal()).await?;
     tracing::info!(?stats, "mppi stopped");

@@ -22,6 +22,7 @@ use crate::MppiConfig;
 use push_models::corridor::CorridorConfig;
 use push_models::corridor::CorridorField;
 use push_models::costs::RUNNING;
+use push_models::envelope::{Envelope, EnvelopeError};
 use push_models::inference::Predictor;
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{rollout, RolloutOutput};
@@ -59,6 +60,8 @@ pub struct ServiceConfig {
     pub geometry: push_models::world::PushGeometry,
     /// The cycle's compute budget and how K adapts to it (anytime MPPI).
     pub deadline: DeadlineConfig,
+    /// What states, goals and commands may be (outside it the robot is stopped).
+    pub envelope: Envelope,
 }
 
 /// Where this cycle's rollouts came from.
@@ -85,6 +88,10 @@ pub struct ServiceStats {
     pub samples_cut: u64,
     /// Remote replies refused for their shape or values (then served in-process).
     pub bad_replies: u64,
+    /// Cycles that stopped the robot for a state or goal outside the envelope.
+    pub refused_inputs: u64,
+    /// Commands withheld (non-finite or over the limits; the robot was stopped instead).
+    pub withheld_commands: u64,
 }
 
 fn diagnostics(
@@ -250,6 +257,8 @@ pub struct ControlLoop {
     fell_back: bool,
     /// The scoring context the model server scores against.
     scoring: ScoringSession,
+    /// The last refusal's reason (its event goes out once, until a good cycle).
+    refusal: Option<String>,
 }
 
 /// The scoring context as the model server knows it: its id, what it was made of, and whether
@@ -331,6 +340,15 @@ pub fn scored_rollout_request(
     req
 }
 
+/// What to do with a cycle's command.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CommandCheck {
+    /// It is within the robot's limits: send it.
+    Send,
+    /// Stop the robot instead; publish the event first when there is one.
+    Withhold(Option<msg::EpisodeEvent>),
+}
+
 /// Remote cycles that may fail in a row before the model server is left alone for ten cycles (each
 /// late reply cuts K a step: after five, K is a third of what it was).
 pub const MAX_REMOTE_FAILURES: u32 = 5;
@@ -381,6 +399,54 @@ impl ControlLoop {
             budget: SampleBudget::new(cfg.deadline, cfg.mppi.samples),
             fell_back: false,
             scoring: ScoringSession::new(),
+            refusal: None,
+        }
+    }
+
+    /// The event of a refusal (`None` when this cause was already reported since the last good
+    /// cycle).
+    fn refused(
+        &mut self,
+        episode: u64,
+        what: &str,
+        e: &EnvelopeError,
+    ) -> Option<msg::EpisodeEvent> {
+        let reason = format!("{what}: {e}");
+        if self.refusal.as_deref() == Some(reason.as_str()) {
+            return None;
+        }
+        tracing::warn!(%reason, "robot stopped");
+        self.refusal = Some(reason.clone());
+        Some(msg::EpisodeEvent {
+            header: None,
+            kind: msg::EventKind::Refused as i32,
+            episode,
+            reason: format!("{what}_refused"),
+            detail: reason,
+            robot: None,
+            object: None,
+        })
+    }
+
+    /// Checks this cycle's command against the robot's limits before it goes out: `Ok` to send
+    /// it, or the robot is to be stopped instead (with the event to publish first, once per
+    /// cause). A withheld command also restarts the warm start, so that what made it does not
+    /// carry into the next cycles.
+    pub fn check_command(&mut self, report: &CycleReport) -> CommandCheck {
+        match self
+            .cfg
+            .envelope
+            .check_command(&report.command, &self.cfg.limits)
+        {
+            Ok(()) => {
+                self.refusal = None;
+                CommandCheck::Send
+            }
+            Err(e) => {
+                self.stats.withheld_commands += 1;
+                self.mppi.reset();
+                CommandCheck::Withhold(self.refused(self.episode.unwrap_or(0), "command", &e))
+            }
         }
     }
 
@@ -432,6 +498,18 @@ impl ControlLoop {
         let Some((robot, object)) = push_state_from_msg(&s.msg) else {
             return CycleStep::Idle;
         };
+        let envelope = self.cfg.envelope;
+        if let Err(e) = envelope
+            .check_state(&robot, &object)
+            .and_then(|()| envelope.check_goal(goal))
+        {
+            self.stats.refused_inputs += 1;
+            // A new start after the refusal: the warm start may hold what the bad input made.
+            self.mppi.reset();
+            return CycleStep::Stop {
+                event: self.refused(s.msg.episode, "input", &e),
+            };
+        }
         let stamp = s.msg.header.as_ref().map_or(0, |h| h.stamp_ns) as f64 * 1e-9;
         if self.episode != Some(s.msg.episode) || self.goal_seen != Some(goal) {
             self.episode = Some(s.msg.episode);
@@ -780,6 +858,14 @@ pub async fn run(
                 continue;
             }
         };
+        if let CommandCheck::Withhold(event) = core.check_command(&report) {
+            if let Some(mut ev) = event {
+                ev.header = Some(ev_seq.header(now_ns(), "world"));
+                event_pub.put(&ev).await?;
+            }
+            cmd_pub.put(&stop(&mut cmd_seq)).await?;
+            continue;
+        }
         cmd_pub
             .put(&command_to_msg(
                 &report.command,
@@ -817,6 +903,7 @@ mod tests {
             limits: RobotLimits::default(),
             geometry: push_models::world::PushGeometry::default(),
             deadline: DeadlineConfig::default(),
+            envelope: Envelope::default(),
         }
     }
 
@@ -1196,5 +1283,138 @@ mod tests {
         assert_eq!(chosen.sample as usize, report.best_sample);
         assert_eq!(chosen.object.len(), 5);
         assert_eq!(d.samples[1].sample, 64);
+    }
+
+    #[test]
+    fn absurd_states_and_goals_stop_the_robot_with_one_event_per_cause_and_good_ones_plan_again() {
+        let mut core = ControlLoop::new(&config(false));
+        let mut far = state(0.0, 0.0, S, 0);
+        if let Some(r) = far.msg.robot.as_mut() {
+            r.x = 1e30;
+        }
+        let refused = |step: CycleStep| match step {
+            CycleStep::Stop { event } => event,
+            other => panic!("expected a stop, got {other:?}"),
+        };
+        let ev = refused(core.begin(inputs(S, Some(far.clone()), Some([3.0, 0.0]))))
+            .expect("an event the first time");
+        assert_eq!(ev.kind, msg::EventKind::Refused as i32);
+        assert!(ev.detail.contains("robot.x"), "{}", ev.detail);
+        far.received_ns = 2 * S;
+        assert!(refused(core.begin(inputs(2 * S, Some(far), Some([3.0, 0.0])))).is_none());
+        // A goal at 1e308: another cause, another event.
+        let ev = refused(core.begin(inputs(
+            3 * S,
+            Some(state(0.0, 0.3, 3 * S, 0)),
+            Some([1e308, 0.0]),
+        )))
+        .expect("event");
+        assert!(ev.detail.contains("goal.x"), "{}", ev.detail);
+        assert_eq!(core.stats().refused_inputs, 3);
+        // The next good state plans at once.
+        assert!(matches!(
+            core.begin(inputs(
+                4 * S,
+                Some(state(0.0, 0.4, 4 * S, 0)),
+                Some([3.0, 0.0])
+            )),
+            CycleStep::Rollout(_)
+        ));
+    }
+
+    #[test]
+    fn a_non_finite_or_over_the_limit_command_is_withheld_and_the_warm_start_restarts() {
+        let mut core = ControlLoop::new(&config(false));
+        let job = rollout_job(&mut core, 1);
+        let report = core.update(&job, &zeros(&core));
+        assert_eq!(core.check_command(&report), CommandCheck::Send);
+        for bad in [
+            UnicycleCommand::new(f64::NAN, 0.0),
+            UnicycleCommand::new(0.1, f64::INFINITY),
+            UnicycleCommand::new(0.9, 0.0),
+        ] {
+            let r = CycleReport {
+                command: bad,
+                ..report.clone()
+            };
+            assert!(
+                matches!(core.check_command(&r), CommandCheck::Withhold(_)),
+                "{bad:?}"
+            );
+        }
+        assert_eq!(core.stats().withheld_commands, 3);
+        assert!(core.mppi().nominal().iter().all(|u| *u == [0.0, 0.0]));
+    }
+
+    /// Random, extreme and non-finite states and goals through the core: every cycle stops,
+    /// stays quiet, or plans on a state and goal inside the envelope, and what it would send
+    /// passes the command check or is withheld.
+    #[test]
+    fn whatever_arrives_the_core_never_lets_a_bad_command_out() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(18);
+        let extremes = [
+            0.0,
+            1.0,
+            -3.5,
+            1e30,
+            -1e300,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MIN_POSITIVE,
+            f64::MAX,
+        ];
+        let pick = |rng: &mut rand_pcg::Pcg64Mcg| {
+            if rng.random_bool(0.5) {
+                extremes[rng.random_range(0..extremes.len())]
+            } else {
+                rng.random_range(-10.0..10.0)
+            }
+        };
+        let mut core = ControlLoop::new(&config(false));
+        let envelope = Envelope::default();
+        let (mut planned, mut stopped) = (0, 0);
+        for n in 1..400u64 {
+            let mut s = state(0.0, n as f64 * 0.01, n * S, 0);
+            if let (Some(r), Some(o)) = (s.msg.robot.as_mut(), s.msg.object.as_mut()) {
+                for v in [
+                    &mut r.x,
+                    &mut r.y,
+                    &mut r.theta,
+                    &mut r.v,
+                    &mut o.x,
+                    &mut o.vx,
+                ] {
+                    if rng.random_bool(0.3) {
+                        *v = pick(&mut rng);
+                    }
+                }
+            }
+            let goal = if rng.random_bool(0.2) {
+                [pick(&mut rng), pick(&mut rng)]
+            } else {
+                [3.0, 0.0]
+            };
+            match core.begin(inputs(n * S, Some(s.clone()), Some(goal))) {
+                CycleStep::Rollout(job) => {
+                    planned += 1;
+                    assert!(envelope.check_state(&job.robot, &job.object).is_ok());
+                    assert!(envelope.check_goal(job.goal).is_ok());
+                    let report = core.update(&job, &zeros(&core));
+                    if core.check_command(&report) == CommandCheck::Send {
+                        let c = report.command;
+                        assert!(c.v.is_finite() && c.omega.is_finite());
+                        assert!(c.v >= 0.0 && c.v <= 0.5 + 1e-9 && c.omega.abs() <= 0.5 + 1e-9);
+                    }
+                }
+                CycleStep::Stop { .. } => stopped += 1,
+                CycleStep::Idle => {}
+            }
+        }
+        assert!(
+            planned > 50 && stopped > 50,
+            "planned {planned}, stopped {stopped}"
+        );
     }
 }

@@ -85,6 +85,7 @@ pub async fn run_episode_mesh(
             adaptive: false,
             ..Default::default()
         },
+        envelope: push_models::envelope::Envelope::default(),
     };
     let mppi_task = tokio::spawn({
         let rx = stop_rx.clone();
