@@ -70,6 +70,31 @@ async fn simulator_moves_the_box_on_commands_over_the_mesh() {
         .unwrap_or_else(|| panic!("reset reply without state"));
     while states.try_recv().is_some() {}
 
+    // Impossible starts are refused with the reason, and the episode goes on.
+    let pose = |x: f64, y: f64| msg::Pose2D { x, y, theta: 0.0 };
+    for (robot_pose, object_pose, why) in [
+        (pose(-0.655, 0.0), pose(-0.3, 0.0), "inside the box"),
+        (pose(1e300, 0.0), pose(0.0, 0.0), "robot.x"),
+    ] {
+        let bad = msg::ResetRequest {
+            header: Some(msg::Header::default()),
+            seed: 4,
+            has_start: true,
+            robot: Some(robot_pose),
+            object: Some(object_pose),
+        };
+        let r: msg::ResetReply = query(
+            &session,
+            &keys::stream(robot, Stream::SimReset),
+            &bad,
+            Duration::from_secs(5),
+        )
+        .await
+        .unwrap_or_else(|e| panic!("reset: {e}"));
+        assert!(r.error.contains(why), "{why}: {:?}", r.error);
+        assert_eq!(r.episode, reply.episode, "the episode goes on");
+    }
+
     // Garbage and invalid commands first: logged and dropped by the service, which keeps serving.
     session
         .put(keys::stream(robot, Stream::CmdVel), vec![0xffu8; 9])

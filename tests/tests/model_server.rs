@@ -343,6 +343,17 @@ async fn model_server_serves_rollouts_across_processes() {
         }
         other => panic!("expected an error reply, got {other:?}"),
     }
+    // A finite but absurd start state: an error that names it, not infinities.
+    let mut absurd = request(2, 5);
+    if let Some(r) = absurd.robot.as_mut() {
+        r.x = 1e300;
+    }
+    match query::<_, msg::RolloutReply>(&session, &key, &absurd, Duration::from_secs(5)).await {
+        Err(NodeError::ReplyError { detail, .. }) => {
+            assert!(detail.contains("robot.x"), "{detail}")
+        }
+        other => panic!("expected an error reply, got {other:?}"),
+    }
     // Wrong model name and NaN controls.
     let mut wrong = request(2, 5);
     wrong.model = "other".into();

@@ -13,6 +13,7 @@
 
 use push_models::corridor::CorridorConfig;
 use push_models::ensemble::ModelCard;
+use push_models::envelope::Envelope;
 use push_models::inference::{Precision, Predictor};
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{rollout, RolloutSpec};
@@ -151,6 +152,10 @@ impl ModelService {
             (Some(r), Some(o)) => (robot_from_msg(r), object_from_msg(o)),
             _ => return Err("missing start state".into()),
         };
+        // A finite but absurd start (x = 1e300) would roll out into infinities.
+        Envelope::default()
+            .check_state(&robot, &object)
+            .map_err(|e| format!("start state: {e}"))?;
         // The request's physics (the controller's world), so that the remote rollout is the
         // in-process one; an older client that sends none gets this server's world.
         let spec = rollout_spec_from_msg(req).unwrap_or(RolloutSpec {
@@ -185,6 +190,11 @@ impl ModelService {
             None => &req.controls[..],
         };
         let out = rollout(&self.predictor, &robot, &object, controls, &spec);
+        // Nothing non-finite leaves the server: such a rollout is an error reply.
+        let arrays = [&out.object_mean, &out.object_var, &out.robot];
+        if arrays.iter().any(|a| a.iter().any(|v| !v.is_finite())) {
+            return Err("the rollout is not finite (start state or controls out of range)".into());
+        }
         let Some((context, stride)) = context else {
             let mut reply = self.reply(req, 0.0);
             reply.object_mean = out.object_mean;
@@ -202,6 +212,9 @@ impl ModelService {
             spec.horizon,
             stride,
         );
+        if let Some(i) = scores.costs.iter().position(|c| !c.is_finite()) {
+            return Err(format!("the cost of sample {i} is not finite"));
+        }
         let mut reply = self.reply(req, 0.0);
         scores_to_reply(&mut reply, &scores, &context.weights);
         reply.compute_ms = start.elapsed().as_secs_f64() * 1e3;

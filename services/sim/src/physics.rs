@@ -4,6 +4,7 @@
 //! and a 2D LiDAR. No I/O: the service, the CLI, tests and benchmarks all step this struct.
 
 use nalgebra::Vector2;
+use push_models::envelope::Envelope;
 use push_models::geometry::{integrate_body_twist, OrientedRect, RayTarget};
 use push_models::kinematics::step_robot;
 use push_models::quasistatic::{limit_surface_c, pushed_object_twist, ContactMode};
@@ -195,6 +196,48 @@ impl Simulator {
         self.episode += 1;
         self.step_index = 0;
         self.place(r, o);
+    }
+
+    /// Whether robot and box may start at these poses: finite and on the floor
+    /// ([`Envelope`]), neither touching an obstacle, and the box not overlapping the robot by
+    /// more than 1 cm (a start in contact is the usual one). The reason when not.
+    pub fn check_start(&self, robot: Pose2, object: Pose2) -> Result<(), String> {
+        let e = Envelope::default();
+        e.check_pose(
+            ["robot.x", "robot.y", "robot.theta"],
+            robot.x,
+            robot.y,
+            robot.theta,
+        )
+        .and_then(|()| {
+            e.check_pose(
+                ["object.x", "object.y", "object.theta"],
+                object.x,
+                object.y,
+                object.theta,
+            )
+        })
+        .map_err(|err| err.to_string())?;
+        let mut placed = self.clone();
+        placed.place(robot, object);
+        for (i, o) in self.world.obstacles.iter().enumerate() {
+            let r = o.rect();
+            for (body, rect) in [
+                ("robot", placed.robot_rect()),
+                ("object", placed.object_rect()),
+            ] {
+                if rect.overlaps(&r) {
+                    return Err(format!("the {body} would start inside obstacle {i}"));
+                }
+            }
+        }
+        if placed.contact.gap < -0.01 {
+            return Err(format!(
+                "the robot's bumper would start {:.3} m inside the box",
+                -placed.contact.gap
+            ));
+        }
+        Ok(())
     }
 
     /// Starts a new episode from a full robot state (pose and velocities) and an object pose at

@@ -190,6 +190,27 @@ fn reset_start(req: &msg::ResetRequest) -> Option<(push_models::Pose2, push_mode
     ))
 }
 
+/// The reply refusing a reset to an impossible start (`None`: the start is fine, or it is the
+/// world's own). The episode goes on as it was.
+fn refused_start(
+    sim: &Simulator,
+    start: Option<(push_models::Pose2, push_models::Pose2)>,
+) -> Option<msg::ResetReply> {
+    let (robot, object) = start?;
+    let error = sim.check_start(robot, object).err()?;
+    tracing::warn!(%error, "reset refused");
+    Some(msg::ResetReply {
+        header: Some(msg::Header {
+            stamp_ns: 0,
+            seq: sim.episode(),
+            frame_id: "world".into(),
+        }),
+        episode: sim.episode(),
+        state: None,
+        error,
+    })
+}
+
 fn reset_reply(sim: &Simulator, epoch_ns: u64) -> msg::ResetReply {
     let s = sim.snapshot();
     let header = msg::Header {
@@ -250,7 +271,12 @@ async fn run_lockstep(
             }
             q = resets.recv() => {
                 let Some(q) = q else { return Ok(()) };
-                sim.reset(q.request.seed, reset_start(&q.request));
+                let start = reset_start(&q.request);
+                if let Some(refused) = refused_start(&sim, start) {
+                    q.reply(&refused).await?;
+                    continue;
+                }
+                sim.reset(q.request.seed, start);
                 q.reply(&reset_reply(&sim, 0)).await?;
                 out.episode_start(&mut sim).await?;
             }
@@ -298,7 +324,12 @@ async fn run_realtime(
             }
             q = resets.recv() => {
                 let Some(q) = q else { return Ok(()) };
-                driver.reset(q.request.seed, reset_start(&q.request));
+                let start = reset_start(&q.request);
+                if let Some(refused) = refused_start(driver.sim(), start) {
+                    q.reply(&refused).await?;
+                    continue;
+                }
+                driver.reset(q.request.seed, start);
                 out.epoch_ns = now_ns();
                 q.reply(&reset_reply(driver.sim(), out.epoch_ns)).await?;
                 out.episode_start(driver.sim_mut()).await?;

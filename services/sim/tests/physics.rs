@@ -312,3 +312,32 @@ fn collisions_with_obstacles_are_reported() {
         "{events:?}"
     );
 }
+
+#[test]
+fn a_start_inside_an_obstacle_or_the_box_or_off_the_floor_is_refused() {
+    let world = WorldConfig::load(std::path::Path::new("obstacles-1")).expect("obstacles-1");
+    let sim = Simulator::new(world.clone(), 0);
+    let (r, o) = (world.start.robot, world.start.object);
+    assert_eq!(sim.check_start(r, o), Ok(()), "the world's own start");
+    let inside = world.obstacles[0].rect().pose;
+    let at = Pose2::new(inside.x, inside.y, 0.0);
+    let e = sim.check_start(r, at);
+    assert!(
+        e.as_ref()
+            .is_err_and(|e| e.contains("object would start inside obstacle 0")),
+        "{e:?}"
+    );
+    let e = sim.check_start(at, o);
+    assert!(
+        e.as_ref()
+            .is_err_and(|e| e.contains("robot would start inside obstacle 0")),
+        "{e:?}"
+    );
+    let e = sim.check_start(Pose2::new(o.x - 0.3, o.y, o.theta), o);
+    assert!(
+        e.as_ref().is_err_and(|e| e.contains("inside the box")),
+        "{e:?}"
+    );
+    assert!(sim.check_start(Pose2::new(1e300, 0.0, 0.0), o).is_err());
+    assert!(sim.check_start(r, Pose2::new(0.0, f64::NAN, 0.0)).is_err());
+}
