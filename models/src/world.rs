@@ -23,6 +23,14 @@ pub const BUILTIN_WORLDS: [(&str, &str); 3] = [
 /// Why a world could not be loaded.
 #[derive(Debug, Error)]
 pub enum WorldError {
+    /// Neither a world file nor a built-in world's name.
+    #[error("no world file {path} and no built-in world of that name (built in: {known})")]
+    Unknown {
+        /// What was asked for.
+        path: String,
+        /// The built-in worlds' names.
+        known: String,
+    },
     /// The file could not be read.
     #[error("cannot read world file {path}: {source}")]
     Read {
@@ -322,6 +330,16 @@ impl WorldConfig {
         {
             return Self::from_toml_str(text, name);
         }
+        if !path.exists() {
+            return Err(WorldError::Unknown {
+                path: path.display().to_string(),
+                known: BUILTIN_WORLDS
+                    .iter()
+                    .map(|(n, _)| *n)
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            });
+        }
         let text = std::fs::read_to_string(path).map_err(|source| WorldError::Read {
             path: path.display().to_string(),
             source,
@@ -486,6 +504,17 @@ impl WorldConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_unknown_world_name_lists_the_built_in_ones() {
+        let e = WorldConfig::load(Path::new("obstacles-9")).expect_err("unknown");
+        let text = e.to_string();
+        assert!(
+            text.contains("obstacles-9") && text.contains("default, obstacles-1, obstacles-2"),
+            "{text}"
+        );
+        assert!(WorldConfig::load(Path::new("obstacles-2")).is_ok());
+    }
 
     #[test]
     fn default_world_parses_and_matches_the_thesis() {
