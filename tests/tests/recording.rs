@@ -238,3 +238,32 @@ fn the_demo_records_itself_and_its_recording_trains_a_model() {
     assert!(dir.join("model/weights.safetensors").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn an_empty_or_foreign_file_is_not_called_a_whole_recording() {
+    let dir = std::env::temp_dir().join(format!("push-empty-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+    for (name, bytes, why) in [
+        ("empty.mcap", &b""[..], "the file is empty"),
+        (
+            "text.mcap",
+            &b"not a recording"[..],
+            "without the MCAP magic",
+        ),
+    ] {
+        let file = dir.join(name);
+        std::fs::write(&file, bytes).unwrap_or_else(|e| panic!("{e}"));
+        for cmd in [vec!["log", "info"], vec!["log", "recover"]] {
+            let mut c = std::process::Command::new(push_tests::pushctl());
+            c.args(&cmd).arg(&file);
+            if cmd[1] == "recover" {
+                c.arg(dir.join("out.mcap"));
+            }
+            let out = c.output().unwrap_or_else(|e| panic!("{e}"));
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert!(!out.status.success(), "{cmd:?} {name}");
+            assert!(stderr.contains(why), "{cmd:?} {name}: {stderr}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -95,6 +95,17 @@ pub struct EventInfo {
 
 fn read(path: &Path) -> Result<(Vec<u8>, Vec<RecordedMessage>, Option<String>)> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    if !bytes.starts_with(mcap::MAGIC) {
+        bail!(
+            "{} is not an MCAP recording ({})",
+            path.display(),
+            if bytes.is_empty() {
+                "the file is empty".to_string()
+            } else {
+                format!("{} bytes without the MCAP magic", bytes.len())
+            }
+        );
+    }
     let rec = recover_messages(&bytes);
     Ok((bytes, rec.messages, rec.stopped))
 }
