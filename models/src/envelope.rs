@@ -37,7 +37,7 @@ pub enum EnvelopeError {
     #[error("{0} is not finite")]
     NonFinite(&'static str),
     /// Finite but physically impossible here.
-    #[error("{field} = {value} is outside the envelope (|{field}| <= {limit})")]
+    #[error("{field} = {} is outside the envelope (|{field}| <= {limit})", short(*value))]
     Outside {
         /// Which value.
         field: &'static str,
@@ -46,6 +46,15 @@ pub enum EnvelopeError {
         /// The bound.
         limit: f64,
     },
+}
+
+/// A number as a person reads it: 1e308 as `1e308`, not 309 digits.
+fn short(v: f64) -> String {
+    if v.abs() >= 1e6 {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
 }
 
 impl Envelope {
@@ -154,7 +163,10 @@ mod tests {
             Err(EnvelopeError::NonFinite("object.vx"))
         );
         assert!(e.check_goal([3.0, 0.0]).is_ok());
-        assert!(e.check_goal([1e308, 0.0]).is_err());
+        assert_eq!(
+            e.check_goal([1e308, 0.0]).map_err(|e| e.to_string()),
+            Err("goal.x = 1e308 is outside the envelope (|goal.x| <= 1000)".to_string())
+        );
         assert!(e.check_goal([0.0, f64::INFINITY]).is_err());
         let l = RobotLimits::default();
         assert!(e

@@ -107,3 +107,23 @@ async fn an_absurd_goal_stops_the_robot_with_a_reason_and_a_sane_one_moves_it_ag
     assert!(c.iter().any(|(v, _)| *v > 0.05), "it moves again: {c:?}");
     let _ = session.close().await;
 }
+
+/// A service's log written to a pipe carries no colour codes, and an unknown world names the
+/// known ones.
+#[test]
+fn logs_to_a_pipe_are_plain_text_and_an_unknown_world_lists_the_built_in_ones() {
+    let out = std::process::Command::new(push_tests::pushctl())
+        .args(["sim", "--world", "obstacles-9", "--multicast", "false"])
+        .args(["--listen", &endpoint()])
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("built in: default, obstacles-1, obstacles-2"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("INFO"), "the log is there: {stderr}");
+    assert!(!stderr.contains('\u{1b}'), "no ANSI codes: {stderr:?}");
+}
