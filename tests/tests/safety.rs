@@ -116,6 +116,7 @@ fn logs_to_a_pipe_are_plain_text_and_an_unknown_world_lists_the_built_in_ones() 
         .args(["sim", "--world", "obstacles-9", "--multicast", "false"])
         .args(["--listen", &endpoint()])
         .env("RUST_BACKTRACE", "0")
+        .env("RUST_LOG", "info")
         .output()
         .unwrap_or_else(|e| panic!("{e}"));
     let stderr = String::from_utf8_lossy(&out.stderr);
