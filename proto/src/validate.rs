@@ -318,6 +318,25 @@ impl Validate for RolloutRequest {
             }
         }
         optional(&self.scoring)?;
+        finite("budget_ms", self.budget_ms)?;
+        if self.budget_ms < 0.0 {
+            return Err(ValidationError::Range {
+                field: "budget_ms",
+                detail: format!("{} is negative (0 means no limit)", self.budget_ms),
+            });
+        }
+        if self.client.len() > MAX_CLIENT_ID_LEN {
+            return Err(ValidationError::Range {
+                field: "client",
+                detail: format!("{} bytes, at most {MAX_CLIENT_ID_LEN}", self.client.len()),
+            });
+        }
+        if Precision::try_from(self.precision).is_err() {
+            return Err(ValidationError::Range {
+                field: "precision",
+                detail: format!("unknown value {}", self.precision),
+            });
+        }
         match (self.substeps, &self.limits) {
             (0, None) => Ok(()),
             (1..=MAX_ROLLOUT_SUBSTEPS, Some(limits)) => limits.validate(),
@@ -388,6 +407,9 @@ impl Validate for ScoringContext {
     }
 }
 
+/// Longest client id a rollout request may carry (a Zenoh id is 32 hex digits).
+pub const MAX_CLIENT_ID_LEN: usize = 64;
+
 /// Most RK4 substeps per step a rollout request may ask for (bounded compute: the simulator uses
 /// 12, and 100 is a 1 ms substep at the 0.1 s control step).
 pub const MAX_ROLLOUT_SUBSTEPS: u32 = 100;
@@ -422,6 +444,7 @@ impl Validate for RobotLimits {
 impl Validate for RolloutReply {
     fn validate(&self) -> Result<(), ValidationError> {
         header(&self.header)?;
+        all_finite64("compute_ms/queue_ms", &[self.compute_ms, self.queue_ms])?;
         if !self.error.is_empty() || self.context_unknown {
             return Ok(());
         }

@@ -96,7 +96,41 @@ fn rollout_request() -> RolloutRequest {
         }),
         sampling: None,
         scoring: None,
+        ..Default::default()
     }
+}
+
+#[test]
+fn a_rollout_request_names_its_client_budget_and_precision_within_bounds() {
+    let valid = |edit: &dyn Fn(&mut RolloutRequest)| {
+        let mut r = rollout_request();
+        edit(&mut r);
+        r.validate().is_ok()
+    };
+    assert!(valid(&|r| {
+        r.client = "0123456789abcdef0123456789abcdef".into();
+        r.budget_ms = 66.5;
+        r.precision = Precision::Bf16.into();
+    }));
+    assert!(!valid(&|r| r.budget_ms = -1.0), "a negative budget");
+    assert!(!valid(&|r| r.budget_ms = f64::NAN), "a NaN budget");
+    assert!(
+        !valid(&|r| r.budget_ms = f64::INFINITY),
+        "an infinite budget"
+    );
+    assert!(
+        !valid(&|r| r.client = "x".repeat(65)),
+        "a client id of 65 bytes"
+    );
+    assert!(!valid(&|r| r.precision = 7), "an unknown precision");
+    let mut reply = RolloutReply {
+        header: header(),
+        error: "busy".into(),
+        ..Default::default()
+    };
+    assert!(reply.validate().is_ok());
+    reply.queue_ms = f64::NAN;
+    assert!(reply.validate().is_err(), "a NaN queue time");
 }
 
 #[test]

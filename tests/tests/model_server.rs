@@ -44,6 +44,7 @@ fn request(k: u32, t: u32) -> msg::RolloutRequest {
         limits: None,
         sampling: None,
         scoring: None,
+        ..Default::default()
     }
 }
 
@@ -71,22 +72,22 @@ async fn start_model_server_with(flags: &[&str]) -> (Service, push_node::zenoh::
 }
 
 /// A remote rollout is the in-process one, bit for bit, in f32 and in bf16 (on this CPU's
-/// kernels for each), also when the controller's world is not the server's: the request carries
-/// the physics (substeps and limits), and the server uses them.
+/// kernels for each: the request names its precision, and one server serves both), also when
+/// the controller's world is not the server's: the request carries the physics (substeps and
+/// limits), and the server uses them.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn remote_rollout_equals_the_in_process_one_bit_for_bit() {
     use push_models::inference::{Precision, Predictor};
     let (ensemble, _) = push_models::ensemble::load(std::path::Path::new(MODEL_DIR))
         .unwrap_or_else(|e| panic!("{e}"));
+    // The server's own world is the default one (12 substeps, 0.5 m/s), its precision bf16.
+    let (_server, session) = start_model_server().await;
     for precision in [Precision::F32, Precision::Bf16] {
         let predictor = Predictor::new(&ensemble, precision);
-        // The server's own world is the default one (12 substeps, 0.5 m/s).
-        let name = precision.to_string();
-        let (_server, session) = start_model_server_with(&["--precision", &name]).await;
         remote_equals_local(&predictor, &session).await;
         scored_remotely_equals_scored_in_process(&predictor, &session).await;
-        let _ = session.close().await;
     }
+    let _ = session.close().await;
 }
 
 async fn remote_equals_local(
@@ -136,6 +137,8 @@ async fn remote_equals_local(
             &spec,
             controls.clone(),
         );
+        let mut request = request;
+        request.precision = push_node::convert::precision_to_msg(predictor.precision()).into();
         let reply: msg::RolloutReply = query(
             session,
             &keys::model_rollout("sim-box"),
@@ -207,6 +210,7 @@ async fn scored_remotely_equals_scored_in_process(
             ..Default::default()
         },
         envelope: push_models::envelope::Envelope::default(),
+        precision: Some(predictor.precision()),
     };
     let geometry = GridGeometry {
         resolution: 0.05,
@@ -386,4 +390,84 @@ async fn model_server_serves_rollouts_across_processes() {
     .unwrap_or_else(|e| panic!("{e}"));
     assert_eq!((info.members, info.hidden.clone()), (3, vec![128; 4]));
     let _ = session.close().await;
+}
+
+/// A flood from one client does not starve another: 200 concurrent K = 512, T = 40 queries
+/// from "flood" are refused at once past the client's share (with "busy" in the error), while
+/// a controller's queries, sent during the flood, are all served. A query that waited in the
+/// queue past its client's budget is dropped with "expired", not computed. The server answers
+/// normally after.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flood_from_one_client_is_refused_while_another_is_served() {
+    let (_server, session) = start_model_server().await;
+    let key = keys::model_rollout("sim-box");
+    let mut flood_query = request(512, 40);
+    flood_query.client = "flood".into();
+    let flood_query = std::sync::Arc::new(flood_query);
+    let flood: Vec<_> = (0..200)
+        .map(|_| {
+            let (s, q, key) = (session.clone(), flood_query.clone(), key.clone());
+            tokio::spawn(async move {
+                let started = std::time::Instant::now();
+                let r: Result<msg::RolloutReply, NodeError> =
+                    query(&s, &key, &*q, Duration::from_secs(60)).await;
+                (r, started.elapsed())
+            })
+        })
+        .collect();
+    // The controller: 5 queries one after another while the flood is queued.
+    let mut ctl = request(64, 20);
+    ctl.client = "controller".into();
+    for i in 0..5 {
+        let reply: Result<msg::RolloutReply, _> =
+            query(&session, &key, &ctl, Duration::from_secs(20)).await;
+        let reply = reply.unwrap_or_else(|e| panic!("controller query {i}: {e}"));
+        assert_eq!(reply.object_mean.len(), 64 * 20 * 3);
+        assert!(reply.batch_size >= 1);
+    }
+    // A query with a budget of 1 ms behind the flood's queries in flight: dropped, not served.
+    let mut hurried = request(64, 20);
+    hurried.client = "hurried".into();
+    hurried.budget_ms = 1.0;
+    let flood_again: Vec<_> = (0..2)
+        .map(|_| {
+            let (s, q, key) = (session.clone(), flood_query.clone(), key.clone());
+            tokio::spawn(async move {
+                let _: Result<msg::RolloutReply, NodeError> =
+                    query(&s, &key, &*q, Duration::from_secs(60)).await;
+            })
+        })
+        .collect();
+    tokio::time::sleep(Duration::from_millis(20)).await;
+    let r: Result<msg::RolloutReply, _> =
+        query(&session, &key, &hurried, Duration::from_secs(20)).await;
+    match r {
+        Err(NodeError::ReplyError { detail, .. }) => {
+            assert!(detail.contains("expired"), "{detail}")
+        }
+        other => panic!("expected an expired query, got {other:?}"),
+    }
+    let (mut served, mut refused) = (0, 0);
+    for f in flood {
+        match f.await.unwrap() {
+            (Ok(_), _) => served += 1,
+            (Err(NodeError::ReplyError { detail, .. }), _) if detail.contains("busy") => {
+                refused += 1
+            }
+            (Err(e), _) => panic!("flood query: {e}"),
+        }
+    }
+    for f in flood_again {
+        f.await.unwrap();
+    }
+    assert_eq!(served + refused, 200);
+    assert!(refused >= 150, "only {refused} of 200 refused");
+    assert!(
+        served >= 2,
+        "the flood's own share is served too ({served})"
+    );
+    let after: msg::RolloutReply = query(&session, &key, &ctl, Duration::from_secs(20))
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(after.object_mean.len(), 64 * 20 * 3);
 }

@@ -150,6 +150,7 @@ pub async fn run_service(
         geometry: world.push_geometry(),
         deadline,
         envelope: push_models::envelope::Envelope::default(),
+        precision: Some(args.precision),
     };
     let stats = service::run(node, cfg, predictor, push_node::shutdown_signal()).await?;
     tracing::info!(?stats, "mppi stopped");

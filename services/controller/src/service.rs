@@ -62,6 +62,9 @@ pub struct ServiceConfig {
     pub deadline: DeadlineConfig,
     /// What states, goals and commands may be (outside it the robot is stopped).
     pub envelope: Envelope,
+    /// The precision the model server is asked to run the network in (the in-process model's,
+    /// so that a fallback cycle computes what the server would); `None`: the server's default.
+    pub precision: Option<push_models::inference::Precision>,
 }
 
 /// Where this cycle's rollouts came from.
@@ -578,7 +581,7 @@ impl ControlLoop {
         model: &str,
         header: msg::Header,
     ) -> msg::RolloutRequest {
-        scored_rollout_request(
+        let mut req = scored_rollout_request(
             &self.mppi,
             &job.robot,
             &job.object,
@@ -587,7 +590,11 @@ impl ControlLoop {
             model,
             header,
             (self.scoring.id(), !self.scoring.confirmed),
-        )
+        );
+        if let Some(p) = self.cfg.precision {
+            req.precision = push_node::convert::precision_to_msg(p).into();
+        }
+        req
     }
 
     /// The model server did not answer in time (or answered what cannot be used) and `remaining`
@@ -776,6 +783,7 @@ pub async fn run(
     let event_pub: TypedPublisher<msg::EpisodeEvent> =
         TypedPublisher::declare(node.session(), node.key(Stream::Events), Qos::Reliable).await?;
     let mut core = ControlLoop::new(&cfg);
+    let client = node.session().zid().to_string();
     let (mut cmd_seq, mut diag_seq, mut ev_seq) = (
         Sequencer::default(),
         Sequencer::default(),
@@ -826,7 +834,11 @@ pub async fn run(
                 seq: 0,
                 frame_id: "world".into(),
             };
-            let req = core.rollout_request(&job, model, header);
+            let mut req = core.rollout_request(&job, model, header);
+            // The server admits queries per client and drops one still queued when this cycle
+            // has stopped waiting for it.
+            req.client = client.clone();
+            req.budget_ms = budget.as_secs_f64() * 1e3;
             let reply = query::<_, msg::RolloutReply>(
                 node.session(),
                 &keys::model_rollout(model),
@@ -904,6 +916,7 @@ mod tests {
             geometry: push_models::world::PushGeometry::default(),
             deadline: DeadlineConfig::default(),
             envelope: Envelope::default(),
+            precision: None,
         }
     }
 

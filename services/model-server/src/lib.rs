@@ -11,8 +11,12 @@
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
+pub mod admission;
+
+use admission::{Admission, AdmissionConfig, Pending};
+
 use push_models::corridor::CorridorConfig;
-use push_models::ensemble::ModelCard;
+use push_models::ensemble::{Ensemble, ModelCard};
 use push_models::envelope::Envelope;
 use push_models::inference::{Precision, Predictor};
 use push_models::kinematics::RobotLimits;
@@ -26,11 +30,10 @@ use push_node::convert::{
 use push_node::{now_ns, Node, NodeError, TypedQuery, TypedQueryable};
 use push_proto::keys;
 use push_proto::msg;
-use rayon::prelude::*;
 use std::collections::VecDeque;
 use std::future::Future;
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// Largest K × T a query may ask for (bounded memory: 2048 × 50).
 pub const MAX_SAMPLE_STEPS: u64 = 2048 * 50;
@@ -73,8 +76,12 @@ impl ContextCache {
 
 /// A loaded model ready to serve.
 pub struct ModelService {
-    /// The ensemble, packed for inference.
-    pub predictor: Predictor,
+    /// The ensemble packed for inference in f32.
+    pub f32: Predictor,
+    /// The ensemble packed for inference in bf16 (f32 kernels where the CPU has no bf16).
+    pub bf16: Predictor,
+    /// The precision of requests that name none.
+    pub default_precision: Precision,
     /// Its description.
     pub card: ModelCard,
     /// Kinematic substeps per step for requests that carry no physics (from `--world`).
@@ -86,19 +93,36 @@ pub struct ModelService {
 }
 
 impl ModelService {
-    /// A service of this model; `substeps` and `limits` serve requests that carry no physics.
+    /// A service of this model in both precisions, `precision` for requests that name none;
+    /// `substeps` and `limits` serve requests that carry no physics.
     pub fn new(
-        predictor: Predictor,
+        ensemble: &Ensemble,
+        precision: Precision,
         card: ModelCard,
         substeps: usize,
         limits: RobotLimits,
     ) -> Self {
         ModelService {
-            predictor,
+            f32: Predictor::new(ensemble, Precision::F32),
+            bf16: Predictor::new(ensemble, Precision::Bf16),
+            default_precision: precision,
             card,
             substeps,
             limits,
             contexts: Mutex::new(ContextCache::default()),
+        }
+    }
+
+    /// The predictor of a request's precision (the server's default when it names none).
+    pub fn predictor(&self, precision: i32) -> &Predictor {
+        let precision = match msg::Precision::try_from(precision) {
+            Ok(msg::Precision::F32) => Precision::F32,
+            Ok(msg::Precision::Bf16) => Precision::Bf16,
+            _ => self.default_precision,
+        };
+        match precision {
+            Precision::F32 => &self.f32,
+            Precision::Bf16 => &self.bf16,
         }
     }
 
@@ -169,7 +193,7 @@ impl ModelService {
             Some(sr) => match self.scoring_context(sr)? {
                 Some(c) => Some((c, sr.trajectory_stride as usize)),
                 None => {
-                    let mut reply = self.reply(req, 0.0);
+                    let mut reply = self.reply(req);
                     reply.context_unknown = true;
                     return Ok(reply);
                 }
@@ -189,14 +213,20 @@ impl ModelService {
             }
             None => &req.controls[..],
         };
-        let out = rollout(&self.predictor, &robot, &object, controls, &spec);
+        let out = rollout(
+            self.predictor(req.precision),
+            &robot,
+            &object,
+            controls,
+            &spec,
+        );
         // Nothing non-finite leaves the server: such a rollout is an error reply.
         let arrays = [&out.object_mean, &out.object_var, &out.robot];
         if arrays.iter().any(|a| a.iter().any(|v| !v.is_finite())) {
             return Err("the rollout is not finite (start state or controls out of range)".into());
         }
         let Some((context, stride)) = context else {
-            let mut reply = self.reply(req, 0.0);
+            let mut reply = self.reply(req);
             reply.object_mean = out.object_mean;
             reply.object_var = out.object_var;
             reply.robot = out.robot;
@@ -215,14 +245,14 @@ impl ModelService {
         if let Some(i) = scores.costs.iter().position(|c| !c.is_finite()) {
             return Err(format!("the cost of sample {i} is not finite"));
         }
-        let mut reply = self.reply(req, 0.0);
+        let mut reply = self.reply(req);
         scores_to_reply(&mut reply, &scores, &context.weights);
         reply.compute_ms = start.elapsed().as_secs_f64() * 1e3;
         Ok(reply)
     }
 
     /// An empty reply to `req`.
-    fn reply(&self, req: &msg::RolloutRequest, compute_ms: f64) -> msg::RolloutReply {
+    fn reply(&self, req: &msg::RolloutRequest) -> msg::RolloutReply {
         msg::RolloutReply {
             header: Some(msg::Header {
                 stamp_ns: now_ns(),
@@ -232,7 +262,6 @@ impl ModelService {
             model: self.card.name.clone(),
             samples: req.samples,
             horizon: req.horizon,
-            compute_ms,
             ..Default::default()
         }
     }
@@ -263,10 +292,21 @@ impl ModelService {
     }
 }
 
-/// Serves until `shutdown` resolves.
+/// Serves until `shutdown` resolves: queries are admitted as they arrive (or refused at once,
+/// [`admission`]) while a worker serves the batches.
 pub async fn serve(
     node: &Node,
     service: ModelService,
+    shutdown: impl Future<Output = ()>,
+) -> Result<(), NodeError> {
+    serve_with(node, service, AdmissionConfig::default(), shutdown).await
+}
+
+/// [`serve`] with these queue limits.
+pub async fn serve_with(
+    node: &Node,
+    service: ModelService,
+    limits: AdmissionConfig,
     shutdown: impl Future<Output = ()>,
 ) -> Result<(), NodeError> {
     keys::check_name("model", &service.card.name)?;
@@ -275,39 +315,157 @@ pub async fn serve(
     let infos: TypedQueryable<msg::Header> =
         TypedQueryable::declare(node.session(), keys::model_info(&service.card.name)).await?;
     tracing::info!(model = %service.card.name, "model server ready");
+    let service = Arc::new(service);
+    let queue = Arc::new(Mutex::new(Admission::new(limits)));
+    let wake = Arc::new(tokio::sync::Notify::new());
+    let worker = tokio::spawn(serve_batches(service.clone(), queue.clone(), wake.clone()));
+    let warn = push_node::RateLimited::default();
     tokio::pin!(shutdown);
-    loop {
+    let result = loop {
         tokio::select! {
-            _ = &mut shutdown => return Ok(()),
+            _ = &mut shutdown => break Ok(()),
             q = rollouts.recv() => {
-                let Some(first) = q else { return Ok(()) };
-                // Batch: everything already waiting is served together, in parallel.
-                let mut batch: Vec<TypedQuery<msg::RolloutRequest>> = vec![first];
-                while let Some(q) = rollouts.try_recv() {
-                    batch.push(q);
-                }
-                let results: Vec<Result<msg::RolloutReply, String>> =
-                    tokio::task::block_in_place(|| batch.par_iter().map(|q| service.handle(&q.request)).collect());
-                for (q, r) in batch.iter().zip(results) {
-                    let sent = match r {
-                        Ok(reply) => q.reply(&reply).await,
-                        Err(e) => {
-                            tracing::warn!(error = %e, "rollout query refused");
-                            q.reply_error(&e).await
+                let Some(q) = q else { break Ok(()) };
+                let r = &q.request;
+                let pending = Pending {
+                    client: r.client.clone(),
+                    sample_steps: r.samples as u64 * r.horizon as u64,
+                    arrived: Instant::now(),
+                    budget: (r.budget_ms > 0.0).then(|| Duration::from_secs_f64(r.budget_ms / 1e3)),
+                    item: q,
+                };
+                let admitted = lock(&queue).admit(pending);
+                match admitted {
+                    Ok(()) => wake.notify_one(),
+                    Err(refused) => {
+                        let (p, why) = *refused;
+                        if let Some(n) = warn.due("refused") {
+                            tracing::warn!(client = %p.client, reason = %why, refused = n, "rollout queries refused");
                         }
-                    };
-                    if let Err(e) = sent {
-                        tracing::warn!(error = %e, "could not send a reply");
+                        if let Err(e) = p.item.reply_error(&why.to_string()).await {
+                            tracing::debug!(error = %e, "could not send a refusal");
+                        }
                     }
                 }
             }
             q = infos.recv() => {
-                let Some(q) = q else { return Ok(()) };
+                let Some(q) = q else { break Ok(()) };
                 if let Err(e) = q.reply(&service.info()).await {
                     tracing::warn!(error = %e, "could not send model info");
                 }
             }
         }
+    };
+    worker.abort();
+    let stats = lock(&queue).stats();
+    tracing::info!(
+        admitted = stats.admitted,
+        refused = stats.refused,
+        expired = stats.expired,
+        batches = stats.batches,
+        "model server stops"
+    );
+    result
+}
+
+/// The queue's lock (a poisoned one only means a panic elsewhere mid-call; the queue's own
+/// methods leave it whole).
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// The worker: takes the next batch whenever there is one and serves its queries one after
+/// another in the batch's order, each on all cores (the rollout is parallel inside; a batch's
+/// queries computed side by side would all finish as late as the largest), replying to each as
+/// soon as it is done. A query whose client has given up by the time its turn comes is answered
+/// without being computed.
+async fn serve_batches(
+    service: Arc<ModelService>,
+    queue: Arc<Mutex<Admission<TypedQuery<msg::RolloutRequest>>>>,
+    wake: Arc<tokio::sync::Notify>,
+) {
+    let warn = push_node::RateLimited::default();
+    // Served anything since memory was last handed back.
+    let mut dirty = false;
+    loop {
+        // After a second with nothing to do (a burst is over), hand the freed request and reply
+        // buffers back to the system instead of keeping the burst's high-water mark.
+        if tokio::time::timeout(Duration::from_secs(1), wake.notified())
+            .await
+            .is_err()
+        {
+            if std::mem::take(&mut dirty) {
+                release_free_memory();
+            }
+            continue;
+        }
+        dirty = true;
+        loop {
+            let drawn = Instant::now();
+            let batch = lock(&queue).next_batch(drawn);
+            let size = batch.serve.len() as u32;
+            let mut expired = batch.expired;
+            for p in batch.serve {
+                if p.expired(Instant::now()) {
+                    lock(&queue).count_expired(1);
+                    expired.push(p);
+                    continue;
+                }
+                let svc = service.clone();
+                let queue_ms = p.waited(Instant::now()).as_secs_f64() * 1e3;
+                let computed =
+                    tokio::task::spawn_blocking(move || (svc.handle(&p.item.request), p)).await;
+                let Ok((result, p)) = computed else {
+                    // The computation panicked: the query's channel went with it (its client
+                    // times out); the server goes on.
+                    tracing::error!("a rollout's computation panicked");
+                    continue;
+                };
+                let sent = match result {
+                    Ok(mut reply) => {
+                        reply.queue_ms = queue_ms;
+                        reply.batch_size = size;
+                        p.item.reply(&reply).await
+                    }
+                    Err(e) => {
+                        if let Some(n) = warn.due("bad query") {
+                            tracing::warn!(error = %e, refused = n, "rollout queries refused");
+                        }
+                        p.item.reply_error(&e).await
+                    }
+                };
+                if let Err(e) = sent {
+                    if let Some(n) = warn.due("reply") {
+                        tracing::warn!(error = %e, failed = n, "could not send replies");
+                    }
+                }
+            }
+            for p in &expired {
+                if let Some(n) = warn.due("expired") {
+                    tracing::warn!(client = %p.client, expired = n, "queries dropped: their clients gave up");
+                }
+                let text = format!(
+                    "expired: waited {:.1} ms in the queue, past its client's budget",
+                    p.waited(Instant::now()).as_secs_f64() * 1e3
+                );
+                let _ = p.item.reply_error(&text).await;
+            }
+            if size == 0 && expired.is_empty() {
+                break;
+            }
+        }
+    }
+}
+
+/// Returns the allocator's free memory to the system (glibc's `malloc_trim`; nothing elsewhere).
+/// No safe wrapper exists in a well-kept crate; this is the model server's one unsafe call.
+#[allow(unsafe_code)]
+fn release_free_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only walks the allocator's own free lists; it takes no pointers and
+    // is thread-safe in glibc.
+    unsafe {
+        libc::malloc_trim(0);
     }
 }
 
@@ -334,13 +492,17 @@ pub async fn run(mesh: &push_node::MeshArgs, args: &ServeArgs) -> anyhow::Result
         .with_context(|| format!("loading model {}", args.dir.display()))?;
     let world = push_models::world::WorldConfig::load_or_default(args.world.as_deref())
         .context("loading the world")?;
-    let predictor = Predictor::new(&ensemble, args.precision);
-    tracing::info!(kernel = predictor.kernel_name(), "inference kernels");
     let service = ModelService::new(
-        predictor,
+        &ensemble,
+        args.precision,
         card,
         world.physics.substeps as usize,
         world.robot.limits,
+    );
+    tracing::info!(
+        kernel = service.predictor(0).kernel_name(),
+        precision = %args.precision,
+        "inference kernels (requests may ask for f32 or bf16)"
     );
     let node = Node::start(mesh, "model-server").await?;
     let result = serve(&node, service, push_node::shutdown_signal()).await;

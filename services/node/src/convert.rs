@@ -116,6 +116,15 @@ pub fn rollout_request_to_msg(
         limits: Some(limits_to_msg(&spec.limits)),
         sampling: None,
         scoring: None,
+        ..Default::default()
+    }
+}
+
+/// The wire's precision of a model's one.
+pub fn precision_to_msg(p: push_models::inference::Precision) -> msg::Precision {
+    match p {
+        push_models::inference::Precision::F32 => msg::Precision::F32,
+        push_models::inference::Precision::Bf16 => msg::Precision::Bf16,
     }
 }
 

@@ -5,6 +5,7 @@
 //! - [`pubsub`]: typed publish, subscribe and query over prost messages (a payload that does not
 //!   decode or validate is logged, counted and dropped, never a panic), with the stack's QoS.
 //! - [`liveliness`]: which services are on the mesh.
+//! - [`ratelimit`]: warnings at most once a second per cause, with a count.
 //! - [`runtime`]: headers with sequence numbers, clocks, graceful shutdown, tracing.
 //! - [`codec`]: the Zenoh encoding that names a message's type.
 //! - [`convert`]: wire types <-> model types.
@@ -19,6 +20,7 @@ pub mod error;
 pub mod liveliness;
 pub mod mesh;
 pub mod pubsub;
+pub mod ratelimit;
 pub mod record;
 pub mod recording;
 pub mod runtime;
@@ -32,6 +34,7 @@ pub use pubsub::{
     TypedSubscriber,
 };
 pub use push_proto::{decode_checked, WireError};
+pub use ratelimit::RateLimited;
 pub use runtime::{free_loopback_endpoint, init_tracing, now_ns, shutdown_signal, Sequencer};
 
 /// The Zenoh crate the runtime is built on, re-exported so every crate uses the same version.

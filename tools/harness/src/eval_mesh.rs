@@ -86,6 +86,7 @@ pub async fn run_episode_mesh(
             ..Default::default()
         },
         envelope: push_models::envelope::Envelope::default(),
+        precision: None,
     };
     let mppi_task = tokio::spawn({
         let rx = stop_rx.clone();

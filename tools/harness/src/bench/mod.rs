@@ -7,6 +7,7 @@ pub mod bridge;
 pub mod logger;
 pub mod mocap;
 pub mod mppi;
+pub mod serve;
 
 use anyhow::{Context, Result};
 use indicatif::ProgressBar;
@@ -80,6 +81,35 @@ pub enum BenchKind {
         connect: Vec<String>,
         /// Output folder for bench.json.
         #[arg(long, default_value = "out/bench/mppi")]
+        out: PathBuf,
+    },
+    /// The model server under load, as its own process: one controller alone, several at the
+    /// control period (phases spread, and all in phase), and one under a flood of concurrent
+    /// queries from another client (its cycle, the refusals, the server's memory).
+    Serve {
+        /// Model directory.
+        #[arg(long, default_value = "models/trained/sim-box")]
+        model: PathBuf,
+        /// Samples K of each controller.
+        #[arg(long, default_value_t = 512)]
+        samples: usize,
+        /// Horizon T.
+        #[arg(long, default_value_t = 20)]
+        horizon: usize,
+        /// Controllers.
+        #[arg(long, default_value_t = 4)]
+        controllers: usize,
+        /// Cycles of each controller per scenario.
+        #[arg(long, default_value_t = 100)]
+        cycles: usize,
+        /// Concurrent queries of each wave of the flood.
+        #[arg(long, default_value_t = 200)]
+        flood: usize,
+        /// The server's precision.
+        #[arg(long, default_value = "bf16")]
+        precision: push_models::inference::Precision,
+        /// Output folder for bench.json and bench.md.
+        #[arg(long, default_value = "out/bench/serve")]
         out: PathBuf,
     },
     /// Logger throughput and CPU, and replay timing (logger and replay as their own processes).
@@ -458,6 +488,36 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
             println!("written to {}", md.display());
             Ok(())
         }
+        BenchKind::Serve {
+            model,
+            samples,
+            horizon,
+            controllers,
+            cycles,
+            flood,
+            precision,
+            out,
+        } => {
+            if *samples == 0 || *horizon == 0 || *controllers == 0 || *cycles == 0 {
+                anyhow::bail!("--samples, --horizon, --controllers and --cycles must be > 0");
+            }
+            let result = serve::bench_serve(
+                model,
+                *samples,
+                *horizon,
+                *controllers,
+                *cycles,
+                *flood,
+                *precision,
+            )
+            .await?;
+            write_json(out, &result)?;
+            let md = out.join("bench.md");
+            std::fs::write(&md, serve::markdown(&result))
+                .with_context(|| format!("writing {}", md.display()))?;
+            print!("{}", serve::markdown(&result));
+            Ok(())
+        }
         BenchKind::Planner {
             world,
             grids,
@@ -770,10 +830,8 @@ impl LoopbackModelServer {
         )
         .await?;
         let service = push_model_server::ModelService::new(
-            push_models::inference::Predictor::new(
-                ensemble,
-                push_models::inference::Precision::F32,
-            ),
+            ensemble,
+            push_models::inference::Precision::F32,
             card.clone(),
             world.physics.substeps as usize,
             world.robot.limits,
