@@ -356,6 +356,9 @@ pub enum CommandCheck {
 /// late reply cuts K a step: after five, K is a third of what it was).
 pub const MAX_REMOTE_FAILURES: u32 = 5;
 
+/// Share of the control period a cycle waits for the model server's reply.
+pub const REMOTE_WAIT_SHARE: f64 = 0.75;
+
 /// Why a remote reply is not used.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ReplyProblem {
@@ -823,10 +826,15 @@ pub async fn run(
             }
             CycleStep::Rollout(job) => job,
         };
-        // The remote reply (rollouts and scores) may take 95 % of the budget (what is left to do
-        // after it is the update, well under a millisecond); a later one is not waited for, and
-        // the fallback rolls out what fits the rest of the period.
-        let budget = core.budget().mul_f64(0.95).saturating_sub(start.elapsed());
+        // The remote reply (rollouts and scores) is waited for up to REMOTE_WAIT_SHARE of the
+        // period, at least 95 % of the compute budget: waiting costs this process no CPU, a
+        // reply slowed by a busy moment on the server is still used (and the cycle's time
+        // shrinks K for the next ones), and a later one leaves the fallback the rest of the
+        // period for the K that fits it.
+        let wait = period
+            .mul_f64(REMOTE_WAIT_SHARE)
+            .max(core.budget().mul_f64(0.95));
+        let budget = wait.saturating_sub(start.elapsed());
         let mut remote = None;
         if let (Some(model), true) = (&cfg.remote_model, job.remote) {
             let header = msg::Header {

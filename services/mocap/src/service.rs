@@ -14,7 +14,7 @@ use crate::ingest::{Handled, Ingest, Output};
 use crate::natnet;
 use push_models::stats::SampleWindow;
 use push_node::convert::push_state_from_msg;
-use push_node::record::{read_messages, McapRecorder};
+use push_node::record::{read_recording, McapRecorder};
 use push_node::{now_ns, CallbackSubscriber, Node, NodeError, Qos, Received, TypedPublisher};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
@@ -313,7 +313,11 @@ pub async fn run(
             }
         }
         Source::Replay { path, speed } => {
-            let messages = read_messages(&path).map_err(|e| file_err(&path)(e.to_string()))?;
+            let rec = read_recording(&path).map_err(|e| file_err(&path)(e.to_string()))?;
+            for problem in rec.problems() {
+                tracing::warn!(file = %path.display(), %problem, "damaged recording: replaying what is readable");
+            }
+            let messages = rec.messages;
             let start_wall = Instant::now();
             let first = messages.first().map_or(0, |m| m.log_time);
             for m in messages {

@@ -207,79 +207,334 @@ pub struct RecordedMessage {
     pub data: Vec<u8>,
 }
 
-fn recorded(m: mcap::Message<'_>) -> RecordedMessage {
-    RecordedMessage {
-        topic: m.channel.topic.clone(),
-        schema: m
-            .channel
-            .schema
-            .as_ref()
-            .map(|s| s.name.clone())
-            .unwrap_or_default(),
-        log_time: m.log_time,
-        publish_time: m.publish_time,
-        sequence: m.sequence,
-        data: m.data.into_owned(),
+/// Something wrong in a recording, and where.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Damage {
+    /// Byte offset in the file where reading had got to (the damaged record ends at or before
+    /// it).
+    pub offset: u64,
+    /// What is wrong.
+    pub detail: String,
+}
+
+impl std::fmt::Display for Damage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "at byte {}: {}", self.offset, self.detail)
     }
 }
 
-/// Reads every message of an MCAP file, in file order.
+/// What a read of a possibly damaged or cut-off file found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recovered {
+    /// Every message of the readable records, in file order.
+    pub messages: Vec<RecordedMessage>,
+    /// Metadata records (name → key/value pairs).
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// The file has a summary section (statistics, indexes): it was closed properly.
+    pub has_summary: bool,
+    /// Chunks or records that were skipped (a bad CRC, bad compression, a message on an unknown
+    /// channel); reading went on after each.
+    pub skipped: Vec<Damage>,
+    /// Why reading stopped before the end of a well-formed file (`None`: it read to the end).
+    pub stopped: Option<Damage>,
+}
+
+impl Recovered {
+    /// Read to the end with nothing skipped.
+    pub fn is_whole(&self) -> bool {
+        self.skipped.is_empty() && self.stopped.is_none()
+    }
+
+    /// Every problem found, skipped ones first, as one line each.
+    pub fn problems(&self) -> Vec<String> {
+        self.skipped
+            .iter()
+            .chain(self.stopped.as_ref())
+            .map(ToString::to_string)
+            .collect()
+    }
+}
+
+/// Largest uncompressed chunk a reader accepts (the writer's chunks are well under 1 MB; a
+/// corrupt size field must not become an allocation of terabytes).
+pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
+/// Reads every message of an MCAP file, in file order; any damage is an error (naming its
+/// offset). [`read_recording`] keeps what is readable instead.
 pub fn read_messages(path: &Path) -> Result<Vec<RecordedMessage>, RecordError> {
+    let rec = read_recording(path)?;
+    match rec.problems().first() {
+        None => Ok(rec.messages),
+        Some(first) => Err(RecordError::Mcap {
+            path: path.display().to_string(),
+            detail: format!(
+                "damaged ({} problems; first {first}); `pushctl log recover` keeps what is readable",
+                rec.problems().len()
+            ),
+        }),
+    }
+}
+
+/// Reads a whole or damaged MCAP file: every readable message, and what was skipped or stopped
+/// the read. Only a file that cannot be read, or is no MCAP file at all, is an error.
+pub fn read_recording(path: &Path) -> Result<Recovered, RecordError> {
     let p = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|source| RecordError::Io {
         path: p.clone(),
         source,
     })?;
-    let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordError::Mcap {
-        path: p.clone(),
-        detail: e.to_string(),
-    })?;
-    let mut out = Vec::new();
-    for m in stream {
-        out.push(recorded(m.map_err(|e| RecordError::Mcap {
-            path: p.clone(),
-            detail: e.to_string(),
-        })?));
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(RecordError::Mcap {
+            path: p,
+            detail: if bytes.is_empty() {
+                "not an MCAP recording: the file is empty".into()
+            } else {
+                format!(
+                    "not an MCAP recording: {} bytes without the MCAP magic",
+                    bytes.len()
+                )
+            },
+        });
     }
-    Ok(out)
+    Ok(read_records(&bytes, true))
 }
 
-/// What a lenient read of a possibly cut-off file found.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Recovered {
-    /// Every message of the complete chunks, in file order.
-    pub messages: Vec<RecordedMessage>,
-    /// Why reading stopped before the end of a well-formed file (`None`: the file was whole).
-    pub stopped: Option<String>,
+/// [`read_recording`] of a file's bytes: a whole file is expected (its summary and end magic).
+pub fn read_recording_bytes(bytes: &[u8]) -> Recovered {
+    read_records(bytes, true)
 }
 
 /// Reads the messages of an MCAP file whose recording may have been cut off (no summary, no end
-/// magic, a half-written last chunk): everything up to the first damaged record.
+/// magic, a half-written last chunk) or damaged: everything readable, and what was not.
 pub fn recover_messages(bytes: &[u8]) -> Recovered {
-    let options = mcap::read::Options::IgnoreEndMagic.into();
-    let stream = match mcap::MessageStream::new_with_options(bytes, options) {
-        Ok(s) => s,
-        Err(e) => {
-            return Recovered {
-                messages: Vec::new(),
-                stopped: Some(e.to_string()),
-            }
-        }
+    read_records(bytes, false)
+}
+
+/// The channels and schemas seen so far, each with whether a CRC vouched for it.
+#[derive(Default)]
+struct Channels {
+    schemas: HashMap<u16, (String, bool)>,
+    channels: HashMap<u16, (String, String, bool)>,
+    /// Messages read, each with whether a CRC vouched for it and its channel.
+    messages: Vec<(RecordedMessage, bool)>,
+    /// The data section's CRC was checked and matched.
+    data_verified: bool,
+}
+
+/// The reader. Written on the `mcap` crate's sans-I/O linear reader because its message stream
+/// has no bound on the sizes a file declares (one flipped byte in a chunk header made it
+/// allocate 154 TB and abort) and stops at the first bad chunk: here every record is bounded by
+/// the file's length, the data section's CRC is checked, and each chunk is decompressed here,
+/// bounded by [`MAX_CHUNK_BYTES`] and checked against its CRC, so that a bad chunk is skipped
+/// and the chunks after it are still read.
+fn read_records(bytes: &[u8], whole_file: bool) -> Recovered {
+    use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    let mut out = Recovered {
+        messages: Vec::new(),
+        metadata: BTreeMap::new(),
+        has_summary: false,
+        skipped: Vec::new(),
+        stopped: None,
     };
-    let mut messages = Vec::new();
-    for m in stream {
-        match m {
-            Ok(m) => messages.push(recorded(m)),
+    if !bytes.starts_with(mcap::MAGIC) {
+        out.stopped = Some(Damage {
+            offset: 0,
+            detail: "no MCAP magic".into(),
+        });
+        return out;
+    }
+    let options = LinearReaderOptions::default()
+        .with_skip_end_magic(!whole_file)
+        .with_emit_chunks(true)
+        .with_validate_data_section_crc(true)
+        .with_validate_summary_section_crc(true)
+        .with_record_length_limit(bytes.len());
+    let mut reader = LinearReader::new_with_options(options);
+    let mut fed = 0usize;
+    let mut seen = Channels::default();
+    while let Some(event) = reader.next_event() {
+        match event {
             Err(e) => {
-                return Recovered {
-                    messages,
-                    stopped: Some(e.to_string()),
+                out.stopped = Some(Damage {
+                    offset: fed as u64,
+                    detail: e.to_string(),
+                });
+                break;
+            }
+            Ok(LinearReadEvent::ReadRequest(need)) => {
+                let n = need.min(bytes.len() - fed);
+                reader.insert(n).copy_from_slice(&bytes[fed..fed + n]);
+                reader.notify_read(n);
+                fed += n;
+            }
+            Ok(LinearReadEvent::Record { opcode, data }) => {
+                let at = fed as u64;
+                if let Err(detail) = take_record(opcode, data, &mut seen, &mut out, at, false) {
+                    out.skipped.push(Damage { offset: at, detail });
                 }
             }
         }
     }
-    Recovered {
-        messages,
-        stopped: None,
+    // A record outside a chunk is vouched for only by the data section's CRC, checked at its
+    // end: without it (a cut-off or damaged file), such a record may be another one with a
+    // flipped opcode, and what rests on it is left out.
+    let unverified = seen.messages.iter().filter(|(_, v)| !v).count();
+    if seen.data_verified || unverified == 0 {
+        out.messages = seen.messages.into_iter().map(|(m, _)| m).collect();
+    } else {
+        out.skipped.push(Damage {
+            offset: fed as u64,
+            detail: format!(
+                "{unverified} messages outside CRC-checked chunks left out: the data section's CRC could not be checked"
+            ),
+        });
+        out.messages = seen
+            .messages
+            .into_iter()
+            .filter_map(|(m, v)| v.then_some(m))
+            .collect();
     }
+    out
+}
+
+/// Takes one record: a chunk's records, a schema, a channel, a message or metadata (the other
+/// kinds are the index and summary, which reading messages does not need).
+fn take_record(
+    opcode: u8,
+    data: &[u8],
+    seen: &mut Channels,
+    out: &mut Recovered,
+    at: u64,
+    verified: bool,
+) -> Result<(), String> {
+    use mcap::records::{op, Record};
+    if matches!(
+        opcode,
+        op::STATISTICS | op::CHUNK_INDEX | op::SUMMARY_OFFSET
+    ) {
+        out.has_summary = true;
+    }
+    if opcode == op::DATA_END {
+        // The reader yields it only once the section's CRC matched (when the file has one).
+        let crc = data
+            .get(..4)
+            .map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+        seen.data_verified = crc != 0;
+        return Ok(());
+    }
+    if !matches!(
+        opcode,
+        op::SCHEMA | op::CHANNEL | op::MESSAGE | op::CHUNK | op::METADATA
+    ) {
+        return Ok(());
+    }
+    let record = mcap::parse_record(opcode, data).map_err(|e| e.to_string())?;
+    match record {
+        // An unverified record never replaces a verified one.
+        Record::Schema { header, .. }
+            if verified || !seen.schemas.get(&header.id).is_some_and(|s| s.1) =>
+        {
+            seen.schemas.insert(header.id, (header.name, verified));
+        }
+        Record::Channel(c) => {
+            let (schema, schema_ok) = match c.schema_id {
+                0 => (String::new(), true),
+                id => seen.schemas.get(&id).cloned().unwrap_or_default(),
+            };
+            if verified || !seen.channels.get(&c.id).is_some_and(|c| c.2) {
+                seen.channels
+                    .insert(c.id, (c.topic, schema, verified && schema_ok));
+            }
+        }
+        Record::Message { header, data } => {
+            let (topic, schema, channel_ok) = seen
+                .channels
+                .get(&header.channel_id)
+                .cloned()
+                .ok_or_else(|| format!("a message on unknown channel {}", header.channel_id))?;
+            seen.messages.push((
+                RecordedMessage {
+                    topic,
+                    schema,
+                    log_time: header.log_time,
+                    publish_time: header.publish_time,
+                    sequence: header.sequence,
+                    data: data.into_owned(),
+                },
+                verified && channel_ok,
+            ));
+        }
+        Record::Metadata(m) => {
+            out.metadata.insert(m.name, m.metadata);
+        }
+        Record::Chunk { header, data } => {
+            let records = decompress_chunk(&header, &data)?;
+            let checked = header.uncompressed_crc != 0;
+            let mut rest = &records[..];
+            while !rest.is_empty() {
+                if rest.len() < 9 {
+                    return Err("a chunk ends inside a record's header".into());
+                }
+                let opcode = rest[0];
+                let mut len = [0u8; 8];
+                len.copy_from_slice(&rest[1..9]);
+                let len = u64::from_le_bytes(len);
+                if len > (rest.len() - 9) as u64 {
+                    return Err(format!(
+                        "a record in a chunk declares {len} bytes, {} are left",
+                        rest.len() - 9
+                    ));
+                }
+                let (body, after) = rest[9..].split_at(len as usize);
+                if opcode != op::CHUNK {
+                    if let Err(detail) = take_record(opcode, body, seen, out, at, checked) {
+                        out.skipped.push(Damage {
+                            offset: at,
+                            detail: format!("in a chunk: {detail}"),
+                        });
+                    }
+                }
+                rest = after;
+            }
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
+/// A chunk's records, decompressed within its declared size (at most [`MAX_CHUNK_BYTES`]) and
+/// checked against its CRC.
+fn decompress_chunk(header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<Vec<u8>, String> {
+    let size = header.uncompressed_size;
+    if size > MAX_CHUNK_BYTES {
+        return Err(format!(
+            "a chunk declares {size} bytes uncompressed, more than the {MAX_CHUNK_BYTES} a chunk may hold"
+        ));
+    }
+    let records = match header.compression.as_str() {
+        "" => data.to_vec(),
+        "zstd" => zstd::bulk::decompress(data, size as usize)
+            .map_err(|e| format!("a chunk does not decompress: {e}"))?,
+        other => {
+            return Err(format!(
+                "a chunk compressed with {other:?}, which is not supported"
+            ))
+        }
+    };
+    if records.len() as u64 != size {
+        return Err(format!(
+            "a chunk decompresses to {} bytes, its header says {size}",
+            records.len()
+        ));
+    }
+    if header.uncompressed_crc != 0 {
+        let crc = crc32fast::hash(&records);
+        if crc != header.uncompressed_crc {
+            return Err(format!(
+                "a chunk's CRC is {crc:#010x}, its header says {:#010x}",
+                header.uncompressed_crc
+            ));
+        }
+    }
+    Ok(records)
 }

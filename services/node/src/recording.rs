@@ -3,7 +3,7 @@
 //! `push/<robot>/cmd_vel`, one episode per trajectory.
 
 use crate::convert::{command_to_msg, object_to_msg, robot_to_msg};
-use crate::record::{read_messages, McapRecorder, RecordError};
+use crate::record::{read_recording, McapRecorder, RecordError};
 use push_models::dataset::{Sample, Trajectory};
 use push_models::types::UnicycleCommand;
 use push_proto::keys::{self, Stream};
@@ -91,7 +91,13 @@ pub fn read_trajectories(
     command_timeout: f64,
 ) -> Result<Vec<Trajectory>, DatasetError> {
     let p = path.display().to_string();
-    let messages = read_messages(path)?;
+    // A damaged recording gives what is readable (training from a log cut off by a crash or a
+    // flipped bit keeps its good chunks); what was skipped is said, with the offsets.
+    let rec = read_recording(path)?;
+    for problem in rec.problems() {
+        tracing::warn!(file = %p, %problem, "damaged recording: reading what is readable");
+    }
+    let messages = rec.messages;
     let mut states: BTreeMap<u64, Vec<(u64, msg::PushState)>> = BTreeMap::new();
     let mut commands: Vec<(u64, UnicycleCommand)> = Vec::new();
     for (index, m) in messages.iter().enumerate() {

@@ -3,7 +3,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use push_node::record::{read_messages, recover_messages, McapRecorder};
+use push_node::record::{read_messages, read_recording_bytes, recover_messages, McapRecorder};
 use push_proto::descriptor::Named;
 use push_proto::msg;
 use rand::{Rng, SeedableRng};
@@ -175,8 +175,70 @@ fn truncated_files_recover_everything_before_the_last_flush() {
     }
     let whole = recover_messages(&bytes);
     assert_eq!(
-        (whole.messages.len(), whole.stopped),
+        (whole.messages.len(), whole.stopped.clone()),
         (expected.len(), None)
     );
+    assert!(whole.is_whole() && whole.has_summary);
     let _ = std::fs::remove_file(&path);
+}
+
+/// Random damage to a real recording never panics or aborts the reader, and never passes
+/// unnoticed: every single-byte change, anywhere in the file, is reported (chunk CRCs, the data
+/// and summary sections' CRCs, the framing); what is read back is only recorded messages, in
+/// order, byte for byte; and a damaged chunk costs only its own messages (the reader goes on
+/// with the next chunk). Cases: `PUSH_FUZZ_CASES` (default 3000; set it higher for a longer
+/// run), fixed seed.
+#[test]
+fn damaged_recordings_never_crash_the_reader_and_are_reported() {
+    let path = std::env::temp_dir().join(format!("push-record-fuzz-{}.mcap", std::process::id()));
+    let (expected, _) = write(&path, 10);
+    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{e}"));
+    let _ = std::fs::remove_file(&path);
+    assert!(read_recording_bytes(&bytes).is_whole());
+    let cases: usize = std::env::var("PUSH_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(3000);
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(2026);
+    let (mut reported, mut lost_one_chunk) = (0usize, 0usize);
+    for case in 0..cases {
+        let mut damaged = bytes.clone();
+        let kind = case % 4;
+        let flips = if kind == 3 { rng.random_range(2..8) } else { 1 };
+        for _ in 0..flips {
+            let at = rng.random_range(0..damaged.len());
+            damaged[at] ^= 1 << rng.random_range(0..8);
+        }
+        if kind == 2 {
+            let cut = rng.random_range(0..damaged.len());
+            damaged.truncate(cut);
+        }
+        let strict = read_recording_bytes(&damaged);
+        let lenient = recover_messages(&damaged);
+        for rec in [&strict, &lenient] {
+            // Only recorded messages, in order, byte for byte.
+            let mut next = expected.iter();
+            for m in &rec.messages {
+                assert!(
+                    next.any(|(topic, _, data, t)| *topic == m.topic
+                        && *data == m.data
+                        && *t == m.log_time),
+                    "case {case}: a message that was not recorded, or out of order"
+                );
+            }
+        }
+        if damaged != bytes {
+            assert!(!strict.is_whole(), "case {case}: damage went unreported");
+            reported += 1;
+        }
+        if kind == 0 && lenient.messages.len() == expected.len() - 60 {
+            lost_one_chunk += 1;
+        }
+    }
+    assert!(reported >= cases * 9 / 10, "{reported} of {cases} reported");
+    // A flipped byte inside one of the ten chunks loses that chunk's 60 messages only.
+    assert!(
+        lost_one_chunk > 0,
+        "no single-chunk loss among {cases} cases"
+    );
 }

@@ -93,7 +93,30 @@ pub struct EventInfo {
     pub detail: String,
 }
 
-fn read(path: &Path) -> Result<(Vec<u8>, Vec<RecordedMessage>, Option<String>)> {
+/// Every readable message of a recording, its metadata, whether it has a summary, and what was
+/// damaged (`None`: nothing).
+struct Read {
+    messages: Vec<RecordedMessage>,
+    metadata: BTreeMap<String, BTreeMap<String, String>>,
+    has_summary: bool,
+    damaged: Option<String>,
+}
+
+/// The problems of a read as one line: the first few, with their offsets, and how many.
+fn damage_line(rec: &push_node::record::Recovered) -> Option<String> {
+    let problems = rec.problems();
+    if problems.is_empty() {
+        return None;
+    }
+    let shown = problems.len().min(3);
+    let mut line = problems[..shown].join("; ");
+    if problems.len() > shown {
+        line += &format!("; and {} more", problems.len() - shown);
+    }
+    Some(line)
+}
+
+fn read(path: &Path) -> Result<Read> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     if !bytes.starts_with(mcap::MAGIC) {
         bail!(
@@ -107,22 +130,22 @@ fn read(path: &Path) -> Result<(Vec<u8>, Vec<RecordedMessage>, Option<String>)> 
         );
     }
     let rec = recover_messages(&bytes);
-    Ok((bytes, rec.messages, rec.stopped))
+    Ok(Read {
+        damaged: damage_line(&rec),
+        messages: rec.messages,
+        metadata: rec.metadata,
+        has_summary: rec.has_summary,
+    })
 }
 
 /// Inspects a recording (whole or cut off).
 pub fn info(path: &Path) -> Result<Info> {
-    let (bytes, messages, damaged) = read(path)?;
-    let summary = mcap::Summary::read(&bytes).ok().flatten();
-    let has_summary = summary.is_some();
-    let mut metadata = BTreeMap::new();
-    if let Some(summary) = &summary {
-        for idx in &summary.metadata_indexes {
-            if let Ok(m) = mcap::read::metadata(&bytes, idx) {
-                metadata.insert(m.name, m.metadata);
-            }
-        }
-    }
+    let Read {
+        messages,
+        metadata,
+        has_summary,
+        damaged,
+    } = read(path)?;
     let mut channels: BTreeMap<(String, String), (u64, u64, u64)> = BTreeMap::new();
     for m in &messages {
         let e = channels
@@ -189,7 +212,11 @@ pub fn info(path: &Path) -> Result<Info> {
 /// Writes the messages readable in `input` to a whole file `output`; returns (messages, why the
 /// input stopped early).
 pub fn recover(input: &Path, output: &Path) -> Result<(u64, Option<String>)> {
-    let (_, messages, stopped) = read(input)?;
+    let Read {
+        messages,
+        damaged: stopped,
+        ..
+    } = read(input)?;
     if input.canonicalize().ok() == output.canonicalize().ok() && output.exists() {
         bail!(
             "recover writes a new file: {} is the input",
@@ -233,7 +260,7 @@ pub async fn run(mesh: &MeshArgs, cmd: &LogCommand) -> Result<()> {
                     }
                 );
                 if let Some(d) = &i.damaged {
-                    println!("stopped early: {d}");
+                    println!("damaged or cut off (kept what is readable): {d}");
                 }
                 println!("| topic | type | messages | rate [Hz] |\n|---|---|---|---|");
                 for c in &i.channels {
@@ -405,7 +432,11 @@ pub async fn run_replay(mesh: &MeshArgs, args: &ReplayArgs) -> Result<ReplayStat
             _ => bail!("--speed {s:?}: a factor > 0 or \"max\""),
         },
     };
-    let (_, messages, stopped) = read(&args.file)?;
+    let Read {
+        messages,
+        damaged: stopped,
+        ..
+    } = read(&args.file)?;
     if let Some(s) = stopped {
         tracing::warn!(file = %args.file.display(), stopped = %s, "recording is cut off: replaying what is readable");
     }
