@@ -1,7 +1,7 @@
 //! The one place that writes Zenoh key expressions. Nothing else builds a key by hand.
 //!
 //! Robot streams live under `push/<robot>/<stream>`, the inference queryable under
-//! `push/model/<model>/rollout`, liveliness tokens under `push/<robot>/alive/<service>`.
+//! `push/model/<model>/rollout`, liveliness tokens under `push/<robot>/alive/<service>/<session>`.
 
 use thiserror::Error;
 
@@ -137,9 +137,17 @@ pub fn stream(robot: &str, stream: Stream) -> String {
     format!("{ROOT}/{robot}/{}", stream.suffix())
 }
 
-/// `push/<robot>/alive/<service>`: the liveliness token of a running service.
+/// `push/<robot>/alive/<service>/*`: the liveliness tokens of a service, one per session that
+/// runs it (subscribe to this; [`alive_token`] is the one a session declares).
 pub fn alive(robot: &str, service: &str) -> String {
-    format!("{ROOT}/{robot}/alive/{service}")
+    format!("{ROOT}/{robot}/alive/{service}/*")
+}
+
+/// `push/<robot>/alive/<service>/<session>`: the liveliness token a running service declares,
+/// `session` its Zenoh id (so that a consumer can tell two sessions of one name apart and follow
+/// the one it trusts).
+pub fn alive_token(robot: &str, service: &str, session: &str) -> String {
+    format!("{ROOT}/{robot}/alive/{service}/{session}")
 }
 
 /// `push/*/alive/**`: every liveliness token of every robot.
@@ -162,15 +170,26 @@ pub fn model_info(model: &str) -> String {
     format!("{ROOT}/model/{model}/info")
 }
 
-/// Parses a liveliness key `push/<robot>/alive/<service>` into `(robot, service)`.
+/// Parses a liveliness key `push/<robot>/alive/<service>[/<session>]` into `(robot, service)`.
 pub fn parse_alive(key: &str) -> Option<(&str, &str)> {
+    parse_alive_token(key).map(|(r, s, _)| (r, s))
+}
+
+/// Parses a liveliness key `push/<robot>/alive/<service>[/<session>]` into
+/// `(robot, service, session)`.
+pub fn parse_alive_token(key: &str) -> Option<(&str, &str, Option<&str>)> {
     let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?;
     let (robot, rest) = rest.split_once('/')?;
-    let service = rest.strip_prefix("alive/")?;
+    let rest = rest.strip_prefix("alive/")?;
+    let (service, session) = match rest.split_once('/') {
+        Some((s, z)) if !z.is_empty() && !z.contains('/') => (s, Some(z)),
+        Some(_) => return None,
+        None => (rest, None),
+    };
     if robot.is_empty() || service.is_empty() {
         return None;
     }
-    Some((robot, service))
+    Some((robot, service, session))
 }
 
 /// The stream a key belongs to, if it is one of a robot's streams.
@@ -192,7 +211,11 @@ mod tests {
         assert_eq!(stream("husky0", Stream::State), "push/husky0/state");
         assert_eq!(stream("husky0", Stream::CmdVel), "push/husky0/cmd_vel");
         assert_eq!(stream("husky0", Stream::MppiDiag), "push/husky0/mppi/diag");
-        assert_eq!(alive("husky0", "sim"), "push/husky0/alive/sim");
+        assert_eq!(alive("husky0", "sim"), "push/husky0/alive/sim/*");
+        assert_eq!(
+            alive_token("husky0", "sim", "a1b2"),
+            "push/husky0/alive/sim/a1b2"
+        );
         assert_eq!(model_rollout("box"), "push/model/box/rollout");
     }
 
@@ -203,6 +226,15 @@ mod tests {
             Some(("husky0", "sim"))
         );
         assert_eq!(parse_alive("push/husky0/state"), None);
+        assert_eq!(
+            parse_alive_token("push/husky0/alive/mppi/a1b2"),
+            Some(("husky0", "mppi", Some("a1b2")))
+        );
+        assert_eq!(
+            parse_alive("push/husky0/alive/mppi/a1b2"),
+            Some(("husky0", "mppi"))
+        );
+        assert_eq!(parse_alive_token("push/husky0/alive/mppi/a/b"), None);
         for s in Stream::ALL {
             assert_eq!(parse_stream(&stream("r1", s)), Some(("r1", s)));
         }

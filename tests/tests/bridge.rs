@@ -136,7 +136,7 @@ async fn rmw_zenoh_peer_gets_commands_sends_odometry_and_the_watchdog_stops_the_
     // Now as the controller "mppi": 0.5 m/s and 1 rad/s asked, clamped to 0.3 / 0.3, ramped.
     let token = session
         .liveliness()
-        .declare_token(keys::alive(robot, "mppi"))
+        .declare_token(keys::alive_token(robot, "mppi", &session.zid().to_string()))
         .await
         .unwrap_or_else(|e| panic!("{e}"));
     tokio::time::sleep(Duration::from_millis(300)).await;
@@ -364,10 +364,44 @@ async fn ros2dds_peer_gets_plain_twists_and_a_killed_controller_stops_the_robot(
         before.iter().all(|f| f.3.is_none()),
         "no attachment in the DDS-bridge convention"
     );
+    // An impostor: another session declares the controller's name and sends 0.25 m/s. Its
+    // commands are dropped while the real controller drives, and after it is killed.
+    let impostor = client(robot, &ep).await;
+    let _fake_token = impostor
+        .liveliness()
+        .declare_token(keys::alive_token(
+            robot,
+            "teleop",
+            &impostor.zid().to_string(),
+        ))
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+    let fake_cmds: TypedPublisher<msg::VelocityCommand> =
+        TypedPublisher::declare(&impostor, keys::stream(robot, Stream::CmdVel), Qos::Control)
+            .await
+            .unwrap_or_else(|e| panic!("{e}"));
+    let faking = tokio::spawn(async move {
+        let mut seq = Sequencer::default();
+        for _ in 0..30 {
+            let c = msg::VelocityCommand {
+                header: Some(seq.header(now_ns(), "robot")),
+                v: 0.25,
+                omega: 0.0,
+            };
+            let _ = fake_cmds.put(&c).await;
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    });
+    tokio::time::sleep(Duration::from_millis(400)).await;
     let killed = Instant::now();
     drive.kill9();
     tokio::time::sleep(Duration::from_millis(600)).await;
+    let _ = faking.await;
     let after = snapshot(&frames);
+    assert!(
+        after.iter().all(|f| (f.1 - 0.25).abs() > 1e-9),
+        "the impostor's commands reached the robot"
+    );
     let zero = after
         .iter()
         .find(|f| f.0 > killed && f.1 == 0.0)

@@ -249,6 +249,7 @@ async fn scored_remotely_equals_scored_in_process(
                 episode: 1,
             },
             received_ns: now,
+            source: None,
         };
         let corridor = CorridorUpdate {
             field: Some(field.clone()),

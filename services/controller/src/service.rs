@@ -159,7 +159,7 @@ pub fn corridor_update(c: &msg::Corridor) -> Option<CorridorUpdate> {
             match push_node::convert::corridor_from_msg(c, CorridorConfig::default().cap) {
                 Ok(f) => (Some(Arc::new(f)), false),
                 Err(e) => {
-                    tracing::warn!(error = %e, "corridor dropped");
+                    push_node::warn_every_second!(error = %e, "corridor dropped");
                     return None;
                 }
             }
@@ -421,7 +421,7 @@ impl ControlLoop {
         if self.refusal.as_deref() == Some(reason.as_str()) {
             return None;
         }
-        tracing::warn!(%reason, "robot stopped");
+        push_node::warn_every_second!(%reason, "robot stopped");
         self.refusal = Some(reason.clone());
         Some(msg::EpisodeEvent {
             header: None,
@@ -861,7 +861,7 @@ pub async fn run(
             match checked {
                 Ok(scores) => remote = Some(scores),
                 Err(e) => {
-                    tracing::warn!(error = %e, "model server: in-process rollouts for this cycle");
+                    push_node::warn_every_second!(error = %e, "model server: in-process rollouts for this cycle");
                     core.remote_failed(period.mul_f64(0.9).saturating_sub(start.elapsed()), &e);
                 }
             }
@@ -950,6 +950,7 @@ mod tests {
                 episode,
             },
             received_ns,
+            source: None,
         }
     }
 
@@ -1437,5 +1438,74 @@ mod tests {
             planned > 50 && stopped > 50,
             "planned {planned}, stopped {stopped}"
         );
+    }
+
+    /// The shipped model, loaded once for the property test.
+    fn shipped_predictor() -> &'static Predictor {
+        static P: std::sync::OnceLock<Predictor> = std::sync::OnceLock::new();
+        P.get_or_init(|| {
+            let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../models/trained/sim-box");
+            let (e, _) = push_models::ensemble::load(&dir).unwrap();
+            Predictor::new(&e, push_models::inference::Precision::F32)
+        })
+    }
+
+    /// Any coordinate: ordinary, absurd or not a number.
+    fn any_coordinate() -> impl proptest::strategy::Strategy<Value = f64> {
+        use proptest::prelude::*;
+        prop_oneof![
+            // Mostly ordinary (a cycle with every value ordinary rolls out), now and then not.
+            24 => -5.0..5.0f64,
+            1 => proptest::num::f64::ANY,
+            1 => Just(f64::NAN),
+            1 => Just(1e30),
+        ]
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+        /// Whatever state and goal arrive (robot and box anywhere, absurd or non-finite, moving
+        /// or not), a cycle either stops the robot or yields a command that is finite and within
+        /// the robot's limits: nothing else is ever sent.
+        #[test]
+        fn a_cycle_sends_only_finite_commands_within_the_limits(
+            cycles in proptest::collection::vec(
+                (any_coordinate(), any_coordinate(), any_coordinate(), any_coordinate(),
+                 any_coordinate(), any_coordinate(), any_coordinate()),
+                1..6,
+            ),
+        ) {
+            let cfg = config(false);
+            let mut core = ControlLoop::new(&cfg);
+            for (n, (rx, ry, rt, v, ox, oy, gx)) in cycles.into_iter().enumerate() {
+                let now = (n as u64 + 1) * S / 10;
+                let header = msg::Header { stamp_ns: now, seq: n as u64, frame_id: "world".into() };
+                let robot = RobotState { pose: Pose2::new(rx, ry, rt), v, omega: 0.0 };
+                let object = ObjectState { pose: Pose2::new(ox, oy, 0.0), ..ObjectState::default() };
+                let st = Received {
+                    key: "push/husky0/state".into(),
+                    msg: msg::PushState {
+                        header: Some(header.clone()),
+                        robot: Some(robot_to_msg(&robot, header.clone())),
+                        object: Some(object_to_msg(&object, header)),
+                        contact: None,
+                        episode: 1,
+                    },
+                    received_ns: now,
+                    source: None,
+                };
+                let step = core.begin(inputs(now, Some(st), Some([gx, 0.0])));
+                let CycleStep::Rollout(job) = step else { continue };
+                let out = core.rollout_in_process(shipped_predictor(), &job);
+                let report = core.update(&job, &out);
+                if core.check_command(&report) == CommandCheck::Send {
+                    let c = report.command;
+                    proptest::prop_assert!(c.v.is_finite() && c.omega.is_finite(), "{:?}", c);
+                    proptest::prop_assert!(c.v >= cfg.limits.v_min - 1e-9 && c.v <= cfg.limits.v_max + 1e-9, "{:?}", c);
+                    proptest::prop_assert!(c.omega.abs() <= cfg.limits.omega_max + 1e-9, "{:?}", c);
+                }
+            }
+        }
     }
 }

@@ -77,8 +77,9 @@ pub struct BridgeConfig {
     pub cmd_type: CmdType,
     /// `frame_id` of TwistStamped commands.
     pub cmd_frame_id: String,
-    /// The controller service whose commands are obeyed (its liveliness token
-    /// `push/<robot>/alive/<controller>` must be there; it publishes on `push/<robot>/cmd_vel`).
+    /// The controller service whose commands are obeyed: the first session whose liveliness token
+    /// `push/<robot>/alive/<controller>/<zid>` appears, and only its commands on
+    /// `push/<robot>/cmd_vel` ([`crate::follow`]).
     pub controller: String,
     /// Velocity and acceleration bounds.
     pub limits: Limits,
@@ -183,5 +184,23 @@ impl BridgeConfig {
             CmdType::Twist => false,
             CmdType::TwistStamped => true,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_settings_file_names_the_convention_as_the_flag_does() {
+        for (text, expected) in [
+            ("convention = \"ros2dds\"", Convention::Ros2Dds),
+            ("convention = \"ros2_dds\"", Convention::Ros2Dds),
+            ("convention = \"rmw_zenoh\"", Convention::RmwZenoh),
+        ] {
+            let c: BridgeConfig = toml::from_str(text).unwrap();
+            assert_eq!(c.convention, expected, "{text}");
+        }
+        assert!(toml::from_str::<BridgeConfig>("convention = \"dds\"").is_err());
     }
 }

@@ -6,12 +6,14 @@
 //! - [`typehash`]: ROS type names and REP-2011 type hashes per distribution.
 //! - [`ros_zenoh`]: rmw_zenoh and zenoh-bridge-ros2dds keys, attachments, liveliness tokens.
 //! - [`safety`]: the last-hop gate (limits, steady rate, timeout, e-stop, controller liveliness).
+//! - [`follow`]: which controller session the bridge obeys (one session, not a name).
 //! - [`config`], [`service`], [`cli`].
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
 pub mod cli;
 pub mod config;
+pub mod follow;
 pub mod ros;
 pub mod ros_zenoh;
 pub mod safety;

@@ -34,7 +34,9 @@ pub enum WireError {
 pub enum Convention {
     /// rmw_zenoh (ROS 2 with `RMW_IMPLEMENTATION=rmw_zenoh_cpp`).
     RmwZenoh,
-    /// zenoh-bridge-ros2dds in front of a DDS robot.
+    /// zenoh-bridge-ros2dds in front of a DDS robot: `ros2dds` in a settings file, as on the
+    /// command line (`ros2_dds`, the name the file once wanted, is still read).
+    #[serde(rename = "ros2dds", alias = "ros2_dds")]
     Ros2Dds,
 }
 

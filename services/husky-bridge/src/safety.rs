@@ -325,4 +325,57 @@ mod tests {
         assert_eq!(g.rejected, 2);
         assert_eq!(g.command(0.07, f64::NAN, 0.0), Action::Silent);
     }
+
+    /// Any value at all (finite, huge, NaN, infinite) for the property tests.
+    fn any_value() -> impl proptest::strategy::Strategy<Value = f64> {
+        use proptest::prelude::*;
+        prop_oneof![
+            -2.0..2.0f64,
+            proptest::num::f64::ANY,
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(-1e300),
+        ]
+    }
+
+    proptest::proptest! {
+        /// Whatever arrives in whatever order (commands of any value, ticks, the e-stop, the
+        /// controller coming and going): every output is finite and within the limits, nothing
+        /// but zero goes out while the e-stop is set or the controller is gone, and the output
+        /// never changes faster than the acceleration bounds allow.
+        #[test]
+        fn the_gate_never_sends_what_the_robot_must_not_do(
+            events in proptest::collection::vec((0u8..5, any_value(), any_value(), 0.0..0.2f64), 1..300),
+        ) {
+            let limits = Limits::default();
+            let mut g = Gate::new(limits, Timing::default());
+            let (mut now, mut estop, mut alive) = (0.0f64, false, false);
+            let mut last = (0.0f64, 0.0f64, f64::NEG_INFINITY);
+            for (kind, v, w, dt) in events {
+                now += dt;
+                let action = match kind {
+                    0 | 1 => g.command(now, v, w),
+                    2 => g.tick(now),
+                    3 => { estop = v > 0.0; g.set_estop(now, estop) }
+                    _ => { alive = w > 0.0; g.set_controller_alive(now, alive) }
+                };
+                if let Action::Publish(v, w) = action {
+                    proptest::prop_assert!(v.is_finite() && w.is_finite());
+                    proptest::prop_assert!(v >= limits.v_min - 1e-12 && v <= limits.v_max + 1e-12, "v {}", v);
+                    proptest::prop_assert!(w.abs() <= limits.omega_max + 1e-12, "omega {}", w);
+                    if estop || !alive {
+                        proptest::prop_assert_eq!((v, w), (0.0, 0.0));
+                    }
+                    // A step towards a target is bounded by the acceleration; stops go to zero
+                    // at once.
+                    if (v, w) != (0.0, 0.0) && last.2.is_finite() {
+                        let dt = (now - last.2).clamp(0.0, 1.0 / Timing::default().rate_hz.max(1e-3));
+                        proptest::prop_assert!((v - last.0).abs() <= limits.accel * dt + 1e-9);
+                        proptest::prop_assert!((w - last.1).abs() <= limits.yaw_accel * dt + 1e-9);
+                    }
+                    last = (v, w, now);
+                }
+            }
+        }
+    }
 }

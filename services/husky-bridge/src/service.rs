@@ -75,6 +75,10 @@ pub struct BridgeStats {
     pub stops_estop: u64,
     /// Controller losses.
     pub stops_controller: u64,
+    /// Commands dropped because another session than the followed controller sent them.
+    pub foreign_commands: u64,
+    /// Liveliness tokens of the controller's name from a session not followed.
+    pub duplicate_tokens: u64,
     /// Odometry messages forwarded.
     pub odom: u64,
     /// Scans forwarded.
@@ -100,7 +104,8 @@ enum RosInput {
 /// An input from the mesh.
 enum MeshInput {
     Command(Received<msg::VelocityCommand>),
-    Alive(bool),
+    /// A controller token of this session appeared (`true`) or went away.
+    Token(String, bool),
 }
 
 struct CmdOut {
@@ -283,7 +288,7 @@ fn decode_ros<M: for<'de> serde::Deserialize<'de>>(
         Ok(m) => Some(m),
         Err(e) => {
             stats.bad_payloads += 1;
-            tracing::warn!(error = %e, what, "bad ROS payload dropped");
+            push_node::warn_every_second!(error = %e, what, "bad ROS payload dropped");
             None
         }
     }
@@ -495,7 +500,13 @@ pub async fn run(
         .declare_subscriber(keys::alive(&robot, &cfg.controller))
         .history(true)
         .callback(move |s| {
-            let _ = tx.try_send(MeshInput::Alive(s.kind() == SampleKind::Put));
+            let key = s.key_expr().as_str();
+            if let Some((_, _, Some(session))) = keys::parse_alive_token(key) {
+                let _ = tx.try_send(MeshInput::Token(
+                    session.to_string(),
+                    s.kind() == SampleKind::Put,
+                ));
+            }
         })
         .await
         .map_err(zerr("declare liveliness subscriber"))?;
@@ -527,6 +538,8 @@ pub async fn run(
     tracing::info!(cmd_key = %cmd_key, convention = ?cfg.convention, distro = ?cfg.distro, controller = %cfg.controller, dry_run, "bridge up");
 
     let mut gate = Gate::new(cfg.limits, cfg.timing);
+    let mut follow = crate::follow::Follow::default();
+    let warn = push_node::RateLimited::default();
     let started = Instant::now();
     let clock = |t: Instant| t.duration_since(started).as_secs_f64();
     let mut stats = BridgeStats::default();
@@ -553,6 +566,12 @@ pub async fn run(
             m = mesh_rx.recv() => {
                 let Some(m) = m else { break };
                 match m {
+                    MeshInput::Command(c) if !follow.accepts(c.source.as_deref()) => {
+                        stats.foreign_commands += 1;
+                        if let Some(n) = warn.due("foreign command") {
+                            tracing::warn!(from = ?c.source, controller = ?follow.followed(), dropped = n, total = stats.foreign_commands, "commands from a session that is not the followed controller dropped");
+                        }
+                    }
                     MeshInput::Command(c) => {
                         stats.commands += 1;
                         if let Action::Publish(v, w) = gate.command(clock(Instant::now()), c.msg.v, c.msg.omega) {
@@ -560,16 +579,30 @@ pub async fn run(
                             latencies.push(now_ns().saturating_sub(c.received_ns) as f64 / 1e3);
                         }
                     }
-                    MeshInput::Alive(alive) => {
-                        let was = gate.stopped();
-                        if let Action::Publish(v, w) = gate.set_controller_alive(clock(Instant::now()), alive) {
-                            out.send(v, w, &mut stats).await?;
+                    MeshInput::Token(session, put) => {
+                        use crate::follow::TokenEvent;
+                        let event = if put { follow.token_put(&session) } else { follow.token_gone(&session) };
+                        let alive = match &event {
+                            TokenEvent::Followed(_) => Some(true),
+                            TokenEvent::Lost(_) => Some(false),
+                            TokenEvent::Duplicate(_) | TokenEvent::OtherGone(_) => None,
+                        };
+                        match &event {
+                            TokenEvent::Followed(z) => tracing::info!(controller = %cfg.controller, session = %z, "controller alive: following its session"),
+                            TokenEvent::Lost(z) => {
+                                stats.stops_controller += 1;
+                                tracing::warn!(controller = %cfg.controller, session = %z, "controller gone: stopped");
+                            }
+                            TokenEvent::Duplicate(z) => {
+                                stats.duplicate_tokens += 1;
+                                tracing::warn!(controller = %cfg.controller, session = %z, followed = ?follow.followed(), "a second session declares the controller's name: ignored");
+                            }
+                            TokenEvent::OtherGone(z) => tracing::info!(session = %z, "a session not followed is gone"),
                         }
-                        if !alive && was != Some(StopReason::ControllerGone) {
-                            stats.stops_controller += 1;
-                            tracing::warn!(controller = %cfg.controller, "controller gone: stopped");
-                        } else if alive {
-                            tracing::info!(controller = %cfg.controller, "controller alive");
+                        if let Some(alive) = alive {
+                            if let Action::Publish(v, w) = gate.set_controller_alive(clock(Instant::now()), alive) {
+                                out.send(v, w, &mut stats).await?;
+                            }
                         }
                     }
                 }

@@ -208,7 +208,7 @@ pub async fn run(
         node.key(Stream::MocapPose),
         move |p: Received<msg::BodyPose>| {
             if pose_tx.try_send(p).is_err() {
-                tracing::warn!("pose queue full; pose dropped");
+                push_node::warn_every_second!("pose queue full; pose dropped");
             }
         },
     )

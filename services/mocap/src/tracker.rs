@@ -324,7 +324,7 @@ impl BodyTracker {
                     }
                     Some(Ok(None)) | None => self.stats.missing += 1,
                     Some(Err(e)) => {
-                        tracing::warn!(error = %e, "filter failed; starting again");
+                        push_node::warn_every_second!(error = %e, "filter failed; starting again");
                         self.stats.failures += 1;
                         self.ukf = None;
                         if let Some(z) = z {

@@ -37,5 +37,8 @@ pub use push_proto::{decode_checked, WireError};
 pub use ratelimit::RateLimited;
 pub use runtime::{free_loopback_endpoint, init_tracing, now_ns, shutdown_signal, Sequencer};
 
+/// The tracing crate, for [`warn_every_second!`].
+pub use tracing;
+
 /// The Zenoh crate the runtime is built on, re-exported so every crate uses the same version.
 pub use zenoh;

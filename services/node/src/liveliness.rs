@@ -42,7 +42,8 @@ pub async fn list_alive(
     Ok(out)
 }
 
-/// Waits until `push/<robot>/alive/<service>` is on the mesh; `false` after `timeout`.
+/// Waits until a `push/<robot>/alive/<service>/<zid>` token is on the mesh; `false` after
+/// `timeout`.
 pub async fn wait_for_service(
     session: &Session,
     robot: &str,
@@ -64,38 +65,54 @@ pub async fn wait_for_service(
     false
 }
 
-/// Whether a service's liveliness token is on the mesh, kept current by a liveliness subscriber
-/// (with history: a token already there counts at once).
+/// Which sessions run a service, kept current by a liveliness subscriber (with history: tokens
+/// already there count at once). Each session's token is told apart by its Zenoh id, so that one
+/// of two servers going away does not count as both.
 pub struct AliveWatch {
-    alive: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    sessions: std::sync::Arc<std::sync::Mutex<std::collections::BTreeSet<String>>>,
     _subscriber: zenoh::pubsub::Subscriber<()>,
 }
 
 impl AliveWatch {
-    /// Watches `push/<robot>/alive/<service>` (`robot` may be `*`: any robot's).
+    /// Watches `push/<robot>/alive/<service>/*` (`robot` may be `*`: any robot's).
     pub async fn declare(session: &Session, robot: &str, service: &str) -> Result<Self, NodeError> {
-        let alive = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let flag = alive.clone();
+        let sessions =
+            std::sync::Arc::new(std::sync::Mutex::new(std::collections::BTreeSet::new()));
+        let set = sessions.clone();
         let subscriber = session
             .liveliness()
             .declare_subscriber(keys::alive(robot, service))
             .history(true)
             .callback(move |s| {
-                flag.store(
-                    s.kind() == zenoh::sample::SampleKind::Put,
-                    std::sync::atomic::Ordering::Relaxed,
-                );
+                let key = s.key_expr().as_str().to_string();
+                let Some((robot, _, Some(zid))) = keys::parse_alive_token(&key) else {
+                    return;
+                };
+                // Robot and session together: with `*` two robots' servers are two entries.
+                let id = format!("{robot}/{zid}");
+                let mut set = set.lock().unwrap_or_else(|p| p.into_inner());
+                if s.kind() == zenoh::sample::SampleKind::Put {
+                    set.insert(id);
+                } else {
+                    set.remove(&id);
+                }
             })
             .await
             .map_err(zerr("declare liveliness subscriber"))?;
         Ok(AliveWatch {
-            alive,
+            sessions,
             _subscriber: subscriber,
         })
     }
 
-    /// The token is on the mesh now.
+    /// Some session runs the service now.
     pub fn alive(&self) -> bool {
-        self.alive.load(std::sync::atomic::Ordering::Relaxed)
+        !self.sessions().is_empty()
+    }
+
+    /// The sessions (`<robot>/<zid>`) that run it now.
+    pub fn sessions(&self) -> Vec<String> {
+        let set = self.sessions.lock().unwrap_or_else(|p| p.into_inner());
+        set.iter().cloned().collect()
     }
 }

@@ -110,6 +110,14 @@ impl MeshArgs {
         Ok(config)
     }
 
+    /// Whether the session will listen on every interface without having been told to: a peer
+    /// or router (Zenoh's default mode is peer) with no `--listen` and no configuration file.
+    pub fn listens_everywhere(&self) -> bool {
+        self.listen.is_empty()
+            && self.zenoh_config.is_none()
+            && self.mode.as_deref() != Some("client")
+    }
+
     /// Opens a Zenoh session with this configuration.
     pub async fn open(&self) -> Result<Session, NodeError> {
         keys::check_name("robot", &self.robot)?;
@@ -152,16 +160,26 @@ pub struct Node {
 }
 
 impl Node {
-    /// Opens the session and declares `push/<robot>/alive/<service>`.
+    /// Opens the session and declares `push/<robot>/alive/<service>/<zid>`.
     pub async fn start(mesh: &MeshArgs, service: &str) -> Result<Node, NodeError> {
         keys::check_name("service", service)?;
         let session = mesh.open().await?;
         let token = session
             .liveliness()
-            .declare_token(keys::alive(&mesh.robot, service))
+            .declare_token(keys::alive_token(
+                &mesh.robot,
+                service,
+                &session.zid().to_string(),
+            ))
             .await
             .map_err(zerr("declare liveliness token"))?;
         tracing::info!(robot = %mesh.robot, service, zid = %session.zid(), "node started");
+        if mesh.listens_everywhere() {
+            tracing::info!(
+                "listening on every interface, on a port Zenoh picks (its default for a peer): \
+                 --listen tcp/<address>:<port> chooses where, --mode client listens nowhere"
+            );
+        }
         Ok(Node {
             session,
             robot: mesh.robot.clone(),

@@ -47,10 +47,28 @@ impl Qos {
     }
 }
 
-/// Publishes prost messages of one type on one key.
+/// Publishes prost messages of one type on one key. Every sample carries the publishing
+/// session's Zenoh id as its attachment, so that a consumer can follow one sender (the bridge
+/// obeys only the controller session whose liveliness token it follows). The id is what the
+/// sender says: the secure mesh's authentication is what makes it trustworthy.
 pub struct TypedPublisher<M> {
     inner: zenoh::pubsub::Publisher<'static>,
+    source: Vec<u8>,
     _m: PhantomData<fn(M)>,
+}
+
+/// Longest sender id a received attachment may carry (a Zenoh id is 32 hex digits).
+const MAX_SOURCE_LEN: usize = 64;
+
+/// The sender id a sample's attachment carries, if it carries a plausible one.
+fn source_of(sample: &zenoh::sample::Sample) -> Option<String> {
+    let bytes = sample.attachment()?.to_bytes();
+    if bytes.is_empty() || bytes.len() > MAX_SOURCE_LEN {
+        return None;
+    }
+    String::from_utf8(bytes.into_owned())
+        .ok()
+        .filter(|s| s.chars().all(|c| c.is_ascii_alphanumeric()))
 }
 
 impl<M: prost::Message + Named> TypedPublisher<M> {
@@ -66,6 +84,7 @@ impl<M: prost::Message + Named> TypedPublisher<M> {
             .map_err(zerr("declare publisher"))?;
         Ok(TypedPublisher {
             inner,
+            source: session.zid().to_string().into_bytes(),
             _m: PhantomData,
         })
     }
@@ -74,6 +93,7 @@ impl<M: prost::Message + Named> TypedPublisher<M> {
     pub async fn put(&self, msg: &M) -> Result<(), NodeError> {
         self.inner
             .put(msg.encode_to_vec())
+            .attachment(self.source.clone())
             .await
             .map_err(zerr("put"))
     }
@@ -93,12 +113,15 @@ pub struct Received<M> {
     pub msg: M,
     /// Local receive time, Unix ns.
     pub received_ns: u64,
+    /// The Zenoh id of the session that published it, as its sample says (`None`: not said).
+    pub source: Option<String>,
 }
 
 /// Subscribes to prost messages of one type. Bad payloads are logged, counted and dropped.
 pub struct TypedSubscriber<M> {
     inner: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
     dropped: Arc<AtomicU64>,
+    warn: crate::RateLimited,
     _m: PhantomData<fn() -> M>,
 }
 
@@ -112,6 +135,7 @@ impl<M: prost::Message + Default + Validate + Named> TypedSubscriber<M> {
         Ok(TypedSubscriber {
             inner,
             dropped: Arc::new(AtomicU64::new(0)),
+            warn: crate::RateLimited::default(),
             _m: PhantomData,
         })
     }
@@ -147,10 +171,13 @@ impl<M: prost::Message + Default + Validate + Named> TypedSubscriber<M> {
                 key,
                 msg,
                 received_ns,
+                source: source_of(&sample),
             }),
             Err(e) => {
-                let n = self.dropped.fetch_add(1, Ordering::Relaxed) + 1;
-                tracing::warn!(%key, error = %e, dropped = n, "dropped message");
+                let total = self.dropped.fetch_add(1, Ordering::Relaxed) + 1;
+                if let Some(n) = self.warn.due("dropped") {
+                    tracing::warn!(%key, error = %e, dropped = n, total, "dropped messages that do not decode or validate");
+                }
                 None
             }
         }
@@ -192,6 +219,7 @@ impl CallbackSubscriber {
     {
         let dropped = Arc::new(AtomicU64::new(0));
         let counter = dropped.clone();
+        let warn = crate::RateLimited::default();
         let inner = session
             .declare_subscriber(key)
             .callback(move |sample| {
@@ -205,10 +233,13 @@ impl CallbackSubscriber {
                         key,
                         msg,
                         received_ns,
+                        source: source_of(&sample),
                     }),
                     Err(e) => {
-                        let n = counter.fetch_add(1, Ordering::Relaxed) + 1;
-                        tracing::warn!(%key, error = %e, dropped = n, "dropped message");
+                        let total = counter.fetch_add(1, Ordering::Relaxed) + 1;
+                        if let Some(n) = warn.due("dropped") {
+                            tracing::warn!(%key, error = %e, dropped = n, total, "dropped messages that do not decode or validate");
+                        }
                     }
                 }
             })
@@ -310,6 +341,7 @@ impl<Req> TypedQuery<Req> {
 pub struct TypedQueryable<Req> {
     inner: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
     rejected: AtomicU64,
+    warn: crate::RateLimited,
     _m: PhantomData<fn() -> Req>,
 }
 
@@ -323,6 +355,7 @@ impl<Req: prost::Message + Default + Validate + Named> TypedQueryable<Req> {
         Ok(TypedQueryable {
             inner,
             rejected: AtomicU64::new(0),
+            warn: crate::RateLimited::default(),
             _m: PhantomData,
         })
     }
@@ -358,10 +391,14 @@ impl<Req: prost::Message + Default + Validate + Named> TypedQueryable<Req> {
         match decode_checked::<Req>(&bytes) {
             Ok(request) => Some(TypedQuery { query, request }),
             Err(e) => {
-                let n = self.rejected.fetch_add(1, Ordering::Relaxed) + 1;
-                tracing::warn!(key = %query.key_expr(), error = %e, rejected = n, "rejected query");
+                let total = self.rejected.fetch_add(1, Ordering::Relaxed) + 1;
+                if let Some(n) = self.warn.due("rejected") {
+                    tracing::warn!(key = %query.key_expr(), error = %e, rejected = n, total, "rejected queries that do not decode or validate");
+                }
                 if let Err(e) = zenoh::Wait::wait(query.reply_err(e.to_string())) {
-                    tracing::warn!(error = %e, "could not send error reply");
+                    if let Some(n) = self.warn.due("error reply") {
+                        tracing::warn!(error = %e, failed = n, "could not send error replies");
+                    }
                 }
                 None
             }

@@ -74,6 +74,19 @@ impl RateLimited {
     }
 }
 
+/// `tracing::warn!` at most once a second for this call site, with `repeats` the occurrences the
+/// line stands for (this one and those folded since the last line):
+/// `push_node::warn_every_second!(error = %e, "corridor dropped")`.
+#[macro_export]
+macro_rules! warn_every_second {
+    ($($arg:tt)+) => {{
+        static LIMIT: ::std::sync::OnceLock<$crate::RateLimited> = ::std::sync::OnceLock::new();
+        if let Some(repeats) = LIMIT.get_or_init(::std::default::Default::default).due("site") {
+            $crate::tracing::warn!(repeats, $($arg)+);
+        }
+    }};
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

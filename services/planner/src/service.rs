@@ -135,7 +135,9 @@ pub async fn run(
         let start = Instant::now();
         let Some(rays) = scan_rays(&scan.msg) else {
             stats.malformed += 1;
-            tracing::warn!("malformed scan dropped (no sensor pose or non-finite angles)");
+            push_node::warn_every_second!(
+                "malformed scan dropped (no sensor pose or non-finite angles)"
+            );
             continue;
         };
         let current = state.get();
@@ -162,7 +164,7 @@ pub async fn run(
                 push_node::convert::corridor_to_msg(&field, seq.header(now_ns(), "world"), goal)
             }
             (Replan::NoPath { reason, error }, Some(goal)) => {
-                tracing::warn!(%error, reason, "no corridor");
+                push_node::warn_every_second!(%error, reason, "no corridor");
                 let header = seq.header(now_ns(), "world");
                 status_msg(header, msg::CorridorStatus::NoPath, error.to_string(), goal)
             }

@@ -432,6 +432,13 @@ impl Simulator {
         cmd: UnicycleCommand,
         mut record: Option<&mut Vec<Snapshot>>,
     ) -> Vec<SimEvent> {
+        // A non-finite command would turn every pose into NaN for good: it is a stop. (The
+        // service refuses such commands before they get here; the core holds on its own.)
+        let cmd = if cmd.v.is_finite() && cmd.omega.is_finite() {
+            cmd
+        } else {
+            UnicycleCommand::STOP
+        };
         let n = self.world.physics.substeps;
         let dt = self.world.physics.substep_dt();
         let t0 = self.time();

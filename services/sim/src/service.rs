@@ -198,7 +198,7 @@ fn refused_start(
 ) -> Option<msg::ResetReply> {
     let (robot, object) = start?;
     let error = sim.check_start(robot, object).err()?;
-    tracing::warn!(%error, "reset refused");
+    push_node::warn_every_second!(%error, "reset refused");
     Some(msg::ResetReply {
         header: Some(msg::Header {
             stamp_ns: 0,

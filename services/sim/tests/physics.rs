@@ -341,3 +341,47 @@ fn a_start_inside_an_obstacle_or_the_box_or_off_the_floor_is_refused() {
     assert!(sim.check_start(Pose2::new(1e300, 0.0, 0.0), o).is_err());
     assert!(sim.check_start(r, Pose2::new(0.0, f64::NAN, 0.0)).is_err());
 }
+
+/// Any value at all for a command or a pose coordinate.
+fn any_value() -> impl proptest::strategy::Strategy<Value = f64> {
+    use proptest::prelude::*;
+    prop_oneof![
+        8 => -2.0..2.0f64,
+        1 => proptest::num::f64::ANY,
+        1 => Just(f64::NAN),
+        1 => Just(f64::INFINITY),
+    ]
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+    /// Whatever start the reset check lets through and whatever commands arrive (NaN, ±inf,
+    /// 1e300), the simulated robot and box stay finite and the robot within its speed limits (a
+    /// non-finite command is a stop).
+    #[test]
+    fn the_simulator_stays_physical_whatever_it_is_sent(
+        start in (any_value(), any_value(), any_value(), any_value()),
+        commands in proptest::collection::vec((any_value(), any_value()), 1..60),
+    ) {
+        let world = WorldConfig::load(std::path::Path::new("obstacles-1")).unwrap();
+        let limits = world.robot.limits;
+        let mut sim = Simulator::new(world.clone(), 3);
+        let (r0, o0) = (world.start.robot, world.start.object);
+        let robot = Pose2::new(r0.x + start.0, r0.y + start.1, start.2);
+        let object = Pose2::new(o0.x + start.3, o0.y, o0.theta);
+        if sim.check_start(robot, object).is_ok() {
+            sim.reset(3, Some((robot, object)));
+        }
+        for (v, w) in commands {
+            sim.step(UnicycleCommand::new(v, w));
+            let s = sim.snapshot();
+            let values = [
+                s.robot.pose.x, s.robot.pose.y, s.robot.pose.theta, s.robot.v, s.robot.omega,
+                s.object.pose.x, s.object.pose.y, s.object.pose.theta,
+            ];
+            proptest::prop_assert!(values.iter().all(|x| x.is_finite()), "{:?}", s);
+            proptest::prop_assert!(s.robot.v <= limits.v_max + 1e-9 && s.robot.v >= limits.v_min - 1e-9, "v {}", s.robot.v);
+            proptest::prop_assert!(s.robot.omega.abs() <= limits.omega_max + 1e-9, "omega {}", s.robot.omega);
+        }
+    }
+}

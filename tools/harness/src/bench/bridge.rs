@@ -97,7 +97,7 @@ pub async fn run(base: &MeshArgs, commands: usize, kills: usize, out: &Path) -> 
         TypedPublisher::declare(&peer, keys::stream(&robot, Stream::CmdVel), Qos::Control).await?;
     let token = peer
         .liveliness()
-        .declare_token(keys::alive(&robot, "mppi"))
+        .declare_token(keys::alive_token(&robot, "mppi", &peer.zid().to_string()))
         .await
         .map_err(|e| anyhow::anyhow!("token: {e}"))?;
     tokio::time::sleep(Duration::from_millis(500)).await;
