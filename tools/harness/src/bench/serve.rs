@@ -204,6 +204,10 @@ fn failure_kind(e: &anyhow::Error) -> &'static str {
     let text = e.to_string();
     match e.downcast_ref::<push_node::NodeError>() {
         Some(push_node::NodeError::NoReply { .. }) => "late",
+        // Zenoh answers a query nobody replied to in time with an error reply "Timeout".
+        Some(push_node::NodeError::ReplyError { detail, .. }) if detail.contains("Timeout") => {
+            "late"
+        }
         _ if text.contains("busy") => "refused",
         _ if text.contains("expired") => "expired",
         _ => "other",
