@@ -263,7 +263,14 @@ impl BodyTracker {
     /// Advances the filter to time `t` (seconds, any epoch, increasing) and applies the pose `z`
     /// if the body was seen. Returns the estimate, or `None` while the body has never been seen.
     pub fn step(&mut self, t: f64, z: Option<Pose2>) -> Option<Estimate> {
-        let z = z.filter(|p| p.x.is_finite() && p.y.is_finite() && p.theta.is_finite());
+        // A pose off the physical envelope (non-finite, or farther than a kilometre: a camera
+        // glitch, a corrupt frame) is no measurement: such a value squared in the filter's
+        // covariance would overflow to infinity.
+        let z = z.filter(|p| {
+            push_models::envelope::Envelope::default()
+                .check_pose(["x", "y", "theta"], p.x, p.y, p.theta)
+                .is_ok()
+        });
         if !t.is_finite() {
             self.stats.out_of_order += 1;
             return self.estimate();
@@ -395,5 +402,42 @@ mod tests {
             "the filter restarts at the persistent pose: {}",
             e.x[0]
         );
+    }
+
+    fn any_coordinate() -> impl proptest::strategy::Strategy<Value = f64> {
+        use proptest::prelude::*;
+        prop_oneof![
+            12 => -3.0..3.0f64,
+            1 => proptest::num::f64::ANY,
+            1 => Just(f64::NAN),
+            1 => Just(1e300),
+        ]
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(128))]
+        /// Whatever poses arrive (jumps, absurd or non-finite values, dropouts, repeated or
+        /// backwards times), every estimate the tracker gives is finite, its covariance too.
+        #[test]
+        fn estimates_stay_finite_whatever_the_camera_sends(
+            frames in proptest::collection::vec(
+                (-0.01..0.05f64, proptest::option::weighted(0.8, (any_coordinate(), any_coordinate(), any_coordinate()))),
+                1..80,
+            ),
+        ) {
+            for cfg in [FilterConfig::default(), FilterConfig::robot()] {
+                let mut tracker = BodyTracker::new(cfg);
+                let mut t = 0.0;
+                for (dt, pose) in &frames {
+                    t += dt;
+                    let z = pose.map(|(x, y, th)| Pose2::new(x, y, th));
+                    if let Some(e) = tracker.step(t, z) {
+                        proptest::prop_assert!(e.x.iter().all(|v| v.is_finite()), "{:?}", e.x);
+                        proptest::prop_assert!(e.p.iter().all(|v| v.is_finite()));
+                        proptest::prop_assert!(e.age.is_finite());
+                    }
+                }
+            }
+        }
     }
 }
