@@ -455,3 +455,63 @@ fn the_turning_ahead_sums_the_heading_changes_of_the_path_ahead() {
     let empty = CorridorField::new(g, Vec::new(), 2.0);
     assert_eq!(empty.turning_ahead(1.0, 0.0, 1.0), 0.0);
 }
+
+fn any_value() -> impl proptest::strategy::Strategy<Value = f64> {
+    use proptest::prelude::*;
+    prop_oneof![
+        12 => -4.0..4.0f64,
+        1 => proptest::num::f64::ANY,
+        1 => Just(f64::NAN),
+        1 => Just(1e30),
+    ]
+}
+
+fn any_range() -> impl proptest::strategy::Strategy<Value = f32> {
+    use proptest::prelude::*;
+    prop_oneof![
+        12 => 0.0..12.0f32,
+        1 => proptest::num::f32::ANY,
+        1 => Just(f32::NAN),
+        1 => Just(f32::INFINITY),
+        1 => Just(-1.0f32),
+    ]
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(32))]
+    /// Whatever scans arrive (ranges NaN, infinite, negative or huge; a sensor anywhere) and
+    /// wherever robot, box and goal are said to be, the planner never panics, and a corridor it
+    /// plans has finite points with positive radii.
+    #[test]
+    fn the_planner_takes_any_scan_and_plans_only_finite_corridors(
+        scans in proptest::collection::vec(
+            (any_value(), any_value(), any_value(), proptest::collection::vec(any_range(), 0..90)),
+            1..4,
+        ),
+        where_ in (any_value(), any_value(), any_value(), any_value()),
+    ) {
+        let mut r = push_planner::Replanner::new(PlannerConfig::default(), push_planner::OnNoPath::Drop);
+        let (ox, oy, gx, gy) = where_;
+        for (sx, sy, heading, ranges) in &scans {
+            let rays = push_planner::occupancy::ScanRays {
+                origin: [*sx, *sy],
+                heading: *heading,
+                angle_min: -std::f64::consts::PI,
+                angle_increment: std::f64::consts::TAU / ranges.len().max(1) as f64,
+                range_min: 0.1,
+                range_max: 10.0,
+                ranges,
+            };
+            let footprint = OrientedRect { pose: Pose2::new(ox, oy, 0.0), half_x: 0.25, half_y: 0.25 };
+            let out = r.on_scan(&rays, &footprint, [ox - 0.6, oy], [ox, oy], Some([gx, gy]));
+            if let push_planner::Replan::Planned { field, .. } = out {
+                proptest::prop_assert!(!field.points.is_empty());
+                for p in &field.points {
+                    proptest::prop_assert!(p.x.is_finite() && p.y.is_finite() && p.heading.is_finite());
+                    proptest::prop_assert!(p.radius.is_finite() && p.radius > 0.0, "radius {}", p.radius);
+                }
+                proptest::prop_assert!(field.normalized.iter().all(|v| v.is_finite()));
+            }
+        }
+    }
+}
