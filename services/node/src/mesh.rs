@@ -159,11 +159,16 @@ pub struct Node {
     _token: zenoh::liveliness::LivelinessToken,
 }
 
+/// How long a service waits at start for the endpoints it connects to.
+pub const SERVICE_START_WAIT: Duration = Duration::from_secs(30);
+
 impl Node {
     /// Opens the session and declares `push/<robot>/alive/<service>/<zid>`.
     pub async fn start(mesh: &MeshArgs, service: &str) -> Result<Node, NodeError> {
         keys::check_name("service", service)?;
-        let session = mesh.open().await?;
+        // A service started before the router it connects to (or while that router restarts)
+        // waits for it instead of exiting.
+        let session = mesh.open_with_retry(SERVICE_START_WAIT).await?;
         let token = session
             .liveliness()
             .declare_token(keys::alive_token(

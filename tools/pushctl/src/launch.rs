@@ -25,8 +25,8 @@ pub struct LaunchArgs {
 pub struct LaunchFile {
     /// The mesh the services join.
     pub mesh: MeshSection,
-    /// The services, started in order.
-    #[serde(rename = "service")]
+    /// The services, started in order (none: the launcher is a bare router, e.g. the lab's).
+    #[serde(rename = "service", default)]
     pub services: Vec<ServiceSection>,
 }
 
@@ -61,9 +61,6 @@ pub fn load(path: &Path) -> Result<LaunchFile> {
         .with_context(|| format!("reading launch file {}", path.display()))?;
     let file: LaunchFile =
         toml::from_str(&text).with_context(|| format!("launch file {}", path.display()))?;
-    if file.services.is_empty() {
-        bail!("launch file {}: no [[service]]", path.display());
-    }
     for s in &file.services {
         if s.command.is_empty() {
             bail!(
