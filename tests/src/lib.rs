@@ -91,3 +91,24 @@ pub async fn client(robot: &str, ep: &str) -> Session {
         .await
         .unwrap_or_else(|e| panic!("joining {ep}: {e}"))
 }
+
+/// Polls a logger's recording (flushed every second) until the controller's episode ends in it
+/// (a goal-reached or timeout event), for at most `timeout` from `since`; whether it ended.
+pub fn wait_for_episode_end(
+    recording: &std::path::Path,
+    since: std::time::Instant,
+    timeout: Duration,
+) -> bool {
+    while since.elapsed() < timeout {
+        std::thread::sleep(Duration::from_secs(2));
+        let ended = push_harness::playback::info(recording).is_ok_and(|i| {
+            i.events
+                .iter()
+                .any(|e| e.kind == "EVENT_KIND_GOAL_REACHED" || e.kind == "EVENT_KIND_TIMEOUT")
+        });
+        if ended {
+            return true;
+        }
+    }
+    false
+}

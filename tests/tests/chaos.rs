@@ -8,7 +8,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use push_node::MeshArgs;
-use push_tests::{endpoint, Service};
+use push_tests::{endpoint, wait_for_episode_end, Service};
 use std::time::{Duration, Instant};
 
 const MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
@@ -96,15 +96,7 @@ fn the_push_survives_killed_services_and_a_router_restart() {
     at(20.0);
     router = Service::start(&router_args);
     // Until the episode ends in the second recording (flushed every second), at most 100 s.
-    let mut ended = false;
-    while !ended && start.elapsed() < Duration::from_secs(100) {
-        std::thread::sleep(Duration::from_secs(2));
-        ended = push_harness::playback::info(&second_log).is_ok_and(|i| {
-            i.events
-                .iter()
-                .any(|e| e.kind == "EVENT_KIND_GOAL_REACHED" || e.kind == "EVENT_KIND_TIMEOUT")
-        });
-    }
+    wait_for_episode_end(&second_log, start, Duration::from_secs(100));
     let after_restart = router_down.elapsed();
     let _ = logger.terminate(Duration::from_secs(5));
     drop((server, planner, router));

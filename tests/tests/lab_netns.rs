@@ -246,16 +246,7 @@ fn the_lab_set_up_on_three_machines_serves_the_cycles_remotely_and_reaches_the_g
     );
     children.insert(0, sim);
     // Until the controller's episode ends in the recording (flushed every second), at most 75 s.
-    let start = Instant::now();
-    let mut ended = false;
-    while !ended && start.elapsed() < Duration::from_secs(75) {
-        std::thread::sleep(Duration::from_secs(2));
-        ended = push_harness::playback::info(&recording).is_ok_and(|i| {
-            i.events
-                .iter()
-                .any(|e| e.kind == "EVENT_KIND_GOAL_REACHED" || e.kind == "EVENT_KIND_TIMEOUT")
-        });
-    }
+    push_tests::wait_for_episode_end(&recording, Instant::now(), Duration::from_secs(75));
     // The robot first, the logger last (it records everything and closes the file).
     for c in children.iter_mut() {
         stop(c);

@@ -245,7 +245,6 @@ impl<T> Admission<T> {
         }
         self.stats.expired += expired.len() as u64;
         self.queued_sample_steps -= expired.iter().map(|p| p.sample_steps).sum::<u64>();
-        self.clients.retain(|c| !c.pending.is_empty());
         self.clients.sort_by_key(|c| c.ticket);
         let mut serve = Vec::new();
         let mut steps = 0;

@@ -107,7 +107,8 @@ impl AliveWatch {
 
     /// Some session runs the service now.
     pub fn alive(&self) -> bool {
-        !self.sessions().is_empty()
+        let set = self.sessions.lock().unwrap_or_else(|p| p.into_inner());
+        !set.is_empty()
     }
 
     /// The sessions (`<robot>/<zid>`) that run it now.

@@ -53,7 +53,8 @@ impl Qos {
 /// sender says: the secure mesh's authentication is what makes it trustworthy.
 pub struct TypedPublisher<M> {
     inner: zenoh::pubsub::Publisher<'static>,
-    source: Vec<u8>,
+    /// The session's id, refcounted: each put clones a pointer, not the bytes.
+    source: zenoh::bytes::ZBytes,
     _m: PhantomData<fn(M)>,
 }
 
@@ -84,7 +85,7 @@ impl<M: prost::Message + Named> TypedPublisher<M> {
             .map_err(zerr("declare publisher"))?;
         Ok(TypedPublisher {
             inner,
-            source: session.zid().to_string().into_bytes(),
+            source: zenoh::bytes::ZBytes::from(session.zid().to_string()),
             _m: PhantomData,
         })
     }

@@ -263,13 +263,14 @@ pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
 /// offset). [`read_recording`] keeps what is readable instead.
 pub fn read_messages(path: &Path) -> Result<Vec<RecordedMessage>, RecordError> {
     let rec = read_recording(path)?;
-    match rec.problems().first() {
+    let problems = rec.problems();
+    match problems.first() {
         None => Ok(rec.messages),
         Some(first) => Err(RecordError::Mcap {
             path: path.display().to_string(),
             detail: format!(
                 "damaged ({} problems; first {first}); `pushctl log recover` keeps what is readable",
-                rec.problems().len()
+                problems.len()
             ),
         }),
     }
