@@ -3,8 +3,8 @@
 //! features and targets (Eq 3.7, 3.9–3.12), and the split by trajectory.
 
 use crate::frames::{
-    object_delta_in_object_frame, object_velocity_in_object_frame, robot_in_object_frame,
-    world_vector_to_object, ObjectDelta,
+    object_delta_in_object_frame, object_velocity_in_object_frame_with, robot_in_object_frame_with,
+    Heading, ObjectDelta,
 };
 use crate::types::{wrap_angle, ObjectState, RobotState, UnicycleCommand};
 use nalgebra::Vector2;
@@ -178,13 +178,30 @@ pub fn input_features(
     object: &ObjectState,
     command: &UnicycleCommand,
 ) -> [f32; INPUT_DIM] {
-    let r = robot_in_object_frame(robot, object);
-    let (ovx, ovy, oomega) = object_velocity_in_object_frame(object);
-    let heading = robot.pose.theta;
-    let cmd = world_vector_to_object(
-        Vector2::new(command.v * heading.cos(), command.v * heading.sin()),
-        object.pose.theta,
-    );
+    input_features_with(
+        robot,
+        object,
+        command,
+        Heading::of(robot.pose.theta),
+        Heading::of(object.pose.theta),
+    )
+}
+
+/// [`input_features`] with the robot's and the object's headings already at hand (the rollout
+/// computes each once per step and shares it with the world update); the same values to the bit.
+pub fn input_features_with(
+    robot: &RobotState,
+    object: &ObjectState,
+    command: &UnicycleCommand,
+    robot_heading: Heading,
+    object_heading: Heading,
+) -> [f32; INPUT_DIM] {
+    let r = robot_in_object_frame_with(robot, object, robot_heading, object_heading);
+    let (ovx, ovy, oomega) = object_velocity_in_object_frame_with(object, object_heading);
+    let cmd = object_heading.world_to_frame(Vector2::new(
+        command.v * robot_heading.cos,
+        command.v * robot_heading.sin,
+    ));
     [
         r.x as f32,
         r.y as f32,

@@ -4,16 +4,45 @@
 use crate::types::{wrap_angle, ObjectState, RobotState};
 use nalgebra::Vector2;
 
+/// The sine and cosine of a heading, computed once and shared by every rotation by it (a
+/// rollout step rotates by the object's heading seven times: features, Eq 3.10–3.12, and the
+/// world update, Eq 3.14).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Heading {
+    /// sin θ
+    pub sin: f64,
+    /// cos θ
+    pub cos: f64,
+}
+
+impl Heading {
+    /// The heading θ's sine and cosine.
+    pub fn of(theta: f64) -> Heading {
+        let (sin, cos) = theta.sin_cos();
+        Heading { sin, cos }
+    }
+
+    /// A world-frame vector in the frame of this heading (rows of Eq 3.10–3.12).
+    pub fn world_to_frame(&self, v: Vector2<f64>) -> Vector2<f64> {
+        let (s, c) = (self.sin, self.cos);
+        Vector2::new(v.x * c + v.y * s, -v.x * s + v.y * c)
+    }
+
+    /// A vector in the frame of this heading in the world frame (rows of Eq 3.14).
+    pub fn frame_to_world(&self, v: Vector2<f64>) -> Vector2<f64> {
+        let (s, c) = (self.sin, self.cos);
+        Vector2::new(v.x * c - v.y * s, v.x * s + v.y * c)
+    }
+}
+
 /// Rotates a world-frame vector into the object frame of heading `theta_o` (rows of Eq 3.10–3.12).
 pub fn world_vector_to_object(v: Vector2<f64>, theta_o: f64) -> Vector2<f64> {
-    let (s, c) = theta_o.sin_cos();
-    Vector2::new(v.x * c + v.y * s, -v.x * s + v.y * c)
+    Heading::of(theta_o).world_to_frame(v)
 }
 
 /// Rotates an object-frame vector into the world frame (rows of Eq 3.14).
 pub fn object_vector_to_world(v: Vector2<f64>, theta_o: f64) -> Vector2<f64> {
-    let (s, c) = theta_o.sin_cos();
-    Vector2::new(v.x * c - v.y * s, v.x * s + v.y * c)
+    Heading::of(theta_o).frame_to_world(v)
 }
 
 /// The robot state in the object frame, Eq 3.10: position, relative angle, velocity, relative yaw rate.
@@ -35,9 +64,27 @@ pub struct RobotInObjectFrame {
 
 /// Eq 3.10: the robot's state expressed in the object frame.
 pub fn robot_in_object_frame(robot: &RobotState, object: &ObjectState) -> RobotInObjectFrame {
+    robot_in_object_frame_with(
+        robot,
+        object,
+        Heading::of(robot.pose.theta),
+        Heading::of(object.pose.theta),
+    )
+}
+
+/// [`robot_in_object_frame`] with the robot's and the object's headings already at hand.
+pub fn robot_in_object_frame_with(
+    robot: &RobotState,
+    object: &ObjectState,
+    robot_heading: Heading,
+    object_heading: Heading,
+) -> RobotInObjectFrame {
     let th = object.pose.theta;
-    let p = world_vector_to_object(robot.pose.position() - object.pose.position(), th);
-    let v = world_vector_to_object(robot.world_velocity(), th);
+    let p = object_heading.world_to_frame(robot.pose.position() - object.pose.position());
+    let v = object_heading.world_to_frame(Vector2::new(
+        robot.v * robot_heading.cos,
+        robot.v * robot_heading.sin,
+    ));
     RobotInObjectFrame {
         x: p.x,
         y: p.y,
@@ -50,7 +97,15 @@ pub fn robot_in_object_frame(robot: &RobotState, object: &ObjectState) -> RobotI
 
 /// Eq 3.11: the object's velocities in its own frame (ᴼẋ_o, ᴼẏ_o, ω_o).
 pub fn object_velocity_in_object_frame(object: &ObjectState) -> (f64, f64, f64) {
-    let v = world_vector_to_object(Vector2::new(object.vx, object.vy), object.pose.theta);
+    object_velocity_in_object_frame_with(object, Heading::of(object.pose.theta))
+}
+
+/// [`object_velocity_in_object_frame`] with the object's heading already at hand.
+pub fn object_velocity_in_object_frame_with(
+    object: &ObjectState,
+    heading: Heading,
+) -> (f64, f64, f64) {
+    let v = heading.world_to_frame(Vector2::new(object.vx, object.vy));
     (v.x, v.y, object.omega)
 }
 
@@ -73,8 +128,13 @@ pub struct ObjectDelta {
 
 /// Eq 3.14: an object-frame state difference rotated into the world frame by θ_o,t.
 pub fn object_delta_to_world(d: &ObjectDelta, theta_o: f64) -> ObjectDelta {
-    let p = object_vector_to_world(Vector2::new(d.dx, d.dy), theta_o);
-    let v = object_vector_to_world(Vector2::new(d.dvx, d.dvy), theta_o);
+    object_delta_to_world_with(d, Heading::of(theta_o))
+}
+
+/// [`object_delta_to_world`] with the object's heading θ_o,t already at hand.
+pub fn object_delta_to_world_with(d: &ObjectDelta, heading: Heading) -> ObjectDelta {
+    let p = heading.frame_to_world(Vector2::new(d.dx, d.dy));
+    let v = heading.frame_to_world(Vector2::new(d.dvx, d.dvy));
     ObjectDelta {
         dx: p.x,
         dy: p.y,

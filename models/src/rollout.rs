@@ -3,8 +3,8 @@
 //! and limits), the object with the ensemble mean (Eq 3.13–3.15), the variance of each step's
 //! prediction is reported beside it. The model server and in-process controllers call the same code.
 
-use crate::dataset::{delta_from_output, input_features, INPUT_DIM, OUTPUT_DIM};
-use crate::frames::{apply_world_delta, object_delta_to_world};
+use crate::dataset::{delta_from_output, input_features_with, INPUT_DIM, OUTPUT_DIM};
+use crate::frames::{apply_world_delta, object_delta_to_world_with, Heading};
 use crate::inference::{Predictor, PredictorScratch};
 use crate::kinematics::{step_robots_period, RobotLimits};
 use crate::types::{ObjectState, RobotState, UnicycleCommand};
@@ -69,30 +69,36 @@ fn rollout_chunk(
     let (mut mean, mut var) = (Vec::new(), Vec::new());
     let mut buf = PredictorScratch::default();
     let mut commands = vec![UnicycleCommand::STOP; k];
+    // The object's heading at the step's start: the features rotate by it, and so do the world
+    // update and the variance after the prediction (one sine and cosine a sample-step, not seven).
+    let mut headings = vec![Heading::of(0.0); k];
     for t in 0..t_len {
         for i in 0..k {
             let c = &controls[(i * t_len + t) * 2..(i * t_len + t) * 2 + 2];
             commands[i] = spec
                 .limits
                 .clamp_command(UnicycleCommand::new(c[0] as f64, c[1] as f64));
-            inputs[i * INPUT_DIM..(i + 1) * INPUT_DIM].copy_from_slice(&input_features(
+            headings[i] = Heading::of(objects[i].pose.theta);
+            inputs[i * INPUT_DIM..(i + 1) * INPUT_DIM].copy_from_slice(&input_features_with(
                 &robots[i],
                 &objects[i],
                 &commands[i],
+                Heading::of(robots[i].pose.theta),
+                headings[i],
             ));
         }
         predictor.predict_batch(&inputs, k, VAR_DIMS, &mut buf, &mut mean, &mut var);
         step_robots_period(&mut robots, &commands, &spec.limits, spec.dt, spec.substeps);
         for i in 0..k {
-            let th = objects[i].pose.theta;
-            let d = object_delta_to_world(
+            let h = headings[i];
+            let d = object_delta_to_world_with(
                 &delta_from_output(&mean[i * OUTPUT_DIM..(i + 1) * OUTPUT_DIM]),
-                th,
+                h,
             );
             objects[i] = apply_world_delta(&objects[i], &d);
             let o = (i * t_len + t) * 3;
             let v = &var[i * VAR_DIMS..];
-            let (s, c2) = th.sin_cos();
+            let (s, c2) = (h.sin, h.cos);
             out.object_mean[o] = objects[i].pose.x as f32;
             out.object_mean[o + 1] = objects[i].pose.y as f32;
             out.object_mean[o + 2] = objects[i].pose.theta as f32;

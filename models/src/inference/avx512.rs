@@ -482,29 +482,45 @@ impl Combine {
     fn rows(&self, outs: &[Vec<f32>], n: usize, vd: usize, mean: &mut [f32], variance: &mut [f32]) {
         let d = OUTPUT_DIM;
         let mm = outs.len() as f32;
+        // The means: one 16-lane vector per row (the output layer's padded width).
         for i in 0..n {
             let mut sum = [0.0f32; LANES];
-            let mut sum_sq = [0.0f32; LANES];
-            for (o, (lo, hi)) in outs.iter().zip(&self.bounds) {
+            for o in outs {
                 let row = &o[i * LANES..(i + 1) * LANES];
-                let mut m = [0.0f32; LANES];
                 for l in 0..LANES {
-                    m[l] = row[l] * self.scale[l] + self.shift[l];
-                    sum[l] += m[l];
-                }
-                // The mean of output j beside its log-variance (lane d + j).
-                let mut m_at = [0.0f32; LANES];
-                m_at[d..2 * d].copy_from_slice(&m[..d]);
-                for l in 0..LANES {
-                    let lv = super::soft_bound_logvar_f32(row[l], lo[l], hi[l]);
-                    sum_sq[l] += super::exp_f32(lv) * self.scale_sq[l] + m_at[l] * m_at[l];
+                    sum[l] += row[l] * self.scale[l] + self.shift[l];
                 }
             }
             for j in 0..d {
-                let m = sum[j] / mm;
-                mean[i * d + j] = m;
-                if j < vd {
-                    variance[i * vd + j] = (sum_sq[d + j] / mm - m * m).max(0.0);
+                mean[i * d + j] = sum[j] / mm;
+            }
+        }
+        // The variances of the first `vd` outputs, 16 rows at a time in one vector per output:
+        // the soft bounds and the exponential (the costly part) run on the lanes that are
+        // used, not on all 16 of a row (the rollout asks for 3 of the 6 variances). The same
+        // operations in the same order per value as a row at a time, so the same bits.
+        const BLOCK: usize = LANES;
+        for i0 in (0..n).step_by(BLOCK) {
+            let here = (n - i0).min(BLOCK);
+            for j in 0..vd {
+                let (scale, shift, scale_sq) = (self.scale[j], self.shift[j], self.scale_sq[d + j]);
+                let mut sum_sq = [0.0f32; BLOCK];
+                for (o, (lo, hi)) in outs.iter().zip(&self.bounds) {
+                    let (mut raw, mut mu) = ([0.0f32; BLOCK], [0.0f32; BLOCK]);
+                    for r in 0..here {
+                        let row = &o[(i0 + r) * LANES..(i0 + r + 1) * LANES];
+                        raw[r] = row[d + j];
+                        mu[r] = row[j] * scale + shift;
+                    }
+                    let (lo, hi) = (lo[d + j], hi[d + j]);
+                    for r in 0..BLOCK {
+                        let lv = super::soft_bound_logvar_f32(raw[r], lo, hi);
+                        sum_sq[r] += super::exp_f32(lv) * scale_sq + mu[r] * mu[r];
+                    }
+                }
+                for r in 0..here {
+                    let m = mean[(i0 + r) * d + j];
+                    variance[(i0 + r) * vd + j] = (sum_sq[r] / mm - m * m).max(0.0);
                 }
             }
         }
