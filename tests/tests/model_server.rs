@@ -262,6 +262,7 @@ async fn scored_remotely_equals_scored_in_process(
             goal: Some(goal),
             corridor: (1, Some(corridor)),
             server_alive: true,
+            planner_alive: false,
         }) {
             CycleStep::Rollout(job) => job,
             other => panic!("expected a rollout, got {other:?}"),

@@ -199,6 +199,10 @@ pub struct LoopInputs {
     /// A model server's liveliness token is on the mesh (without one the cycle does not wait
     /// for a reply that cannot come).
     pub server_alive: bool,
+    /// This robot's planner is on the mesh: the robot pushes only once the planner's corridor
+    /// for the goal has come (among obstacles, a push started in open-space mode before the first
+    /// corridor drives where the corridor would not have gone).
+    pub planner_alive: bool,
 }
 
 /// What the core asks the driver to do this cycle.
@@ -562,6 +566,13 @@ impl ControlLoop {
         if self.blocked {
             return CycleStep::Stop { event: None };
         }
+        if inputs.planner_alive && self.corridor_fingerprint.is_none() {
+            push_node::warn_every_second!(
+                goal = ?goal,
+                "the planner is on the mesh: waiting for its corridor to this goal"
+            );
+            return CycleStep::Stop { event: None };
+        }
         self.scoring.track(self.corridor_fingerprint, goal);
         self.mppi.set_samples(self.budget.samples());
         self.mppi.sample(&object);
@@ -779,6 +790,7 @@ pub async fn run(
     .await?;
     // Any model server on the mesh (one may serve several robots' controllers).
     let server = push_node::AliveWatch::declare(node.session(), "*", "model-server").await?;
+    let planner = push_node::AliveWatch::declare(node.session(), node.robot(), "planner").await?;
     let cmd_pub: TypedPublisher<msg::VelocityCommand> =
         TypedPublisher::declare(node.session(), node.key(Stream::CmdVel), Qos::Control).await?;
     let diag_pub: TypedPublisher<msg::ControllerDiagnostics> =
@@ -813,6 +825,7 @@ pub async fn run(
             goal: goals.get(),
             corridor: corridors.versioned(),
             server_alive: server.alive(),
+            planner_alive: planner.alive(),
         };
         let job = match core.begin(inputs) {
             CycleStep::Idle => continue,
@@ -965,6 +978,7 @@ mod tests {
             goal,
             corridor: (0, None),
             server_alive: true,
+            planner_alive: false,
         }
     }
 
@@ -1065,6 +1079,59 @@ mod tests {
         let mut i = inputs(2 * S, Some(state(0.0, 0.1, 2 * S, 0)), Some([4.0, 0.0]));
         i.corridor = (1, corridor_update(&no_path([3.0, 0.0])));
         assert!(matches!(core.begin(i), CycleStep::Rollout(_)));
+    }
+
+    #[test]
+    fn with_a_planner_on_the_mesh_the_robot_waits_for_the_corridor_to_its_goal() {
+        let g = push_models::grid::GridGeometry {
+            resolution: 0.05,
+            width: 120,
+            height: 80,
+            origin: [-1.0, -2.0],
+        };
+        let mut points = push_models::corridor::resample_path(&[[0.0, 0.0], [4.0, 0.0]], 0.1);
+        points.iter_mut().for_each(|p| p.radius = 1.0);
+        let field = CorridorField::new(g, points, 1.0);
+        let planned_for = |goal: [f64; 2]| {
+            corridor_update(&push_node::convert::corridor_to_msg(
+                &field,
+                msg::Header::default(),
+                goal,
+            ))
+        };
+        assert!(planned_for([3.0, 0.0]).is_some_and(|u| u.field.is_some()));
+        let mut core = ControlLoop::new(&config(false));
+        let cycle = |core: &mut ControlLoop, n: u64, corridor, planner_alive| {
+            let mut i = inputs(
+                n * S,
+                Some(state(0.0, 0.01 * n as f64, n * S, 0)),
+                Some([3.0, 0.0]),
+            );
+            i.corridor = corridor;
+            i.planner_alive = planner_alive;
+            core.begin(i)
+        };
+        // The planner is alive but has not answered: stand still.
+        assert!(matches!(
+            cycle(&mut core, 1, (0, None), true),
+            CycleStep::Stop { event: None }
+        ));
+        // Its corridor is for another goal: still waiting.
+        assert!(matches!(
+            cycle(&mut core, 2, (1, planned_for([5.0, 1.0])), true),
+            CycleStep::Stop { event: None }
+        ));
+        // The corridor to this goal: push.
+        assert!(matches!(
+            cycle(&mut core, 3, (2, planned_for([3.0, 0.0])), true),
+            CycleStep::Rollout(_)
+        ));
+        // Without a planner (open space) nothing is waited for.
+        let mut open = ControlLoop::new(&config(false));
+        assert!(matches!(
+            cycle(&mut open, 4, (0, None), false),
+            CycleStep::Rollout(_)
+        ));
     }
 
     #[test]

@@ -2,12 +2,16 @@
 //! ticks and arriving commands; tests feed them a scripted timeline).
 //!
 //! - Lockstep: one control step per command, as fast as compute allows.
-//! - Real time: 120 Hz ticks (one per substep); at each control-step boundary the latest command
-//!   is latched and the whole step is computed, then its substep states are released one per tick.
+//! - Real time: 120 Hz ticks, one substep each, under the latest command: a command takes effect
+//!   from the tick after it arrives, as on the real base, which does not wait for a control-step
+//!   boundary. Every `substeps` ticks close a control step (its events, and the LiDAR when due).
 //!   A command older than `command_timeout` stops the robot, as the real base does.
 //!
-//! Both call [`Simulator::step`] with the same commands at the same boundaries, so a fixed seed
-//! and command sequence give the same trajectory under either clock.
+//! A command sequence whose commands arrive at the control-step boundaries gives the same
+//! trajectory under either clock, to the bit, for a fixed seed. (Before, the real-time clock
+//! latched the latest command at each boundary: a controller out of phase with the simulator
+//! then saw its command applied one or two periods late, and skipped now and then; 3 of 6 runs
+//! of Table 5.3 in real time lost the box.)
 
 use crate::physics::{SimEvent, Simulator, Snapshot};
 use push_models::UnicycleCommand;
@@ -60,7 +64,7 @@ pub struct Tick {
     pub snapshot: Snapshot,
     /// Set on the tick that completes a control step: that step's events.
     pub step_events: Option<Vec<SimEvent>>,
-    /// Whether this tick started a control step (and latched a command).
+    /// Whether this tick started a control step.
     pub starts_step: bool,
     /// On a tick that starts a step: whether the latched command had gone stale.
     pub stale_command: bool,
@@ -73,9 +77,8 @@ pub struct RealtimeDriver {
     sim: Simulator,
     latch: CommandLatch,
     ticks: u64,
-    pending: Vec<Snapshot>,
-    next: usize,
-    events: Vec<SimEvent>,
+    /// Substeps of the current control step done.
+    in_step: u32,
 }
 
 impl RealtimeDriver {
@@ -86,9 +89,7 @@ impl RealtimeDriver {
             sim,
             latch: CommandLatch::new(timeout),
             ticks: 0,
-            pending: Vec::new(),
-            next: 0,
-            events: Vec::new(),
+            in_step: 0,
         }
     }
 
@@ -103,7 +104,7 @@ impl RealtimeDriver {
         self.latch.receive(cmd, now);
     }
 
-    /// The simulator (its state is at the end of the step being released).
+    /// The simulator (its state is that of the last tick).
     pub fn sim(&self) -> &Simulator {
         &self.sim
     }
@@ -113,31 +114,26 @@ impl RealtimeDriver {
         &mut self.sim
     }
 
-    /// Starts a new episode (see [`Simulator::reset`]); pending substeps are discarded.
+    /// Starts a new episode (see [`Simulator::reset`]); a control step under way is dropped.
     pub fn reset(&mut self, seed: u64, start: Option<(push_models::Pose2, push_models::Pose2)>) {
         self.sim.reset(seed, start);
         self.ticks = 0;
-        self.pending.clear();
-        self.next = 0;
+        self.in_step = 0;
         self.latch = CommandLatch::new(self.sim.world().physics.command_timeout);
     }
 
-    /// Advances one substep of wall-clock time.
+    /// Advances one substep of wall-clock time under the latest command.
     pub fn tick(&mut self) -> Tick {
-        let mut stale_command = false;
-        let starts_step = self.next >= self.pending.len();
-        if starts_step {
-            let (cmd, stale) = self.latch.command_at(self.released_time());
-            stale_command = stale;
-            self.pending.clear();
-            self.next = 0;
-            self.events = self.sim.step_recording(cmd, &mut self.pending);
-        }
-        let snapshot = self.pending[self.next];
-        self.next += 1;
+        let starts_step = self.in_step == 0;
+        let (cmd, stale) = self.latch.command_at(self.released_time());
+        let snapshot = self.sim.advance_substep(cmd, self.in_step);
+        self.in_step += 1;
         self.ticks += 1;
-        let step_events =
-            (self.next == self.pending.len()).then(|| std::mem::take(&mut self.events));
+        let step_events = (self.in_step >= self.sim.world().physics.substeps).then(|| {
+            self.in_step = 0;
+            self.sim.end_step()
+        });
+        let stale_command = starts_step && stale;
         Tick {
             snapshot,
             step_events,

@@ -158,6 +158,16 @@ pub struct Simulator {
     noise_rng: Pcg64Mcg,
 }
 
+/// A non-finite command would turn every pose into NaN for good: it is a stop. (The service
+/// refuses such commands before they get here; the core holds on its own.)
+fn finite_or_stop(cmd: UnicycleCommand) -> UnicycleCommand {
+    if cmd.v.is_finite() && cmd.omega.is_finite() {
+        cmd
+    } else {
+        UnicycleCommand::STOP
+    }
+}
+
 impl Simulator {
     /// A simulator for `world`, episode parameters drawn from `seed`, at the world's start poses.
     pub fn new(world: WorldConfig, seed: u64) -> Self {
@@ -432,13 +442,7 @@ impl Simulator {
         cmd: UnicycleCommand,
         mut record: Option<&mut Vec<Snapshot>>,
     ) -> Vec<SimEvent> {
-        // A non-finite command would turn every pose into NaN for good: it is a stop. (The
-        // service refuses such commands before they get here; the core holds on its own.)
-        let cmd = if cmd.v.is_finite() && cmd.omega.is_finite() {
-            cmd
-        } else {
-            UnicycleCommand::STOP
-        };
+        let cmd = finite_or_stop(cmd);
         let n = self.world.physics.substeps;
         let dt = self.world.physics.substep_dt();
         let t0 = self.time();
@@ -452,6 +456,28 @@ impl Simulator {
                 });
             }
         }
+        self.end_step()
+    }
+
+    /// Advances substep `i` (0-based) of the current control step under `cmd` and returns the
+    /// state after it. This is the real-time clock's way: a command takes effect from the
+    /// substep after it arrives, as on the base, not only at the next control step. After the
+    /// world's `substeps` calls, [`end_step`](Self::end_step) closes the control step. Calling
+    /// it with one command for every substep is [`step`](Self::step), to the bit.
+    pub fn advance_substep(&mut self, cmd: UnicycleCommand, i: u32) -> Snapshot {
+        let dt = self.world.physics.substep_dt();
+        let t0 = self.time();
+        self.substep(finite_or_stop(cmd), dt);
+        let status = self.classify(&self.contact);
+        Snapshot {
+            status,
+            ..self.snapshot_at(t0 + (i + 1) as f64 * dt)
+        }
+    }
+
+    /// Closes a control step after its substeps: the step count, contact made or lost, and
+    /// collisions begun during it.
+    pub fn end_step(&mut self) -> Vec<SimEvent> {
         self.step_index += 1;
         let mut events = Vec::new();
         let status = self.classify(&self.contact);

@@ -241,6 +241,44 @@ fn lockstep_and_real_time_give_the_same_trajectory() {
 }
 
 #[test]
+fn in_real_time_a_command_takes_effect_from_the_tick_after_it_arrives() {
+    // As on the base: a command that arrives in the middle of a control step acts from the next
+    // substep, not from the next step.
+    let world = nominal();
+    let n = world.physics.substeps as usize;
+    let mut driver = RealtimeDriver::new(Simulator::new(world, 0));
+    driver.receive(UnicycleCommand::new(0.3, 0.0));
+    for _ in 0..(n * 3) {
+        driver.tick();
+    }
+    let cruising = driver.sim().snapshot().robot.v;
+    assert!(cruising > 0.15, "{cruising}");
+    // Five ticks into a step, the stop arrives: the very next tick decelerates, although the
+    // step is not over.
+    for _ in 0..5 {
+        driver.tick();
+    }
+    let before = driver.tick().snapshot.robot.v;
+    driver.receive(UnicycleCommand::STOP);
+    let t = driver.tick();
+    assert!(!t.starts_step && t.step_events.is_none());
+    assert!(
+        t.snapshot.robot.v < before,
+        "{} -> {}",
+        before,
+        t.snapshot.robot.v
+    );
+    // The step still closes after its substeps, with its events.
+    let mut closed = 0;
+    for _ in 0..n {
+        if driver.tick().step_events.is_some() {
+            closed += 1;
+        }
+    }
+    assert_eq!(closed, 1);
+}
+
+#[test]
 fn a_stale_command_stops_the_robot() {
     let world = nominal();
     let timeout = world.physics.command_timeout;
