@@ -58,10 +58,17 @@ pub async fn shutdown_signal() {
     }
 }
 
-/// Installs the tracing subscriber (RUST_LOG, default `info`), logging to stderr.
+/// The log filter without `RUST_LOG`: our services at info, Zenoh at warn, but Zenoh's router
+/// at error for queries whose reply came late: the controller counts and reports its late replies
+/// itself (fallbacks, rate-limited), and the router's line per late query would bury the rest.
+pub const DEFAULT_LOG_FILTER: &str =
+    "info,zenoh=warn,zenoh::net::routing::dispatcher::queries=error";
+
+/// Installs the tracing subscriber (`RUST_LOG`, default [`DEFAULT_LOG_FILTER`]), logging to
+/// stderr.
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG_FILTER));
     // Colour only on a terminal: a log written to a file or a pipe stays plain text.
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)

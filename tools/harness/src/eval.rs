@@ -4,6 +4,7 @@
 //! services instead (`eval_mesh.rs`).
 
 use crate::clutter::EpisodePlanner;
+use crate::cycles::CycleStats;
 use crate::plot::{trajectory_plot, TrajectoryPlot};
 use anyhow::{bail, Context, Result};
 use push_controller::controller::{Controller, MppiController};
@@ -131,6 +132,12 @@ pub struct EvalArgs {
     /// MPPI service) instead of in-process; one run at a time, at the controller's 10 Hz.
     #[arg(long)]
     pub mesh: bool,
+    /// Run every MPPI episode in real time, as on the robot: each service its own process (the
+    /// simulator on its real-time clock, the model server, the controller with its deadline, the
+    /// planner among obstacles), one run at a time. The same episodes also run in lockstep
+    /// in-process, and results.md sets the two side by side.
+    #[arg(long, conflicts_with = "mesh")]
+    pub realtime: bool,
     /// Precision of the network's products: f32, or bf16 where the CPU has AVX512-BF16.
     #[arg(long, default_value = "f32")]
     pub precision: Precision,
@@ -181,7 +188,10 @@ pub struct RunRecord {
     costs: Vec<(f64, Vec<f64>)>,
     /// The first corridor's circles (x, y, r), for the plot.
     #[serde(skip)]
-    corridor: Vec<[f64; 3]>,
+    pub(crate) corridor: Vec<[f64; 3]>,
+    /// The controller's control cycles, in a real-time run (`--realtime`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cycles: Option<CycleStats>,
 }
 
 /// Mean and standard deviation.
@@ -230,6 +240,9 @@ pub struct Aggregate {
 #[derive(Debug, Serialize)]
 struct Results {
     suite: String,
+    /// How the episodes ran: "lockstep" (in-process), "mesh" (services in lockstep) or
+    /// "realtime" (services as processes on the real-time clock).
+    mode: &'static str,
     threshold_m: f64,
     thresholds_m: Vec<f64>,
     world: String,
@@ -242,6 +255,9 @@ struct Results {
     /// The Krivic et al. settings.
     krivic: Option<KrivicConfig>,
     results: Vec<Aggregate>,
+    /// With `--realtime`: the same episodes in lockstep, in-process, per goal.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    lockstep: Option<Vec<Aggregate>>,
     runs: Vec<RunRecord>,
 }
 
@@ -421,6 +437,7 @@ pub(crate) fn finish(
         commands,
         costs: Vec::new(),
         corridor: Vec::new(),
+        cycles: None,
     }
 }
 
@@ -554,37 +571,18 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 .flat_map(move |g| (0..suite.runs).map(move |r| (m.clone(), g, r)))
         })
         .collect();
-    let bar = crate::progress::bar(jobs.len() as u64, "episodes");
-    if args.mesh {
+    if args.mesh || args.realtime {
         if let Some(m) = args.methods.iter().find(|m| *m != "mppi") {
-            bail!("--mesh drives the MPPI service only, not {m:?}");
-        }
-        if worlds.iter().any(|w| !w.obstacles.is_empty()) {
-            bail!("--mesh runs obstacle-free suites only (the planner service is not in its mesh)");
+            bail!("--mesh and --realtime drive the MPPI service only, not {m:?}");
         }
     }
-    let runs: Vec<RunRecord> = if args.mesh {
-        let predictor = predictor.as_ref().context("no model loaded")?;
-        let mut runs = Vec::new();
-        for (_, gi, r) in &jobs {
-            let g = &suite.goals[*gi];
-            let rec = tokio::task::block_in_place(|| {
-                tokio::runtime::Handle::current().block_on(crate::eval_mesh::run_episode_mesh(
-                    &worlds[*gi],
-                    &suite,
-                    *g,
-                    *r,
-                    base,
-                    predictor,
-                ))
-            })
-            .with_context(|| format!("run {r} to ({}, {}) over the mesh", g[0], g[1]))?;
-            bar.inc(1);
-            runs.push(rec);
-        }
-        runs
-    } else {
-        jobs.par_iter()
+    if args.mesh && worlds.iter().any(|w| !w.obstacles.is_empty()) {
+        bail!("--mesh runs obstacle-free suites only (the planner service is not in its mesh)");
+    }
+    let in_process = |jobs: &[(String, usize, usize)], label: &'static str| -> Vec<RunRecord> {
+        let bar = crate::progress::bar(jobs.len() as u64, label);
+        let runs = jobs
+            .par_iter()
             .map(|(m, gi, r)| {
                 let seed = suite.seed + *r as u64;
                 let (world, g) = (&worlds[*gi], suite.goals[*gi]);
@@ -618,9 +616,42 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 bar.inc(1);
                 rec
             })
-            .collect()
+            .collect();
+        bar.finish_and_clear();
+        runs
     };
-    bar.finish_and_clear();
+    let (mode, runs, lockstep_runs) = if args.mesh {
+        let predictor = predictor.as_ref().context("no model loaded")?;
+        let bar = crate::progress::bar(jobs.len() as u64, "episodes over the mesh");
+        let mut runs = Vec::new();
+        for (_, gi, r) in &jobs {
+            let g = &suite.goals[*gi];
+            let rec = tokio::task::block_in_place(|| {
+                tokio::runtime::Handle::current().block_on(crate::eval_mesh::run_episode_mesh(
+                    &worlds[*gi],
+                    &suite,
+                    *g,
+                    *r,
+                    base,
+                    predictor,
+                ))
+            })
+            .with_context(|| format!("run {r} to ({}, {}) over the mesh", g[0], g[1]))?;
+            bar.inc(1);
+            runs.push(rec);
+        }
+        bar.finish_and_clear();
+        ("mesh", runs, None)
+    } else if args.realtime {
+        let runs = realtime_runs(args, &suite, &worlds, &jobs, &base)?;
+        (
+            "realtime",
+            runs,
+            Some(in_process(&jobs, "the same episodes in lockstep")),
+        )
+    } else {
+        ("lockstep", in_process(&jobs, "episodes"), None)
+    };
     let mut results = Vec::new();
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -653,8 +684,22 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             )?;
         }
     }
+    let lockstep = lockstep_runs.as_ref().map(|l| {
+        let mut aggregates = Vec::new();
+        for m in &args.methods {
+            for g in &suite.goals {
+                let these: Vec<&RunRecord> = l
+                    .iter()
+                    .filter(|r| &r.method == m && r.goal == *g)
+                    .collect();
+                aggregates.push(aggregate(&suite, *g, m, &these));
+            }
+        }
+        aggregates
+    });
     let report = Results {
         suite: suite.name.clone(),
+        mode,
         threshold_m: suite.thresholds[0],
         thresholds_m: suite.thresholds.clone(),
         world: suite
@@ -673,17 +718,131 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         mppi: args.methods.iter().any(|m| m == "mppi").then_some(base),
         krivic: args.methods.iter().any(|m| m == "krivic").then_some(krivic),
         results: results.clone(),
+        lockstep: lockstep.clone(),
         runs,
     };
     std::fs::write(
         args.out.join("results.json"),
         serde_json::to_string_pretty(&report)?,
     )?;
-    let md = markdown(&suite, &results);
+    let mut md = markdown(&suite, &results);
+    if let Some(l) = &lockstep {
+        md += &realtime_markdown(&results, l, &report.runs);
+    }
     std::fs::write(args.out.join("results.md"), &md)?;
     println!("{md}");
     println!("written to {}", args.out.display());
     Ok(())
+}
+
+/// `--realtime`: every MPPI episode of `jobs` with the services as processes on the real-time
+/// clock, one at a time. Each finished run is appended to `OUT/realtime/runs.jsonl` at once, so an
+/// evaluation stopped part-way keeps what it measured.
+fn realtime_runs(
+    args: &EvalArgs,
+    suite: &Suite,
+    worlds: &[WorldConfig],
+    jobs: &[(String, usize, usize)],
+    base: &MppiConfig,
+) -> Result<Vec<RunRecord>> {
+    use std::io::Write;
+    let dir = args.out.join("realtime");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mppi_config = dir.join("mppi.toml");
+    std::fs::write(&mppi_config, toml::to_string(base)?)
+        .with_context(|| format!("writing {}", mppi_config.display()))?;
+    let card = load(&args.model)
+        .with_context(|| format!("loading {}", args.model.display()))?
+        .1;
+    let stack = crate::eval_mesh::RealtimeStack {
+        // `eval` is a `pushctl` command: the services are this binary's own subcommands.
+        exe: std::env::current_exe().context("locating pushctl")?,
+        model: args.model.clone(),
+        model_name: card.name,
+        mppi_config,
+        planner_config: suite.planner.clone(),
+        precision: args.precision,
+        logs: dir.join("logs"),
+    };
+    let jsonl_path = dir.join("runs.jsonl");
+    let mut jsonl = std::fs::File::create(&jsonl_path)
+        .with_context(|| format!("creating {}", jsonl_path.display()))?;
+    let bar = crate::progress::bar(jobs.len() as u64, "episodes in real time");
+    let mut runs = Vec::new();
+    for (_, gi, r) in jobs {
+        let g = suite.goals[*gi];
+        let rec = tokio::task::block_in_place(|| {
+            tokio::runtime::Handle::current().block_on(crate::eval_mesh::run_episode_realtime(
+                &stack,
+                suite.world_of(*gi),
+                &worlds[*gi],
+                suite,
+                g,
+                *r,
+            ))
+        })
+        .with_context(|| format!("run {r} to ({}, {}) in real time", g[0], g[1]))?;
+        writeln!(jsonl, "{}", serde_json::to_string(&rec)?)
+            .with_context(|| format!("writing {}", jsonl_path.display()))?;
+        bar.inc(1);
+        runs.push(rec);
+    }
+    bar.finish_and_clear();
+    Ok(runs)
+}
+
+/// `--realtime`'s side-by-side table: per goal, lockstep against real time, and the real-time
+/// runs' control cycles.
+fn realtime_markdown(realtime: &[Aggregate], lockstep: &[Aggregate], runs: &[RunRecord]) -> String {
+    let mut md = String::from(
+        "\n## Real time against lockstep (the same seeds)\n\nReal time: every service its own process, the simulator on its real-time clock (10 Hz), the controller's rollouts on the model server with its in-process fallback and anytime K. Lockstep: the same episodes in-process, where the controller's time is free.\n\n| goal | success lockstep | success real time | accuracy lockstep [m] | accuracy real time [m] | time lockstep [s] | time real time [s] | cycles | missed periods | remote | fallbacks | cycle p50 / p99 [ms] | K min / median |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for rt in realtime {
+        let Some(ls) = lockstep
+            .iter()
+            .find(|l| l.goal == rt.goal && l.method == rt.method)
+        else {
+            continue;
+        };
+        let cycles: Vec<&crate::cycles::CycleStats> = runs
+            .iter()
+            .filter(|r| r.goal == rt.goal && r.method == rt.method)
+            .filter_map(|r| r.cycles.as_ref())
+            .collect();
+        let sum =
+            |f: fn(&crate::cycles::CycleStats) -> u64| cycles.iter().map(|c| f(c)).sum::<u64>();
+        let n = sum(|c| c.cycles);
+        let p50 = cycles.iter().map(|c| c.cycle_ms_p50).fold(0.0, f64::max);
+        let p99 = cycles.iter().map(|c| c.cycle_ms_p99).fold(0.0, f64::max);
+        let k_min = cycles.iter().map(|c| c.samples_min).min().unwrap_or(0);
+        let mut k_med: Vec<u32> = cycles.iter().map(|c| c.samples_p50).collect();
+        k_med.sort_unstable();
+        md += &format!(
+            "| ({}, {}) | {:.2} | {:.2} | {:.3} ± {:.3} | {:.3} ± {:.3} | {:.1} ± {:.1} | {:.1} ± {:.1} | {} | {} | {:.1} % | {} | ≤ {:.1} / ≤ {:.1} | {} / {} |\n",
+            rt.goal[0],
+            rt.goal[1],
+            ls.success_rate,
+            rt.success_rate,
+            ls.accuracy_m.mean,
+            ls.accuracy_m.std,
+            rt.accuracy_m.mean,
+            rt.accuracy_m.std,
+            ls.time_s.mean,
+            ls.time_s.std,
+            rt.time_s.mean,
+            rt.time_s.std,
+            n,
+            sum(|c| c.missed_periods),
+            100.0 * sum(|c| c.remote) as f64 / n.max(1) as f64,
+            sum(|c| c.fallbacks),
+            p50,
+            p99,
+            k_min,
+            k_med.get(k_med.len() / 2).copied().unwrap_or(0),
+        );
+    }
+    md += "\nCycle p50 / p99: the largest of the runs' own percentiles. Remote: the share of cycles the model server served within the deadline.\n";
+    md
 }
 
 fn plot_goal(path: &Path, runs: &[&RunRecord], world: &WorldConfig, goal: [f64; 2]) -> Result<()> {

@@ -1,28 +1,39 @@
-//! `pushctl eval --mesh`: the same episodes as the in-process harness, but driven through the
-//! services over a loopback Zenoh mesh: the simulator service in lockstep and the MPPI service
-//! (in-process rollouts), each on its own session, with this harness resetting the simulator to the
-//! run's start poses, setting the goal and recording the states it publishes. A seed gives the
-//! same result both ways (the test `tests/tests/eval_mesh.rs` checks it), which is what makes the
-//! fast in-process evaluation stand for the services.
+//! The same episodes as the in-process harness, driven through the services over a loopback Zenoh
+//! mesh, with this harness resetting the simulator to the run's start poses, setting the goal and
+//! recording the states it publishes.
+//!
+//! - `pushctl eval --mesh` ([`run_episode_mesh`]): the simulator service in lockstep and the MPPI
+//!   service (in-process rollouts), each on its own session in this process. A seed gives the same
+//!   result both ways (the test `tests/tests/eval_mesh.rs` checks it), which is what makes the
+//!   fast in-process evaluation stand for the services.
+//! - `pushctl eval --realtime` ([`run_episode_realtime`]): every service its own process, as on the
+//!   robot: the simulator on its real-time clock, the model server, the MPPI controller (rollouts
+//!   on the model server, in-process when it is late, K cut when a cycle would overrun) and, in a
+//!   world with obstacles, the planner. Here the controller's time is not free: a slow cycle
+//!   means the robot drove on the previous command, as it would on the real base.
 
+use crate::cycles::CycleLog;
 use crate::eval::{finish, initial_poses, RunRecord, Suite};
+use crate::stack::{ServiceSpec, Stack};
 use anyhow::{bail, Context, Result};
 use push_controller::episode::EpisodeRules;
 use push_controller::service::ServiceConfig;
 use push_controller::MppiConfig;
-use push_models::inference::Predictor;
+use push_models::inference::{Precision, Predictor};
 use push_models::world::WorldConfig;
 use push_models::Pose2;
 use push_node::convert::push_state_from_msg;
 use push_node::{
-    free_loopback_endpoint, query, wait_for_service, MeshArgs, Node, Qos, Sequencer,
-    TypedPublisher, TypedSubscriber,
+    free_loopback_endpoint, query, wait_for_service, CallbackSubscriber, MeshArgs, Node, Qos,
+    Received, Sequencer, TypedPublisher, TypedSubscriber,
 };
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
 use push_sim::clock::ClockKind;
 use push_sim::physics::ContactStatus;
 use push_sim::Simulator;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 const ROBOT: &str = "evalbot";
@@ -99,7 +110,18 @@ pub async fn run_episode_mesh(
         }
     });
     let harness = join.open_with_retry(Duration::from_secs(5)).await?;
-    let result = drive(&harness, world, suite, goal, run, seed, (robot0, object0)).await;
+    let result = drive(
+        &harness,
+        world,
+        suite,
+        goal,
+        run,
+        seed,
+        (robot0, object0),
+        &["sim", "mppi"],
+    )
+    .await
+    .map(|d| d.record);
     let _ = stop_tx.send(true);
     let _ = sim_task.await;
     let _ = mppi_task.await;
@@ -107,6 +129,149 @@ pub async fn run_episode_mesh(
     result
 }
 
+/// What the services need to run an episode in real time, one process each.
+#[derive(Debug, Clone)]
+pub struct RealtimeStack {
+    /// The `pushctl` binary.
+    pub exe: PathBuf,
+    /// The model directory (the model server's and the controller's fallback).
+    pub model: PathBuf,
+    /// The model's name (its card's), which the controller asks the model server for.
+    pub model_name: String,
+    /// The MPPI settings file the controller reads (the evaluation's settings; the seed is a
+    /// flag).
+    pub mppi_config: PathBuf,
+    /// The planner settings file, if the suite names one.
+    pub planner_config: Option<PathBuf>,
+    /// Precision of the network's products, on the server and in the fallback.
+    pub precision: Precision,
+    /// Where each run's service logs go (`<logs>/<goal>_<run>/<service>.log`).
+    pub logs: PathBuf,
+}
+
+/// One episode with every service its own process and the simulator on its real-time clock.
+/// `world_arg` is the world as the suite names it (a built-in name or a file), handed to the
+/// services; `world` is it loaded. Runs must be sequential: each starts its own stack, and the
+/// cycles of two stacks would compete for the cores.
+pub async fn run_episode_realtime(
+    stack: &RealtimeStack,
+    world_arg: Option<&Path>,
+    world: &WorldConfig,
+    suite: &Suite,
+    goal: [f64; 2],
+    run: usize,
+) -> Result<RunRecord> {
+    let seed = suite.seed + run as u64;
+    let (robot0, object0) = initial_poses(world, &suite.initial, seed);
+    let endpoint = free_loopback_endpoint()?;
+    let router = MeshArgs::loopback(ROBOT, "router", std::slice::from_ref(&endpoint), &[])
+        .open()
+        .await
+        .context("starting the evaluation's mesh")?;
+    let flags =
+        MeshArgs::loopback(ROBOT, "client", &[], std::slice::from_ref(&endpoint)).to_flags();
+    let services = realtime_services(stack, world_arg, world, suite, seed);
+    let logs = stack.logs.join(format!("{}_{}_{}", goal[0], goal[1], run));
+    let result = async {
+        let mut procs = Stack::spawn(&stack.exe, &services, &flags, Some(&logs))?;
+        let up = procs
+            .wait_until_up(&router, ROBOT, Duration::from_secs(30))
+            .await;
+        let names: Vec<&str> = services.iter().map(|s| s.name.as_str()).collect();
+        let driven = match up {
+            Ok(()) => {
+                drive(
+                    &router,
+                    world,
+                    suite,
+                    goal,
+                    run,
+                    seed,
+                    (robot0, object0),
+                    &names,
+                )
+                .await
+            }
+            Err(e) => Err(e),
+        };
+        procs.stop().await;
+        let d = driven.with_context(|| format!("service logs in {}", logs.display()))?;
+        let mut rec = d.record;
+        rec.cycles = Some(d.cycles);
+        Ok(rec)
+    }
+    .await;
+    let _ = router.close().await;
+    result
+}
+
+/// The services of a real-time episode, in the order they start.
+fn realtime_services(
+    stack: &RealtimeStack,
+    world_arg: Option<&Path>,
+    world: &WorldConfig,
+    suite: &Suite,
+    seed: u64,
+) -> Vec<ServiceSpec> {
+    let model = stack.model.display().to_string();
+    let precision = stack.precision.to_string();
+    let seed = seed.to_string();
+    let with_world = |s: ServiceSpec, flag: &str| match world_arg {
+        Some(w) => s.arg(flag).arg(w.display().to_string()),
+        None => s,
+    };
+    let mut services = vec![
+        with_world(
+            ServiceSpec::new(
+                "model-server",
+                &["model", "serve", &model, "--precision", &precision],
+            ),
+            "--world",
+        ),
+        with_world(
+            ServiceSpec::new(
+                "mppi",
+                &[
+                    "mppi",
+                    "--model",
+                    &model,
+                    "--remote-model",
+                    &stack.model_name,
+                    "--precision",
+                    &precision,
+                    "--seed",
+                    &seed,
+                    "--time-limit",
+                    &suite.time_limit.to_string(),
+                ],
+            )
+            .arg("--config")
+            .arg(stack.mppi_config.display().to_string()),
+            "--world-limits",
+        ),
+    ];
+    if !world.obstacles.is_empty() {
+        let size = format!("{},{}", world.object.width, world.object.length);
+        let mut planner = ServiceSpec::new("planner", &["planner", "--object-size", &size]);
+        if let Some(c) = &stack.planner_config {
+            planner = planner.arg("--config").arg(c.display().to_string());
+        }
+        services.push(planner);
+    }
+    services.push(with_world(
+        ServiceSpec::new("sim", &["sim", "--clock", "realtime", "--seed", &seed]),
+        "--world",
+    ));
+    services
+}
+
+/// What [`drive`] saw of an episode.
+struct Driven {
+    record: RunRecord,
+    cycles: crate::cycles::CycleStats,
+}
+
+#[allow(clippy::too_many_arguments)]
 async fn drive(
     session: &push_node::zenoh::Session,
     world: &WorldConfig,
@@ -115,14 +280,29 @@ async fn drive(
     run: usize,
     seed: u64,
     start: (Pose2, Pose2),
-) -> Result<RunRecord> {
-    for service in ["sim", "mppi"] {
+    services: &[&str],
+) -> Result<Driven> {
+    for service in services {
         if !wait_for_service(session, ROBOT, service, Duration::from_secs(10)).await {
             bail!("{service} did not come up on the loopback mesh");
         }
     }
     let states: TypedSubscriber<msg::PushState> =
         TypedSubscriber::declare(session, keys::stream(ROBOT, Stream::State)).await?;
+    let corridors: TypedSubscriber<msg::Corridor> =
+        TypedSubscriber::declare(session, keys::stream(ROBOT, Stream::Corridor)).await?;
+    let cycles = Arc::new(Mutex::new(CycleLog::default()));
+    let sink = cycles.clone();
+    let _diagnostics = CallbackSubscriber::declare(
+        session,
+        keys::stream(ROBOT, Stream::MppiDiag),
+        move |d: Received<msg::ControllerDiagnostics>| {
+            if let Ok(mut log) = sink.lock() {
+                log.observe(&d.msg);
+            }
+        },
+    )
+    .await?;
     let events: TypedSubscriber<msg::EpisodeEvent> =
         TypedSubscriber::declare(session, keys::stream(ROBOT, Stream::Events)).await?;
     let goal_pub: TypedPublisher<msg::Goal> =
@@ -167,6 +347,7 @@ async fn drive(
         bail!("reset refused: {}", reply.error);
     }
     let episode = reply.episode;
+    let reset_ns = reply.header.as_ref().map_or(0, |h| h.stamp_ns);
     goal_pub
         .put(&msg::Goal {
             header: Some(seq.header(0, "world")),
@@ -177,9 +358,15 @@ async fn drive(
         .await?;
 
     let mut steps: Vec<Step> = Vec::new();
+    let mut plans = Plans::default();
     let deadline = tokio::time::Instant::now() + wall_limit(suite);
     let (outcome, at) = loop {
         tokio::select! {
+            c = corridors.recv() => {
+                if let Some(c) = c {
+                    plans.observe(&c.msg);
+                }
+            }
             s = states.recv() => {
                 let Some(s) = s else { bail!("state stream closed") };
                 if let Some(step) = Step::of(&s.msg, episode) {
@@ -194,6 +381,7 @@ async fn drive(
                 match msg::EventKind::try_from(e.msg.kind).unwrap_or(msg::EventKind::Unspecified) {
                     msg::EventKind::GoalReached | msg::EventKind::Timeout => break (e.msg.reason.clone(), e.msg.object),
                     msg::EventKind::ContactLost => break ("contact_lost".to_string(), e.msg.object),
+                    msg::EventKind::Collision => break ("collision".to_string(), e.msg.object),
                     _ => {}
                 }
             }
@@ -228,14 +416,16 @@ async fn drive(
         Some(c) if c.in_contact => ContactStatus::OffBumper,
         _ => ContactStatus::Separated,
     };
-    // The lockstep simulator stamps whole control steps; counting them and multiplying by the
-    // period, as the in-process harness does (`Simulator::time`), gives the same f64 to the bit
-    // (nanoseconds × 1e-9 would not: 7.5 s came back as 7.500000000000001).
+    // The simulator stamps its episode's time (whole control steps) after the reset's stamp;
+    // counting the steps and multiplying by the period, as the in-process harness does
+    // (`Simulator::time`), gives the same f64 to the bit (nanoseconds × 1e-9 would not: 7.5 s
+    // came back as 7.500000000000001).
     let dt = world.physics.control_dt;
-    let time = (last.stamp_ns as f64 / 1e9 / dt).round() * dt;
+    let time = (last.stamp_ns.saturating_sub(reset_ns) as f64 / 1e9 / dt).round() * dt;
     let robot_path = steps.iter().map(|s| s.robot).collect();
     let object_path = steps.iter().map(|s| s.object).collect();
-    Ok(finish(
+    let collision = outcome == "collision";
+    let mut record = finish(
         suite,
         goal,
         "mppi",
@@ -247,7 +437,37 @@ async fn drive(
         object_path,
         Vec::new(),
         time,
-    ))
+    );
+    record.collision = collision;
+    record.plans = plans.count;
+    record.corridor = plans.first;
+    let cycles = cycles
+        .lock()
+        .map(|c| c.stats())
+        .unwrap_or_else(|_| CycleLog::default().stats());
+    Ok(Driven { record, cycles })
+}
+
+/// The corridors the planner published: how many different ones (it re-sends an unchanged
+/// corridor every second) and the first one's circles (x, y, r) for the plot.
+#[derive(Default)]
+struct Plans {
+    count: usize,
+    last: Vec<msg::CorridorPoint>,
+    first: Vec<[f64; 3]>,
+}
+
+impl Plans {
+    fn observe(&mut self, c: &msg::Corridor) {
+        if c.status != msg::CorridorStatus::Ok as i32 || c.path.is_empty() || c.path == self.last {
+            return;
+        }
+        self.count += 1;
+        self.last = c.path.clone();
+        if self.first.is_empty() {
+            self.first = c.path.iter().map(|p| [p.x, p.y, p.radius]).collect();
+        }
+    }
 }
 
 /// One recorded state of the episode.

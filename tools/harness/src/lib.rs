@@ -29,4 +29,5 @@ pub mod natnet_server;
 pub mod playback;
 pub mod plot;
 pub mod progress;
+pub mod stack;
 pub mod training;

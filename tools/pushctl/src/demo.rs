@@ -4,16 +4,12 @@
 //! world with obstacles the planner service joins them and builds the corridor from the LiDAR.
 
 use anyhow::{bail, Context, Result};
-use nix::sys::signal::{kill, Signal};
-use nix::unistd::Pid;
 use push_harness::cycles::{CycleLog, CycleStats};
 use push_harness::plot::{trajectory_plot, TrajectoryPlot};
+use push_harness::stack::{ServiceSpec, Stack};
 use push_models::Pose2;
 use push_node::convert::push_state_from_msg;
-use push_node::{
-    free_loopback_endpoint, wait_for_service, CallbackSubscriber, MeshArgs, Received,
-    TypedSubscriber,
-};
+use push_node::{free_loopback_endpoint, CallbackSubscriber, MeshArgs, Received, TypedSubscriber};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
 use serde::Serialize;
@@ -94,93 +90,65 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     let model = args.model.display().to_string();
     let goal = format!("{},{}", args.goal[0], args.goal[1]);
     let seed = args.seed.to_string();
-    let mut sim_cmd = vec![
-        "sim".to_string(),
-        "--clock".into(),
-        "realtime".into(),
-        "--seed".into(),
-        seed.clone(),
-    ];
+    let mut sim = ServiceSpec::new("sim", &["sim", "--clock", "realtime", "--seed", &seed]);
     if let Some(w) = &args.world {
-        sim_cmd.extend(["--world".into(), w.display().to_string()]);
+        sim = sim.arg("--world").arg(w.display().to_string());
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let recording = args.out.join("recording.mcap");
     let world = push_models::world::WorldConfig::load_or_default(args.world.as_deref())
         .context("loading the world")?;
-    let mut services: Vec<(&str, Vec<String>)> = vec![
-        (
-            "logger",
-            vec![
-                "log".into(),
-                "record".into(),
-                "--out".into(),
-                recording.display().to_string(),
-            ],
-        ),
-        (
+    // The controller asks the model server by the model's name (its card's).
+    let model_name = push_models::ensemble::load(&args.model)
+        .with_context(|| format!("loading {}", args.model.display()))?
+        .1
+        .name;
+    let precision = args.precision.to_string();
+    let mut services = vec![
+        ServiceSpec::new("logger", &["log", "record", "--out"])
+            .arg(recording.display().to_string()),
+        ServiceSpec::new(
             "model-server",
-            vec![
-                "model".into(),
-                "serve".into(),
-                model.clone(),
-                "--precision".into(),
-                args.precision.to_string(),
-            ],
+            &["model", "serve", &model, "--precision", &precision],
         ),
-        (
+        ServiceSpec::new(
             "mppi",
-            vec![
-                "mppi".into(),
-                "--goal".into(),
-                goal.clone(),
-                "--remote-model".into(),
-                "sim-box".into(),
-                "--model".into(),
-                model,
-                "--seed".into(),
-                seed,
-                "--time-limit".into(),
-                args.time_limit.to_string(),
-                "--precision".into(),
-                args.precision.to_string(),
+            &[
+                "mppi",
+                "--goal",
+                &goal,
+                "--remote-model",
+                &model_name,
+                "--model",
+                &model,
+                "--seed",
+                &seed,
+                "--time-limit",
+                &args.time_limit.to_string(),
+                "--precision",
+                &precision,
             ],
         ),
-        ("sim", sim_cmd),
+        sim,
     ];
     if !world.obstacles.is_empty() {
         let size = format!("{},{}", world.object.width, world.object.length);
         services.insert(
             2,
-            (
+            ServiceSpec::new(
                 "planner",
-                vec![
-                    "planner".into(),
-                    "--goal".into(),
-                    goal,
-                    "--object-size".into(),
-                    size,
-                ],
+                &["planner", "--goal", &goal, "--object-size", &size],
             ),
         );
     }
-    let mut children = Vec::new();
-    for (name, cmd) in &services {
-        let child = tokio::process::Command::new(&exe)
-            .args(cmd)
-            .args(&child_flags)
-            .kill_on_drop(true)
-            .spawn()
-            .with_context(|| format!("starting {name}"))?;
-        println!("started {name} (pid {})", child.id().unwrap_or(0));
-        children.push(child);
+    let mut stack = Stack::spawn(&exe, &services, &child_flags, None)?;
+    for (name, pid) in stack.pids() {
+        println!("started {name} (pid {pid})");
     }
-    for (name, _) in &services {
-        if !wait_for_service(&router, &robot, name, Duration::from_secs(20)).await {
-            bail!("{name} did not come up within 20 s");
-        }
-    }
+    stack
+        .wait_until_up(&router, &robot, Duration::from_secs(20))
+        .await?;
     let states: TypedSubscriber<msg::PushState> =
         TypedSubscriber::declare(&router, keys::stream(&robot, Stream::State)).await?;
     let events: TypedSubscriber<msg::EpisodeEvent> =
@@ -251,19 +219,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     let elapsed = start.elapsed().as_secs_f64();
-    for c in &children {
-        if let Some(pid) = c.id() {
-            let _ = kill(Pid::from_raw(pid as i32), Signal::SIGTERM);
-        }
-    }
-    for c in children.iter_mut() {
-        if tokio::time::timeout(Duration::from_secs(3), c.wait())
-            .await
-            .is_err()
-        {
-            let _ = c.kill().await;
-        }
-    }
+    stack.stop().await;
     let _ = router.close().await;
     let (Some(first), Some(last)) = (object_path.first().copied(), object_path.last().copied())
     else {

@@ -1,0 +1,128 @@
+//! Services as child processes of `pushctl` on one loopback mesh, as they run on the robot: what
+//! `pushctl demo` and `pushctl eval --realtime` start. The caller's process is the mesh's router;
+//! every service joins it as a client.
+
+use anyhow::{bail, Context, Result};
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use push_node::wait_for_service;
+use push_node::zenoh::Session;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::Duration;
+
+/// One service to start: its liveliness name and its `pushctl` arguments (mesh flags aside).
+#[derive(Debug, Clone)]
+pub struct ServiceSpec {
+    /// The service's name on the mesh (`push/<robot>/alive/<name>/*`).
+    pub name: String,
+    /// `pushctl` arguments, e.g. `["sim", "--clock", "realtime"]`.
+    pub args: Vec<String>,
+}
+
+impl ServiceSpec {
+    /// A service from its name and arguments.
+    pub fn new(name: &str, args: &[&str]) -> ServiceSpec {
+        ServiceSpec {
+            name: name.to_string(),
+            args: args.iter().map(|a| a.to_string()).collect(),
+        }
+    }
+
+    /// Appends arguments.
+    pub fn arg(mut self, a: impl Into<String>) -> ServiceSpec {
+        self.args.push(a.into());
+        self
+    }
+}
+
+/// Running services, each its own process. Dropping the stack kills what is still running;
+/// [`Stack::stop`] asks them to stop first.
+pub struct Stack {
+    procs: Vec<(String, tokio::process::Child)>,
+}
+
+impl Stack {
+    /// Starts `exe <args> <mesh flags>` for every service, in order. With `logs`, each service's
+    /// stderr goes to `<logs>/<name>.log` (a long evaluation's terminal stays readable and every
+    /// warning is kept); without, it is this process's stderr.
+    pub fn spawn(
+        exe: &Path,
+        services: &[ServiceSpec],
+        mesh_flags: &[String],
+        logs: Option<&Path>,
+    ) -> Result<Stack> {
+        let mut stack = Stack { procs: Vec::new() };
+        if let Some(dir) = logs {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        for s in services {
+            let mut cmd = tokio::process::Command::new(exe);
+            cmd.args(&s.args)
+                .args(mesh_flags)
+                .stdin(Stdio::null())
+                .kill_on_drop(true);
+            if let Some(dir) = logs {
+                let path = log_path(dir, &s.name);
+                let file = std::fs::File::create(&path)
+                    .with_context(|| format!("creating {}", path.display()))?;
+                cmd.stdout(Stdio::null()).stderr(file);
+            }
+            let child = cmd
+                .spawn()
+                .with_context(|| format!("starting {} ({})", s.name, exe.display()))?;
+            stack.procs.push((s.name.clone(), child));
+        }
+        Ok(stack)
+    }
+
+    /// The services' names and process ids.
+    pub fn pids(&self) -> Vec<(&str, u32)> {
+        self.procs
+            .iter()
+            .map(|(n, c)| (n.as_str(), c.id().unwrap_or(0)))
+            .collect()
+    }
+
+    /// Waits until every service's liveliness token is on the mesh; an error names the first
+    /// one that did not come up, or that exited (with its status).
+    pub async fn wait_until_up(
+        &mut self,
+        session: &Session,
+        robot: &str,
+        timeout: Duration,
+    ) -> Result<()> {
+        for i in 0..self.procs.len() {
+            let name = self.procs[i].0.clone();
+            if !wait_for_service(session, robot, &name, timeout).await {
+                if let Ok(Some(status)) = self.procs[i].1.try_wait() {
+                    bail!("{name} exited before it came up ({status})");
+                }
+                bail!("{name} did not come up within {timeout:?}");
+            }
+        }
+        Ok(())
+    }
+
+    /// Sends SIGTERM to every service, waits up to 3 s each, and kills what is left.
+    pub async fn stop(mut self) {
+        for (_, c) in &self.procs {
+            if let Some(pid) = c.id() {
+                let _ = kill(Pid::from_raw(pid as i32), Signal::SIGTERM);
+            }
+        }
+        for (_, c) in self.procs.iter_mut() {
+            if tokio::time::timeout(Duration::from_secs(3), c.wait())
+                .await
+                .is_err()
+            {
+                let _ = c.kill().await;
+            }
+        }
+    }
+}
+
+/// Where [`Stack::spawn`] writes a service's stderr.
+pub fn log_path(dir: &Path, service: &str) -> PathBuf {
+    dir.join(format!("{service}.log"))
+}
