@@ -33,8 +33,9 @@ pub fn generator_state(g: &Pcg64Mcg) -> Option<u128> {
 }
 
 /// Draws the first `k` samples of a cycle (Eq 4.4) into `controls` (K × T × 2 [k][t][v, ω],
-/// clamped to `limits`) and `noise` (the clamped perturbation u − ū that the update of Eq 4.7
-/// weights), and returns the generator after the draw. Sample 0 is the nominal sequence itself
+/// clamped to `limits`) and, where given, `noise` (the clamped perturbation u − ū that the
+/// update of Eq 4.7 weights; the model server, which only rolls out, passes `None`), and returns
+/// the generator after the draw. Sample 0 is the nominal sequence itself
 /// (no noise, nothing drawn), so a good plan is never lost; each other sample draws its T × 2
 /// normals in step order, so the first `k` samples of a larger draw are the same.
 pub fn perturbed_controls(
@@ -43,11 +44,13 @@ pub fn perturbed_controls(
     limits: &RobotLimits,
     k: usize,
     controls: &mut Vec<f32>,
-    noise: &mut Vec<f64>,
+    mut noise: Option<&mut Vec<f64>>,
 ) -> Pcg64Mcg {
     let t = nominal.len();
     controls.resize(k * t * 2, 0.0);
-    noise.resize(k * t * 2, 0.0);
+    if let Some(n) = noise.as_deref_mut() {
+        n.resize(k * t * 2, 0.0);
+    }
     let rho = spec.correlation.clamp(0.0, 0.999);
     let fresh = (1.0 - rho * rho).sqrt();
     let std = [spec.std[0].max(0.0), spec.std[1].max(0.0)];
@@ -69,8 +72,10 @@ pub fn perturbed_controls(
                 (std[0] * eps[0], std[1] * eps[1])
             };
             let u = limits.clamp_command(UnicycleCommand::new(u0[0] + dv, u0[1] + dw));
-            noise[o] = u.v - u0[0];
-            noise[o + 1] = u.omega - u0[1];
+            if let Some(n) = noise.as_deref_mut() {
+                n[o] = u.v - u0[0];
+                n[o + 1] = u.omega - u0[1];
+            }
             controls[o] = u.v as f32;
             controls[o + 1] = u.omega as f32;
         }
@@ -108,8 +113,8 @@ mod tests {
         let nominal = vec![[0.2, 0.1]; 10];
         let limits = RobotLimits::default();
         let (mut c1, mut n1, mut c2, mut n2) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        perturbed_controls(&nominal, &spec(), &limits, 50, &mut c1, &mut n1);
-        perturbed_controls(&nominal, &spec(), &limits, 7, &mut c2, &mut n2);
+        perturbed_controls(&nominal, &spec(), &limits, 50, &mut c1, Some(&mut n1));
+        perturbed_controls(&nominal, &spec(), &limits, 7, &mut c2, Some(&mut n2));
         assert_eq!(&c1[..7 * 20], &c2[..]);
         assert_eq!(&n1[..7 * 20], &n2[..]);
         // Sample 0 is the nominal sequence; the others are not, and differ from each other.
@@ -117,8 +122,15 @@ mod tests {
         assert!(c1[20..40] != c1[40..60]);
         let mut other = spec();
         other.generator = Pcg64Mcg::seed_from_u64(43);
-        perturbed_controls(&nominal, &other, &limits, 50, &mut c2, &mut n2);
+        perturbed_controls(&nominal, &other, &limits, 50, &mut c2, Some(&mut n2));
         assert!(c1[20..] != c2[20..]);
+        // Without the noise buffer (the model server's draw) the controls are the same, and the
+        // generator ends in the same state.
+        let mut c3 = Vec::new();
+        let g1 = perturbed_controls(&nominal, &spec(), &limits, 50, &mut c3, None);
+        let g2 = perturbed_controls(&nominal, &spec(), &limits, 50, &mut c2, Some(&mut n2));
+        assert_eq!(c1, c3);
+        assert_eq!(g1, g2);
     }
 
     #[test]
@@ -129,7 +141,7 @@ mod tests {
             ..RobotLimits::default()
         };
         let (mut c, mut n) = (Vec::new(), Vec::new());
-        perturbed_controls(&nominal, &spec(), &limits, 200, &mut c, &mut n);
+        perturbed_controls(&nominal, &spec(), &limits, 200, &mut c, Some(&mut n));
         for (u, e) in c.chunks(2).zip(n.chunks(2)) {
             assert!(u[0] as f64 >= limits.v_min - 1e-6 && u[0] as f64 <= limits.v_max + 1e-6);
             assert!((u[1] as f64).abs() <= limits.omega_max + 1e-6);

@@ -330,7 +330,7 @@ impl Mppi {
             &self.cycle_limits,
             k,
             &mut self.controls,
-            &mut self.noise,
+            Some(&mut self.noise),
         );
         self.sampled()
     }

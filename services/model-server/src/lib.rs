@@ -206,8 +206,8 @@ impl ModelService {
             Some(sm) => {
                 let (nominal, noise, limits) =
                     sampling_from_msg(sm).ok_or("sampling without limits")?;
-                let (mut c, mut e) = (Vec::new(), Vec::new());
-                perturbed_controls(&nominal, &noise, &limits, spec.samples, &mut c, &mut e);
+                let mut c = Vec::new();
+                perturbed_controls(&nominal, &noise, &limits, spec.samples, &mut c, None);
                 drawn = c;
                 &drawn[..]
             }
