@@ -667,6 +667,10 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 &these,
                 &worlds[gi],
                 *g,
+                &suite
+                    .world_of(gi)
+                    .map_or("default".to_string(), |p| p.display().to_string()),
+                suite.thresholds[0],
             )?;
         }
     }
@@ -845,14 +849,30 @@ fn realtime_markdown(realtime: &[Aggregate], lockstep: &[Aggregate], runs: &[Run
     md
 }
 
-fn plot_goal(path: &Path, runs: &[&RunRecord], world: &WorldConfig, goal: [f64; 2]) -> Result<()> {
+fn plot_goal(
+    path: &Path,
+    runs: &[&RunRecord],
+    world: &WorldConfig,
+    goal: [f64; 2],
+    world_name: &str,
+    threshold: f64,
+) -> Result<()> {
     // Every run's box path (red) and robot path (blue); box outlines of the first run (grey).
     let first = runs.first();
+    let method = first.map_or("", |r| r.method.as_str());
+    let reached = runs.iter().filter(|r| r.success).count();
+    let title = format!(
+        "{method} to ({}, {}) in the {world_name} world: {reached} of {} runs within {threshold} m",
+        goal[0],
+        goal[1],
+        runs.len()
+    );
     let others: Vec<Vec<Pose2>> = runs.iter().skip(1).map(|r| r.object_path.clone()).collect();
     let other_robots: Vec<Vec<Pose2>> = runs.iter().skip(1).map(|r| r.robot_path.clone()).collect();
     trajectory_plot(
         path,
         &TrajectoryPlot {
+            title: &title,
             robot: first.map_or(&[][..], |r| &r.robot_path[..]),
             object: first.map_or(&[][..], |r| &r.object_path[..]),
             goal,

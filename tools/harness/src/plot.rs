@@ -1,9 +1,40 @@
-//! Text-free PNG plots (no fonts needed on a fresh machine): the legend and axis ranges are written
-//! in the Markdown beside each plot.
+//! PNG plots with a title, labelled axes (with units) and a legend. The text is set in DejaVu
+//! Sans, embedded in the binary (`tools/harness/assets/fonts/`, its licence beside it), so a
+//! plot renders the same on a machine without any system font.
 
 use anyhow::{anyhow, Result};
 use plotters::prelude::*;
 use std::path::Path;
+
+/// The embedded font (DejaVu Sans 2.37, Bitstream Vera licence: `assets/fonts/LICENSE`).
+static FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+
+/// The font family every plot's text uses.
+pub const FONT_FAMILY: &str = "sans-serif";
+
+/// Registers the embedded font with plotters (once per process; later calls are free).
+pub fn register_fonts() -> Result<()> {
+    static REGISTERED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *REGISTERED.get_or_init(|| {
+        plotters::style::register_font(FONT_FAMILY, FontStyle::Normal, FONT).is_ok()
+    });
+    if ok {
+        Ok(())
+    } else {
+        Err(anyhow!("the embedded plot font could not be read"))
+    }
+}
+
+/// What a plot says in words: its title and its axes with their units.
+#[derive(Debug, Clone, Copy)]
+pub struct Labels<'a> {
+    /// Title: what the plot shows (goal, world, result).
+    pub title: &'a str,
+    /// The x axis, with its unit, e.g. "steps ahead (0.1 s each)".
+    pub x: &'a str,
+    /// The y axis, with its unit, e.g. "position error [mm]".
+    pub y: &'a str,
+}
 
 /// A named series of (x, y) points with its colour.
 pub struct Series<'a> {
@@ -36,55 +67,62 @@ pub const GREEN: RGBColor = RGBColor(40, 160, 60);
 /// Grey.
 pub const GREY: RGBColor = RGBColor(120, 120, 120);
 
-/// Line plot of the series over [x0, x1] × [0, y_max] with horizontal grid lines every `grid_y`.
+/// Line plot of the series over [x0, x1] × [0, y_max]: a title, both axes labelled with their
+/// ticks, a light grid, and a legend naming each line.
 pub fn line_plot(
     path: &Path,
     series: &[Series],
     x_range: (f64, f64),
     y_max: f64,
-    grid_y: f64,
+    labels: &Labels,
 ) -> Result<()> {
-    let root = BitMapBackend::new(path, (800, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("plot: {e}"))?;
+    register_fonts()?;
+    let e = |e| anyhow!("plot {}: {e:?}", path.display());
+    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(e)?;
     let mut chart = ChartBuilder::on(&root)
         .margin(20)
+        .caption(labels.title, (FONT_FAMILY, 22))
+        .x_label_area_size(50)
+        .y_label_area_size(70)
         .build_cartesian_2d(x_range.0..x_range.1, 0.0..y_max)
-        .map_err(|e| anyhow!("plot: {e}"))?;
-    let mut g = 0.0;
-    while g <= y_max + 1e-9 {
-        chart
-            .draw_series(LineSeries::new(
-                vec![(x_range.0, g), (x_range.1, g)],
-                RGBColor(225, 225, 225).stroke_width(1),
-            ))
-            .map_err(|e| anyhow!("plot: {e}"))?;
-        g += grid_y.max(y_max / 50.0);
-    }
+        .map_err(e)?;
     chart
-        .draw_series(LineSeries::new(
-            vec![(x_range.0, 0.0), (x_range.0, y_max)],
-            BLACK.stroke_width(2),
-        ))
-        .map_err(|e| anyhow!("plot: {e}"))?;
-    chart
-        .draw_series(LineSeries::new(
-            vec![(x_range.0, 0.0), (x_range.1, 0.0)],
-            BLACK.stroke_width(2),
-        ))
-        .map_err(|e| anyhow!("plot: {e}"))?;
+        .configure_mesh()
+        .x_desc(labels.x)
+        .y_desc(labels.y)
+        .label_style((FONT_FAMILY, 15))
+        .axis_desc_style((FONT_FAMILY, 17))
+        .light_line_style(RGBColor(240, 240, 240))
+        .draw()
+        .map_err(e)?;
     for s in series {
+        let color = s.color;
         chart
-            .draw_series(LineSeries::new(s.points.clone(), s.color.stroke_width(3)))
-            .map_err(|e| anyhow!("plot: {e}"))?;
+            .draw_series(LineSeries::new(s.points.clone(), color.stroke_width(3)))
+            .map_err(e)?
+            .label(s.name)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
+            });
     }
-    root.present()
-        .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(180, 180, 180))
+        .label_font((FONT_FAMILY, 15))
+        .draw()
+        .map_err(e)?;
+    root.present().map_err(e)?;
     Ok(())
 }
 
 /// What a trajectory plot shows (Figure 5.3): robot path (blue), box path (red), the goal (green),
 /// box outlines (grey) every `outline_every` poses, obstacles (black). Axes equally scaled.
 pub struct TrajectoryPlot<'a> {
+    /// Title: what was pushed where, and how it ended.
+    pub title: &'a str,
     /// Robot poses.
     pub robot: &'a [push_models::Pose2],
     /// Box poses.
@@ -132,98 +170,212 @@ pub fn trajectory_plot(path: &Path, p: &TrajectoryPlot) -> Result<()> {
     let half = ((x1 - x0).max((y1 - y0) * 1.6) / 2.0 + pad).max(1.0);
     let (w, h) = (960u32, 600u32);
     let half_y = half * h as f64 / w as f64;
+    register_fonts()?;
+    let e = |e| anyhow!("plot {}: {e:?}", path.display());
     let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("plot: {e}"))?;
+    root.fill(&WHITE).map_err(e)?;
     let mut chart = ChartBuilder::on(&root)
-        .margin(10)
+        .margin(12)
+        .caption(p.title, (FONT_FAMILY, 20))
+        .x_label_area_size(45)
+        .y_label_area_size(55)
         .build_cartesian_2d(cx - half..cx + half, cy - half_y..cy + half_y)
-        .map_err(|e| anyhow!("plot: {e}"))?;
-    let e = |e| anyhow!("plot: {e:?}");
-    // 1 m grid.
-    let mut g = (cx - half).floor();
+        .map_err(e)?;
+    // A grid line every metre (the axes are equally scaled).
+    let ticks = |lo: f64, hi: f64| ((hi.floor() - lo.ceil()) as usize + 1).clamp(2, 30);
+    chart
+        .configure_mesh()
+        .x_desc("x [m]")
+        .y_desc("y [m]")
+        .x_labels(ticks(cx - half, cx + half))
+        .y_labels(ticks(cy - half_y, cy + half_y))
+        .disable_x_mesh()
+        .disable_y_mesh()
+        .label_style((FONT_FAMILY, 14))
+        .axis_desc_style((FONT_FAMILY, 16))
+        .draw()
+        .map_err(e)?;
+    let grid = RGBColor(230, 230, 230);
+    let mut g = (cx - half).ceil();
     while g <= cx + half {
         chart
             .draw_series(LineSeries::new(
                 vec![(g, cy - half_y), (g, cy + half_y)],
-                RGBColor(230, 230, 230),
+                grid,
             ))
             .map_err(e)?;
         g += 1.0;
     }
-    let mut g = (cy - half_y).floor();
+    let mut g = (cy - half_y).ceil();
     while g <= cy + half_y {
         chart
-            .draw_series(LineSeries::new(
-                vec![(cx - half, g), (cx + half, g)],
-                RGBColor(230, 230, 230),
-            ))
+            .draw_series(LineSeries::new(vec![(cx - half, g), (cx + half, g)], grid))
             .map_err(e)?;
         g += 1.0;
     }
-    for o in p.obstacles {
+    // Each kind of line gets one legend entry (on its first series).
+    let line = |c: RGBColor, w: u32| {
+        move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(w))
+    };
+    for (i, o) in p.obstacles.iter().enumerate() {
         let c: Vec<(f64, f64)> = o.corners().iter().map(|v| (v.x, v.y)).collect();
-        chart
+        let a = chart
             .draw_series(std::iter::once(Polygon::new(c, BLACK.filled())))
             .map_err(e)?;
+        if i == 0 {
+            a.label("obstacle")
+                .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 22, y + 6)], BLACK.filled()));
+        }
     }
-    for c in p.corridor.iter().step_by(3) {
+    let corridor = RGBColor(150, 210, 150);
+    for (i, c) in p.corridor.iter().step_by(3).enumerate() {
         let ring: Vec<(f64, f64)> = (0..=32)
             .map(|k| {
                 let a = k as f64 / 32.0 * std::f64::consts::TAU;
                 (c[0] + c[2] * a.cos(), c[1] + c[2] * a.sin())
             })
             .collect();
-        chart
-            .draw_series(LineSeries::new(
-                ring,
-                RGBColor(150, 210, 150).stroke_width(1),
-            ))
+        let a = chart
+            .draw_series(LineSeries::new(ring, corridor.stroke_width(1)))
             .map_err(e)?;
+        if i == 0 {
+            a.label("first corridor (circles)")
+                .legend(line(corridor, 1));
+        }
     }
-    for q in p.object.iter().step_by(p.outline_every.max(1)) {
+    for (i, q) in p.object.iter().step_by(p.outline_every.max(1)).enumerate() {
         let r = push_models::geometry::OrientedRect::new(*q, p.box_half[0], p.box_half[1]);
         let mut c: Vec<(f64, f64)> = r.corners().iter().map(|v| (v.x, v.y)).collect();
         c.push(c[0]);
-        chart
+        let a = chart
             .draw_series(LineSeries::new(c, GREY.stroke_width(1)))
             .map_err(e)?;
+        if i == 0 {
+            a.label("box outline").legend(line(GREY, 1));
+        }
     }
-    for r in p.extra_robots {
-        chart
+    let (other_robot, other_box) = (RGBColor(150, 180, 235), RGBColor(235, 140, 140));
+    for (i, r) in p.extra_robots.iter().enumerate() {
+        let a = chart
             .draw_series(LineSeries::new(
                 r.iter().map(|q| (q.x, q.y)),
-                RGBColor(150, 180, 235).stroke_width(1),
+                other_robot.stroke_width(1),
             ))
             .map_err(e)?;
+        if i == 0 {
+            a.label("robot, other runs").legend(line(other_robot, 1));
+        }
     }
-    for o in p.extra_objects {
-        chart
+    for (i, o) in p.extra_objects.iter().enumerate() {
+        let a = chart
             .draw_series(LineSeries::new(
                 o.iter().map(|q| (q.x, q.y)),
-                RGBColor(235, 140, 140).stroke_width(1),
+                other_box.stroke_width(1),
             ))
             .map_err(e)?;
+        if i == 0 {
+            a.label("box, other runs").legend(line(other_box, 1));
+        }
     }
     chart
         .draw_series(LineSeries::new(
             p.robot.iter().map(|q| (q.x, q.y)),
             BLUE.stroke_width(2),
         ))
-        .map_err(e)?;
+        .map_err(e)?
+        .label("robot path")
+        .legend(line(BLUE, 2));
     chart
         .draw_series(LineSeries::new(
             p.object.iter().map(|q| (q.x, q.y)),
             RED.stroke_width(3),
         ))
-        .map_err(e)?;
+        .map_err(e)?
+        .label("box path")
+        .legend(line(RED, 3));
     chart
         .draw_series(std::iter::once(Circle::new(
             (p.goal[0], p.goal[1]),
             8,
             GREEN.filled(),
         )))
+        .map_err(e)?
+        .label("goal")
+        .legend(|(x, y)| Circle::new((x + 11, y), 6, GREEN.filled()));
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(180, 180, 180))
+        .label_font((FONT_FAMILY, 14))
+        .draw()
         .map_err(e)?;
-    root.present()
-        .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
+    root.present().map_err(e)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Dark pixels in rows `rows` of a PNG.
+    fn ink(path: &Path, rows: std::ops::Range<u32>) -> usize {
+        let img = image::open(path).unwrap().to_rgb8();
+        rows.flat_map(|y| (0..img.width()).map(move |x| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0.iter().all(|c| *c < 100))
+            .count()
+    }
+
+    #[test]
+    fn plots_carry_their_title_axes_and_legend_in_the_embedded_font() {
+        let dir = std::env::temp_dir().join(format!("push-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let series = [Series {
+            points: (0..20).map(|i| (i as f64, (i * i) as f64 / 10.0)).collect(),
+            color: RED,
+            name: "model",
+        }];
+        let draw = |name: &str, title: &str| {
+            let path = dir.join(name);
+            let labels = Labels {
+                title,
+                x: "steps ahead",
+                y: "error [mm]",
+            };
+            line_plot(&path, &series, (0.0, 20.0), 40.0, &labels).unwrap();
+            path
+        };
+        let titled = draw("titled.png", "Open-loop position error");
+        let untitled = draw("untitled.png", "");
+        // The title is set in the top rows: ink there only when there is a title.
+        assert!(ink(&titled, 0..40) > 200, "{}", ink(&titled, 0..40));
+        assert_eq!(ink(&untitled, 0..20), 0);
+        // Tick labels and the axis description below the plot area.
+        assert!(ink(&untitled, 510..560) > 200);
+        // A trajectory plot with its legend.
+        let path = dir.join("trajectory.png");
+        let poses: Vec<push_models::Pose2> = (0..30)
+            .map(|i| push_models::Pose2::new(i as f64 * 0.1, 0.0, 0.0))
+            .collect();
+        trajectory_plot(
+            &path,
+            &TrajectoryPlot {
+                title: "box to (3, 0)",
+                robot: &poses,
+                object: &poses,
+                goal: [3.0, 0.0],
+                box_half: [0.16, 0.24],
+                outline_every: 10,
+                obstacles: &[],
+                corridor: &[],
+                extra_objects: &[],
+                extra_robots: &[],
+            },
+        )
+        .unwrap();
+        assert!(ink(&path, 0..35) > 100);
+        if std::env::var_os("PUSH_KEEP_PLOTS").is_none() {
+            let _ = std::fs::remove_dir_all(&dir);
+        }
+    }
 }

@@ -2,7 +2,7 @@
 //! recording) and measure the model against the prediction floor and the baselines.
 
 use crate::dataset::{load_split, DataOptions};
-use crate::plot::{color_name, line_plot, Series, BLUE, GREEN, GREY, RED};
+use crate::plot::{color_name, line_plot, Labels, Series, BLUE, GREEN, GREY, RED};
 use crate::progress::bar;
 use anyhow::{bail, Context, Result};
 use push_models::dataset::{transitions, Trajectory};
@@ -343,19 +343,27 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         .flat_map(|s| s.points.iter().map(|p| p.1))
         .fold(1.0, f64::max)
         * 1.1;
+    let title = format!(
+        "Open-loop position error of {} on its test split ({} world)",
+        card.name, report.world
+    );
     line_plot(
         &args.out.join("eval.png"),
         &plotted,
         (0.0, args.horizon as f64),
         y_max,
-        5.0,
+        &Labels {
+            title: &title,
+            x: "steps ahead (0.1 s each)",
+            y: "position error [mm]",
+        },
     )?;
     let mut md = format!(
         "# Model evaluation: {}\n\nOpen-loop error on the test split ({} world).\n\n",
         card.name, report.world
     );
     md += &format!(
-        "eval.png: position error (mm, y from 0 to {y_max:.1}, grid every 5 mm) against steps ahead (x from 0 to {}). Lines: {}.\n\n",
+        "eval.png: position error (mm, y from 0 to {y_max:.1}) against steps ahead (x from 0 to {}). Lines: {}.\n\n",
         args.horizon,
         plotted.iter().map(|s| format!("{} = {}", color_name(&s.color), s.name)).collect::<Vec<_>>().join(", ")
     );

@@ -256,9 +256,19 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         serde_json::to_string_pretty(&result)?,
     )?;
     let obstacles = push_harness::clutter::obstacle_rects(&world);
+    let title = format!(
+        "Demo: box to ({}, {}) in the {} world, {}: {:.3} m from the goal after {:.1} s",
+        args.goal[0],
+        args.goal[1],
+        result.world,
+        if result.success { "success" } else { "failure" },
+        accuracy,
+        elapsed
+    );
     trajectory_plot(
         &args.out.join("trajectory.png"),
         &TrajectoryPlot {
+            title: &title,
             robot: &robot_path,
             object: &object_path,
             goal: args.goal,

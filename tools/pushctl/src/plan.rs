@@ -1,6 +1,7 @@
 //! `pushctl plan`: the planner's layers for one world and goal, drawn for inspection (Figure 4.2
-//! (b)–(e)): costmap, Voronoi skeleton, path and corridor circles, normalised corridor. Text-free
-//! PNG (the legend is in plan.md beside it) and plan.json with the path.
+//! (b)–(e)): costmap, Voronoi skeleton, path and corridor circles, normalised corridor. A PNG
+//! with each panel named and the scale (the colour legend is in plan.md beside it) and plan.json
+//! with the path.
 
 use anyhow::{anyhow, Context, Result};
 use plotters::prelude::*;
@@ -238,6 +239,30 @@ pub fn draw_layers(path: &Path, planner: &Planner, corridor: Option<&CorridorFie
             ))
             .map_err(e)?;
         }
+    }
+    // Each panel's name (Figure 4.2's letters) and the scale, in the embedded font.
+    push_harness::plot::register_fonts()?;
+    let font = (push_harness::plot::FONT_FAMILY, 14)
+        .into_font()
+        .color(&BLACK);
+    let scale = format!("1 px = {:.0} cm", g.resolution * 100.0);
+    let panels = [
+        ("(b) costmap (inflation)", 0, 0),
+        ("(c) Voronoi skeleton", w + gap, 0),
+        ("(d) path and corridor circles", 0, h + gap),
+        ("(e) normalised corridor", w + gap, h + gap),
+    ];
+    for (name, ox, oy) in panels {
+        let text = format!("{name}, {scale}");
+        let (tw, th) = root.estimate_text_size(&text, &font).map_err(e)?;
+        let (x, y) = (ox as i32 + 4, oy as i32 + 4);
+        root.draw(&Rectangle::new(
+            [(x - 2, y - 2), (x + tw as i32 + 2, y + th as i32 + 2)],
+            WHITE.mix(0.85).filled(),
+        ))
+        .map_err(e)?;
+        root.draw(&Text::new(text, (x, y), font.clone()))
+            .map_err(e)?;
     }
     root.present().map_err(e)?;
     Ok(())

@@ -5,7 +5,7 @@
 
 use crate::mocap_truth::{self as synth, Accuracy, NeesConsistency, TruthConfig};
 use crate::natnet_server::TestServer;
-use crate::plot::{color_name, line_plot, Series, BLUE, GREEN, RED};
+use crate::plot::{color_name, line_plot, Labels, Series, BLUE, GREEN, RED};
 use anyhow::{Context, Result};
 use push_mocap::natnet::{
     Description, FrameOfData, ModelDef, RigidBody, RigidBodyDescription, Version,
@@ -318,7 +318,11 @@ pub async fn run(
         &series,
         (1.0, truth.duration),
         60.0,
-        10.0,
+        &Labels {
+            title: "Robot velocity error of the mocap filter, figure-eight, seed 0 (dropout 12.0-12.3 s)",
+            x: "time [s]",
+            y: "velocity error, RMS over 0.1 s [mm/s]",
+        },
     )?;
     let mut md = String::from("# velocity_error.png\n\nVelocity error of the robot filter on the figure-eight (seed 0, RMS over 0.1 s windows), t = 1..30 s on x, 0..60 mm/s on y, grid every 10 mm/s; the dropout is at 12.0–12.3 s.\n\n");
     for s in &series {
