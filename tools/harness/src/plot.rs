@@ -143,8 +143,24 @@ pub struct TrajectoryPlot<'a> {
     pub extra_robots: &'a [Vec<push_models::Pose2>],
 }
 
-/// Draws a [`TrajectoryPlot`] to a PNG.
+/// Draws a [`TrajectoryPlot`] to a PNG at `path` and, for zooming in, the same figure as an SVG
+/// beside it (`path` with the extension `svg`).
 pub fn trajectory_plot(path: &Path, p: &TrajectoryPlot) -> Result<()> {
+    register_fonts()?;
+    let (w, h) = (960u32, 600u32);
+    let png = BitMapBackend::new(path, (w, h)).into_drawing_area();
+    draw_trajectory(png, p, (w, h)).map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
+    let svg_path = path.with_extension("svg");
+    let svg = SVGBackend::new(&svg_path, (w, h)).into_drawing_area();
+    draw_trajectory(svg, p, (w, h)).map_err(|e| anyhow!("plot {}: {e}", svg_path.display()))
+}
+
+/// The trajectory figure on any plotters backend.
+fn draw_trajectory<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    p: &TrajectoryPlot,
+    (w, h): (u32, u32),
+) -> Result<(), String> {
     let pts = p
         .robot
         .iter()
@@ -168,11 +184,8 @@ pub fn trajectory_plot(path: &Path, p: &TrajectoryPlot) -> Result<()> {
     let pad = 0.6;
     let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
     let half = ((x1 - x0).max((y1 - y0) * 1.6) / 2.0 + pad).max(1.0);
-    let (w, h) = (960u32, 600u32);
     let half_y = half * h as f64 / w as f64;
-    register_fonts()?;
-    let e = |e| anyhow!("plot {}: {e:?}", path.display());
-    let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| format!("{e:?}");
     root.fill(&WHITE).map_err(e)?;
     let mut chart = ChartBuilder::on(&root)
         .margin(12)
@@ -374,6 +387,11 @@ mod tests {
         )
         .unwrap();
         assert!(ink(&path, 0..35) > 100);
+        // Its SVG twin, for zooming in, has the same text.
+        let svg = std::fs::read_to_string(path.with_extension("svg")).unwrap();
+        for text in ["box to (3, 0)", "x [m]", "y [m]", "box path", "goal"] {
+            assert!(svg.contains(text), "{text}");
+        }
         if std::env::var_os("PUSH_KEEP_PLOTS").is_none() {
             let _ = std::fs::remove_dir_all(&dir);
         }
