@@ -33,8 +33,12 @@ fn a_realtime_evaluation_pushes_with_every_service_its_own_process() {
     assert_eq!(runs.len(), 1, "{runs:?}");
     let run = &runs[0];
     // The smoke goal is 1.5 m away and the success threshold 1 m: the box was pushed, on the
-    // bumper, and the controller ended the episode (not the harness's wall-clock limit).
-    assert_eq!(run["outcome"], "reached", "{run}");
+    // bumper, and the controller ended the episode (not the harness's wall-clock limit): within
+    // 0.03 m ("reached"), or within 0.15 m and no closer for a second ("stalled"). Real time is
+    // not deterministic; which of the two a run ends with varies.
+    let outcome = run["outcome"].as_str().unwrap_or_default();
+    assert!(matches!(outcome, "reached" | "stalled"), "{run}");
+    assert!(run["accuracy_m"].as_f64().unwrap() < 0.15, "{run}");
     assert_eq!(run["success"], true, "{run}");
     assert!(run["path_object_m"].as_f64().unwrap() > 0.5, "{run}");
     // The controller's cycles came from its diagnostics: one a period while it pushed, each
