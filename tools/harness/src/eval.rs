@@ -547,13 +547,13 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let planner_cfg = push_planner::read_config(suite.planner.as_deref())?;
     // The planner runs in worlds with obstacles.
     let planner_of = |i: usize| (!worlds[i].obstacles.is_empty()).then_some(planner_cfg);
-    let predictor = if args.methods.iter().any(|m| m == "mppi") {
-        let e = load(&args.model)
-            .with_context(|| format!("loading {}", args.model.display()))?
-            .0;
-        Some(Predictor::new(&e, args.precision))
+    // The predictor, and the model's name (which `--realtime` asks the model server for).
+    let (predictor, model_name) = if args.methods.iter().any(|m| m == "mppi") {
+        let (e, card) =
+            load(&args.model).with_context(|| format!("loading {}", args.model.display()))?;
+        (Some(Predictor::new(&e, args.precision)), card.name)
     } else {
-        None
+        (None, String::new())
     };
     for m in &args.methods {
         if !matches!(m.as_str(), "mppi" | "krivic") {
@@ -643,7 +643,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         bar.finish_and_clear();
         ("mesh", runs, None)
     } else if args.realtime {
-        let runs = realtime_runs(args, &suite, &worlds, &jobs, &base)?;
+        let runs = realtime_runs(args, &suite, &worlds, &jobs, &base, &model_name)?;
         (
             "realtime",
             runs,
@@ -748,6 +748,7 @@ fn realtime_runs(
     worlds: &[WorldConfig],
     jobs: &[(String, usize, usize)],
     base: &MppiConfig,
+    model_name: &str,
 ) -> Result<Vec<RunRecord>> {
     use std::io::Write;
     let dir = args.out.join("realtime");
@@ -755,14 +756,11 @@ fn realtime_runs(
     let mppi_config = dir.join("mppi.toml");
     std::fs::write(&mppi_config, toml::to_string(base)?)
         .with_context(|| format!("writing {}", mppi_config.display()))?;
-    let card = load(&args.model)
-        .with_context(|| format!("loading {}", args.model.display()))?
-        .1;
     let stack = crate::eval_mesh::RealtimeStack {
         // `eval` is a `pushctl` command: the services are this binary's own subcommands.
         exe: std::env::current_exe().context("locating pushctl")?,
         model: args.model.clone(),
-        model_name: card.name,
+        model_name: model_name.to_string(),
         mppi_config,
         planner_config: suite.planner.clone(),
         precision: args.precision,

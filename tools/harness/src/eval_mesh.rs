@@ -177,7 +177,7 @@ pub async fn run_episode_realtime(
         let up = procs
             .wait_until_up(&router, ROBOT, Duration::from_secs(30))
             .await;
-        let names: Vec<&str> = services.iter().map(|s| s.name.as_str()).collect();
+        // The stack has waited for every service; `drive` need not wait again.
         let driven = match up {
             Ok(()) => {
                 drive(
@@ -188,7 +188,7 @@ pub async fn run_episode_realtime(
                     run,
                     seed,
                     (robot0, object0),
-                    &names,
+                    &[],
                 )
                 .await
             }
@@ -280,9 +280,9 @@ async fn drive(
     run: usize,
     seed: u64,
     start: (Pose2, Pose2),
-    services: &[&str],
+    await_services: &[&str],
 ) -> Result<Driven> {
-    for service in services {
+    for service in await_services {
         if !wait_for_service(session, ROBOT, service, Duration::from_secs(10)).await {
             bail!("{service} did not come up on the loopback mesh");
         }

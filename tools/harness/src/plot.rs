@@ -3,6 +3,7 @@
 //! plot renders the same on a machine without any system font.
 
 use anyhow::{anyhow, Result};
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -67,6 +68,20 @@ pub const GREEN: RGBColor = RGBColor(40, 160, 60);
 /// Grey.
 pub const GREY: RGBColor = RGBColor(120, 120, 120);
 
+/// The legend of a chart's labelled series, top left on a light box, in `size` px text.
+fn draw_legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    size: u32,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(180, 180, 180))
+        .label_font((FONT_FAMILY, size))
+        .draw()
+}
+
 /// Line plot of the series over [x0, x1] × [0, y_max]: a title, both axes labelled with their
 /// ticks, a light grid, and a legend naming each line.
 pub fn line_plot(
@@ -106,14 +121,7 @@ pub fn line_plot(
                 PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
             });
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(180, 180, 180))
-        .label_font((FONT_FAMILY, 15))
-        .draw()
-        .map_err(e)?;
+    draw_legend(&mut chart, 15).map_err(e)?;
     root.present().map_err(e)?;
     Ok(())
 }
@@ -315,14 +323,7 @@ fn draw_trajectory<DB: DrawingBackend>(
         .map_err(e)?
         .label("goal")
         .legend(|(x, y)| Circle::new((x + 11, y), 6, GREEN.filled()));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(180, 180, 180))
-        .label_font((FONT_FAMILY, 14))
-        .draw()
-        .map_err(e)?;
+    draw_legend(&mut chart, 14).map_err(e)?;
     root.present().map_err(e)?;
     Ok(())
 }
