@@ -532,6 +532,7 @@ impl Validate for ControllerDiagnostics {
         self.samples.iter().try_for_each(Validate::validate)?;
         self.costs.iter().try_for_each(Validate::validate)?;
         optional(&self.command)?;
+        optional(&self.goal)?;
         all_finite64(
             "diagnostics",
             &[

@@ -401,6 +401,12 @@ fn every_message_round_trips() {
         sample_count: 512,
         horizon: 40,
         fallbacks: 2,
+        goal: Some(Goal {
+            header: header(),
+            x: 3.0,
+            y: 0.0,
+            tolerance: 0.03,
+        }),
     });
     round_trip(EpisodeEvent {
         header: header(),

@@ -97,7 +97,10 @@ pub struct ServiceStats {
     pub withheld_commands: u64,
 }
 
-fn diagnostics(
+/// The diagnostics of a cycle as they go on the wire (`push/<robot>/mppi/diag`): the shown
+/// trajectories (every K/8-th sample and the chosen one), the cost terms, the cycle's timing and
+/// K. Public for the benchmark that measures what they cost.
+pub fn diagnostics(
     report: &CycleReport,
     mppi: &Mppi,
     header: msg::Header,
@@ -141,6 +144,8 @@ fn diagnostics(
         sample_count: k as u32,
         horizon: t as u32,
         command: Some(command_to_msg(&report.command, header)),
+        // Set by the driver, which knows the cycle's goal.
+        goal: None,
         rollout_source: match source {
             RolloutSource::Remote => "remote",
             RolloutSource::Local => "local",
@@ -905,12 +910,18 @@ pub async fn run(
                 cmd_seq.header(now_ns(), "robot"),
             ))
             .await?;
-        let diagnostics = core.finish(
+        let mut diagnostics = core.finish(
             &report,
             source,
             start.elapsed(),
             diag_seq.header(now_ns(), "world"),
         );
+        diagnostics.goal = Some(msg::Goal {
+            header: diagnostics.header.clone(),
+            x: job.goal[0],
+            y: job.goal[1],
+            tolerance: core.cfg.rules.goal_tolerance,
+        });
         diag_pub.put(&diagnostics).await?;
     }
 }

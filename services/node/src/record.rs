@@ -82,6 +82,16 @@ impl<W: Write + Seek> McapRecorder<W> {
     /// The channel of `key` = (topic, schema name or ""), declared (with its schema) on first use;
     /// returns its id and the next sequence number, which it advances.
     fn next_on_channel(&mut self, key: (String, String)) -> Result<(u16, u32), RecordError> {
+        self.next_on_channel_with(key, FILE_DESCRIPTOR_SET)
+    }
+
+    /// As [`Self::next_on_channel`], with the protobuf FileDescriptorSet that defines the schema
+    /// when the channel is new.
+    fn next_on_channel_with(
+        &mut self,
+        key: (String, String),
+        descriptor_set: &[u8],
+    ) -> Result<(u16, u32), RecordError> {
         if let Some(c) = self.channels.get_mut(&key) {
             let now = *c;
             c.1 = c.1.wrapping_add(1);
@@ -95,7 +105,7 @@ impl<W: Write + Seek> McapRecorder<W> {
                 None => {
                     let id = self
                         .writer
-                        .add_schema(&key.1, "protobuf", FILE_DESCRIPTOR_SET)
+                        .add_schema(&key.1, "protobuf", descriptor_set)
                         .map_err(|e| self.err(e))?;
                     self.schemas.insert(key.1.clone(), id);
                     id
@@ -140,6 +150,33 @@ impl<W: Write + Seek> McapRecorder<W> {
     ) -> Result<(), RecordError> {
         let (id, seq) =
             self.next_on_channel((topic.to_string(), schema.unwrap_or("").to_string()))?;
+        self.write_on((id, seq), data, log_time_ns, publish_time_ns)
+    }
+
+    /// Writes a protobuf message of a schema that is not ours (`schema`: its fully qualified
+    /// name, `descriptor_set`: the serialized FileDescriptorSet that defines it), such as the
+    /// Foxglove scene schemas. The schema is stored once, with the first message of its name.
+    pub fn write_foreign(
+        &mut self,
+        topic: &str,
+        schema: &str,
+        descriptor_set: &[u8],
+        data: &[u8],
+        log_time_ns: u64,
+        publish_time_ns: u64,
+    ) -> Result<(), RecordError> {
+        let (id, seq) =
+            self.next_on_channel_with((topic.to_string(), schema.to_string()), descriptor_set)?;
+        self.write_on((id, seq), data, log_time_ns, publish_time_ns)
+    }
+
+    fn write_on(
+        &mut self,
+        (id, seq): (u16, u32),
+        data: &[u8],
+        log_time_ns: u64,
+        publish_time_ns: u64,
+    ) -> Result<(), RecordError> {
         let header = mcap::records::MessageHeader {
             channel_id: id,
             sequence: seq,

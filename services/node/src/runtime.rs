@@ -61,8 +61,9 @@ pub async fn shutdown_signal() {
 /// The log filter without `RUST_LOG`: our services at info, Zenoh at warn, but Zenoh's router
 /// at error for queries whose reply came late: the controller counts and reports its late replies
 /// itself (fallbacks, rate-limited), and the router's line per late query would bury the rest.
-pub const DEFAULT_LOG_FILTER: &str =
-    "info,zenoh=warn,zenoh::net::routing::dispatcher::queries=error";
+/// The Foxglove SDK's per-client lines (a client that sent garbage or went away) are off: a
+/// viewer's mistakes are not the operator's, and the view keeps serving the others.
+pub const DEFAULT_LOG_FILTER: &str = "info,zenoh=warn,zenoh::net::routing::dispatcher::queries=error,foxglove::websocket::connected_client=off";
 
 /// Installs the tracing subscriber (`RUST_LOG`, default [`DEFAULT_LOG_FILTER`]), logging to
 /// stderr.

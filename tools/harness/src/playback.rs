@@ -21,6 +21,143 @@ pub enum LogCommand {
     Info(InfoArgs),
     /// Rewrite a recording that was cut off (no summary, half a chunk) as a whole file.
     Recover(RecoverArgs),
+    /// Copy a recording and add the live view's 3D scene topics (Foxglove schemas), so that it
+    /// opens in Foxglove's 3D panel as the run looked live. `pushctl replay` of the result still
+    /// works: it publishes the recorded streams and leaves the scene topics out.
+    Scene(SceneArgs),
+}
+
+/// Arguments of `pushctl log scene`.
+#[derive(Debug, clap::Args)]
+pub struct SceneArgs {
+    /// The recording (a logger or demo recording).
+    pub input: PathBuf,
+    /// Where to write the copy with the scene topics (a new file; never the input).
+    pub output: PathBuf,
+    /// World file or built-in name (default, obstacles-1, obstacles-2) the run was in: the
+    /// robot's and the box's geometry and the obstacles drawn.
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+    /// Robot whose streams become the scene (default: the robot of the recording's state
+    /// stream).
+    #[arg(long)]
+    pub robot: Option<String>,
+}
+
+/// What `pushctl log scene` wrote.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SceneReport {
+    /// The robot drawn.
+    pub robot: String,
+    /// Recorded messages copied.
+    pub copied: u64,
+    /// Scene messages added.
+    pub scene: u64,
+    /// Recorded messages of the robot that did not decode or validate (copied, not drawn).
+    pub invalid: u64,
+    /// Why reading the input stopped early, if it did.
+    pub damaged: Option<String>,
+}
+
+/// The robot of a recording: the first `push/<robot>/state` channel.
+fn recorded_robot(messages: &[RecordedMessage]) -> Option<String> {
+    let suffix = format!("/{}", push_proto::keys::Stream::State.suffix());
+    messages.iter().find_map(|m| {
+        let rest = m
+            .topic
+            .strip_prefix(push_proto::keys::ROOT)?
+            .strip_prefix('/')?;
+        let robot = rest.strip_suffix(&suffix)?;
+        (!robot.contains('/')).then(|| robot.to_string())
+    })
+}
+
+/// `pushctl log scene`: copies `input` to `output` and adds the scene topics the live view
+/// (`push-view`) would have shown, computed by the same [`push_view::SceneBuilder`].
+pub fn add_scene(
+    input: &Path,
+    output: &Path,
+    robot: Option<&str>,
+    world: &push_models::world::WorldConfig,
+) -> Result<SceneReport> {
+    let Read {
+        mut messages,
+        damaged,
+        ..
+    } = read(input)?;
+    if output.exists() && input.canonicalize().ok() == output.canonicalize().ok() {
+        bail!(
+            "log scene writes a new file: {} is the input",
+            output.display()
+        );
+    }
+    let robot = match robot {
+        Some(r) => r.to_string(),
+        None => recorded_robot(&messages).with_context(|| {
+            format!(
+                "{} has no push/<robot>/state channel: name the robot with --robot",
+                input.display()
+            )
+        })?,
+    };
+    push_proto::keys::check_name("robot", &robot)?;
+    messages.sort_by_key(|m| m.log_time);
+    let mut builder =
+        push_view::SceneBuilder::new(push_view::SceneConfig::for_robot(&robot), world.clone());
+    let mut rec = McapRecorder::create(output)?;
+    let mut meta = BTreeMap::new();
+    meta.insert("scene_of".to_string(), input.display().to_string());
+    meta.insert("robot".to_string(), robot.clone());
+    rec.metadata("push.scene", meta)?;
+    let mut report = SceneReport {
+        robot: robot.clone(),
+        copied: 0,
+        scene: 0,
+        invalid: 0,
+        damaged,
+    };
+    let write_scene = |rec: &mut McapRecorder<_>, o: push_view::Output, log_time: u64| {
+        let Some(schema) = o.message.schema() else {
+            return Ok(());
+        };
+        let publish = if o.stamp_ns > 0 { o.stamp_ns } else { log_time };
+        rec.write_foreign(
+            &o.topic,
+            &schema.name,
+            &schema.data,
+            &o.message.encode(),
+            log_time,
+            publish,
+        )
+    };
+    if let Some(first) = messages.first() {
+        write_scene(
+            &mut rec,
+            builder.world_scene(first.log_time),
+            first.log_time,
+        )?;
+        report.scene += 1;
+    }
+    for m in &messages {
+        let schema = (!m.schema.is_empty()).then_some(m.schema.as_str());
+        rec.write_raw(&m.topic, schema, &m.data, m.log_time, m.publish_time)?;
+        report.copied += 1;
+        let Some(stream) = push_view::stream_of_key(&robot, &m.topic) else {
+            continue;
+        };
+        match push_view::decode_stream(stream, &m.data) {
+            Ok(Some(decoded)) => {
+                for o in builder.convert(&decoded) {
+                    write_scene(&mut rec, o, m.log_time)?;
+                    report.scene += 1;
+                }
+            }
+            Ok(None) => {}
+            Err(_) => report.invalid += 1,
+        }
+    }
+    rec.finish()?;
+    Ok(report)
 }
 
 /// Arguments of `pushctl log info`.
@@ -291,6 +428,26 @@ pub async fn run(mesh: &MeshArgs, cmd: &LogCommand) -> Result<()> {
             }
             Ok(())
         }
+        LogCommand::Scene(args) => {
+            let world = push_models::world::WorldConfig::load_or_default(args.world.as_deref())?;
+            let r = add_scene(&args.input, &args.output, args.robot.as_deref(), &world)?;
+            println!(
+                "{}: {} recorded messages and {} scene messages of {} (open it in Foxglove's 3D panel){}{}",
+                args.output.display(),
+                r.copied,
+                r.scene,
+                r.robot,
+                if r.invalid > 0 {
+                    format!("; {} messages did not decode and are copied but not drawn", r.invalid)
+                } else {
+                    String::new()
+                },
+                r.damaged
+                    .map(|d| format!("; the input is damaged or cut off: {d}"))
+                    .unwrap_or_default()
+            );
+            Ok(())
+        }
         LogCommand::Recover(args) => {
             let (n, stopped) = recover(&args.input, &args.output)?;
             println!(
@@ -339,6 +496,13 @@ pub struct ReplayStats {
     pub commands_skipped: u64,
 }
 
+/// A channel of the view's topics (`/<robot>/scene/...`, `pushctl log scene`), which a replay
+/// leaves out: they are drawings of the mesh's messages, and a name that starts with `/` is never
+/// a Zenoh key.
+pub fn is_view_topic(topic: &str) -> bool {
+    topic.starts_with('/')
+}
+
 /// The messages a replay publishes, in log-time order.
 pub fn select(
     messages: Vec<RecordedMessage>,
@@ -360,6 +524,8 @@ pub fn select(
     let mut out: Vec<RecordedMessage> = messages
         .into_iter()
         .filter(|m| m.log_time >= from && m.log_time <= to)
+        // The view's scene topics (`pushctl log scene`) are drawings, not messages of the mesh.
+        .filter(|m| !is_view_topic(&m.topic))
         .filter(|m| re.as_ref().is_none_or(|r| r.is_match(&m.topic)))
         .filter(|m| {
             let command = m.topic.ends_with(&command_suffix);
@@ -489,4 +655,126 @@ pub async fn run_replay(mesh: &MeshArgs, args: &ReplayArgs) -> Result<ReplayStat
     );
     let _ = session.close().await;
     Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(stamp_ns: u64) -> Option<msg::Header> {
+        Some(msg::Header {
+            stamp_ns,
+            seq: 0,
+            frame_id: "world".into(),
+        })
+    }
+
+    /// A short recording of robot `r1`: states at 120 Hz, one diagnostics message, an event and
+    /// a stream the view does not draw.
+    fn write_recording(path: &Path) {
+        let mut rec = McapRecorder::create(path).unwrap();
+        let t0 = 1_000_000_000;
+        for i in 0..60u64 {
+            let t = t0 + i * 8_333_333;
+            let s = msg::PushState {
+                header: header(t),
+                robot: Some(msg::RobotState {
+                    header: header(t),
+                    x: i as f64 * 0.01,
+                    ..Default::default()
+                }),
+                object: Some(msg::ObjectState {
+                    header: header(t),
+                    x: 0.8 + i as f64 * 0.01,
+                    ..Default::default()
+                }),
+                contact: None,
+                episode: 1,
+            };
+            rec.write("push/r1/state", &s, t, t).unwrap();
+        }
+        let d = msg::ControllerDiagnostics {
+            header: header(t0),
+            chosen: Some(msg::Trajectory2D {
+                robot: vec![msg::Pose2D::default(); 3],
+                object: vec![msg::Pose2D::default(); 3],
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        rec.write("push/r1/mppi/diag", &d, t0, t0).unwrap();
+        let e = msg::EpisodeEvent {
+            header: header(t0),
+            kind: msg::EventKind::GoalReached as i32,
+            episode: 1,
+            ..Default::default()
+        };
+        rec.write("push/r1/events", &e, t0 + 1, t0 + 1).unwrap();
+        let c = msg::VelocityCommand {
+            header: header(t0),
+            v: 0.3,
+            omega: 0.0,
+        };
+        rec.write("push/r1/cmd_vel", &c, t0 + 2, t0 + 2).unwrap();
+        rec.finish().unwrap();
+    }
+
+    #[test]
+    fn a_recording_gains_the_scene_topics_and_keeps_every_recorded_message() {
+        let dir = std::env::temp_dir().join(format!("push-scene-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (input, output) = (dir.join("run.mcap"), dir.join("scene.mcap"));
+        write_recording(&input);
+        let world = push_models::world::WorldConfig::default_world();
+        let r = add_scene(&input, &output, None, &world).unwrap();
+        assert_eq!(r.robot, "r1", "the robot is found from the state channel");
+        assert_eq!(r.copied, 63);
+        // 60 states at 120 Hz over 0.5 s give 15 robot updates at 30 Hz (4 topics each), plus
+        // the diagnostics, the event, the command and the world.
+        assert_eq!(r.scene, 15 * 4 + 1 + 1 + 1 + 1, "{r:?}");
+        // The copy is in log-time order (the recording's order where times are equal).
+        let mut original = push_node::record::read_messages(&input).unwrap();
+        original.sort_by_key(|m| m.log_time);
+        let out = push_node::record::read_messages(&output).unwrap();
+        let recorded: Vec<_> = out.iter().filter(|m| !is_view_topic(&m.topic)).collect();
+        assert_eq!(recorded.len(), original.len());
+        for (a, b) in original.iter().zip(&recorded) {
+            assert_eq!(
+                (&a.topic, &a.schema, &a.data),
+                (&b.topic, &b.schema, &b.data)
+            );
+        }
+        let scene_topics: std::collections::BTreeSet<(&str, &str)> = out
+            .iter()
+            .filter(|m| is_view_topic(&m.topic))
+            .map(|m| (m.topic.as_str(), m.schema.as_str()))
+            .collect();
+        assert!(scene_topics.contains(&("/r1/scene/robot", "foxglove.SceneUpdate")));
+        assert!(scene_topics.contains(&("/r1/scene/mppi", "foxglove.SceneUpdate")));
+        assert!(scene_topics.contains(&("/r1/events", "foxglove.Log")));
+        assert!(scene_topics.contains(&("/r1/tf", "foxglove.FrameTransforms")));
+        assert!(scene_topics.contains(&("/r1/cmd_vel", "push.v1.VelocityCommand")));
+        assert!(scene_topics.contains(&("/r1/velocity", "push.v1.VelocityCommand")));
+        // A replay of the result publishes what was recorded, not the drawings.
+        let args = ReplayArgs::parse_from_test(&output);
+        let (selected, commands) = select(out, &args).unwrap();
+        assert_eq!(commands, 1);
+        assert_eq!(selected.len(), original.len() - 1);
+        assert!(selected.iter().all(|m| m.topic.starts_with("push/")));
+        // The input is never overwritten.
+        assert!(add_scene(&input, &input, None, &world).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    impl ReplayArgs {
+        fn parse_from_test(file: &Path) -> ReplayArgs {
+            use clap::Parser;
+            #[derive(clap::Parser)]
+            struct Cli {
+                #[command(flatten)]
+                replay: ReplayArgs,
+            }
+            Cli::parse_from(["replay", &file.display().to_string()]).replay
+        }
+    }
 }

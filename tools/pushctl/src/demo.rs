@@ -42,6 +42,13 @@ pub struct DemoArgs {
     /// AVX512-BF16 dot products, where the CPU has them; f32 on other CPUs) or f32.
     #[arg(long, default_value = "bf16")]
     pub precision: push_models::inference::Precision,
+    /// Also start the live view: open Foxglove and connect to the address printed
+    /// (`--view-listen`, default ws://127.0.0.1:8765) to watch the push.
+    #[arg(long)]
+    pub view: bool,
+    /// Where the live view listens, HOST:PORT (0.0.0.0:8765 opens it to the lab network).
+    #[arg(long, default_value = "127.0.0.1:8765", requires = "view")]
+    pub view_listen: String,
 }
 
 #[derive(Debug, Serialize)]
@@ -142,9 +149,22 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
             ),
         );
     }
+    if args.view {
+        let mut view = ServiceSpec::new("view", &["view", "--ws-listen", &args.view_listen]);
+        if let Some(w) = &args.world {
+            view = view.arg("--world").arg(w.display().to_string());
+        }
+        services.insert(0, view);
+    }
     let mut stack = Stack::spawn(&exe, &services, &child_flags, None)?;
     for (name, pid) in stack.pids() {
         println!("started {name} (pid {pid})");
+    }
+    if args.view {
+        println!(
+            "live view: in Foxglove, Open connection > Foxglove WebSocket > ws://{}",
+            args.view_listen
+        );
     }
     stack
         .wait_until_up(&router, &robot, Duration::from_secs(20))

@@ -37,6 +37,9 @@ enum Command {
     Mocap(MocapCommand),
     /// The Husky ROS 2 bridge (rmw_zenoh or zenoh-bridge-ros2dds), and its encode/decode/drive tools.
     Bridge(push_husky_bridge::BridgeArgs),
+    /// The live view: serve the mesh to Foxglove (WebSocket, default ws://127.0.0.1:8765) as a 3D
+    /// scene: robot, box, goal, MPPI rollouts, corridor, LiDAR, mocap, events.
+    View(push_view::ViewArgs),
     /// Start a set of services from a launch file, each as its own process, on one mesh.
     Launch(launch::LaunchArgs),
     /// List the live services (liveliness) and the streams on the mesh with their rates.
@@ -119,6 +122,12 @@ async fn main() -> anyhow::Result<()> {
         Command::Mocap(MocapCommand { sub: None, run }) => {
             let node = Node::start(&cli.mesh, "mocap").await?;
             let result = push_mocap::run_service(&node, &run).await;
+            node.close().await?;
+            result
+        }
+        Command::View(args) => {
+            let node = Node::start(&cli.mesh, "view").await?;
+            let result = push_view::run_service(&node, &args).await;
             node.close().await?;
             result
         }

@@ -45,6 +45,11 @@ pub struct CycleSplit {
     /// What the parts do not account for (the rollout's bookkeeping: the object's frame
     /// changes, the output arrays).
     pub other_ms: f64,
+    /// Turning the cycle's report into its diagnostics message (the shown trajectories every
+    /// K/8-th sample, the cost terms) and encoding it, as the controller does every cycle.
+    pub diagnostics_ms: f64,
+    /// The encoded diagnostics message, bytes.
+    pub diagnostics_bytes: usize,
     /// Network FLOPs (2 per multiply-add) over `network_ms`.
     pub network_gflops: f64,
     /// Share of the cycle outside the network.
@@ -362,6 +367,21 @@ fn cycle_split(
         let mut m = scored.clone();
         std::hint::black_box(m.update(&object, &out, goal));
     });
+    let report = scored.clone().update(&object, &out, goal);
+    let diag = |m: &Mppi| {
+        push_controller::service::diagnostics(
+            &report,
+            m,
+            msg::Header::default(),
+            cycle_ms,
+            &Default::default(),
+            push_controller::service::RolloutSource::Local,
+        )
+    };
+    let diagnostics_ms = time(&mut || {
+        std::hint::black_box(prost::Message::encode_to_vec(&diag(&scored)));
+    });
+    let diagnostics_bytes = prost::Message::encoded_len(&diag(&scored));
     let flops = 2.0
         * (predictor.ensemble().macs_per_sample_member()
             * predictor.ensemble().members.len()
@@ -378,6 +398,8 @@ fn cycle_split(
         kinematics_ms,
         features_ms,
         costs_update_ms,
+        diagnostics_ms,
+        diagnostics_bytes,
         other_ms: (cycle_ms - parts).max(0.0),
         network_gflops: flops / (network_ms / 1e3) / 1e9,
         not_network_share: 1.0 - network_ms / cycle_ms,
@@ -417,7 +439,7 @@ pub fn markdown(b: &MppiBench) -> String {
             c.k, c.t, c.mode, c.precision, c.ms_p50, c.ms_p99
         );
     }
-    md += "\n## Where the cycle goes (p50 ms, each part timed alone)\n\n| K | T | precision | cycle | network | kinematics | features | sampling | costs + update | other | network GFLOP/s | GEMM GFLOP/s at the layer shape | not network |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    md += "\n## Where the cycle goes (p50 ms, each part timed alone)\n\n| K | T | precision | cycle | network | kinematics | features | sampling | costs + update | other | network GFLOP/s | GEMM GFLOP/s at the layer shape | not network | diagnostics ms | diagnostics KB |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for s in &b.splits {
         let gemm = b
             .gemm_gflops_at_layer_shape
@@ -425,7 +447,7 @@ pub fn markdown(b: &MppiBench) -> String {
             .find(|(k, _)| *k == s.k)
             .map_or(f64::NAN, |g| g.1);
         md += &format!(
-            "| {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} | {:.0} | {:.0} % |\n",
+            "| {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} | {:.0} | {:.0} % | {:.3} | {:.1} |\n",
             s.k,
             s.t,
             s.precision,
@@ -438,7 +460,9 @@ pub fn markdown(b: &MppiBench) -> String {
             s.other_ms,
             s.network_gflops,
             gemm,
-            100.0 * s.not_network_share
+            100.0 * s.not_network_share,
+            s.diagnostics_ms,
+            s.diagnostics_bytes as f64 / 1e3
         );
     }
     md
