@@ -1235,6 +1235,34 @@ mod tests {
         }
     }
 
+    #[test]
+    fn the_shipped_foxglove_layout_names_only_topics_the_view_writes() {
+        let layout: serde_json::Value =
+            serde_json::from_str(include_str!("../foxglove-layout.json")).unwrap();
+        let written: Vec<String> = builder().topics().into_iter().map(|(t, _)| t).collect();
+        let panels = layout["configById"].as_object().unwrap();
+        let mut named = Vec::new();
+        for panel in panels.values() {
+            if let Some(topics) = panel["topics"].as_object() {
+                named.extend(topics.keys().cloned());
+            }
+            for path in panel["paths"].as_array().into_iter().flatten() {
+                let value = path["value"].as_str().unwrap();
+                named.push(value.split('.').next().unwrap().to_string());
+            }
+            if let Some(t) = panel["topicToRender"].as_str() {
+                named.push(t.to_string());
+            }
+        }
+        assert!(named.len() >= 10, "{named:?}");
+        for t in &named {
+            assert!(
+                written.contains(t),
+                "the layout names {t}, which the view does not write"
+            );
+        }
+    }
+
     /// The message names a FileDescriptorSet defines (decoded with prost's own descriptor types).
     fn prost_types_set(data: &[u8]) -> Vec<String> {
         use prost::Message;
