@@ -27,7 +27,7 @@ pub enum CdrError {
 
 /// builtin_interfaces/msg/Time
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct Time {
     /// Seconds.
     pub sec: i32,
@@ -56,7 +56,7 @@ impl Time {
 
 /// std_msgs/msg/Header
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct Header {
     /// Time stamp.
     pub stamp: Time,
@@ -66,7 +66,7 @@ pub struct Header {
 
 /// geometry_msgs/msg/Vector3
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct Vector3 {
     /// x
     pub x: f64,
@@ -81,7 +81,7 @@ pub type Point = Vector3;
 
 /// geometry_msgs/msg/Quaternion
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct Quaternion {
     /// x
     pub x: f64,
@@ -126,7 +126,7 @@ impl Quaternion {
 
 /// geometry_msgs/msg/Twist
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct Twist {
     /// Linear velocity, m/s.
     pub linear: Vector3,
@@ -136,7 +136,7 @@ pub struct Twist {
 
 /// geometry_msgs/msg/TwistStamped
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct TwistStamped {
     /// Header.
     pub header: Header,
@@ -146,7 +146,7 @@ pub struct TwistStamped {
 
 /// geometry_msgs/msg/Pose
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct Pose {
     /// Position.
     pub position: Point,
@@ -156,7 +156,7 @@ pub struct Pose {
 
 /// geometry_msgs/msg/PoseStamped
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct PoseStamped {
     /// Header.
     pub header: Header,
@@ -211,7 +211,7 @@ impl<'de> Deserialize<'de> for Covariance {
 
 /// geometry_msgs/msg/PoseWithCovariance
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct PoseWithCovariance {
     /// Pose.
     pub pose: Pose,
@@ -221,7 +221,7 @@ pub struct PoseWithCovariance {
 
 /// geometry_msgs/msg/TwistWithCovariance
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct TwistWithCovariance {
     /// Twist.
     pub twist: Twist,
@@ -231,7 +231,7 @@ pub struct TwistWithCovariance {
 
 /// nav_msgs/msg/Odometry
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct Odometry {
     /// Header (frame of the pose).
     pub header: Header,
@@ -245,7 +245,7 @@ pub struct Odometry {
 
 /// sensor_msgs/msg/LaserScan
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct LaserScan {
     /// Header (frame of the scanner).
     pub header: Header,
@@ -271,7 +271,7 @@ pub struct LaserScan {
 
 /// std_msgs/msg/Bool
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct Bool {
     /// The value.
     pub data: bool,
@@ -359,4 +359,18 @@ pub fn from_hex(text: &str) -> Result<Vec<u8>, CdrError> {
                 .map_err(|_| CdrError::Hex(format!("{:?} is not a hex byte", &clean[i..i + 2])))
         })
         .collect()
+}
+
+#[cfg(test)]
+mod json_tests {
+    use super::*;
+
+    #[test]
+    fn json_fields_may_be_left_out_but_not_misspelled() {
+        let twist = json_to_cdr("geometry_msgs/msg/Twist", r#"{"linear": {"x": 0.2}}"#).unwrap();
+        let back: Twist = from_cdr(&twist).unwrap();
+        assert_eq!((back.linear.x, back.angular.z), (0.2, 0.0));
+        let e = json_to_cdr("geometry_msgs/msg/Twist", r#"{"linear": {"X": 0.2}}"#).unwrap_err();
+        assert!(e.to_string().contains("unknown field `X`"), "{e}");
+    }
 }

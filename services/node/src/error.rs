@@ -45,6 +45,54 @@ pub enum NodeError {
 pub(crate) fn zerr(op: &'static str) -> impl FnOnce(zenoh::Error) -> NodeError {
     move |e| NodeError::Zenoh {
         op,
-        detail: e.to_string(),
+        detail: without_source_paths(&e.to_string()),
+    }
+}
+
+/// Zenoh's message without the source locations its errors append (` at /root/.cargo/registry/
+/// .../endpoint.rs:615.`): they name the build machine's files, which say nothing to the user.
+pub fn without_source_paths(message: &str) -> String {
+    let mut out = String::with_capacity(message.len());
+    let mut rest = message;
+    while let Some(i) = rest.find(" at /") {
+        let (head, tail) = rest.split_at(i);
+        // The location runs to the first `.rs:<line>` and an optional `.` after it.
+        let Some(rs) = tail.find(".rs:") else { break };
+        let digits = tail[rs + 4..]
+            .chars()
+            .take_while(char::is_ascii_digit)
+            .count();
+        if digits == 0 {
+            out.push_str(head);
+            out.push_str(" at /");
+            rest = &tail[5..];
+            continue;
+        }
+        out.push_str(head);
+        let mut end = rs + 4 + digits;
+        if tail[end..].starts_with('.') {
+            end += 1;
+        }
+        rest = &tail[end..];
+    }
+    out.push_str(rest);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zenoh_source_locations_are_cut_from_messages() {
+        let m = "Json5Err(Message { msg: \"Endpoints must be of the form <protocol>/<address>: 127.0.0.1:33219 at /root/.cargo/registry/src/index.crates.io-1949cf8c6b5b557f/zenoh-protocol-1.10.2/src/core/endpoint.rs:615.\", location: None }) at /root/.cargo/registry/src/x/zenoh-1.10.2/src/api/config.rs:86.";
+        assert_eq!(
+            without_source_paths(m),
+            "Json5Err(Message { msg: \"Endpoints must be of the form <protocol>/<address>: 127.0.0.1:33219\", location: None })"
+        );
+        assert_eq!(
+            without_source_paths("listening at /tmp/x"),
+            "listening at /tmp/x"
+        );
     }
 }

@@ -35,7 +35,9 @@ pub use pubsub::{
 };
 pub use push_proto::{decode_checked, WireError};
 pub use ratelimit::RateLimited;
-pub use runtime::{free_loopback_endpoint, init_tracing, now_ns, shutdown_signal, Sequencer};
+pub use runtime::{
+    free_loopback_endpoint, init_tracing, init_tracing_verbose, now_ns, shutdown_signal, Sequencer,
+};
 
 /// The tracing crate, for [`warn_every_second!`].
 pub use tracing;

@@ -7,8 +7,10 @@ use std::path::PathBuf;
 use std::time::Duration;
 use zenoh::Session;
 
-/// How the mesh is joined. Flattened into every service's and `pushctl`'s arguments.
+/// How the mesh is joined. Flattened into every service's and `pushctl`'s arguments; the help
+/// shows them under their own heading, apart from a command's own options.
 #[derive(Debug, Clone, Default, clap::Args)]
+#[command(next_help_heading = "Mesh options (Zenoh; commands that join the mesh)")]
 pub struct MeshArgs {
     /// Robot name: the `<robot>` in `push/<robot>/...`.
     #[arg(long, env = "PUSH_ROBOT", default_value = keys::DEFAULT_ROBOT, global = true)]
@@ -78,14 +80,22 @@ impl MeshArgs {
     /// Builds the Zenoh configuration: the file (if any), then the overrides.
     pub fn zenoh_config(&self) -> Result<zenoh::Config, NodeError> {
         let mut config = match &self.zenoh_config {
-            Some(path) => zenoh::Config::from_file(path)
-                .map_err(|e| NodeError::Config(format!("{}: {e}", path.display())))?,
+            Some(path) => zenoh::Config::from_file(path).map_err(|e| {
+                NodeError::Config(format!(
+                    "{}: {}",
+                    path.display(),
+                    crate::error::without_source_paths(&e.to_string())
+                ))
+            })?,
             None => zenoh::Config::default(),
         };
         let set = |config: &mut zenoh::Config, key: &str, value: String| {
-            config
-                .insert_json5(key, &value)
-                .map_err(|e| NodeError::Config(format!("{key} = {value}: {e}")))
+            config.insert_json5(key, &value).map_err(|e| {
+                NodeError::Config(format!(
+                    "{key} = {value}: {}",
+                    crate::error::without_source_paths(&e.to_string())
+                ))
+            })
         };
         if let Some(mode) = &self.mode {
             if !matches!(mode.as_str(), "peer" | "client" | "router") {

@@ -58,18 +58,36 @@ pub async fn shutdown_signal() {
     }
 }
 
-/// The log filter without `RUST_LOG`: our services at info, Zenoh at warn, but Zenoh's router
-/// at error for queries whose reply came late: the controller counts and reports its late replies
-/// itself (fallbacks, rate-limited), and the router's line per late query would bury the rest.
-/// The Foxglove SDK's per-client lines (a client that sent garbage or went away) are off: a
-/// viewer's mistakes are not the operator's, and the view keeps serving the others.
-pub const DEFAULT_LOG_FILTER: &str = "info,zenoh=warn,zenoh::net::routing::dispatcher::queries=error,foxglove::websocket::connected_client=off";
+/// The log filter without `RUST_LOG` or `-v`: our own lines at info, Zenoh's at error only. Its
+/// warnings (a late reply the controller already counts as a fallback, a query the router no
+/// longer knows, a channel closed at shutdown) are internal and would bury a command's own
+/// progress; `-v` shows them. The Foxglove SDK's per-client lines (a client that sent garbage or
+/// went away) are off: a viewer's mistakes are not the operator's, and the view keeps serving the
+/// others.
+pub const DEFAULT_LOG_FILTER: &str = "info,zenoh=error,foxglove::websocket::connected_client=off";
 
-/// Installs the tracing subscriber (`RUST_LOG`, default [`DEFAULT_LOG_FILTER`]), logging to
-/// stderr.
+/// The filter with `-v`: Zenoh's warnings and the Foxglove SDK's client lines too.
+pub const VERBOSE_LOG_FILTER: &str = "info,zenoh=warn";
+
+/// The filter with `-vv`: everything at debug.
+pub const DEBUG_LOG_FILTER: &str = "debug";
+
+/// Installs the tracing subscriber at the default verbosity (see [`init_tracing_verbose`]).
 pub fn init_tracing() {
+    init_tracing_verbose(0)
+}
+
+/// Installs the tracing subscriber, logging to stderr: `RUST_LOG` if set, otherwise
+/// [`DEFAULT_LOG_FILTER`], [`VERBOSE_LOG_FILTER`] (`verbose` 1) or [`DEBUG_LOG_FILTER`] (2 and
+/// more).
+pub fn init_tracing_verbose(verbose: u8) {
+    let fallback = match verbose {
+        0 => DEFAULT_LOG_FILTER,
+        1 => VERBOSE_LOG_FILTER,
+        _ => DEBUG_LOG_FILTER,
+    };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG_FILTER));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(fallback));
     // Colour only on a terminal: a log written to a file or a pipe stays plain text.
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)

@@ -148,6 +148,18 @@ pub enum EndReason {
     MaxSteps,
 }
 
+impl EndReason {
+    /// The reason in words, as reports print it ("off the bumper").
+    pub fn words(self) -> &'static str {
+        match self {
+            EndReason::Separated => "separated",
+            EndReason::OffBumper => "off the bumper",
+            EndReason::GoalReached => "goal reached",
+            EndReason::MaxSteps => "step limit",
+        }
+    }
+}
+
 /// What a collection run produced.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct DatagenSummary {
@@ -155,7 +167,7 @@ pub struct DatagenSummary {
     pub trajectories: usize,
     /// Samples (all of them, including each trajectory's last, out-of-contact one).
     pub samples: usize,
-    /// Trajectories per end reason.
+    /// Trajectories per end reason, in words ([`EndReason::words`]).
     pub end_reasons: BTreeMap<String, usize>,
 }
 
@@ -275,7 +287,7 @@ pub fn collect(
         summary.samples += t.samples.len();
         *summary
             .end_reasons
-            .entry(format!("{reason:?}"))
+            .entry(reason.words().to_string())
             .or_default() += 1;
         out.push(t);
         progress(i + 1);

@@ -22,7 +22,8 @@ pub use physics::{Simulator, Snapshot};
 /// Arguments of the simulator service (`push-sim` and `pushctl sim`).
 #[derive(Debug, Clone, clap::Args)]
 pub struct SimArgs {
-    /// World file (TOML, overlaid on the default world). Default: the embedded default world.
+    /// World: a built-in name (default, obstacles-1, obstacles-2) or a world file (TOML, overlaid
+    /// on the default world). Default: the default world.
     #[arg(long)]
     pub world: Option<std::path::PathBuf>,
     /// Seed of the first episode (friction, pressure distribution, sensor noise).
@@ -33,12 +34,22 @@ pub struct SimArgs {
     pub clock: ClockKind,
 }
 
-/// Runs the simulator service with these arguments on an already started node until Ctrl-C or
-/// SIGTERM.
-pub async fn run_service(node: &push_node::Node, args: &SimArgs) -> anyhow::Result<()> {
+/// The world of these arguments, loaded and checked. Call it before joining the mesh, so that a
+/// bad world is reported before the service says it started.
+pub fn load_world(args: &SimArgs) -> anyhow::Result<push_models::world::WorldConfig> {
     use anyhow::Context;
-    let world = push_models::world::WorldConfig::load_or_default(args.world.as_deref())
-        .context("loading the world")?;
+    push_models::world::WorldConfig::load_or_default(args.world.as_deref())
+        .context("loading the world")
+}
+
+/// Runs the simulator service with these arguments in `world` ([`load_world`]) on an already
+/// started node until Ctrl-C or SIGTERM.
+pub async fn run_service(
+    node: &push_node::Node,
+    args: &SimArgs,
+    world: push_models::world::WorldConfig,
+) -> anyhow::Result<()> {
+    use anyhow::Context;
     let sim = Simulator::new(world, args.seed);
     service::run(node, sim, args.clock, push_node::shutdown_signal())
         .await

@@ -17,8 +17,9 @@ struct Cli {
 async fn main() -> anyhow::Result<()> {
     push_node::init_tracing();
     let cli = Cli::parse();
+    let world = push_sim::load_world(&cli.sim)?;
     let node = push_node::Node::start(&cli.mesh, "sim").await?;
-    let result = push_sim::run_service(&node, &cli.sim).await;
+    let result = push_sim::run_service(&node, &cli.sim, world).await;
     node.close().await?;
     result
 }

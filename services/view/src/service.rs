@@ -124,10 +124,14 @@ pub struct ViewCounters {
     pub invalid: AtomicU64,
 }
 
-/// Runs the view until Ctrl-C or SIGTERM.
-pub async fn run_service(node: &Node, args: &ViewArgs) -> anyhow::Result<()> {
-    let world =
-        WorldConfig::load_or_default(args.world.as_deref()).map_err(|e| anyhow!("view: {e}"))?;
+/// The world of these arguments, loaded and checked (before joining the mesh, so that a bad
+/// world is reported before the service says it started).
+pub fn load_world(args: &ViewArgs) -> anyhow::Result<WorldConfig> {
+    WorldConfig::load_or_default(args.world.as_deref()).map_err(|e| anyhow!("view: {e}"))
+}
+
+/// Runs the view in `world` ([`load_world`]) until Ctrl-C or SIGTERM.
+pub async fn run_service(node: &Node, args: &ViewArgs, world: WorldConfig) -> anyhow::Result<()> {
     run_until(node, args, world, push_node::shutdown_signal()).await
 }
 

@@ -87,7 +87,8 @@ pub struct Initial {
 /// Arguments of `pushctl eval`.
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
-    /// Suite name (table-5.2) or a suite file.
+    /// A built-in suite (table-5.2: six goals in the default world; table-5.3: the two obstacle
+    /// worlds; smoke: one short goal) or a suite file (TOML).
     #[arg(long, default_value = "table-5.2")]
     pub suite: String,
     /// Methods, comma separated (mppi, krivic).

@@ -188,7 +188,7 @@ pub struct ChannelInfo {
     pub schema: String,
     /// Messages.
     pub messages: u64,
-    /// Mean rate over the channel's own span, Hz.
+    /// The channel's rate while it runs (one over the median gap between messages), Hz.
     pub rate_hz: f64,
 }
 
@@ -275,6 +275,24 @@ fn read(path: &Path) -> Result<Read> {
     })
 }
 
+/// The rate a channel runs at while it runs: one over the median gap between consecutive
+/// messages, Hz (0 for fewer than two). The median, not the span: a dataset's episodes are
+/// 1000 s apart on its clock, and a recording may pause, but the stream's rate is what it was.
+pub fn rate_between_messages(mut times: Vec<u64>) -> f64 {
+    times.sort_unstable();
+    let mut gaps: Vec<u64> = times.windows(2).map(|w| w[1] - w[0]).collect();
+    if gaps.is_empty() {
+        return 0.0;
+    }
+    gaps.sort_unstable();
+    let median = gaps[gaps.len() / 2];
+    if median == 0 {
+        0.0
+    } else {
+        1e9 / median as f64
+    }
+}
+
 /// Inspects a recording (whole or cut off).
 pub fn info(path: &Path) -> Result<Info> {
     let Read {
@@ -283,14 +301,12 @@ pub fn info(path: &Path) -> Result<Info> {
         has_summary,
         damaged,
     } = read(path)?;
-    let mut channels: BTreeMap<(String, String), (u64, u64, u64)> = BTreeMap::new();
+    let mut channels: BTreeMap<(String, String), Vec<u64>> = BTreeMap::new();
     for m in &messages {
-        let e = channels
+        channels
             .entry((m.topic.clone(), m.schema.clone()))
-            .or_insert((0, u64::MAX, 0));
-        e.0 += 1;
-        e.1 = e.1.min(m.log_time);
-        e.2 = e.2.max(m.log_time);
+            .or_default()
+            .push(m.log_time);
     }
     let first = messages.iter().map(|m| m.log_time).min().unwrap_or(0);
     let last = messages.iter().map(|m| m.log_time).max().unwrap_or(0);
@@ -328,18 +344,11 @@ pub fn info(path: &Path) -> Result<Info> {
         duration_s: last.saturating_sub(first) as f64 * 1e-9,
         channels: channels
             .into_iter()
-            .map(|((topic, schema), (n, a, b))| {
-                let span = b.saturating_sub(a) as f64 * 1e-9;
-                ChannelInfo {
-                    topic,
-                    schema,
-                    messages: n,
-                    rate_hz: if span > 0.0 && n > 1 {
-                        (n - 1) as f64 / span
-                    } else {
-                        0.0
-                    },
-                }
+            .map(|((topic, schema), times)| ChannelInfo {
+                topic,
+                schema,
+                messages: times.len() as u64,
+                rate_hz: rate_between_messages(times),
             })
             .collect(),
         metadata,
@@ -385,11 +394,15 @@ pub async fn run(mesh: &MeshArgs, cmd: &LogCommand) -> Result<()> {
             if args.json {
                 println!("{}", serde_json::to_string_pretty(&i)?);
             } else {
+                let span = if i.metadata.contains_key("dataset") {
+                    "a dataset (its trajectories are 1000 s apart on its clock)".to_string()
+                } else {
+                    format!("over {:.3} s", i.duration_s)
+                };
                 println!(
-                    "{}: {} messages over {:.3} s, summary: {}",
+                    "{}: {} messages, {span}, summary: {}",
                     i.file,
                     i.messages,
-                    i.duration_s,
                     if i.has_summary {
                         "yes"
                     } else {
@@ -627,11 +640,10 @@ pub async fn run_replay(mesh: &MeshArgs, args: &ReplayArgs) -> Result<ReplayStat
         commands_skipped,
     };
     loop {
-        let bar = indicatif::ProgressBar::new(messages.len() as u64).with_style(
-            indicatif::ProgressStyle::with_template(
-                "replay {bar:30} {pos}/{len} msgs {per_sec} elapsed {elapsed}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        let bar = crate::progress::bar_with(
+            messages.len() as u64,
+            "replay (messages)",
+            "replay {bar:30} {pos}/{len} msgs {per_sec} elapsed {elapsed}",
         );
         let shutdown = push_node::shutdown_signal();
         tokio::select! {
@@ -717,6 +729,15 @@ mod tests {
         };
         rec.write("push/r1/cmd_vel", &c, t0 + 2, t0 + 2).unwrap();
         rec.finish().unwrap();
+    }
+
+    #[test]
+    fn a_channel_rate_is_its_rate_while_it_runs_not_over_the_gaps() {
+        // Two episodes of 10 Hz, 1000 s apart.
+        let mut times: Vec<u64> = (0..20).map(|i| i * 100_000_000).collect();
+        times.extend((0..20).map(|i| 1_000_000_000_000 + i * 100_000_000));
+        assert!((rate_between_messages(times) - 10.0).abs() < 1e-9);
+        assert_eq!(rate_between_messages(vec![5]), 0.0);
     }
 
     #[test]

@@ -40,6 +40,15 @@ impl ServiceSpec {
 /// [`Stack::stop`] asks them to stop first.
 pub struct Stack {
     procs: Vec<(String, tokio::process::Child)>,
+    /// Where the services' logs go, if not to this process's stderr.
+    logs: Option<std::path::PathBuf>,
+}
+
+/// The last `n` lines of a file (empty when it cannot be read).
+fn last_lines(path: &Path, n: usize) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
 }
 
 impl Stack {
@@ -52,7 +61,10 @@ impl Stack {
         mesh_flags: &[String],
         logs: Option<&Path>,
     ) -> Result<Stack> {
-        let mut stack = Stack { procs: Vec::new() };
+        let mut stack = Stack {
+            procs: Vec::new(),
+            logs: logs.map(Path::to_path_buf),
+        };
         if let Some(dir) = logs {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         }
@@ -96,7 +108,14 @@ impl Stack {
             let name = self.procs[i].0.clone();
             if !wait_for_service(session, robot, &name, timeout).await {
                 if let Ok(Some(status)) = self.procs[i].1.try_wait() {
-                    bail!("{name} exited before it came up ({status})");
+                    let said = self
+                        .logs
+                        .as_deref()
+                        .map(|dir| last_lines(&log_path(dir, &name), 5))
+                        .filter(|l| !l.is_empty())
+                        .map(|l| format!("; its log ends:\n{l}"))
+                        .unwrap_or_default();
+                    bail!("{name} exited before it came up ({status}){said}");
                 }
                 bail!("{name} did not come up within {timeout:?}");
             }

@@ -28,14 +28,16 @@ pub struct DemoArgs {
     /// Model directory.
     #[arg(long, default_value = "models/trained/sim-box")]
     pub model: PathBuf,
-    /// World file (default: the embedded default world).
+    /// World: a built-in name (default, obstacles-1, obstacles-2) or a world file (TOML).
+    /// Default: the default world.
     #[arg(long)]
     pub world: Option<PathBuf>,
     /// The episode's time limit, s: the controller ends the push with a timeout after this long
     /// (the demo waits 2 s more for its event).
     #[arg(long, default_value_t = 40.0)]
     pub time_limit: f64,
-    /// Output folder for result.json and trajectory.png.
+    /// Output folder: result.json, trajectory.png and .svg, recording.mcap (the logger's
+    /// recording of the run) and logs/ (each service's log).
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
     /// Precision of the network's products: bf16 (the hidden layers on AMX tiles, or with
@@ -55,6 +57,8 @@ pub struct DemoArgs {
 struct DemoResult {
     goal: [f64; 2],
     success: bool,
+    /// Why it counts as a success or a failure, with the threshold that decided.
+    verdict: String,
     end: String,
     accuracy_m: f64,
     time_s: f64,
@@ -101,9 +105,6 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     if let Some(w) = &args.world {
         sim = sim.arg("--world").arg(w.display().to_string());
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    let recording = args.out.join("recording.mcap");
     let world = push_models::world::WorldConfig::load_or_default(args.world.as_deref())
         .context("loading the world")?;
     // The controller asks the model server by the model's name (its card's).
@@ -111,6 +112,12 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         .with_context(|| format!("loading {}", args.model.display()))?
         .1
         .name;
+    // The output folder only once the inputs are known to be good: a demo that cannot start
+    // leaves nothing behind.
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let recording = args.out.join("recording.mcap");
+    let logs = args.out.join("logs");
     let precision = args.precision.to_string();
     let mut services = vec![
         ServiceSpec::new("logger", &["log", "record", "--out"])
@@ -156,10 +163,18 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         }
         services.insert(0, view);
     }
-    let mut stack = Stack::spawn(&exe, &services, &child_flags, None)?;
-    for (name, pid) in stack.pids() {
-        println!("started {name} (pid {pid})");
-    }
+    // Each service's log goes to logs/<service>.log: the terminal shows the demo's own progress.
+    let mut stack = Stack::spawn(&exe, &services, &child_flags, Some(&logs))?;
+    let started: Vec<String> = stack
+        .pids()
+        .iter()
+        .map(|(name, pid)| format!("{name} ({pid})"))
+        .collect();
+    println!(
+        "started {} (logs in {})",
+        started.join(", "),
+        logs.display()
+    );
     if args.view {
         println!(
             "live view: in Foxglove, Open connection > Foxglove WebSocket > ws://{}",
@@ -189,6 +204,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     let (mut robot_path, mut object_path) = (Vec::<Pose2>::new(), Vec::<Pose2>::new());
     let (mut lost, mut n_states) = (0u64, 0u64);
     let mut end = "timeout".to_string();
+    let mut end_pose: Option<Pose2> = None;
     let mut last_print = -1.0;
     println!(
         "{:>6} {:>8} {:>8} {:>8} {:>9}",
@@ -218,6 +234,8 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
                 Ok(msg::EventKind::GoalReached) | Ok(msg::EventKind::Timeout) => {
                     println!("       event: {} ({})", e.msg.reason, e.msg.detail);
                     end = e.msg.reason.clone();
+                    // The end is where the controller judged it: the event's box pose.
+                    end_pose = e.msg.object.as_ref().map(|p| Pose2::new(p.x, p.y, p.theta));
                     break 'outer;
                 }
                 _ => {}
@@ -241,14 +259,18 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     let elapsed = start.elapsed().as_secs_f64();
     stack.stop().await;
     let _ = router.close().await;
-    let (Some(first), Some(last)) = (object_path.first().copied(), object_path.last().copied())
-    else {
+    let (Some(first), Some(last)) = (
+        object_path.first().copied(),
+        end_pose.or(object_path.last().copied()),
+    ) else {
         bail!("no state received")
     };
     let accuracy = (last.x - args.goal[0]).hypot(last.y - args.goal[1]);
+    let (success, why) = verdict(&end, lost, accuracy, args.time_limit);
     let result = DemoResult {
         goal: args.goal,
-        success: end != "timeout" && end != "collision" && lost == 0 && accuracy < 0.2,
+        success,
+        verdict: why,
         end,
         accuracy_m: accuracy,
         time_s: elapsed,
@@ -278,12 +300,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     let obstacles = push_harness::clutter::obstacle_rects(&world);
     let title = format!(
         "Demo: box to ({}, {}) in the {} world, {}: {:.3} m from the goal after {:.1} s",
-        args.goal[0],
-        args.goal[1],
-        result.world,
-        if result.success { "success" } else { "failure" },
-        accuracy,
-        elapsed
+        args.goal[0], args.goal[1], result.world, result.verdict, accuracy, elapsed
     );
     trajectory_plot(
         &args.out.join("trajectory.png"),
@@ -306,7 +323,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     );
     println!(
         "{}: box at ({:.3}, {:.3}), {:.3} m from the goal after {:.1} s; result in {}",
-        if result.success { "success" } else { "failure" },
+        result.verdict,
         last.x,
         last.y,
         accuracy,
@@ -315,4 +332,53 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     );
     println!("controller: {}", result.controller.line());
     Ok(())
+}
+
+/// Success or failure, and why: the rule of `pushctl eval` (a push that ended reached or stalled,
+/// kept the box on the bumper and ended within 0.2 m of the goal, the thesis's Table 5.2
+/// threshold), said with the part that decided.
+fn verdict(end: &str, contact_lost: u64, accuracy: f64, time_limit: f64) -> (bool, String) {
+    const THRESHOLD: f64 = 0.2;
+    if end == "timeout" {
+        return (
+            false,
+            format!("failure (timeout: the episode's {time_limit} s limit ran out)"),
+        );
+    }
+    if end == "collision" {
+        return (false, "failure (collision)".into());
+    }
+    if contact_lost > 0 {
+        return (
+            false,
+            format!("failure (contact lost {contact_lost} times)"),
+        );
+    }
+    if accuracy >= THRESHOLD {
+        return (
+            false,
+            format!(
+                "failure ({end}, but {accuracy:.3} m from the goal: success needs < {THRESHOLD} m)"
+            ),
+        );
+    }
+    (true, format!("success ({end}, within {THRESHOLD} m)"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_verdict_names_what_decided_it() {
+        assert_eq!(
+            verdict("reached", 0, 0.03, 40.0),
+            (true, "success (reached, within 0.2 m)".into())
+        );
+        let (ok, why) = verdict("timeout", 0, 0.033, 40.0);
+        assert!(!ok && why.contains("40 s limit"), "{why}");
+        let (ok, why) = verdict("stalled", 0, 0.25, 40.0);
+        assert!(!ok && why.contains("< 0.2 m"), "{why}");
+        assert!(!verdict("reached", 2, 0.01, 40.0).0);
+    }
 }

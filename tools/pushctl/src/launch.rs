@@ -105,6 +105,11 @@ pub async fn run(cli_mesh: &MeshArgs, args: &LaunchArgs) -> Result<()> {
         .open()
         .await
         .with_context(|| format!("starting the router on {}", file.mesh.listen))?;
+    println!(
+        "router of robot {robot} on {}: connect with --mode client --connect {}",
+        file.mesh.listen,
+        connect_endpoint(&file.mesh.listen)
+    );
     let child_mesh = MeshArgs::loopback(
         &robot,
         "client",
@@ -169,4 +174,12 @@ pub async fn run(cli_mesh: &MeshArgs, args: &LaunchArgs) -> Result<()> {
         Some((name, status)) if !status.success() => bail!("service {name} failed: {status}"),
         _ => Ok(()),
     }
+}
+
+/// The endpoint another machine connects to for a router listening on `listen`: a wildcard
+/// address (`0.0.0.0`, `[::]`) is this machine's address, which the user fills in.
+pub fn connect_endpoint(listen: &str) -> String {
+    listen
+        .replace("0.0.0.0", "<this machine's address>")
+        .replace("[::]", "<this machine's address>")
 }

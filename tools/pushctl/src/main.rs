@@ -10,7 +10,7 @@ mod topics;
 use push_harness::{bench, datagen as data, eval, playback as log, training as model};
 
 use clap::{Parser, Subcommand};
-use push_node::{init_tracing, MeshArgs, Node};
+use push_node::{init_tracing_verbose, MeshArgs, Node};
 
 #[derive(Parser)]
 #[command(
@@ -19,6 +19,10 @@ use push_node::{init_tracing, MeshArgs, Node};
     about = "Zenoh-networked object pushing with a non-holonomic robot"
 )]
 struct Cli {
+    /// More log lines: -v adds Zenoh's warnings, -vv everything at debug (`RUST_LOG` overrides
+    /// both).
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    verbose: u8,
     #[command(flatten)]
     mesh: MeshArgs,
     #[command(subcommand)]
@@ -50,12 +54,14 @@ enum Command {
     Datagen(data::DatagenArgs),
     /// Train the probabilistic ensemble on a dataset or logger recording.
     Train(model::TrainArgs),
-    /// Model tools (evaluation).
+    /// The model: evaluate it open-loop (`model eval`), or serve it on the mesh (`model serve`).
     #[command(subcommand)]
     Model(model::ModelCommand),
-    /// Run a benchmark suite (Table 5.2) for one or more methods, lockstep, all cores.
+    /// Run an evaluation suite (table-5.2, table-5.3, smoke or a file) for one or more methods:
+    /// lockstep on all cores, or over the mesh, or in real time.
     Eval(eval::EvalArgs),
-    /// Benchmarks (simulator speed, mesh latency).
+    /// Benchmarks: the MPPI cycle, the model server, the planner, the simulator, mesh latency,
+    /// the logger, mocap, the bridge (each writes bench.json, most a bench.md).
     Bench(bench::BenchArgs),
     /// Recordings: record the mesh (the logger), inspect, recover a cut-off file.
     #[command(subcommand)]
@@ -84,13 +90,41 @@ enum MocapSub {
 }
 
 #[tokio::main]
-async fn main() -> anyhow::Result<()> {
-    init_tracing();
+async fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
+    init_tracing_verbose(cli.verbose);
+    match run(cli).await {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", report(&e));
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// An error and its causes on one line, `what: why: why`, each said once: a cause whose text the
+/// line already holds (an error that prints its source and also returns it) is left out.
+fn report(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if line.contains(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    line
+}
+
+async fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Sim(args) => {
+            let world = push_sim::load_world(&args)?;
             let node = Node::start(&cli.mesh, "sim").await?;
-            let result = push_sim::run_service(&node, &args).await;
+            let result = push_sim::run_service(&node, &args, world).await;
             node.close().await?;
             result
         }
@@ -126,8 +160,9 @@ async fn main() -> anyhow::Result<()> {
             result
         }
         Command::View(args) => {
+            let world = push_view::service::load_world(&args)?;
             let node = Node::start(&cli.mesh, "view").await?;
-            let result = push_view::run_service(&node, &args).await;
+            let result = push_view::run_service(&node, &args, world).await;
             node.close().await?;
             result
         }
@@ -146,5 +181,21 @@ async fn main() -> anyhow::Result<()> {
         Command::Log(cmd) => log::run(&cli.mesh, &cmd).await,
         Command::Plan(args) => plan::run(&args),
         Command::Replay(args) => log::run_replay(&cli.mesh, &args).await.map(|_| ()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_error_says_each_cause_once() {
+        let os = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file (os error 2)");
+        let inner = anyhow::Error::new(os).context("/x/model.json: No such file (os error 2)");
+        let e = inner.context("loading /x");
+        assert_eq!(
+            report(&e),
+            "loading /x: /x/model.json: No such file (os error 2)"
+        );
     }
 }

@@ -104,7 +104,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     )?;
     let md = "# pushctl plan\n\nplan.png, 2 × 2 panels (Figure 4.2 (b)–(e)), +y up:\n\n\
         - top left, costmap: black lethal, dark grey inscribed, grey shades the inflation decay, light blue unknown, white free;\n\
-        - top right, Voronoi: black obstacles, red the one-cell skeleton;\n\
+        - top right, Voronoi: black obstacles, red the one-cell skeleton. Built from a scan, a wall is a row of returns a few cells apart, and the skeleton also runs between neighbouring returns of one wall: the short parallel red lines (hatching) along the walls and around the scanned area's edge. A* prefers the skeleton's long ridges between different obstacles, and the corridor circles (bottom left) are what the controller uses; `--source world` draws the map from the rectangles, without the gaps;\n\
         - bottom left, corridor: black obstacles, green circles of the corridor, blue the path, orange start, green goal;\n\
         - bottom right, normalised corridor M: black at 0 (the path) to white at the cap, red the edge M = 1.\n";
     std::fs::write(args.out.join("plan.md"), md)?;
@@ -116,7 +116,11 @@ pub fn run(args: &PlanArgs) -> Result<()> {
             f.points.iter().map(|p| p.radius).fold(f64::INFINITY, f64::min),
             png.display()
         ),
-        Err(e) => println!("no corridor: {e}; map drawn to {}", png.display()),
+        // The map and plan.json are written for a look at why; the exit status says it failed.
+        Err(e) => anyhow::bail!(
+            "no corridor: {e} (the map is drawn to {}, plan.json has the status)",
+            png.display()
+        ),
     }
     Ok(())
 }
