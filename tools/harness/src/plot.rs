@@ -82,25 +82,43 @@ fn draw_legend<'a, DB: DrawingBackend + 'a>(
         .draw()
 }
 
-/// Line plot of the series over [x0, x1] × [0, y_max]: a title, both axes labelled with their
-/// ticks, a light grid, and a legend naming each line.
+/// Line plot of the series over [x0, x1] × [y0, y1]: a title, both axes labelled with their
+/// ticks, a light grid, and a legend naming each line. Written as a PNG at `path` and, for
+/// zooming in, as an SVG beside it (`path` with the extension `svg`).
 pub fn line_plot(
     path: &Path,
     series: &[Series],
     x_range: (f64, f64),
-    y_max: f64,
+    y_range: (f64, f64),
     labels: &Labels,
 ) -> Result<()> {
     register_fonts()?;
-    let e = |e| anyhow!("plot {}: {e:?}", path.display());
-    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+    let size = (900, 560);
+    let png = BitMapBackend::new(path, size).into_drawing_area();
+    draw_lines(png, series, x_range, y_range, labels)
+        .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
+    let svg_path = path.with_extension("svg");
+    let svg = SVGBackend::new(&svg_path, size).into_drawing_area();
+    draw_lines(svg, series, x_range, y_range, labels)
+        .map_err(|e| anyhow!("plot {}: {e}", svg_path.display()))
+}
+
+/// The line figure on any plotters backend.
+fn draw_lines<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    series: &[Series],
+    x_range: (f64, f64),
+    y_range: (f64, f64),
+    labels: &Labels,
+) -> Result<(), String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| format!("{e:?}");
     root.fill(&WHITE).map_err(e)?;
     let mut chart = ChartBuilder::on(&root)
         .margin(20)
         .caption(labels.title, (FONT_FAMILY, 22))
         .x_label_area_size(50)
         .y_label_area_size(70)
-        .build_cartesian_2d(x_range.0..x_range.1, 0.0..y_max)
+        .build_cartesian_2d(x_range.0..x_range.1, y_range.0..y_range.1)
         .map_err(e)?;
     chart
         .configure_mesh()
@@ -356,7 +374,7 @@ mod tests {
                 x: "steps ahead",
                 y: "error [mm]",
             };
-            line_plot(&path, &series, (0.0, 20.0), 40.0, &labels).unwrap();
+            line_plot(&path, &series, (0.0, 20.0), (0.0, 40.0), &labels).unwrap();
             path
         };
         let titled = draw("titled.png", "Open-loop position error");
@@ -366,6 +384,9 @@ mod tests {
         assert_eq!(ink(&untitled, 0..20), 0);
         // Tick labels and the axis description below the plot area.
         assert!(ink(&untitled, 510..560) > 200);
+        // The line plot's SVG twin says the same.
+        let svg = std::fs::read_to_string(titled.with_extension("svg")).unwrap();
+        assert!(svg.contains("Open-loop position error"));
         // A trajectory plot with its legend.
         let path = dir.join("trajectory.png");
         let poses: Vec<push_models::Pose2> = (0..30)

@@ -15,7 +15,7 @@ use push_models::world::WorldConfig;
 use push_sim::open_loop::{analytical_predictor, floor_spread};
 use serde::Serialize;
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `pushctl train`.
 #[derive(Debug, clap::Args)]
@@ -117,9 +117,16 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
         ..TrainConfig::default()
     };
     let progress = bar((cfg.members * cfg.max_epochs) as u64, "training");
+    // Each member's validation loss per epoch: the learning curves.
+    let mut curves: Vec<Vec<(f64, f64)>> = vec![Vec::new(); cfg.members];
     let (ensemble, log) = train(&cfg, &x, &y, &xv, &yv, |m, epoch, nll| {
         progress.set_position((m * cfg.max_epochs + epoch) as u64);
         progress.set_message(format!("member {m} val NLL {nll:.3}"));
+        if let Some(c) = curves.get_mut(m) {
+            if nll.is_finite() {
+                c.push((epoch as f64, nll));
+            }
+        }
     })?;
     progress.finish_and_clear();
     let world = WorldConfig::default_world();
@@ -175,8 +182,72 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
         log.best_validation_nll,
         log.best_epoch
     );
-    println!("model written to {}", args.out.display());
+    let loss = if args.deterministic { "MSE" } else { "NLL" };
+    learning_curves(&args.out, &curves, &log.best_epoch, loss)?;
+    println!(
+        "model written to {} (learning curves: learning_curve.png)",
+        args.out.display()
+    );
     Ok(())
+}
+
+/// The members' validation loss per epoch: `learning_curve.csv` and `learning_curve.png` (and
+/// `.svg`) in `dir`, with each member's best epoch (where early stopping kept its weights) named
+/// in the legend.
+fn learning_curves(
+    dir: &Path,
+    curves: &[Vec<(f64, f64)>],
+    best_epoch: &[usize],
+    loss: &str,
+) -> Result<()> {
+    let mut csv = format!("member,epoch,validation_{}\n", loss.to_lowercase());
+    for (m, c) in curves.iter().enumerate() {
+        for (e, v) in c {
+            csv += &format!("{m},{e},{v}\n");
+        }
+    }
+    std::fs::write(dir.join("learning_curve.csv"), csv)
+        .with_context(|| format!("writing {}", dir.join("learning_curve.csv").display()))?;
+    let points = curves.iter().flatten();
+    let (mut lo, mut hi, mut last) = (f64::INFINITY, f64::NEG_INFINITY, 1.0f64);
+    for &(e, v) in points {
+        lo = lo.min(v);
+        hi = hi.max(v);
+        last = last.max(e);
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        return Ok(());
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-3);
+    let palette = [BLUE, RED, GREEN, GREY];
+    let names: Vec<String> = (0..curves.len())
+        .map(|m| match best_epoch.get(m) {
+            Some(b) => format!("member {m} (best at epoch {b})"),
+            None => format!("member {m}"),
+        })
+        .collect();
+    let series: Vec<Series> = curves
+        .iter()
+        .enumerate()
+        .map(|(m, c)| Series {
+            points: c.clone(),
+            color: palette[m % palette.len()],
+            name: &names[m],
+        })
+        .collect();
+    let title = format!("Learning curves: validation {loss} of each ensemble member");
+    let y = format!("validation {loss} (normalised outputs)");
+    line_plot(
+        &dir.join("learning_curve.png"),
+        &series,
+        (0.0, last),
+        (lo - pad, hi + pad),
+        &Labels {
+            title: &title,
+            x: "epoch",
+            y: &y,
+        },
+    )
 }
 
 #[derive(Debug, Serialize)]
@@ -351,7 +422,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         &args.out.join("eval.png"),
         &plotted,
         (0.0, args.horizon as f64),
-        y_max,
+        (0.0, y_max),
         &Labels {
             title: &title,
             x: "steps ahead (0.1 s each)",

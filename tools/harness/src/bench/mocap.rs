@@ -317,7 +317,7 @@ pub async fn run(
         &out.join("velocity_error.png"),
         &series,
         (1.0, truth.duration),
-        60.0,
+        (0.0, 60.0),
         &Labels {
             title: "Robot velocity error of the mocap filter, figure-eight, seed 0 (dropout 12.0-12.3 s)",
             x: "time [s]",
