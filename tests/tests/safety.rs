@@ -109,7 +109,7 @@ async fn an_absurd_goal_stops_the_robot_with_a_reason_and_a_sane_one_moves_it_ag
 }
 
 /// A service's log written to a pipe carries no colour codes, and an unknown world names the
-/// known ones.
+/// known ones, before the service says it started (it never joins the mesh).
 #[test]
 fn logs_to_a_pipe_are_plain_text_and_an_unknown_world_lists_the_built_in_ones() {
     let out = std::process::Command::new(push_tests::pushctl())
@@ -125,6 +125,7 @@ fn logs_to_a_pipe_are_plain_text_and_an_unknown_world_lists_the_built_in_ones() 
         stderr.contains("built in: default, obstacles-1, obstacles-2"),
         "{stderr}"
     );
-    assert!(stderr.contains("INFO"), "the log is there: {stderr}");
+    assert!(stderr.starts_with("error: "), "one error line: {stderr}");
+    assert!(!stderr.contains("node started"), "{stderr}");
     assert!(!stderr.contains('\u{1b}'), "no ANSI codes: {stderr:?}");
 }

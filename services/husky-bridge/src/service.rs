@@ -333,14 +333,9 @@ pub async fn run(
     let own_ros_session = if cfg.ros_connect.is_empty() {
         None
     } else {
-        let m = push_node::MeshArgs {
-            robot: robot.clone(),
-            zenoh_config: None,
-            mode: Some("client".into()),
-            connect: cfg.ros_connect.clone(),
-            listen: Vec::new(),
-            multicast: Some(false),
-        };
+        // The robot's own ROS 2 Zenoh router: a plain client of it (the ROS side has its own
+        // security, SROS 2 or rmw_zenoh's; the stack's secure mesh is the other session).
+        let m = push_node::MeshArgs::loopback(&robot, "client", &[], &cfg.ros_connect);
         Some(m.open_with_retry(Duration::from_secs(10)).await?)
     };
     let ros: &Session = own_ros_session.as_ref().unwrap_or(node.session());

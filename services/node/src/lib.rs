@@ -11,6 +11,7 @@
 //! - [`convert`]: wire types <-> model types.
 //! - [`record`]: MCAP record I/O (write, read, recover a cut-off file).
 //! - [`recording`]: pushing datasets as MCAP recordings.
+//! - [`secure`]: the secure mesh (mutual TLS or passwords, identities, the access policy).
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
@@ -24,6 +25,7 @@ pub mod ratelimit;
 pub mod record;
 pub mod recording;
 pub mod runtime;
+pub mod secure;
 
 pub use codec::{encoding_of, message_type_of};
 pub use error::NodeError;

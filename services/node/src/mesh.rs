@@ -41,6 +41,24 @@ pub struct MeshArgs {
     /// whatever the config file (or Zenoh's default, on) says.
     #[arg(long, env = "PUSH_ZENOH_MULTICAST", global = true)]
     pub multicast: Option<bool>,
+    /// Join the secure mesh: the directory `pushctl mesh certs` wrote (lab CA, this node's
+    /// certificate and key or password, the router's policy). Endpoints must then be `tls/`
+    /// (or `tcp/` with `--secure-mode password`), and multicast is off.
+    #[arg(long, env = "PUSH_SECURE", global = true)]
+    pub secure: Option<PathBuf>,
+    /// The identity this node shows on the secure mesh (its certificate's common name). Default:
+    /// the service's name (`sim`, `mppi`, ...), `operator` for other commands.
+    #[arg(long, env = "PUSH_IDENTITY", global = true)]
+    pub identity: Option<String>,
+    /// How links authenticate on the secure mesh: mutual TLS, or a user name and password.
+    #[arg(
+        long,
+        env = "PUSH_SECURE_MODE",
+        value_enum,
+        default_value = "tls",
+        global = true
+    )]
+    pub secure_mode: crate::secure::SecureMode,
 }
 
 impl MeshArgs {
@@ -53,7 +71,42 @@ impl MeshArgs {
             connect: connect.to_vec(),
             listen: listen.to_vec(),
             multicast: Some(false),
+            secure: None,
+            identity: None,
+            secure_mode: crate::secure::SecureMode::Tls,
         }
+    }
+
+    /// The same arguments on the secure mesh of `dir` (see [`crate::secure`]).
+    pub fn secured(
+        mut self,
+        dir: Option<&std::path::Path>,
+        mode: crate::secure::SecureMode,
+    ) -> Self {
+        self.secure = dir.map(std::path::Path::to_path_buf);
+        self.secure_mode = mode;
+        self
+    }
+
+    /// These arguments for a node of `service`: on a secure mesh, the identity defaults to the
+    /// service's name.
+    pub fn for_service(&self, service: &str) -> MeshArgs {
+        let mut m = self.clone();
+        if m.secure.is_some() && m.identity.is_none() {
+            m.identity = Some(service.to_string());
+        }
+        m
+    }
+
+    /// The secure profile of these arguments, if they ask for one.
+    pub fn secure_profile(&self) -> Option<crate::secure::SecureProfile> {
+        self.secure
+            .as_ref()
+            .map(|dir| crate::secure::SecureProfile {
+                dir: dir.clone(),
+                identity: self.identity.clone().unwrap_or_else(|| "operator".into()),
+                mode: self.secure_mode,
+            })
     }
 
     /// The same arguments as command-line flags, to hand to a child process.
@@ -73,6 +126,17 @@ impl MeshArgs {
         }
         if let Some(m) = self.multicast {
             flags.extend(["--multicast".to_string(), m.to_string()]);
+        }
+        if let Some(dir) = &self.secure {
+            flags.extend(["--secure".to_string(), dir.display().to_string()]);
+            let mode = match self.secure_mode {
+                crate::secure::SecureMode::Tls => "tls",
+                crate::secure::SecureMode::Password => "password",
+            };
+            flags.extend(["--secure-mode".to_string(), mode.to_string()]);
+        }
+        if let Some(id) = &self.identity {
+            flags.extend(["--identity".to_string(), id.clone()]);
         }
         flags
     }
@@ -117,6 +181,12 @@ impl MeshArgs {
         if let Some(on) = multicast {
             set(&mut config, "scouting/multicast/enabled", on.to_string())?;
         }
+        if let Some(profile) = self.secure_profile() {
+            profile.check_endpoints(&self.connect)?;
+            profile.check_endpoints(&self.listen)?;
+            let mode = self.mode.as_deref().unwrap_or("peer");
+            profile.apply(&mut config, mode)?;
+        }
         Ok(config)
     }
 
@@ -143,7 +213,7 @@ impl MeshArgs {
         let start = std::time::Instant::now();
         // Wait for TCP endpoints to accept first, so Zenoh does not log a failed connect per try.
         for ep in &self.connect {
-            let Some(addr) = ep.strip_prefix("tcp/") else {
+            let Some(addr) = ep.strip_prefix("tcp/").or_else(|| ep.strip_prefix("tls/")) else {
                 continue;
             };
             while start.elapsed() < timeout && tokio::net::TcpStream::connect(addr).await.is_err() {
@@ -176,6 +246,7 @@ impl Node {
     /// Opens the session and declares `push/<robot>/alive/<service>/<zid>`.
     pub async fn start(mesh: &MeshArgs, service: &str) -> Result<Node, NodeError> {
         keys::check_name("service", service)?;
+        let mesh = &mesh.for_service(service);
         // A service started before the router it connects to (or while that router restarts)
         // waits for it instead of exiting.
         let session = mesh.open_with_retry(SERVICE_START_WAIT).await?;
@@ -188,7 +259,14 @@ impl Node {
             ))
             .await
             .map_err(zerr("declare liveliness token"))?;
-        tracing::info!(robot = %mesh.robot, service, zid = %session.zid(), "node started");
+        match mesh.secure_profile() {
+            Some(p) => {
+                tracing::info!(robot = %mesh.robot, service, zid = %session.zid(), identity = %p.identity, mode = ?p.mode, "node started on the secure mesh")
+            }
+            None => {
+                tracing::info!(robot = %mesh.robot, service, zid = %session.zid(), "node started")
+            }
+        }
         if mesh.listens_everywhere() {
             tracing::info!(
                 "listening on every interface, on a port Zenoh picks (its default for a peer): \

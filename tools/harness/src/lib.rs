@@ -29,5 +29,6 @@ pub mod natnet_server;
 pub mod playback;
 pub mod plot;
 pub mod progress;
+pub mod secure;
 pub mod stack;
 pub mod training;

@@ -44,6 +44,10 @@ enum Command {
     /// The live view: serve the mesh to Foxglove (WebSocket, default ws://127.0.0.1:8765) as a 3D
     /// scene: robot, box, goal, MPPI rollouts, corridor, LiDAR, mocap, events.
     View(push_view::ViewArgs),
+    /// The secure mesh: make the lab CA and the identities' certificates (`mesh certs`), print
+    /// the router's access-control policy (`mesh policy`).
+    #[command(subcommand)]
+    Mesh(push_harness::secure::MeshCommand),
     /// Start a set of services from a launch file, each as its own process, on one mesh.
     Launch(launch::LaunchArgs),
     /// List the live services (liveliness) and the streams on the mesh with their rates.
@@ -166,6 +170,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             node.close().await?;
             result
         }
+        Command::Mesh(cmd) => push_harness::secure::run(&cmd),
         Command::Bridge(args) => push_husky_bridge::cli::run(&cli.mesh, &args).await,
         Command::Launch(args) => launch::run(&cli.mesh, &args).await,
         Command::Topics(args) => topics::run(&cli.mesh, &args).await,
