@@ -583,7 +583,10 @@ pub async fn run(
                             TokenEvent::Duplicate(_) | TokenEvent::OtherGone(_) => None,
                         };
                         match &event {
-                            TokenEvent::Followed(z) => tracing::info!(controller = %cfg.controller, session = %z, "controller alive: following its session"),
+                            TokenEvent::Followed(z) => match node.secure_identity() {
+                                Some(_) => tracing::info!(controller = %cfg.controller, session = %z, "controller alive: following its session; on the secure mesh only the controller's certificate may declare its token and put cmd_vel (the router's policy)"),
+                                None => tracing::info!(controller = %cfg.controller, session = %z, "controller alive: following its session"),
+                            },
                             TokenEvent::Lost(z) => {
                                 stats.stops_controller += 1;
                                 tracing::warn!(controller = %cfg.controller, session = %z, "controller gone: stopped");

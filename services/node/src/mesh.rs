@@ -236,6 +236,8 @@ pub struct Node {
     session: Session,
     robot: String,
     service: String,
+    /// The identity it shows on the secure mesh (`None`: a plain mesh).
+    secure_identity: Option<String>,
     _token: zenoh::liveliness::LivelinessToken,
 }
 
@@ -277,6 +279,7 @@ impl Node {
             session,
             robot: mesh.robot.clone(),
             service: service.to_string(),
+            secure_identity: mesh.secure_profile().map(|p| p.identity),
             _token: token,
         })
     }
@@ -289,6 +292,11 @@ impl Node {
     /// The robot this node serves.
     pub fn robot(&self) -> &str {
         &self.robot
+    }
+
+    /// The identity this node shows on the secure mesh; `None` on a plain mesh.
+    pub fn secure_identity(&self) -> Option<&str> {
+        self.secure_identity.as_deref()
     }
 
     /// The service name of this node.

@@ -86,17 +86,48 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
             args.time_limit
         );
     }
+    // On the secure mesh (`--secure DIR`) every link is mutual TLS (or passwords) and the demo's
+    // router enforces the policy; a directory that does not exist yet is made first.
+    let secure = mesh.secure.as_deref();
+    if let Some(dir) = secure {
+        if !dir.exists() {
+            push_harness::secure::make_certs(&push_harness::secure::CertsArgs {
+                out: dir.to_path_buf(),
+                hosts: vec![],
+                days: 30,
+                identities: vec![],
+                ca_name: "push demo CA".into(),
+            })?;
+            println!(
+                "secure mesh: made a demo CA and certificates in {}",
+                dir.display()
+            );
+        }
+    }
     let endpoint = match mesh.listen.first() {
         Some(l) => l.clone(),
-        None => free_loopback_endpoint()?,
+        None => {
+            let e = free_loopback_endpoint()?;
+            match (secure, mesh.secure_mode) {
+                (Some(_), push_node::secure::SecureMode::Tls) => e.replacen("tcp/", "tls/", 1),
+                _ => e,
+            }
+        }
     };
     // The demo process is the mesh's router; every service connects to it.
     let router = MeshArgs::loopback(&robot, "router", std::slice::from_ref(&endpoint), &[])
+        .secured(secure, mesh.secure_mode)
         .open()
         .await
         .context("starting the demo mesh")?;
-    let child_flags =
-        MeshArgs::loopback(&robot, "client", &[], std::slice::from_ref(&endpoint)).to_flags();
+    if secure.is_some() {
+        println!(
+            "secure mesh on {endpoint}: every service shows its certificate, the router enforces the policy"
+        );
+    }
+    let child_flags = MeshArgs::loopback(&robot, "client", &[], std::slice::from_ref(&endpoint))
+        .secured(secure, mesh.secure_mode)
+        .to_flags();
     let exe = std::env::current_exe().context("locating pushctl")?;
     let model = args.model.display().to_string();
     let goal = format!("{},{}", args.goal[0], args.goal[1]);

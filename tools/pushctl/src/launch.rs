@@ -101,6 +101,9 @@ pub async fn run(cli_mesh: &MeshArgs, args: &LaunchArgs) -> Result<()> {
         &[],
     );
     router_mesh.zenoh_config = cli_mesh.zenoh_config.clone();
+    // `--secure DIR`: the router enforces the policy and every service shows its certificate
+    // (the file's `mesh.listen` must then be a tls/ endpoint).
+    let router_mesh = router_mesh.secured(cli_mesh.secure.as_deref(), cli_mesh.secure_mode);
     let router = router_mesh
         .open()
         .await
@@ -115,7 +118,8 @@ pub async fn run(cli_mesh: &MeshArgs, args: &LaunchArgs) -> Result<()> {
         "client",
         &[],
         std::slice::from_ref(&file.mesh.listen),
-    );
+    )
+    .secured(cli_mesh.secure.as_deref(), cli_mesh.secure_mode);
     let exe = std::env::current_exe().context("locating the pushctl executable")?;
     let mut running = Vec::new();
     for s in &file.services {
