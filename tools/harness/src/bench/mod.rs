@@ -351,12 +351,31 @@ fn percentile(values: &mut [f64], p: f64) -> f64 {
     push_models::stats::percentile(values, p).unwrap_or(f64::NAN)
 }
 
-async fn bench_mesh(base: &MeshArgs, rate: f64, seconds: f64) -> Result<MeshBench> {
-    let endpoint = free_loopback_endpoint()?;
+/// The state stream's latency on loopback; with `secure`, over mutual TLS between the `sim`
+/// identity (publisher) and `operator` (subscriber) with the certificates of that directory.
+async fn bench_mesh(
+    base: &MeshArgs,
+    rate: f64,
+    seconds: f64,
+    secure: Option<&std::path::Path>,
+) -> Result<MeshBench> {
+    let plain = free_loopback_endpoint()?;
+    let endpoint = if secure.is_some() {
+        plain.replacen("tcp/", "tls/", 1)
+    } else {
+        plain
+    };
     let robot = push_proto::keys::DEFAULT_ROBOT;
     // Explicit loopback endpoints; a --zenoh-config given to pushctl applies to both sessions.
-    let with_config = |mut m: MeshArgs| {
+    let with_config = |m: MeshArgs| {
+        let identity = if m.mode.as_deref() == Some("peer") {
+            "sim"
+        } else {
+            "operator"
+        };
+        let mut m = m.secured(secure, push_node::secure::SecureMode::Tls);
         m.zenoh_config = base.zenoh_config.clone();
+        m.identity = secure.map(|_| identity.to_string());
         m
     };
     let pub_session = with_config(MeshArgs::loopback(
@@ -426,7 +445,10 @@ async fn bench_mesh(base: &MeshArgs, rate: f64, seconds: f64) -> Result<MeshBenc
     let _ = sub_session.close().await;
     let _ = pub_session.close().await;
     Ok(MeshBench {
-        transport: format!("zenoh tcp loopback ({endpoint}), peer publisher -> client callback subscriber, two sessions in one process"),
+        transport: format!(
+            "zenoh {} loopback ({endpoint}), peer publisher -> client callback subscriber, two sessions in one process",
+            if secure.is_some() { "mutual TLS" } else { "tcp" }
+        ),
         rate_hz: rate,
         published: total - warmup,
         received,
@@ -458,7 +480,7 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
             write_json(out, &result)
         }
         BenchKind::Model { model, reps, out } => {
-            let result = bench_model(model, *reps).await?;
+            let result = bench_model(model, *reps, mesh.secure.as_deref()).await?;
             write_json(out, &result)
         }
         BenchKind::Mppi {
@@ -565,8 +587,23 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
             crate::bench::bridge::run(mesh, *commands, *kills, out).await
         }
         BenchKind::Mesh { rate, seconds, out } => {
-            let result = bench_mesh(mesh, *rate, *seconds).await?;
-            write_json(out, &result)
+            // With --secure DIR: plain TCP and mutual TLS in the same run, interleaved twice.
+            let Some(dir) = mesh.secure.as_deref() else {
+                let result = bench_mesh(mesh, *rate, *seconds, None).await?;
+                return write_json(out, &result);
+            };
+            let mut runs = Vec::new();
+            for _ in 0..2 {
+                runs.push(bench_mesh(mesh, *rate, *seconds, None).await?);
+                runs.push(bench_mesh(mesh, *rate, *seconds, Some(dir)).await?);
+            }
+            for r in &runs {
+                println!(
+                    "{}: p50 {:.1} us, p99 {:.1} us, {} of {} received",
+                    r.transport, r.latency_us_p50, r.latency_us_p99, r.received, r.published
+                );
+            }
+            write_json(out, &runs)
         }
     }
 }
@@ -702,7 +739,7 @@ pub(super) fn rollout_request(
     (robot, object, controls)
 }
 
-async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
+async fn bench_model(dir: &Path, reps: usize, secure: Option<&Path>) -> Result<ModelBench> {
     use push_models::rollout::{rollout, RolloutSpec};
     let (ensemble, card) =
         push_models::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
@@ -715,7 +752,8 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
     let sgemm = gemm_rates.first().map_or(0.0, |r| r.gflops);
     let mut cases = Vec::new();
     let mut ensemble_gflops = 0.0;
-    let bar = crate::progress::bar((3 * reps * 2) as u64, "model bench");
+    let remote_modes = if secure.is_some() { 2 } else { 1 };
+    let bar = crate::progress::bar((3 * reps * (1 + remote_modes)) as u64, "model bench");
     for &k in &[150usize, 1024, 2048] {
         let t = 20;
         let (robot, object, controls) = rollout_request(k, t);
@@ -752,52 +790,59 @@ async fn bench_model(dir: &Path, reps: usize) -> Result<ModelBench> {
             wire_bytes: None,
         });
     }
-    // Remote: the model server on one loopback session, the client on another.
-    let remote = LoopbackModelServer::start(&ensemble, &card, &world).await?;
-    let client = &remote.client;
-    let key = push_proto::keys::model_rollout(&card.name);
-    for &k in &[150usize, 1024, 2048] {
-        let t = 20;
-        let (robot, object, controls) = rollout_request(k, t);
-        let spec = RolloutSpec {
-            samples: k,
-            horizon: t,
-            dt: card.dt,
-            substeps: world.physics.substeps as usize,
-            limits: world.robot.limits,
-        };
-        let req = push_node::convert::rollout_request_to_msg(
-            msg::Header::default(),
-            &card.name,
-            &robot,
-            &object,
-            &spec,
-            controls,
-        );
-        let _: msg::RolloutReply =
-            push_node::query(client, &key, &req, Duration::from_secs(5)).await?;
-        let mut times = Vec::new();
-        for _ in 0..reps {
-            let start = Instant::now();
+    // Remote: the model server on one loopback session, the client on another; with --secure
+    // also over mutual TLS, plain and TLS in the same run.
+    let modes: Vec<(&'static str, Option<&Path>)> = match secure {
+        Some(d) => vec![("remote", None), ("remote-tls", Some(d))],
+        None => vec![("remote", None)],
+    };
+    for (mode, secure_dir) in modes {
+        let remote = LoopbackModelServer::start(&ensemble, &card, &world, secure_dir).await?;
+        let client = &remote.client;
+        let key = push_proto::keys::model_rollout(&card.name);
+        for &k in &[150usize, 1024, 2048] {
+            let t = 20;
+            let (robot, object, controls) = rollout_request(k, t);
+            let spec = RolloutSpec {
+                samples: k,
+                horizon: t,
+                dt: card.dt,
+                substeps: world.physics.substeps as usize,
+                limits: world.robot.limits,
+            };
+            let req = push_node::convert::rollout_request_to_msg(
+                msg::Header::default(),
+                &card.name,
+                &robot,
+                &object,
+                &spec,
+                controls,
+            );
             let _: msg::RolloutReply =
                 push_node::query(client, &key, &req, Duration::from_secs(5)).await?;
-            times.push(start.elapsed().as_secs_f64() * 1e3);
-            bar.inc(1);
+            let mut times = Vec::new();
+            for _ in 0..reps {
+                let start = Instant::now();
+                let _: msg::RolloutReply =
+                    push_node::query(client, &key, &req, Duration::from_secs(5)).await?;
+                times.push(start.elapsed().as_secs_f64() * 1e3);
+                bar.inc(1);
+            }
+            let (p50, p99) = p50_p99(times);
+            cases.push(ModelCase {
+                k,
+                t,
+                members,
+                mode,
+                precision: push_models::inference::Precision::F32,
+                ms_p50: p50,
+                ms_p99: p99,
+                wire_bytes: None,
+            });
         }
-        let (p50, p99) = p50_p99(times);
-        cases.push(ModelCase {
-            k,
-            t,
-            members,
-            mode: "remote",
-            precision: push_models::inference::Precision::F32,
-            ms_p50: p50,
-            ms_p99: p99,
-            wire_bytes: None,
-        });
+        remote.stop().await;
     }
     bar.finish_and_clear();
-    remote.stop().await;
     Ok(ModelBench {
         sgemm_gflops: sgemm,
         gemm_rates,
@@ -818,14 +863,22 @@ pub(super) struct LoopbackModelServer {
 }
 
 impl LoopbackModelServer {
+    /// With `secure`, the two sessions talk mutual TLS with that directory's certificates (the
+    /// server as `model-server`, the client as `mppi`).
     pub(super) async fn start(
         ensemble: &push_models::ensemble::Ensemble,
         card: &push_models::ensemble::ModelCard,
         world: &WorldConfig,
+        secure: Option<&Path>,
     ) -> Result<Self> {
-        let endpoint = free_loopback_endpoint()?;
+        let mut endpoint = free_loopback_endpoint()?;
+        if secure.is_some() {
+            endpoint = endpoint.replacen("tcp/", "tls/", 1);
+        }
+        let tls = push_node::secure::SecureMode::Tls;
         let node = push_node::Node::start(
-            &MeshArgs::loopback("bench", "peer", std::slice::from_ref(&endpoint), &[]),
+            &MeshArgs::loopback("bench", "peer", std::slice::from_ref(&endpoint), &[])
+                .secured(secure, tls),
             "model-server",
         )
         .await?;
@@ -845,9 +898,11 @@ impl LoopbackModelServer {
             let _ = node.close().await;
             r
         });
-        let client = MeshArgs::loopback("bench", "client", &[], std::slice::from_ref(&endpoint))
-            .open_with_retry(Duration::from_secs(5))
-            .await?;
+        let mut client_mesh =
+            MeshArgs::loopback("bench", "client", &[], std::slice::from_ref(&endpoint))
+                .secured(secure, tls);
+        client_mesh.identity = secure.map(|_| "mppi".to_string());
+        let client = client_mesh.open_with_retry(Duration::from_secs(5)).await?;
         Ok(LoopbackModelServer {
             client,
             stop: Some(stop),

@@ -107,7 +107,7 @@ pub async fn bench_mppi(
     let per_round = grid.len() * (predictors.len() + REMOTE_MODES.len());
     let bar = crate::progress::bar((rounds * per_round) as u64, "mppi bench");
     let remote = if connect.is_empty() {
-        LoopbackModelServer::start(&ensemble, &card, &world).await?
+        LoopbackModelServer::start(&ensemble, &card, &world, None).await?
     } else {
         LoopbackModelServer::connect(connect, &card.name).await?
     };
