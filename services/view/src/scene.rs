@@ -901,11 +901,9 @@ pub fn decode_stream(
 
 /// The stream a key of `robot` names (`push/<robot>/<suffix>`), if any.
 pub fn stream_of_key(robot: &str, key: &str) -> Option<Stream> {
-    let suffix = key
-        .strip_prefix(push_proto::keys::ROOT)?
-        .strip_prefix('/')?;
-    let suffix = suffix.strip_prefix(robot)?.strip_prefix('/')?;
-    Stream::ALL.into_iter().find(|s| s.suffix() == suffix)
+    push_proto::keys::parse_stream(key)
+        .filter(|(r, _)| *r == robot)
+        .map(|(_, s)| s)
 }
 
 #[cfg(test)]

@@ -739,8 +739,31 @@ pub(super) fn rollout_request(
     (robot, object, controls)
 }
 
+/// One case of `bench model`: the start states, K × 20 controls and the rollout's physics.
+fn model_case(
+    k: usize,
+    card: &push_models::ensemble::ModelCard,
+    world: &WorldConfig,
+) -> (
+    push_models::RobotState,
+    push_models::ObjectState,
+    Vec<f32>,
+    push_models::rollout::RolloutSpec,
+) {
+    let t = 20;
+    let (robot, object, controls) = rollout_request(k, t);
+    let spec = push_models::rollout::RolloutSpec {
+        samples: k,
+        horizon: t,
+        dt: card.dt,
+        substeps: world.physics.substeps as usize,
+        limits: world.robot.limits,
+    };
+    (robot, object, controls, spec)
+}
+
 async fn bench_model(dir: &Path, reps: usize, secure: Option<&Path>) -> Result<ModelBench> {
-    use push_models::rollout::{rollout, RolloutSpec};
+    use push_models::rollout::rollout;
     let (ensemble, card) =
         push_models::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
     let world = WorldConfig::default_world();
@@ -755,15 +778,8 @@ async fn bench_model(dir: &Path, reps: usize, secure: Option<&Path>) -> Result<M
     let remote_modes = if secure.is_some() { 2 } else { 1 };
     let bar = crate::progress::bar((3 * reps * (1 + remote_modes)) as u64, "model bench");
     for &k in &[150usize, 1024, 2048] {
-        let t = 20;
-        let (robot, object, controls) = rollout_request(k, t);
-        let spec = RolloutSpec {
-            samples: k,
-            horizon: t,
-            dt: card.dt,
-            substeps: world.physics.substeps as usize,
-            limits: world.robot.limits,
-        };
+        let (robot, object, controls, spec) = model_case(k, &card, &world);
+        let t = spec.horizon;
         let _ = rollout(&predictor, &robot, &object, &controls, &spec);
         let mut times = Vec::new();
         for _ in 0..reps {
@@ -801,15 +817,8 @@ async fn bench_model(dir: &Path, reps: usize, secure: Option<&Path>) -> Result<M
         let client = &remote.client;
         let key = push_proto::keys::model_rollout(&card.name);
         for &k in &[150usize, 1024, 2048] {
-            let t = 20;
-            let (robot, object, controls) = rollout_request(k, t);
-            let spec = RolloutSpec {
-                samples: k,
-                horizon: t,
-                dt: card.dt,
-                substeps: world.physics.substeps as usize,
-                limits: world.robot.limits,
-            };
+            let (robot, object, controls, spec) = model_case(k, &card, &world);
+            let t = spec.horizon;
             let req = push_node::convert::rollout_request_to_msg(
                 msg::Header::default(),
                 &card.name,
