@@ -289,3 +289,141 @@ async fn an_intruder_cannot_join_drive_reset_serve_or_set_the_goal() {
     );
     let _ = std::fs::remove_dir_all(&base);
 }
+
+/// Twist frames with a non-zero command that reach the robot's ROS side.
+type Moving = std::sync::Arc<std::sync::atomic::AtomicU64>;
+
+async fn ros_side(ros_ep: &str) -> (Session, push_node::zenoh::pubsub::Subscriber<()>, Moving) {
+    // The robot's own Zenoh router (plain, as rmw_zenoh's is): the bridge's second session.
+    let ros = MeshArgs::loopback(ROBOT, "peer", &[ros_ep.to_string()], &[])
+        .open()
+        .await
+        .unwrap();
+    let moving: Moving = Default::default();
+    let sink = moving.clone();
+    let sub = ros
+        .declare_subscriber("a200_0000/cmd_vel")
+        .callback(move |s| {
+            let t = push_husky_bridge::ros::from_cdr::<push_husky_bridge::ros::Twist>(
+                &s.payload().to_bytes(),
+            );
+            if t.is_ok_and(|t| t.linear.x != 0.0 || t.angular.z != 0.0) {
+                sink.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            }
+        })
+        .await
+        .unwrap();
+    (ros, sub, moving)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_bridge_obeys_only_the_controllers_certificate() {
+    use std::sync::atomic::Ordering::Relaxed;
+    let base = std::env::temp_dir().join(format!("push-secure-bridge-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let dir = base.join("lab");
+    certs(&dir);
+    let ep = tls_endpoint();
+    let mut router_args = vec![
+        "log".to_string(),
+        "record".into(),
+        "--out".into(),
+        base.join("lab.mcap").display().to_string(),
+    ];
+    router_args.extend(secure_flags(&dir, &ep, "router", None));
+    let _router = Service::start(&router_args);
+    let ros_ep = push_tests::endpoint();
+    let (_ros, _sub, moving) = ros_side(&ros_ep).await;
+    let mut bridge_args: Vec<String> = [
+        "bridge",
+        "--namespace",
+        "/a200_0000",
+        "--convention",
+        "ros2dds",
+        "--distro",
+        "humble",
+        "--ros-connect",
+        &ros_ep,
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    bridge_args.extend(secure_flags(&dir, &ep, "client", None));
+    let _bridge = Service::start(&bridge_args);
+    let operator = join(&dir, &ep, "operator").await;
+    assert!(
+        push_node::wait_for_service(&operator, ROBOT, "bridge", Duration::from_secs(20)).await,
+        "the bridge joined the secure mesh"
+    );
+
+    // The logger's certificate: the controller's token and commands, then a replayed command
+    // stream. Not one moving frame on the ROS side.
+    let intruder = join(&dir, &ep, "logger").await;
+    let _token = intruder
+        .liveliness()
+        .declare_token(keys::alive_token(
+            ROBOT,
+            "mppi",
+            &intruder.zid().to_string(),
+        ))
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    drive(&intruder, 0.2, 1.5).await;
+    let recording = base.join("commands.mcap");
+    let mut rec = push_node::record::McapRecorder::create(&recording).unwrap();
+    for i in 0..20u64 {
+        let c = msg::VelocityCommand {
+            header: Some(msg::Header {
+                stamp_ns: i * 100_000_000,
+                seq: i,
+                frame_id: "robot".into(),
+            }),
+            v: 0.2,
+            omega: 0.0,
+        };
+        let t = 1_000_000_000 + i * 100_000_000;
+        rec.write(&keys::stream(ROBOT, Stream::CmdVel), &c, t, t)
+            .unwrap();
+    }
+    rec.finish().unwrap();
+    let mut replay_args = vec![
+        "replay".to_string(),
+        recording.display().to_string(),
+        "--allow-commands".into(),
+    ];
+    replay_args.extend(secure_flags(&dir, &ep, "client", Some("logger")));
+    let status = std::process::Command::new(push_tests::pushctl())
+        .args(&replay_args)
+        .status()
+        .unwrap();
+    assert!(
+        status.success(),
+        "the replay ran (its puts are dropped at the router)"
+    );
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert_eq!(
+        moving.load(Relaxed),
+        0,
+        "the bridge sent moving commands on the intruder's word"
+    );
+
+    // The controller's certificate: its token and commands move the robot.
+    let controller = join(&dir, &ep, "mppi").await;
+    let _real = controller
+        .liveliness()
+        .declare_token(keys::alive_token(
+            ROBOT,
+            "mppi",
+            &controller.zid().to_string(),
+        ))
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    drive(&controller, 0.2, 1.5).await;
+    assert!(
+        moving.load(Relaxed) > 0,
+        "the bridge never obeyed the controller's certificate"
+    );
+    let _ = std::fs::remove_dir_all(&base);
+}
