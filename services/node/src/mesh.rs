@@ -184,7 +184,22 @@ impl MeshArgs {
         if let Some(profile) = self.secure_profile() {
             profile.check_endpoints(&self.connect)?;
             profile.check_endpoints(&self.listen)?;
-            let mode = self.mode.as_deref().unwrap_or("peer");
+            // Only a router enforces the policy, and peers would connect to each other past it
+            // (eclipse-zenoh/zenoh#2137): on the secure mesh a node is the router or its client.
+            let mode =
+                match self.mode.as_deref() {
+                    None => {
+                        set(&mut config, "mode", "\"client\"".into())?;
+                        "client"
+                    }
+                    Some("peer") => return Err(NodeError::Config(
+                        "secure mesh: a peer would talk to other peers past the router's access \
+                         control; use --mode client (or router)"
+                            .into(),
+                    )),
+                    Some(m) => m,
+                };
+            set(&mut config, "scouting/gossip/enabled", "false".into())?;
             profile.apply(&mut config, mode)?;
         }
         Ok(config)

@@ -11,7 +11,9 @@
 //! there, silently to its sender, and never reaches a subscriber.
 //!
 //! Zenoh's access control does not apply to multicast transports, so the secure profile turns
-//! multicast scouting off and refuses endpoints that are not authenticated.
+//! multicast (and gossip) scouting off and refuses endpoints that are not authenticated. Only a
+//! router enforces the policy, so a node of the secure mesh is the router or its client: a peer
+//! is refused (peers would connect to each other past the router, eclipse-zenoh/zenoh#2137).
 
 use crate::error::NodeError;
 use push_proto::keys::{self, Stream};
@@ -481,5 +483,10 @@ mod tests {
         assert!(e.to_string().contains("not a tls/ endpoint"), "{e}");
         let e = check_dir(Path::new("/nonexistent"), "sim", SecureMode::Tls).unwrap_err();
         assert!(e.to_string().contains("pushctl mesh certs"), "{e}");
+        // A peer would talk to other peers past the router's access control.
+        let peer = crate::MeshArgs::loopback("r", "peer", &["tls/127.0.0.1:1".into()], &[])
+            .secured(Some(Path::new("/nonexistent")), SecureMode::Tls);
+        let e = peer.zenoh_config().unwrap_err();
+        assert!(e.to_string().contains("--mode client"), "{e}");
     }
 }

@@ -367,8 +367,12 @@ async fn bench_mesh(
     };
     let robot = push_proto::keys::DEFAULT_ROBOT;
     // Explicit loopback endpoints; a --zenoh-config given to pushctl applies to both sessions.
-    let with_config = |m: MeshArgs| {
+    let with_config = |mut m: MeshArgs| {
         let identity = if m.mode.as_deref() == Some("peer") {
+            // On the secure mesh the listening side is the router (a peer is refused there).
+            if secure.is_some() {
+                m.mode = Some("router".into());
+            }
             "sim"
         } else {
             "operator"
@@ -446,7 +450,7 @@ async fn bench_mesh(
     let _ = pub_session.close().await;
     Ok(MeshBench {
         transport: format!(
-            "zenoh {} loopback ({endpoint}), peer publisher -> client callback subscriber, two sessions in one process",
+            "zenoh {} loopback ({endpoint}), publisher (a peer; the router on the secure mesh) -> client callback subscriber, two sessions in one process",
             if secure.is_some() { "mutual TLS" } else { "tcp" }
         ),
         rate_hz: rate,
@@ -885,8 +889,11 @@ impl LoopbackModelServer {
             endpoint = endpoint.replacen("tcp/", "tls/", 1);
         }
         let tls = push_node::secure::SecureMode::Tls;
+        // On the secure mesh the server's side is the router (it enforces the policy; a peer
+        // is refused there).
+        let server_mode = if secure.is_some() { "router" } else { "peer" };
         let node = push_node::Node::start(
-            &MeshArgs::loopback("bench", "peer", std::slice::from_ref(&endpoint), &[])
+            &MeshArgs::loopback("bench", server_mode, std::slice::from_ref(&endpoint), &[])
                 .secured(secure, tls),
             "model-server",
         )
