@@ -8,6 +8,9 @@
 //! cores; the other cycles' replies came later than the wait, some queries waiting 30 ms for a
 //! core before the server ran them).
 //!
+//! The same push then runs on the secure mesh: certificates from `pushctl mesh certs` with the lab
+//! PC's two addresses, mutual TLS on both links, the router enforcing the access policy.
+//!
 //! Needs root and iproute2 (as CI has); without them the test says so and passes.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -43,6 +46,8 @@ struct Lab {
     robot: String,
     lab: String,
     workstation: String,
+    /// The secure mesh's certificates every process joins with, if any.
+    secure: Option<std::path::PathBuf>,
 }
 
 /// The lab PC's address on the robot's link and on the workstation's.
@@ -56,6 +61,7 @@ impl Lab {
             robot: format!("plab-robot-{tag}"),
             lab: format!("plab-lab-{tag}"),
             workstation: format!("plab-ws-{tag}"),
+            secure: None,
         };
         for ns in [&lab.robot, &lab.lab, &lab.workstation] {
             ip(&["netns", "add", ns]);
@@ -104,13 +110,19 @@ impl Lab {
         lab
     }
 
-    /// `pushctl args` inside namespace `ns`.
+    /// `pushctl args` inside namespace `ns` (on the secure mesh of `self.secure`, if any).
     fn start(&self, ns: &str, args: &[&str]) -> Child {
+        let secure: Vec<String> = self
+            .secure
+            .iter()
+            .flat_map(|d| ["--secure".to_string(), d.display().to_string()])
+            .collect();
         Command::new("ip")
             .args(["netns", "exec", ns])
             .arg(pushctl())
             .args(args)
             .args(["--robot", "husky0", "--multicast", "false"])
+            .args(&secure)
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
             .spawn()
@@ -159,13 +171,36 @@ fn the_lab_set_up_on_three_machines_serves_the_cycles_remotely_and_reaches_the_g
         eprintln!("skipped: making network namespaces needs root, ip and tc");
         return;
     }
+    // As the README runs it, then on the secure mesh (mutual TLS on both links, the lab PC's
+    // router enforcing the policy), one after the other: the namespaces are the same.
+    lab_push(None);
+    let certs = std::env::temp_dir().join(format!("push-lab-certs-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&certs);
+    let made = Command::new(pushctl())
+        .args(["mesh", "certs", "--out"])
+        .arg(&certs)
+        .args(["--host", LAB_TO_ROBOT, "--host", LAB_TO_WORKSTATION])
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(
+        made.status.success(),
+        "{}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+    lab_push(Some(&certs));
+    let _ = std::fs::remove_dir_all(&certs);
+}
+
+fn lab_push(secure: Option<&std::path::Path>) {
     let dir = std::env::temp_dir().join(format!("push-lab-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
     let recording = dir.join("lab.mcap");
     let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
-    let lab = Lab::new();
-    let to_robot_link = format!("tcp/{LAB_TO_ROBOT}:7447");
-    let to_ws_link = format!("tcp/{LAB_TO_WORKSTATION}:7447");
+    let mut lab = Lab::new();
+    lab.secure = secure.map(std::path::Path::to_path_buf);
+    let scheme = if secure.is_some() { "tls" } else { "tcp" };
+    let to_robot_link = format!("{scheme}/{LAB_TO_ROBOT}:7447");
+    let to_ws_link = format!("{scheme}/{LAB_TO_WORKSTATION}:7447");
     let (goal, world) = ("7.5,3.5", "obstacles-1");
     let mut children = Vec::new();
     // The lab PC: the logger is the router both links reach; the planner beside it.
@@ -257,7 +292,11 @@ fn the_lab_set_up_on_three_machines_serves_the_cycles_remotely_and_reaches_the_g
     let cycles = info
         .controller
         .unwrap_or_else(|| panic!("no diagnostics in {info:?}"));
-    eprintln!("lab set-up: {}", cycles.line());
+    eprintln!(
+        "lab set-up{}: {}",
+        if secure.is_some() { " (secure)" } else { "" },
+        cycles.line()
+    );
     for e in &info.events {
         eprintln!("  {:.1} s {} {} {}", e.t_s, e.kind, e.reason, e.detail);
     }
