@@ -60,6 +60,20 @@ async fn join(dir: &Path, ep: &str, identity: &str) -> Session {
         .unwrap_or_else(|e| panic!("{identity} cannot join: {e}"))
 }
 
+/// The lab's router on the secure mesh of `dir`: the logger, recording to `base/lab.mcap`, as in
+/// the lab set-up. Its endpoint and process.
+fn secure_router(base: &Path, dir: &Path) -> (String, Service) {
+    let ep = tls_endpoint();
+    let mut args = vec![
+        "log".to_string(),
+        "record".into(),
+        "--out".into(),
+        base.join("lab.mcap").display().to_string(),
+    ];
+    args.extend(secure_flags(dir, &ep, "router", None));
+    (ep, Service::start(&args))
+}
+
 /// Robot poses while `f` runs for `secs`: (first x, last x, largest |v|).
 async fn robot_motion(states: &TypedSubscriber<msg::PushState>, secs: f64) -> (f64, f64, f64) {
     while states.try_recv().is_some() {}
@@ -115,15 +129,7 @@ async fn an_intruder_cannot_join_drive_reset_serve_or_set_the_goal() {
     let (dir, foreign): (PathBuf, PathBuf) = (base.join("lab"), base.join("other-lab"));
     certs(&dir);
     certs(&foreign);
-    let ep = tls_endpoint();
-    let mut router_args = vec![
-        "log".to_string(),
-        "record".into(),
-        "--out".into(),
-        base.join("lab.mcap").display().to_string(),
-    ];
-    router_args.extend(secure_flags(&dir, &ep, "router", None));
-    let _router = Service::start(&router_args);
+    let (ep, _router) = secure_router(&base, &dir);
     let mut sim_args = vec!["sim".to_string(), "--clock".into(), "realtime".into()];
     sim_args.extend(secure_flags(&dir, &ep, "client", None));
     let _sim = Service::start(&sim_args);
@@ -323,15 +329,7 @@ async fn the_bridge_obeys_only_the_controllers_certificate() {
     let _ = std::fs::remove_dir_all(&base);
     let dir = base.join("lab");
     certs(&dir);
-    let ep = tls_endpoint();
-    let mut router_args = vec![
-        "log".to_string(),
-        "record".into(),
-        "--out".into(),
-        base.join("lab.mcap").display().to_string(),
-    ];
-    router_args.extend(secure_flags(&dir, &ep, "router", None));
-    let _router = Service::start(&router_args);
+    let (ep, _router) = secure_router(&base, &dir);
     let ros_ep = push_tests::endpoint();
     let (_ros, _sub, moving) = ros_side(&ros_ep).await;
     let mut bridge_args: Vec<String> = [

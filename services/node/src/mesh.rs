@@ -129,11 +129,10 @@ impl MeshArgs {
         }
         if let Some(dir) = &self.secure {
             flags.extend(["--secure".to_string(), dir.display().to_string()]);
-            let mode = match self.secure_mode {
-                crate::secure::SecureMode::Tls => "tls",
-                crate::secure::SecureMode::Password => "password",
-            };
-            flags.extend(["--secure-mode".to_string(), mode.to_string()]);
+            // The flag's own spelling of the mode, from its clap value.
+            if let Some(mode) = clap::ValueEnum::to_possible_value(&self.secure_mode) {
+                flags.extend(["--secure-mode".to_string(), mode.get_name().to_string()]);
+            }
         }
         if let Some(id) = &self.identity {
             flags.extend(["--identity".to_string(), id.clone()]);

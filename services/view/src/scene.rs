@@ -674,17 +674,12 @@ impl SceneBuilder {
         let n = m.ranges.len();
         // Foxglove spaces the ranges evenly from start to end angle, inclusive.
         let end = m.angle_min as f64 + m.angle_increment as f64 * n.saturating_sub(1) as f64;
-        let ranges = m
+        // No return (a non-finite range) is 0: Foxglove draws nothing for it, as for a gap.
+        let ranges: Vec<f64> = m
             .ranges
             .iter()
-            .map(|&r| {
-                if r.is_finite() {
-                    r as f64
-                } else {
-                    f64::INFINITY
-                }
-            })
-            .collect::<Vec<f64>>();
+            .map(|&r| if r.is_finite() { r as f64 } else { 0.0 })
+            .collect();
         Ok(vec![Output {
             topic: self.topic("scan"),
             stamp_ns: stamp,
@@ -694,7 +689,7 @@ impl SceneBuilder {
                 pose: Some(pose_3d(pose.x, pose.y, ROBOT_HEIGHT, pose.theta)),
                 start_angle: m.angle_min as f64,
                 end_angle: end,
-                ranges: ranges.into_iter().map(finite_or_zero).collect(),
+                ranges,
                 intensities: Vec::new(),
             }),
         }])
@@ -783,15 +778,6 @@ impl SceneBuilder {
             }
         }
         out
-    }
-}
-
-fn finite_or_zero(v: f64) -> f64 {
-    // An infinite range is "no return": Foxglove draws nothing for 0 as for a missing return.
-    if v.is_finite() {
-        v
-    } else {
-        0.0
     }
 }
 

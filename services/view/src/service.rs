@@ -100,16 +100,20 @@ fn our_schema(stream: Stream) -> Schema {
 }
 
 /// Checks that a pass-through payload decodes and validates as its stream's type, so that the
-/// view forwards nothing malformed or non-finite.
-fn checked_passthrough(stream: Stream, payload: &[u8]) -> Result<(), push_proto::WireError> {
+/// view forwards nothing malformed or non-finite; returns the message when the scene draws its
+/// stream (decoded once, for both).
+fn checked_passthrough(
+    stream: Stream,
+    payload: &[u8],
+) -> Result<Option<crate::scene::StreamMessage>, push_proto::WireError> {
     use push_proto::decode_checked as d;
     use push_proto::msg;
     match stream {
-        Stream::MocapPose => d::<msg::BodyPose>(payload).map(drop),
-        Stream::MocapState => d::<msg::PushState>(payload).map(drop),
-        Stream::Odom => d::<msg::RobotState>(payload).map(drop),
-        Stream::SimReset => d::<msg::ResetRequest>(payload).map(drop),
-        other => decode_stream(other, payload).map(drop),
+        Stream::MocapPose => d::<msg::BodyPose>(payload).map(|_| None),
+        Stream::MocapState => d::<msg::PushState>(payload).map(|_| None),
+        Stream::Odom => d::<msg::RobotState>(payload).map(|_| None),
+        Stream::SimReset => d::<msg::ResetRequest>(payload).map(|_| None),
+        other => decode_stream(other, payload),
     }
 }
 
@@ -216,13 +220,16 @@ pub async fn run_until(
             item = rx.recv() => {
                 let Some((key, payload, log_time)) = item else { break };
                 let Some(stream) = stream_of_key(&robot, &key) else { continue };
-                if let Err(e) = checked_passthrough(stream, &payload) {
-                    counters.invalid.fetch_add(1, Ordering::Relaxed);
-                    push_node::warn_every_second!(%key, error = %e, "view: dropped a message that does not decode or validate");
-                    continue;
-                }
+                let drawn = match checked_passthrough(stream, &payload) {
+                    Ok(drawn) => drawn,
+                    Err(e) => {
+                        counters.invalid.fetch_add(1, Ordering::Relaxed);
+                        push_node::warn_every_second!(%key, error = %e, "view: dropped a message that does not decode or validate");
+                        continue;
+                    }
+                };
                 channels.log(&key, Some(our_schema(stream)), &payload, log_time);
-                let Ok(Some(decoded)) = decode_stream(stream, &payload) else { continue };
+                let Some(decoded) = drawn else { continue };
                 for o in builder.convert(&decoded) {
                     if o.topic.ends_with("/scene/goal") {
                         last_goal = Some(o.clone());
