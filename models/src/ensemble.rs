@@ -613,7 +613,13 @@ pub const SHIPPED_MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/trained")
 /// running binary sits in), so that commands work from any working directory. A path
 /// that names neither is returned as given (and loading it reports what is missing).
 pub fn resolve_model_dir(dir: &Path) -> std::path::PathBuf {
-    if dir.join("model.json").is_file() || dir.is_absolute() {
+    resolve_dir_with(dir, "model.json")
+}
+
+/// [`resolve_model_dir`] for any shipped directory under `models/trained/` whose card is the file
+/// `card` (`model.json` for ensembles, `policy.json` for policies).
+pub fn resolve_dir_with(dir: &Path, card: &str) -> std::path::PathBuf {
+    if dir.join(card).is_file() || dir.is_absolute() {
         return dir.to_path_buf();
     }
     let Some(name) = dir
@@ -637,7 +643,7 @@ pub fn resolve_model_dir(dir: &Path) -> std::path::PathBuf {
     std::iter::once(std::path::PathBuf::from(SHIPPED_MODELS))
         .chain(exe_roots)
         .map(|root| root.join(name))
-        .find(|c| c.join("model.json").is_file())
+        .find(|c| c.join(card).is_file())
         .unwrap_or_else(|| dir.to_path_buf())
 }
 

@@ -21,6 +21,8 @@
 //!   the trajectories the diagnostics show; what a controller or a model server computes.
 //! - [`envelope`]: the physical envelope inputs and outputs are checked against (finite, on the
 //!   floor, within the limits).
+//! - [`policy`]: the SAC baseline's policy as data (Sec 4.2.2): Table 4.1's observation, the
+//!   acceleration action, Eq 4.32–4.34's reward, the actor's forward pass, the policy directory.
 //! - [`stats`]: percentiles and a bounded sample window for timing figures.
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
@@ -37,6 +39,7 @@ pub mod grid;
 pub mod inference;
 pub mod kinematics;
 pub mod network;
+pub mod policy;
 pub mod quasistatic;
 pub mod rollout;
 pub mod sampling;

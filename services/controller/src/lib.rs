@@ -1,9 +1,11 @@
 //! The pushing controllers behind one [`controller::Controller`] trait: MPPI with the learned
-//! ensemble (Sec 4.1) and the Krivic et al. baseline (Sec 4.2.1), and the MPPI service.
+//! ensemble (Sec 4.1), the Krivic et al. baseline (Sec 4.2.1) and SAC (Sec 4.2.2); the MPPI
+//! service, and the service that runs a baseline on the mesh in the controller's place.
 //!
 //! - [`costs`]: the cost terms Eq 4.8–4.15, one function each (from `push_models`).
 //! - [`controller`]: sampling, importance weighting, warm start.
 //! - [`krivic`]: the Krivic et al. baseline behind the same [`controller::Controller`] trait.
+//! - [`sac`]: the SAC baseline (Sec 4.2.2): a trained policy behind the same trait.
 //! - [`deadline`]: anytime MPPI, the samples K a live cycle can afford.
 //! - [`episode`]: when a push is done (goal reached, stalled near the goal, time limit).
 
@@ -16,8 +18,10 @@ pub use push_models::costs;
 pub mod deadline;
 pub mod episode;
 pub mod krivic;
+pub mod sac;
 
 pub use controller::{Mppi, MppiConfig};
+pub mod baseline_service;
 pub mod service;
 
 /// Arguments of the MPPI service (`pushctl mppi`).
@@ -154,6 +158,76 @@ pub async fn run_service(
     };
     let stats = service::run(node, cfg, predictor, push_node::shutdown_signal()).await?;
     tracing::info!(?stats, "mppi stopped");
+    Ok(())
+}
+
+/// Arguments of a baseline controller service (`pushctl baseline`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct BaselineArgs {
+    /// The method: sac (a trained policy, Sec 4.2.2) or krivic (Krivic et al., Sec 4.2.1).
+    #[arg(long, value_parser = ["sac", "krivic"])]
+    pub method: String,
+    /// Goal of the object, "X,Y" (also settable on push/<robot>/goal).
+    #[arg(long, value_parser = parse_goal)]
+    pub goal: Option<[f64; 2]>,
+    /// The SAC policy directory (`pushctl sac train`).
+    #[arg(long, default_value = "models/trained/sac-box")]
+    pub policy: std::path::PathBuf,
+    /// Krivic et al. settings as a TOML file (fields of `KrivicConfig`).
+    #[arg(long)]
+    pub krivic_config: Option<std::path::PathBuf>,
+    /// World (robot limits, control period).
+    #[arg(long)]
+    pub world_limits: Option<std::path::PathBuf>,
+    /// Episode time limit, s (as the MPPI service's).
+    #[arg(long, default_value_t = episode::EpisodeRules::default().time_limit)]
+    pub time_limit: f64,
+}
+
+/// Runs a baseline controller in the controller's place until Ctrl-C or SIGTERM.
+pub async fn run_baseline_service(
+    node: &push_node::Node,
+    args: &BaselineArgs,
+    world: &push_models::world::WorldConfig,
+) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let rules = episode::EpisodeRules {
+        time_limit: args.time_limit,
+        ..episode::EpisodeRules::default()
+    };
+    rules
+        .validate()
+        .map_err(|e| anyhow::anyhow!("episode rules (--time-limit): {e}"))?;
+    let cfg = baseline_service::BaselineConfig {
+        rules,
+        goal: args.goal,
+        state_timeout: 0.25,
+        dt: world.physics.control_dt,
+        limits: world.robot.limits,
+        envelope: push_models::envelope::Envelope::default(),
+    };
+    let shutdown = push_node::shutdown_signal();
+    let stats = if args.method == "sac" {
+        let (policy, card) = push_models::policy::load_policy(&args.policy)
+            .with_context(|| format!("loading the SAC policy {}", args.policy.display()))?;
+        if (card.dt - cfg.dt).abs() > 1e-9 {
+            anyhow::bail!(
+                "the policy {} acts every {} s, the world's control period is {} s",
+                card.name,
+                card.dt,
+                cfg.dt
+            );
+        }
+        let c = sac::SacController::new(std::sync::Arc::new(policy), cfg.limits, card.dt);
+        tracing::info!(policy = %card.name, "SAC policy loaded");
+        baseline_service::run(node, baseline_service::BaselineLoop::new(cfg, c), shutdown).await?
+    } else {
+        let k: krivic::KrivicConfig =
+            read_settings(args.krivic_config.as_deref(), "Krivic settings")?;
+        let c = krivic::Krivic::new(k, cfg.limits);
+        baseline_service::run(node, baseline_service::BaselineLoop::new(cfg, c), shutdown).await?
+    };
+    tracing::info!(?stats, "baseline controller stopped");
     Ok(())
 }
 

@@ -426,21 +426,7 @@ impl ControlLoop {
         what: &str,
         e: &EnvelopeError,
     ) -> Option<msg::EpisodeEvent> {
-        let reason = format!("{what}: {e}");
-        if self.refusal.as_deref() == Some(reason.as_str()) {
-            return None;
-        }
-        push_node::warn_every_second!(%reason, "robot stopped");
-        self.refusal = Some(reason.clone());
-        Some(msg::EpisodeEvent {
-            header: None,
-            kind: msg::EventKind::Refused as i32,
-            episode,
-            reason: format!("{what}_refused"),
-            detail: reason,
-            robot: None,
-            object: None,
-        })
+        refusal_event(&mut self.refusal, episode, what, e)
     }
 
     /// Checks this cycle's command against the robot's limits before it goes out: `Ok` to send
@@ -736,7 +722,33 @@ impl ControlLoop {
 }
 
 /// The event of an episode's end (the header is the publisher's).
-fn episode_event(
+/// The event that stops the robot for `what` (an input, a command) outside the envelope: once
+/// per cause until a good cycle clears `last`, with a rate-limited warning.
+pub(crate) fn refusal_event(
+    last: &mut Option<String>,
+    episode: u64,
+    what: &str,
+    e: &EnvelopeError,
+) -> Option<msg::EpisodeEvent> {
+    let reason = format!("{what}: {e}");
+    if last.as_deref() == Some(reason.as_str()) {
+        return None;
+    }
+    push_node::warn_every_second!(%reason, "robot stopped");
+    *last = Some(reason.clone());
+    Some(msg::EpisodeEvent {
+        header: None,
+        kind: msg::EventKind::Refused as i32,
+        episode,
+        reason: format!("{what}_refused"),
+        detail: reason,
+        robot: None,
+        object: None,
+    })
+}
+
+/// The event that ends an episode (goal reached, stalled, timeout).
+pub(crate) fn episode_event(
     end: EpisodeEnd,
     episode: u64,
     distance: f64,

@@ -11,9 +11,11 @@ use push_controller::controller::{Controller, MppiController};
 use push_controller::costs::TERMS;
 use push_controller::episode::{EpisodeRules, EpisodeTracker};
 use push_controller::krivic::{Krivic, KrivicConfig};
+use push_controller::sac::SacController;
 use push_controller::{Mppi, MppiConfig};
 use push_models::ensemble::load;
 use push_models::inference::{Precision, Predictor};
+use push_models::policy::load_policy;
 use push_models::world::WorldConfig;
 use push_models::{wrap_angle, Pose2, UnicycleCommand};
 use push_planner::PlannerConfig;
@@ -91,7 +93,7 @@ pub struct EvalArgs {
     /// worlds; smoke: one short goal) or a suite file (TOML).
     #[arg(long, default_value = "table-5.2")]
     pub suite: String,
-    /// Methods, comma separated (mppi, krivic).
+    /// Methods, comma separated (mppi, krivic, sac).
     #[arg(long, value_delimiter = ',', default_value = "mppi")]
     pub methods: Vec<String>,
     /// Runs per goal (overrides the suite's).
@@ -126,6 +128,9 @@ pub struct EvalArgs {
     /// Krivic et al. settings as a TOML file (fields of KrivicConfig; defaults for what is missing).
     #[arg(long)]
     pub krivic_config: Option<PathBuf>,
+    /// The SAC policy directory (`pushctl sac train`; the shipped one by default).
+    #[arg(long, default_value = "models/trained/sac-box")]
+    pub policy: PathBuf,
     /// Output folder.
     #[arg(long, default_value = "out/eval-suite")]
     pub out: PathBuf,
@@ -255,6 +260,9 @@ struct Results {
     mppi: Option<MppiConfig>,
     /// The Krivic et al. settings.
     krivic: Option<KrivicConfig>,
+    /// The SAC policy: its directory, name and how it was trained.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    sac: Option<serde_json::Value>,
     results: Vec<Aggregate>,
     /// With `--realtime`: the same episodes in lockstep, in-process, per goal.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -557,10 +565,17 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         (None, String::new())
     };
     for m in &args.methods {
-        if !matches!(m.as_str(), "mppi" | "krivic") {
-            bail!("unknown method {m:?}: expected mppi or krivic");
+        if !matches!(m.as_str(), "mppi" | "krivic" | "sac") {
+            bail!("unknown method {m:?}: expected mppi, krivic or sac");
         }
     }
+    let sac = if args.methods.iter().any(|m| m == "sac") {
+        let (p, card) = load_policy(&args.policy)
+            .with_context(|| format!("loading the SAC policy {}", args.policy.display()))?;
+        Some((std::sync::Arc::new(p), card))
+    } else {
+        None
+    };
     let base = mppi_settings(args)?;
     let krivic: KrivicConfig =
         push_controller::read_settings(args.krivic_config.as_deref(), "Krivic settings")?;
@@ -587,8 +602,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             .map(|(m, gi, r)| {
                 let seed = suite.seed + *r as u64;
                 let (world, g) = (&worlds[*gi], suite.goals[*gi]);
-                let rec = match (m.as_str(), predictor.as_ref()) {
-                    ("mppi", Some(p)) => {
+                let rec = match (m.as_str(), predictor.as_ref(), sac.as_ref()) {
+                    ("mppi", Some(p), _) => {
                         let cfg = MppiConfig { seed, ..base };
                         let mppi = Mppi::new(cfg, world.robot.limits, world.push_geometry());
                         run_episode(
@@ -605,6 +620,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                             planner_of(*gi),
                         )
                     }
+                    ("sac", _, Some((p, card))) => run_episode(
+                        world,
+                        &suite,
+                        g,
+                        *r,
+                        &mut SacController::new(p.clone(), world.robot.limits, card.dt),
+                        planner_of(*gi),
+                    ),
                     _ => run_episode(
                         world,
                         &suite,
@@ -722,6 +745,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             .then_some(planner_cfg),
         mppi: args.methods.iter().any(|m| m == "mppi").then_some(base),
         krivic: args.methods.iter().any(|m| m == "krivic").then_some(krivic),
+        sac: sac.as_ref().map(|(_, c)| {
+            serde_json::json!({
+                "policy": args.policy,
+                "name": c.name,
+                "training": c.training,
+                "metrics": c.metrics,
+            })
+        }),
         results: results.clone(),
         lockstep: lockstep.clone(),
         runs,

@@ -12,6 +12,8 @@
 //! - [`datagen`]: data collection in the simulator (Sec 3.3.1) written as MCAP;
 //!   [`dataset`]: a dataset or recording read, filtered and split for training;
 //!   [`training`]: training the ensemble and evaluating a model against the prediction floor.
+//! - [`sac`]: the SAC baseline trained on the simulator (Sec 4.2.2): environment, replay buffer,
+//!   learner, learning curve.
 //! - [`playback`]: recordings: inspect, recover, and play back into the mesh.
 //! - [`plot`]: the figures the reports carry; [`progress`]: progress bars.
 
@@ -29,6 +31,7 @@ pub mod natnet_server;
 pub mod playback;
 pub mod plot;
 pub mod progress;
+pub mod sac;
 pub mod secure;
 pub mod stack;
 pub mod training;

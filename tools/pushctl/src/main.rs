@@ -35,6 +35,9 @@ enum Command {
     Sim(push_sim::SimArgs),
     /// Run the MPPI pushing controller service.
     Mppi(push_controller::MppiArgs),
+    /// Run a baseline controller (sac or krivic) in the controller's place on the mesh: the MPPI
+    /// service's keys, liveliness token and episode rules, so the bridge drives the robot with it.
+    Baseline(push_controller::BaselineArgs),
     /// Run the obstacle-aware planner service (LiDAR -> pushing corridor).
     Planner(push_planner::PlannerArgs),
     /// Run the mocap service (NatNet + UKF), replay a capture or log through it, or filter a CSV.
@@ -58,6 +61,9 @@ enum Command {
     Datagen(data::DatagenArgs),
     /// Train the probabilistic ensemble on a dataset or logger recording.
     Train(model::TrainArgs),
+    /// The SAC baseline: train its policy on the simulator (`sac train`).
+    #[command(subcommand)]
+    Sac(SacCommand),
     /// The model: evaluate it open-loop (`model eval`), or serve it on the mesh (`model serve`).
     #[command(subcommand)]
     Model(model::ModelCommand),
@@ -74,6 +80,14 @@ enum Command {
     Plan(plan::PlanArgs),
     /// Publish a recording back into the mesh with its recorded timing.
     Replay(log::ReplayArgs),
+}
+
+/// `pushctl sac ...`
+#[derive(Subcommand)]
+enum SacCommand {
+    /// Train the SAC pushing policy (Sec 4.2.2) on the simulator: SB3's defaults, many
+    /// simulators at once, the best policy kept, a learning curve.
+    Train(push_harness::sac::SacTrainArgs),
 }
 
 /// `pushctl mocap [flags]` runs the service; `pushctl mocap filter ...` filters recorded poses.
@@ -140,6 +154,16 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             node.close().await?;
             result
         }
+        Command::Baseline(args) => {
+            let world =
+                push_models::world::WorldConfig::load_or_default(args.world_limits.as_deref())?;
+            // The controller's place: the identity and liveliness token the bridge follows and
+            // the secure mesh lets command the robot.
+            let node = Node::start(&cli.mesh, "mppi").await?;
+            let result = push_controller::run_baseline_service(&node, &args, &world).await;
+            node.close().await?;
+            result
+        }
         Command::Planner(args) => {
             let node = Node::start(&cli.mesh, "planner").await?;
             let result = push_planner::run_service(&node, &args).await;
@@ -177,6 +201,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Demo(args) => demo::run(&cli.mesh, &args).await,
         Command::Datagen(args) => data::datagen(&cli.mesh.robot, &args),
         Command::Train(args) => model::run_train(&args),
+        Command::Sac(SacCommand::Train(args)) => push_harness::sac::run_train(&args),
         Command::Model(model::ModelCommand::Eval(args)) => model::run_eval(&args),
         Command::Model(model::ModelCommand::Serve(args)) => {
             push_model_server::run(&cli.mesh, &args).await

@@ -1,0 +1,129 @@
+//! The SAC baseline (Sec 4.2.2) behind the [`Controller`] trait: the trained actor's deterministic
+//! action on Table 4.1's observation, integrated into a velocity command within the robot's
+//! limits. Training is `pushctl sac train` (the harness).
+
+use crate::controller::Controller;
+use push_models::corridor::CorridorField;
+use push_models::kinematics::RobotLimits;
+use push_models::policy::{command_from_acceleration, sac_observation, Policy};
+use push_models::{ObjectState, RobotState, UnicycleCommand};
+use std::sync::Arc;
+
+/// A trained SAC policy as a controller.
+#[derive(Debug, Clone)]
+pub struct SacController {
+    policy: Arc<Policy>,
+    limits: RobotLimits,
+    dt: f64,
+    /// The object's distance to the goal at the episode's first command (Eq 4.32's scale), and
+    /// the goal it was measured for.
+    start: Option<([f64; 2], f64)>,
+    previous: UnicycleCommand,
+}
+
+impl SacController {
+    /// The policy acting every `dt` seconds (its card's control period) within `limits`.
+    pub fn new(policy: Arc<Policy>, limits: RobotLimits, dt: f64) -> Self {
+        SacController {
+            policy,
+            limits,
+            dt,
+            start: None,
+            previous: UnicycleCommand::STOP,
+        }
+    }
+}
+
+impl Controller for SacController {
+    fn name(&self) -> &'static str {
+        "sac"
+    }
+
+    fn reset(&mut self) {
+        self.start = None;
+        self.previous = UnicycleCommand::STOP;
+    }
+
+    /// SAC was trained in open space (as in the thesis, which did not run it among obstacles):
+    /// it ignores the corridor.
+    fn set_corridor(&mut self, _corridor: Option<Arc<CorridorField>>) {}
+
+    fn command(
+        &mut self,
+        robot: &RobotState,
+        object: &ObjectState,
+        goal: [f64; 2],
+    ) -> UnicycleCommand {
+        let d = (object.pose.x - goal[0]).hypot(object.pose.y - goal[1]);
+        let start = match self.start {
+            Some((g, d0)) if g == goal => d0,
+            _ => {
+                // A new goal starts a new normalisation (and the command from rest).
+                self.start = Some((goal, d));
+                d
+            }
+        };
+        let obs = sac_observation(robot, object, goal, start, self.previous);
+        let cmd = command_from_acceleration(
+            self.previous,
+            self.policy.action(&obs),
+            self.dt,
+            &self.limits,
+        );
+        self.previous = cmd;
+        cmd
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use push_models::network::Dense;
+    use push_models::policy::{ACT_DIM, OBS_DIM};
+    use push_models::Pose2;
+
+    /// A policy whose mean head always says "accelerate forward, turn left" (weights 0, bias).
+    fn constant_policy(bias: [f32; ACT_DIM]) -> Policy {
+        let zero = |i, o| Dense {
+            inputs: i,
+            outputs: o,
+            weight: vec![0.0; i * o],
+            bias: vec![0.0; o],
+        };
+        Policy {
+            hidden: vec![zero(OBS_DIM, 4)],
+            mean: Dense {
+                bias: bias.to_vec(),
+                ..zero(4, ACT_DIM)
+            },
+            log_std: zero(4, ACT_DIM),
+        }
+    }
+
+    #[test]
+    fn the_command_integrates_the_policy_acceleration_within_the_limits() {
+        let mut c = SacController::new(
+            Arc::new(constant_policy([10.0, 10.0])),
+            RobotLimits::default(),
+            0.1,
+        );
+        let robot = RobotState::at_rest(Pose2::new(-0.655, 0.0, 0.0));
+        let object = ObjectState::default();
+        // tanh(10) ≈ 1: +0.1 m/s and +0.1 rad/s per period, up to 0.5 each.
+        let cmds: Vec<UnicycleCommand> = (0..8)
+            .map(|_| c.command(&robot, &object, [3.0, 0.0]))
+            .collect();
+        assert!((cmds[0].v - 0.1).abs() < 1e-6 && (cmds[0].omega - 0.1).abs() < 1e-6);
+        assert!((cmds[7].v - 0.5).abs() < 1e-12 && (cmds[7].omega - 0.5).abs() < 1e-12);
+        // A reset starts from rest again.
+        c.reset();
+        assert!((c.command(&robot, &object, [3.0, 0.0]).v - 0.1).abs() < 1e-6);
+        // Braking never reverses.
+        let mut b = SacController::new(
+            Arc::new(constant_policy([-10.0, 0.0])),
+            RobotLimits::default(),
+            0.1,
+        );
+        assert_eq!(b.command(&robot, &object, [3.0, 0.0]).v, 0.0);
+    }
+}
