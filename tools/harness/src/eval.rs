@@ -128,6 +128,10 @@ pub struct EvalArgs {
     /// Krivic et al. settings as a TOML file (fields of KrivicConfig; defaults for what is missing).
     #[arg(long)]
     pub krivic_config: Option<PathBuf>,
+    /// A world for every goal in place of the suite's (a world file, TOML over the default
+    /// world): an experiment, e.g. a wider bumper arc or another contact friction.
+    #[arg(long)]
+    pub world: Option<PathBuf>,
     /// The SAC policy directory (`pushctl sac train`; the shipped one by default).
     #[arg(long, default_value = "models/trained/sac-box")]
     pub policy: PathBuf,
@@ -195,9 +199,39 @@ pub struct RunRecord {
     /// The first corridor's circles (x, y, r), for the plot.
     #[serde(skip)]
     pub(crate) corridor: Vec<[f64; 3]>,
+    /// Where and how the box left the bumper, when the run ended with contact lost.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub contact_loss: Option<ContactLoss>,
     /// The controller's control cycles, in a real-time run (`--realtime`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cycles: Option<CycleStats>,
+}
+
+/// How a run lost contact: the simulator's reason and the robot's pose relative to the box at
+/// that moment (what ends the baselines' runs).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ContactLoss {
+    /// The simulator's reason: `off_bumper` (the contact left the bumper arc) or `separated`.
+    pub reason: String,
+    /// Time into the run, s.
+    pub at_s: f64,
+    /// The robot's heading relative to the box's, degrees.
+    pub relative_heading_deg: f64,
+    /// The robot's offset along the pushed face (object frame y), m.
+    pub offset_m: f64,
+}
+
+impl ContactLoss {
+    /// The loss with the robot and box at `robot` and `object`.
+    pub fn at(reason: &str, at_s: f64, robot: &Pose2, object: &Pose2) -> Self {
+        let (s, c) = object.theta.sin_cos();
+        ContactLoss {
+            reason: reason.to_string(),
+            at_s,
+            relative_heading_deg: wrap_angle(robot.theta - object.theta).to_degrees(),
+            offset_m: -(robot.x - object.x) * s + (robot.y - object.y) * c,
+        }
+    }
 }
 
 /// Mean and standard deviation.
@@ -336,6 +370,7 @@ pub fn run_episode(
     let (mut robot_path, mut object_path) = (vec![robot0], vec![object0]);
     let mut commands = Vec::new();
     let mut costs = Vec::new();
+    let mut contact_loss = None;
     let outcome;
     loop {
         let s = sim.snapshot();
@@ -376,10 +411,16 @@ pub fn run_episode(
             outcome = "collision".to_string();
             break;
         }
-        if events
-            .iter()
-            .any(|e| matches!(e, SimEvent::ContactLost { .. }))
-        {
+        if let Some(reason) = events.iter().find_map(|e| match e {
+            SimEvent::ContactLost { reason } => Some(*reason),
+            _ => None,
+        }) {
+            contact_loss = Some(ContactLoss::at(
+                reason,
+                after.time,
+                &after.robot.pose,
+                &after.object.pose,
+            ));
             outcome = "contact_lost".to_string();
             break;
         }
@@ -401,6 +442,7 @@ pub fn run_episode(
     rec.plans = clutter.as_ref().map_or(0, |p| p.replanner.plans);
     rec.corridor = first_corridor;
     rec.costs = costs;
+    rec.contact_loss = contact_loss;
     rec
 }
 
@@ -446,6 +488,7 @@ pub(crate) fn finish(
         commands,
         costs: Vec::new(),
         corridor: Vec::new(),
+        contact_loss: None,
         cycles: None,
     }
 }
@@ -545,6 +588,10 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let mut suite = load_suite(&args.suite)?;
     if let Some(r) = args.runs {
         suite.runs = r;
+    }
+    if let Some(w) = &args.world {
+        suite.world = Some(w.clone());
+        suite.goal_worlds.clear();
     }
     let worlds: Vec<WorldConfig> = (0..suite.goals.len())
         .map(|i| {
@@ -762,6 +809,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         serde_json::to_string_pretty(&report)?,
     )?;
     let mut md = markdown(&suite, &results);
+    md += &endings_markdown(&args.methods, &suite.goals, &report.runs);
     if let Some(l) = &lockstep {
         md += &realtime_markdown(&results, l, &report.runs);
     }
@@ -949,9 +997,74 @@ fn markdown(suite: &Suite, results: &[Aggregate]) -> String {
     md
 }
 
+/// "How the runs ended": per goal and method, the count of each outcome, and for the runs that
+/// lost contact the simulator's reason, when, and the robot's median |heading| relative to the
+/// box and |offset| along its face at that moment.
+fn endings_markdown(methods: &[String], goals: &[[f64; 2]], runs: &[RunRecord]) -> String {
+    let mut md = String::from(
+        "\n## How the runs ended\n\n| goal | method | reached | stalled | timeout | contact lost (off bumper / separated) | collision | at [s] | relative heading at loss, median abs. [deg] | offset at loss, median abs. [m] |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let median = |mut v: Vec<f64>| -> String {
+        if v.is_empty() {
+            return "–".into();
+        }
+        v.sort_by(f64::total_cmp);
+        format!("{:.2}", v[v.len() / 2])
+    };
+    for m in methods {
+        for g in goals {
+            let these: Vec<&RunRecord> = runs
+                .iter()
+                .filter(|r| &r.method == m && r.goal == *g)
+                .collect();
+            let count = |o: &str| these.iter().filter(|r| r.outcome == o).count();
+            let losses: Vec<&ContactLoss> = these
+                .iter()
+                .filter_map(|r| r.contact_loss.as_ref())
+                .collect();
+            let off = losses.iter().filter(|l| l.reason == "off_bumper").count();
+            md += &format!(
+                "| ({}, {}) | {m} | {} | {} | {} | {} ({off} / {}) | {} | {} | {} | {} |\n",
+                g[0],
+                g[1],
+                count("reached"),
+                count("stalled"),
+                count("timeout"),
+                count("contact_lost"),
+                losses.len() - off,
+                count("collision"),
+                median(losses.iter().map(|l| l.at_s).collect()),
+                median(
+                    losses
+                        .iter()
+                        .map(|l| l.relative_heading_deg.abs())
+                        .collect()
+                ),
+                median(losses.iter().map(|l| l.offset_m.abs()).collect()),
+            );
+        }
+    }
+    md
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_contact_loss_records_the_robots_pose_relative_to_the_box() {
+        // Box turned by 90°, robot behind it 0.1 m to its left and turned 35° further.
+        let object = Pose2::new(1.0, 2.0, std::f64::consts::FRAC_PI_2);
+        let robot = Pose2::new(
+            0.9,
+            2.0 - 0.655,
+            std::f64::consts::FRAC_PI_2 + 35f64.to_radians(),
+        );
+        let l = ContactLoss::at("off_bumper", 3.2, &robot, &object);
+        assert!((l.relative_heading_deg - 35.0).abs() < 1e-9);
+        assert!((l.offset_m - 0.1).abs() < 1e-9, "{l:?}");
+        assert_eq!(l.reason, "off_bumper");
+    }
 
     #[test]
     fn the_built_in_suites_are_the_thesis_benchmark() {
