@@ -47,6 +47,19 @@ impl Service {
         Service { child }
     }
 
+    /// Starts `pushctl <args>` with its stderr (its log) written to `log`.
+    pub fn start_logged(args: &[String], log: &std::path::Path) -> Service {
+        let file = std::fs::File::create(log)
+            .unwrap_or_else(|e| panic!("creating {}: {e}", log.display()));
+        let child = Command::new(pushctl())
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(file)
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting pushctl {args:?}: {e}"));
+        Service { child }
+    }
+
     /// Sends SIGKILL and waits.
     pub fn kill9(&mut self) {
         let _ = self.child.kill();

@@ -71,7 +71,17 @@ fn secure_router(base: &Path, dir: &Path) -> (String, Service) {
         base.join("lab.mcap").display().to_string(),
     ];
     args.extend(secure_flags(dir, &ep, "router", None));
-    (ep, Service::start(&args))
+    (ep, Service::start_logged(&args, &base.join("router.log")))
+}
+
+/// The router's log lines that contain every one of `words`.
+fn router_lines(base: &Path, words: &[&str]) -> Vec<String> {
+    std::fs::read_to_string(base.join("router.log"))
+        .unwrap_or_default()
+        .lines()
+        .filter(|l| words.iter().all(|w| l.contains(w)))
+        .map(str::to_string)
+        .collect()
 }
 
 /// Robot poses while `f` runs for `secs`: (first x, last x, largest |v|).
@@ -292,6 +302,34 @@ async fn an_intruder_cannot_join_drive_reset_serve_or_set_the_goal() {
     assert!(
         goals.recv_timeout(Duration::from_secs(2)).await.is_some(),
         "the operator's goal reaches the controller"
+    );
+
+    // The router said what it refused, with the identity and the key: the logger's puts on
+    // cmd_vel and goal, and the links of the other lab's certificate and of no certificate.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let denied = "the mesh's policy denied this";
+    let cmd_key = format!("key={}", keys::stream(ROBOT, Stream::CmdVel));
+    let goal_key = format!("key={}", keys::stream(ROBOT, Stream::Goal));
+    for key in [&cmd_key, &goal_key] {
+        let lines = router_lines(&base, &[denied, "identity=logger", key]);
+        assert!(
+            !lines.is_empty(),
+            "no refusal line for the logger on {key} in {}:\n{}",
+            base.join("router.log").display(),
+            std::fs::read_to_string(base.join("router.log")).unwrap_or_default()
+        );
+    }
+    assert!(
+        router_lines(&base, &[denied, "identity=operator"]).is_empty(),
+        "the operator was denied something"
+    );
+    for l in router_lines(&base, &["push_node::secure"]) {
+        println!("router: {l}");
+    }
+    let refused = router_lines(&base, &["refused a TLS link"]);
+    assert!(
+        refused.iter().any(|l| l.contains("CA")),
+        "no line for the other lab's certificate: {refused:?}"
     );
     let _ = std::fs::remove_dir_all(&base);
 }

@@ -11,7 +11,9 @@
 //! - [`convert`]: wire types <-> model types.
 //! - [`record`]: MCAP record I/O (write, read, recover a cut-off file).
 //! - [`recording`]: pushing datasets as MCAP recordings.
-//! - [`secure`]: the secure mesh (mutual TLS or passwords, identities, the access policy).
+//! - [`secure`]: the secure mesh (mutual TLS or passwords, identities, the access policy);
+//!   [`refusals`]: what it refused (a denied put, a refused certificate), logged with the
+//!   identity and the key.
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
@@ -24,6 +26,7 @@ pub mod pubsub;
 pub mod ratelimit;
 pub mod record;
 pub mod recording;
+pub mod refusals;
 pub mod runtime;
 pub mod secure;
 

@@ -86,14 +86,30 @@ pub fn init_tracing_verbose(verbose: u8) {
         1 => VERBOSE_LOG_FILTER,
         _ => DEBUG_LOG_FILTER,
     };
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    use tracing_subscriber::Layer;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(fallback));
     // Colour only on a terminal: a log written to a file or a pipe stays plain text.
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
+    let fmt = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .try_init();
+        .with_filter(filter);
+    // What the secure mesh refuses, read from Zenoh's own lines (only a router has any).
+    let (tx, rx) = std::sync::mpsc::channel();
+    let refusals =
+        crate::refusals::RefusalLayer::new(tx).with_filter(crate::refusals::refusal_filter());
+    if tracing_subscriber::registry()
+        .with(fmt)
+        .with(refusals)
+        .try_init()
+        .is_ok()
+    {
+        let _ = std::thread::Builder::new()
+            .name("mesh-refusals".into())
+            .spawn(move || crate::refusals::log_refusals(rx));
+    }
 }
 
 /// A free TCP endpoint on 127.0.0.1 (the port is released before returning; tests and the demo
