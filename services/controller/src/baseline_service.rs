@@ -10,16 +10,19 @@
 //! obstacles, until the planner's corridor for this goal has come.
 
 use crate::controller::Controller;
-use crate::episode::{EpisodeEnd, EpisodeRules, EpisodeTracker};
-use crate::service::{corridor_update, episode_event, refusal_event, LoopInputs};
+use crate::episode::EpisodeRules;
+use crate::gate::{EpisodeGate, Gate, GateClient};
+use crate::service::{corridor_update, LoopInputs};
+use push_models::corridor::CorridorField;
 use push_models::envelope::Envelope;
 use push_models::kinematics::RobotLimits;
 use push_models::UnicycleCommand;
-use push_node::convert::{command_to_msg, push_state_from_msg};
+use push_node::convert::command_to_msg;
 use push_node::{now_ns, Latest, Node, NodeError, Qos, Received, Sequencer, TypedPublisher};
 use push_proto::keys::Stream;
 use push_proto::msg;
 use std::future::Future;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Settings of a baseline service.
@@ -73,22 +76,24 @@ pub enum BaselineStep {
     },
 }
 
-/// The core: episode bookkeeping around any [`Controller`].
+/// The core: the shared episode gate around any [`Controller`].
 pub struct BaselineLoop<C: Controller> {
     cfg: BaselineConfig,
     controller: C,
-    tracker: EpisodeTracker,
-    episode: Option<u64>,
-    goal_seen: Option<[f64; 2]>,
-    episode_t0: f64,
-    ended: Option<EpisodeEnd>,
-    last_planned: Option<(u64, u64)>,
-    corridor_version: u64,
-    corridor_goal: Option<[f64; 2]>,
-    has_corridor: bool,
-    blocked: bool,
-    refusal: Option<String>,
+    gate: EpisodeGate,
     stats: BaselineStats,
+}
+
+/// The gate's hooks into a [`Controller`].
+struct Hooks<'a, C>(&'a mut C);
+
+impl<C: Controller> GateClient for Hooks<'_, C> {
+    fn restart(&mut self) {
+        self.0.reset();
+    }
+    fn set_corridor(&mut self, corridor: Option<Arc<CorridorField>>) {
+        self.0.set_corridor(corridor);
+    }
 }
 
 impl<C: Controller> BaselineLoop<C> {
@@ -97,17 +102,7 @@ impl<C: Controller> BaselineLoop<C> {
         BaselineLoop {
             cfg,
             controller,
-            tracker: EpisodeTracker::new(cfg.rules),
-            episode: None,
-            goal_seen: None,
-            episode_t0: 0.0,
-            ended: None,
-            last_planned: None,
-            corridor_version: 0,
-            corridor_goal: None,
-            has_corridor: false,
-            blocked: false,
-            refusal: None,
+            gate: EpisodeGate::new(cfg.rules, cfg.state_timeout, cfg.envelope),
             stats: BaselineStats::default(),
         }
     }
@@ -129,96 +124,34 @@ impl<C: Controller> BaselineLoop<C> {
 
     /// One cycle on the latest inputs.
     pub fn step(&mut self, inputs: LoopInputs) -> BaselineStep {
-        let Some(goal) = inputs.goal else {
-            return BaselineStep::Idle;
-        };
-        let fresh = inputs.state.as_ref().filter(|s| {
-            inputs.now_ns.saturating_sub(s.received_ns) as f64 * 1e-9 <= self.cfg.state_timeout
-        });
-        let Some(s) = fresh else {
-            if inputs.state.is_some() {
-                self.stats.stale_stops += 1;
-            }
-            return BaselineStep::Stop { event: None };
-        };
-        let id = (s.msg.episode, s.received_ns);
-        if self.last_planned == Some(id) {
-            return BaselineStep::Idle;
-        }
-        self.last_planned = Some(id);
-        let Some((robot, object)) = push_state_from_msg(&s.msg) else {
-            return BaselineStep::Idle;
-        };
-        let envelope = self.cfg.envelope;
-        if let Err(e) = envelope
-            .check_state(&robot, &object)
-            .and_then(|()| envelope.check_goal(goal))
+        let (robot, object, goal) = match self.gate.admit(&inputs, &mut Hooks(&mut self.controller))
         {
-            self.stats.refused_inputs += 1;
-            self.controller.reset();
-            return BaselineStep::Stop {
-                event: refusal_event(&mut self.refusal, s.msg.episode, "input", &e),
-            };
-        }
-        let stamp = s.msg.header.as_ref().map_or(0, |h| h.stamp_ns) as f64 * 1e-9;
-        if self.episode != Some(s.msg.episode) || self.goal_seen != Some(goal) {
-            self.episode = Some(s.msg.episode);
-            self.goal_seen = Some(goal);
-            self.controller.reset();
-            self.tracker = EpisodeTracker::new(self.cfg.rules);
-            self.ended = None;
-            self.episode_t0 = stamp;
-        }
-        let distance = (object.pose.x - goal[0]).hypot(object.pose.y - goal[1]);
-        if self.ended.is_some() {
-            return BaselineStep::Idle;
-        }
-        if let Some(end) = self.tracker.observe(distance, stamp - self.episode_t0) {
-            self.ended = Some(end);
-            return BaselineStep::Stop {
-                event: Some(episode_event(
-                    end,
-                    s.msg.episode,
-                    distance,
-                    goal,
-                    &robot,
-                    &object,
-                )),
-            };
-        }
-        let (version, corridor) = inputs.corridor;
-        if version != self.corridor_version || self.goal_seen != self.corridor_goal {
-            self.corridor_version = version;
-            self.corridor_goal = self.goal_seen;
-            let c = corridor.unwrap_or_default();
-            let for_this_goal = c
-                .goal
-                .is_some_and(|g| (g[0] - goal[0]).hypot(g[1] - goal[1]) < 0.01);
-            self.blocked = c.blocked && for_this_goal;
-            let field = c.field.filter(|_| for_this_goal);
-            self.has_corridor = field.is_some();
-            self.controller.set_corridor(field);
-        }
-        if self.blocked {
-            return BaselineStep::Stop { event: None };
-        }
-        if inputs.planner_alive && !self.has_corridor {
-            push_node::warn_every_second!(
-                goal = ?goal,
-                "the planner is on the mesh: waiting for its corridor to this goal"
-            );
-            return BaselineStep::Stop { event: None };
-        }
+            Gate::Idle => return BaselineStep::Idle,
+            Gate::Stale => {
+                self.stats.stale_stops += 1;
+                return BaselineStep::Stop { event: None };
+            }
+            Gate::Refused(event) => {
+                self.stats.refused_inputs += 1;
+                return BaselineStep::Stop { event };
+            }
+            Gate::Stop(event) => return BaselineStep::Stop { event },
+            Gate::Go {
+                robot,
+                object,
+                goal,
+            } => (robot, object, goal),
+        };
         let command = self.controller.command(&robot, &object, goal);
         self.stats.commands += 1;
-        if let Err(e) = envelope.check_command(&command, &self.cfg.limits) {
+        if let Err(e) = self.cfg.envelope.check_command(&command, &self.cfg.limits) {
             self.stats.withheld_commands += 1;
             self.controller.reset();
             return BaselineStep::Stop {
-                event: refusal_event(&mut self.refusal, s.msg.episode, "command", &e),
+                event: self.gate.refused("command", &e),
             };
         }
-        self.refusal = None;
+        self.gate.accepted();
         BaselineStep::Command { command, goal }
     }
 }
@@ -335,8 +268,6 @@ pub async fn run<C: Controller>(
 mod tests {
     use super::*;
     use crate::krivic::{Krivic, KrivicConfig};
-    use push_models::{ObjectState, Pose2, RobotState};
-    use push_node::convert::{object_to_msg, robot_to_msg};
 
     const S: u64 = 1_000_000_000;
 
@@ -353,28 +284,7 @@ mod tests {
     }
 
     fn state(x: f64, stamp_s: f64, received_ns: u64) -> Received<msg::PushState> {
-        let header = msg::Header {
-            stamp_ns: (stamp_s * 1e9) as u64,
-            seq: 0,
-            frame_id: "world".into(),
-        };
-        let robot = RobotState::at_rest(Pose2::new(x - 0.655, 0.0, 0.0));
-        let object = ObjectState {
-            pose: Pose2::new(x, 0.0, 0.0),
-            ..ObjectState::default()
-        };
-        Received {
-            key: "push/r/state".into(),
-            msg: msg::PushState {
-                header: Some(header.clone()),
-                robot: Some(robot_to_msg(&robot, header.clone())),
-                object: Some(object_to_msg(&object, header)),
-                contact: None,
-                episode: 1,
-            },
-            received_ns,
-            source: None,
-        }
+        crate::service::tests::state(x, stamp_s, received_ns, 1)
     }
 
     fn inputs(

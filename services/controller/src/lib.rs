@@ -7,6 +7,7 @@
 //! - [`krivic`]: the Krivic et al. baseline behind the same [`controller::Controller`] trait.
 //! - [`sac`]: the SAC baseline (Sec 4.2.2): a trained policy behind the same trait.
 //! - [`deadline`]: anytime MPPI, the samples K a live cycle can afford.
+//! - [`gate`]: the episode bookkeeping every controller service runs a cycle's inputs through.
 //! - [`episode`]: when a push is done (goal reached, stalled near the goal, time limit).
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
@@ -17,6 +18,7 @@ pub mod controller;
 pub use push_models::costs;
 pub mod deadline;
 pub mod episode;
+pub mod gate;
 pub mod krivic;
 pub mod sac;
 

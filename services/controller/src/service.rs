@@ -17,7 +17,8 @@
 
 use crate::controller::{CycleReport, Mppi};
 use crate::deadline::{DeadlineConfig, SampleBudget};
-use crate::episode::{EpisodeEnd, EpisodeRules, EpisodeTracker};
+use crate::episode::{EpisodeEnd, EpisodeRules};
+use crate::gate::{EpisodeGate, Gate, GateClient};
 use crate::MppiConfig;
 use push_models::corridor::CorridorConfig;
 use push_models::corridor::CorridorField;
@@ -29,8 +30,8 @@ use push_models::rollout::{rollout, RolloutOutput};
 use push_models::scoring::Scores;
 use push_models::{ObjectState, RobotState, UnicycleCommand};
 use push_node::convert::{
-    command_to_msg, pose_to_msg, push_state_from_msg, rollout_request_to_msg, sampling_to_msg,
-    scores_from_reply, scoring_context_to_msg, trajectory_to_msg,
+    command_to_msg, pose_to_msg, rollout_request_to_msg, sampling_to_msg, scores_from_reply,
+    scoring_context_to_msg, trajectory_to_msg,
 };
 use push_node::{now_ns, query, Latest, Node, NodeError, Qos, Received, Sequencer, TypedPublisher};
 use push_proto::keys::{self, Stream};
@@ -248,29 +249,37 @@ pub struct RolloutJob {
 pub struct ControlLoop {
     cfg: ServiceConfig,
     mppi: Mppi,
-    tracker: EpisodeTracker,
+    /// The episode bookkeeping every controller service shares.
+    gate: EpisodeGate,
     stats: ServiceStats,
-    episode: Option<u64>,
-    goal_seen: Option<[f64; 2]>,
-    ended: Option<EpisodeEnd>,
-    episode_t0: f64,
     remote_down_until: u64,
     /// Remote cycles failed in a row (three leave the server alone for ten cycles).
     remote_failures: u32,
     /// Fingerprint of the corridor in use.
     corridor_fingerprint: Option<u64>,
-    last_planned: Option<(u64, u64)>,
-    corridor_version: u64,
-    corridor_goal: Option<[f64; 2]>,
-    blocked: bool,
     budget: SampleBudget,
     /// This cycle fell back to in-process rollouts (its time, mostly the wait for the late
     /// reply, says nothing about what K costs).
     fell_back: bool,
     /// The scoring context the model server scores against.
     scoring: ScoringSession,
-    /// The last refusal's reason (its event goes out once, until a good cycle).
-    refusal: Option<String>,
+}
+
+/// What the gate does to MPPI: a restart drops the warm start, a corridor switches the corridor
+/// terms on (and its fingerprint names the scoring context).
+struct MppiHooks<'a> {
+    mppi: &'a mut Mppi,
+    fingerprint: &'a mut Option<u64>,
+}
+
+impl GateClient for MppiHooks<'_> {
+    fn restart(&mut self) {
+        self.mppi.reset();
+    }
+    fn set_corridor(&mut self, corridor: Option<Arc<CorridorField>>) {
+        *self.fingerprint = corridor.as_deref().map(CorridorField::fingerprint);
+        self.mppi.set_corridor(corridor);
+    }
 }
 
 /// The scoring context as the model server knows it: its id, what it was made of, and whether
@@ -398,35 +407,15 @@ impl ControlLoop {
         ControlLoop {
             cfg: cfg.clone(),
             mppi: Mppi::new(cfg.mppi, cfg.limits, cfg.geometry),
-            tracker: EpisodeTracker::new(cfg.rules),
+            gate: EpisodeGate::new(cfg.rules, cfg.state_timeout, cfg.envelope),
             stats: ServiceStats::default(),
-            episode: None,
-            goal_seen: None,
-            ended: None,
-            episode_t0: 0.0,
             remote_down_until: 0,
             remote_failures: 0,
             corridor_fingerprint: None,
-            last_planned: None,
-            corridor_version: 0,
-            corridor_goal: None,
-            blocked: false,
             budget: SampleBudget::new(cfg.deadline, cfg.mppi.samples),
             fell_back: false,
             scoring: ScoringSession::new(),
-            refusal: None,
         }
-    }
-
-    /// The event of a refusal (`None` when this cause was already reported since the last good
-    /// cycle).
-    fn refused(
-        &mut self,
-        episode: u64,
-        what: &str,
-        e: &EnvelopeError,
-    ) -> Option<msg::EpisodeEvent> {
-        refusal_event(&mut self.refusal, episode, what, e)
     }
 
     /// Checks this cycle's command against the robot's limits before it goes out: `Ok` to send
@@ -440,13 +429,13 @@ impl ControlLoop {
             .check_command(&report.command, &self.cfg.limits)
         {
             Ok(()) => {
-                self.refusal = None;
+                self.gate.accepted();
                 CommandCheck::Send
             }
             Err(e) => {
                 self.stats.withheld_commands += 1;
                 self.mppi.reset();
-                CommandCheck::Withhold(self.refused(self.episode.unwrap_or(0), "command", &e))
+                CommandCheck::Withhold(self.gate.refused("command", &e))
             }
         }
     }
@@ -479,91 +468,27 @@ impl ControlLoop {
     pub fn begin(&mut self, inputs: LoopInputs) -> CycleStep {
         self.stats.cycles += 1;
         self.fell_back = false;
-        let fresh = inputs.state.as_ref().filter(|s| {
-            inputs.now_ns.saturating_sub(s.received_ns) as f64 * 1e-9 <= self.cfg.state_timeout
-        });
-        let Some(goal) = inputs.goal else {
-            return CycleStep::Idle;
+        let mut hooks = MppiHooks {
+            mppi: &mut self.mppi,
+            fingerprint: &mut self.corridor_fingerprint,
         };
-        let Some(s) = fresh else {
-            if inputs.state.is_some() {
+        let (robot, object, goal) = match self.gate.admit(&inputs, &mut hooks) {
+            Gate::Idle => return CycleStep::Idle,
+            Gate::Stale => {
                 self.stats.stale_stops += 1;
+                return CycleStep::Stop { event: None };
             }
-            return CycleStep::Stop { event: None };
-        };
-        let id = (s.msg.episode, s.received_ns);
-        if self.last_planned == Some(id) {
-            return CycleStep::Idle;
-        }
-        self.last_planned = Some(id);
-        let Some((robot, object)) = push_state_from_msg(&s.msg) else {
-            return CycleStep::Idle;
-        };
-        let envelope = self.cfg.envelope;
-        if let Err(e) = envelope
-            .check_state(&robot, &object)
-            .and_then(|()| envelope.check_goal(goal))
-        {
-            self.stats.refused_inputs += 1;
-            // A new start after the refusal: the warm start may hold what the bad input made.
-            self.mppi.reset();
-            return CycleStep::Stop {
-                event: self.refused(s.msg.episode, "input", &e),
-            };
-        }
-        let stamp = s.msg.header.as_ref().map_or(0, |h| h.stamp_ns) as f64 * 1e-9;
-        if self.episode != Some(s.msg.episode) || self.goal_seen != Some(goal) {
-            self.episode = Some(s.msg.episode);
-            self.goal_seen = Some(goal);
-            self.mppi.reset();
-            self.tracker = EpisodeTracker::new(self.cfg.rules);
-            self.ended = None;
-            self.episode_t0 = stamp;
-        }
-        let distance = (object.pose.x - goal[0]).hypot(object.pose.y - goal[1]);
-        if self.ended.is_none() {
-            if let Some(end) = self.tracker.observe(distance, stamp - self.episode_t0) {
-                self.ended = Some(end);
-                return CycleStep::Stop {
-                    event: Some(episode_event(
-                        end,
-                        s.msg.episode,
-                        distance,
-                        goal,
-                        &robot,
-                        &object,
-                    )),
-                };
+            Gate::Refused(event) => {
+                self.stats.refused_inputs += 1;
+                return CycleStep::Stop { event };
             }
-        }
-        if self.ended.is_some() {
-            return CycleStep::Idle;
-        }
-        let (version, corridor) = inputs.corridor;
-        // A corridor counts for the goal it was planned for only: on a new corridor, and when the
-        // goal moves before the planner has answered it.
-        if version != self.corridor_version || self.goal_seen != self.corridor_goal {
-            self.corridor_version = version;
-            self.corridor_goal = self.goal_seen;
-            let c = corridor.unwrap_or_default();
-            let for_this_goal = c
-                .goal
-                .is_some_and(|g| (g[0] - goal[0]).hypot(g[1] - goal[1]) < 0.01);
-            self.blocked = c.blocked && for_this_goal;
-            let field = c.field.filter(|_| for_this_goal);
-            self.corridor_fingerprint = field.as_deref().map(CorridorField::fingerprint);
-            self.mppi.set_corridor(field);
-        }
-        if self.blocked {
-            return CycleStep::Stop { event: None };
-        }
-        if inputs.planner_alive && self.corridor_fingerprint.is_none() {
-            push_node::warn_every_second!(
-                goal = ?goal,
-                "the planner is on the mesh: waiting for its corridor to this goal"
-            );
-            return CycleStep::Stop { event: None };
-        }
+            Gate::Stop(event) => return CycleStep::Stop { event },
+            Gate::Go {
+                robot,
+                object,
+                goal,
+            } => (robot, object, goal),
+        };
         self.scoring.track(self.corridor_fingerprint, goal);
         self.mppi.set_samples(self.budget.samples());
         self.mppi.sample(&object);
@@ -939,7 +864,7 @@ pub async fn run(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use push_models::Pose2;
     use push_node::convert::{object_to_msg, robot_to_msg};
@@ -965,7 +890,12 @@ mod tests {
     }
 
     /// The box at (x, 0) with the robot behind it, received at `received_ns`.
-    fn state(x: f64, stamp_s: f64, received_ns: u64, episode: u64) -> Received<msg::PushState> {
+    pub(crate) fn state(
+        x: f64,
+        stamp_s: f64,
+        received_ns: u64,
+        episode: u64,
+    ) -> Received<msg::PushState> {
         let header = msg::Header {
             stamp_ns: (stamp_s * 1e9) as u64,
             seq: 0,
