@@ -1,4 +1,4 @@
-//! The baselines on the mesh: `pushctl baseline` puts Krivic et al. or SAC in the controller's
+//! The baselines on the mesh: `pushctl baseline` puts Krivic et al. or the shipped SAC policy in the controller's
 //! place beside the real-time simulator, as separate processes over loopback. It takes the MPPI
 //! service's liveliness token, keys and episode rules: it pushes the box, every command is within
 //! the robot's limits, and it ends the episode with the same event.
@@ -114,6 +114,17 @@ async fn push_with(
 async fn krivic_pushes_to_the_goal_in_the_controllers_place() {
     let (end, moved, commands, name) = push_with("krivic", &[]).await;
     assert_eq!(name, "krivic");
+    assert!(commands > 20, "{commands} commands");
+    let end = end.unwrap_or_else(|| panic!("no end event; the box moved {moved:.2} m"));
+    assert_eq!(end.kind, msg::EventKind::GoalReached as i32, "{end:?}");
+    assert!(moved > 1.2, "the box moved {moved:.2} m");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_shipped_sac_policy_pushes_to_the_goal_in_the_controllers_place() {
+    let policy = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sac-box");
+    let (end, moved, commands, name) = push_with("sac", &["--policy", policy]).await;
+    assert_eq!(name, "sac");
     assert!(commands > 20, "{commands} commands");
     let end = end.unwrap_or_else(|| panic!("no end event; the box moved {moved:.2} m"));
     assert_eq!(end.kind, msg::EventKind::GoalReached as i32, "{end:?}");

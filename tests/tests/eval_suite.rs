@@ -1,4 +1,4 @@
-//! `pushctl eval` end to end on the smoke suite: both methods, the results layout users script
+//! `pushctl eval` end to end on the smoke suite: all three methods, the results layout users script
 //! against, the per-step traces, and a push that reaches its short goal.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -6,7 +6,7 @@
 use push_tests::pushctl;
 
 #[test]
-fn eval_writes_results_for_both_methods() {
+fn eval_writes_results_for_every_method() {
     let out = std::env::temp_dir().join(format!("push-eval-{}", std::process::id()));
     let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
     let status = std::process::Command::new(pushctl())
@@ -15,7 +15,7 @@ fn eval_writes_results_for_both_methods() {
             "--suite",
             "smoke",
             "--methods",
-            "mppi,krivic",
+            "mppi,krivic,sac",
             "--model",
             model,
             "--traces",
@@ -31,7 +31,7 @@ fn eval_writes_results_for_both_methods() {
     assert_eq!(r["suite"], "smoke");
     assert_eq!(r["threshold_m"], 1.0);
     let results = r["results"].as_array().cloned().unwrap_or_default();
-    assert_eq!(results.len(), 2);
+    assert_eq!(results.len(), 3);
     for m in &results {
         for key in ["success_rate", "runs"] {
             assert!(m[key].is_number(), "{key} in {m}");
@@ -49,7 +49,19 @@ fn eval_writes_results_for_both_methods() {
         .unwrap_or_else(|| panic!("no mppi row"));
     assert_eq!(mppi["success_rate"], 1.0, "{mppi}");
     assert!(mppi["accuracy_m"]["mean"].as_f64().unwrap_or(1.0) < 0.1);
-    assert_eq!(r["runs"].as_array().map(|a| a.len()), Some(2));
+    // The shipped SAC policy on the same seed: it reaches the goal, and the report says which
+    // policy it was and how it was trained.
+    let sac = results
+        .iter()
+        .find(|m| m["method"] == "sac")
+        .unwrap_or_else(|| panic!("no sac row"));
+    assert_eq!(sac["success_rate"], 1.0, "{sac}");
+    assert_eq!(r["sac"]["name"], "sac-box");
+    assert!(r["sac"]["training"]["env_steps"].as_u64().unwrap_or(0) > 0);
+    assert!(std::fs::read_to_string(out.join("results.md"))
+        .unwrap_or_default()
+        .contains("How the runs ended"));
+    assert_eq!(r["runs"].as_array().map(|a| a.len()), Some(3));
     assert!(out.join("results.md").exists() && out.join("mppi_1.5_0.png").exists());
     // Traces: MPPI's carries the cycle's speed limit and the cost terms of its best sample, whose
     // total is the sum of the terms; Krivic's has the poses and commands only.
