@@ -732,6 +732,11 @@ pub struct SacTrainArgs {
     /// Seed of networks, noise and episodes.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// At the end, pick the run's policy among the kept one, the checkpoints and the final one
+    /// on Table 5.2's goals with this many validation starts per goal (seeds from 100, never the
+    /// suite's); 0 keeps the policy of the best training-evaluation return.
+    #[arg(long, default_value_t = 30)]
+    pub validation_runs: usize,
 }
 
 /// One row of the learning curve.
@@ -987,6 +992,15 @@ pub fn run_train(args: &SacTrainArgs) -> Result<()> {
             .with_context(|| format!("writing {}", best_card.display()))?;
     }
     write_curve(&args.out, &curve)?;
+    let selected = if args.validation_runs > 0 {
+        Some(select_on_validation(
+            &args.out,
+            args.validation_runs,
+            args.world.as_deref(),
+        )?)
+    } else {
+        None
+    };
     let wall = start.elapsed().as_secs_f64();
     println!(
         "{}",
@@ -1000,8 +1014,142 @@ pub fn run_train(args: &SacTrainArgs) -> Result<()> {
             "best_at_step": best.map(|b| b.1),
             "best_eval_return": best.map(|b| b.0),
             "last_eval": curve.last().map(|c| serde_json::json!({"return": c.eval_return, "success": c.eval_success})),
+            "selected": selected,
         }))?
     );
+    Ok(())
+}
+
+/// First seed of the validation episodes: Table 5.2's goals and starts, on seeds the suite
+/// (0–29) never uses.
+pub const VALIDATION_SEED: u64 = 100;
+
+/// What [`select_on_validation`] chose.
+#[derive(Debug, Clone, Serialize)]
+pub struct Selection {
+    /// The candidate kept (`best`, `final` or `checkpoints/step_N`).
+    pub candidate: String,
+    /// Its success at 1.0 m over the validation episodes.
+    pub success: f64,
+    /// Every candidate's success.
+    pub candidates: BTreeMap<String, f64>,
+}
+
+/// Picks the run's policy on a validation set: the kept policy (best training-evaluation
+/// return), every checkpoint and the final one each run Table 5.2's goals with `runs` starts of
+/// seeds [`VALIDATION_SEED`]… (never the suite's), under the evaluation's episode rules; the one
+/// with the highest success (the latest on a tie) becomes the run's policy in `dir`, its card
+/// saying so. The training evaluation's 12 episodes move in steps of 8 %, too coarse to choose by.
+pub fn select_on_validation(dir: &Path, runs: usize, world: Option<&Path>) -> Result<Selection> {
+    use push_models::policy::load_policy;
+    let mut suite = load_suite("table-5.2")?;
+    suite.seed = VALIDATION_SEED;
+    suite.runs = runs;
+    let world = WorldConfig::load_or_default(world)?;
+    let mut candidates: Vec<(String, PathBuf)> = vec![("best".into(), dir.to_path_buf())];
+    let ckpt = dir.join("checkpoints");
+    if let Ok(entries) = std::fs::read_dir(&ckpt) {
+        let mut names: Vec<String> = entries
+            .filter_map(|e| e.ok())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with("step_"))
+            .collect();
+        names.sort();
+        candidates.extend(
+            names
+                .into_iter()
+                .map(|n| (format!("checkpoints/{n}"), ckpt.join(n))),
+        );
+    }
+    if dir
+        .join("final")
+        .join(push_models::policy::POLICY_CARD)
+        .is_file()
+    {
+        candidates.push(("final".into(), dir.join("final")));
+    }
+    let bar = crate::progress::bar(
+        candidates.len() as u64,
+        "SAC policies on the validation episodes",
+    );
+    let mut scores = BTreeMap::new();
+    let mut chosen: Option<(String, PathBuf, f64)> = None;
+    for (name, path) in &candidates {
+        let (policy, card) = load_policy(path)
+            .with_context(|| format!("loading the candidate {}", path.display()))?;
+        let policy = std::sync::Arc::new(policy);
+        let jobs: Vec<(usize, usize)> = (0..suite.goals.len())
+            .flat_map(|g| (0..suite.runs).map(move |r| (g, r)))
+            .collect();
+        let reached = jobs
+            .par_iter()
+            .filter(|(g, r)| {
+                let mut c = push_controller::sac::SacController::new(
+                    policy.clone(),
+                    world.robot.limits,
+                    card.dt,
+                );
+                crate::eval::run_episode(&world, &suite, suite.goals[*g], *r, &mut c, None).success
+            })
+            .count();
+        let success = reached as f64 / jobs.len().max(1) as f64;
+        scores.insert(name.clone(), success);
+        if chosen.as_ref().is_none_or(|c| success >= c.2) {
+            chosen = Some((name.clone(), path.clone(), success));
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let (name, path, success) = chosen.context("no candidate policy in the run")?;
+    let (policy, mut card) = load_policy(&path)?;
+    // The run's facts stay those of the kept policy's card (the whole run).
+    if let Ok((_, kept)) = load_policy(dir) {
+        let at = card.training.get("env_steps").cloned();
+        card.training = kept.training;
+        if let Some(at) = at {
+            card.training.insert("selected_at_step".into(), at);
+        }
+    }
+    card.metrics.insert("selected".into(), name.clone().into());
+    card.metrics
+        .insert("validation_success".into(), success.into());
+    card.metrics.insert(
+        "validation".into(),
+        serde_json::json!({
+            "suite": "table-5.2",
+            "first_seed": VALIDATION_SEED,
+            "runs_per_goal": runs,
+            "candidates": scores,
+        }),
+    );
+    save_policy(dir, &policy, &card)?;
+    Ok(Selection {
+        candidate: name,
+        success,
+        candidates: scores,
+    })
+}
+
+/// Arguments of `pushctl sac select`.
+#[derive(Debug, clap::Args)]
+pub struct SacSelectArgs {
+    /// A training run's output folder (`pushctl sac train --out`).
+    pub dir: PathBuf,
+    /// Validation starts per goal.
+    #[arg(long, default_value_t = 30)]
+    pub runs: usize,
+    /// World (default world when absent).
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+}
+
+/// `pushctl sac select`
+pub fn run_select(args: &SacSelectArgs) -> Result<()> {
+    if args.runs == 0 {
+        bail!("--runs must be > 0");
+    }
+    let s = select_on_validation(&args.dir, args.runs, args.world.as_deref())?;
+    println!("{}", serde_json::to_string_pretty(&s)?);
     Ok(())
 }
 

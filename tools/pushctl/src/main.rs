@@ -88,6 +88,9 @@ enum SacCommand {
     /// Train the SAC pushing policy (Sec 4.2.2) on the simulator: SB3's defaults, many
     /// simulators at once, the best policy kept, a learning curve.
     Train(push_harness::sac::SacTrainArgs),
+    /// Pick a training run's policy on validation episodes (Table 5.2's goals, seeds the suite
+    /// never uses) among the kept one, the checkpoints and the final one.
+    Select(push_harness::sac::SacSelectArgs),
 }
 
 /// `pushctl mocap [flags]` runs the service; `pushctl mocap filter ...` filters recorded poses.
@@ -202,6 +205,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Datagen(args) => data::datagen(&cli.mesh.robot, &args),
         Command::Train(args) => model::run_train(&args),
         Command::Sac(SacCommand::Train(args)) => push_harness::sac::run_train(&args),
+        Command::Sac(SacCommand::Select(args)) => push_harness::sac::run_select(&args),
         Command::Model(model::ModelCommand::Eval(args)) => model::run_eval(&args),
         Command::Model(model::ModelCommand::Serve(args)) => {
             push_model_server::run(&cli.mesh, &args).await
