@@ -647,6 +647,40 @@ pub fn resolve_dir_with(dir: &Path, card: &str) -> std::path::PathBuf {
         .unwrap_or_else(|| dir.to_path_buf())
 }
 
+/// The f32 tensor `name` of a safetensors file (`path` in errors), checked against the `shape`
+/// its description (`card`, the file name) says.
+pub(crate) fn f32_tensor(
+    st: &safetensors::SafeTensors,
+    name: &str,
+    shape: &[usize],
+    path: &str,
+    card: &str,
+) -> Result<Vec<f32>, ModelError> {
+    let mismatch = |detail: String| ModelError::Mismatch {
+        path: path.to_string(),
+        detail,
+    };
+    let t = st
+        .tensor(name)
+        .map_err(|_| mismatch(format!("tensor {name} is missing")))?;
+    if t.dtype() != safetensors::Dtype::F32 {
+        return Err(mismatch(format!(
+            "tensor {name} is {:?}, expected F32",
+            t.dtype()
+        )));
+    }
+    if t.shape() != shape {
+        return Err(mismatch(format!(
+            "tensor {name} has shape {:?}, {card} says {shape:?}",
+            t.shape()
+        )));
+    }
+    Ok(t.data()
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect())
+}
+
 /// Loads a model directory, checking every tensor's presence, type and shape against model.json.
 pub fn load(dir: &Path) -> Result<(Ensemble, ModelCard), ModelError> {
     let dir = &resolve_model_dir(dir);
@@ -703,30 +737,7 @@ pub fn load(dir: &Path) -> Result<(Ensemble, ModelCard), ModelError> {
     })?;
     let st = safetensors::SafeTensors::deserialize(&bytes)
         .map_err(|e| mismatch(&wps, format!("not a safetensors file: {e}")))?;
-    let get = |name: String, shape: &[usize]| -> Result<Vec<f32>, ModelError> {
-        let t = st
-            .tensor(&name)
-            .map_err(|_| mismatch(&wps, format!("tensor {name} is missing")))?;
-        if t.dtype() != safetensors::Dtype::F32 {
-            return Err(mismatch(
-                &wps,
-                format!("tensor {name} is {:?}, expected F32", t.dtype()),
-            ));
-        }
-        if t.shape() != shape {
-            return Err(mismatch(
-                &wps,
-                format!(
-                    "tensor {name} has shape {:?}, model.json says {shape:?}",
-                    t.shape()
-                ),
-            ));
-        }
-        Ok(t.data()
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect())
-    };
+    let get = |name: String, shape: &[usize]| f32_tensor(&st, &name, shape, &wps, "model.json");
     let mut dims = vec![INPUT_DIM];
     dims.extend(&card.hidden);
     dims.push(2 * OUTPUT_DIM);

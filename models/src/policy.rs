@@ -17,7 +17,7 @@
 //! - `θg,t` (1): atan2(yg − yo, xg − xo), in the world frame as the thesis defines it.
 //! - `θg,t − θo,t` (1): wrapped to (−π, π].
 
-use crate::ensemble::{resolve_dir_with, ModelError};
+use crate::ensemble::{f32_tensor, resolve_dir_with, ModelError};
 use crate::frames::{object_velocity_in_object_frame, robot_in_object_frame, Heading};
 use crate::kinematics::RobotLimits;
 use crate::network::Dense;
@@ -389,25 +389,7 @@ pub fn load_policy(dir: &Path) -> Result<(Policy, PolicyCard), ModelError> {
     let bytes = std::fs::read(&wp).map_err(io_error(&wp))?;
     let st = safetensors::SafeTensors::deserialize(&bytes)
         .map_err(|e| mismatch(&wps, format!("not a safetensors file: {e}")))?;
-    let get = |name: &str, shape: &[usize]| -> Result<Vec<f32>, ModelError> {
-        let t = st
-            .tensor(name)
-            .map_err(|_| mismatch(&wps, format!("tensor {name} is missing")))?;
-        if t.dtype() != safetensors::Dtype::F32 || t.shape() != shape {
-            return Err(mismatch(
-                &wps,
-                format!(
-                    "tensor {name} is {:?} {:?}, expected F32 {shape:?}",
-                    t.dtype(),
-                    t.shape()
-                ),
-            ));
-        }
-        Ok(t.data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect())
-    };
+    let get = |name: &str, shape: &[usize]| f32_tensor(&st, name, shape, &wps, POLICY_CARD);
     let dense = |name: &str, inputs: usize, outputs: usize| -> Result<Dense, ModelError> {
         Ok(Dense {
             inputs,
