@@ -82,6 +82,16 @@ fn draw_legend<'a, DB: DrawingBackend + 'a>(
         .draw()
 }
 
+/// A tick's label: whole numbers without a decimal point ("200000", not "200000.0"), others
+/// with up to three decimals and no trailing zeros.
+pub fn tick_label(v: f64) -> String {
+    if (v - v.round()).abs() < 1e-9 * v.abs().max(1.0) {
+        return format!("{:.0}", v.round() + 0.0);
+    }
+    let s = format!("{v:.3}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
 /// Line plot of the series over [x0, x1] × [y0, y1]: a title, both axes labelled with their
 /// ticks, a light grid, and a legend naming each line. Written as a PNG at `path` and, for
 /// zooming in, as an SVG beside it (`path` with the extension `svg`).
@@ -124,6 +134,8 @@ fn draw_lines<DB: DrawingBackend>(
         .configure_mesh()
         .x_desc(labels.x)
         .y_desc(labels.y)
+        .x_label_formatter(&|v| tick_label(*v))
+        .y_label_formatter(&|v| tick_label(*v))
         .label_style((FONT_FAMILY, 15))
         .axis_desc_style((FONT_FAMILY, 17))
         .light_line_style(RGBColor(240, 240, 240))
@@ -356,6 +368,15 @@ mod tests {
         rows.flat_map(|y| (0..img.width()).map(move |x| (x, y)))
             .filter(|&(x, y)| img.get_pixel(x, y).0.iter().all(|c| *c < 100))
             .count()
+    }
+
+    #[test]
+    fn tick_labels_drop_a_needless_decimal_point() {
+        assert_eq!(tick_label(200000.0), "200000");
+        assert_eq!(tick_label(-0.0), "0");
+        assert_eq!(tick_label(0.25), "0.25");
+        assert_eq!(tick_label(1.5), "1.5");
+        assert_eq!(tick_label(-2.125), "-2.125");
     }
 
     #[test]

@@ -1175,6 +1175,52 @@ fn training_facts(
     t
 }
 
+/// Reads a run's `learning_curve.csv` back (what [`write_curve`] wrote).
+pub fn read_curve(dir: &Path) -> Result<Vec<CurvePoint>> {
+    let p = dir.join("learning_curve.csv");
+    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+    let mut curve = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<f64> = line
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("{} line {}: not numbers", p.display(), i + 1))?;
+        let [steps, wall_s, train_return, train_success, eval_return, eval_success, critic_loss, actor_loss, alpha] =
+            f[..]
+        else {
+            bail!(
+                "{} line {}: expected 9 columns, found {}",
+                p.display(),
+                i + 1,
+                f.len()
+            );
+        };
+        curve.push(CurvePoint {
+            steps: steps as u64,
+            wall_s,
+            train_return,
+            train_success,
+            eval_return,
+            eval_success,
+            update: UpdateStats {
+                critic_loss,
+                actor_loss,
+                alpha,
+            },
+        });
+    }
+    Ok(curve)
+}
+
+/// `pushctl sac curve DIR`: draws a run's learning curves again from its CSV.
+pub fn run_curve(dir: &Path) -> Result<()> {
+    let curve = read_curve(dir)?;
+    write_curve(dir, &curve)?;
+    println!("{} points drawn into {}", curve.len(), dir.display());
+    Ok(())
+}
+
 /// Writes `learning_curve.csv` and the return and success plots (PNG and SVG).
 fn write_curve(dir: &Path, curve: &[CurvePoint]) -> Result<()> {
     let mut csv = String::from(
@@ -1362,6 +1408,37 @@ mod tests {
             end,
             SacEnd::Reached | SacEnd::ContactLost | SacEnd::StepLimit
         ));
+    }
+
+    #[test]
+    fn a_learning_curve_reads_back_as_written() {
+        let dir = std::env::temp_dir().join(format!("push-sac-curve-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let point = |steps: u64| CurvePoint {
+            steps,
+            wall_s: steps as f64 / 100.0,
+            train_return: -12.5,
+            train_success: 0.25,
+            eval_return: 300.0,
+            eval_success: 0.75,
+            update: UpdateStats {
+                critic_loss: 1.5,
+                actor_loss: -2.0,
+                alpha: 0.125,
+            },
+        };
+        write_curve(&dir, &[point(1000), point(2000)]).unwrap();
+        let back = read_curve(&dir).unwrap();
+        assert_eq!(back.len(), 2);
+        assert_eq!(back[1].steps, 2000);
+        assert_eq!(back[0].eval_success, 0.75);
+        assert!(dir.join("learning_curve_success.png").is_file());
+        std::fs::write(dir.join("learning_curve.csv"), "h\n1,2,3\n").unwrap();
+        assert!(read_curve(&dir)
+            .unwrap_err()
+            .to_string()
+            .contains("9 columns"));
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]

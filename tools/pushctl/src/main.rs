@@ -91,6 +91,11 @@ enum SacCommand {
     /// Pick a training run's policy on validation episodes (Table 5.2's goals, seeds the suite
     /// never uses) among the kept one, the checkpoints and the final one.
     Select(push_harness::sac::SacSelectArgs),
+    /// Draw a training run's learning curves again from its `learning_curve.csv`.
+    Curve {
+        /// The run's output folder.
+        dir: std::path::PathBuf,
+    },
 }
 
 /// `pushctl mocap [flags]` runs the service; `pushctl mocap filter ...` filters recorded poses.
@@ -206,6 +211,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => model::run_train(&args),
         Command::Sac(SacCommand::Train(args)) => push_harness::sac::run_train(&args),
         Command::Sac(SacCommand::Select(args)) => push_harness::sac::run_select(&args),
+        Command::Sac(SacCommand::Curve { dir }) => push_harness::sac::run_curve(&dir),
         Command::Model(model::ModelCommand::Eval(args)) => model::run_eval(&args),
         Command::Model(model::ModelCommand::Serve(args)) => {
             push_model_server::run(&cli.mesh, &args).await
