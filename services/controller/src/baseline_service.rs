@@ -114,7 +114,11 @@ impl<C: Controller> BaselineLoop<C> {
 
     /// Counters so far.
     pub fn stats(&self) -> BaselineStats {
-        self.stats
+        BaselineStats {
+            stale_stops: self.gate.stale_stops(),
+            refused_inputs: self.gate.refused_inputs(),
+            ..self.stats
+        }
     }
 
     /// Counts a cycle that overran its period.
@@ -127,14 +131,6 @@ impl<C: Controller> BaselineLoop<C> {
         let (robot, object, goal) = match self.gate.admit(&inputs, &mut Hooks(&mut self.controller))
         {
             Gate::Idle => return BaselineStep::Idle,
-            Gate::Stale => {
-                self.stats.stale_stops += 1;
-                return BaselineStep::Stop { event: None };
-            }
-            Gate::Refused(event) => {
-                self.stats.refused_inputs += 1;
-                return BaselineStep::Stop { event };
-            }
             Gate::Stop(event) => return BaselineStep::Stop { event },
             Gate::Go {
                 robot,

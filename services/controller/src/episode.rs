@@ -41,6 +41,15 @@ pub enum EpisodeEnd {
 }
 
 impl EpisodeRules {
+    /// The default rules with the episode time limit `time_limit` (s), checked.
+    pub fn with_time_limit(time_limit: f64) -> Result<Self, String> {
+        let rules = EpisodeRules {
+            time_limit,
+            ..EpisodeRules::default()
+        };
+        rules.validate().map(|()| rules)
+    }
+
     /// Checks that the rules can end an episode: a positive goal tolerance and time limit,
     /// a stall radius of at least 0 (all finite).
     pub fn validate(&self) -> Result<(), String> {

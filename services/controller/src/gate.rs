@@ -29,13 +29,9 @@ pub trait GateClient {
 pub enum Gate {
     /// Nothing to send: no goal, no new state, or the episode is over.
     Idle,
-    /// The state is older than the timeout: stop the robot.
-    Stale,
-    /// The state or goal is outside the envelope: stop the robot, with the event when it is the
-    /// first of its cause (the client has restarted).
-    Refused(Option<msg::EpisodeEvent>),
-    /// Stop the robot, with the event when there is one (the episode ended, no path, waiting for
-    /// the planner).
+    /// Stop the robot, with the event when there is one: stale state, a state or goal outside
+    /// the envelope (the event once per cause; the client has restarted), the episode's end, no
+    /// path, waiting for the planner.
     Stop(Option<msg::EpisodeEvent>),
     /// Act on this state.
     Go {
@@ -66,6 +62,8 @@ pub struct EpisodeGate {
     has_corridor: bool,
     /// The last refusal's reason (its event goes out once, until a good cycle).
     refusal: Option<String>,
+    stale_stops: u64,
+    refused_inputs: u64,
 }
 
 impl EpisodeGate {
@@ -86,12 +84,19 @@ impl EpisodeGate {
             blocked: false,
             has_corridor: false,
             refusal: None,
+            stale_stops: 0,
+            refused_inputs: 0,
         }
     }
 
-    /// The episode of the latest state acted on.
-    pub fn episode(&self) -> Option<u64> {
-        self.episode
+    /// Cycles that stopped the robot because the state was stale.
+    pub fn stale_stops(&self) -> u64 {
+        self.stale_stops
+    }
+
+    /// Cycles that stopped the robot for a state or goal outside the envelope.
+    pub fn refused_inputs(&self) -> u64 {
+        self.refused_inputs
     }
 
     /// The event of a refusal of `what` (`None` when this cause was already reported since the
@@ -115,11 +120,10 @@ impl EpisodeGate {
             inputs.now_ns.saturating_sub(s.received_ns) as f64 * 1e-9 <= self.state_timeout
         });
         let Some(s) = fresh else {
-            return if inputs.state.is_some() {
-                Gate::Stale
-            } else {
-                Gate::Stop(None)
-            };
+            if inputs.state.is_some() {
+                self.stale_stops += 1;
+            }
+            return Gate::Stop(None);
         };
         let id = (s.msg.episode, s.received_ns);
         if self.last_planned == Some(id) {
@@ -136,7 +140,8 @@ impl EpisodeGate {
         {
             // A new start after the refusal: the controller may hold what the bad input made.
             client.restart();
-            return Gate::Refused(refusal_event(&mut self.refusal, s.msg.episode, "input", &e));
+            self.refused_inputs += 1;
+            return Gate::Stop(refusal_event(&mut self.refusal, s.msg.episode, "input", &e));
         }
         let stamp = s.msg.header.as_ref().map_or(0, |h| h.stamp_ns) as f64 * 1e-9;
         if self.episode != Some(s.msg.episode) || self.goal_seen != Some(goal) {

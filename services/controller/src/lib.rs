@@ -129,12 +129,7 @@ pub async fn run_service(
         }
         Err(e) => return Err(e).with_context(|| format!("loading {}", args.model.display())),
     };
-    let rules = episode::EpisodeRules {
-        time_limit: args.time_limit,
-        ..episode::EpisodeRules::default()
-    };
-    rules
-        .validate()
+    let rules = episode::EpisodeRules::with_time_limit(args.time_limit)
         .map_err(|e| anyhow::anyhow!("episode rules (--time-limit): {e}"))?;
     let deadline = deadline::DeadlineConfig {
         adaptive: !args.fixed_samples,
@@ -193,12 +188,7 @@ pub async fn run_baseline_service(
     world: &push_models::world::WorldConfig,
 ) -> anyhow::Result<()> {
     use anyhow::Context;
-    let rules = episode::EpisodeRules {
-        time_limit: args.time_limit,
-        ..episode::EpisodeRules::default()
-    };
-    rules
-        .validate()
+    let rules = episode::EpisodeRules::with_time_limit(args.time_limit)
         .map_err(|e| anyhow::anyhow!("episode rules (--time-limit): {e}"))?;
     let cfg = baseline_service::BaselineConfig {
         rules,

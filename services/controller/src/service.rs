@@ -454,6 +454,8 @@ impl ControlLoop {
     pub fn stats(&self) -> ServiceStats {
         ServiceStats {
             samples_cut: self.budget.shrinks(),
+            stale_stops: self.gate.stale_stops(),
+            refused_inputs: self.gate.refused_inputs(),
             ..self.stats
         }
     }
@@ -474,14 +476,6 @@ impl ControlLoop {
         };
         let (robot, object, goal) = match self.gate.admit(&inputs, &mut hooks) {
             Gate::Idle => return CycleStep::Idle,
-            Gate::Stale => {
-                self.stats.stale_stops += 1;
-                return CycleStep::Stop { event: None };
-            }
-            Gate::Refused(event) => {
-                self.stats.refused_inputs += 1;
-                return CycleStep::Stop { event };
-            }
             Gate::Stop(event) => return CycleStep::Stop { event },
             Gate::Go {
                 robot,

@@ -208,8 +208,10 @@ impl RefusalLayer {
         if !target.starts_with(ACL_TARGET) {
             return None;
         }
+        // Parsed before the lock: most lines are allowed messages, which parse to nothing.
+        let line = parse_acl_line(message)?;
         let mut ids = self.identities.lock().ok()?;
-        match parse_acl_line(message)? {
+        match line {
             // Zenoh weighs every subject of the policy and every kind of message when a key is
             // declared (to cache the result), so a per-subject "unauthorized" is no refusal of
             // anything sent; it only says who the Zenoh id is.

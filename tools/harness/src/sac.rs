@@ -771,8 +771,11 @@ fn eval_episodes() -> Vec<([f64; 2], u64)> {
 }
 
 /// Runs the deterministic policy on the evaluation episodes: (mean return, success share).
-fn evaluate(learner: &Learner, envs: &mut [PushEnv]) -> Result<(f64, f64)> {
-    let episodes = eval_episodes();
+fn evaluate(
+    learner: &Learner,
+    envs: &mut [PushEnv],
+    episodes: &[([f64; 2], u64)],
+) -> Result<(f64, f64)> {
     let mut returns = Vec::new();
     let mut reached = 0usize;
     for chunk in episodes.chunks(envs.len()) {
@@ -851,6 +854,7 @@ pub fn run_train(args: &SacTrainArgs) -> Result<()> {
         .map(|i| PushEnv::new(&world, &cfg, reward, 7_000_000 + i as u64))
         .collect();
     let mut obs: Vec<[f32; OBS_DIM]> = envs.iter_mut().map(PushEnv::reset).collect();
+    let episodes = eval_episodes();
     let mut buffer = ReplayBuffer::new(cfg.buffer_size);
     let mut rng = Pcg64Mcg::seed_from_u64(args.seed ^ 0x7a2d);
     let mut ep_return = vec![0.0; args.envs];
@@ -909,7 +913,7 @@ pub fn run_train(args: &SacTrainArgs) -> Result<()> {
         }
         if steps >= next_eval || steps >= args.steps {
             next_eval += args.eval_every;
-            let (eval_return, eval_success) = evaluate(&learner, &mut eval_envs)?;
+            let (eval_return, eval_success) = evaluate(&learner, &mut eval_envs, &episodes)?;
             let n = window_returns.len();
             curve.push(CurvePoint {
                 steps,
@@ -940,7 +944,7 @@ pub fn run_train(args: &SacTrainArgs) -> Result<()> {
                 let mut metrics = BTreeMap::new();
                 metrics.insert("eval_return".into(), eval_return.into());
                 metrics.insert("eval_success".into(), eval_success.into());
-                metrics.insert("eval_episodes".into(), eval_episodes().len().into());
+                metrics.insert("eval_episodes".into(), episodes.len().into());
                 let training = training_facts(steps, updates, start, args, false);
                 save_policy(
                     &args.out,
