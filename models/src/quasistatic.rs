@@ -160,6 +160,121 @@ pub fn pushed_object_twist(
     (edge.scaled(v_n / edge_n), mode)
 }
 
+/// An ellipsoidal limit surface with its own resistance on each axis of the object frame:
+/// H(f) = (f_x / f_x,max)² + (f_y / f_y,max)² + (m / m_max)², so a wrench w moves the object
+/// with V ∝ ∇H = (f_x / f_x,max², f_y / f_y,max², m / m_max²). Only the ratios matter
+/// (quasi-static), so it is stored as the weights of ∇H relative to the y axis.
+///
+/// The box's limit surface is the isotropic one, (1, 1, 1/c²) ([`LimitSurface::isotropic`]).
+/// A cylinder lying on its side rolls along its x axis at the cost of rolling resistance only,
+/// while sliding along its axis and yawing cost floor friction ([`LimitSurface::rolling`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LimitSurface {
+    /// f_y,max² / f_x,max².
+    pub wx: f64,
+    /// 1 (the reference axis).
+    pub wy: f64,
+    /// f_y,max² / m_max², 1/m².
+    pub wm: f64,
+}
+
+impl LimitSurface {
+    /// The box's: f_x,max = f_y,max = μ m g, m_max = c f_max.
+    pub fn isotropic(c: f64) -> Self {
+        LimitSurface {
+            wx: 1.0,
+            wy: 1.0,
+            wm: 1.0 / (c * c),
+        }
+    }
+
+    /// A cylinder on its side, axis along the object's y: rolling along x resists with the
+    /// rolling-resistance coefficient `mu_roll`, sliding along the axis with the floor friction
+    /// `mu_floor`, and yaw with m_max = μ m g · c, c the mean distance over its line contact.
+    pub fn rolling(mu_roll: f64, mu_floor: f64, c: f64) -> Self {
+        let ratio = mu_floor / mu_roll;
+        LimitSurface {
+            wx: ratio * ratio,
+            wy: 1.0,
+            wm: 1.0 / (c * c),
+        }
+    }
+
+    /// The twist (up to scale) of a force `f` applied at `r`: V ∝ ∇H.
+    pub fn twist_for_force(&self, r: Vector2<f64>, f: Vector2<f64>) -> ObjectTwist {
+        let m = r.x * f.y - r.y * f.x;
+        ObjectTwist {
+            vx: self.wx * f.x,
+            vy: self.wy * f.y,
+            omega: self.wm * m,
+        }
+    }
+
+    /// The force at `r` (up to scale) whose twist moves the contact point with `v_p`: the
+    /// solution of J H Jᵀ f = v_p, J the contact point's velocity map. For the isotropic surface
+    /// this is Lynch et al.'s sticking contact ([`sticking_twist`]).
+    pub fn sticking_force(&self, r: Vector2<f64>, v_p: Vector2<f64>) -> Vector2<f64> {
+        // J = [[1, 0, -r_y], [0, 1, r_x]]; A = J diag(wx, wy, wm) Jᵀ (symmetric 2 × 2).
+        let a11 = self.wx + self.wm * r.y * r.y;
+        let a12 = -self.wm * r.x * r.y;
+        let a22 = self.wy + self.wm * r.x * r.x;
+        let det = a11 * a22 - a12 * a12;
+        Vector2::new(
+            (a22 * v_p.x - a12 * v_p.y) / det,
+            (a11 * v_p.y - a12 * v_p.x) / det,
+        )
+    }
+}
+
+/// [`pushed_object_twist`] on any ellipsoidal limit surface: inside the friction cone at the
+/// contact the contact point sticks to the pusher; outside it the force lies on the violated
+/// cone edge, scaled so the contact point's normal velocity matches the pusher's; a pusher that
+/// does not move into the surface separates.
+pub fn pushed_twist_on(
+    ls: &LimitSurface,
+    r: Vector2<f64>,
+    n: Vector2<f64>,
+    mu: f64,
+    v_p: Vector2<f64>,
+) -> (ObjectTwist, ContactMode) {
+    let v_n = v_p.dot(&n);
+    if v_n <= 0.0 {
+        return (ObjectTwist::ZERO, ContactMode::Separating);
+    }
+    let t = Vector2::new(-n.y, n.x);
+    let f = ls.sticking_force(r, v_p);
+    let (f_n, f_t) = (f.dot(&n), f.dot(&t));
+    if f_n > 0.0 && f_t.abs() <= mu * f_n {
+        return (ls.twist_for_force(r, f), ContactMode::Sticking);
+    }
+    // Outside the cone: the edge on the side the sticking force leans to.
+    let (edge, mode) = if f_t > 0.0 {
+        (n + mu * t, ContactMode::SlidingLeft)
+    } else {
+        (n - mu * t, ContactMode::SlidingRight)
+    };
+    let tw = ls.twist_for_force(r, edge);
+    let edge_n = tw.point_velocity(r).dot(&n);
+    if edge_n <= 1e-15 {
+        return (ObjectTwist::ZERO, ContactMode::Separating);
+    }
+    (tw.scaled(v_n / edge_n), mode)
+}
+
+/// Mean distance from `p` over a line segment along y, [-half_length, half_length] at x = 0
+/// (the line a cylinder on its side touches the floor with), by the midpoint rule.
+pub fn mean_distance_over_line(half_length: f64, p: Vector2<f64>) -> f64 {
+    const N: usize = 2000;
+    let dy = 2.0 * half_length / N as f64;
+    (0..N)
+        .map(|j| {
+            let y = -half_length + (j as f64 + 0.5) * dy - p.y;
+            (p.x * p.x + y * y).sqrt()
+        })
+        .sum::<f64>()
+        / N as f64
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -221,5 +336,47 @@ mod tests {
             C,
         );
         assert_eq!((tw, mode), (ObjectTwist::ZERO, ContactMode::Separating));
+    }
+
+    #[test]
+    fn the_isotropic_surface_is_lynchs_motion_cone() {
+        let ls = LimitSurface::isotropic(C);
+        let n = Vector2::x();
+        for (r, v_p) in [
+            (Vector2::new(-0.16, 0.07), Vector2::new(0.3, 0.02)),
+            (Vector2::new(-0.16, 0.0), Vector2::new(0.1, 0.3)),
+            (Vector2::new(-0.16, -0.2), Vector2::new(0.25, -0.1)),
+            (Vector2::new(-0.16, 0.23), Vector2::new(0.2, 0.15)),
+            (Vector2::new(-0.16, 0.1), Vector2::new(-0.1, 0.0)),
+        ] {
+            let (a, ma) = pushed_object_twist(r, n, 0.4, v_p, C);
+            let (b, mb) = pushed_twist_on(&ls, r, n, 0.4, v_p);
+            assert_eq!(ma, mb, "{r:?} {v_p:?}");
+            for (x, y) in [(a.vx, b.vx), (a.vy, b.vy), (a.omega, b.omega)] {
+                assert!((x - y).abs() < 1e-12, "{r:?} {v_p:?}: {a:?} against {b:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_rolling_surface_rolls_straight_and_lets_the_pusher_slide() {
+        // A cylinder, rolling 15 times easier than sliding: a pusher moving a little sideways
+        // slides along it and the cylinder rolls along its own x axis.
+        let c = mean_distance_over_line(0.225, Vector2::zeros());
+        assert!((c - 0.225 / 2.0).abs() < 1e-6, "c = {c}");
+        let ls = LimitSurface::rolling(0.02, 0.3, c);
+        let r = Vector2::new(-0.15, 0.0);
+        let (tw, mode) = pushed_twist_on(&ls, r, Vector2::x(), 0.4, Vector2::new(0.3, 0.1));
+        assert_ne!(mode, ContactMode::Sticking);
+        assert!((tw.vx - 0.3).abs() < 1e-3 && tw.vy.abs() < 0.01, "{tw:?}");
+        // Off centre it yaws, but far less than the box does for the same push.
+        let r = Vector2::new(-0.15, 0.1);
+        let (cyl, _) = pushed_twist_on(&ls, r, Vector2::x(), 0.4, Vector2::new(0.3, 0.0));
+        let (boxed, _) = pushed_object_twist(r, Vector2::x(), 0.4, Vector2::new(0.3, 0.0), C);
+        assert!(cyl.omega < 0.0 && boxed.omega < 0.0);
+        assert!(
+            cyl.omega.abs() < boxed.omega.abs() / 5.0,
+            "{cyl:?} {boxed:?}"
+        );
     }
 }

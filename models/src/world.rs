@@ -14,11 +14,23 @@ pub const DEFAULT_WORLD_TOML: &str = include_str!("../worlds/default.toml");
 
 /// Worlds built into every binary, by name: `--world obstacles-1` needs no file. Each is the TOML
 /// in `worlds/<name>.toml`, overlaid on the default world.
-pub const BUILTIN_WORLDS: [(&str, &str); 3] = [
+pub const BUILTIN_WORLDS: [(&str, &str); 9] = [
     ("default", ""),
     ("obstacles-1", include_str!("../worlds/obstacles-1.toml")),
     ("obstacles-2", include_str!("../worlds/obstacles-2.toml")),
+    ("cylinder", include_str!("../worlds/cylinder.toml")),
+    ("plastic-box", include_str!("../worlds/plastic-box.toml")),
+    (
+        "corridor-turn",
+        include_str!("../worlds/corridor-turn.toml"),
+    ),
+    ("strewn", include_str!("../worlds/strewn.toml")),
+    ("dead-end", include_str!("../worlds/dead-end.toml")),
+    ("wall-goal", include_str!("../worlds/wall-goal.toml")),
 ];
+
+/// The clutter suite's worlds: the obstacle layouts a lab meets beyond Table 5.3's two.
+pub const CLUTTER_WORLDS: [&str; 4] = ["corridor-turn", "strewn", "dead-end", "wall-goal"];
 
 /// Why a world could not be loaded.
 #[derive(Debug, Error)]
@@ -88,18 +100,54 @@ impl RobotParams {
     }
 }
 
-/// The pushed box.
+/// What the pushed object is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ObjectShape {
+    /// A box sliding quasi-statically on the floor (the thesis's objects).
+    #[default]
+    Box,
+    /// A cylinder lying on its side, its axis along the object's y axis: it rolls along its x
+    /// axis (App. B.1), keeps rolling when the pusher stops and slides only when pushed along
+    /// its axis or turned.
+    Cylinder,
+}
+
+impl ObjectShape {
+    /// Its name in world files and cards.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ObjectShape::Box => "box",
+            ObjectShape::Cylinder => "cylinder",
+        }
+    }
+}
+
+/// The pushed object. Seen from above both shapes are a rectangle `width` × `length`: the
+/// footprint every collision check, contact term and plot uses.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ObjectParams {
-    /// Length of the pushed face (object y axis), m.
+    /// Box or cylinder.
+    #[serde(default)]
+    pub shape: ObjectShape,
+    /// Length of the pushed face (object y axis), m; a cylinder's axial length.
     pub length: f64,
-    /// Depth along the push direction (object x axis), W_box, m.
+    /// Depth along the push direction (object x axis), W_box, m; a cylinder's diameter.
     pub width: f64,
-    /// Height, m (for display).
+    /// Height, m (for display); a cylinder's is its diameter.
     pub height: f64,
     /// Mass, kg.
     pub mass: f64,
+    /// A cylinder's moment of inertia about its axis as a fraction of m r² (1: a thin-walled
+    /// tube, 0.5: a solid cylinder). It sets how far it rolls on: rolling resistance decelerates
+    /// it at μ_roll g / (1 + k).
+    #[serde(default = "default_inertia_ratio")]
+    pub inertia_ratio: f64,
+}
+
+fn default_inertia_ratio() -> f64 {
+    1.0
 }
 
 impl ObjectParams {
@@ -125,6 +173,13 @@ pub struct Variability {
     pub c_scale: [f64; 2],
     /// Floor friction range (sets forces, not motion).
     pub floor_friction: [f64; 2],
+    /// A cylinder's rolling-resistance coefficient range (unused for a box).
+    #[serde(default = "default_rolling_resistance")]
+    pub rolling_resistance: [f64; 2],
+}
+
+fn default_rolling_resistance() -> [f64; 2] {
+    [0.02, 0.02]
 }
 
 /// Integration settings.
@@ -413,6 +468,41 @@ impl WorldConfig {
             0.0,
             10.0,
         )?;
+        range(
+            "variability.rolling_resistance",
+            self.variability.rolling_resistance,
+            1e-4,
+            1.0,
+        )?;
+        if !(self.object.inertia_ratio.is_finite()
+            && (0.0..=2.0).contains(&self.object.inertia_ratio))
+        {
+            return Err(WorldError::Invalid {
+                field: "object.inertia_ratio",
+                reason: format!("must be within [0, 2], got {}", self.object.inertia_ratio),
+            });
+        }
+        if self.object.shape == ObjectShape::Cylinder
+            && (self.object.height - self.object.width).abs() > 1e-9
+        {
+            return Err(WorldError::Invalid {
+                field: "object.height",
+                reason: format!(
+                    "a cylinder's height is its diameter, `width` ({}), got {}",
+                    self.object.width, self.object.height
+                ),
+            });
+        }
+        if self.object.shape == ObjectShape::Cylinder
+            && self.variability.rolling_resistance[0] >= self.variability.floor_friction[0]
+        {
+            return Err(WorldError::Invalid {
+                field: "variability.rolling_resistance",
+                reason: "must stay below the floor friction: a cylinder that slides more easily \
+                         than it rolls is a box"
+                    .into(),
+            });
+        }
         let max_offset = self.object.half_x().min(self.object.half_y()) / 2.0;
         if !(0.0..=max_offset).contains(&self.variability.cof_offset) {
             return Err(WorldError::Invalid {
@@ -491,6 +581,7 @@ impl WorldConfig {
         v.contact_friction = [mid(v.contact_friction); 2];
         v.c_scale = [mid(v.c_scale); 2];
         v.floor_friction = [mid(v.floor_friction); 2];
+        v.rolling_resistance = [mid(v.rolling_resistance); 2];
         v.cof_offset = 0.0;
         self.lidar.noise_std = 0.0;
         self.state_noise = StateNoise {
@@ -524,11 +615,19 @@ mod tests {
         assert_eq!(w.robot.bumper_radius(), 0.495);
         assert_eq!(w.physics.substeps, 12);
         assert!(w.obstacles.is_empty());
+        assert_eq!(w.object.shape, ObjectShape::Box);
         for (name, _) in BUILTIN_WORLDS {
             let b = WorldConfig::load(Path::new(name))
                 .unwrap_or_else(|e| panic!("built-in world {name}: {e}"));
-            assert_eq!(b.obstacles.is_empty(), name == "default", "{name}");
+            assert_eq!(
+                b.obstacles.is_empty(),
+                !name.starts_with("obstacles") && !CLUTTER_WORLDS.contains(&name),
+                "{name}"
+            );
         }
+        let c = WorldConfig::load(Path::new("cylinder")).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(c.object.shape, ObjectShape::Cylinder);
+        assert_eq!((c.object.width, c.object.length), (0.30, 0.45));
     }
 
     #[test]
@@ -541,6 +640,29 @@ mod tests {
         assert_eq!(w.obstacles.len(), 1);
         assert_eq!(w.object.mass, 5.0);
         assert_eq!(w.object.width, 0.32);
+    }
+
+    #[test]
+    fn a_cylinder_is_as_high_as_it_is_wide_and_rolls_more_easily_than_it_slides() {
+        let e = WorldConfig::from_toml_str(
+            "[object]\nshape = \"cylinder\"\nwidth = 0.3\nheight = 0.4\nlength = 0.45",
+            "w.toml",
+        )
+        .err()
+        .map(|e| e.to_string());
+        assert!(e.is_some_and(|m| m.contains("object.height")));
+        let e = WorldConfig::from_toml_str(
+            "[object]\nshape = \"cylinder\"\nwidth = 0.3\nheight = 0.3\n\
+             [variability]\nrolling_resistance = [0.5, 0.6]",
+            "w.toml",
+        )
+        .err()
+        .map(|e| e.to_string());
+        assert!(e.is_some_and(|m| m.contains("rolling_resistance")));
+        let e = WorldConfig::from_toml_str("[object]\nshape = \"sphere\"", "w.toml")
+            .err()
+            .map(|e| e.to_string());
+        assert!(e.is_some_and(|m| m.contains("object.shape")));
     }
 
     #[test]

@@ -39,7 +39,8 @@ pub struct MppiArgs {
     #[arg(long, default_value = "models/trained/sim-box")]
     pub model: std::path::PathBuf,
     /// MPPI settings as a TOML file (fields of `MppiConfig`, with a `[weights]` table of
-    /// `CostWeights`; defaults for what is missing).
+    /// `CostWeights`; defaults for what is missing). Without it, the model's own `mppi.toml`
+    /// where its directory has one.
     #[arg(long)]
     pub config: Option<std::path::PathBuf>,
     /// Samples K (overrides the config).
@@ -51,7 +52,7 @@ pub struct MppiArgs {
     /// Seed of the sampling noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// World (robot limits and substeps of the kinematics).
+    /// World (robot limits and substeps of the kinematics, the robot's and object's geometry).
     #[arg(long)]
     pub world_limits: Option<std::path::PathBuf>,
     /// Episode time limit, s: the episode ends with a timeout event after this long (Sec 5.1.2:
@@ -95,9 +96,22 @@ pub fn read_settings<T: serde::de::DeserializeOwned + Default>(
     toml::from_str(&text).with_context(|| format!("{what} {}", path.display()))
 }
 
-/// The MPPI settings the arguments describe: the file (or the defaults), then the overrides.
+/// A model's own MPPI settings, `mppi.toml` in its directory, where it has them: settings
+/// belong to the object and its model (the thesis pushed its 12-member cylinder model with
+/// K = 80), not to a code path.
+pub fn model_mppi_settings(model: &std::path::Path) -> Option<std::path::PathBuf> {
+    let file = push_models::ensemble::resolve_model_dir(model).join("mppi.toml");
+    file.is_file().then_some(file)
+}
+
+/// The MPPI settings the arguments describe: the file (or the model's own, or the defaults),
+/// then the overrides.
 pub fn config_from_args(args: &MppiArgs) -> anyhow::Result<MppiConfig> {
-    let mut cfg: MppiConfig = read_settings(args.config.as_deref(), "MPPI settings")?;
+    let file = args
+        .config
+        .clone()
+        .or_else(|| model_mppi_settings(&args.model));
+    let mut cfg: MppiConfig = read_settings(file.as_deref(), "MPPI settings")?;
     if let Some(k) = args.samples {
         cfg.samples = k;
     }

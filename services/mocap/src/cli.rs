@@ -43,6 +43,10 @@ pub struct MocapArgs {
     /// Write every body's filtered state to this CSV.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// The world whose object is pushed (a world file or a built-in name): without a settings
+    /// file, the object's rigid body is the one named after its shape (`box`, `cylinder`).
+    #[arg(long)]
+    pub world: Option<PathBuf>,
 }
 
 impl MocapArgs {
@@ -52,6 +56,11 @@ impl MocapArgs {
             Some(p) => MocapConfig::load(p)?,
             None => MocapConfig::default(),
         };
+        if let (None, Some(w)) = (&self.config, &self.world) {
+            let world = push_models::world::WorldConfig::load(w)
+                .with_context(|| format!("world {}", w.display()))?;
+            cfg.object.name = Some(world.object.shape.as_str().to_string());
+        }
         if let Some(s) = self.server {
             cfg.natnet.server = s;
         }
@@ -207,4 +216,31 @@ pub fn filter_csv(args: &FilterArgs) -> Result<(usize, u64)> {
     }
     w.flush()?;
     Ok((written, tracker.stats.outliers))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_objects_rigid_body_is_named_after_the_worlds_object() {
+        let settings = |world: Option<&str>| {
+            MocapArgs {
+                world: world.map(PathBuf::from),
+                ..MocapArgs::default()
+            }
+            .settings()
+            .map(|c| c.object.name)
+        };
+        assert_eq!(settings(None).ok().flatten().as_deref(), Some("box"));
+        assert_eq!(
+            settings(Some("cylinder")).ok().flatten().as_deref(),
+            Some("cylinder")
+        );
+        assert_eq!(
+            settings(Some("plastic-box")).ok().flatten().as_deref(),
+            Some("box")
+        );
+        assert!(settings(Some("no-such-world")).is_err());
+    }
 }

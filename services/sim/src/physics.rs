@@ -7,8 +7,11 @@ use nalgebra::Vector2;
 use push_models::envelope::Envelope;
 use push_models::geometry::{integrate_body_twist, OrientedRect, RayTarget};
 use push_models::kinematics::step_robot;
-use push_models::quasistatic::{limit_surface_c, pushed_object_twist, ContactMode};
-use push_models::world::WorldConfig;
+use push_models::quasistatic::{
+    limit_surface_c, mean_distance_over_line, pushed_object_twist, pushed_twist_on, ContactMode,
+    LimitSurface,
+};
+use push_models::world::{ObjectShape, WorldConfig};
 use push_models::{wrap_angle, ObjectState, Pose2, RobotState, UnicycleCommand};
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -32,6 +35,8 @@ pub struct EpisodeParams {
     pub f_max: f64,
     /// m_max = c f_max, N·m.
     pub m_max: f64,
+    /// A cylinder's rolling-resistance coefficient (0 for a box).
+    pub rolling_resistance: f64,
 }
 
 /// A uniform draw from [min, max]; `min` itself when the range is empty (variability off).
@@ -55,7 +60,18 @@ impl EpisodeParams {
         );
         let c_scale = uniform(&mut rng, v.c_scale);
         let floor_friction = uniform(&mut rng, v.floor_friction);
-        let c = c_scale * limit_surface_c(world.object.half_x(), world.object.half_y(), cof);
+        // A box rests on its footprint; a cylinder on its side on the line under its axis.
+        let (c, rolling_resistance) = match world.object.shape {
+            ObjectShape::Box => (
+                c_scale * limit_surface_c(world.object.half_x(), world.object.half_y(), cof),
+                0.0,
+            ),
+            // Drawn after the box's parameters, so a box's episodes are what they always were.
+            ObjectShape::Cylinder => (
+                c_scale * mean_distance_over_line(world.object.half_y(), cof),
+                uniform(&mut rng, v.rolling_resistance),
+            ),
+        };
         let f_max = floor_friction * world.object.mass * GRAVITY;
         EpisodeParams {
             contact_friction,
@@ -64,8 +80,26 @@ impl EpisodeParams {
             floor_friction,
             f_max,
             m_max: c * f_max,
+            rolling_resistance,
         }
     }
+
+    /// The cylinder's limit surface this episode (rolling along x, sliding along its axis).
+    fn rolling_surface(&self) -> LimitSurface {
+        LimitSurface::rolling(self.rolling_resistance, self.floor_friction, self.c)
+    }
+}
+
+/// How fast a freely rolling cylinder slows down: rolling resistance μ_roll m g against the
+/// effective mass m (1 + k) of a body that spins as it rolls (I = k m r²), m/s².
+pub fn rolling_deceleration(rolling_resistance: f64, inertia_ratio: f64) -> f64 {
+    rolling_resistance * GRAVITY / (1.0 + inertia_ratio)
+}
+
+/// A rolling speed after `dt` of free rolling: rolling resistance takes it towards zero and
+/// never past it.
+pub fn coast(speed: f64, deceleration: f64, dt: f64) -> f64 {
+    speed.signum() * (speed.abs() - deceleration * dt).max(0.0)
 }
 
 /// Where the bumper touches the box, and how.
@@ -151,6 +185,9 @@ pub struct Simulator {
     step_index: u64,
     robot: RobotState,
     object: ObjectState,
+    /// A cylinder's rolling speed along its own x axis, m/s (its momentum between substeps;
+    /// always 0 for a box, which stops when the pusher does).
+    rolling_speed: f64,
     contact: Contact,
     status: ContactStatus,
     collisions: Vec<[bool; 2]>,
@@ -181,6 +218,7 @@ impl Simulator {
             step_index: 0,
             robot: RobotState::default(),
             object: ObjectState::default(),
+            rolling_speed: 0.0,
             contact: Contact {
                 gap: f64::INFINITY,
                 point: Vector2::zeros(),
@@ -262,6 +300,7 @@ impl Simulator {
         self.robot = RobotState::at_rest(Pose2::new(robot.x, robot.y, wrap_angle(robot.theta)));
         self.object =
             ObjectState::at_rest(Pose2::new(object.x, object.y, wrap_angle(object.theta)));
+        self.rolling_speed = 0.0;
         self.contact = self.measure_contact(ContactMode::Separating);
         self.status = self.classify(&self.contact);
         self.collisions = self.current_collisions();
@@ -383,31 +422,11 @@ impl Simulator {
     fn substep(&mut self, cmd: UnicycleCommand, dt: f64) {
         let before = self.robot;
         let after = step_robot(&before, cmd, &self.world.robot.limits, dt);
-        let c = self.measure_contact(ContactMode::Separating);
         let object_before = self.object;
-        let mut mode = ContactMode::Separating;
-        if c.gap <= 1e-6 {
-            // Displacement of the robot's material point at the contact over the substep.
-            let q_after = after
-                .pose
-                .transform_point(before.pose.inverse_transform_point(c.point));
-            let v_p_world = (q_after - c.point) / dt;
-            let normal_world = (c.point - before.pose.position()).normalize();
-            let o = self.object.pose;
-            let cof = self.params.centre_of_friction;
-            let r = o.inverse_transform_point(c.point) - cof;
-            let n = o.inverse_rotate(normal_world);
-            let v_p = o.inverse_rotate(v_p_world);
-            let (tw, m) =
-                pushed_object_twist(r, n, self.params.contact_friction, v_p, self.params.c);
-            mode = m;
-            if m != ContactMode::Separating {
-                // Twist about the centre of friction -> velocity of the box centre (body frame).
-                let vx = tw.vx + tw.omega * cof.y;
-                let vy = tw.vy - tw.omega * cof.x;
-                self.object.pose = integrate_body_twist(&o, vx, vy, tw.omega, dt);
-            }
-        }
+        let mode = match self.world.object.shape {
+            ObjectShape::Box => self.push_box(&before, &after, dt),
+            ObjectShape::Cylinder => self.push_cylinder(&before, &after, dt),
+        };
         self.robot = after;
         let mut contact = self.measure_contact(mode);
         if contact.gap < 0.0 {
@@ -420,6 +439,103 @@ impl Simulator {
         self.object.vy = (self.object.pose.y - object_before.pose.y) / dt;
         self.object.omega = wrap_angle(self.object.pose.theta - object_before.pose.theta) / dt;
         self.contact = contact;
+    }
+
+    /// The contact geometry of the robot moving from `before` to `after`: the robot's material
+    /// point at the contact, its velocity over the substep, and the inward normal, in the
+    /// object frame relative to the centre of friction. `None` when the bumper does not touch.
+    fn contact_motion(
+        &self,
+        before: &RobotState,
+        after: &RobotState,
+        dt: f64,
+    ) -> Option<(Vector2<f64>, Vector2<f64>, Vector2<f64>)> {
+        let c = self.measure_contact(ContactMode::Separating);
+        if c.gap > 1e-6 {
+            return None;
+        }
+        let q_after = after
+            .pose
+            .transform_point(before.pose.inverse_transform_point(c.point));
+        let v_p_world = (q_after - c.point) / dt;
+        let normal_world = (c.point - before.pose.position()).normalize();
+        let o = self.object.pose;
+        let r = o.inverse_transform_point(c.point) - self.params.centre_of_friction;
+        Some((
+            r,
+            o.inverse_rotate(normal_world),
+            o.inverse_rotate(v_p_world),
+        ))
+    }
+
+    /// Moves the box by a body twist about its centre of friction for `dt`.
+    fn move_object(&mut self, tw: push_models::quasistatic::ObjectTwist, dt: f64) {
+        let cof = self.params.centre_of_friction;
+        // Twist about the centre of friction -> velocity of the object's centre (body frame).
+        let vx = tw.vx + tw.omega * cof.y;
+        let vy = tw.vy - tw.omega * cof.x;
+        self.object.pose = integrate_body_twist(&self.object.pose, vx, vy, tw.omega, dt);
+    }
+
+    /// One substep of the quasi-static box: it moves only while pushed.
+    fn push_box(&mut self, before: &RobotState, after: &RobotState, dt: f64) -> ContactMode {
+        let Some((r, n, v_p)) = self.contact_motion(before, after, dt) else {
+            return ContactMode::Separating;
+        };
+        let (tw, mode) =
+            pushed_object_twist(r, n, self.params.contact_friction, v_p, self.params.c);
+        if mode != ContactMode::Separating {
+            self.move_object(tw, dt);
+        }
+        mode
+    }
+
+    /// One substep of the cylinder on its side. Free, it rolls on along its x axis, slowed by
+    /// rolling resistance ([`coast`]); sliding along its axis and yawing stop at once, as the
+    /// box's motion does (floor friction is 10-30 times the rolling resistance). When the bumper
+    /// catches up with it, the push relative to that free roll moves it quasi-statically on its
+    /// rolling limit surface ([`LimitSurface::rolling`]): the contact sticks or slides on the
+    /// bumper, and the cylinder's new rolling speed is what the push left it with.
+    ///
+    /// Left out, and said so: inertia while pushed (a push accelerates it at once), and spin
+    /// about the vertical axis carried over between substeps.
+    fn push_cylinder(&mut self, before: &RobotState, after: &RobotState, dt: f64) -> ContactMode {
+        let decel = rolling_deceleration(
+            self.params.rolling_resistance,
+            self.world.object.inertia_ratio,
+        );
+        let free = coast(self.rolling_speed, decel, dt);
+        let free_twist = push_models::quasistatic::ObjectTwist {
+            vx: free,
+            vy: 0.0,
+            omega: 0.0,
+        };
+        let mut mode = ContactMode::Separating;
+        let mut twist = free_twist;
+        if let Some((r, n, v_p)) = self.contact_motion(before, after, dt) {
+            let v_rel = v_p - free_twist.point_velocity(r);
+            let (tw, m) = pushed_twist_on(
+                &self.params.rolling_surface(),
+                r,
+                n,
+                self.params.contact_friction,
+                v_rel,
+            );
+            if m != ContactMode::Separating {
+                mode = m;
+                twist.vx += tw.vx;
+                twist.vy += tw.vy;
+                twist.omega += tw.omega;
+            }
+        }
+        self.rolling_speed = twist.vx;
+        self.move_object(twist, dt);
+        mode
+    }
+
+    /// A cylinder's rolling speed along its own x axis, m/s (0 for a box).
+    pub fn rolling_speed(&self) -> f64 {
+        self.rolling_speed
     }
 
     /// Advances one control step with `cmd` held; returns the events of the step.

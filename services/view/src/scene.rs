@@ -17,7 +17,7 @@ use foxglove::messages::{
     Vector2, Vector3,
 };
 use foxglove::{Encode, Schema};
-use push_models::world::WorldConfig;
+use push_models::world::{ObjectShape, WorldConfig};
 use push_proto::keys::Stream;
 use push_proto::msg;
 use std::collections::VecDeque;
@@ -200,6 +200,43 @@ pub fn yaw(theta: f64) -> Quaternion {
         y: 0.0,
         z: h.sin(),
         w: h.cos(),
+    }
+}
+
+/// A cylinder lying on its side on the floor, its axis along the object's y axis (heading
+/// `theta`): the primitive's own axis (z) turned onto y by a quarter turn about x, after the yaw.
+pub fn lying_cylinder(
+    x: f64,
+    y: f64,
+    theta: f64,
+    object: &push_models::world::ObjectParams,
+) -> CylinderPrimitive {
+    let (s, c) = (0.5 * theta).sin_cos();
+    let q = std::f64::consts::FRAC_1_SQRT_2;
+    // yaw(θ) ⊗ (a quarter turn about x).
+    let orientation = Quaternion {
+        w: c * q,
+        x: c * q,
+        y: s * q,
+        z: s * q,
+    };
+    CylinderPrimitive {
+        pose: Some(Pose {
+            position: Some(Vector3 {
+                x,
+                y,
+                z: object.width / 2.0,
+            }),
+            orientation: Some(orientation),
+        }),
+        size: Some(Vector3 {
+            x: object.width,
+            y: object.width,
+            z: object.length,
+        }),
+        bottom_scale: 1.0,
+        top_scale: 1.0,
+        color: Some(palette::BOX),
     }
 }
 
@@ -418,26 +455,30 @@ impl SceneBuilder {
         let bumper_radius = robot.bumper_radius();
         let half_angle = robot.bumper_half_angle_deg.to_radians();
         let robot_entity = SceneEntity {
-            cubes: vec![
-                CubePrimitive {
-                    pose: Some(pose_3d(r.x, r.y, ROBOT_HEIGHT / 2.0, r.theta)),
-                    size: Some(Vector3 {
-                        x: robot.length,
-                        y: robot.width,
-                        z: ROBOT_HEIGHT,
-                    }),
-                    color: Some(palette::ROBOT),
-                },
-                CubePrimitive {
-                    pose: Some(pose_3d(o.x, o.y, object.height / 2.0, o.theta)),
-                    size: Some(Vector3 {
-                        x: object.width,
-                        y: object.length,
-                        z: object.height,
-                    }),
-                    color: Some(palette::BOX),
-                },
-            ],
+            cubes: vec![CubePrimitive {
+                pose: Some(pose_3d(r.x, r.y, ROBOT_HEIGHT / 2.0, r.theta)),
+                size: Some(Vector3 {
+                    x: robot.length,
+                    y: robot.width,
+                    z: ROBOT_HEIGHT,
+                }),
+                color: Some(palette::ROBOT),
+            }]
+            .into_iter()
+            .chain((object.shape == ObjectShape::Box).then(|| CubePrimitive {
+                pose: Some(pose_3d(o.x, o.y, object.height / 2.0, o.theta)),
+                size: Some(Vector3 {
+                    x: object.width,
+                    y: object.length,
+                    z: object.height,
+                }),
+                color: Some(palette::BOX),
+            }))
+            .collect(),
+            cylinders: (object.shape == ObjectShape::Cylinder)
+                .then(|| lying_cylinder(o.x, o.y, o.theta, object))
+                .into_iter()
+                .collect(),
             lines: vec![line(
                 line_primitive::Type::LineStrip,
                 bumper_arc(r.x, r.y, r.theta, bumper_radius, half_angle, ROBOT_HEIGHT),
@@ -978,6 +1019,34 @@ mod tests {
         let q = tf.transforms[0].rotation.unwrap();
         assert!((2.0 * q.z.atan2(q.w) - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
         assert_eq!(tf.transforms[1].child_frame_id, "husky0/box");
+    }
+
+    #[test]
+    fn a_cylinder_is_drawn_lying_with_its_axis_along_the_objects_y() {
+        let world = WorldConfig::load(std::path::Path::new("cylinder")).unwrap();
+        let mut b = SceneBuilder::new(SceneConfig::for_robot("husky0"), world.clone());
+        let out = b.convert(&StreamMessage::State(state(1_000_000_000, 1, 2.0, 2.2)));
+        let e = &entities(&out[0])[0];
+        assert_eq!(e.cubes.len(), 1, "the robot only");
+        let c = &e.cylinders[0];
+        let size = c.size.unwrap();
+        assert_eq!((size.x, size.y, size.z), (0.30, 0.30, 0.45));
+        let pose = c.pose.unwrap();
+        assert_eq!(pose.position.unwrap().z, 0.15, "resting on the floor");
+        // The primitive's axis (z) turned by the orientation lies along the object's y axis:
+        // heading 0.25 rad, so (-sin 0.25, cos 0.25, 0).
+        let q = pose.orientation.unwrap();
+        let axis = [
+            2.0 * (q.x * q.z + q.w * q.y),
+            2.0 * (q.y * q.z - q.w * q.x),
+            1.0 - 2.0 * (q.x * q.x + q.y * q.y),
+        ];
+        let want = [-(0.25f64).sin(), (0.25f64).cos(), 0.0];
+        let dot: f64 = axis.iter().zip(want).map(|(a, w)| a * w).sum();
+        assert!(
+            (dot.abs() - 1.0).abs() < 1e-12,
+            "{axis:?} against ±{want:?}"
+        );
     }
 
     #[test]

@@ -31,6 +31,11 @@ pub struct DataOptions {
     /// a few long pushes needs).
     #[arg(long, default_value_t = 0)]
     pub chunk_steps: usize,
+    /// World the data came from (a world file or a built-in name; default world when absent):
+    /// its robot and object set the contact filter, the floor and the analytical baseline, and
+    /// the model card records its object.
+    #[arg(long)]
+    pub world: Option<PathBuf>,
 }
 
 /// SHA-256 of a file, hex.
@@ -43,10 +48,9 @@ pub fn sha256_file(path: &Path) -> Result<String> {
 pub fn load_split(opts: &DataOptions) -> Result<(Split, BTreeMap<String, serde_json::Value>)> {
     let raw = read_trajectories(&opts.data, 0.1, 0.25)
         .with_context(|| format!("reading {}", opts.data.display()))?;
-    let contact = ContactFilter {
-        epsilon: opts.epsilon,
-        ..ContactFilter::default()
-    };
+    let world = push_models::world::WorldConfig::load_or_default(opts.world.as_deref())
+        .context("the dataset's world (--world)")?;
+    let contact = ContactFilter::for_geometry(&world.push_geometry(), opts.epsilon);
     let velocity = VelocityFilter {
         max_linear: opts.max_linear,
         max_angular: opts.max_angular,
@@ -97,6 +101,14 @@ pub fn load_split(opts: &DataOptions) -> Result<(Split, BTreeMap<String, serde_j
     info.insert("trajectories".into(), serde_json::json!(raw.len()));
     info.insert("filter".into(), serde_json::to_value(report)?);
     info.insert("contact_filter".into(), serde_json::to_value(contact)?);
+    info.insert(
+        "world".into(),
+        serde_json::json!(opts
+            .world
+            .as_ref()
+            .map_or("default".into(), |p| p.display().to_string())),
+    );
+    info.insert("object".into(), serde_json::to_value(&world.object)?);
     info.insert("velocity_filter".into(), serde_json::to_value(velocity)?);
     info.insert("split".into(), serde_json::json!({"train": 0.7, "validation": 0.1, "test": 0.2, "seed": opts.split_seed, "by": "trajectory"}));
     Ok((split, info))

@@ -31,6 +31,9 @@ const BUILTIN: &[(&str, &str)] = &[
     ("table-5.2", include_str!("../suites/table-5.2.toml")),
     ("table-5.3", include_str!("../suites/table-5.3.toml")),
     ("smoke", include_str!("../suites/smoke.toml")),
+    ("clutter", include_str!("../suites/clutter.toml")),
+    ("appendix-b1", include_str!("../suites/appendix-b1.toml")),
+    ("appendix-b2", include_str!("../suites/appendix-b2.toml")),
 ];
 
 /// A suite file.
@@ -60,6 +63,10 @@ pub struct Suite {
     /// Planner settings file for worlds with obstacles (defaults when absent).
     #[serde(default)]
     pub planner: Option<PathBuf>,
+    /// MPPI's model (a shipped name or a directory): the suite's object's own model
+    /// (`sim-box` when absent). `--model` overrides it.
+    #[serde(default)]
+    pub model: Option<PathBuf>,
 }
 
 impl Suite {
@@ -99,11 +106,12 @@ pub struct EvalArgs {
     /// Runs per goal (overrides the suite's).
     #[arg(long)]
     pub runs: Option<usize>,
-    /// Model directory for MPPI.
-    #[arg(long, default_value = "models/trained/sim-box")]
-    pub model: PathBuf,
+    /// Model directory for MPPI (default: the suite's model, else models/trained/sim-box).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// MPPI settings as a TOML file (fields of MppiConfig with a [weights] table; defaults for
-    /// what is missing). The flags below override it.
+    /// what is missing). Without it, the model's own settings (`mppi.toml` in its directory)
+    /// where it has them: the settings belong to the object. The flags below override it.
     #[arg(long)]
     pub mppi_config: Option<PathBuf>,
     /// MPPI samples K.
@@ -561,10 +569,22 @@ fn aggregate(suite: &Suite, goal: [f64; 2], method: &str, runs: &[&RunRecord]) -
     }
 }
 
-/// The MPPI settings of an evaluation: the file (or the defaults), then the flags.
-fn mppi_settings(args: &EvalArgs) -> Result<MppiConfig> {
-    let mut cfg: MppiConfig =
-        push_controller::read_settings(args.mppi_config.as_deref(), "MPPI settings")?;
+/// The model an evaluation's MPPI runs use: `--model`, else the suite's, else `sim-box`.
+pub fn model_of(args: &EvalArgs, suite: &Suite) -> PathBuf {
+    args.model
+        .clone()
+        .or_else(|| suite.model.clone())
+        .unwrap_or_else(|| PathBuf::from("models/trained/sim-box"))
+}
+
+/// The MPPI settings of an evaluation: the file (or the model's own `mppi.toml`, or the
+/// defaults), then the flags.
+fn mppi_settings(args: &EvalArgs, model: &Path) -> Result<MppiConfig> {
+    let file = args
+        .mppi_config
+        .clone()
+        .or_else(|| push_controller::model_mppi_settings(model));
+    let mut cfg: MppiConfig = push_controller::read_settings(file.as_deref(), "MPPI settings")?;
     if let Some(p) = &args.weights {
         cfg.weights = push_controller::read_settings(Some(p), "weights")?;
     }
@@ -604,9 +624,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     // The planner runs in worlds with obstacles.
     let planner_of = |i: usize| (!worlds[i].obstacles.is_empty()).then_some(planner_cfg);
     // The predictor, and the model's name (which `--realtime` asks the model server for).
+    let model = model_of(args, &suite);
     let (predictor, model_name) = if args.methods.iter().any(|m| m == "mppi") {
-        let (e, card) =
-            load(&args.model).with_context(|| format!("loading {}", args.model.display()))?;
+        let (e, card) = load(&model).with_context(|| format!("loading {}", model.display()))?;
         (Some(Predictor::new(&e, args.precision)), card.name)
     } else {
         (None, String::new())
@@ -623,7 +643,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     } else {
         None
     };
-    let base = mppi_settings(args)?;
+    let base = mppi_settings(args, &model)?;
     let krivic: KrivicConfig =
         push_controller::read_settings(args.krivic_config.as_deref(), "Krivic settings")?;
     let jobs: Vec<(String, usize, usize)> = args
@@ -839,7 +859,7 @@ fn realtime_runs(
     let stack = crate::eval_mesh::RealtimeStack {
         // `eval` is a `pushctl` command: the services are this binary's own subcommands.
         exe: std::env::current_exe().context("locating pushctl")?,
-        model: args.model.clone(),
+        model: model_of(args, suite),
         model_name: model_name.to_string(),
         mppi_config,
         planner_config: suite.planner.clone(),

@@ -73,9 +73,6 @@ pub struct EvalArgs {
     /// Deterministic-network baseline (a model trained with `--deterministic`), if present.
     #[arg(long, default_value = "models/trained/sim-box-deterministic")]
     pub deterministic: PathBuf,
-    /// World the data came from (for the floor and the analytical baseline).
-    #[arg(long)]
-    pub world: Option<PathBuf>,
     /// Precision of the network's products (bf16 also reports its gap to f32).
     #[arg(long, default_value = "f32")]
     pub precision: Precision,
@@ -129,7 +126,7 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
         }
     })?;
     progress.finish_and_clear();
-    let world = WorldConfig::default_world();
+    let world = WorldConfig::load_or_default(args.data.world.as_deref())?;
     let errors = open_loop_errors(
         &split.test,
         20,
@@ -270,6 +267,16 @@ struct EvalReport {
     gap_to_f32: Option<Vec<StepGap>>,
 }
 
+/// The shape of the object a model was trained on, from its card (`box` for cards written
+/// before objects were data).
+pub fn trained_on(card: &ModelCard) -> &str {
+    card.dataset
+        .get("object")
+        .and_then(|o| o.get("shape"))
+        .and_then(|s| s.as_str())
+        .unwrap_or("box")
+}
+
 /// `pushctl model eval`
 pub fn run_eval(args: &EvalArgs) -> Result<()> {
     let (ensemble, card) =
@@ -278,7 +285,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
     if split.test.is_empty() {
         bail!("the test split is empty");
     }
-    let world = WorldConfig::load_or_default(args.world.as_deref())?;
+    let world = WorldConfig::load_or_default(args.data.world.as_deref())?;
     let substeps = world.physics.substeps as usize;
     let predictor = Predictor::new(&ensemble, args.precision);
     let gap_to_f32 = (predictor.precision() != Precision::F32).then(|| {
@@ -349,9 +356,36 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
     );
     // The shipped baseline is found from any working directory, as the model itself is.
     let deterministic_dir = push_models::ensemble::resolve_model_dir(&args.deterministic);
-    let deterministic = if deterministic_dir.join("model.json").exists() {
+    let shape = world.object.shape.as_str();
+    let det = if deterministic_dir.join("model.json").exists() {
         let (det, det_card) = load(&deterministic_dir)
             .with_context(|| format!("loading {}", deterministic_dir.display()))?;
+        // A baseline learned on another object says nothing about this one.
+        if trained_on(&det_card) == shape {
+            Some((det, det_card))
+        } else {
+            eprintln!(
+                "the deterministic baseline {} was trained on a {}, this data is of a {shape}: left out",
+                args.deterministic.display(),
+                trained_on(&det_card)
+            );
+            None
+        }
+    } else {
+        eprintln!(
+            "no deterministic baseline at {} (train one with --deterministic --members 1)",
+            args.deterministic.display()
+        );
+        None
+    };
+    if trained_on(&card) != shape {
+        eprintln!(
+            "note: {} was trained on a {}, and this data is of a {shape}",
+            card.name,
+            trained_on(&card)
+        );
+    }
+    let deterministic = if let Some((det, det_card)) = det {
         let e = open_loop_errors(
             &split.test,
             args.horizon,
@@ -365,16 +399,13 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         baselines.insert("deterministic".to_string(), Steps { steps: e.clone() });
         Some(e)
     } else {
-        eprintln!(
-            "no deterministic baseline at {} (train one with --deterministic --members 1)",
-            args.deterministic.display()
-        );
         None
     };
     let report = EvalReport {
         model: card.name.clone(),
         horizon: args.horizon,
         world: args
+            .data
             .world
             .as_ref()
             .map_or("default".into(), |p| p.display().to_string()),

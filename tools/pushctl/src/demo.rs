@@ -150,6 +150,29 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     let recording = args.out.join("recording.mcap");
     let logs = args.out.join("logs");
     let precision = args.precision.to_string();
+    let mut mppi = ServiceSpec::new(
+        "mppi",
+        &[
+            "mppi",
+            "--goal",
+            &goal,
+            "--remote-model",
+            &model_name,
+            "--model",
+            &model,
+            "--seed",
+            &seed,
+            "--time-limit",
+            &args.time_limit.to_string(),
+            "--precision",
+            &precision,
+        ],
+    );
+    if let Some(w) = &args.world {
+        // The controller's geometry (the object's footprint, the contact terms) and limits
+        // come from the same world as the simulator's.
+        mppi = mppi.arg("--world-limits").arg(w.display().to_string());
+    }
     let mut services = vec![
         ServiceSpec::new("logger", &["log", "record", "--out"])
             .arg(recording.display().to_string()),
@@ -157,24 +180,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
             "model-server",
             &["model", "serve", &model, "--precision", &precision],
         ),
-        ServiceSpec::new(
-            "mppi",
-            &[
-                "mppi",
-                "--goal",
-                &goal,
-                "--remote-model",
-                &model_name,
-                "--model",
-                &model,
-                "--seed",
-                &seed,
-                "--time-limit",
-                &args.time_limit.to_string(),
-                "--precision",
-                &precision,
-            ],
-        ),
+        mppi,
         sim,
     ];
     if !world.obstacles.is_empty() {

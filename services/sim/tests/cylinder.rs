@@ -1,0 +1,213 @@
+//! The rolling cylinder of App. B.1 (world `cylinder`): the physics tests of the box, and what
+//! only a cylinder does: it rolls on when the robot stops and can roll off the bumper.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use push_models::world::{ObjectShape, WorldConfig};
+use push_models::{Pose2, UnicycleCommand};
+use push_sim::physics::{
+    coast, robot_pose_in_contact, rolling_deceleration, ContactStatus, SimEvent,
+};
+use push_sim::Simulator;
+
+fn cylinder() -> WorldConfig {
+    WorldConfig::load(std::path::Path::new("cylinder")).unwrap()
+}
+
+fn sim_with(world: WorldConfig, seed: u64, y_offset: f64, robot_theta: f64) -> Simulator {
+    let object = Pose2::new(0.0, 0.0, 0.0);
+    let robot = robot_pose_in_contact(&world, object, y_offset, robot_theta);
+    let mut sim = Simulator::new(world, seed);
+    sim.reset(seed, Some((robot, object)));
+    sim
+}
+
+/// ½ m (1 + k) u²: a rolling cylinder's kinetic energy, J.
+fn rolling_energy(world: &WorldConfig, speed: f64) -> f64 {
+    0.5 * world.object.mass * (1.0 + world.object.inertia_ratio) * speed * speed
+}
+
+#[test]
+fn a_centred_push_rolls_it_straight() {
+    let world = cylinder().nominal();
+    assert_eq!(world.object.shape, ObjectShape::Cylinder);
+    let mut sim = sim_with(world, 1, 0.0, 0.0);
+    assert_eq!(sim.snapshot().status, ContactStatus::OnBumper);
+    for step in 0..60 {
+        sim.step(UnicycleCommand::new(0.3, 0.0));
+        let s = sim.snapshot();
+        assert!(s.object.pose.y.abs() < 1e-6, "drift at step {step}");
+        assert!(s.object.pose.theta.abs() < 1e-9, "yaw at step {step}");
+        assert_eq!(s.status, ContactStatus::OnBumper, "step {step}");
+    }
+    let s = sim.snapshot();
+    assert!(s.object.pose.x > 1.5, "rolled {} m", s.object.pose.x);
+    assert!((sim.rolling_speed() - 0.3).abs() < 1e-6);
+}
+
+#[test]
+fn when_the_robot_stops_it_rolls_on_losing_energy_to_rolling_resistance() {
+    let world = cylinder().nominal();
+    let mut sim = sim_with(world.clone(), 2, 0.0, 0.0);
+    for _ in 0..30 {
+        sim.step(UnicycleCommand::new(0.3, 0.0));
+    }
+    let u0 = sim.rolling_speed();
+    let x0 = sim.snapshot().object.pose.x;
+    let decel = rolling_deceleration(sim.params().rolling_resistance, world.object.inertia_ratio);
+    let mut energy = rolling_energy(&world, u0);
+    let mut events = Vec::new();
+    for _ in 0..60 {
+        events.extend(sim.step(UnicycleCommand::STOP));
+        let e = rolling_energy(&world, sim.rolling_speed());
+        assert!(e <= energy + 1e-12, "energy rose from {energy} to {e}");
+        energy = e;
+    }
+    // It stopped where rolling resistance says (u²/2a; the robot's own braking distance of
+    // 0.045 m at 1 m/s² keeps pushing it at first), and left the bumper on the way.
+    assert_eq!(sim.rolling_speed(), 0.0);
+    let rolled = sim.snapshot().object.pose.x - x0;
+    let expected = u0 * u0 / (2.0 * decel);
+    assert!(
+        (rolled - expected).abs() < 0.02,
+        "rolled {rolled:.3} m after the stop, rolling resistance says {expected:.3}"
+    );
+    assert!(
+        rolled > 0.3,
+        "a box stops with the robot; the cylinder rolled {rolled} m"
+    );
+    assert!(events
+        .iter()
+        .any(|e| matches!(e, SimEvent::ContactLost { .. })));
+    assert_eq!(sim.snapshot().status, ContactStatus::Separated);
+    // At rest it stays at rest.
+    let rest = sim.snapshot().object.pose;
+    for _ in 0..10 {
+        sim.step(UnicycleCommand::STOP);
+    }
+    assert_eq!(sim.snapshot().object.pose, rest);
+}
+
+#[test]
+fn coasting_never_reverses() {
+    assert!((coast(0.3, 0.1, 1.0) - 0.2).abs() < 1e-12);
+    assert!((coast(-0.3, 0.1, 1.0) + 0.2).abs() < 1e-12);
+    assert_eq!(coast(0.05, 0.1, 1.0), 0.0);
+    assert_eq!(coast(-0.05, 0.1, 1.0), 0.0);
+}
+
+#[test]
+fn turning_against_it_rolls_it_off_the_bumper() {
+    // The robot turns while pushing: the cylinder keeps rolling along its own axis of motion,
+    // the bumper slides along it, and it leaves the bumper, where a box turns with the robot.
+    let turn = |world: WorldConfig| {
+        let mut sim = sim_with(world, 3, 0.0, 0.0);
+        let mut lost = None;
+        for step in 0..60 {
+            let events = sim.step(UnicycleCommand::new(0.3, 0.4));
+            if lost.is_none()
+                && events
+                    .iter()
+                    .any(|e| matches!(e, SimEvent::ContactLost { .. }))
+            {
+                lost = Some(step);
+            }
+        }
+        (lost, sim.snapshot().object.pose.theta)
+    };
+    let (cyl_lost, cyl_theta) = turn(cylinder().nominal());
+    let (box_lost, box_theta) = turn(WorldConfig::default_world().nominal());
+    assert!(
+        cyl_lost.is_some(),
+        "the cylinder stayed on a turning bumper"
+    );
+    assert!(
+        cyl_theta.abs() < box_theta.abs() / 2.0,
+        "the cylinder turned {cyl_theta:.2} rad, the box {box_theta:.2} (lost at {box_lost:?})"
+    );
+}
+
+#[test]
+fn an_off_centre_push_yaws_it_the_way_a_box_turns_but_barely() {
+    // Pushed at +y, the resisting line contact turns it clockwise (negative yaw), as a box. But
+    // turning it means sliding its line contact on the floor, which costs floor friction, while
+    // rolling costs only rolling resistance, and once it rolls with the bumper the push is only
+    // what rolling resistance takes: it turns far less than the box.
+    let push = |world: WorldConfig| {
+        let mut sim = sim_with(world, 4, 0.12, 0.0);
+        for _ in 0..15 {
+            sim.step(UnicycleCommand::new(0.3, 0.0));
+        }
+        sim.snapshot().object.pose
+    };
+    let cyl = push(cylinder().nominal());
+    let boxed = push(WorldConfig::default_world().nominal());
+    assert!(cyl.theta < 0.0 && boxed.theta < 0.0, "{cyl:?} {boxed:?}");
+    assert!(
+        cyl.theta.abs() < boxed.theta.abs() / 10.0,
+        "{cyl:?} {boxed:?}"
+    );
+    assert!(cyl.x > 0.3);
+}
+
+#[test]
+fn the_same_seed_gives_the_same_roll_and_seeds_change_the_rolling_resistance() {
+    let run = |seed: u64| {
+        let mut sim = sim_with(cylinder(), seed, 0.05, 0.1);
+        let mut out = Vec::new();
+        for i in 0..50 {
+            let cmd = if i < 25 {
+                UnicycleCommand::new(0.3, 0.05)
+            } else {
+                UnicycleCommand::STOP
+            };
+            sim.step(cmd);
+            out.push(sim.snapshot());
+        }
+        (out, sim.params().rolling_resistance)
+    };
+    let (a, ra) = run(7);
+    let (b, rb) = run(7);
+    assert_eq!(a, b);
+    assert_eq!(ra, rb);
+    let (c, rc) = run(8);
+    assert_ne!(ra, rc);
+    assert!((0.015..=0.03).contains(&ra) && (0.015..=0.03).contains(&rc));
+    assert_ne!(
+        a.last().map(|s| s.object.pose),
+        c.last().map(|s| s.object.pose)
+    );
+}
+
+#[test]
+fn the_box_draws_no_rolling_resistance_and_never_rolls() {
+    let mut sim = sim_with(WorldConfig::default_world(), 9, 0.0, 0.0);
+    assert_eq!(sim.params().rolling_resistance, 0.0);
+    for _ in 0..10 {
+        sim.step(UnicycleCommand::new(0.3, 0.0));
+    }
+    assert_eq!(sim.rolling_speed(), 0.0);
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+    /// Whatever it is sent, the cylinder stays finite and never rolls faster than the robot's
+    /// top speed (a push gives it at most the pusher's speed; rolling resistance only slows it).
+    #[test]
+    fn the_cylinder_stays_physical(
+        y in -0.2..0.2f64,
+        theta in -0.3..0.3f64,
+        commands in proptest::collection::vec((-1.0..1.0f64, -1.0..1.0f64), 1..80),
+    ) {
+        let world = cylinder();
+        let v_max = world.robot.limits.v_max;
+        let mut sim = sim_with(world, 5, y, theta);
+        for (v, w) in commands {
+            sim.step(UnicycleCommand::new(v, w));
+            let s = sim.snapshot();
+            let values = [s.object.pose.x, s.object.pose.y, s.object.pose.theta, s.object.vx, s.object.vy, s.object.omega];
+            proptest::prop_assert!(values.iter().all(|x| x.is_finite()), "{:?}", s);
+            proptest::prop_assert!(sim.rolling_speed().abs() <= v_max * 1.5 + 1e-9, "rolling at {}", sim.rolling_speed());
+        }
+    }
+}
