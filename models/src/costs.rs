@@ -138,6 +138,11 @@ pub struct CostWeights {
     /// Increase of the distance (per step) below which it is not counted as moving away, m: keeps
     /// the model's small predicted drift of a resting box from firing the penalty.
     pub overshoot_deadband: f64,
+    /// Extension for objects that roll ([`separation_cost`]): C_sep when the object runs ahead
+    /// of the bumper. 0 for a box, which stops when the robot does.
+    pub separation: f64,
+    /// How far ahead of Eq 3.16's contact distance the object may be before C_sep applies, m.
+    pub separation_margin: f64,
 }
 
 impl Default for CostWeights {
@@ -165,6 +170,8 @@ impl Default for CostWeights {
             corridor_margin: 0.1,
             overshoot_radius: 1.0,
             overshoot_deadband: 0.002,
+            separation: 0.0,
+            separation_margin: 0.03,
         }
     }
 }
@@ -202,7 +209,7 @@ impl std::fmt::Debug for CostTerm {
 
 /// The running terms of Eq 4.8 (Eq 4.16 in clutter), in the order they are summed and reported.
 /// A new term is one row here and one function below.
-pub const RUNNING_TERMS: [CostTerm; 12] = [
+pub const RUNNING_TERMS: [CostTerm; 13] = [
     CostTerm {
         name: "velocity",
         weight: |w| w.velocity_linear,
@@ -262,6 +269,11 @@ pub const RUNNING_TERMS: [CostTerm; 12] = [
         name: "corridor_exit",
         weight: |w| w.corridor_exit,
         cost: corridor_exit_cost,
+    },
+    CostTerm {
+        name: "separation",
+        weight: |w| w.separation,
+        cost: separation_cost,
     },
 ];
 
@@ -378,6 +390,25 @@ pub fn bumper_angle_cost(c: &CostContext, s: &StepState) -> f64 {
     let (w, g) = (c.weights, c.geometry);
     if wrap_angle(s.robot[2] - s.object[2]).abs() > g.bumper_half_angle_deg.to_radians() {
         w.bumper_angle
+    } else {
+        0.0
+    }
+}
+
+/// Extension for a rolling object: C_sep when the object's centre lies farther ahead of the
+/// robot's, along the robot's heading, than Eq 3.16's contact distance L_husky / 2 + W_box / 2
+/// plus the margin. A box stops with the robot; a cylinder rolls on when the robot slows, and a
+/// controller that does not see that in its rollouts lets it roll off.
+#[inline]
+pub fn separation_cost(c: &CostContext, s: &StepState) -> f64 {
+    let (w, g) = (c.weights, c.geometry);
+    if w.separation == 0.0 {
+        return 0.0;
+    }
+    let (sin, cos) = s.robot[2].sin_cos();
+    let ahead = (s.object[0] - s.robot[0]) * cos + (s.object[1] - s.robot[1]) * sin;
+    if ahead > g.robot_length / 2.0 + g.object_size[0] / 2.0 + w.separation_margin {
+        w.separation
     } else {
         0.0
     }
@@ -640,6 +671,38 @@ mod tests {
             0.0,
             "moving away but outside 1 m"
         );
+    }
+
+    #[test]
+    fn separation_applies_only_when_the_object_runs_ahead_and_is_weighted() {
+        let g = PushGeometry::default();
+        let mut w = CostWeights::default();
+        let goal = Goal::Open([5.0, 0.0]);
+        let at = |ahead: f64| StepState {
+            robot: [0.0, 0.0, 0.0],
+            object: [ahead, 0.1, 0.0],
+            ..StepState::default()
+        };
+        let c = CostContext {
+            weights: &w,
+            geometry: &g,
+            goal: &goal,
+        };
+        assert_eq!(separation_cost(&c, &at(1.0)), 0.0, "off by default");
+        w.separation = 20.0;
+        let c = CostContext {
+            weights: &w,
+            geometry: &g,
+            goal: &goal,
+        };
+        let touching = g.robot_length / 2.0 + g.object_size[0] / 2.0;
+        assert_eq!(separation_cost(&c, &at(touching)), 0.0);
+        assert_eq!(
+            separation_cost(&c, &at(touching + 0.02)),
+            0.0,
+            "within the margin"
+        );
+        assert_eq!(separation_cost(&c, &at(touching + 0.05)), 20.0);
     }
 
     #[test]

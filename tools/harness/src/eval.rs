@@ -1110,6 +1110,40 @@ mod tests {
     }
 
     #[test]
+    fn every_built_in_suites_starts_and_goals_are_free_and_its_model_loads() {
+        for (name, _) in BUILTIN {
+            let suite = load_suite(name).unwrap();
+            let model = suite
+                .model
+                .clone()
+                .unwrap_or_else(|| PathBuf::from("sim-box"));
+            assert!(load(&model).is_ok(), "{name}: model {}", model.display());
+            for (g, goal) in suite.goals.iter().enumerate() {
+                let world = WorldConfig::load_or_default(suite.world_of(g)).unwrap();
+                let sim = Simulator::new(world.clone(), 0);
+                // The goal leaves room for the box: its footprint there, at any heading,
+                // touches no obstacle.
+                for k in 0..8 {
+                    let theta = k as f64 * std::f64::consts::PI / 8.0;
+                    let at =
+                        crate::clutter::object_rect(&world, Pose2::new(goal[0], goal[1], theta));
+                    assert!(
+                        !world.obstacles.iter().any(|o| o.rect().overlaps(&at)),
+                        "{name}: the box at the goal {goal:?} (heading {theta:.2}) touches an obstacle"
+                    );
+                }
+                for run in 0..suite.runs {
+                    let (robot, object) =
+                        initial_poses(&world, &suite.initial, suite.seed + run as u64);
+                    if let Err(e) = sim.check_start(robot, object) {
+                        panic!("{name}: goal {goal:?} run {run}: {e}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn bad_suites_are_refused_with_the_reason() {
         let err = load_suite("no-such-suite").unwrap_err().to_string();
         assert!(
