@@ -492,7 +492,7 @@ impl Simulator {
 
     /// One substep of the cylinder on its side. Free, it rolls on along its x axis, slowed by
     /// rolling resistance ([`coast`]); sliding along its axis and yawing stop at once, as the
-    /// box's motion does (floor friction is 10-30 times the rolling resistance). When the bumper
+    /// box's motion does (floor friction is 8-23 times the rolling resistance). When the bumper
     /// catches up with it, the push relative to that free roll moves it quasi-statically on its
     /// rolling limit surface ([`LimitSurface::rolling`]): the contact sticks or slides on the
     /// bumper, and the cylinder's new rolling speed is what the push left it with.
