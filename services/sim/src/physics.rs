@@ -9,7 +9,7 @@ use push_models::geometry::{integrate_body_twist, OrientedRect, RayTarget};
 use push_models::kinematics::step_robot;
 use push_models::quasistatic::{
     limit_surface_c, mean_distance_over_line, pushed_object_twist, pushed_twist_on, ContactMode,
-    LimitSurface,
+    LimitSurface, ObjectTwist,
 };
 use push_models::world::{ObjectShape, WorldConfig};
 use push_models::{wrap_angle, ObjectState, Pose2, RobotState, UnicycleCommand};
@@ -469,7 +469,7 @@ impl Simulator {
     }
 
     /// Moves the box by a body twist about its centre of friction for `dt`.
-    fn move_object(&mut self, tw: push_models::quasistatic::ObjectTwist, dt: f64) {
+    fn move_object(&mut self, tw: ObjectTwist, dt: f64) {
         let cof = self.params.centre_of_friction;
         // Twist about the centre of friction -> velocity of the object's centre (body frame).
         let vx = tw.vx + tw.omega * cof.y;
@@ -505,7 +505,7 @@ impl Simulator {
             self.world.object.inertia_ratio,
         );
         let free = coast(self.rolling_speed, decel, dt);
-        let free_twist = push_models::quasistatic::ObjectTwist {
+        let free_twist = ObjectTwist {
             vx: free,
             vy: 0.0,
             omega: 0.0,

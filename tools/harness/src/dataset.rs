@@ -44,8 +44,15 @@ pub fn sha256_file(path: &Path) -> Result<String> {
     Ok(format!("{:x}", Sha256::digest(&bytes)))
 }
 
-/// Reads, filters and splits a dataset; prints what was dropped and why.
-pub fn load_split(opts: &DataOptions) -> Result<(Split, BTreeMap<String, serde_json::Value>)> {
+/// Reads, filters and splits a dataset; prints what was dropped and why. Returns the split, what
+/// the model card records of the dataset, and the dataset's world (`--world`).
+pub fn load_split(
+    opts: &DataOptions,
+) -> Result<(
+    Split,
+    BTreeMap<String, serde_json::Value>,
+    push_models::world::WorldConfig,
+)> {
     let raw = read_trajectories(&opts.data, 0.1, 0.25)
         .with_context(|| format!("reading {}", opts.data.display()))?;
     let world = push_models::world::WorldConfig::load_or_default(opts.world.as_deref())
@@ -111,5 +118,5 @@ pub fn load_split(opts: &DataOptions) -> Result<(Split, BTreeMap<String, serde_j
     info.insert("object".into(), serde_json::to_value(&world.object)?);
     info.insert("velocity_filter".into(), serde_json::to_value(velocity)?);
     info.insert("split".into(), serde_json::json!({"train": 0.7, "validation": 0.1, "test": 0.2, "seed": opts.split_seed, "by": "trajectory"}));
-    Ok((split, info))
+    Ok((split, info, world))
 }

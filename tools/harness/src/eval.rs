@@ -70,6 +70,13 @@ pub struct Suite {
 }
 
 impl Suite {
+    /// The model its MPPI runs use: the suite's, else the shipped box model.
+    pub fn model_dir(&self) -> PathBuf {
+        self.model
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("models/trained/sim-box"))
+    }
+
     /// The world of goal `i`.
     pub fn world_of(&self, i: usize) -> Option<&Path> {
         self.goal_worlds
@@ -571,10 +578,7 @@ fn aggregate(suite: &Suite, goal: [f64; 2], method: &str, runs: &[&RunRecord]) -
 
 /// The model an evaluation's MPPI runs use: `--model`, else the suite's, else `sim-box`.
 pub fn model_of(args: &EvalArgs, suite: &Suite) -> PathBuf {
-    args.model
-        .clone()
-        .or_else(|| suite.model.clone())
-        .unwrap_or_else(|| PathBuf::from("models/trained/sim-box"))
+    args.model.clone().unwrap_or_else(|| suite.model_dir())
 }
 
 /// The MPPI settings of an evaluation: the file (or the model's own `mppi.toml`, or the
@@ -1113,10 +1117,7 @@ mod tests {
     fn every_built_in_suites_starts_and_goals_are_free_and_its_model_loads() {
         for (name, _) in BUILTIN {
             let suite = load_suite(name).unwrap();
-            let model = suite
-                .model
-                .clone()
-                .unwrap_or_else(|| PathBuf::from("sim-box"));
+            let model = suite.model_dir();
             assert!(load(&model).is_ok(), "{name}: model {}", model.display());
             for (g, goal) in suite.goals.iter().enumerate() {
                 let world = WorldConfig::load_or_default(suite.world_of(g)).unwrap();

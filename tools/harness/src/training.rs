@@ -11,7 +11,6 @@ use push_models::evaluation::{
     ensemble_predictor, open_loop_errors, open_loop_gap, StepError, StepGap,
 };
 use push_models::inference::{Precision, Predictor};
-use push_models::world::WorldConfig;
 use push_sim::open_loop::{analytical_predictor, floor_spread};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -93,7 +92,7 @@ fn count_transitions(t: &[Trajectory]) -> usize {
 
 /// `pushctl train`
 pub fn run_train(args: &TrainArgs) -> Result<()> {
-    let (split, mut dataset) = load_split(&args.data)?;
+    let (split, mut dataset, world) = load_split(&args.data)?;
     let (x, y) = transitions(&split.train);
     let (xv, yv) = transitions(&split.validation);
     eprintln!(
@@ -126,7 +125,6 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
         }
     })?;
     progress.finish_and_clear();
-    let world = WorldConfig::load_or_default(args.data.world.as_deref())?;
     let errors = open_loop_errors(
         &split.test,
         20,
@@ -281,11 +279,10 @@ pub fn trained_on(card: &ModelCard) -> &str {
 pub fn run_eval(args: &EvalArgs) -> Result<()> {
     let (ensemble, card) =
         load(&args.dir).with_context(|| format!("loading model {}", args.dir.display()))?;
-    let (split, _) = load_split(&args.data)?;
+    let (split, _, world) = load_split(&args.data)?;
     if split.test.is_empty() {
         bail!("the test split is empty");
     }
-    let world = WorldConfig::load_or_default(args.data.world.as_deref())?;
     let substeps = world.physics.substeps as usize;
     let predictor = Predictor::new(&ensemble, args.precision);
     let gap_to_f32 = (predictor.precision() != Precision::F32).then(|| {
