@@ -70,6 +70,32 @@ pub struct MppiConfig {
     /// below `corridor_v_max`), so the box is not carried past a corner
     /// ([`corridor_turn_speed_limit`]). 0: no turn limit.
     pub corridor_turn_rate: f64,
+    /// Extension for objects that roll on by themselves: the deceleration, m/s², the object keeps
+    /// up with when the robot slows (its slowest rolling deceleration, μ_roll,min g / (1 + k) for
+    /// a cylinder). The top forward speed sampled is then √(2 a s), s the distance still to go
+    /// along the object's rolling direction to the point nearest the goal
+    /// ([`approach_speed_limit`]), so that the robot can bring the object to rest there in
+    /// contact; faster, it rolls off the bumper when the robot slows, or the robot pushes it past
+    /// the goal rather than let it go. 0: off (a box stops when the robot does).
+    pub approach_deceleration: f64,
+}
+
+/// The top speed from which an object that rolls on by itself, slowing at `deceleration` (m/s²),
+/// comes to rest within `distance` (m) with the robot slowing behind it: √(2 a s), 0 at or past
+/// the point, infinite with no deceleration given (off). (Extension.)
+pub fn approach_speed_limit(distance: f64, deceleration: f64) -> f64 {
+    if deceleration <= 0.0 {
+        return f64::INFINITY;
+    }
+    (2.0 * deceleration * distance.max(0.0)).sqrt()
+}
+
+/// How far an object at `pose` that rolls along its x axis (pushed from behind its −x face, as
+/// every start puts the robot) still goes before it is nearest `goal`: the goal's offset along
+/// that axis, m (negative once past).
+pub fn distance_to_go_along_heading(pose: &push_models::Pose2, goal: [f64; 2]) -> f64 {
+    let (s, c) = pose.theta.sin_cos();
+    (goal[0] - pose.x) * c + (goal[1] - pose.y) * s
 }
 
 /// The top speed at which a box pushed at `turn_rate` (rad/s) turns by `turning` (rad) within
@@ -109,6 +135,7 @@ impl Default for MppiConfig {
             corridor_radius_narrow_open: [0.8, 1.0],
             corridor_speed_window: [1.0, 1.5],
             corridor_turn_rate: 0.3,
+            approach_deceleration: 0.0,
         }
     }
 }
@@ -154,6 +181,12 @@ impl MppiConfig {
             return Err(format!(
                 "corridor_turn_rate ({}) must be finite and >= 0",
                 self.corridor_turn_rate
+            ));
+        }
+        if !(self.approach_deceleration.is_finite() && self.approach_deceleration >= 0.0) {
+            return Err(format!(
+                "approach_deceleration ({} m/s²) must be finite and >= 0",
+                self.approach_deceleration
             ));
         }
         if !self
@@ -264,9 +297,32 @@ impl Mppi {
         &self.config
     }
 
-    /// The limits samples are clamped to when the box is at `object`: the robot's, slower while a
-    /// corridor is set, the slowest where the corridor is narrow near the box or turns ahead of it.
-    pub fn sampling_limits(&self, object: &ObjectState) -> RobotLimits {
+    /// The limits samples are clamped to when the robot at `robot` pushes the box at `object`
+    /// towards `goal`: the robot's, slower while a corridor is set, the slowest where the corridor
+    /// is narrow near the box or turns ahead of it. For an object that rolls
+    /// (`approach_deceleration` > 0), no faster than it can be brought to rest nearest the goal
+    /// ([`approach_speed_limit`]), and no slower than the robot's speed less what the object
+    /// loses by itself in a period, so that it does not roll off ahead.
+    pub fn sampling_limits(
+        &self,
+        robot: &RobotState,
+        object: &ObjectState,
+        goal: [f64; 2],
+    ) -> RobotLimits {
+        let mut limits = self.corridor_limits(object);
+        let a = self.config.approach_deceleration;
+        if a > 0.0 {
+            let approach =
+                approach_speed_limit(distance_to_go_along_heading(&object.pose, goal), a);
+            limits.v_max = limits.v_max.min(approach).max(limits.v_min);
+            let keep_up = robot.v - a * self.config.dt;
+            limits.v_min = limits.v_min.max(keep_up.min(limits.v_max));
+        }
+        limits
+    }
+
+    /// The robot's limits, slower in a narrow or turning corridor near the box at `object`.
+    fn corridor_limits(&self, object: &ObjectState) -> RobotLimits {
         let Some(f) = self.corridor.as_deref() else {
             return self.limits;
         };
@@ -309,13 +365,13 @@ impl Mppi {
     }
 
     /// Draws the K × T perturbed, clamped control sequences (Eq 4.4) for a cycle that starts with
-    /// the box at `object` and returns them (K × T × 2, [v, ω]); the clamped noise and the limits
+    /// the robot at `robot` and the box at `object` on its way to `goal` and returns them (K × T × 2, [v, ω]); the clamped noise and the limits
     /// are kept for [`update`](Self::update). The cycle's noise is fixed by the state of the
     /// controller's generator as the draw begins ([`noise`](Self::noise)), so a model server given
     /// that state draws the same controls.
-    pub fn sample(&mut self, object: &ObjectState) -> &[f32] {
+    pub fn sample(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) -> &[f32] {
         let k = self.samples;
-        self.cycle_limits = self.sampling_limits(object);
+        self.cycle_limits = self.sampling_limits(robot, object, goal);
         self.cycle_noise = NoiseSpec {
             std: [
                 self.config.sigma[0].max(0.0).sqrt(),
@@ -527,7 +583,7 @@ pub fn plan_in_process(
     substeps: usize,
 ) -> (CycleReport, RolloutOutput) {
     let spec = mppi.spec(substeps);
-    let controls = mppi.sample(object).to_vec();
+    let controls = mppi.sample(robot, object, goal).to_vec();
     let out = push_models::rollout::rollout(predictor, robot, object, &controls, &spec);
     let report = mppi.update(object, &out, goal);
     (report, out)
@@ -599,7 +655,10 @@ mod tests {
             pose: Pose2::new(x, y, theta),
             ..ObjectState::default()
         };
-        let v_max = |mppi: &Mppi, o: ObjectState| mppi.sampling_limits(&o).v_max;
+        let v_max = |mppi: &Mppi, o: ObjectState| {
+            mppi.sampling_limits(&RobotState::default(), &o, [6.0, 0.0])
+                .v_max
+        };
         assert!(
             (v_max(&mppi, at(0.5, 0.0, 0.0)) - 0.5).abs() < 1e-9,
             "straight and roomy: the open speed"
@@ -617,6 +676,71 @@ mod tests {
         );
         // The sampled speeds keep to the limit.
         assert!(fastest_sample(&mut mppi, 2.5) <= corner + 1e-6);
+    }
+
+    #[test]
+    fn the_approach_limit_is_the_speed_an_object_that_rolls_can_stop_from() {
+        assert_eq!(approach_speed_limit(2.0, 0.0), f64::INFINITY, "off");
+        assert!((approach_speed_limit(0.5, 0.09) - 0.3).abs() < 1e-12);
+        assert_eq!(approach_speed_limit(-0.2, 0.09), 0.0, "past the point");
+        // Along the heading: a goal 1 m ahead and 1 m to the side is 1 m to go; behind, negative.
+        let p = Pose2::new(1.0, 1.0, std::f64::consts::FRAC_PI_2);
+        assert!((distance_to_go_along_heading(&p, [0.0, 2.0]) - 1.0).abs() < 1e-12);
+        assert!((distance_to_go_along_heading(&p, [1.0, 0.5]) + 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn samples_slow_down_so_that_an_object_that_rolls_stops_at_the_goal() {
+        let at = |x: f64| ObjectState {
+            pose: Pose2::new(x, 0.0, 0.0),
+            ..ObjectState::default()
+        };
+        let moving = |v: f64| RobotState {
+            v,
+            ..RobotState::default()
+        };
+        let goal = [3.0, 0.5];
+        let rolling = MppiConfig {
+            samples: 64,
+            approach_deceleration: 0.08,
+            ..MppiConfig::default()
+        };
+        let mut mppi = Mppi::new(rolling, RobotLimits::default(), PushGeometry::default());
+        let rest = RobotState::default();
+        // Far from the goal: the robot's limit; 0.4 m to go: √(2 · 0.08 · 0.4) = 0.253 m/s.
+        let far = mppi.sampling_limits(&rest, &at(0.0), goal);
+        assert_eq!((far.v_min, far.v_max), (0.0, 0.5));
+        let near = mppi.sampling_limits(&rest, &at(2.6), goal).v_max;
+        assert!((near - 0.064f64.sqrt()).abs() < 1e-12, "{near}");
+        // Past the point nearest the goal: stand still.
+        assert_eq!(mppi.sampling_limits(&rest, &at(3.1), goal).v_max, 0.0);
+        // At speed the robot slows no faster than the object does by itself (0.008 m/s a period),
+        // and never above the approach limit.
+        let cruising = mppi.sampling_limits(&moving(0.4), &at(0.0), goal);
+        assert!((cruising.v_min - 0.392).abs() < 1e-12, "{cruising:?}");
+        let late = mppi.sampling_limits(&moving(0.4), &at(2.6), goal);
+        assert_eq!(late.v_min, late.v_max);
+        let samples: Vec<f64> = mppi
+            .sample(&moving(0.25), &at(2.6), goal)
+            .chunks(2)
+            .map(|u| u[0] as f64)
+            .collect();
+        assert!(samples
+            .iter()
+            .all(|v| *v <= near + 1e-6 && *v >= 0.242 - 1e-6));
+        assert_eq!(mppi.cycle_limits().v_max, near, "what the update clamps to");
+        // A box (off): the robot's limit wherever it is and however fast it goes.
+        let mut boxed = Mppi::new(
+            MppiConfig::default(),
+            RobotLimits::default(),
+            PushGeometry::default(),
+        );
+        assert_eq!(
+            boxed.sampling_limits(&moving(0.4), &at(3.1), goal),
+            RobotLimits::default()
+        );
+        boxed.sample(&moving(0.4), &at(3.1), goal);
+        assert_eq!(boxed.cycle_limits(), RobotLimits::default());
     }
 
     /// A straight corridor along y = 0 from x = 0 to x = 6 whose circles have radius 2 m up to
@@ -640,7 +764,7 @@ mod tests {
             pose: Pose2::new(x, 0.0, 0.0),
             ..ObjectState::default()
         };
-        mppi.sample(&object)
+        mppi.sample(&RobotState::default(), &object, [6.0, 0.0])
             .chunks(2)
             .map(|u| u[0] as f64)
             .fold(f64::NEG_INFINITY, f64::max)

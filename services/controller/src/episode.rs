@@ -43,8 +43,15 @@ pub enum EpisodeEnd {
 impl EpisodeRules {
     /// The default rules with the episode time limit `time_limit` (s), checked.
     pub fn with_time_limit(time_limit: f64) -> Result<Self, String> {
+        Self::with_limits(time_limit, EpisodeRules::default().stall_radius)
+    }
+
+    /// The default rules with the time limit `time_limit` (s) and the stall radius
+    /// `stall_radius` (m), checked.
+    pub fn with_limits(time_limit: f64, stall_radius: f64) -> Result<Self, String> {
         let rules = EpisodeRules {
             time_limit,
+            stall_radius,
             ..EpisodeRules::default()
         };
         rules.validate().map(|()| rules)

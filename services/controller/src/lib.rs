@@ -59,6 +59,11 @@ pub struct MppiArgs {
     /// 30 s in open space; Table 5.3's suite uses 90 s).
     #[arg(long, default_value_t = episode::EpisodeRules::default().time_limit)]
     pub time_limit: f64,
+    /// Episode stall radius, m: within it an object that has not come closer for a second ends
+    /// the episode ("stalled", judged by its distance). App. B.1's suite uses 1 m: a cylinder
+    /// at rest on its rolling line can only be pushed farther along it.
+    #[arg(long, default_value_t = episode::EpisodeRules::default().stall_radius)]
+    pub stall_radius: f64,
     /// Precision of the network's products: bf16 (the hidden layers on AMX tiles, or with
     /// AVX512-BF16 dot products, where the CPU has them; f32 on other CPUs) or f32.
     #[arg(long, default_value = "bf16")]
@@ -143,8 +148,8 @@ pub async fn run_service(
         }
         Err(e) => return Err(e).with_context(|| format!("loading {}", args.model.display())),
     };
-    let rules = episode::EpisodeRules::with_time_limit(args.time_limit)
-        .map_err(|e| anyhow::anyhow!("episode rules (--time-limit): {e}"))?;
+    let rules = episode::EpisodeRules::with_limits(args.time_limit, args.stall_radius)
+        .map_err(|e| anyhow::anyhow!("episode rules (--time-limit, --stall-radius): {e}"))?;
     let deadline = deadline::DeadlineConfig {
         adaptive: !args.fixed_samples,
         budget_share: args.cycle_budget,
@@ -193,6 +198,9 @@ pub struct BaselineArgs {
     /// Episode time limit, s (as the MPPI service's).
     #[arg(long, default_value_t = episode::EpisodeRules::default().time_limit)]
     pub time_limit: f64,
+    /// Episode stall radius, m (as the MPPI service's).
+    #[arg(long, default_value_t = episode::EpisodeRules::default().stall_radius)]
+    pub stall_radius: f64,
 }
 
 /// Runs a baseline controller in the controller's place until Ctrl-C or SIGTERM.
@@ -202,8 +210,8 @@ pub async fn run_baseline_service(
     world: &push_models::world::WorldConfig,
 ) -> anyhow::Result<()> {
     use anyhow::Context;
-    let rules = episode::EpisodeRules::with_time_limit(args.time_limit)
-        .map_err(|e| anyhow::anyhow!("episode rules (--time-limit): {e}"))?;
+    let rules = episode::EpisodeRules::with_limits(args.time_limit, args.stall_radius)
+        .map_err(|e| anyhow::anyhow!("episode rules (--time-limit, --stall-radius): {e}"))?;
     let cfg = baseline_service::BaselineConfig {
         rules,
         goal: args.goal,

@@ -485,7 +485,7 @@ impl ControlLoop {
         };
         self.scoring.track(self.corridor_fingerprint, goal);
         self.mppi.set_samples(self.budget.samples());
-        self.mppi.sample(&object);
+        self.mppi.sample(&robot, &object, goal);
         CycleStep::Rollout(RolloutJob {
             robot,
             object,

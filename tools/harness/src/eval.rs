@@ -67,9 +67,24 @@ pub struct Suite {
     /// (`sim-box` when absent). `--model` overrides it.
     #[serde(default)]
     pub model: Option<PathBuf>,
+    /// Radius within which an object that stops coming closer ends the run as "stalled", m
+    /// (0.15 when absent: a box can still be pushed closer, so the run goes on until it is
+    /// within it or the time is up).
+    #[serde(default = "default_stall_radius")]
+    pub stall_radius: f64,
+}
+
+fn default_stall_radius() -> f64 {
+    EpisodeRules::default().stall_radius
 }
 
 impl Suite {
+    /// The episode rules of its runs: its time limit and stall radius.
+    pub fn rules(&self) -> Result<EpisodeRules> {
+        EpisodeRules::with_limits(self.time_limit, self.stall_radius)
+            .map_err(|e| anyhow::anyhow!("suite {}: {e}", self.name))
+    }
+
     /// The model its MPPI runs use: the suite's, else the shipped box model.
     pub fn model_dir(&self) -> PathBuf {
         self.model
@@ -334,6 +349,7 @@ pub fn load_suite(name: &str) -> Result<Suite> {
     if suite.goals.is_empty() || suite.thresholds.is_empty() || suite.runs == 0 {
         bail!("suite {name}: needs goals, thresholds and runs > 0");
     }
+    suite.rules()?;
     if !suite.goal_worlds.is_empty() && suite.goal_worlds.len() != suite.goals.len() {
         bail!(
             "suite {name}: {} goal_worlds for {} goals",
@@ -379,6 +395,7 @@ pub fn run_episode(
     let mut collision = false;
     let rules = EpisodeRules {
         time_limit: suite.time_limit,
+        stall_radius: suite.stall_radius,
         ..EpisodeRules::default()
     };
     let mut tracker = EpisodeTracker::new(rules);
@@ -1111,6 +1128,13 @@ mod tests {
         assert_eq!(t53.goals, vec![[7.5, 3.5], [5.5, 0.0]]);
         assert_eq!(t53.world_of(1), Some(Path::new("obstacles-2")));
         assert_eq!(t53.time_limit, 90.0);
+        // The box suites end a run only near the goal; App. B.1's cylinder wherever it comes to
+        // rest within the headline threshold.
+        for name in ["table-5.2", "table-5.3", "appendix-b2", "clutter"] {
+            assert_eq!(load_suite(name).unwrap().stall_radius, 0.15, "{name}");
+        }
+        let b1 = load_suite("appendix-b1").unwrap();
+        assert_eq!(b1.stall_radius, b1.thresholds[0]);
     }
 
     #[test]
@@ -1145,6 +1169,33 @@ mod tests {
     }
 
     #[test]
+    fn a_suites_mppi_settings_keep_up_with_its_object() {
+        use push_models::world::ObjectShape;
+        for (name, _) in BUILTIN {
+            let suite = load_suite(name).unwrap();
+            let file = push_controller::model_mppi_settings(&suite.model_dir());
+            let cfg: MppiConfig =
+                push_controller::read_settings(file.as_deref(), "MPPI settings").unwrap();
+            for g in 0..suite.goals.len() {
+                let world = WorldConfig::load_or_default(suite.world_of(g)).unwrap();
+                match world.object.shape {
+                    // A box stops with the robot: no approach limit.
+                    ObjectShape::Box => assert_eq!(cfg.approach_deceleration, 0.0, "{name}"),
+                    // The robot may not slow faster than the slowest-rolling cylinder does.
+                    ObjectShape::Cylinder => {
+                        let slowest = push_sim::physics::rolling_deceleration(
+                            world.variability.rolling_resistance[0],
+                            world.object.inertia_ratio,
+                        );
+                        let a = cfg.approach_deceleration;
+                        assert!(a > 0.0 && a <= slowest, "{name}: {a} against {slowest}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn bad_suites_are_refused_with_the_reason() {
         let err = load_suite("no-such-suite").unwrap_err().to_string();
         assert!(
@@ -1161,6 +1212,13 @@ mod tests {
         std::fs::write(&path, text).unwrap();
         let err = load_suite(path.to_str().unwrap()).unwrap_err().to_string();
         assert!(err.contains("2 goal_worlds for 1 goals"), "{err}");
+        let text = format!(
+            "stall_radius = -1.0\n{}",
+            include_str!("../suites/smoke.toml")
+        );
+        std::fs::write(&path, text).unwrap();
+        let err = load_suite(path.to_str().unwrap()).unwrap_err().to_string();
+        assert!(err.contains("stall_radius"), "{err}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 

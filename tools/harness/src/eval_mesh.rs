@@ -16,7 +16,6 @@ use crate::cycles::CycleLog;
 use crate::eval::{finish, initial_poses, RunRecord, Suite};
 use crate::stack::{ServiceSpec, Stack};
 use anyhow::{bail, Context, Result};
-use push_controller::episode::EpisodeRules;
 use push_controller::service::ServiceConfig;
 use push_controller::MppiConfig;
 use push_models::inference::{Precision, Predictor};
@@ -76,10 +75,7 @@ pub async fn run_episode_mesh(
     let mppi_node = Node::start(&join, "mppi").await?;
     let cfg = ServiceConfig {
         mppi: MppiConfig { seed, ..mppi },
-        rules: EpisodeRules {
-            time_limit: suite.time_limit,
-            ..EpisodeRules::default()
-        },
+        rules: suite.rules()?,
         remote_model: None,
         goal: None,
         // In lockstep the simulator waits for the controller, so a state's wall-clock age says
@@ -243,6 +239,8 @@ fn realtime_services(
                     &seed,
                     "--time-limit",
                     &suite.time_limit.to_string(),
+                    "--stall-radius",
+                    &suite.stall_radius.to_string(),
                 ],
             )
             .arg("--config")

@@ -238,7 +238,7 @@ async fn remote_cycle(
 ) -> Result<(usize, usize)> {
     use prost::Message;
     let (robot, object, _) = rollout_request(1, 1);
-    let controls = mppi.sample(&object).to_vec();
+    let controls = mppi.sample(&robot, &object, goal).to_vec();
     let timeout = Duration::from_secs(5);
     if mode == "remote" {
         let req = scored_rollout_request(
@@ -306,7 +306,7 @@ fn cycle_split(
         p50_p99(times).0
     };
     let sampling_ms = time(&mut || {
-        std::hint::black_box(mppi.sample(&object));
+        std::hint::black_box(mppi.sample(&robot, &object, goal));
     });
     let controls = mppi.sampled().to_vec();
     let out = push_models::rollout::rollout(predictor, &robot, &object, &controls, &spec);

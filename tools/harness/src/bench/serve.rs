@@ -121,12 +121,13 @@ impl Controller {
     /// One cycle: sample, query, update. `Ok(batch size)` or the failure.
     async fn cycle(&mut self, key: &str, substeps: usize) -> Result<u32> {
         let (robot, object, _) = super::rollout_request(1, 1);
-        self.mppi.sample(&object);
+        let goal = [3.0, 0.0];
+        self.mppi.sample(&robot, &object, goal);
         let mut req = scored_rollout_request(
             &self.mppi,
             &robot,
             &object,
-            [3.0, 0.0],
+            goal,
             substeps,
             "",
             msg::Header::default(),
