@@ -104,6 +104,11 @@ pub struct CostWeights {
     pub contact: f64,
     /// C7: robot–object angle beyond the bumper.
     pub bumper_angle: f64,
+    /// C7 in clutter. There C4's pull towards the corridor (`angle_to_goal_corridor`) outweighs
+    /// C7 in the sharp turns a corridor can start with, and the robot turned in place past the
+    /// bumper's edge and lost the box (`dead-end`, seeds 3, 12 and 16 at C7 = 20; reached or
+    /// stalled at the goal at 100).
+    pub bumper_angle_corridor: f64,
     /// C8: terminal distance.
     pub terminal: f64,
     /// Extension (not in the thesis): ‖p_o,t − p_g‖ per step. With only the terminal distance
@@ -158,6 +163,7 @@ impl Default for CostWeights {
             overshoot: 5.0,
             contact: 20.0,
             bumper_angle: 20.0,
+            bumper_angle_corridor: 100.0,
             terminal: 20.0,
             distance: 1.0,
             alignment: 0.0,
@@ -384,14 +390,17 @@ pub fn contact_cost(c: &CostContext, s: &StepState) -> f64 {
     }
 }
 
-/// Eq 4.14: C7 when |θ_r − θ_o| exceeds the bumper's half angle.
+/// Eq 4.14: C7 when |θ_r − θ_o| exceeds the bumper's half angle (in clutter its own weight).
 #[inline]
 pub fn bumper_angle_cost(c: &CostContext, s: &StepState) -> f64 {
     let (w, g) = (c.weights, c.geometry);
-    if wrap_angle(s.robot[2] - s.object[2]).abs() > g.bumper_half_angle_deg.to_radians() {
-        w.bumper_angle
+    if wrap_angle(s.robot[2] - s.object[2]).abs() <= g.bumper_half_angle_deg.to_radians() {
+        return 0.0;
+    }
+    if matches!(c.goal, Goal::Corridor(..)) {
+        w.bumper_angle_corridor
     } else {
-        0.0
+        w.bumper_angle
     }
 }
 
@@ -818,6 +827,15 @@ mod tests {
         // The box centre inside, its corner outside the 1 m circles: the check fires.
         let edge = state([2.0, 0.8, 0.0], [1.99, 0.8, 0.0]);
         assert_eq!(corridor_exit_cost(&w, &edge, &goal), w.corridor_exit);
+        // C7 in a corridor has its own weight: 40° between robot and box.
+        let mut askew = on;
+        askew.robot[2] = 0.7;
+        assert_eq!(
+            super::bumper_angle_cost(&ctx(&w, &goal), &askew),
+            w.bumper_angle_corridor
+        );
+        assert_eq!(bumper_angle_cost(&w, &askew), w.bumper_angle, "open space");
+        assert!(w.bumper_angle_corridor > w.bumper_angle);
         // Distances run along the corridor: 4 m still to go from x = 2.
         assert!((goal.distance([2.0, 0.0, 0.0]) - 4.0).abs() < 0.06);
         assert!(
