@@ -994,6 +994,7 @@ fn plot_goal(
             title: &title,
             robot: first.map_or(&[][..], |r| &r.robot_path[..]),
             object: first.map_or(&[][..], |r| &r.object_path[..]),
+            object_name: world.object.shape.as_str(),
             goal,
             box_half: [world.object.half_x(), world.object.half_y()],
             outline_every: 10,

@@ -165,6 +165,8 @@ pub struct TrajectoryPlot<'a> {
     pub robot: &'a [push_models::Pose2],
     /// Box poses.
     pub object: &'a [push_models::Pose2],
+    /// What the legend calls the pushed object ("box", "cylinder").
+    pub object_name: &'a str,
     /// Goal.
     pub goal: [f64; 2],
     /// Box half extents (x, y).
@@ -302,7 +304,8 @@ fn draw_trajectory<DB: DrawingBackend>(
             .draw_series(LineSeries::new(c, GREY.stroke_width(1)))
             .map_err(e)?;
         if i == 0 {
-            a.label("box outline").legend(line(GREY, 1));
+            a.label(format!("{} outline", p.object_name))
+                .legend(line(GREY, 1));
         }
     }
     let (other_robot, other_box) = (RGBColor(150, 180, 235), RGBColor(235, 140, 140));
@@ -325,7 +328,8 @@ fn draw_trajectory<DB: DrawingBackend>(
             ))
             .map_err(e)?;
         if i == 0 {
-            a.label("box, other runs").legend(line(other_box, 1));
+            a.label(format!("{}, other runs", p.object_name))
+                .legend(line(other_box, 1));
         }
     }
     chart
@@ -342,7 +346,7 @@ fn draw_trajectory<DB: DrawingBackend>(
             RED.stroke_width(3),
         ))
         .map_err(e)?
-        .label("box path")
+        .label(format!("{} path", p.object_name))
         .legend(line(RED, 3));
     chart
         .draw_series(std::iter::once(Circle::new(
@@ -419,6 +423,7 @@ mod tests {
                 title: "box to (3, 0)",
                 robot: &poses,
                 object: &poses,
+                object_name: "box",
                 goal: [3.0, 0.0],
                 box_half: [0.16, 0.24],
                 outline_every: 10,
@@ -435,6 +440,27 @@ mod tests {
         for text in ["box to (3, 0)", "x [m]", "y [m]", "box path", "goal"] {
             assert!(svg.contains(text), "{text}");
         }
+        // The legend names the object the world pushes.
+        let rolled = dir.join("cylinder.png");
+        trajectory_plot(
+            &rolled,
+            &TrajectoryPlot {
+                title: "cylinder to (3, 0)",
+                robot: &poses,
+                object: &poses,
+                object_name: "cylinder",
+                goal: [3.0, 0.0],
+                box_half: [0.15, 0.225],
+                outline_every: 10,
+                obstacles: &[],
+                corridor: &[],
+                extra_objects: &[],
+                extra_robots: &[],
+            },
+        )
+        .unwrap();
+        let svg = std::fs::read_to_string(rolled.with_extension("svg")).unwrap();
+        assert!(svg.contains("cylinder path") && !svg.contains("box path"));
         if std::env::var_os("PUSH_KEEP_PLOTS").is_none() {
             let _ = std::fs::remove_dir_all(&dir);
         }

@@ -336,8 +336,14 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     )?;
     let obstacles = push_harness::clutter::obstacle_rects(&world);
     let title = format!(
-        "Demo: box to ({}, {}) in the {} world, {}: {:.3} m from the goal after {:.1} s",
-        args.goal[0], args.goal[1], result.world, result.verdict, accuracy, elapsed
+        "Demo: {} to ({}, {}) in the {} world, {}: {:.3} m from the goal after {:.1} s",
+        world.object.shape.as_str(),
+        args.goal[0],
+        args.goal[1],
+        result.world,
+        result.verdict,
+        accuracy,
+        elapsed
     );
     trajectory_plot(
         &args.out.join("trajectory.png"),
@@ -345,6 +351,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
             title: &title,
             robot: &robot_path,
             object: &object_path,
+            object_name: world.object.shape.as_str(),
             goal: args.goal,
             box_half: [world.object.half_x(), world.object.half_y()],
             outline_every: 10,
