@@ -365,8 +365,9 @@ impl Mppi {
     }
 
     /// Draws the K × T perturbed, clamped control sequences (Eq 4.4) for a cycle that starts with
-    /// the robot at `robot` and the box at `object` on its way to `goal` and returns them (K × T × 2, [v, ω]); the clamped noise and the limits
-    /// are kept for [`update`](Self::update). The cycle's noise is fixed by the state of the
+    /// the robot at `robot` and the box at `object` on its way to `goal` and returns them
+    /// (K × T × 2, [v, ω]); the clamped noise and the limits are kept for
+    /// [`update`](Self::update). The cycle's noise is fixed by the state of the
     /// controller's generator as the draw begins ([`noise`](Self::noise)), so a model server given
     /// that state draws the same controls.
     pub fn sample(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) -> &[f32] {
