@@ -79,10 +79,14 @@ fn default_stall_radius() -> f64 {
 }
 
 impl Suite {
-    /// The episode rules of its runs: its time limit and stall radius.
-    pub fn rules(&self) -> Result<EpisodeRules> {
-        EpisodeRules::with_limits(self.time_limit, self.stall_radius)
-            .map_err(|e| anyhow::anyhow!("suite {}: {e}", self.name))
+    /// The episode rules of its runs: its time limit and stall radius ([`load_suite`] checks
+    /// them).
+    pub fn rules(&self) -> EpisodeRules {
+        EpisodeRules {
+            time_limit: self.time_limit,
+            stall_radius: self.stall_radius,
+            ..EpisodeRules::default()
+        }
     }
 
     /// The model its MPPI runs use: the suite's, else the shipped box model.
@@ -349,7 +353,10 @@ pub fn load_suite(name: &str) -> Result<Suite> {
     if suite.goals.is_empty() || suite.thresholds.is_empty() || suite.runs == 0 {
         bail!("suite {name}: needs goals, thresholds and runs > 0");
     }
-    suite.rules()?;
+    suite
+        .rules()
+        .validate()
+        .map_err(|e| anyhow::anyhow!("suite {name}: {e}"))?;
     if !suite.goal_worlds.is_empty() && suite.goal_worlds.len() != suite.goals.len() {
         bail!(
             "suite {name}: {} goal_worlds for {} goals",
@@ -393,12 +400,7 @@ pub fn run_episode(
     let mut clutter = planner.map(|cfg| EpisodePlanner::new(cfg, goal));
     let mut first_corridor: Vec<[f64; 3]> = Vec::new();
     let mut collision = false;
-    let rules = EpisodeRules {
-        time_limit: suite.time_limit,
-        stall_radius: suite.stall_radius,
-        ..EpisodeRules::default()
-    };
-    let mut tracker = EpisodeTracker::new(rules);
+    let mut tracker = EpisodeTracker::new(suite.rules());
     let (mut robot_path, mut object_path) = (vec![robot0], vec![object0]);
     let mut commands = Vec::new();
     let mut costs = Vec::new();

@@ -75,7 +75,7 @@ pub async fn run_episode_mesh(
     let mppi_node = Node::start(&join, "mppi").await?;
     let cfg = ServiceConfig {
         mppi: MppiConfig { seed, ..mppi },
-        rules: suite.rules()?,
+        rules: suite.rules(),
         remote_model: None,
         goal: None,
         // In lockstep the simulator waits for the controller, so a state's wall-clock age says

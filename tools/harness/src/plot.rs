@@ -417,23 +417,20 @@ mod tests {
         let poses: Vec<push_models::Pose2> = (0..30)
             .map(|i| push_models::Pose2::new(i as f64 * 0.1, 0.0, 0.0))
             .collect();
-        trajectory_plot(
-            &path,
-            &TrajectoryPlot {
-                title: "box to (3, 0)",
-                robot: &poses,
-                object: &poses,
-                object_name: "box",
-                goal: [3.0, 0.0],
-                box_half: [0.16, 0.24],
-                outline_every: 10,
-                obstacles: &[],
-                corridor: &[],
-                extra_objects: &[],
-                extra_robots: &[],
-            },
-        )
-        .unwrap();
+        let boxed = TrajectoryPlot {
+            title: "box to (3, 0)",
+            robot: &poses,
+            object: &poses,
+            object_name: "box",
+            goal: [3.0, 0.0],
+            box_half: [0.16, 0.24],
+            outline_every: 10,
+            obstacles: &[],
+            corridor: &[],
+            extra_objects: &[],
+            extra_robots: &[],
+        };
+        trajectory_plot(&path, &boxed).unwrap();
         assert!(ink(&path, 0..35) > 100);
         // Its SVG twin, for zooming in, has the same text.
         let svg = std::fs::read_to_string(path.with_extension("svg")).unwrap();
@@ -446,16 +443,9 @@ mod tests {
             &rolled,
             &TrajectoryPlot {
                 title: "cylinder to (3, 0)",
-                robot: &poses,
-                object: &poses,
                 object_name: "cylinder",
-                goal: [3.0, 0.0],
                 box_half: [0.15, 0.225],
-                outline_every: 10,
-                obstacles: &[],
-                corridor: &[],
-                extra_objects: &[],
-                extra_robots: &[],
+                ..boxed
             },
         )
         .unwrap();
