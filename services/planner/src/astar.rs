@@ -58,9 +58,20 @@ pub fn octile(a: (usize, usize), b: (usize, usize)) -> f64 {
     dx.max(dy) + (std::f64::consts::SQRT_2 - 1.0) * dx.min(dy)
 }
 
-/// A path of cell indices from `start` to the first cell `is_target` accepts, and its length in
-/// cells. With `heuristic_to` the search is A* towards that cell (the heuristic must not
-/// overestimate the distance to any target); without, Dijkstra to the nearest target.
+/// The extra cost of a step, in cells, added to its length: the cell it leaves, the step (dx, dy)
+/// in cells and its length. It must be ≥ 0, so the octile heuristic stays admissible.
+pub type StepPenalty<'a> = &'a dyn Fn(usize, i32, i32, f64) -> f64;
+
+/// No extra cost for any step.
+pub fn no_penalty(_cell: usize, _dx: i32, _dy: i32, _length: f64) -> f64 {
+    0.0
+}
+
+/// A path of cell indices from `start` to the first cell `is_target` accepts, and its cost in
+/// cells (its length plus the steps' `penalty`). With `heuristic_to` the search is A* towards that
+/// cell (the heuristic must not overestimate the distance to any target); without, Dijkstra to
+/// the nearest target.
+#[allow(clippy::too_many_arguments)] // one private search behind the public entry points
 fn search(
     width: usize,
     height: usize,
@@ -69,6 +80,7 @@ fn search(
     is_target: &dyn Fn(usize) -> bool,
     heuristic_to: Option<usize>,
     moves: Moves,
+    penalty: StepPenalty,
 ) -> Option<(Vec<usize>, f64)> {
     let n = width * height;
     if start >= n || !passable(start) {
@@ -119,7 +131,7 @@ fn search(
             {
                 continue;
             }
-            let ng = gc + cost;
+            let ng = gc + cost + penalty(cell, dx, dy, cost).max(0.0);
             if ng < g[q] {
                 g[q] = ng;
                 parent[q] = cell;
@@ -144,6 +156,19 @@ pub fn astar(
     goal: usize,
     moves: Moves,
 ) -> Option<(Vec<usize>, f64)> {
+    astar_with_penalty(width, height, passable, start, goal, moves, &no_penalty)
+}
+
+/// [`astar`] with an extra cost on some steps: the path of least cost, and its cost in cells.
+pub fn astar_with_penalty(
+    width: usize,
+    height: usize,
+    passable: &dyn Fn(usize) -> bool,
+    start: usize,
+    goal: usize,
+    moves: Moves,
+    penalty: StepPenalty,
+) -> Option<(Vec<usize>, f64)> {
     if goal >= width * height || !passable(goal) {
         return None;
     }
@@ -155,6 +180,7 @@ pub fn astar(
         &|c| c == goal,
         Some(goal),
         moves,
+        penalty,
     )
 }
 
@@ -166,6 +192,18 @@ pub fn nearest(
     start: usize,
     is_target: &dyn Fn(usize) -> bool,
 ) -> Option<(Vec<usize>, f64)> {
+    nearest_with_penalty(width, height, passable, start, is_target, &no_penalty)
+}
+
+/// [`nearest`] by least cost with an extra cost on some steps.
+pub fn nearest_with_penalty(
+    width: usize,
+    height: usize,
+    passable: &dyn Fn(usize) -> bool,
+    start: usize,
+    is_target: &dyn Fn(usize) -> bool,
+    penalty: StepPenalty,
+) -> Option<(Vec<usize>, f64)> {
     search(
         width,
         height,
@@ -174,5 +212,6 @@ pub fn nearest(
         is_target,
         None,
         Moves::NoCornerCutting,
+        penalty,
     )
 }

@@ -9,13 +9,14 @@
 //! distance to the nearest occupied cell, as in the thesis, so every point with M < 1 is free and
 //! the controller can check the corners of the robot and the box against M.
 
-use crate::astar::{astar, nearest, Moves};
+use crate::astar::{astar_with_penalty, nearest, nearest_with_penalty, Moves};
 use crate::costmap::{costmap, InflationConfig};
 use crate::occupancy::{CellChange, OccupancyConfig, OccupancyGrid, ScanRays};
 use crate::voronoi::{DynamicVoronoi, UpdateStats};
 use push_models::corridor::{resample_path, CorridorConfig, CorridorField};
 use push_models::geometry::OrientedRect;
 use push_models::grid::GridGeometry;
+use push_models::{wrap_angle, Pose2};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -40,6 +41,14 @@ pub struct PlannerConfig {
     pub shortcut_clearance: f64,
     /// Scan returns within this margin of the pushed box are the box, not obstacles, m.
     pub object_margin: f64,
+    /// Extension ([`start_heading_penalty`]): the extra cost of a path step near the object's
+    /// start per radian it turns from the object's heading, as a fraction of the step's length
+    /// (0: the path of a point, as in Sec 4.1.3).
+    pub start_heading_weight: f64,
+    /// The steps within this distance of the object's start, and not within it of the goal, pay
+    /// [`start_heading_penalty`], m. Near the goal the path's shape is what the final approach
+    /// steers by, and there is no other way to choose.
+    pub start_heading_radius: f64,
 }
 
 impl Default for PlannerConfig {
@@ -57,6 +66,8 @@ impl Default for PlannerConfig {
             path_clearance: 0.55,
             shortcut_clearance: 1.0,
             object_margin: 0.12,
+            start_heading_weight: 2.0,
+            start_heading_radius: 1.5,
         }
     }
 }
@@ -84,6 +95,14 @@ impl PlannerConfig {
             && i.cost_scaling_factor >= 0.0)
         {
             return Err("inflation: need 0 <= inscribed_radius <= inflation_radius and cost_scaling_factor >= 0".into());
+        }
+        for (name, v) in [
+            ("start_heading_weight", self.start_heading_weight),
+            ("start_heading_radius", self.start_heading_radius),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(format!("{name} ({v}) must be >= 0"));
+            }
         }
         if !(self.path_clearance >= 0.0 && self.path_clearance.is_finite()) {
             return Err(format!(
@@ -227,10 +246,27 @@ impl Planner {
         )
     }
 
-    /// Steps 4–6: A* along the Voronoi skeleton from `start` to `goal` (connected to the skeleton
-    /// by the shortest routes over cells with the path clearance), then the corridor.
-    pub fn plan(&self, start: [f64; 2], goal: [f64; 2]) -> Result<CorridorField, PlanError> {
+    /// Steps 4–6: A* along the Voronoi skeleton from the object's pose `object` to `goal`
+    /// (connected to the skeleton by the shortest routes over cells with the path clearance), then
+    /// the corridor. The steps near the object (and not near the goal) pay
+    /// [`start_heading_penalty`] for leaving it against its heading.
+    pub fn plan(&self, object: Pose2, goal: [f64; 2]) -> Result<CorridorField, PlanError> {
         let g = self.config.grid;
+        let start = [object.x, object.y];
+        let (weight, radius) = (
+            self.config.start_heading_weight,
+            self.config.start_heading_radius,
+        );
+        let heading_penalty = |cell: usize, dx: i32, dy: i32, length: f64| {
+            let (i, j) = g.coords(cell);
+            let c = g.center(i, j);
+            let near = |p: [f64; 2]| (c[0] - p[0]).hypot(c[1] - p[1]) <= radius;
+            if weight == 0.0 || !near(start) || near(goal) {
+                return 0.0;
+            }
+            let direction = f64::from(dy).atan2(f64::from(dx));
+            start_heading_penalty(direction, object.theta, length, weight)
+        };
         let cell = |what: &'static str, p: [f64; 2]| {
             g.index_of(p[0], p[1]).ok_or(PlanError::OutsideMap {
                 what,
@@ -261,10 +297,12 @@ impl Planner {
         };
         let (w, h) = (g.width, g.height);
         let via_graph = || -> Option<Vec<usize>> {
-            let (to_graph, _) = nearest(w, h, &connector(s), s, &on_graph)?;
+            let (to_graph, _) =
+                nearest_with_penalty(w, h, &connector(s), s, &on_graph, &heading_penalty)?;
             let (from_graph, _) = nearest(w, h, &connector(t), t, &on_graph)?;
             let (a, b) = (*to_graph.last()?, *from_graph.last()?);
-            let (middle, _) = astar(w, h, &on_graph, a, b, Moves::Diagonal)?;
+            let (middle, _) =
+                astar_with_penalty(w, h, &on_graph, a, b, Moves::Diagonal, &heading_penalty)?;
             let mut cells = to_graph;
             cells.extend_from_slice(&middle[1..]);
             cells.extend(from_graph.iter().rev().skip(1));
@@ -274,13 +312,14 @@ impl Planner {
         // no obstacle between them) the shortest route with the clearance will do.
         let cells = via_graph()
             .or_else(|| {
-                astar(
+                astar_with_penalty(
                     w,
                     h,
                     &|c| traversable(c) || c == s || c == t,
                     s,
                     t,
                     Moves::NoCornerCutting,
+                    &heading_penalty,
                 )
                 .map(|p| p.0)
             })
@@ -325,6 +364,17 @@ impl Planner {
             .with_clearance(clearance)
             .map_err(PlanError::Corridor)
     }
+}
+
+/// Extension (Sec 4.1.3 plans the path of a point): the extra cost of a path step of `length`
+/// in `direction` (rad) near the object's start, `weight` · |direction − heading| · length. A pushed
+/// box leaves its start along its heading and turns only as fast as the push turns it, so of two
+/// routes of about the same length the one that starts the way the box points is the one it can
+/// follow. In `dead-end`, whose two ways round the pocket are equally long, the shortest path sent
+/// a box turned 26° up the way below; the robot turned it half way and stood still against the
+/// corridor terms for the rest of the run (seeds 10 and 17, mirrored).
+pub fn start_heading_penalty(direction: f64, heading: f64, length: f64, weight: f64) -> f64 {
+    weight * wrap_angle(direction - heading).abs() * length
 }
 
 /// Straightens the path where there is room: from each vertex, the farthest later vertex that a

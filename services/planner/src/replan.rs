@@ -70,17 +70,18 @@ impl Replanner {
         self.corridor.as_ref()
     }
 
-    /// One scan with the box's footprint at the time (its returns are not obstacles), robot and
-    /// box positions and the goal: the map is updated, and the corridor planned again if needed
-    /// (never without a goal).
+    /// One scan with the box's footprint at the time (its returns are not obstacles, and the
+    /// corridor starts at its pose), the robot's position and the goal: the map is updated, and
+    /// the corridor planned again if needed (never without a goal).
     pub fn on_scan(
         &mut self,
         rays: &ScanRays,
         object_footprint: &OrientedRect,
         robot: [f64; 2],
-        object: [f64; 2],
         goal: Option<[f64; 2]>,
     ) -> Replan {
+        let pose = object_footprint.pose;
+        let object = [pose.x, pose.y];
         let update = self.planner.integrate_scan(rays, Some(object_footprint));
         let Some(goal) = goal else {
             return Replan::Unchanged;
@@ -95,7 +96,7 @@ impl Replanner {
         };
         self.plans += 1;
         self.planned_for = Some(goal);
-        match self.planner.plan(object, goal) {
+        match self.planner.plan(pose, goal) {
             Ok(f) => {
                 let field = Arc::new(f);
                 self.corridor = Some(field.clone());

@@ -153,8 +153,7 @@ pub async fn run(
             cfg.object_size[1] / 2.0,
         );
         let goal = goals.get();
-        let (r, o) = ([robot.pose.x, robot.pose.y], [object.pose.x, object.pose.y]);
-        let outcome = replanner.on_scan(&rays, &footprint, r, o, goal);
+        let outcome = replanner.on_scan(&rays, &footprint, [robot.pose.x, robot.pose.y], goal);
         stats.scans += 1;
         stats.plans = replanner.plans as u64;
         stats.no_path = replanner.no_path as u64;

@@ -339,7 +339,7 @@ fn the_planner_routes_round_an_obstacle_and_reports_no_path_through_a_closed_wal
     // A block straight between start and goal.
     p.add_rectangles(&[OrientedRect::new(Pose2::new(3.0, 0.0, 0.0), 0.5, 1.0)]);
     let f = p
-        .plan([0.0, 0.0], [6.0, 0.0])
+        .plan(Pose2::new(0.0, 0.0, 0.0), [6.0, 0.0])
         .expect("a path round the block");
     let pts = &f.points;
     assert!(pts.iter().all(|q| q.radius > 0.0), "every circle is free");
@@ -389,9 +389,87 @@ fn the_planner_routes_round_an_obstacle_and_reports_no_path_through_a_closed_wal
     // A wall from y = -10 to 10: nothing gets past.
     p.add_rectangles(&[OrientedRect::new(Pose2::new(4.5, 0.0, 0.0), 0.1, 10.5)]);
     assert!(matches!(
-        p.plan([0.0, 0.0], [6.0, 0.0]),
+        p.plan(Pose2::new(0.0, 0.0, 0.0), [6.0, 0.0]),
         Err(push_planner::PlanError::NoPath(..))
     ));
+}
+
+/// The `dead-end` world's pocket (walls at y = ±0.9 from x = 2 to 4, closed at x = 4) between
+/// the room's walls at y = ±2.8: the two ways round it are equally long.
+fn pocket_planner(config: PlannerConfig) -> Planner {
+    let mut p = Planner::new(config);
+    p.add_rectangles(&[
+        OrientedRect::new(Pose2::new(3.0, 0.9, 0.0), 1.0, 0.1),
+        OrientedRect::new(Pose2::new(3.0, -0.9, 0.0), 1.0, 0.1),
+        OrientedRect::new(Pose2::new(4.1, 0.0, 0.0), 0.1, 1.0),
+        OrientedRect::new(Pose2::new(3.0, 2.8, 0.0), 5.0, 0.1),
+        OrientedRect::new(Pose2::new(3.0, -2.8, 0.0), 5.0, 0.1),
+    ]);
+    p
+}
+
+/// The side of the block the path passes: the mean y of its points between x = 2 and 4.
+fn side_of_path(f: &CorridorField) -> f64 {
+    let beside: Vec<f64> = f
+        .points
+        .iter()
+        .filter(|q| (2.0..=4.0).contains(&q.x))
+        .map(|q| q.y)
+        .collect();
+    assert!(!beside.is_empty(), "the path passes the block");
+    beside.iter().sum::<f64>() / beside.len() as f64
+}
+
+#[test]
+fn of_two_equal_ways_the_path_takes_the_one_the_box_points_to() {
+    let p = pocket_planner(PlannerConfig::default());
+    for heading in [-0.45_f64, 0.45, 0.2, -0.2] {
+        let f = p
+            .plan(Pose2::new(0.0, 0.0, heading), [6.0, 0.0])
+            .expect("a way round the pocket");
+        let side = side_of_path(&f);
+        assert!(
+            side.signum() == heading.signum() && side.abs() > 1.0,
+            "a box heading {heading} rad passes the pocket at y = {side:.2}"
+        );
+    }
+    assert_eq!(
+        push_planner::start_heading_penalty(0.5, -0.5, 2.0, 1.5),
+        3.0,
+        "weight · |turn| · length"
+    );
+    assert_eq!(
+        push_planner::start_heading_penalty(3.0, -3.0, 1.0, 1.0),
+        std::f64::consts::TAU - 6.0,
+        "the turn is the wrapped angle"
+    );
+}
+
+#[test]
+fn the_box_heading_does_not_buy_a_detour() {
+    // A block from y = -0.3 to 2.7 in the open: the way above is 3 m longer.
+    let mut p = Planner::new(PlannerConfig::default());
+    p.add_rectangles(&[OrientedRect::new(Pose2::new(3.0, 1.2, 0.0), 0.5, 1.5)]);
+    let f = p
+        .plan(Pose2::new(0.0, 0.0, 0.45), [6.0, 0.0])
+        .expect("a way round the block");
+    assert!(side_of_path(&f) < -0.5, "below: {}", side_of_path(&f));
+    // Without the extension the tie of the pocket's two ways goes one way whatever the heading.
+    let point = pocket_planner(PlannerConfig {
+        start_heading_weight: 0.0,
+        ..PlannerConfig::default()
+    });
+    let sides: Vec<f64> = [0.45, -0.45]
+        .iter()
+        .map(|&h| {
+            side_of_path(
+                &point
+                    .plan(Pose2::new(0.0, 0.0, h), [6.0, 0.0])
+                    .expect("path"),
+            )
+        })
+        .collect();
+    assert_eq!(sides[0].signum(), sides[1].signum(), "{sides:?}");
 }
 
 #[test]
@@ -503,7 +581,7 @@ proptest::proptest! {
                 ranges,
             };
             let footprint = OrientedRect { pose: Pose2::new(ox, oy, 0.0), half_x: 0.25, half_y: 0.25 };
-            let out = r.on_scan(&rays, &footprint, [ox - 0.6, oy], [ox, oy], Some([gx, gy]));
+            let out = r.on_scan(&rays, &footprint, [ox - 0.6, oy], Some([gx, gy]));
             if let push_planner::Replan::Planned { field, .. } = out {
                 proptest::prop_assert!(!field.points.is_empty());
                 for p in &field.points {

@@ -66,7 +66,6 @@ impl EpisodePlanner {
             &scan_rays(&scan, world),
             &object_rect(world, s.object.pose),
             [s.robot.pose.x, s.robot.pose.y],
-            [s.object.pose.x, s.object.pose.y],
             Some(self.goal),
         );
         matches!(outcome, Replan::Planned { .. })

@@ -75,7 +75,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     let map_ms = t0.elapsed().as_secs_f64() * 1e3;
     let start = [world.start.object.x, world.start.object.y];
     let t1 = std::time::Instant::now();
-    let plan = planner.plan(start, args.goal);
+    let plan = planner.plan(world.start.object, args.goal);
     let plan_ms = t1.elapsed().as_secs_f64() * 1e3;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

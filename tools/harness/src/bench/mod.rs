@@ -244,7 +244,7 @@ fn bench_planner(world_path: &Path, grids: &[usize], reps: usize, out: &Path) ->
             updated_cells += update.stats.processed;
             bar.inc(1);
             let t = Instant::now();
-            let p = planner.plan([0.0, 0.0], [5.5, 0.0]);
+            let p = planner.plan(push_models::Pose2::new(0.0, 0.0, 0.0), [5.5, 0.0]);
             plan.push(t.elapsed().as_secs_f64() * 1e3);
             std::hint::black_box(p.ok());
             bar.inc(1);
