@@ -113,6 +113,21 @@ pub fn resample_path(polyline: &[[f64; 2]], spacing: f64) -> Vec<PathPoint> {
 /// No nearest point (outside every circle's reach).
 pub const NO_POINT: u32 = u32::MAX;
 
+/// The distance still to go from `p` through its projection `q` on the path segment from `a` to
+/// `b` (clamped to the segment): |p − q| plus the arc length from `q` to the path's end, which
+/// runs linearly from `a.remaining` to `b.remaining` along the segment.
+pub fn distance_to_go_via_segment(p: [f64; 2], a: &PathPoint, b: &PathPoint) -> f64 {
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    let len2 = dx * dx + dy * dy;
+    let t = if len2 > 0.0 {
+        (((p[0] - a.x) * dx + (p[1] - a.y) * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let q = [a.x + t * dx, a.y + t * dy];
+    a.remaining + t * (b.remaining - a.remaining) + (p[0] - q[0]).hypot(p[1] - q[1])
+}
+
 /// The normalised corridor over a grid: M per cell and the index of the point that gave it.
 pub fn normalized_corridor(
     geometry: &GridGeometry,
@@ -293,12 +308,29 @@ impl CorridorField {
         }
     }
 
-    /// Distance still to go along the corridor from (x, y): to the nearest path point, then along
-    /// the path to its end; the straight distance to the path's end outside the corridor's reach.
+    /// Distance still to go along the corridor from (x, y): to its projection on the path (on
+    /// the segments either side of the nearest path point), then along the path to its end; the
+    /// straight distance to the path's end outside the corridor's reach.
+    ///
+    /// Measured to the nearest path point itself, the distance rose with every step along the
+    /// path for the first half of each 0.1 m between points and dropped at the midpoint: a box
+    /// pushed straight at the goal "moved away" half the time, and within 1 m of the goal C5
+    /// (Eq 4.12) charged every push forward more than standing still (`corridor-turn`, seed 3:
+    /// 110–125 on a 40-step push, and the box stood 0.9 m short for 70 s).
     pub fn distance_to_go(&self, x: f64, y: f64) -> f64 {
         let s = self.sample(x, y);
-        match s.point.and_then(|k| self.points.get(k)) {
-            Some(p) => p.remaining + (x - p.x).hypot(y - p.y),
+        match s.point.filter(|&k| k < self.points.len()) {
+            Some(k) => {
+                let on = |a: usize, b: usize| {
+                    let (pa, pb) = (&self.points[a], &self.points[b]);
+                    distance_to_go_via_segment([x, y], pa, pb)
+                };
+                let back = k.checked_sub(1).map(|j| on(j, k));
+                let ahead = (k + 1 < self.points.len()).then(|| on(k, k + 1));
+                let here =
+                    self.points[k].remaining + (x - self.points[k].x).hypot(y - self.points[k].y);
+                [back, ahead].into_iter().flatten().fold(here, f64::min)
+            }
             None => self.points.last().map_or(0.0, |e| (x - e.x).hypot(y - e.y)),
         }
     }
@@ -373,5 +405,74 @@ impl CorridorField {
             Some(p) => wrap_angle(theta - p.heading).abs(),
             None => 0.0,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A corridor along an L: 3 m along x, then 2 m up, points every 0.1 m, radius 0.8 m.
+    fn l_corridor() -> CorridorField {
+        let g = GridGeometry {
+            resolution: 0.05,
+            width: 120,
+            height: 100,
+            origin: [-1.0, -1.0],
+        };
+        let mut points = resample_path(&[[0.0, 0.0], [3.0, 0.0], [3.0, 2.0]], 0.1);
+        points.iter_mut().for_each(|p| p.radius = 0.8);
+        CorridorField::new(g, points, 2.0)
+    }
+
+    #[test]
+    fn the_distance_to_go_falls_with_every_step_along_the_path() {
+        let f = l_corridor();
+        // In 7 mm steps (off the points' 0.1 m spacing), on the path and 0.2 m beside it.
+        for offset in [0.0, 0.2] {
+            let first: Vec<[f64; 2]> = (0..=400)
+                .map(|i| [i as f64 * 0.007, offset])
+                .filter(|p| p[0] <= 2.7)
+                .collect();
+            let second: Vec<[f64; 2]> = (0..=250)
+                .map(|i| [3.0 - offset, 0.3 + i as f64 * 0.007])
+                .filter(|p| p[1] <= 1.95)
+                .collect();
+            for leg in [first, second] {
+                let d: Vec<f64> = leg.iter().map(|p| f.distance_to_go(p[0], p[1])).collect();
+                for (i, w) in d.windows(2).enumerate() {
+                    assert!(
+                        w[1] < w[0],
+                        "offset {offset}: at {:?} the distance to go rose from {:.4} to {:.4}",
+                        leg[i + 1],
+                        w[0],
+                        w[1]
+                    );
+                }
+            }
+        }
+        // On the path it is the arc length to the end; beside it, plus the offset.
+        assert!((f.distance_to_go(1.234, 0.0) - (1.766 + 2.0)).abs() < 1e-9);
+        assert!((f.distance_to_go(1.234, 0.2) - (1.766 + 2.0 + 0.2)).abs() < 1e-9);
+        assert!((f.distance_to_go(3.0, 1.55) - 0.45).abs() < 1e-9);
+        // Outside the corridor's reach: straight to the end.
+        assert!((f.distance_to_go(4.9, -0.9) - 1.9_f64.hypot(2.9)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_distance_via_a_segment_is_clamped_to_its_ends() {
+        let p = |x: f64, remaining: f64| PathPoint {
+            x,
+            y: 0.0,
+            heading: 0.0,
+            radius: 1.0,
+            remaining,
+        };
+        let (a, b) = (p(0.0, 1.0), p(0.1, 0.9));
+        assert!((distance_to_go_via_segment([0.03, 0.04], &a, &b) - 1.01).abs() < 1e-12);
+        assert!((distance_to_go_via_segment([-0.3, 0.4], &a, &b) - 1.5).abs() < 1e-12);
+        assert!((distance_to_go_via_segment([0.4, 0.0], &a, &b) - 1.2).abs() < 1e-12);
+        // A segment of no length is its point.
+        assert!((distance_to_go_via_segment([0.3, 0.4], &a, &a) - 1.5).abs() < 1e-12);
     }
 }

@@ -20,7 +20,9 @@ pub mod planner;
 pub mod replan;
 pub mod voronoi;
 
-pub use planner::{replan_reason, start_heading_penalty, PlanError, Planner, PlannerConfig};
+pub use planner::{
+    last_leg_clearance, replan_reason, start_heading_penalty, PlanError, Planner, PlannerConfig,
+};
 pub use replan::{OnNoPath, Replan, Replanner};
 pub mod service;
 

@@ -339,10 +339,23 @@ impl Planner {
         if let Some(last) = polyline.last_mut() {
             *last = goal;
         }
-        let roomy = |c: usize| v.distance(c) >= self.config.shortcut_clearance;
+        let room = |p: [f64; 2]| g.index_of(p[0], p[1]).map_or(0.0, |c| v.distance(c));
+        let last_leg = last_leg_clearance(
+            self.config.shortcut_clearance,
+            clear,
+            v.distance(t),
+            g.resolution,
+        );
         let polyline = shortcut(
             &polyline,
-            &|p: [f64; 2]| g.index_of(p[0], p[1]).is_some_and(roomy),
+            &|p: [f64; 2], to_goal: bool| {
+                let need = if to_goal {
+                    last_leg
+                } else {
+                    self.config.shortcut_clearance
+                };
+                room(p) >= need
+            },
             g.resolution,
         );
         let mut points = resample_path(&polyline, self.config.corridor.spacing);
@@ -377,30 +390,52 @@ pub fn start_heading_penalty(direction: f64, heading: f64, length: f64, weight: 
     weight * wrap_angle(direction - heading).abs() * length
 }
 
+/// Extension: the clearance a straight last leg into the goal needs, m. The goal may stand closer
+/// to a wall than the shortcut clearance (`wall-goal`: 0.7 m from the wall beside it), and then no
+/// shortcut reached it: the path kept the diagram's route, which runs along the bisector of the
+/// walls and joins the goal by a 45° jog in its last 0.4 m, which a pushed box cannot follow (it
+/// passed 0.16 m beside the goal and stood there). The last leg may come as close to an obstacle
+/// as the goal itself is (less one cell for the grid's rounding), never closer than the path
+/// clearance nor needing more than the shortcut clearance.
+pub fn last_leg_clearance(
+    shortcut_clearance: f64,
+    path_clearance: f64,
+    goal_clearance: f64,
+    resolution: f64,
+) -> f64 {
+    (goal_clearance - resolution)
+        .max(path_clearance)
+        .min(shortcut_clearance)
+}
+
 /// Straightens the path where there is room: from each vertex, the farthest later vertex that a
-/// straight segment over clear cells (`clear`: at least the shortcut clearance) reaches (greedy
-/// string pulling). The diagram keeps to the middle between obstacles, which in open space means
-/// detours and corners that a pushed box cannot follow; in passages narrower than twice the
-/// shortcut clearance the diagram's route stays as it is.
-fn shortcut(path: &[[f64; 2]], clear: &dyn Fn([f64; 2]) -> bool, step: f64) -> Vec<[f64; 2]> {
+/// straight segment over clear points (`clear(point, to_goal)`: at least the shortcut clearance,
+/// on a segment that ends at the goal [`last_leg_clearance`]) reaches (greedy string pulling).
+/// The diagram keeps to the middle between obstacles, which in open space means detours and
+/// corners that a pushed box cannot follow; in passages narrower than twice the shortcut
+/// clearance the diagram's route stays as it is.
+fn shortcut(path: &[[f64; 2]], clear: &dyn Fn([f64; 2], bool) -> bool, step: f64) -> Vec<[f64; 2]> {
     if path.len() < 3 {
         return path.to_vec();
     }
-    let visible = |a: [f64; 2], b: [f64; 2]| {
+    let n = path.len();
+    let visible = |a: [f64; 2], b: [f64; 2], to_goal: bool| {
         let len = (b[0] - a[0]).hypot(b[1] - a[1]);
-        let n = (len / (step * 0.5)).ceil().max(1.0) as usize;
-        (1..n).all(|k| {
-            let f = k as f64 / n as f64;
-            clear([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])])
+        let m = (len / (step * 0.5)).ceil().max(1.0) as usize;
+        (1..m).all(|k| {
+            let f = k as f64 / m as f64;
+            clear(
+                [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])],
+                to_goal,
+            )
         })
     };
-    let n = path.len();
     let mut out = vec![path[0]];
     let mut i = 0;
     while i < n - 1 {
         let j = (i + 2..n)
             .rev()
-            .find(|&k| visible(path[i], path[k]))
+            .find(|&k| visible(path[i], path[k], k == n - 1))
             .unwrap_or(i + 1);
         out.push(path[j]);
         i = j;

@@ -472,6 +472,53 @@ fn the_box_heading_does_not_buy_a_detour() {
     assert_eq!(sides[0].signum(), sides[1].signum(), "{sides:?}");
 }
 
+/// The `wall-goal` world's corner: a wall along y = 1.6 and one across at x = 5.4, the goal
+/// (4.5, 0.8) 0.7 m from the wall beside it and 0.8 m from the wall ahead.
+fn corner_planner(config: PlannerConfig) -> Planner {
+    let mut p = Planner::new(config);
+    p.add_rectangles(&[
+        OrientedRect::new(Pose2::new(2.0, 1.6, 0.0), 3.4, 0.1),
+        OrientedRect::new(Pose2::new(5.4, -0.5, 0.0), 0.1, 2.2),
+    ]);
+    p
+}
+
+/// The largest turn between successive path points within `within` of the goal, rad.
+fn sharpest_turn_near_goal(f: &CorridorField, goal: [f64; 2], within: f64) -> f64 {
+    f.points
+        .windows(2)
+        .filter(|w| (w[1].x - goal[0]).hypot(w[1].y - goal[1]) <= within)
+        .map(|w| push_models::wrap_angle(w[1].heading - w[0].heading).abs())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn a_goal_near_a_wall_is_reached_by_a_straight_last_leg() {
+    let goal = [4.5, 0.8];
+    let p = corner_planner(PlannerConfig::default());
+    let f = p
+        .plan(Pose2::new(0.0, 0.0, 0.0), goal)
+        .expect("a way into the corner");
+    // The box has 1.5 m of straight path to line up on the goal: no turn within it.
+    let turn = sharpest_turn_near_goal(&f, goal, 1.5);
+    assert!(turn < 0.02, "the last 1.5 m turn by {turn:.2} rad");
+    let last = f.points.last().expect("points");
+    let bearing = (goal[1] - 0.0_f64).atan2(goal[0] - 0.0);
+    assert!(
+        (last.heading - bearing).abs() < 0.02,
+        "the last leg comes from the start: heading {:.3} against {bearing:.3}",
+        last.heading
+    );
+    // (Held to the shortcut clearance, 1.0 m, more than the goal has, the last leg kept the
+    // diagram's route along the walls' bisector and jogged 45° into the goal in its last 0.4 m.)
+    assert!(
+        (push_planner::last_leg_clearance(1.0, 0.55, 0.725, 0.05) - 0.675).abs() < 1e-12,
+        "as close as the goal, less a cell"
+    );
+    assert_eq!(push_planner::last_leg_clearance(1.0, 0.55, 0.3, 0.05), 0.55);
+    assert_eq!(push_planner::last_leg_clearance(1.0, 0.55, 1.8, 0.05), 1.0);
+}
+
 #[test]
 fn the_narrowest_radius_is_taken_over_the_stretch_of_path_round_a_position() {
     let g = GridGeometry {
