@@ -189,6 +189,13 @@ pub struct EvalArgs {
     /// OUT/traces/.
     #[arg(long)]
     pub traces: bool,
+    /// Probe one MPPI run instead of running the suite: "GOAL,RUN,T" (goal index, run, episode
+    /// time in s). At T the run's state is held and MPPI's warm-start sequence and constant
+    /// commands from standing still to the top speed, straight and turning, are scored term by
+    /// term with the run's model and costs: what each push MPPI turned down would have cost.
+    /// Writes OUT/probe.md and OUT/probe.json.
+    #[arg(long, value_name = "GOAL,RUN,T")]
+    pub probe: Option<crate::probe::ProbeAt>,
 }
 
 /// One run's record.
@@ -667,6 +674,39 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         None
     };
     let base = mppi_settings(args, &model)?;
+    if let Some(at) = args.probe {
+        let Some(p) = predictor.as_ref() else {
+            bail!("--probe probes an MPPI run: add mppi to --methods");
+        };
+        let Some(world) = worlds.get(at.goal) else {
+            bail!(
+                "--probe: goal index {} is not in the suite ({} goals)",
+                at.goal,
+                suite.goals.len()
+            );
+        };
+        let cfg = MppiConfig {
+            seed: suite.seed + at.run as u64,
+            ..base
+        };
+        let controller = MppiController {
+            mppi: Mppi::new(cfg, world.robot.limits, world.push_geometry()),
+            predictor: p,
+            substeps: world.physics.substeps as usize,
+            last: None,
+        };
+        let report = crate::probe::probe_run(world, &suite, at, controller, planner_of(at.goal))?;
+        let md = crate::probe::probe_markdown(&report);
+        std::fs::create_dir_all(&args.out)
+            .with_context(|| format!("creating {}", args.out.display()))?;
+        std::fs::write(args.out.join("probe.md"), &md)?;
+        std::fs::write(
+            args.out.join("probe.json"),
+            serde_json::to_string_pretty(&report)?,
+        )?;
+        println!("{md}\nwritten to {}", args.out.display());
+        return Ok(());
+    }
     let krivic: KrivicConfig =
         push_controller::read_settings(args.krivic_config.as_deref(), "Krivic settings")?;
     let jobs: Vec<(String, usize, usize)> = args

@@ -30,6 +30,7 @@ pub mod mocap_truth;
 pub mod natnet_server;
 pub mod playback;
 pub mod plot;
+pub mod probe;
 pub mod progress;
 pub mod sac;
 pub mod secure;
