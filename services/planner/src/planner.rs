@@ -393,10 +393,10 @@ pub fn start_heading_penalty(direction: f64, heading: f64, length: f64, weight: 
 /// Extension: the clearance a straight last leg into the goal needs, m. The goal may stand closer
 /// to a wall than the shortcut clearance (`wall-goal`: 0.7 m from the wall beside it), and then no
 /// shortcut reached it: the path kept the diagram's route, which runs along the bisector of the
-/// walls and joins the goal by a 45° jog in its last 0.4 m, which a pushed box cannot follow (it
-/// passed 0.16 m beside the goal and stood there). The last leg may come as close to an obstacle
-/// as the goal itself is (less one cell for the grid's rounding), never closer than the path
-/// clearance nor needing more than the shortcut clearance.
+/// walls and joins the goal by a hook in its last 0.5 m (up to 162° off the way in), which a
+/// pushed box cannot follow (it passed 0.16 m beside the goal and stood there). The last leg may
+/// come as close to an obstacle as the goal itself is (less one cell for the grid's rounding),
+/// never closer than the path clearance nor needing more than the shortcut clearance.
 pub fn last_leg_clearance(
     shortcut_clearance: f64,
     path_clearance: f64,

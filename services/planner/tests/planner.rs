@@ -510,7 +510,7 @@ fn a_goal_near_a_wall_is_reached_by_a_straight_last_leg() {
         last.heading
     );
     // (Held to the shortcut clearance, 1.0 m, more than the goal has, the last leg kept the
-    // diagram's route along the walls' bisector and jogged 45° into the goal in its last 0.4 m.)
+    // diagram's route along the walls' bisector and hooked into the goal in its last 0.5 m.)
     assert!(
         (push_planner::last_leg_clearance(1.0, 0.55, 0.725, 0.05) - 0.675).abs() < 1e-12,
         "as close as the goal, less a cell"
