@@ -633,6 +633,26 @@ fn mppi_settings(args: &EvalArgs, model: &Path) -> Result<MppiConfig> {
     Ok(cfg)
 }
 
+/// The in-process MPPI controller of one run: the evaluation's settings with the run's seed, the
+/// world's robot and push geometry and its kinematic substeps.
+fn mppi_controller<'a>(
+    base: MppiConfig,
+    seed: u64,
+    world: &WorldConfig,
+    predictor: &'a Predictor,
+) -> MppiController<'a> {
+    MppiController {
+        mppi: Mppi::new(
+            MppiConfig { seed, ..base },
+            world.robot.limits,
+            world.push_geometry(),
+        ),
+        predictor,
+        substeps: world.physics.substeps as usize,
+        last: None,
+    }
+}
+
 /// `pushctl eval`
 pub fn run(args: &EvalArgs) -> Result<()> {
     let mut suite = load_suite(&args.suite)?;
@@ -685,16 +705,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 suite.goals.len()
             );
         };
-        let cfg = MppiConfig {
-            seed: suite.seed + at.run as u64,
-            ..base
-        };
-        let controller = MppiController {
-            mppi: Mppi::new(cfg, world.robot.limits, world.push_geometry()),
-            predictor: p,
-            substeps: world.physics.substeps as usize,
-            last: None,
-        };
+        let controller = mppi_controller(base, suite.seed + at.run as u64, world, p);
         let report = crate::probe::probe_run(world, &suite, at, controller, planner_of(at.goal))?;
         let md = crate::probe::probe_markdown(&report);
         std::fs::create_dir_all(&args.out)
@@ -733,23 +744,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 let seed = suite.seed + *r as u64;
                 let (world, g) = (&worlds[*gi], suite.goals[*gi]);
                 let rec = match (m.as_str(), predictor.as_ref(), sac.as_ref()) {
-                    ("mppi", Some(p), _) => {
-                        let cfg = MppiConfig { seed, ..base };
-                        let mppi = Mppi::new(cfg, world.robot.limits, world.push_geometry());
-                        run_episode(
-                            world,
-                            &suite,
-                            g,
-                            *r,
-                            &mut MppiController {
-                                mppi,
-                                predictor: p,
-                                substeps: world.physics.substeps as usize,
-                                last: None,
-                            },
-                            planner_of(*gi),
-                        )
-                    }
+                    ("mppi", Some(p), _) => run_episode(
+                        world,
+                        &suite,
+                        g,
+                        *r,
+                        &mut mppi_controller(base, seed, world, p),
+                        planner_of(*gi),
+                    ),
                     ("sac", _, Some((p, card))) => run_episode(
                         world,
                         &suite,

@@ -65,7 +65,7 @@ pub struct ProbeCandidate {
 pub struct ProbeReport {
     /// Goal of the run.
     pub goal: [f64; 2],
-    /// Run and seed.
+    /// Run of the goal.
     pub run: usize,
     /// Seed.
     pub seed: u64,
