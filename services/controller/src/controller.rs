@@ -78,6 +78,16 @@ pub struct MppiConfig {
     /// contact; faster, it rolls off the bumper when the robot slows, or the robot pushes it past
     /// the goal rather than let it go. 0: off (a box stops when the robot does).
     pub approach_deceleration: f64,
+    /// Extension, open space: the rate at which a pushed box can turn on the bumper, rad/s. The
+    /// top speed sampled is then at most what lets the box curve onto the goal at that rate
+    /// ([`open_turn_speed_limit`]), never below `open_turn_v_min`: a box pushed fast while the
+    /// goal is well off its heading travels past the goal before it has turned, and forward-only
+    /// pushing cannot bring it back (App. B.2's slicker box at (2, 1), seeds 4 and 9: it passed
+    /// 0.21–0.37 m beside the goal at 0.5 m/s and stood there). 0: off (the thesis samples up
+    /// to the robot's limit).
+    pub open_turn_rate: f64,
+    /// The slowest top speed the open-space turn limit sets, m/s.
+    pub open_turn_v_min: f64,
 }
 
 /// The top speed from which an object that rolls on by itself, slowing at `deceleration` (m/s²),
@@ -108,6 +118,30 @@ pub fn corridor_turn_speed_limit(turning: f64, length: f64, turn_rate: f64) -> f
     turn_rate * length / turning
 }
 
+/// The top speed at which a box at `pose`, turning at `turn_rate` (rad/s), still curves onto
+/// `goal`: on the circular arc that leaves along the box's heading and ends at the goal, the box
+/// turns by 2φ (φ the goal's bearing off its heading) over an arc of c φ / sin φ (c the distance
+/// to the goal), which takes 2φ / r, so v ≤ r c / (2 sin φ). With the goal at or behind the
+/// box's side (|φ| ≥ 90°), r c / 2. Infinite with no turn rate, or with the goal straight ahead.
+/// (Extension.)
+pub fn open_turn_speed_limit(pose: &push_models::Pose2, goal: [f64; 2], turn_rate: f64) -> f64 {
+    let (dx, dy) = (goal[0] - pose.x, goal[1] - pose.y);
+    let chord = dx.hypot(dy);
+    let phi = push_models::wrap_angle(dy.atan2(dx) - pose.theta).abs();
+    if turn_rate <= 0.0 || !chord.is_finite() || !phi.is_finite() {
+        return f64::INFINITY;
+    }
+    let sin = if phi >= std::f64::consts::FRAC_PI_2 {
+        1.0
+    } else {
+        phi.sin()
+    };
+    if sin <= 1e-9 {
+        return f64::INFINITY;
+    }
+    turn_rate * chord / (2.0 * sin)
+}
+
 /// The top speed sampled in a corridor whose narrowest circle near the box has radius `radius`:
 /// `v_narrow` at and below `radii[0]`, `v_open` at and above `radii[1]`, linear in between.
 /// (Extension; the thesis runs one speed limit throughout.)
@@ -136,6 +170,8 @@ impl Default for MppiConfig {
             corridor_speed_window: [1.0, 1.5],
             corridor_turn_rate: 0.3,
             approach_deceleration: 0.0,
+            open_turn_rate: 0.3,
+            open_turn_v_min: 0.3,
         }
     }
 }
@@ -187,6 +223,16 @@ impl MppiConfig {
             return Err(format!(
                 "approach_deceleration ({} m/s²) must be finite and >= 0",
                 self.approach_deceleration
+            ));
+        }
+        if !(self.open_turn_rate.is_finite()
+            && self.open_turn_rate >= 0.0
+            && self.open_turn_v_min.is_finite()
+            && self.open_turn_v_min >= 0.0)
+        {
+            return Err(format!(
+                "open_turn_rate ({}) and open_turn_v_min ({}) must be finite and >= 0",
+                self.open_turn_rate, self.open_turn_v_min
             ));
         }
         if !self
@@ -299,7 +345,8 @@ impl Mppi {
 
     /// The limits samples are clamped to when the robot at `robot` pushes the box at `object`
     /// towards `goal`: the robot's, slower while a corridor is set, the slowest where the corridor
-    /// is narrow near the box or turns ahead of it. For an object that rolls
+    /// is narrow near the box or turns ahead of it; in open space no faster than lets the box
+    /// curve onto the goal ([`open_turn_speed_limit`]). For an object that rolls
     /// (`approach_deceleration` > 0), no faster than it can be brought to rest nearest the goal
     /// ([`approach_speed_limit`]), and no slower than the robot's speed less what the object
     /// loses by itself in a period, so that it does not roll off ahead.
@@ -310,6 +357,12 @@ impl Mppi {
         goal: [f64; 2],
     ) -> RobotLimits {
         let mut limits = self.corridor_limits(object);
+        if self.corridor.is_none() {
+            let c = &self.config;
+            let turn = open_turn_speed_limit(&object.pose, goal, c.open_turn_rate);
+            let v = turn.max(c.open_turn_v_min);
+            limits.v_max = limits.v_max.min(v.max(limits.v_min));
+        }
         let a = self.config.approach_deceleration;
         if a > 0.0 {
             let approach =
@@ -680,6 +733,89 @@ mod tests {
     }
 
     #[test]
+    fn the_open_turn_limit_is_the_speed_that_curves_the_box_onto_the_goal() {
+        let rate = 0.3;
+        let at = |theta: f64| Pose2::new(0.0, 0.0, theta);
+        assert_eq!(
+            open_turn_speed_limit(&at(0.0), [2.0, 0.0], rate),
+            f64::INFINITY,
+            "straight ahead"
+        );
+        assert_eq!(
+            open_turn_speed_limit(&at(0.5), [2.0, 0.0], 0.0),
+            f64::INFINITY,
+            "off"
+        );
+        // 30° off over 2 m: the arc turns by 60° over 2 m × (π/6) / sin(π/6) = 2.094 m, which at
+        // 0.3 rad/s takes 3.49 s: 0.6 m/s.
+        let v = open_turn_speed_limit(&at(std::f64::consts::FRAC_PI_6), [2.0, 0.0], rate);
+        assert!((v - 0.6).abs() < 1e-12, "{v}");
+        // Either side alike; nearer, slower.
+        let left = open_turn_speed_limit(&at(-0.4), [1.0, 0.0], rate);
+        let right = open_turn_speed_limit(&at(0.4), [1.0, 0.0], rate);
+        assert!((left - right).abs() < 1e-12 && left < v);
+        // Beside or behind the box: r c / 2.
+        let beside = open_turn_speed_limit(&at(0.0), [0.0, 1.0], rate);
+        let behind = open_turn_speed_limit(&at(0.0), [-1.0, 0.01], rate);
+        assert!((beside - 0.15).abs() < 1e-12, "{beside}");
+        assert!(
+            (behind - 0.3 * 1.0f64.hypot(0.01) / 2.0).abs() < 1e-12,
+            "{behind}"
+        );
+    }
+
+    #[test]
+    fn open_space_samples_slow_down_while_the_goal_is_off_the_box_heading() {
+        let mut mppi = Mppi::new(
+            MppiConfig {
+                samples: 64,
+                ..MppiConfig::default()
+            },
+            RobotLimits::default(),
+            PushGeometry::default(),
+        );
+        let box_at = |theta: f64| ObjectState {
+            pose: Pose2::new(0.0, 0.0, theta),
+            ..ObjectState::default()
+        };
+        let v_max = |mppi: &Mppi, theta: f64, goal: [f64; 2]| {
+            mppi.sampling_limits(&RobotState::default(), &box_at(theta), goal)
+                .v_max
+        };
+        let full = RobotLimits::default().v_max;
+        assert_eq!(v_max(&mppi, 0.0, [3.0, 0.0]), full, "lined up");
+        assert_eq!(v_max(&mppi, 0.5, [3.0, 0.0]), full, "far: time to turn");
+        // (2, 1) from a box turned 15° the other way, 0.8 m short: 0.3 · 0.8 / (2 sin 49°).
+        let near = v_max(&mppi, -0.26, [0.5, 0.6]);
+        assert!((0.3..0.4).contains(&near), "{near}");
+        assert_eq!(v_max(&mppi, 0.0, [0.0, 0.3]), 0.3, "never below the floor");
+        // The samples keep to it.
+        let fastest = mppi
+            .sample(&RobotState::default(), &box_at(-0.26), [0.5, 0.6])
+            .chunks(2)
+            .map(|u| u[0] as f64)
+            .fold(f64::NEG_INFINITY, f64::max);
+        assert!(fastest <= near + 1e-6, "{fastest} against {near}");
+        // 0 turns it off.
+        let off = Mppi::new(
+            MppiConfig {
+                samples: 64,
+                open_turn_rate: 0.0,
+                ..MppiConfig::default()
+            },
+            RobotLimits::default(),
+            PushGeometry::default(),
+        );
+        assert_eq!(v_max(&off, 0.0, [0.0, 0.3]), full);
+        assert!(MppiConfig {
+            open_turn_rate: f64::NAN,
+            ..MppiConfig::default()
+        }
+        .validate()
+        .is_err());
+    }
+
+    #[test]
     fn the_approach_limit_is_the_speed_an_object_that_rolls_can_stop_from() {
         assert_eq!(approach_speed_limit(2.0, 0.0), f64::INFINITY, "off");
         assert!((approach_speed_limit(0.5, 0.09) - 0.3).abs() < 1e-12);
@@ -730,9 +866,13 @@ mod tests {
             .iter()
             .all(|v| *v <= near + 1e-6 && *v >= 0.242 - 1e-6));
         assert_eq!(mppi.cycle_limits().v_max, near, "what the update clamps to");
-        // A box (off): the robot's limit wherever it is and however fast it goes.
+        // A box (off; and without the open-space turn limit, which a box past its goal meets):
+        // the robot's limit wherever it is and however fast it goes.
         let mut boxed = Mppi::new(
-            MppiConfig::default(),
+            MppiConfig {
+                open_turn_rate: 0.0,
+                ..MppiConfig::default()
+            },
             RobotLimits::default(),
             PushGeometry::default(),
         );
