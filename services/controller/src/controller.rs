@@ -142,6 +142,14 @@ pub fn open_turn_speed_limit(pose: &push_models::Pose2, goal: [f64; 2], turn_rat
     turn_rate * chord / (2.0 * sin)
 }
 
+/// `limits` with the top forward speed lowered to `v`, never below the lowest speed.
+fn with_top_speed(limits: RobotLimits, v: f64) -> RobotLimits {
+    RobotLimits {
+        v_max: limits.v_max.min(v.max(limits.v_min)),
+        ..limits
+    }
+}
+
 /// The top speed sampled in a corridor whose narrowest circle near the box has radius `radius`:
 /// `v_narrow` at and below `radii[0]`, `v_open` at and above `radii[1]`, linear in between.
 /// (Extension; the thesis runs one speed limit throughout.)
@@ -356,29 +364,28 @@ impl Mppi {
         object: &ObjectState,
         goal: [f64; 2],
     ) -> RobotLimits {
-        let mut limits = self.corridor_limits(object);
-        if self.corridor.is_none() {
-            let c = &self.config;
-            let turn = open_turn_speed_limit(&object.pose, goal, c.open_turn_rate);
-            let v = turn.max(c.open_turn_v_min);
-            limits.v_max = limits.v_max.min(v.max(limits.v_min));
-        }
-        let a = self.config.approach_deceleration;
+        let c = &self.config;
+        let top = match self.corridor.as_deref() {
+            Some(f) => self.corridor_top_speed(f, object),
+            None => {
+                open_turn_speed_limit(&object.pose, goal, c.open_turn_rate).max(c.open_turn_v_min)
+            }
+        };
+        let mut limits = with_top_speed(self.limits, top);
+        let a = c.approach_deceleration;
         if a > 0.0 {
             let approach =
                 approach_speed_limit(distance_to_go_along_heading(&object.pose, goal), a);
-            limits.v_max = limits.v_max.min(approach).max(limits.v_min);
-            let keep_up = robot.v - a * self.config.dt;
+            limits = with_top_speed(limits, approach);
+            let keep_up = robot.v - a * c.dt;
             limits.v_min = limits.v_min.max(keep_up.min(limits.v_max));
         }
         limits
     }
 
-    /// The robot's limits, slower in a narrow or turning corridor near the box at `object`.
-    fn corridor_limits(&self, object: &ObjectState) -> RobotLimits {
-        let Some(f) = self.corridor.as_deref() else {
-            return self.limits;
-        };
+    /// The top speed in the corridor `f` near the box at `object`: slower where it is narrow or
+    /// turns ahead.
+    fn corridor_top_speed(&self, f: &CorridorField, object: &ObjectState) -> f64 {
         let c = &self.config;
         let (x, y) = (object.pose.x, object.pose.y);
         let [behind, ahead] = c.corridor_speed_window;
@@ -392,11 +399,7 @@ impl Mppi {
         // that lags behind a corner still has to turn) and the path's turns ahead.
         let turning = f.heading_error(x, y, object.pose.theta) + f.turning_ahead(x, y, ahead);
         let turn = corridor_turn_speed_limit(turning, ahead, c.corridor_turn_rate);
-        let v = roomy.min(turn.max(c.corridor_v_max));
-        RobotLimits {
-            v_max: self.limits.v_max.min(v.max(self.limits.v_min)),
-            ..self.limits
-        }
+        roomy.min(turn.max(c.corridor_v_max))
     }
 
     /// Rollout shape for a backend.
