@@ -194,28 +194,62 @@ pub fn sac_reward(
     }
 }
 
-/// The actor's deterministic action: its hidden layers (ReLU), then the mean head, squashed by
-/// tanh (SAC's action at test time).
+/// SAC's actor: its hidden layers (ReLU), then a mean and a log-standard-deviation head of the
+/// Gaussian that tanh squashes into the action (Eq 4.30's policy). [`Policy::action`] is its
+/// deterministic action (the squashed mean, as SB3's `predict(deterministic=True)`);
+/// [`Policy::sampled_action`] draws from it, as SAC acts while it learns and as SB3's `predict`
+/// does by default.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Policy {
     /// Hidden layers, ReLU after each.
     pub hidden: Vec<Dense>,
     /// Mean of the Gaussian before the tanh, `ACT_DIM` outputs.
     pub mean: Dense,
-    /// Log standard deviation head (kept for completeness: the deterministic action ignores it).
+    /// Log standard deviation of the Gaussian before the tanh, `ACT_DIM` outputs.
     pub log_std: Dense,
 }
 
+/// Stable-Baselines3's bounds of the actor's log standard deviation (`LOG_STD_MIN`,
+/// `LOG_STD_MAX`), which training clamps to.
+pub const LOG_STD_BOUNDS: [f64; 2] = [-20.0, 2.0];
+
 impl Policy {
-    /// The squashed mean action for one observation, in [−1, 1].
-    pub fn action(&self, obs: &[f32; OBS_DIM]) -> [f64; ACT_DIM] {
+    /// The last hidden layer's output for one observation.
+    fn features(&self, obs: &[f32; OBS_DIM]) -> Vec<f32> {
         let mut x: Vec<f32> = obs.to_vec();
         for layer in &self.hidden {
             x = dense_forward(layer, &x);
             x.iter_mut().for_each(|v| *v = v.max(0.0));
         }
-        let mu = dense_forward(&self.mean, &x);
+        x
+    }
+
+    /// The squashed mean action for one observation, in [−1, 1].
+    pub fn action(&self, obs: &[f32; OBS_DIM]) -> [f64; ACT_DIM] {
+        let mu = dense_forward(&self.mean, &self.features(obs));
         [0, 1].map(|i| (mu.get(i).copied().unwrap_or(0.0) as f64).tanh())
+    }
+
+    /// A drawn action, tanh(μ + σ ε) in [−1, 1], with ε the caller's standard-normal draw and
+    /// log σ clamped to `log_std_bounds` as in training. A non-finite ε counts as 0 (the mean).
+    pub fn sampled_action(
+        &self,
+        obs: &[f32; OBS_DIM],
+        eps: [f64; ACT_DIM],
+        log_std_bounds: [f64; 2],
+    ) -> [f64; ACT_DIM] {
+        let x = self.features(obs);
+        let (mu, log_std) = (
+            dense_forward(&self.mean, &x),
+            dense_forward(&self.log_std, &x),
+        );
+        [0, 1].map(|i| {
+            let m = mu.get(i).copied().unwrap_or(0.0) as f64;
+            let ls = (log_std.get(i).copied().unwrap_or(0.0) as f64)
+                .clamp(log_std_bounds[0], log_std_bounds[1]);
+            let e = if eps[i].is_finite() { eps[i] } else { 0.0 };
+            (m + ls.exp() * e).tanh()
+        })
     }
 
     /// Hidden widths.
@@ -293,6 +327,22 @@ pub struct PolicyCard {
     pub training: BTreeMap<String, serde_json::Value>,
     /// Evaluation of the kept policy.
     pub metrics: BTreeMap<String, serde_json::Value>,
+}
+
+impl PolicyCard {
+    /// The log-standard-deviation bounds the policy was trained with (its hyperparameters'
+    /// `log_std_bounds`), else SB3's [`LOG_STD_BOUNDS`]; bounds that are not two finite,
+    /// ordered numbers also fall back to SB3's.
+    pub fn log_std_bounds(&self) -> [f64; 2] {
+        let read = self
+            .hyperparameters
+            .get("log_std_bounds")
+            .and_then(|v| serde_json::from_value::<[f64; 2]>(v.clone()).ok());
+        match read {
+            Some([lo, hi]) if lo.is_finite() && hi.is_finite() && lo <= hi => [lo, hi],
+            _ => LOG_STD_BOUNDS,
+        }
+    }
 }
 
 fn dense_tensors(name: &str, l: &Dense, out: &mut Vec<(String, Vec<usize>, Vec<u8>)>) {
@@ -435,6 +485,54 @@ mod tests {
             mean: dense(8, ACT_DIM, 0.5),
             log_std: dense(8, ACT_DIM, 0.5),
         }
+    }
+
+    #[test]
+    fn a_sampled_action_is_the_mean_at_zero_noise_and_spreads_with_the_std_head() {
+        let p = policy();
+        let obs = [0.3f32; OBS_DIM];
+        let mean = p.action(&obs);
+        let at_zero = p.sampled_action(&obs, [0.0, 0.0], LOG_STD_BOUNDS);
+        assert!((0..ACT_DIM).all(|i| (mean[i] - at_zero[i]).abs() < 1e-12));
+        // A non-finite draw is the mean too.
+        let nan = p.sampled_action(&obs, [f64::NAN, f64::INFINITY], LOG_STD_BOUNDS);
+        assert!((0..ACT_DIM).all(|i| (mean[i] - nan[i]).abs() < 1e-12));
+        // ε = +1 moves each component by exactly σ before the tanh, σ from the log-std head.
+        let x = p.features(&obs);
+        let (mu, ls) = (dense_forward(&p.mean, &x), dense_forward(&p.log_std, &x));
+        let up = p.sampled_action(&obs, [1.0, -1.0], LOG_STD_BOUNDS);
+        assert!((up[0] - (mu[0] as f64 + (ls[0] as f64).exp()).tanh()).abs() < 1e-6);
+        assert!((up[1] - (mu[1] as f64 - (ls[1] as f64).exp()).tanh()).abs() < 1e-6);
+        // Clamped bounds: σ = e^-20 leaves the mean; a huge draw saturates inside [−1, 1].
+        let tight = p.sampled_action(&obs, [1.0, 1.0], [-20.0, -20.0]);
+        assert!((0..ACT_DIM).all(|i| (mean[i] - tight[i]).abs() < 1e-6));
+        let big = p.sampled_action(&obs, [1e6, -1e6], LOG_STD_BOUNDS);
+        assert!(big[0] <= 1.0 && big[0] > 0.99 && big[1] >= -1.0 && big[1] < -0.99);
+    }
+
+    #[test]
+    fn a_card_without_log_std_bounds_uses_sb3s() {
+        let mut card = PolicyCard {
+            name: "t".into(),
+            format_version: POLICY_FORMAT_VERSION,
+            algorithm: "sac".into(),
+            observation: OBSERVATION_LAYOUT.into(),
+            action: ACTION_LAYOUT.into(),
+            hidden: vec![8, 8],
+            activation: "relu".into(),
+            dt: 0.1,
+            reward: RewardConfig::default(),
+            hyperparameters: BTreeMap::new(),
+            training: BTreeMap::new(),
+            metrics: BTreeMap::new(),
+        };
+        assert_eq!(card.log_std_bounds(), LOG_STD_BOUNDS);
+        card.hyperparameters
+            .insert("log_std_bounds".into(), serde_json::json!([-5.0, 1.0]));
+        assert_eq!(card.log_std_bounds(), [-5.0, 1.0]);
+        card.hyperparameters
+            .insert("log_std_bounds".into(), serde_json::json!([1.0, -5.0]));
+        assert_eq!(card.log_std_bounds(), LOG_STD_BOUNDS);
     }
 
     #[test]

@@ -189,6 +189,12 @@ pub struct BaselineArgs {
     /// The SAC policy directory (`pushctl sac train`).
     #[arg(long, default_value = "models/trained/sac-box")]
     pub policy: std::path::PathBuf,
+    /// SAC's action: the actor's mean (deterministic) or a draw from its Gaussian.
+    #[arg(long, value_enum, default_value_t = sac::SacAction::Mean)]
+    pub sac_action: sac::SacAction,
+    /// Seed of the drawn actions (`--sac-action sampled`).
+    #[arg(long, default_value_t = 0)]
+    pub sac_seed: u64,
     /// Krivic et al. settings as a TOML file (fields of `KrivicConfig`).
     #[arg(long)]
     pub krivic_config: Option<std::path::PathBuf>,
@@ -232,7 +238,8 @@ pub async fn run_baseline_service(
                 cfg.dt
             );
         }
-        let c = sac::SacController::new(std::sync::Arc::new(policy), cfg.limits, card.dt);
+        let c = sac::SacController::new(std::sync::Arc::new(policy), cfg.limits, card.dt)
+            .with_action(args.sac_action, args.sac_seed, card.log_std_bounds());
         tracing::info!(policy = %card.name, "SAC policy loaded");
         baseline_service::run(node, baseline_service::BaselineLoop::new(cfg, c), shutdown).await?
     } else {

@@ -1,13 +1,28 @@
-//! The SAC baseline (Sec 4.2.2) behind the [`Controller`] trait: the trained actor's deterministic
-//! action on Table 4.1's observation, integrated into a velocity command within the robot's
-//! limits. Training is `pushctl sac train` (the harness).
+//! The SAC baseline (Sec 4.2.2) behind the [`Controller`] trait: the trained actor's action on
+//! Table 4.1's observation, integrated into a velocity command within the robot's limits.
+//! The action is the actor's mean (deterministic, the default) or a draw from its Gaussian
+//! ([`SacAction::Sampled`], seeded, as SB3's `predict` acts unless told `deterministic=True`).
+//! Training is `pushctl sac train` (the harness).
 
 use crate::controller::Controller;
 use push_models::corridor::CorridorField;
 use push_models::kinematics::RobotLimits;
 use push_models::policy::{command_from_acceleration, sac_observation, Policy};
 use push_models::{ObjectState, RobotState, UnicycleCommand};
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+use rand_pcg::Pcg64Mcg;
 use std::sync::Arc;
+
+/// Which of the actor's actions the controller takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum SacAction {
+    /// The squashed mean: the same action for the same observation.
+    #[default]
+    Mean,
+    /// A draw from the squashed Gaussian, from a seeded generator.
+    Sampled,
+}
 
 /// A trained SAC policy as a controller.
 #[derive(Debug, Clone)]
@@ -19,6 +34,8 @@ pub struct SacController {
     /// the goal it was measured for.
     start: Option<([f64; 2], f64)>,
     previous: UnicycleCommand,
+    /// For sampled actions: the generator and the log-std bounds the policy was trained with.
+    sampling: Option<(Pcg64Mcg, [f64; 2])>,
 }
 
 impl SacController {
@@ -30,7 +47,19 @@ impl SacController {
             dt,
             start: None,
             previous: UnicycleCommand::STOP,
+            sampling: None,
         }
+    }
+
+    /// The same controller taking `action`: for [`SacAction::Sampled`], draws from a generator
+    /// seeded with `seed` and log σ clamped to `log_std_bounds` (the card's,
+    /// `PolicyCard::log_std_bounds`).
+    pub fn with_action(mut self, action: SacAction, seed: u64, log_std_bounds: [f64; 2]) -> Self {
+        self.sampling = match action {
+            SacAction::Mean => None,
+            SacAction::Sampled => Some((Pcg64Mcg::seed_from_u64(seed), log_std_bounds)),
+        };
+        self
     }
 }
 
@@ -64,12 +93,14 @@ impl Controller for SacController {
             }
         };
         let obs = sac_observation(robot, object, goal, start, self.previous);
-        let cmd = command_from_acceleration(
-            self.previous,
-            self.policy.action(&obs),
-            self.dt,
-            &self.limits,
-        );
+        let action = match &mut self.sampling {
+            None => self.policy.action(&obs),
+            Some((rng, bounds)) => {
+                let eps = [0, 1].map(|_| StandardNormal.sample(&mut *rng));
+                self.policy.sampled_action(&obs, eps, *bounds)
+            }
+        };
+        let cmd = command_from_acceleration(self.previous, action, self.dt, &self.limits);
         self.previous = cmd;
         cmd
     }
@@ -125,5 +156,35 @@ mod tests {
             0.1,
         );
         assert_eq!(b.command(&robot, &object, [3.0, 0.0]).v, 0.0);
+    }
+
+    #[test]
+    fn sampled_actions_are_seeded_spread_about_the_mean_and_within_the_limits() {
+        // Mean 0 (bias 0), σ = e^0 = 1 before the tanh (log-std head's bias 0).
+        let policy = Arc::new(constant_policy([0.0, 0.0]));
+        let robot = RobotState::at_rest(Pose2::new(-0.655, 0.0, 0.0));
+        let object = ObjectState::default();
+        let run = |seed: u64| -> Vec<UnicycleCommand> {
+            let mut c = SacController::new(policy.clone(), RobotLimits::default(), 0.1)
+                .with_action(SacAction::Sampled, seed, [-20.0, 2.0]);
+            (0..50)
+                .map(|_| c.command(&robot, &object, [3.0, 0.0]))
+                .collect()
+        };
+        let (a, b, other) = (run(7), run(7), run(8));
+        assert_eq!(a, b, "the same seed draws the same actions");
+        assert_ne!(a, other);
+        let limits = RobotLimits::default();
+        assert!(a
+            .iter()
+            .all(|c| (0.0..=limits.v_max).contains(&c.v) && c.omega.abs() <= limits.omega_max));
+        // The mean policy stands still; the sampled one moves, both ways in ω.
+        let mut mean = SacController::new(policy.clone(), limits, 0.1);
+        assert_eq!(
+            mean.command(&robot, &object, [3.0, 0.0]),
+            UnicycleCommand::STOP
+        );
+        assert!(a.iter().any(|c| c.v > 0.0));
+        assert!(a.iter().any(|c| c.omega > 0.0) && a.iter().any(|c| c.omega < 0.0));
     }
 }

@@ -11,7 +11,7 @@ use push_controller::controller::{Controller, MppiController};
 use push_controller::costs::TERMS;
 use push_controller::episode::{EpisodeRules, EpisodeTracker};
 use push_controller::krivic::{Krivic, KrivicConfig};
-use push_controller::sac::SacController;
+use push_controller::sac::{SacAction, SacController};
 use push_controller::{Mppi, MppiConfig};
 use push_models::ensemble::load;
 use push_models::inference::{Precision, Predictor};
@@ -169,6 +169,10 @@ pub struct EvalArgs {
     /// The SAC policy directory (`pushctl sac train`; the shipped one by default).
     #[arg(long, default_value = "models/trained/sac-box")]
     pub policy: PathBuf,
+    /// SAC's action: the actor's mean (deterministic) or a draw from its Gaussian, seeded with
+    /// the run's seed (as SB3's `predict` acts unless told `deterministic=True`).
+    #[arg(long, value_enum, default_value_t = SacAction::Mean)]
+    pub sac_action: SacAction,
     /// Output folder.
     #[arg(long, default_value = "out/eval-suite")]
     pub out: PathBuf,
@@ -757,7 +761,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                         &suite,
                         g,
                         *r,
-                        &mut SacController::new(p.clone(), world.robot.limits, card.dt),
+                        &mut SacController::new(p.clone(), world.robot.limits, card.dt)
+                            .with_action(args.sac_action, seed, card.log_std_bounds()),
                         planner_of(*gi),
                     ),
                     _ => run_episode(

@@ -92,7 +92,7 @@ impl Default for SacConfig {
             ent_coef_init: 1.0,
             target_entropy: -(ACT_DIM as f64),
             hidden: vec![256, 256],
-            log_std_bounds: [-20.0, 2.0],
+            log_std_bounds: push_models::policy::LOG_STD_BOUNDS,
             workspace: [-1.5, 7.5, -2.5, 2.5],
             goal_distance: [1.5, 5.0],
             goal_bearing_deg: [-35.0, 35.0],
@@ -837,6 +837,7 @@ fn card(
 
 /// `pushctl sac train`
 pub fn run_train(args: &SacTrainArgs) -> Result<()> {
+    crate::allocator::keep_freed_memory();
     let cfg: SacConfig = push_controller::read_settings(args.config.as_deref(), "SAC settings")?;
     cfg.validate().context("SAC settings")?;
     if args.envs == 0 || args.steps == 0 || args.eval_every == 0 || args.checkpoint_every == 0 {

@@ -92,6 +92,7 @@ fn count_transitions(t: &[Trajectory]) -> usize {
 
 /// `pushctl train`
 pub fn run_train(args: &TrainArgs) -> Result<()> {
+    crate::allocator::keep_freed_memory();
     let (split, mut dataset, world) = load_split(&args.data)?;
     let (x, y) = transitions(&split.train);
     let (xv, yv) = transitions(&split.validation);
