@@ -479,6 +479,24 @@ mod tests {
         }
     }
 
+    /// A card of this module's layouts for an actor of `hidden` widths, with nothing measured.
+    fn card(hidden: Vec<usize>) -> PolicyCard {
+        PolicyCard {
+            name: "test".into(),
+            format_version: POLICY_FORMAT_VERSION,
+            algorithm: "sac".into(),
+            observation: OBSERVATION_LAYOUT.into(),
+            action: ACTION_LAYOUT.into(),
+            hidden,
+            activation: "relu".into(),
+            dt: 0.1,
+            reward: RewardConfig::default(),
+            hyperparameters: BTreeMap::new(),
+            training: BTreeMap::new(),
+            metrics: BTreeMap::new(),
+        }
+    }
+
     fn policy() -> Policy {
         Policy {
             hidden: vec![dense(OBS_DIM, 8, 0.5), dense(8, 8, 0.5)],
@@ -512,20 +530,7 @@ mod tests {
 
     #[test]
     fn a_card_without_log_std_bounds_uses_sb3s() {
-        let mut card = PolicyCard {
-            name: "t".into(),
-            format_version: POLICY_FORMAT_VERSION,
-            algorithm: "sac".into(),
-            observation: OBSERVATION_LAYOUT.into(),
-            action: ACTION_LAYOUT.into(),
-            hidden: vec![8, 8],
-            activation: "relu".into(),
-            dt: 0.1,
-            reward: RewardConfig::default(),
-            hyperparameters: BTreeMap::new(),
-            training: BTreeMap::new(),
-            metrics: BTreeMap::new(),
-        };
+        let mut card = card(vec![8, 8]);
         assert_eq!(card.log_std_bounds(), LOG_STD_BOUNDS);
         card.hyperparameters
             .insert("log_std_bounds".into(), serde_json::json!([-5.0, 1.0]));
@@ -640,20 +645,7 @@ mod tests {
     fn a_saved_policy_loads_with_the_same_actions_and_bad_files_are_errors() {
         let dir = std::env::temp_dir().join(format!("push-policy-{}", std::process::id()));
         let p = policy();
-        let card = PolicyCard {
-            name: "test".into(),
-            format_version: POLICY_FORMAT_VERSION,
-            algorithm: "sac".into(),
-            observation: OBSERVATION_LAYOUT.into(),
-            action: ACTION_LAYOUT.into(),
-            hidden: p.widths(),
-            activation: "relu".into(),
-            dt: 0.1,
-            reward: RewardConfig::default(),
-            hyperparameters: BTreeMap::new(),
-            training: BTreeMap::new(),
-            metrics: BTreeMap::new(),
-        };
+        let card = card(p.widths());
         save_policy(&dir, &p, &card).unwrap();
         let (q, c) = load_policy(&dir).unwrap();
         assert_eq!(q, p);
