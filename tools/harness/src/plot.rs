@@ -125,6 +125,8 @@ fn draw_lines<DB: DrawingBackend>(
     root.fill(&WHITE).map_err(e)?;
     let mut chart = ChartBuilder::on(&root)
         .margin(20)
+        // Room for half of the last x tick's label (e.g. "1000000"), centred on the right edge.
+        .margin_right(45)
         .caption(labels.title, (FONT_FAMILY, 22))
         .x_label_area_size(50)
         .y_label_area_size(70)
