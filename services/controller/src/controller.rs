@@ -131,11 +131,8 @@ pub fn open_turn_speed_limit(pose: &push_models::Pose2, goal: [f64; 2], turn_rat
     if turn_rate <= 0.0 || !chord.is_finite() || !phi.is_finite() {
         return f64::INFINITY;
     }
-    let sin = if phi >= std::f64::consts::FRAC_PI_2 {
-        1.0
-    } else {
-        phi.sin()
-    };
+    // At or behind the box's side the arc is a half circle at most: sin φ taken as 1.
+    let sin = phi.min(std::f64::consts::FRAC_PI_2).sin();
     if sin <= 1e-9 {
         return f64::INFINITY;
     }
@@ -651,6 +648,11 @@ mod tests {
     use super::*;
     use push_models::Pose2;
 
+    /// MPPI with `config`, the default robot's limits and the default push geometry.
+    fn mppi_with(config: MppiConfig) -> Mppi {
+        Mppi::new(config, RobotLimits::default(), PushGeometry::default())
+    }
+
     #[test]
     fn corridor_speed_limit_runs_from_the_narrow_to_the_open_speed() {
         let radii = [0.8, 1.0];
@@ -769,14 +771,10 @@ mod tests {
 
     #[test]
     fn open_space_samples_slow_down_while_the_goal_is_off_the_box_heading() {
-        let mut mppi = Mppi::new(
-            MppiConfig {
-                samples: 64,
-                ..MppiConfig::default()
-            },
-            RobotLimits::default(),
-            PushGeometry::default(),
-        );
+        let mut mppi = mppi_with(MppiConfig {
+            samples: 64,
+            ..MppiConfig::default()
+        });
         let box_at = |theta: f64| ObjectState {
             pose: Pose2::new(0.0, 0.0, theta),
             ..ObjectState::default()
@@ -800,15 +798,11 @@ mod tests {
             .fold(f64::NEG_INFINITY, f64::max);
         assert!(fastest <= near + 1e-6, "{fastest} against {near}");
         // 0 turns it off.
-        let off = Mppi::new(
-            MppiConfig {
-                samples: 64,
-                open_turn_rate: 0.0,
-                ..MppiConfig::default()
-            },
-            RobotLimits::default(),
-            PushGeometry::default(),
-        );
+        let off = mppi_with(MppiConfig {
+            samples: 64,
+            open_turn_rate: 0.0,
+            ..MppiConfig::default()
+        });
         assert_eq!(v_max(&off, 0.0, [0.0, 0.3]), full);
         assert!(MppiConfig {
             open_turn_rate: f64::NAN,
@@ -845,7 +839,7 @@ mod tests {
             approach_deceleration: 0.08,
             ..MppiConfig::default()
         };
-        let mut mppi = Mppi::new(rolling, RobotLimits::default(), PushGeometry::default());
+        let mut mppi = mppi_with(rolling);
         let rest = RobotState::default();
         // Far from the goal: the robot's limit; 0.4 m to go: √(2 · 0.08 · 0.4) = 0.253 m/s.
         let far = mppi.sampling_limits(&rest, &at(0.0), goal);
@@ -871,14 +865,10 @@ mod tests {
         assert_eq!(mppi.cycle_limits().v_max, near, "what the update clamps to");
         // A box (off; and without the open-space turn limit, which a box past its goal meets):
         // the robot's limit wherever it is and however fast it goes.
-        let mut boxed = Mppi::new(
-            MppiConfig {
-                open_turn_rate: 0.0,
-                ..MppiConfig::default()
-            },
-            RobotLimits::default(),
-            PushGeometry::default(),
-        );
+        let mut boxed = mppi_with(MppiConfig {
+            open_turn_rate: 0.0,
+            ..MppiConfig::default()
+        });
         assert_eq!(
             boxed.sampling_limits(&moving(0.4), &at(3.1), goal),
             RobotLimits::default()

@@ -693,7 +693,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let sac = if args.methods.iter().any(|m| m == "sac") {
         let (p, card) = load_policy(&args.policy)
             .with_context(|| format!("loading the SAC policy {}", args.policy.display()))?;
-        Some((std::sync::Arc::new(p), card))
+        // The card's log-std bounds, read once for every run's sampled actions.
+        let bounds = card.log_std_bounds();
+        Some((std::sync::Arc::new(p), card, bounds))
     } else {
         None
     };
@@ -756,13 +758,13 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                         &mut mppi_controller(base, seed, world, p),
                         planner_of(*gi),
                     ),
-                    ("sac", _, Some((p, card))) => run_episode(
+                    ("sac", _, Some((p, card, bounds))) => run_episode(
                         world,
                         &suite,
                         g,
                         *r,
                         &mut SacController::new(p.clone(), world.robot.limits, card.dt)
-                            .with_action(args.sac_action, seed, card.log_std_bounds()),
+                            .with_action(args.sac_action, seed, *bounds),
                         planner_of(*gi),
                     ),
                     _ => run_episode(
@@ -882,7 +884,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             .then_some(planner_cfg),
         mppi: args.methods.iter().any(|m| m == "mppi").then_some(base),
         krivic: args.methods.iter().any(|m| m == "krivic").then_some(krivic),
-        sac: sac.as_ref().map(|(_, c)| {
+        sac: sac.as_ref().map(|(_, c, _)| {
             serde_json::json!({
                 "policy": args.policy,
                 "name": c.name,
