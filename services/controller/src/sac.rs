@@ -2,12 +2,17 @@
 //! Table 4.1's observation, integrated into a velocity command within the robot's limits.
 //! The action is the actor's mean (deterministic, the default) or a draw from its Gaussian
 //! ([`SacAction::Sampled`], seeded, as SB3's `predict` acts unless told `deterministic=True`).
+//! Within the goal radius its training episodes ended at (Eq 4.32, the card's
+//! `reward.goal_radius`) the policy has never acted, so there the controller brakes
+//! ([`braking_action`]) instead of asking it.
 //! Training is `pushctl sac train` (the harness).
 
 use crate::controller::Controller;
 use push_models::corridor::CorridorField;
 use push_models::kinematics::RobotLimits;
-use push_models::policy::{command_from_acceleration, sac_observation, Policy};
+use push_models::policy::{
+    command_from_acceleration, sac_observation, Policy, RewardConfig, ACT_DIM,
+};
 use push_models::{ObjectState, RobotState, UnicycleCommand};
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -36,6 +41,22 @@ pub struct SacController {
     previous: UnicycleCommand,
     /// For sampled actions: the generator and the log-std bounds the policy was trained with.
     sampling: Option<(Pcg64Mcg, [f64; 2])>,
+    /// The goal radius its training episodes ended at, m.
+    goal_radius: f64,
+}
+
+/// The action that brings the previous command to rest as fast as the action space allows
+/// (Sec 4.2.2: accelerations in [−1, 1] m/s², rad/s², integrated over `dt`), without
+/// overshooting zero: the stop the policy's own actions could make.
+pub fn braking_action(previous: UnicycleCommand, dt: f64) -> [f64; ACT_DIM] {
+    [previous.v, previous.omega].map(|x| {
+        let a = -x / dt;
+        if a.is_finite() {
+            a.clamp(-1.0, 1.0)
+        } else {
+            0.0
+        }
+    })
 }
 
 impl SacController {
@@ -48,7 +69,15 @@ impl SacController {
             start: None,
             previous: UnicycleCommand::STOP,
             sampling: None,
+            goal_radius: RewardConfig::default().goal_radius,
         }
+    }
+
+    /// The same controller braking within `radius` of the goal: the goal radius the policy was
+    /// trained with (its card's `reward.goal_radius`; the thesis's 0.1 m unless told).
+    pub fn with_goal_radius(mut self, radius: f64) -> Self {
+        self.goal_radius = radius;
+        self
     }
 
     /// The same controller taking `action`: for [`SacAction::Sampled`], draws from a generator
@@ -94,6 +123,8 @@ impl Controller for SacController {
         };
         let obs = sac_observation(robot, object, goal, start, self.previous);
         let action = match &mut self.sampling {
+            // Inside the training episodes' end (Eq 4.32), d < goal radius: stop there.
+            _ if d < self.goal_radius => braking_action(self.previous, self.dt),
             None => self.policy.action(&obs),
             Some((rng, bounds)) => {
                 let eps = [0, 1].map(|_| StandardNormal.sample(&mut *rng));
@@ -156,6 +187,56 @@ mod tests {
             0.1,
         );
         assert_eq!(b.command(&robot, &object, [3.0, 0.0]).v, 0.0);
+    }
+
+    #[test]
+    fn within_the_training_goal_radius_it_brakes_to_rest_and_outside_it_asks_the_policy() {
+        // The policy always says "full speed ahead, turn left".
+        let mut c = SacController::new(
+            Arc::new(constant_policy([10.0, 10.0])),
+            RobotLimits::default(),
+            0.1,
+        )
+        .with_goal_radius(0.1);
+        let robot = RobotState::at_rest(Pose2::new(-0.655, 0.0, 0.0));
+        let far = ObjectState::default();
+        for _ in 0..8 {
+            c.command(&robot, &far, [3.0, 0.0]);
+        }
+        assert!((c.previous.v - 0.5).abs() < 1e-12);
+        // The box 0.09 m from the goal: down by the action space's 1 m/s², 1 rad/s² a period
+        // (a tenth of each per period), to rest, and no further.
+        let near = [0.09, 0.0];
+        let brake: Vec<UnicycleCommand> = (0..7).map(|_| c.command(&robot, &far, near)).collect();
+        for (i, cmd) in brake.iter().enumerate().take(5) {
+            let left = 0.4 - 0.1 * i as f64;
+            assert!(
+                (cmd.v - left).abs() < 1e-9 && (cmd.omega - left).abs() < 1e-9,
+                "{i}: {cmd:?}"
+            );
+        }
+        assert_eq!(brake[5], UnicycleCommand::STOP);
+        assert_eq!(brake[6], UnicycleCommand::STOP);
+        // Outside the radius again (the box moved away): the policy acts.
+        assert!(c.command(&robot, &far, [0.2, 0.0]).v > 0.0);
+        // A smaller radius lets the policy push on at 0.09 m.
+        let mut small = SacController::new(
+            Arc::new(constant_policy([10.0, 10.0])),
+            RobotLimits::default(),
+            0.1,
+        )
+        .with_goal_radius(0.05);
+        assert!(small.command(&robot, &far, near).v > 0.0);
+    }
+
+    #[test]
+    fn braking_stops_without_reversing_and_ignores_non_finite_commands() {
+        let b = |v, omega| braking_action(UnicycleCommand { v, omega }, 0.1);
+        assert_eq!(b(0.5, -0.5), [-1.0, 1.0]);
+        let [a, xi] = b(0.03, -0.02);
+        assert!((a + 0.3).abs() < 1e-12 && (xi - 0.2).abs() < 1e-12);
+        assert_eq!(b(0.0, 0.0), [0.0, 0.0]);
+        assert_eq!(b(f64::NAN, f64::INFINITY), [0.0, 0.0]);
     }
 
     #[test]

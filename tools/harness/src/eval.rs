@@ -764,7 +764,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                         g,
                         *r,
                         &mut SacController::new(p.clone(), world.robot.limits, card.dt)
-                            .with_action(args.sac_action, seed, *bounds),
+                            .with_action(args.sac_action, seed, *bounds)
+                            .with_goal_radius(card.reward.goal_radius),
                         planner_of(*gi),
                     ),
                     _ => run_episode(

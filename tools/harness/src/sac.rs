@@ -1093,7 +1093,8 @@ pub fn select_on_validation(dir: &Path, runs: usize, world: Option<&Path>) -> Re
                     policy.clone(),
                     world.robot.limits,
                     card.dt,
-                );
+                )
+                .with_goal_radius(card.reward.goal_radius);
                 crate::eval::run_episode(&world, &suite, suite.goals[*g], *r, &mut c, None).success
             })
             .count();
