@@ -434,6 +434,14 @@ pub fn load_policy(dir: &Path) -> Result<(Policy, PolicyCard), ModelError> {
     if !(card.dt.is_finite() && card.dt > 0.0) {
         return Err(mismatch(&cp, format!("dt {} must be > 0", card.dt)));
     }
+    // The SAC controller brakes within it (the end of the training episodes).
+    let r = card.reward.goal_radius;
+    if !(r.is_finite() && r >= 0.0) {
+        return Err(mismatch(
+            &cp,
+            format!("reward.goal_radius {r} must be a distance ≥ 0 m"),
+        ));
+    }
     let wp = dir.join("weights.safetensors");
     let wps = wp.display().to_string();
     let bytes = std::fs::read(&wp).map_err(io_error(&wp))?;
@@ -667,6 +675,16 @@ mod tests {
         .unwrap();
         let e = load_policy(&dir).unwrap_err().to_string();
         assert!(e.contains("actor.hidden1.weight"), "{e}");
+        // A negative goal radius (where the controller brakes): refused, naming the field.
+        let mut negative = card.clone();
+        negative.reward.goal_radius = -0.1;
+        std::fs::write(
+            dir.join(POLICY_CARD),
+            serde_json::to_string(&negative).unwrap(),
+        )
+        .unwrap();
+        let e = load_policy(&dir).unwrap_err().to_string();
+        assert!(e.contains("reward.goal_radius"), "{e}");
         // Another observation layout: refused.
         let other = PolicyCard {
             observation: "other".into(),
