@@ -1,8 +1,10 @@
 //! The ensemble compiled for batched inference, the rollouts' hot path: [`Predictor`] computes
 //! what [`Ensemble::predict_batch`] computes (Eq 3.4–3.5 over the members' soft-bounded
 //! outputs), with the weights packed once for AVX-512 kernels that fuse bias and ReLU, in f32 or
-//! with the hidden-to-hidden layers in bf16 ([`Precision`]). On a CPU without AVX-512 it runs the
-//! portable matrixmultiply path of [`Ensemble::predict_batch`] itself.
+//! with the hidden-to-hidden layers in bf16 ([`Precision`]). On a CPU without AVX-512 but with
+//! AVX2 and FMA it runs the same packed layers in 8-lane registers (f32; the same bits as the
+//! AVX-512 f32 kernels), and elsewhere the portable matrixmultiply path of
+//! [`Ensemble::predict_batch`] itself.
 //!
 //! In bf16 the first layer (the raw features: robot offsets of millimetres matter) and the output
 //! layer stay f32; the hidden layers (94 % of the multiply-adds of the 4 × 128 network) multiply
@@ -17,7 +19,11 @@ use std::str::FromStr;
 #[cfg(target_arch = "x86_64")]
 mod amx;
 #[cfg(target_arch = "x86_64")]
+mod avx2;
+#[cfg(target_arch = "x86_64")]
 mod avx512;
+#[cfg(target_arch = "x86_64")]
+mod combine;
 
 /// Number format of the network's products.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -65,7 +71,13 @@ enum Kernel {
         /// Some of them run on AMX (then the rows are padded to whole AMX blocks).
         amx: bool,
         /// Eq 3.4–3.5's per-lane constants (boxed: three 64-byte arrays).
-        combine: Box<avx512::Combine>,
+        combine: Box<combine::Combine>,
+    },
+    /// Packed AVX2 + FMA layers per member (f32).
+    #[cfg(target_arch = "x86_64")]
+    Avx2 {
+        members: Vec<Vec<avx2::PackedLayer>>,
+        combine: Box<combine::Combine>,
     },
 }
 
@@ -93,7 +105,7 @@ const X_STRIDE: usize = INPUT_DIM.div_ceil(16) * 16;
 
 impl Predictor {
     /// The fastest kernels this CPU has for `precision` (bf16 falls back to f32 without
-    /// AVX512-BF16, everything to the portable path without AVX-512).
+    /// AVX512-BF16; without AVX-512, f32 on AVX2 + FMA, else the portable path).
     pub fn new(ensemble: &Ensemble, precision: Precision) -> Self {
         Self::build(ensemble, precision, true)
     }
@@ -104,42 +116,53 @@ impl Predictor {
         {
             if avx512::has_f32() {
                 let bf16 = precision == Precision::Bf16 && avx512::has_bf16();
-                let members: Vec<Vec<avx512::PackedLayer>> = ensemble
-                    .members
-                    .iter()
-                    .map(|m| {
-                        let last = m.layers.len().saturating_sub(1);
-                        m.layers
-                            .iter()
-                            .enumerate()
-                            .map(|(i, l)| {
-                                let mut p = avx512::PackedLayer::pack(
-                                    l.inputs,
-                                    l.outputs,
-                                    &l.weight,
-                                    &l.bias,
-                                    i != last,
-                                    bf16 && i > 0 && i < last,
-                                );
-                                p.amx &= allow_amx;
-                                p
-                            })
-                            .collect()
-                    })
-                    .collect();
+                let members = pack_members(ensemble, |l, i, last| {
+                    let mut p = avx512::PackedLayer::pack(
+                        l.inputs,
+                        l.outputs,
+                        &l.weight,
+                        &l.bias,
+                        i != last,
+                        bf16 && i > 0 && i < last,
+                    );
+                    p.amx &= allow_amx;
+                    p
+                });
                 return Predictor {
                     kernel: Kernel::Avx512 {
                         amx: members.iter().flatten().any(|l| l.amx),
                         members,
                         bf16,
-                        combine: Box::new(avx512::Combine::new(ensemble)),
+                        combine: Box::new(combine::Combine::new(ensemble)),
                     },
                     ensemble: ensemble.clone(),
                 };
             }
+            if let Some(p) = Self::avx2(ensemble) {
+                return p;
+            }
         }
         let _ = (precision, allow_amx);
         Self::portable(ensemble)
+    }
+
+    /// The AVX2 + FMA f32 kernels, where this CPU has them (also on a CPU with AVX-512: the
+    /// tests compare the two).
+    #[cfg(target_arch = "x86_64")]
+    fn avx2(ensemble: &Ensemble) -> Option<Self> {
+        if !avx2::has_f32() {
+            return None;
+        }
+        let members = pack_members(ensemble, |l, i, last| {
+            avx2::PackedLayer::pack(l.inputs, l.outputs, &l.weight, &l.bias, i != last)
+        });
+        Some(Predictor {
+            kernel: Kernel::Avx2 {
+                members,
+                combine: Box::new(combine::Combine::new(ensemble)),
+            },
+            ensemble: ensemble.clone(),
+        })
     }
 
     /// The portable f32 path on any CPU (the reference the packed kernels are tested against).
@@ -160,10 +183,12 @@ impl Predictor {
     }
 
     /// The kernels in use, for reports: `avx512-f32`, `amx-bf16` (the hidden layers on AMX
-    /// tiles), `avx512-bf16` or `portable-f32`.
+    /// tiles), `avx512-bf16`, `avx2-f32` or `portable-f32`.
     pub fn kernel_name(&self) -> &'static str {
         match &self.kernel {
             Kernel::Portable => "portable-f32",
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 { .. } => "avx2-f32",
             #[cfg(target_arch = "x86_64")]
             Kernel::Avx512 { bf16: false, .. } => "avx512-f32",
             #[cfg(target_arch = "x86_64")]
@@ -225,6 +250,30 @@ impl Predictor {
                 // The output layer has 2 · OUTPUT_DIM = 12 outputs: one 16-lane row per sample.
                 combine.run(&buf.outs, n, vd, mean, variance);
             }
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 { members, combine } => {
+                self.normalised_inputs(inputs, n, n, &mut buf.x);
+                buf.outs.resize(members.len(), Vec::new());
+                for (layers, out) in members.iter().zip(buf.outs.iter_mut()) {
+                    forward_avx2(layers, &buf.x, n, &mut buf.f32_act, out);
+                }
+                combine.run(&buf.outs, n, vd, mean, variance);
+            }
+        }
+    }
+
+    /// The raw inputs (n × INPUT_DIM) normalised into `x`: `rows` ≥ n rows of [`X_STRIDE`],
+    /// zero-padded.
+    #[cfg(target_arch = "x86_64")]
+    fn normalised_inputs(&self, inputs: &[f32], n: usize, rows: usize, x: &mut Vec<f32>) {
+        x.clear();
+        x.resize(rows * X_STRIDE, 0.0);
+        for (row, raw) in x
+            .chunks_exact_mut(X_STRIDE)
+            .zip(inputs[..n * INPUT_DIM].chunks_exact(INPUT_DIM))
+        {
+            row[..INPUT_DIM].copy_from_slice(raw);
+            self.ensemble.input_norm.apply(&mut row[..INPUT_DIM]);
         }
     }
 
@@ -239,16 +288,7 @@ impl Predictor {
         rows: usize,
         buf: &mut PredictorScratch,
     ) {
-        buf.x.clear();
-        buf.x.resize(rows * X_STRIDE, 0.0);
-        for (row, raw) in buf
-            .x
-            .chunks_exact_mut(X_STRIDE)
-            .zip(inputs[..n * INPUT_DIM].chunks_exact(INPUT_DIM))
-        {
-            row[..INPUT_DIM].copy_from_slice(raw);
-            self.ensemble.input_norm.apply(&mut row[..INPUT_DIM]);
-        }
+        self.normalised_inputs(inputs, n, rows, &mut buf.x);
         buf.outs.resize(members.len(), Vec::new());
         for (layers, out) in members.iter().zip(buf.outs.iter_mut()) {
             forward_packed(
@@ -311,6 +351,96 @@ fn softplus_f32(x: f32) -> f32 {
 pub(crate) fn soft_bound_logvar_f32(raw: f32, min: f32, max: f32) -> f32 {
     let lv = max - softplus_f32(max - raw);
     min + softplus_f32(lv - min)
+}
+
+/// A row-major `inputs × outputs` weight matrix in panels of `panel` columns (the last one
+/// narrower where `n_pad` leaves less): panel q is `inputs × width` row-major, columns past
+/// `outputs` zero. The f32 layout of both packed kernels.
+#[cfg(target_arch = "x86_64")]
+fn f32_panels(
+    inputs: usize,
+    outputs: usize,
+    weight: &[f32],
+    n_pad: usize,
+    panel: usize,
+) -> Vec<f32> {
+    let mut f = Vec::with_capacity(inputs * n_pad);
+    for col0 in (0..n_pad).step_by(panel) {
+        let w = panel.min(n_pad - col0);
+        for p in 0..inputs {
+            for j in col0..col0 + w {
+                f.push(if j < outputs {
+                    weight[p * outputs + j]
+                } else {
+                    0.0
+                });
+            }
+        }
+    }
+    f
+}
+
+/// Every member's layers packed by `pack(layer, index, index of the output layer)`.
+#[cfg(target_arch = "x86_64")]
+fn pack_members<P>(
+    ensemble: &Ensemble,
+    pack: impl Fn(&crate::network::Dense, usize, usize) -> P,
+) -> Vec<Vec<P>> {
+    ensemble
+        .members
+        .iter()
+        .map(|m| {
+            let last = m.layers.len().saturating_sub(1);
+            m.layers
+                .iter()
+                .enumerate()
+                .map(|(i, l)| pack(l, i, last))
+                .collect()
+        })
+        .collect()
+}
+
+/// The bias padded with zeros to `n_pad`.
+#[cfg(target_arch = "x86_64")]
+fn padded_bias(bias: &[f32], outputs: usize, n_pad: usize) -> Vec<f32> {
+    let mut padded = vec![0.0f32; n_pad];
+    padded[..outputs].copy_from_slice(&bias[..outputs]);
+    padded
+}
+
+/// One member's forward pass through its AVX2 layers into `out` (n × 16: normalised mean, raw
+/// log-variance, zero padding), the hidden activations in two buffers taken in turn.
+#[cfg(target_arch = "x86_64")]
+fn forward_avx2(
+    layers: &[avx2::PackedLayer],
+    x: &[f32],
+    n: usize,
+    act: &mut [Vec<f32>; 2],
+    out: &mut Vec<f32>,
+) {
+    let mut cur: Option<usize> = None;
+    let mut lda = X_STRIDE;
+    for (i, l) in layers.iter().enumerate() {
+        let len = n * l.n_pad;
+        // The input buffer is taken out of the scratch while the layer writes another one.
+        let taken = cur.map(|j| std::mem::take(&mut act[j]));
+        let input: &[f32] = taken.as_deref().unwrap_or(x);
+        let next = if i + 1 == layers.len() {
+            out.resize(len, 0.0);
+            avx2::layer(l, n, input, lda, out);
+            None
+        } else {
+            let j = cur.map_or(0, |j| 1 - j);
+            act[j].resize(len, 0.0);
+            avx2::layer(l, n, input, lda, &mut act[j]);
+            Some(j)
+        };
+        if let (Some(j), Some(buf)) = (cur, taken) {
+            act[j] = buf;
+        }
+        cur = next;
+        lda = l.n_pad;
+    }
 }
 
 /// Where a layer's activations are.
@@ -506,6 +636,37 @@ mod tests {
                 let (rm, rv) = predict(&reference, &x, n, OUTPUT_DIM);
                 assert!(relative_gap(&m, &rm) < 1e-5, "{hidden:?} n={n}: means");
                 assert!(relative_gap(&v, &rv) < 1e-4, "{hidden:?} n={n}: variances");
+            }
+        }
+    }
+
+    #[test]
+    fn avx2_agrees_with_the_portable_path_and_gives_the_avx512_kernels_bits() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let shapes = [(vec![128, 128, 128, 128], 13), (vec![37, 70, 5], 14)];
+            for (hidden, seed) in shapes {
+                let e = random_ensemble(3, &hidden, seed);
+                let Some(avx2) = Predictor::avx2(&e) else {
+                    eprintln!("skipped: this CPU has no AVX2 and FMA");
+                    return;
+                };
+                assert_eq!(avx2.kernel_name(), "avx2-f32");
+                assert_eq!(avx2.precision(), Precision::F32);
+                let reference = Predictor::portable(&e);
+                let best = Predictor::new(&e, Precision::F32);
+                for n in [1, 2, 5, 6, 7, 11, 64, 301] {
+                    let x = inputs(n, 100 + n as u64);
+                    let (m, v) = predict(&avx2, &x, n, OUTPUT_DIM);
+                    let (rm, rv) = predict(&reference, &x, n, OUTPUT_DIM);
+                    assert!(relative_gap(&m, &rm) < 1e-5, "{hidden:?} n={n}: means");
+                    assert!(relative_gap(&v, &rv) < 1e-4, "{hidden:?} n={n}: variances");
+                    assert!(m.iter().chain(&v).all(|x| x.is_finite()));
+                    // The same tile order as AVX-512's f32 kernels: the same bits where both run.
+                    if best.kernel_name() == "avx512-f32" {
+                        assert_eq!(predict(&best, &x, n, OUTPUT_DIM), (m, v), "n={n}");
+                    }
+                }
             }
         }
     }

@@ -204,7 +204,8 @@ pub fn step_robots_period(
     }
 }
 
-/// [`step_lanes`] compiled for AVX-512 where the CPU has it.
+/// [`step_lanes`] compiled for AVX-512 or AVX2 where the CPU has it (the same operations in the
+/// same order, so the same bits on every instruction set).
 #[allow(unsafe_code)]
 fn step_lanes_dispatch(
     group: &mut [RobotState; LANES],
@@ -225,9 +226,23 @@ fn step_lanes_dispatch(
         ) -> [bool; LANES] {
             step_lanes(group, cmds, limits, dt, substeps)
         }
+        #[target_feature(enable = "avx2")]
+        fn step_lanes_avx2(
+            group: &mut [RobotState; LANES],
+            cmds: &[UnicycleCommand; LANES],
+            limits: &RobotLimits,
+            dt: f64,
+            substeps: usize,
+        ) -> [bool; LANES] {
+            step_lanes(group, cmds, limits, dt, substeps)
+        }
         if is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU has AVX-512F (checked on the line above).
             return unsafe { step_lanes_avx512(group, cmds, limits, dt, substeps) };
+        }
+        if is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked on the line above).
+            return unsafe { step_lanes_avx2(group, cmds, limits, dt, substeps) };
         }
     }
     step_lanes(group, cmds, limits, dt, substeps)
