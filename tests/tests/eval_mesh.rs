@@ -41,7 +41,9 @@ fn in_process_and_mesh_runs_agree_for_a_seed() {
     let local = eval(&suite, &dir.join("local"), false);
     let mesh = eval(&suite, &dir.join("mesh"), true);
     let (a, b) = (&local["runs"][0], &mesh["runs"][0]);
-    assert_eq!(a["outcome"], "reached", "{a}");
+    // A run that gets there (reached or stalled within 0.15 m: which of the two depends on the
+    // rounding of the CPU's network kernels), so the comparison covers a whole push.
+    assert_eq!(a["success"], true, "{a}");
     for key in [
         "outcome",
         "accuracy_m",
