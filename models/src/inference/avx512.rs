@@ -120,15 +120,15 @@ impl PackedLayer {
                 0.0
             }
         };
-        let mut f = Vec::new();
-        let mut h = Vec::with_capacity(k_rows * n_pad);
-        let mut r = Vec::with_capacity(k_rows * n_pad);
         let split = |x: f32| {
             let hi = bf16_bits(x);
             let lo = bf16_bits(x - f32::from_bits((hi as u32) << 16));
             (hi, lo)
         };
+        let (mut h, mut r) = (Vec::new(), Vec::new());
         if bf16 {
+            h.reserve(k_rows * n_pad);
+            r.reserve(k_rows * n_pad);
             for col0 in (0..n_pad).step_by(PANEL) {
                 let w = PANEL.min(n_pad - col0);
                 for p2 in 0..k_rows / 2 {
@@ -141,8 +141,6 @@ impl PackedLayer {
                     }
                 }
             }
-        } else {
-            f = super::f32_panels(inputs, outputs, weight, n_pad, PANEL);
         }
         PackedLayer {
             k: inputs,
@@ -153,7 +151,7 @@ impl PackedLayer {
             weights: if bf16 {
                 Weights::Bf16(h)
             } else {
-                Weights::F32(f)
+                Weights::F32(super::f32_panels(inputs, outputs, weight, n_pad, PANEL))
             },
             amx: bf16 && super::amx::fits(inputs, n_pad) && super::amx::available(),
             residual: r,

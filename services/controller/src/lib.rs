@@ -238,9 +238,8 @@ pub async fn run_baseline_service(
                 cfg.dt
             );
         }
-        let c = sac::SacController::new(std::sync::Arc::new(policy), cfg.limits, card.dt)
-            .with_action(args.sac_action, args.sac_seed, card.log_std_bounds())
-            .with_goal_radius(card.reward.goal_radius);
+        let c = sac::SacController::from_card(std::sync::Arc::new(policy), &card, cfg.limits)
+            .with_action(args.sac_action, args.sac_seed, card.log_std_bounds());
         tracing::info!(policy = %card.name, "SAC policy loaded");
         baseline_service::run(node, baseline_service::BaselineLoop::new(cfg, c), shutdown).await?
     } else {

@@ -11,7 +11,7 @@ use crate::controller::Controller;
 use push_models::corridor::CorridorField;
 use push_models::kinematics::RobotLimits;
 use push_models::policy::{
-    command_from_acceleration, sac_observation, Policy, RewardConfig, ACT_DIM,
+    command_from_acceleration, sac_observation, Policy, PolicyCard, RewardConfig, ACT_DIM,
 };
 use push_models::{ObjectState, RobotState, UnicycleCommand};
 use rand::SeedableRng;
@@ -73,6 +73,12 @@ impl SacController {
         }
     }
 
+    /// The policy of `card` within `limits`: acting every card's `dt`, braking within the card's
+    /// `reward.goal_radius`.
+    pub fn from_card(policy: Arc<Policy>, card: &PolicyCard, limits: RobotLimits) -> Self {
+        Self::new(policy, limits, card.dt).with_goal_radius(card.reward.goal_radius)
+    }
+
     /// The same controller braking within `radius` of the goal: the goal radius the policy was
     /// trained with (its card's `reward.goal_radius`; the thesis's 0.1 m unless told).
     pub fn with_goal_radius(mut self, radius: f64) -> Self {
@@ -122,13 +128,16 @@ impl Controller for SacController {
             }
         };
         let obs = sac_observation(robot, object, goal, start, self.previous);
-        let action = match &mut self.sampling {
-            // Inside the training episodes' end (Eq 4.32), d < goal radius: stop there.
-            _ if d < self.goal_radius => braking_action(self.previous, self.dt),
-            None => self.policy.action(&obs),
-            Some((rng, bounds)) => {
-                let eps = [0, 1].map(|_| StandardNormal.sample(&mut *rng));
-                self.policy.sampled_action(&obs, eps, *bounds)
+        let action = if d < self.goal_radius {
+            // Inside the training episodes' end (Eq 4.32): stop there.
+            braking_action(self.previous, self.dt)
+        } else {
+            match &mut self.sampling {
+                None => self.policy.action(&obs),
+                Some((rng, bounds)) => {
+                    let eps = [0, 1].map(|_| StandardNormal.sample(&mut *rng));
+                    self.policy.sampled_action(&obs, eps, *bounds)
+                }
             }
         };
         let cmd = command_from_acceleration(self.previous, action, self.dt, &self.limits);

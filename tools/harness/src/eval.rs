@@ -763,9 +763,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                         &suite,
                         g,
                         *r,
-                        &mut SacController::new(p.clone(), world.robot.limits, card.dt)
-                            .with_action(args.sac_action, seed, *bounds)
-                            .with_goal_radius(card.reward.goal_radius),
+                        &mut SacController::from_card(p.clone(), card, world.robot.limits)
+                            .with_action(args.sac_action, seed, *bounds),
                         planner_of(*gi),
                     ),
                     _ => run_episode(

@@ -1089,12 +1089,11 @@ pub fn select_on_validation(dir: &Path, runs: usize, world: Option<&Path>) -> Re
         let reached = jobs
             .par_iter()
             .filter(|(g, r)| {
-                let mut c = push_controller::sac::SacController::new(
+                let mut c = push_controller::sac::SacController::from_card(
                     policy.clone(),
+                    &card,
                     world.robot.limits,
-                    card.dt,
-                )
-                .with_goal_radius(card.reward.goal_radius);
+                );
                 crate::eval::run_episode(&world, &suite, suite.goals[*g], *r, &mut c, None).success
             })
             .count();
