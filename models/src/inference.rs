@@ -408,8 +408,17 @@ fn padded_bias(bias: &[f32], outputs: usize, n_pad: usize) -> Vec<f32> {
     padded
 }
 
+/// Rows a member's AVX2 layers take at a time. A block's activations (48 × 128 f32, 24 KiB a
+/// layer) stay in the core's L1 and L2 caches from one layer to the next, where a whole chunk
+/// (1024 rows at K = 2048: 512 KiB a layer, re-read once per weight panel) went out to the
+/// shared L3. A multiple of the tile's 6 rows, so only the batch's last block has a short tile.
+#[cfg(target_arch = "x86_64")]
+const AVX2_ROW_BLOCK: usize = 48;
+
 /// One member's forward pass through its AVX2 layers into `out` (n × 16: normalised mean, raw
-/// log-variance, zero padding), the hidden activations in two buffers taken in turn.
+/// log-variance, zero padding), [`AVX2_ROW_BLOCK`] rows at a time through all the layers, the
+/// hidden activations in two buffers taken in turn. Every row is computed as in a batch of its
+/// own, so the blocking changes no bit.
 #[cfg(target_arch = "x86_64")]
 fn forward_avx2(
     layers: &[avx2::PackedLayer],
@@ -418,28 +427,37 @@ fn forward_avx2(
     act: &mut [Vec<f32>; 2],
     out: &mut Vec<f32>,
 ) {
-    let mut cur: Option<usize> = None;
-    let mut lda = X_STRIDE;
-    for (i, l) in layers.iter().enumerate() {
-        let len = n * l.n_pad;
-        // The input buffer is taken out of the scratch while the layer writes another one.
-        let taken = cur.map(|j| std::mem::take(&mut act[j]));
-        let input: &[f32] = taken.as_deref().unwrap_or(x);
-        let next = if i + 1 == layers.len() {
-            out.resize(len, 0.0);
-            avx2::layer(l, n, input, lda, out);
-            None
-        } else {
-            let j = cur.map_or(0, |j| 1 - j);
-            act[j].resize(len, 0.0);
-            avx2::layer(l, n, input, lda, &mut act[j]);
-            Some(j)
-        };
-        if let (Some(j), Some(buf)) = (cur, taken) {
-            act[j] = buf;
+    let Some(last) = layers.last() else {
+        out.clear();
+        return;
+    };
+    out.resize(n * last.n_pad, 0.0);
+    let widest = layers.iter().map(|l| l.n_pad).max().unwrap_or(0);
+    for a in act.iter_mut() {
+        if a.len() < AVX2_ROW_BLOCK * widest {
+            a.resize(AVX2_ROW_BLOCK * widest, 0.0);
         }
-        cur = next;
-        lda = l.n_pad;
+    }
+    let [act0, act1] = act;
+    for r0 in (0..n).step_by(AVX2_ROW_BLOCK) {
+        let rows = AVX2_ROW_BLOCK.min(n - r0);
+        let block_in = &x[r0 * X_STRIDE..];
+        // Which buffer holds the previous layer's output (None: the block's inputs).
+        let mut cur: Option<usize> = None;
+        let mut lda = X_STRIDE;
+        for (i, l) in layers.iter().enumerate() {
+            let (input, output): (&[f32], &mut [f32]) = match cur {
+                None if i + 1 == layers.len() => (block_in, &mut out[r0 * l.n_pad..]),
+                None => (block_in, &mut act0[..]),
+                Some(0) if i + 1 == layers.len() => (&act0[..], &mut out[r0 * l.n_pad..]),
+                Some(0) => (&act0[..], &mut act1[..]),
+                Some(_) if i + 1 == layers.len() => (&act1[..], &mut out[r0 * l.n_pad..]),
+                Some(_) => (&act1[..], &mut act0[..]),
+            };
+            avx2::layer(l, rows, input, lda, output);
+            cur = Some(cur.map_or(0, |j| 1 - j));
+            lda = l.n_pad;
+        }
     }
 }
 
@@ -667,6 +685,40 @@ mod tests {
                         assert_eq!(predict(&best, &x, n, OUTPUT_DIM), (m, v), "n={n}");
                     }
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn avx2_rows_in_blocks_give_each_rows_own_bits() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let e = random_ensemble(3, &[128, 128, 128, 128], 21);
+            let Some(avx2) = Predictor::avx2(&e) else {
+                eprintln!("skipped: this CPU has no AVX2 and FMA");
+                return;
+            };
+            // Across the row blocks' edges, with a short last block and a short last tile.
+            let n = 2 * AVX2_ROW_BLOCK + 7;
+            let x = inputs(n, 22);
+            let (m, v) = predict(&avx2, &x, n, 3);
+            for i in [
+                0,
+                5,
+                6,
+                AVX2_ROW_BLOCK - 1,
+                AVX2_ROW_BLOCK,
+                2 * AVX2_ROW_BLOCK,
+                n - 1,
+            ] {
+                let one = &x[i * INPUT_DIM..(i + 1) * INPUT_DIM];
+                let (mi, vi) = predict(&avx2, one, 1, 3);
+                assert_eq!(
+                    mi[..],
+                    m[i * OUTPUT_DIM..(i + 1) * OUTPUT_DIM],
+                    "row {i}: means"
+                );
+                assert_eq!(vi[..], v[i * 3..(i + 1) * 3], "row {i}: variances");
             }
         }
     }

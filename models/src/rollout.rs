@@ -9,6 +9,7 @@ use crate::inference::{Predictor, PredictorScratch};
 use crate::kinematics::{step_robots_period, RobotLimits};
 use crate::types::{ObjectState, RobotState, UnicycleCommand};
 use rayon::prelude::*;
+use std::cell::RefCell;
 
 /// Shape and physics of a rollout.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -49,6 +50,32 @@ pub struct RolloutOutput {
 /// Variances the rollout reports: those of the (x, y, θ) change.
 const VAR_DIMS: usize = 3;
 
+/// One chunk's working buffers, kept per worker thread from one rollout to the next: a cycle
+/// allocated them afresh (and the allocator mapped the larger ones afresh, page by page).
+#[derive(Default)]
+struct ChunkScratch {
+    robots: Vec<RobotState>,
+    objects: Vec<ObjectState>,
+    inputs: Vec<f32>,
+    mean: Vec<f32>,
+    var: Vec<f32>,
+    predictor: PredictorScratch,
+    commands: Vec<UnicycleCommand>,
+    headings: Vec<Heading>,
+}
+
+thread_local! {
+    static SCRATCH: RefCell<ChunkScratch> = RefCell::new(ChunkScratch::default());
+}
+
+/// One chunk's part of the K × T × 3 output arrays.
+struct ChunkOut<'a> {
+    object_mean: &'a mut [f32],
+    object_var: &'a mut [f32],
+    robot: &'a mut [f32],
+}
+
+#[allow(clippy::too_many_arguments)]
 fn rollout_chunk(
     predictor: &Predictor,
     robot0: &RobotState,
@@ -56,22 +83,29 @@ fn rollout_chunk(
     controls: &[f32],
     spec: &RolloutSpec,
     k: usize,
-) -> RolloutOutput {
+    s: &mut ChunkScratch,
+    out: ChunkOut<'_>,
+) {
     let t_len = spec.horizon;
-    let mut robots = vec![*robot0; k];
-    let mut objects = vec![*object0; k];
-    let mut out = RolloutOutput {
-        object_mean: vec![0.0; k * t_len * 3],
-        object_var: vec![0.0; k * t_len * 3],
-        robot: vec![0.0; k * t_len * 3],
-    };
-    let mut inputs = vec![0.0f32; k * INPUT_DIM];
-    let (mut mean, mut var) = (Vec::new(), Vec::new());
-    let mut buf = PredictorScratch::default();
-    let mut commands = vec![UnicycleCommand::STOP; k];
+    s.robots.clear();
+    s.robots.resize(k, *robot0);
+    s.objects.clear();
+    s.objects.resize(k, *object0);
+    s.inputs.resize(k * INPUT_DIM, 0.0);
+    s.commands.resize(k, UnicycleCommand::STOP);
     // The object's heading at the step's start: the features rotate by it, and so do the world
     // update and the variance after the prediction (one sine and cosine a sample-step, not seven).
-    let mut headings = vec![Heading::of(0.0); k];
+    s.headings.resize(k, Heading::of(0.0));
+    let ChunkScratch {
+        robots,
+        objects,
+        inputs,
+        mean,
+        var,
+        predictor: buf,
+        commands,
+        headings,
+    } = s;
     for t in 0..t_len {
         for i in 0..k {
             let c = &controls[(i * t_len + t) * 2..(i * t_len + t) * 2 + 2];
@@ -87,8 +121,8 @@ fn rollout_chunk(
                 headings[i],
             ));
         }
-        predictor.predict_batch(&inputs, k, VAR_DIMS, &mut buf, &mut mean, &mut var);
-        step_robots_period(&mut robots, &commands, &spec.limits, spec.dt, spec.substeps);
+        predictor.predict_batch(inputs, k, VAR_DIMS, buf, mean, var);
+        step_robots_period(robots, commands, &spec.limits, spec.dt, spec.substeps);
         for i in 0..k {
             let h = headings[i];
             let d = object_delta_to_world_with(
@@ -110,12 +144,12 @@ fn rollout_chunk(
             out.robot[o + 2] = robots[i].pose.theta as f32;
         }
     }
-    out
 }
 
 /// Rolls out `spec.samples` control sequences (`controls`: K × T × 2 [v, ω]) from the start state,
-/// split evenly over the worker threads. Each sample's result depends only on its own controls
-/// (every row of a batched product is computed the same way), so the split does not change it.
+/// split evenly over the worker threads, each chunk writing its rows of the output in place.
+/// Each sample's result depends only on its own controls (every row of a batched product is
+/// computed the same way), so the split does not change it.
 pub fn rollout(
     predictor: &Predictor,
     robot0: &RobotState,
@@ -123,18 +157,46 @@ pub fn rollout(
     controls: &[f32],
     spec: &RolloutSpec,
 ) -> RolloutOutput {
+    let len = spec.samples * spec.horizon * 3;
+    let mut out = RolloutOutput {
+        object_mean: vec![0.0; len],
+        object_var: vec![0.0; len],
+        robot: vec![0.0; len],
+    };
+    if len == 0 {
+        return out;
+    }
     let per_sample = spec.horizon * 2;
     let chunk = chunk_rows(spec.samples);
-    let chunks: Vec<RolloutOutput> = controls[..spec.samples * per_sample]
+    let per_out = chunk * spec.horizon * 3;
+    controls[..spec.samples * per_sample]
         .par_chunks(chunk * per_sample)
-        .map(|c| rollout_chunk(predictor, robot0, object0, c, spec, c.len() / per_sample))
-        .collect();
-    let mut out = RolloutOutput::default();
-    for c in chunks {
-        out.object_mean.extend(c.object_mean);
-        out.object_var.extend(c.object_var);
-        out.robot.extend(c.robot);
-    }
+        .zip(out.object_mean.par_chunks_mut(per_out))
+        .zip(out.object_var.par_chunks_mut(per_out))
+        .zip(out.robot.par_chunks_mut(per_out))
+        .for_each(|(((c, object_mean), object_var), robot)| {
+            let part = ChunkOut {
+                object_mean,
+                object_var,
+                robot,
+            };
+            let k = c.len() / per_sample;
+            SCRATCH.with(|cell| match cell.try_borrow_mut() {
+                Ok(mut s) => rollout_chunk(predictor, robot0, object0, c, spec, k, &mut s, part),
+                // A worker that picked up a second chunk while inside this one (work stealing
+                // from a nested parallel call) takes fresh buffers.
+                Err(_) => rollout_chunk(
+                    predictor,
+                    robot0,
+                    object0,
+                    c,
+                    spec,
+                    k,
+                    &mut ChunkScratch::default(),
+                    part,
+                ),
+            });
+        });
     out
 }
 

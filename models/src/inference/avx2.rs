@@ -104,6 +104,10 @@ pub(super) fn layer(l: &PackedLayer, rows: usize, input: &[f32], lda: usize, out
 }
 
 /// One tile: R rows × 16 columns over k inputs, from the bias, ReLU'd if asked, stored.
+///
+/// The rows' start pointers are computed once and the inputs are taken four at a time, so the
+/// loop's body is the 2 weight loads, R broadcasts and 2R FMAs of each input with no address
+/// arithmetic between them (the FMAs still run in input order: the same bits as one at a time).
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn tile<const R: usize>(
@@ -116,16 +120,30 @@ unsafe fn tile<const R: usize>(
     ldc: usize,
     relu: bool,
 ) {
+    /// Inputs per unrolled step.
+    const U: usize = 4;
     let start = [_mm256_loadu_ps(bias), _mm256_loadu_ps(bias.add(8))];
     let mut acc = [start; R];
-    for p in 0..k {
-        let b0 = _mm256_loadu_ps(b.add(p * PANEL));
-        let b1 = _mm256_loadu_ps(b.add(p * PANEL + 8));
-        for (r, row) in acc.iter_mut().enumerate() {
-            let av = _mm256_broadcast_ss(&*a.add(r * lda + p));
+    let rows: [*const f32; R] = std::array::from_fn(|r| a.add(r * lda));
+    let mut step = |p: usize, w: *const f32| {
+        let b0 = _mm256_loadu_ps(w);
+        let b1 = _mm256_loadu_ps(w.add(8));
+        for (row, ptr) in acc.iter_mut().zip(rows.iter()) {
+            let av = _mm256_broadcast_ss(&*ptr.add(p));
             row[0] = _mm256_fmadd_ps(av, b0, row[0]);
             row[1] = _mm256_fmadd_ps(av, b1, row[1]);
         }
+    };
+    let mut p = 0;
+    while p + U <= k {
+        for u in 0..U {
+            step(p + u, b.add((p + u) * PANEL));
+        }
+        p += U;
+    }
+    while p < k {
+        step(p, b.add(p * PANEL));
+        p += 1;
     }
     let zero = _mm256_setzero_ps();
     for (r, row) in acc.iter().enumerate() {
