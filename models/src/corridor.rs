@@ -150,12 +150,23 @@ pub fn normalized_corridor(
         let hi_j = ((((p.y + reach - geometry.origin[1]) / res).ceil()).max(0.0) as usize)
             .min(geometry.height);
         let inv = 1.0 / p.radius;
+        let inv_sq = inv * inv;
         for j in lo_j..hi_j {
             let cy = geometry.origin[1] + (j as f64 + 0.5) * res - p.y;
+            let cy_sq = cy * cy;
             for i in lo_i..hi_i {
                 let cx = geometry.origin[0] + (i as f64 + 0.5) * res - p.x;
-                let v = ((cx * cx + cy * cy).sqrt() * inv) as f32;
+                let d_sq = cx * cx + cy_sq;
                 let c = j * geometry.width + i;
+                // Rounding to f32 is monotonic, so the cell changes only if the ratio in f64 is
+                // below m[c]: a cell whose squared ratio is clearly above m[c]² keeps its value
+                // without the square root (the margin covers the rounding of d² / r² against
+                // √d² / r, 1e-16 relative). The cells that pass get exactly the value as before.
+                let best = m[c] as f64;
+                if d_sq * inv_sq > best * best * (1.0 + 1e-12) {
+                    continue;
+                }
+                let v = (d_sq.sqrt() * inv) as f32;
                 if v < m[c] {
                     m[c] = v;
                     nearest[c] = k as u32;
@@ -175,6 +186,17 @@ pub enum CorridorError {
     /// Grid geometry is invalid.
     #[error("corridor grid: {0}")]
     Geometry(String),
+    /// The nearest points do not fill the grid.
+    #[error("corridor has {got} nearest points for {cells} cells")]
+    NearestSize {
+        /// Values received.
+        got: usize,
+        /// Cells of the grid.
+        cells: usize,
+    },
+    /// A cell's nearest point is not a point of the path.
+    #[error("corridor cell {0} names a nearest point the path does not have")]
+    NearestPoint(usize),
     /// Values do not fill the grid.
     #[error("corridor grid has {got} values for {width}×{height} cells")]
     Size {

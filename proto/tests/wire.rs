@@ -360,6 +360,7 @@ fn every_message_round_trips() {
             y: 3.5,
             tolerance: 0.1,
         }),
+        nearest: vec![0, 1, 1, 0],
     });
     round_trip(rollout_request());
     round_trip(rollout_reply());

@@ -12,7 +12,7 @@
 use crate::controller::Controller;
 use crate::episode::EpisodeRules;
 use crate::gate::{EpisodeGate, Gate, GateClient};
-use crate::service::{corridor_update, LoopInputs};
+use crate::service::{CorridorCache, LoopInputs};
 use push_models::corridor::CorridorField;
 use push_models::envelope::Envelope;
 use push_models::kinematics::RobotLimits;
@@ -174,12 +174,10 @@ pub async fn run<C: Controller>(
         |g: Received<msg::Goal>| Some([g.msg.x, g.msg.y]),
     )
     .await?;
-    let corridors = Latest::subscribe(
-        node.session(),
-        node.key(Stream::Corridor),
-        None,
-        |c: Received<msg::Corridor>| corridor_update(&c.msg),
-    )
+    let corridors = Latest::subscribe(node.session(), node.key(Stream::Corridor), None, {
+        let cache = CorridorCache::default();
+        move |c: Received<msg::Corridor>| cache.update(c.msg)
+    })
     .await?;
     let planner = push_node::AliveWatch::declare(node.session(), node.robot(), "planner").await?;
     let cmd_pub: TypedPublisher<msg::VelocityCommand> =

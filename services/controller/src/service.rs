@@ -180,6 +180,36 @@ pub fn corridor_update(c: &msg::Corridor) -> Option<CorridorUpdate> {
     })
 }
 
+/// [`corridor_update`] for a stream of corridor messages: the planner sends its corridor again
+/// every second for late joiners, unchanged, and building its field costs a core about 5 ms
+/// (the nearest path point of every cell of a 400 × 400 grid; comparing a message with the last
+/// one, 0.1 ms). A message with the same content as the last one built (status, goal, message,
+/// path and grids; the headers aside) gets the same field again.
+#[derive(Debug, Default)]
+pub struct CorridorCache {
+    last: std::sync::Mutex<Option<(msg::Corridor, CorridorUpdate)>>,
+}
+
+impl CorridorCache {
+    /// The update `c` means, reusing the last field where `c` has its content.
+    pub fn update(&self, mut c: msg::Corridor) -> Option<CorridorUpdate> {
+        c.header = None;
+        if let Some(g) = c.goal.as_mut() {
+            g.header = None;
+        }
+        if let Ok(last) = self.last.lock() {
+            if let Some((_, u)) = last.as_ref().filter(|(m, _)| *m == c) {
+                return Some(u.clone());
+            }
+        }
+        let u = corridor_update(&c)?;
+        if let Ok(mut last) = self.last.lock() {
+            *last = Some((c, u.clone()));
+        }
+        Some(u)
+    }
+}
+
 /// The latest corridor from the planner.
 #[derive(Debug, Clone, Default)]
 pub struct CorridorUpdate {
@@ -717,12 +747,10 @@ pub async fn run(
         |g: Received<msg::Goal>| Some([g.msg.x, g.msg.y]),
     )
     .await?;
-    let corridors = Latest::subscribe(
-        node.session(),
-        node.key(Stream::Corridor),
-        None,
-        |c: Received<msg::Corridor>| corridor_update(&c.msg),
-    )
+    let corridors = Latest::subscribe(node.session(), node.key(Stream::Corridor), None, {
+        let cache = CorridorCache::default();
+        move |c: Received<msg::Corridor>| cache.update(c.msg)
+    })
     .await?;
     // Any model server on the mesh (one may serve several robots' controllers).
     let server = push_node::AliveWatch::declare(node.session(), "*", "model-server").await?;
@@ -1078,6 +1106,56 @@ pub(crate) mod tests {
         assert!(matches!(
             cycle(&mut open, 4, (0, None), false),
             CycleStep::Rollout(_)
+        ));
+    }
+
+    #[test]
+    fn a_corridor_sent_again_unchanged_keeps_its_field_and_a_changed_one_gets_a_new_one() {
+        let g = push_models::grid::GridGeometry {
+            resolution: 0.05,
+            width: 120,
+            height: 80,
+            origin: [-1.0, -2.0],
+        };
+        let field = |radius: f64| {
+            let mut points = push_models::corridor::resample_path(&[[0.0, 0.0], [4.0, 0.0]], 0.1);
+            points.iter_mut().for_each(|p| p.radius = radius);
+            CorridorField::new(g, points, 2.0)
+        };
+        let header = |stamp: u64| msg::Header {
+            stamp_ns: stamp,
+            ..Default::default()
+        };
+        let to_msg = |f: &CorridorField, stamp: u64, goal: [f64; 2]| {
+            push_node::convert::corridor_to_msg(f, header(stamp), goal)
+        };
+        let built = |u: Option<CorridorUpdate>| u.and_then(|u| u.field).expect("a field");
+        let cache = CorridorCache::default();
+        let (one, two) = (field(1.0), field(0.8));
+        let first = built(cache.update(to_msg(&one, 1, [3.0, 0.0])));
+        assert_eq!(first.fingerprint(), one.fingerprint());
+        // Sent again a second later: the same field, not built again.
+        let again = built(cache.update(to_msg(&one, 2, [3.0, 0.0])));
+        assert!(Arc::ptr_eq(&first, &again));
+        // Another corridor, or the same one for another goal: built anew.
+        let other = built(cache.update(to_msg(&two, 3, [3.0, 0.0])));
+        assert!(!Arc::ptr_eq(&first, &other));
+        assert_eq!(other.fingerprint(), two.fingerprint());
+        let moved = cache
+            .update(to_msg(&two, 4, [3.5, 0.0]))
+            .expect("an update");
+        assert_eq!(moved.goal, Some([3.5, 0.0]));
+        assert!(!Arc::ptr_eq(&other, moved.field.as_ref().expect("a field")));
+        // A corridor that cannot be used changes nothing and is not kept.
+        let mut bad = to_msg(&one, 5, [3.0, 0.0]);
+        bad.path.clear();
+        assert!(cache.update(bad).is_none());
+        let kept = cache
+            .update(to_msg(&two, 6, [3.5, 0.0]))
+            .expect("an update");
+        assert!(Arc::ptr_eq(
+            moved.field.as_ref().expect("a field"),
+            kept.field.as_ref().expect("a field")
         ));
     }
 

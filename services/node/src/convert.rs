@@ -1,6 +1,8 @@
 //! Conversions between the wire types and the model types of `push-models`.
 
-use push_models::corridor::{normalized_corridor, CorridorError, CorridorField, PathPoint};
+use push_models::corridor::{
+    normalized_corridor, CorridorError, CorridorField, PathPoint, NO_POINT,
+};
 use push_models::costs::{CostWeights, PushGeometry, TERMS};
 use push_models::grid::GridGeometry;
 use push_models::kinematics::RobotLimits;
@@ -215,9 +217,12 @@ pub fn corridor_from_msg(c: &msg::Corridor, cap: f64) -> Result<CorridorField, C
         points[i].remaining = points[i + 1].remaining
             + (points[i + 1].x - points[i].x).hypot(points[i + 1].y - points[i].y);
     }
-    // The nearest-point field is not on the wire; recompute it (and M with it, which equals
-    // the planner's values: the same function of the same points).
-    let (_, nearest) = normalized_corridor(&geometry, &points, cap);
+    let nearest = match nearest_from_msg(&c.nearest, geometry.len(), points.len())? {
+        Some(n) => n,
+        // A planner that does not send it: recompute it (and M with it, which equals the
+        // planner's values: the same function of the same points).
+        None => normalized_corridor(&geometry, &points, cap).1,
+    };
     let field = CorridorField {
         geometry,
         normalized: g.values.clone(),
@@ -241,7 +246,35 @@ pub fn corridor_from_msg(c: &msg::Corridor, cap: f64) -> Result<CorridorField, C
     }
 }
 
-/// A corridor field to the wire (the normalised grid, the clearance and the path points).
+/// The nearest path point of every cell from the wire's index + 1 (0: none): `None` when the
+/// message has none, an error when it does not fill the grid or names a point the path lacks.
+fn nearest_from_msg(
+    wire: &[u32],
+    cells: usize,
+    points: usize,
+) -> Result<Option<Vec<u32>>, CorridorError> {
+    if wire.is_empty() {
+        return Ok(None);
+    }
+    if wire.len() != cells {
+        return Err(CorridorError::NearestSize {
+            got: wire.len(),
+            cells,
+        });
+    }
+    wire.iter()
+        .enumerate()
+        .map(|(c, &v)| match v {
+            0 => Ok(NO_POINT),
+            v if (v as usize) <= points => Ok(v - 1),
+            _ => Err(CorridorError::NearestPoint(c)),
+        })
+        .collect::<Result<Vec<u32>, _>>()
+        .map(Some)
+}
+
+/// A corridor field to the wire (the normalised grid, the clearance, the path points and the
+/// nearest point of every cell).
 pub fn corridor_to_msg(
     field: &CorridorField,
     header: msg::Header,
@@ -281,6 +314,11 @@ pub fn corridor_to_msg(
             .collect(),
         normalized: Some(grid(&field.normalized)),
         clearance: (!field.clearance.is_empty()).then(|| grid(&field.clearance)),
+        nearest: field
+            .nearest
+            .iter()
+            .map(|&k| if k == NO_POINT { 0 } else { k + 1 })
+            .collect(),
     }
 }
 
@@ -458,4 +496,74 @@ pub fn scores_from_reply(reply: msg::RolloutReply, t: usize) -> Result<Scores, S
         best: reply.best_sample as usize,
         trajectories,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use push_models::corridor::resample_path;
+    use push_models::grid::GridGeometry;
+
+    /// A corridor along y = 0 on a 3 m × 2 m grid, with a clearance grid.
+    fn field() -> CorridorField {
+        let g = GridGeometry {
+            resolution: 0.05,
+            width: 60,
+            height: 40,
+            origin: [-0.5, -1.0],
+        };
+        let mut points = resample_path(&[[0.0, 0.0], [2.0, 0.0]], 0.1);
+        points.iter_mut().for_each(|p| p.radius = 0.4);
+        let clearance = (0..g.len()).map(|c| (c % 7) as f32 * 0.1).collect();
+        CorridorField::new(g, points, 2.0)
+            .with_clearance(clearance)
+            .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    #[test]
+    fn a_corridor_crosses_the_wire_with_its_nearest_points_and_a_receiver_without_them_recomputes_them(
+    ) {
+        let f = field();
+        let m = corridor_to_msg(&f, msg::Header::default(), [2.0, 0.0]);
+        assert_eq!(m.nearest.len(), f.geometry.len());
+        // Some cells are out of every point's reach (sent as 0) and some are not.
+        assert!(m.nearest.contains(&0) && m.nearest.iter().any(|&k| k > 0));
+        let back = corridor_from_msg(&m, 2.0).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(back.nearest, f.nearest);
+        assert_eq!(back.normalized, f.normalized);
+        assert_eq!(back.clearance, f.clearance);
+        assert_eq!(back.fingerprint(), f.fingerprint());
+        // An older planner sends none: the same field, found again.
+        let older = msg::Corridor {
+            nearest: Vec::new(),
+            ..m.clone()
+        };
+        let again = corridor_from_msg(&older, 2.0).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(again.nearest, f.nearest);
+    }
+
+    #[test]
+    fn nearest_points_that_do_not_fit_the_grid_or_the_path_are_refused() {
+        let f = field();
+        let m = corridor_to_msg(&f, msg::Header::default(), [2.0, 0.0]);
+        let short = msg::Corridor {
+            nearest: m.nearest[1..].to_vec(),
+            ..m.clone()
+        };
+        assert!(matches!(
+            corridor_from_msg(&short, 2.0),
+            Err(CorridorError::NearestSize { got, cells }) if got + 1 == cells
+        ));
+        let mut unknown = m.clone();
+        unknown.nearest[17] = f.points.len() as u32 + 1;
+        assert_eq!(
+            corridor_from_msg(&unknown, 2.0).err(),
+            Some(CorridorError::NearestPoint(17))
+        );
+        // The last point is index + 1 = its count.
+        let mut last = m;
+        last.nearest[17] = f.points.len() as u32;
+        let field = corridor_from_msg(&last, 2.0).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(field.nearest[17] as usize, f.points.len() - 1);
+    }
 }

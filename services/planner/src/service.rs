@@ -85,6 +85,7 @@ fn status_msg(
         normalized: None,
         clearance: None,
         goal,
+        nearest: Vec::new(),
     }
 }
 
