@@ -41,6 +41,13 @@ pub struct MeshArgs {
     /// whatever the config file (or Zenoh's default, on) says.
     #[arg(long, env = "PUSH_ZENOH_MULTICAST", global = true)]
     pub multicast: Option<bool>,
+    /// Compress what each link carries (Zenoh's LZ4 transport compression, per batch, where it
+    /// makes the batch smaller). A link is compressed only where both its ends have it on.
+    /// Default: on, unless a `--zenoh-config` file is given (then the file's setting). The
+    /// planner's corridor (1.44 MB for a 400 × 400 grid, mostly runs of its cap: 11.5 ms a hop
+    /// on a 1 Gbit/s link) goes in a sixth of that.
+    #[arg(long, env = "PUSH_ZENOH_COMPRESSION", global = true)]
+    pub compression: Option<bool>,
     /// Join the secure mesh: the directory `pushctl mesh certs` wrote (lab CA, this node's
     /// certificate and key or password, the router's policy). Endpoints must then be `tls/`
     /// (or `tcp/` with `--secure-mode password`), and multicast is off.
@@ -71,6 +78,7 @@ impl MeshArgs {
             connect: connect.to_vec(),
             listen: listen.to_vec(),
             multicast: Some(false),
+            compression: None,
             secure: None,
             identity: None,
             secure_mode: crate::secure::SecureMode::Tls,
@@ -127,6 +135,9 @@ impl MeshArgs {
         if let Some(m) = self.multicast {
             flags.extend(["--multicast".to_string(), m.to_string()]);
         }
+        if let Some(c) = self.compression {
+            flags.extend(["--compression".to_string(), c.to_string()]);
+        }
         if let Some(dir) = &self.secure {
             flags.extend(["--secure".to_string(), dir.display().to_string()]);
             // The flag's own spelling of the mode, from its clap value.
@@ -179,6 +190,16 @@ impl MeshArgs {
         let multicast = self.multicast.or(if explicit { Some(false) } else { None });
         if let Some(on) = multicast {
             set(&mut config, "scouting/multicast/enabled", on.to_string())?;
+        }
+        let compression = self
+            .compression
+            .or(self.zenoh_config.is_none().then_some(true));
+        if let Some(on) = compression {
+            set(
+                &mut config,
+                "transport/unicast/compression/enabled",
+                on.to_string(),
+            )?;
         }
         if let Some(profile) = self.secure_profile() {
             profile.check_endpoints(&self.connect)?;
@@ -326,5 +347,42 @@ impl Node {
     /// Closes the session (the liveliness token goes with it).
     pub async fn close(self) -> Result<(), NodeError> {
         self.session.close().await.map_err(zerr("close"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn compression(m: &MeshArgs) -> String {
+        let config = m.zenoh_config().unwrap_or_else(|e| panic!("{e}"));
+        config
+            .get_json("transport/unicast/compression/enabled")
+            .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    #[test]
+    fn links_are_compressed_unless_turned_off_or_left_to_a_config_file() {
+        let mut m = MeshArgs::loopback("r", "client", &[], &["tcp/127.0.0.1:1".into()]);
+        assert_eq!(compression(&m), "true");
+        m.compression = Some(false);
+        assert_eq!(compression(&m), "false");
+        // A child process gets the same setting.
+        assert!(m
+            .to_flags()
+            .windows(2)
+            .any(|w| w[0] == "--compression" && w[1] == "false"));
+        // With a configuration file, the file decides.
+        let path = std::env::temp_dir().join(format!("push-mesh-{}.json5", std::process::id()));
+        let write = |text: &str| std::fs::write(&path, text).unwrap_or_else(|e| panic!("{e}"));
+        m.compression = None;
+        m.zenoh_config = Some(path.clone());
+        write("{ transport: { unicast: { compression: { enabled: true } } } }");
+        assert_eq!(compression(&m), "true");
+        write("{}");
+        assert_eq!(compression(&m), "false");
+        m.compression = Some(true);
+        assert_eq!(compression(&m), "true");
+        let _ = std::fs::remove_file(&path);
     }
 }
