@@ -446,13 +446,15 @@ fn forward_avx2(
         let mut cur: Option<usize> = None;
         let mut lda = X_STRIDE;
         for (i, l) in layers.iter().enumerate() {
-            let (input, output): (&[f32], &mut [f32]) = match cur {
-                None if i + 1 == layers.len() => (block_in, &mut out[r0 * l.n_pad..]),
-                None => (block_in, &mut act0[..]),
-                Some(0) if i + 1 == layers.len() => (&act0[..], &mut out[r0 * l.n_pad..]),
-                Some(0) => (&act0[..], &mut act1[..]),
-                Some(_) if i + 1 == layers.len() => (&act1[..], &mut out[r0 * l.n_pad..]),
-                Some(_) => (&act1[..], &mut act0[..]),
+            let (input, next): (&[f32], &mut [f32]) = match cur {
+                None => (block_in, act0),
+                Some(0) => (act0, act1),
+                Some(_) => (act1, act0),
+            };
+            let output = if i + 1 == layers.len() {
+                &mut out[r0 * l.n_pad..]
+            } else {
+                next
             };
             avx2::layer(l, rows, input, lda, output);
             cur = Some(cur.map_or(0, |j| 1 - j));

@@ -9,7 +9,7 @@ use crate::inference::{Predictor, PredictorScratch};
 use crate::kinematics::{step_robots_period, RobotLimits};
 use crate::types::{ObjectState, RobotState, UnicycleCommand};
 use rayon::prelude::*;
-use std::cell::RefCell;
+use std::cell::Cell;
 
 /// Shape and physics of a rollout.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -65,7 +65,7 @@ struct ChunkScratch {
 }
 
 thread_local! {
-    static SCRATCH: RefCell<ChunkScratch> = RefCell::new(ChunkScratch::default());
+    static SCRATCH: Cell<ChunkScratch> = Cell::new(ChunkScratch::default());
 }
 
 /// One chunk's part of the K × T × 3 output arrays.
@@ -181,20 +181,11 @@ pub fn rollout(
                 robot,
             };
             let k = c.len() / per_sample;
-            SCRATCH.with(|cell| match cell.try_borrow_mut() {
-                Ok(mut s) => rollout_chunk(predictor, robot0, object0, c, spec, k, &mut s, part),
-                // A worker that picked up a second chunk while inside this one (work stealing
-                // from a nested parallel call) takes fresh buffers.
-                Err(_) => rollout_chunk(
-                    predictor,
-                    robot0,
-                    object0,
-                    c,
-                    spec,
-                    k,
-                    &mut ChunkScratch::default(),
-                    part,
-                ),
+            SCRATCH.with(|cell| {
+                // Taken out while in use (a nested call on this thread would find fresh ones).
+                let mut s = cell.take();
+                rollout_chunk(predictor, robot0, object0, c, spec, k, &mut s, part);
+                cell.replace(s);
             });
         });
     out
