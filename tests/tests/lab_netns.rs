@@ -110,8 +110,11 @@ impl Lab {
         lab
     }
 
-    /// `pushctl args` inside namespace `ns` (on the secure mesh of `self.secure`, if any).
-    fn start(&self, ns: &str, args: &[&str]) -> Child {
+    /// `pushctl args` inside namespace `ns` (on the secure mesh of `self.secure`, if any), its
+    /// log (stderr) written to `log`.
+    fn start(&self, ns: &str, args: &[&str], log: &std::path::Path) -> Child {
+        let log_file = std::fs::File::create(log)
+            .unwrap_or_else(|e| panic!("creating {}: {e}", log.display()));
         let secure: Vec<String> = self
             .secure
             .iter()
@@ -123,8 +126,9 @@ impl Lab {
             .args(args)
             .args(["--robot", "husky0", "--multicast", "false"])
             .args(&secure)
+            .env("RUST_BACKTRACE", "1")
             .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
+            .stderr(log_file)
             .spawn()
             .unwrap_or_else(|e| panic!("starting pushctl {args:?} in {ns}: {e}"))
     }
@@ -204,6 +208,7 @@ fn lab_push(secure: Option<&std::path::Path>) {
     let (goal, world) = ("7.5,3.5", "obstacles-1");
     let mut children = Vec::new();
     // The lab PC: the logger is the router both links reach; the planner beside it.
+    let log_of = |name: &str| dir.join(format!("{name}.log"));
     let mut logger = lab.start(
         &lab.lab,
         &[
@@ -218,50 +223,63 @@ fn lab_push(secure: Option<&std::path::Path>) {
             "--listen",
             &to_ws_link,
         ],
+        &log_of("logger"),
     );
     std::thread::sleep(Duration::from_millis(500));
-    children.push(lab.start(
-        &lab.lab,
-        &[
-            "planner",
-            "--goal",
-            goal,
-            "--mode",
-            "client",
-            "--connect",
-            &to_robot_link,
-        ],
+    children.push((
+        "planner",
+        lab.start(
+            &lab.lab,
+            &[
+                "planner",
+                "--goal",
+                goal,
+                "--mode",
+                "client",
+                "--connect",
+                &to_robot_link,
+            ],
+            &log_of("planner"),
+        ),
     ));
     // The workstation: the model server and the controller, at their default settings.
-    children.push(lab.start(
-        &lab.workstation,
-        &[
-            "model",
-            "serve",
-            model,
-            "--mode",
-            "client",
-            "--connect",
-            &to_ws_link,
-        ],
+    children.push((
+        "model-server",
+        lab.start(
+            &lab.workstation,
+            &[
+                "model",
+                "serve",
+                model,
+                "--mode",
+                "client",
+                "--connect",
+                &to_ws_link,
+            ],
+            &log_of("model-server"),
+        ),
     ));
-    children.push(lab.start(
-        &lab.workstation,
-        &[
-            "mppi",
-            "--goal",
-            goal,
-            "--remote-model",
-            "sim-box",
-            "--model",
-            model,
-            "--time-limit",
-            "60",
-            "--mode",
-            "client",
-            "--connect",
-            &to_ws_link,
-        ],
+    children.push((
+        "mppi",
+        lab.start(
+            &lab.workstation,
+            &[
+                "mppi",
+                "--goal",
+                goal,
+                "--remote-model",
+                "sim-box",
+                "--model",
+                model,
+                "--time-limit",
+                "60",
+                "--mode",
+                "client",
+                "--connect",
+                &to_ws_link,
+            ],
+            &log_of("mppi"),
+        ),
     ));
     // Everything is up before the robot starts moving.
     std::thread::sleep(Duration::from_secs(3));
@@ -278,16 +296,43 @@ fn lab_push(secure: Option<&std::path::Path>) {
             "--connect",
             &to_robot_link,
         ],
+        &log_of("sim"),
     );
-    children.insert(0, sim);
+    children.insert(0, ("sim", sim));
     // Until the controller's episode ends in the recording (flushed every second), at most 75 s.
     push_tests::wait_for_episode_end(&recording, Instant::now(), Duration::from_secs(75));
+    // A process that ended by itself before the episode did is a failure of its own: say which,
+    // and how, with the end of its log.
+    let mut ended_early = Vec::new();
+    for (name, c) in children.iter_mut() {
+        if let Ok(Some(status)) = c.try_wait() {
+            ended_early.push(format!("{name} ended early ({status})"));
+        }
+    }
     // The robot first, the logger last (it records everything and closes the file).
-    for c in children.iter_mut() {
+    for (_, c) in children.iter_mut() {
         stop(c);
     }
     stop(&mut logger);
     drop(lab);
+    // Each process's panics and errors, and the end of the log of one that ended early.
+    let names = ["sim", "planner", "model-server", "mppi", "logger"];
+    for name in names {
+        let text = std::fs::read_to_string(log_of(name)).unwrap_or_default();
+        let early = ended_early.iter().any(|e| e.starts_with(name));
+        let lines: Vec<&str> = text.lines().collect();
+        for (i, line) in lines.iter().enumerate() {
+            if line.contains("panicked") || line.contains(" ERROR ") {
+                let end = (i + 12).min(lines.len());
+                eprintln!("{name}: {}", lines[i..end].join("\n  "));
+            }
+        }
+        if early {
+            let from = lines.len().saturating_sub(30);
+            eprintln!("{name}'s log ends:\n  {}", lines[from..].join("\n  "));
+        }
+    }
+    assert!(ended_early.is_empty(), "{}", ended_early.join("; "));
     let info = push_harness::playback::info(&recording).unwrap_or_else(|e| panic!("{e:#}"));
     let cycles = info
         .controller
