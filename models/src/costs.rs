@@ -109,6 +109,11 @@ pub struct CostWeights {
     /// bumper's edge and lost the box (`dead-end`, seeds 3, 12 and 16 at C7 = 20; reached or
     /// stalled at the goal at 100).
     pub bumper_angle_corridor: f64,
+    /// Extension: C7 fires this many degrees inside the bumper's edge (0: at the edge, as in the
+    /// thesis). A push that turns the box runs the robot–box angle close to the edge (obstacles-2's
+    /// turns round its block came within 2–4° of 35° in lockstep), and in real time a command
+    /// takes effect a cycle's time late; a margin keeps the plans off the edge.
+    pub bumper_angle_margin_deg: f64,
     /// C8: terminal distance.
     pub terminal: f64,
     /// Extension (not in the thesis): ‖p_o,t − p_g‖ per step. With only the terminal distance
@@ -164,6 +169,7 @@ impl Default for CostWeights {
             contact: 20.0,
             bumper_angle: 20.0,
             bumper_angle_corridor: 100.0,
+            bumper_angle_margin_deg: 0.0,
             terminal: 20.0,
             distance: 1.0,
             alignment: 0.0,
@@ -394,7 +400,8 @@ pub fn contact_cost(c: &CostContext, s: &StepState) -> f64 {
 #[inline]
 pub fn bumper_angle_cost(c: &CostContext, s: &StepState) -> f64 {
     let (w, g) = (c.weights, c.geometry);
-    if wrap_angle(s.robot[2] - s.object[2]).abs() <= g.bumper_half_angle_deg.to_radians() {
+    let limit = (g.bumper_half_angle_deg - w.bumper_angle_margin_deg).to_radians();
+    if wrap_angle(s.robot[2] - s.object[2]).abs() <= limit {
         return 0.0;
     }
     if matches!(c.goal, Goal::Corridor(..)) {
@@ -836,6 +843,17 @@ mod tests {
         );
         assert_eq!(bumper_angle_cost(&w, &askew), w.bumper_angle, "open space");
         assert!(w.bumper_angle_corridor > w.bumper_angle);
+        // 33° is inside the 35° edge; with a 4° margin C7 fires there, and not at 30°.
+        let mut near = on;
+        near.robot[2] = 33f64.to_radians();
+        assert_eq!(bumper_angle_cost(&w, &near), 0.0);
+        let margin = CostWeights {
+            bumper_angle_margin_deg: 4.0,
+            ..w
+        };
+        assert_eq!(bumper_angle_cost(&margin, &near), w.bumper_angle);
+        near.robot[2] = -(30f64.to_radians());
+        assert_eq!(bumper_angle_cost(&margin, &near), 0.0);
         // Distances run along the corridor: 4 m still to go from x = 2.
         assert!((goal.distance([2.0, 0.0, 0.0]) - 4.0).abs() < 0.06);
         assert!(

@@ -240,6 +240,12 @@ impl MppiConfig {
                 self.open_turn_rate, self.open_turn_v_min
             ));
         }
+        let margin = self.weights.bumper_angle_margin_deg;
+        if !(0.0..=90.0).contains(&margin) {
+            return Err(format!(
+                "weights.bumper_angle_margin_deg ({margin}) must be in [0, 90]"
+            ));
+        }
         if !self
             .corridor_speed_window
             .iter()
@@ -810,6 +816,22 @@ mod tests {
         }
         .validate()
         .is_err());
+    }
+
+    #[test]
+    fn a_bumper_margin_outside_0_to_90_degrees_is_refused() {
+        let with = |m: f64| MppiConfig {
+            weights: CostWeights {
+                bumper_angle_margin_deg: m,
+                ..CostWeights::default()
+            },
+            ..MppiConfig::default()
+        };
+        assert!(with(0.0).validate().is_ok());
+        assert!(with(4.0).validate().is_ok());
+        for bad in [-1.0, 91.0, f64::NAN, f64::INFINITY] {
+            assert!(with(bad).validate().is_err(), "{bad}");
+        }
     }
 
     #[test]

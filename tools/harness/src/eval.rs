@@ -237,6 +237,11 @@ pub struct RunRecord {
     object_path: Vec<Pose2>,
     #[serde(skip)]
     commands: Vec<UnicycleCommand>,
+    /// Time of each pose of the paths since the episode's start, s, where the poses are not one
+    /// per control step (a run over the mesh records the state stream, 120 Hz in real time);
+    /// empty in lockstep, where pose i is at i · dt.
+    #[serde(skip)]
+    pub(crate) path_t_s: Vec<f64>,
     /// Per control step: the cycle's top sampled speed and the cost terms ([`TERMS`], the last
     /// their total) of its lowest-cost sample (empty for controllers without cost terms).
     #[serde(skip)]
@@ -531,6 +536,7 @@ pub(crate) fn finish(
         robot_path,
         object_path,
         commands,
+        path_t_s: Vec::new(),
         costs: Vec::new(),
         corridor: Vec::new(),
         contact_loss: None,
@@ -555,22 +561,13 @@ fn write_trace(path: &Path, run: &RunRecord, dt: f64) -> Result<()> {
     out.push('\n');
     for (i, (r, o)) in run.robot_path.iter().zip(&run.object_path).enumerate() {
         let c = run.commands.get(i).copied().unwrap_or_default();
+        let t = run.path_t_s.get(i).copied().unwrap_or(i as f64 * dt);
         let (s, co) = o.theta.sin_cos();
         let y_r = -(r.x - o.x) * s + (r.y - o.y) * co;
         let rel = wrap_angle(r.theta - o.theta);
         out.push_str(&format!(
-            "{:.2},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4}",
-            i as f64 * dt,
-            r.x,
-            r.y,
-            r.theta,
-            o.x,
-            o.y,
-            o.theta,
-            c.v,
-            c.omega,
-            y_r,
-            rel
+            "{:.3},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4}",
+            t, r.x, r.y, r.theta, o.x, o.y, o.theta, c.v, c.omega, y_r, rel
         ));
         if !run.costs.is_empty() {
             // The last pose has no cycle after it: empty cells.
@@ -1157,6 +1154,59 @@ mod tests {
         assert!((l.relative_heading_deg - 35.0).abs() < 1e-9);
         assert!((l.offset_m - 0.1).abs() < 1e-9, "{l:?}");
         assert_eq!(l.reason, "off_bumper");
+    }
+
+    #[test]
+    fn a_trace_gives_each_pose_its_own_time_and_command() {
+        let suite = load_suite("table-5.2").unwrap();
+        let poses = vec![Pose2::new(0.0, 0.0, 0.0), Pose2::new(0.01, 0.0, 0.0)];
+        let objects = vec![Pose2::new(0.6, 0.0, 0.0), Pose2::new(0.61, 0.0, 0.0)];
+        let commands = vec![
+            UnicycleCommand::default(),
+            UnicycleCommand {
+                v: 0.25,
+                omega: -0.5,
+            },
+        ];
+        let mut run = finish(
+            &suite,
+            [3.0, 0.0],
+            "mppi",
+            0,
+            0,
+            "timeout".into(),
+            ContactStatus::OnBumper,
+            poses,
+            objects,
+            commands,
+            0.1,
+        );
+        let dir = std::env::temp_dir().join(format!("push-trace-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.csv");
+        let rows = |path: &Path| -> Vec<Vec<String>> {
+            std::fs::read_to_string(path)
+                .unwrap()
+                .lines()
+                .skip(1)
+                .map(|l| l.split(',').map(str::to_string).collect())
+                .collect()
+        };
+        // Lockstep: one pose per control step.
+        write_trace(&path, &run, 0.1).unwrap();
+        let lockstep = rows(&path);
+        assert_eq!(lockstep[1][0], "0.100");
+        // Over the mesh: the state stream's own times (here 120 Hz), and the command heard.
+        run.path_t_s = vec![0.0, 1.0 / 120.0];
+        write_trace(&path, &run, 0.1).unwrap();
+        let mesh = rows(&path);
+        assert_eq!(mesh[0][0], "0.000");
+        assert_eq!(mesh[1][0], "0.008");
+        assert_eq!(
+            (mesh[1][7].as_str(), mesh[1][8].as_str()),
+            ("0.250", "-0.500")
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

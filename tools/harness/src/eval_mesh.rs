@@ -21,7 +21,7 @@ use push_controller::MppiConfig;
 use push_models::inference::{Precision, Predictor};
 use push_models::world::WorldConfig;
 use push_models::Pose2;
-use push_node::convert::push_state_from_msg;
+use push_node::convert::{command_from_msg, push_state_from_msg};
 use push_node::{
     free_loopback_endpoint, query, wait_for_service, CallbackSubscriber, MeshArgs, Node, Qos,
     Received, Sequencer, TypedPublisher, TypedSubscriber,
@@ -303,6 +303,11 @@ async fn drive(
     .await?;
     let events: TypedSubscriber<msg::EpisodeEvent> =
         TypedSubscriber::declare(session, keys::stream(ROBOT, Stream::Events)).await?;
+    // The controller's commands, for the traces: each state is paired with the newest command
+    // heard before it (the one in effect, give or take the way over the mesh).
+    let commands: TypedSubscriber<msg::VelocityCommand> =
+        TypedSubscriber::declare(session, keys::stream(ROBOT, Stream::CmdVel)).await?;
+    let mut command = push_models::UnicycleCommand::default();
     let goal_pub: TypedPublisher<msg::Goal> =
         TypedPublisher::declare(session, keys::stream(ROBOT, Stream::Goal), Qos::Reliable).await?;
     let pose = |p: Pose2| {
@@ -365,9 +370,14 @@ async fn drive(
                     plans.observe(&c.msg);
                 }
             }
+            c = commands.recv() => {
+                if let Some(c) = c {
+                    command = command_from_msg(&c.msg);
+                }
+            }
             s = states.recv() => {
                 let Some(s) = s else { bail!("state stream closed") };
-                if let Some(step) = Step::of(&s.msg, episode) {
+                if let Some(step) = Step::of(&s.msg, episode, command) {
                     steps.push(step);
                 }
             }
@@ -397,7 +407,7 @@ async fn drive(
         if let Some(step) = states
             .recv_timeout(Duration::from_millis(200))
             .await
-            .and_then(|s| Step::of(&s.msg, episode))
+            .and_then(|s| Step::of(&s.msg, episode, command))
         {
             steps.push(step);
         }
@@ -422,6 +432,7 @@ async fn drive(
     let time = (last.stamp_ns.saturating_sub(reset_ns) as f64 / 1e9 / dt).round() * dt;
     let robot_path = steps.iter().map(|s| s.robot).collect();
     let object_path = steps.iter().map(|s| s.object).collect();
+    let step_commands = steps.iter().map(|s| s.command).collect();
     let collision = outcome == "collision";
     let mut record = finish(
         suite,
@@ -433,9 +444,13 @@ async fn drive(
         status,
         robot_path,
         object_path,
-        Vec::new(),
+        step_commands,
         time,
     );
+    record.path_t_s = steps
+        .iter()
+        .map(|s| s.stamp_ns.saturating_sub(reset_ns) as f64 / 1e9)
+        .collect();
     record.collision = collision;
     record.plans = plans.count;
     record.corridor = plans.first;
@@ -474,10 +489,12 @@ struct Step {
     object: Pose2,
     stamp_ns: u64,
     contact: Option<msg::ContactInfo>,
+    /// The newest command heard before this state.
+    command: push_models::UnicycleCommand,
 }
 
 impl Step {
-    fn of(m: &msg::PushState, episode: u64) -> Option<Step> {
+    fn of(m: &msg::PushState, episode: u64, command: push_models::UnicycleCommand) -> Option<Step> {
         if m.episode != episode {
             return None;
         }
@@ -487,6 +504,7 @@ impl Step {
             object: o.pose,
             stamp_ns: m.header.as_ref().map_or(0, |h| h.stamp_ns),
             contact: m.contact.clone(),
+            command,
         })
     }
 }
