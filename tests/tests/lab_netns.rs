@@ -111,16 +111,17 @@ impl Lab {
     }
 
     /// `pushctl args` inside namespace `ns` (on the secure mesh of `self.secure`, if any), its
-    /// log (stderr) written to `log`.
-    fn start(&self, ns: &str, args: &[&str], log: &std::path::Path) -> Child {
-        let log_file = std::fs::File::create(log)
+    /// log (stderr) written to `<logs>/<name>.log`.
+    fn start(&self, name: &'static str, ns: &str, args: &[&str], logs: &std::path::Path) -> Proc {
+        let log = log_path(logs, name);
+        let log_file = std::fs::File::create(&log)
             .unwrap_or_else(|e| panic!("creating {}: {e}", log.display()));
         let secure: Vec<String> = self
             .secure
             .iter()
             .flat_map(|d| ["--secure".to_string(), d.display().to_string()])
             .collect();
-        Command::new("ip")
+        let child = Command::new("ip")
             .args(["netns", "exec", ns])
             .arg(pushctl())
             .args(args)
@@ -130,8 +131,19 @@ impl Lab {
             .stdout(Stdio::null())
             .stderr(log_file)
             .spawn()
-            .unwrap_or_else(|e| panic!("starting pushctl {args:?} in {ns}: {e}"))
+            .unwrap_or_else(|e| panic!("starting pushctl {args:?} in {ns}: {e}"));
+        Proc { name, child }
     }
+}
+
+/// A service's process and the name its log goes by.
+struct Proc {
+    name: &'static str,
+    child: Child,
+}
+
+fn log_path(logs: &std::path::Path, name: &str) -> std::path::PathBuf {
+    logs.join(format!("{name}.log"))
 }
 
 impl Drop for Lab {
@@ -208,8 +220,8 @@ fn lab_push(secure: Option<&std::path::Path>) {
     let (goal, world) = ("7.5,3.5", "obstacles-1");
     let mut children = Vec::new();
     // The lab PC: the logger is the router both links reach; the planner beside it.
-    let log_of = |name: &str| dir.join(format!("{name}.log"));
     let mut logger = lab.start(
+        "logger",
         &lab.lab,
         &[
             "log",
@@ -223,67 +235,62 @@ fn lab_push(secure: Option<&std::path::Path>) {
             "--listen",
             &to_ws_link,
         ],
-        &log_of("logger"),
+        &dir,
     );
     std::thread::sleep(Duration::from_millis(500));
-    children.push((
+    children.push(lab.start(
         "planner",
-        lab.start(
-            &lab.lab,
-            &[
-                "planner",
-                "--goal",
-                goal,
-                "--mode",
-                "client",
-                "--connect",
-                &to_robot_link,
-            ],
-            &log_of("planner"),
-        ),
+        &lab.lab,
+        &[
+            "planner",
+            "--goal",
+            goal,
+            "--mode",
+            "client",
+            "--connect",
+            &to_robot_link,
+        ],
+        &dir,
     ));
     // The workstation: the model server and the controller, at their default settings.
-    children.push((
+    children.push(lab.start(
         "model-server",
-        lab.start(
-            &lab.workstation,
-            &[
-                "model",
-                "serve",
-                model,
-                "--mode",
-                "client",
-                "--connect",
-                &to_ws_link,
-            ],
-            &log_of("model-server"),
-        ),
+        &lab.workstation,
+        &[
+            "model",
+            "serve",
+            model,
+            "--mode",
+            "client",
+            "--connect",
+            &to_ws_link,
+        ],
+        &dir,
     ));
-    children.push((
+    children.push(lab.start(
         "mppi",
-        lab.start(
-            &lab.workstation,
-            &[
-                "mppi",
-                "--goal",
-                goal,
-                "--remote-model",
-                "sim-box",
-                "--model",
-                model,
-                "--time-limit",
-                "60",
-                "--mode",
-                "client",
-                "--connect",
-                &to_ws_link,
-            ],
-            &log_of("mppi"),
-        ),
+        &lab.workstation,
+        &[
+            "mppi",
+            "--goal",
+            goal,
+            "--remote-model",
+            "sim-box",
+            "--model",
+            model,
+            "--time-limit",
+            "60",
+            "--mode",
+            "client",
+            "--connect",
+            &to_ws_link,
+        ],
+        &dir,
     ));
     // Everything is up before the robot starts moving.
     std::thread::sleep(Duration::from_secs(3));
     let sim = lab.start(
+        "sim",
         &lab.robot,
         &[
             "sim",
@@ -296,30 +303,26 @@ fn lab_push(secure: Option<&std::path::Path>) {
             "--connect",
             &to_robot_link,
         ],
-        &log_of("sim"),
+        &dir,
     );
-    children.insert(0, ("sim", sim));
+    children.insert(0, sim);
     // Until the controller's episode ends in the recording (flushed every second), at most 75 s.
     push_tests::wait_for_episode_end(&recording, Instant::now(), Duration::from_secs(75));
     // A process that ended by itself before the episode did is a failure of its own: say which,
     // and how, with the end of its log.
-    let mut ended_early = Vec::new();
-    for (name, c) in children.iter_mut() {
-        if let Ok(Some(status)) = c.try_wait() {
-            ended_early.push(format!("{name} ended early ({status})"));
-        }
-    }
+    let ended_early: Vec<(&str, std::process::ExitStatus)> = children
+        .iter_mut()
+        .filter_map(|p| Some((p.name, p.child.try_wait().ok()??)))
+        .collect();
     // The robot first, the logger last (it records everything and closes the file).
-    for (_, c) in children.iter_mut() {
-        stop(c);
+    for p in children.iter_mut() {
+        stop(&mut p.child);
     }
-    stop(&mut logger);
+    stop(&mut logger.child);
     drop(lab);
     // Each process's panics and errors, and the end of the log of one that ended early.
-    let names = ["sim", "planner", "model-server", "mppi", "logger"];
-    for name in names {
-        let text = std::fs::read_to_string(log_of(name)).unwrap_or_default();
-        let early = ended_early.iter().any(|e| e.starts_with(name));
+    for name in children.iter().chain([&logger]).map(|p| p.name) {
+        let text = std::fs::read_to_string(log_path(&dir, name)).unwrap_or_default();
         let lines: Vec<&str> = text.lines().collect();
         for (i, line) in lines.iter().enumerate() {
             if line.contains("panicked") || line.contains(" ERROR ") {
@@ -327,12 +330,20 @@ fn lab_push(secure: Option<&std::path::Path>) {
                 eprintln!("{name}: {}", lines[i..end].join("\n  "));
             }
         }
-        if early {
+        if ended_early.iter().any(|(n, _)| *n == name) {
             let from = lines.len().saturating_sub(30);
             eprintln!("{name}'s log ends:\n  {}", lines[from..].join("\n  "));
         }
     }
-    assert!(ended_early.is_empty(), "{}", ended_early.join("; "));
+    assert!(
+        ended_early.is_empty(),
+        "{}",
+        ended_early
+            .iter()
+            .map(|(n, status)| format!("{n} ended early ({status})"))
+            .collect::<Vec<_>>()
+            .join("; ")
+    );
     let info = push_harness::playback::info(&recording).unwrap_or_else(|e| panic!("{e:#}"));
     let cycles = info
         .controller
