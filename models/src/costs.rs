@@ -110,9 +110,10 @@ pub struct CostWeights {
     /// stalled at the goal at 100).
     pub bumper_angle_corridor: f64,
     /// Extension: C7 fires this many degrees inside the bumper's edge (0: at the edge, as in the
-    /// thesis). A push that turns the box runs the robot–box angle close to the edge (obstacles-2's
-    /// turns round its block came within 2–4° of 35° in lockstep), and in real time a command
-    /// takes effect a cycle's time late; a margin keeps the plans off the edge.
+    /// thesis; 4 by default). A push that turns the box runs the robot–box angle close to the
+    /// edge (obstacles-2's turns round its block came within 2–4° of 35° in lockstep), and in
+    /// real time a command takes effect a cycle's time late, so the box left the bumper at
+    /// 35.2–35.7° in 4 of 12 real-time runs of Table 5.3; a margin keeps the plans off the edge.
     pub bumper_angle_margin_deg: f64,
     /// C8: terminal distance.
     pub terminal: f64,
@@ -169,7 +170,7 @@ impl Default for CostWeights {
             contact: 20.0,
             bumper_angle: 20.0,
             bumper_angle_corridor: 100.0,
-            bumper_angle_margin_deg: 0.0,
+            bumper_angle_margin_deg: 4.0,
             terminal: 20.0,
             distance: 1.0,
             alignment: 0.0,
@@ -843,17 +844,19 @@ mod tests {
         );
         assert_eq!(bumper_angle_cost(&w, &askew), w.bumper_angle, "open space");
         assert!(w.bumper_angle_corridor > w.bumper_angle);
-        // 33° is inside the 35° edge; with a 4° margin C7 fires there, and not at 30°.
+        // 33° is inside the 35° edge: the thesis's C7 (no margin) is 0 there; with the default
+        // 4° margin C7 fires there, and not at 30°.
         let mut near = on;
         near.robot[2] = 33f64.to_radians();
-        assert_eq!(bumper_angle_cost(&w, &near), 0.0);
-        let margin = CostWeights {
-            bumper_angle_margin_deg: 4.0,
+        let thesis = CostWeights {
+            bumper_angle_margin_deg: 0.0,
             ..w
         };
-        assert_eq!(bumper_angle_cost(&margin, &near), w.bumper_angle);
+        assert_eq!(bumper_angle_cost(&thesis, &near), 0.0);
+        assert_eq!(w.bumper_angle_margin_deg, 4.0);
+        assert_eq!(bumper_angle_cost(&w, &near), w.bumper_angle);
         near.robot[2] = -(30f64.to_radians());
-        assert_eq!(bumper_angle_cost(&margin, &near), 0.0);
+        assert_eq!(bumper_angle_cost(&w, &near), 0.0);
         // Distances run along the corridor: 4 m still to go from x = 2.
         assert!((goal.distance([2.0, 0.0, 0.0]) - 4.0).abs() < 0.06);
         assert!(

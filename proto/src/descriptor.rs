@@ -42,6 +42,8 @@ named!(
     ControlSampling,
     ScoringRequest,
     ScoringContext,
+    ContextUpload,
+    ContextAck,
     RolloutReply,
     ModelInfo,
     Trajectory2D,

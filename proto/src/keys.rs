@@ -165,6 +165,11 @@ pub fn model_rollout(model: &str) -> String {
     format!("{ROOT}/model/{model}/rollout")
 }
 
+/// `push/model/<model>/context`: scoring contexts sent ahead of the queries that use them.
+pub fn model_context(model: &str) -> String {
+    format!("{ROOT}/model/{model}/context")
+}
+
 /// `push/model/<model>/info`: the model description queryable.
 pub fn model_info(model: &str) -> String {
     format!("{ROOT}/model/{model}/info")
@@ -217,6 +222,7 @@ mod tests {
             "push/husky0/alive/sim/a1b2"
         );
         assert_eq!(model_rollout("box"), "push/model/box/rollout");
+        assert_eq!(model_context("box"), "push/model/box/context");
     }
 
     #[test]

@@ -407,6 +407,26 @@ impl Validate for ScoringContext {
     }
 }
 
+impl Validate for ContextUpload {
+    fn validate(&self) -> Result<(), ValidationError> {
+        header(&self.header)?;
+        required("context", &self.context)?;
+        if self.client.len() > MAX_CLIENT_ID_LEN {
+            return Err(ValidationError::Range {
+                field: "client",
+                detail: format!("{} bytes, at most {MAX_CLIENT_ID_LEN}", self.client.len()),
+            });
+        }
+        Ok(())
+    }
+}
+
+impl Validate for ContextAck {
+    fn validate(&self) -> Result<(), ValidationError> {
+        header(&self.header)
+    }
+}
+
 /// Longest client id a rollout request may carry (a Zenoh id is 32 hex digits).
 pub const MAX_CLIENT_ID_LEN: usize = 64;
 

@@ -85,8 +85,11 @@ async fn remote_rollout_equals_the_in_process_one_bit_for_bit() {
     for precision in [Precision::F32, Precision::Bf16] {
         let predictor = Predictor::new(&ensemble, precision);
         remote_equals_local(&predictor, &session).await;
-        scored_remotely_equals_scored_in_process(&predictor, &session).await;
+        scored_remotely_equals_scored_in_process(&predictor, &session, false).await;
     }
+    // The context sent ahead of the cycles: the same scores, and no query carries it.
+    let predictor = Predictor::new(&ensemble, Precision::F32);
+    scored_remotely_equals_scored_in_process(&predictor, &session, true).await;
     let _ = session.close().await;
 }
 
@@ -170,10 +173,13 @@ async fn remote_equals_local(
 /// The controller's own query (its cycle's noise, not its controls; scored on the server against
 /// its scoring context, a corridor included) comes back with the scores the controller computes
 /// in-process from its own rollouts, bit for bit, at K = 1024, T = 20 in a reply of at most
-/// 100 KB; the second cycle refers to the context by id only.
+/// 100 KB; the second cycle refers to the context by id only. With `ahead` the context goes to
+/// the server before the first cycle (`push/model/<name>/context`, as the controller sends a new
+/// corridor's between cycles), and no query carries it.
 async fn scored_remotely_equals_scored_in_process(
     predictor: &push_models::inference::Predictor,
     session: &push_node::zenoh::Session,
+    ahead: bool,
 ) {
     use prost::Message;
     use push_controller::service::{
@@ -222,6 +228,50 @@ async fn scored_remotely_equals_scored_in_process(
     points.iter_mut().for_each(|p| p.radius = 0.6);
     let field = Arc::new(CorridorField::new(geometry, points, 2.0));
     let mut core = ControlLoop::new(&cfg);
+    let corridor = CorridorUpdate {
+        field: Some(field.clone()),
+        blocked: false,
+        goal: Some(goal),
+    };
+    if ahead {
+        let (id, context) = core
+            .context_ahead(Some(goal), &corridor)
+            .expect("a context to send ahead");
+        let upload = msg::ContextUpload {
+            header: Some(msg::Header::default()),
+            context_id: id,
+            context: Some(context.clone()),
+            client: "test".into(),
+        };
+        let ack: msg::ContextAck = query(
+            session,
+            &keys::model_context("sim-box"),
+            &upload,
+            Duration::from_secs(20),
+        )
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!((ack.context_id, ack.error.as_str()), (id, ""));
+        core.context_held(id);
+        // A context the server cannot build is refused with the reason, and not held.
+        let mut bad = context;
+        if let Some(c) = bad.corridor.as_mut() {
+            c.nearest.truncate(3);
+        }
+        let refused: msg::ContextAck = query(
+            session,
+            &keys::model_context("sim-box"),
+            &msg::ContextUpload {
+                context_id: id + 1,
+                context: Some(bad),
+                ..upload
+            },
+            Duration::from_secs(20),
+        )
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+        assert!(refused.error.contains("nearest"), "{}", refused.error);
+    }
     for cycle in 0..2u64 {
         let robot = push_models::RobotState {
             pose: push_models::Pose2::new(-0.655 + 0.05 * cycle as f64, 0.02, 0.05),
@@ -251,16 +301,11 @@ async fn scored_remotely_equals_scored_in_process(
             received_ns: now,
             source: None,
         };
-        let corridor = CorridorUpdate {
-            field: Some(field.clone()),
-            blocked: false,
-            goal: Some(goal),
-        };
         let job = match core.begin(LoopInputs {
             now_ns: now,
             state: Some(state),
             goal: Some(goal),
-            corridor: (1, Some(corridor)),
+            corridor: (1, Some(corridor.clone())),
             server_alive: true,
             planner_alive: false,
         }) {
@@ -270,8 +315,8 @@ async fn scored_remotely_equals_scored_in_process(
         let request = core.rollout_request(&job, "sim-box", h);
         assert_eq!(
             request.scoring.as_ref().map(|s| s.context.is_some()),
-            Some(cycle == 0),
-            "the context goes once"
+            Some(cycle == 0 && !ahead),
+            "the context goes once, and not at all when it went ahead"
         );
         if cycle == 1 {
             assert!(request.encoded_len() < 2_000, "{} B", request.encoded_len());

@@ -468,11 +468,21 @@ impl Mppi {
 
     /// What this controller's costs measure against for `goal`.
     pub fn scoring_context(&self, goal: [f64; 2]) -> ScoringContext {
+        self.scoring_context_with(goal, self.corridor.clone())
+    }
+
+    /// The scoring context of `goal` with `corridor` in place of the current one (one that is
+    /// about to be used: sent to the model server ahead of the cycles).
+    pub fn scoring_context_with(
+        &self,
+        goal: [f64; 2],
+        corridor: Option<Arc<CorridorField>>,
+    ) -> ScoringContext {
         ScoringContext {
             weights: self.config.weights,
             geometry: self.geometry,
             goal,
-            corridor: self.corridor.clone(),
+            corridor,
         }
     }
 

@@ -176,9 +176,7 @@ impl EpisodeGate {
             self.corridor_version = *version;
             self.corridor_goal = self.goal_seen;
             let c = corridor.clone().unwrap_or_default();
-            let for_this_goal = c
-                .goal
-                .is_some_and(|g| (g[0] - goal[0]).hypot(g[1] - goal[1]) < 0.01);
+            let for_this_goal = planned_for(c.goal, goal);
             self.blocked = c.blocked && for_this_goal;
             let field = c.field.filter(|_| for_this_goal);
             self.has_corridor = field.is_some();
@@ -200,4 +198,9 @@ impl EpisodeGate {
             goal,
         }
     }
+}
+
+/// A corridor planned for `planned` counts for `goal`: the same goal, to a centimetre.
+pub(crate) fn planned_for(planned: Option<[f64; 2]>, goal: [f64; 2]) -> bool {
+    planned.is_some_and(|g| (g[0] - goal[0]).hypot(g[1] - goal[1]) < 0.01)
 }

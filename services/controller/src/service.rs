@@ -96,6 +96,12 @@ pub struct ServiceStats {
     pub refused_inputs: u64,
     /// Commands withheld (non-finite or over the limits; the robot was stopped instead).
     pub withheld_commands: u64,
+    /// Scoring contexts sent to the model server ahead of the cycles that use them (a changed
+    /// corridor, between cycles).
+    pub contexts_ahead: u64,
+    /// Rollout queries that carried their scoring context (the server had not confirmed it yet:
+    /// the first cycle in open space, or a context sent ahead and not yet acknowledged).
+    pub contexts_in_queries: u64,
 }
 
 /// The diagnostics of a cycle as they go on the wire (`push/<robot>/mppi/diag`): the shown
@@ -312,18 +318,34 @@ impl GateClient for MppiHooks<'_> {
     }
 }
 
-/// The scoring context as the model server knows it: its id, what it was made of, and whether
-/// the server has confirmed holding it (until then every query carries it).
+/// What a scoring context is made of: the corridor's fingerprint and the goal's bits.
+type ContextKey = (Option<u64>, [u64; 2]);
+
+/// A scoring context made by this controller: what it was made of, its id, and whether the
+/// server has confirmed holding it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct KnownContext {
+    key: ContextKey,
+    id: u64,
+    confirmed: bool,
+}
+
+/// Contexts a session remembers (the current one, one sent ahead, and a few before them).
+const KNOWN_CONTEXTS: usize = 4;
+
+/// The scoring contexts as the model server knows them: the current one (until the server has
+/// confirmed holding it, every query carries it) and any sent ahead of the cycles that will use
+/// them.
 #[derive(Debug, Clone)]
 struct ScoringSession {
     /// This controller's ids start here (distinct from other controllers on the same server).
     base: u64,
     /// Contexts made so far.
     generation: u64,
-    /// What the current context was made of: the corridor's fingerprint and the goal.
-    made_of: Option<(Option<u64>, [u64; 2])>,
-    /// The server answered a query of the current context.
-    confirmed: bool,
+    /// The current one first, then the most recently made (at most [`KNOWN_CONTEXTS`]).
+    known: std::collections::VecDeque<KnownContext>,
+    /// The current context's id (0: none yet).
+    current: u64,
 }
 
 impl ScoringSession {
@@ -333,23 +355,88 @@ impl ScoringSession {
         ScoringSession {
             base: seed,
             generation: 0,
-            made_of: None,
-            confirmed: false,
+            known: std::collections::VecDeque::new(),
+            current: 0,
         }
     }
 
-    fn id(&self) -> u64 {
-        self.base.wrapping_add(self.generation)
+    fn key(corridor: Option<u64>, goal: [f64; 2]) -> ContextKey {
+        (corridor, [goal[0].to_bits(), goal[1].to_bits()])
     }
 
-    /// A new context when the corridor or the goal changed (a corridor the planner sends again
-    /// unchanged, as it does every second, is the same context).
+    /// The current context's id.
+    fn id(&self) -> u64 {
+        self.current
+    }
+
+    /// The server confirmed holding the current context.
+    fn confirmed(&self) -> bool {
+        self.known
+            .iter()
+            .any(|k| k.id == self.current && k.confirmed)
+    }
+
+    /// Moves the context at `i` to the front.
+    fn bring_forward(&mut self, i: usize) {
+        if let Some(k) = self.known.remove(i) {
+            self.known.push_front(k);
+        }
+    }
+
+    /// A new context of `key`: its id (it goes second, behind the current one).
+    fn make(&mut self, key: ContextKey) -> u64 {
+        self.generation += 1;
+        let id = self.base.wrapping_add(self.generation);
+        let at = usize::from(!self.known.is_empty());
+        self.known.insert(
+            at,
+            KnownContext {
+                key,
+                id,
+                confirmed: false,
+            },
+        );
+        self.known.truncate(KNOWN_CONTEXTS);
+        id
+    }
+
+    /// The cycle's context: a new one when the corridor or the goal changed (a corridor the
+    /// planner sends again unchanged, as it does every second, is the same context; one sent
+    /// ahead is used under the id it was sent with).
     fn track(&mut self, corridor: Option<u64>, goal: [f64; 2]) {
-        let key = (corridor, [goal[0].to_bits(), goal[1].to_bits()]);
-        if self.made_of != Some(key) {
-            self.made_of = Some(key);
-            self.generation += 1;
-            self.confirmed = false;
+        let key = Self::key(corridor, goal);
+        let i = match self.known.iter().position(|k| k.key == key) {
+            Some(i) => i,
+            None => {
+                self.make(key);
+                usize::from(self.known.len() > 1)
+            }
+        };
+        self.bring_forward(i);
+        self.current = self.known.front().map_or(0, |k| k.id);
+    }
+
+    /// A context to send ahead for `corridor` and `goal`: its new id, or `None` when it is known
+    /// already (held, or on its way, or current).
+    fn ahead(&mut self, corridor: Option<u64>, goal: [f64; 2]) -> Option<u64> {
+        let key = Self::key(corridor, goal);
+        if self.known.iter().any(|k| k.key == key) {
+            return None;
+        }
+        Some(self.make(key))
+    }
+
+    /// The server holds context `id`.
+    fn held(&mut self, id: u64) {
+        if let Some(k) = self.known.iter_mut().find(|k| k.id == id) {
+            k.confirmed = true;
+        }
+    }
+
+    /// The server does not hold context `id` (restarted, or evicted it).
+    fn lost(&mut self, id: u64) {
+        if let Some(k) = self.known.iter_mut().find(|k| k.id == id) {
+            k.confirmed = false;
         }
     }
 }
@@ -530,11 +617,15 @@ impl ControlLoop {
     /// server draws the same samples) and the scoring (the context itself until the server has
     /// confirmed it).
     pub fn rollout_request(
-        &self,
+        &mut self,
         job: &RolloutJob,
         model: &str,
         header: msg::Header,
     ) -> msg::RolloutRequest {
+        let carry = !self.scoring.confirmed();
+        if carry {
+            self.stats.contexts_in_queries += 1;
+        }
         let mut req = scored_rollout_request(
             &self.mppi,
             &job.robot,
@@ -543,12 +634,41 @@ impl ControlLoop {
             self.cfg.substeps,
             model,
             header,
-            (self.scoring.id(), !self.scoring.confirmed),
+            (self.scoring.id(), carry),
         );
         if let Some(p) = self.cfg.precision {
             req.precision = push_node::convert::precision_to_msg(p).into();
         }
         req
+    }
+
+    /// A scoring context to send to the model server ahead of the cycles that will use it
+    /// (`push/model/<name>/context`), so that a changed corridor's 1.4 MB go and its field is
+    /// built on the server between cycles instead of inside the next one: when `update`, a
+    /// corridor just received, is a field for `goal` that makes a context this controller has
+    /// not made yet, its id and message. The cycles refer to it by id alone once
+    /// [`context_held`](Self::context_held) says the server holds it (until then a query carries
+    /// it, as without). `None` without a model server, a goal, or a field planned for this goal.
+    pub fn context_ahead(
+        &mut self,
+        goal: Option<[f64; 2]>,
+        update: &CorridorUpdate,
+    ) -> Option<(u64, msg::ScoringContext)> {
+        self.cfg.remote_model.as_ref()?;
+        let goal = goal?;
+        let field = update
+            .field
+            .clone()
+            .filter(|_| crate::gate::planned_for(update.goal, goal))?;
+        let id = self.scoring.ahead(Some(field.fingerprint()), goal)?;
+        self.stats.contexts_ahead += 1;
+        let context = self.mppi.scoring_context_with(goal, Some(field));
+        Some((id, scoring_context_to_msg(&context)))
+    }
+
+    /// The model server acknowledged holding context `id` (sent ahead).
+    pub fn context_held(&mut self, id: u64) {
+        self.scoring.held(id);
     }
 
     /// The model server did not answer in time (or answered what cannot be used) and `remaining`
@@ -583,7 +703,8 @@ impl ControlLoop {
     /// the scoring context makes the next query carry it.
     pub fn check_reply(&mut self, reply: msg::RolloutReply) -> Result<Scores, ReplyProblem> {
         if reply.context_unknown {
-            self.scoring.confirmed = false;
+            let id = self.scoring.id();
+            self.scoring.lost(id);
             return Err(ReplyProblem::ContextUnknown);
         }
         let k = self.mppi.samples();
@@ -609,7 +730,8 @@ impl ControlLoop {
         };
         match checked {
             Ok(scores) => {
-                self.scoring.confirmed = true;
+                let id = self.scoring.id();
+                self.scoring.held(id);
                 self.remote_failures = 0;
                 Ok(scores)
             }
@@ -747,11 +869,22 @@ pub async fn run(
         |g: Received<msg::Goal>| Some([g.msg.x, g.msg.y]),
     )
     .await?;
+    // Each corridor also reaches the loop at once, between cycles: a new one's scoring context
+    // goes to the model server ahead of the cycles that will use it.
+    let (corridor_tx, mut corridor_rx) = tokio::sync::watch::channel(None::<CorridorUpdate>);
     let corridors = Latest::subscribe(node.session(), node.key(Stream::Corridor), None, {
         let cache = CorridorCache::default();
-        move |c: Received<msg::Corridor>| cache.update(c.msg)
+        move |c: Received<msg::Corridor>| {
+            let update = cache.update(c.msg);
+            if let Some(u) = &update {
+                corridor_tx.send_replace(Some(u.clone()));
+            }
+            update
+        }
     })
     .await?;
+    // The ids of the contexts the server acknowledged holding.
+    let (held_tx, mut held_rx) = tokio::sync::mpsc::unbounded_channel::<u64>();
     // Any model server on the mesh (one may serve several robots' controllers).
     let server = push_node::AliveWatch::declare(node.session(), "*", "model-server").await?;
     let planner = push_node::AliveWatch::declare(node.session(), node.robot(), "planner").await?;
@@ -781,6 +914,33 @@ pub async fn run(
                 return Ok(core.stats());
             }
             _ = ticker.tick() => {}
+            Ok(()) = corridor_rx.changed() => {
+                let update = corridor_rx.borrow_and_update().clone();
+                if let (Some(model), Some(update), true) = (&cfg.remote_model, update, server.alive()) {
+                    if let Some((id, context)) = core.context_ahead(goals.get(), &update) {
+                        let upload = msg::ContextUpload {
+                            header: Some(msg::Header {
+                                stamp_ns: now_ns(),
+                                seq: 0,
+                                frame_id: "world".into(),
+                            }),
+                            context_id: id,
+                            context: Some(context),
+                            client: client.clone(),
+                        };
+                        tokio::spawn(send_context_ahead(
+                            node.session().clone(),
+                            keys::model_context(model),
+                            upload,
+                            held_tx.clone(),
+                        ));
+                    }
+                }
+                continue;
+            }
+        }
+        while let Ok(id) = held_rx.try_recv() {
+            core.context_held(id);
         }
         let start = Instant::now();
         let inputs = LoopInputs {
@@ -882,6 +1042,31 @@ pub async fn run(
             tolerance: core.cfg.rules.goal_tolerance,
         });
         diag_pub.put(&diagnostics).await?;
+    }
+}
+
+/// How long a context sent ahead waits for the server's acknowledgement (until it comes, the
+/// cycles carry the context in their queries, as they would without).
+const CONTEXT_AHEAD_WAIT: Duration = Duration::from_secs(2);
+
+/// Sends `upload` to the model server and, once the server says it holds it, its id to `held`.
+/// A server that refuses it or does not answer (an older one without the queryable) changes
+/// nothing: the cycles carry the context in their queries.
+async fn send_context_ahead(
+    session: push_node::zenoh::Session,
+    key: String,
+    upload: msg::ContextUpload,
+    held: tokio::sync::mpsc::UnboundedSender<u64>,
+) {
+    let id = upload.context_id;
+    match query::<_, msg::ContextAck>(&session, &key, &upload, CONTEXT_AHEAD_WAIT).await {
+        Ok(ack) if ack.error.is_empty() && ack.context_id == id => {
+            let _ = held.send(id);
+        }
+        Ok(ack) => {
+            push_node::warn_every_second!(error = %ack.error, "model server refused a scoring context sent ahead")
+        }
+        Err(e) => tracing::debug!(error = %e, "scoring context sent ahead: no acknowledgement"),
     }
 }
 
@@ -1056,8 +1241,8 @@ pub(crate) mod tests {
         assert!(matches!(core.begin(i), CycleStep::Rollout(_)));
     }
 
-    #[test]
-    fn with_a_planner_on_the_mesh_the_robot_waits_for_the_corridor_to_its_goal() {
+    /// A straight corridor of `radius` from (0, 0) to (4, 0) on a 6 × 4 m grid, M capped at `cap`.
+    fn straight_field(radius: f64, cap: f64) -> CorridorField {
         let g = push_models::grid::GridGeometry {
             resolution: 0.05,
             width: 120,
@@ -1065,8 +1250,13 @@ pub(crate) mod tests {
             origin: [-1.0, -2.0],
         };
         let mut points = push_models::corridor::resample_path(&[[0.0, 0.0], [4.0, 0.0]], 0.1);
-        points.iter_mut().for_each(|p| p.radius = 1.0);
-        let field = CorridorField::new(g, points, 1.0);
+        points.iter_mut().for_each(|p| p.radius = radius);
+        CorridorField::new(g, points, cap)
+    }
+
+    #[test]
+    fn with_a_planner_on_the_mesh_the_robot_waits_for_the_corridor_to_its_goal() {
+        let field = straight_field(1.0, 1.0);
         let planned_for = |goal: [f64; 2]| {
             corridor_update(&push_node::convert::corridor_to_msg(
                 &field,
@@ -1111,17 +1301,7 @@ pub(crate) mod tests {
 
     #[test]
     fn a_corridor_sent_again_unchanged_keeps_its_field_and_a_changed_one_gets_a_new_one() {
-        let g = push_models::grid::GridGeometry {
-            resolution: 0.05,
-            width: 120,
-            height: 80,
-            origin: [-1.0, -2.0],
-        };
-        let field = |radius: f64| {
-            let mut points = push_models::corridor::resample_path(&[[0.0, 0.0], [4.0, 0.0]], 0.1);
-            points.iter_mut().for_each(|p| p.radius = radius);
-            CorridorField::new(g, points, 2.0)
-        };
+        let field = |radius: f64| straight_field(radius, 2.0);
         let header = |stamp: u64| msg::Header {
             stamp_ns: stamp,
             ..Default::default()
@@ -1223,21 +1403,25 @@ pub(crate) mod tests {
     #[test]
     fn the_scoring_context_is_sent_until_the_server_confirms_it_and_again_when_it_changes() {
         let mut core = ControlLoop::new(&config(true));
-        let carries = |core: &ControlLoop, job: &RolloutJob| {
+        let carries = |core: &mut ControlLoop, job: &RolloutJob| {
             let r = core.rollout_request(job, "sim-box", msg::Header::default());
             let s = r.scoring.expect("scored");
             (s.context_id, s.context.is_some())
         };
         let job = rollout_job(&mut core, 1);
-        let (id, sent) = carries(&core, &job);
+        let (id, sent) = carries(&mut core, &job);
         assert!(sent);
         // No answer: the next query carries it again.
         core.remote_failed(Duration::from_millis(50), &late());
         let job = rollout_job(&mut core, 12);
-        assert_eq!(carries(&core, &job), (id, true));
+        assert_eq!(carries(&mut core, &job), (id, true));
         assert!(core.check_reply(scored(&core)).is_ok());
         let job = rollout_job(&mut core, 13);
-        assert_eq!(carries(&core, &job), (id, false), "confirmed: the id only");
+        assert_eq!(
+            carries(&mut core, &job),
+            (id, false),
+            "confirmed: the id only"
+        );
         // The server lost it: sent again, and the server is not left alone for that.
         let lost = msg::RolloutReply {
             context_unknown: true,
@@ -1247,7 +1431,7 @@ pub(crate) mod tests {
         core.remote_failed(Duration::from_millis(50), &ReplyProblem::ContextUnknown);
         let job = rollout_job(&mut core, 14);
         assert!(job.remote);
-        assert_eq!(carries(&core, &job), (id, true));
+        assert_eq!(carries(&mut core, &job), (id, true));
         assert!(core.check_reply(scored(&core)).is_ok());
         // A new goal is a new context.
         let job = match core.begin(inputs(
@@ -1258,8 +1442,85 @@ pub(crate) mod tests {
             CycleStep::Rollout(job) => job,
             other => panic!("expected a rollout, got {other:?}"),
         };
-        let (new_id, sent) = carries(&core, &job);
+        let (new_id, sent) = carries(&mut core, &job);
         assert!(sent && new_id != id);
+    }
+
+    #[test]
+    fn a_new_corridors_context_goes_ahead_of_the_cycles_which_then_refer_to_it_by_id() {
+        let goal = [3.0, 0.0];
+        let field = Arc::new(straight_field(1.0, 2.0));
+        let update = |planned: [f64; 2]| CorridorUpdate {
+            field: Some(field.clone()),
+            blocked: false,
+            goal: Some(planned),
+        };
+        // Without a model server there is nothing to send ahead.
+        let mut local = ControlLoop::new(&config(false));
+        assert!(local.context_ahead(Some(goal), &update(goal)).is_none());
+
+        let mut core = ControlLoop::new(&config(true));
+        // Planned for another goal, or no goal yet: it would not be used.
+        assert!(core
+            .context_ahead(Some(goal), &update([3.5, 0.0]))
+            .is_none());
+        assert!(core.context_ahead(None, &update(goal)).is_none());
+        let (id, context) = core
+            .context_ahead(Some(goal), &update(goal))
+            .expect("a context to send ahead");
+        assert_eq!([context.goal_x, context.goal_y], goal);
+        let sent = push_node::convert::scoring_context_from_msg(&context, 2.0).expect("valid");
+        assert_eq!(
+            sent.corridor.as_deref().map(CorridorField::fingerprint),
+            Some(field.fingerprint())
+        );
+        // The planner's resend a second later is the same context: not sent again.
+        assert!(core.context_ahead(Some(goal), &update(goal)).is_none());
+        // Acknowledged before the cycle: the cycle that switches to the corridor refers to it by
+        // id alone.
+        core.context_held(id);
+        let cycle = |core: &mut ControlLoop, n: u64| {
+            let mut i = inputs(
+                n * S,
+                Some(state(0.0, n as f64 * 0.01, n * S, 0)),
+                Some(goal),
+            );
+            i.corridor = (1, Some(update(goal)));
+            match core.begin(i) {
+                CycleStep::Rollout(job) => {
+                    let r = core.rollout_request(&job, "sim-box", msg::Header::default());
+                    let s = r.scoring.expect("scored");
+                    (s.context_id, s.context.is_some())
+                }
+                other => panic!("expected a rollout, got {other:?}"),
+            }
+        };
+        assert_eq!(cycle(&mut core, 1), (id, false));
+        assert_eq!(
+            (
+                core.stats().contexts_ahead,
+                core.stats().contexts_in_queries
+            ),
+            (1, 0)
+        );
+
+        // Not acknowledged (yet) when the cycle comes: the query carries it, under the same id.
+        let mut core = ControlLoop::new(&config(true));
+        let (id, _) = core
+            .context_ahead(Some(goal), &update(goal))
+            .expect("ahead");
+        assert_eq!(cycle(&mut core, 1), (id, true));
+        // The acknowledgement comes late: the next cycle refers to it by id.
+        core.context_held(id);
+        assert_eq!(cycle(&mut core, 2), (id, false));
+        assert_eq!(core.stats().contexts_in_queries, 1);
+        // The server lost it: carried again.
+        let lost = msg::RolloutReply {
+            context_unknown: true,
+            ..Default::default()
+        };
+        assert_eq!(core.check_reply(lost), Err(ReplyProblem::ContextUnknown));
+        assert_eq!(cycle(&mut core, 3), (id, true));
     }
 
     fn zeros(core: &ControlLoop) -> RolloutOutput {

@@ -4,7 +4,9 @@
 //! of the controls (the server draws the same samples, [`push_models::sampling`]) and ask for the
 //! rollouts scored (the server runs the controller's cost terms, [`push_models::scoring`], on a
 //! scoring context it keeps by id): then a query of a few hundred bytes gets K costs back instead
-//! of K × T × 9 values. Queries that arrive together are served as one
+//! of K × T × 9 values; a context can also be sent ahead of its first query
+//! (`push/model/<name>/context`), so that a changed corridor is built between the client's
+//! cycles, not inside one. Queries that arrive together are served as one
 //! parallel batch. A malformed query gets an error reply that says what is wrong; the server keeps
 //! serving. The rollout itself is [`push_models::rollout`], the same code controllers call
 //! in-process.
@@ -132,23 +134,52 @@ impl ModelService {
         &self,
         s: &msg::ScoringRequest,
     ) -> Result<Option<Arc<ScoringContext>>, String> {
+        self.context_of(s.context_id, s.context.as_ref())
+    }
+
+    /// The context of `id`: the one held, else the one `carried` (built and kept), else `None`.
+    fn context_of(
+        &self,
+        id: u64,
+        carried: Option<&msg::ScoringContext>,
+    ) -> Result<Option<Arc<ScoringContext>>, String> {
         // A poisoned lock only means another query panicked mid-insert; the cache is still a
         // list of whole entries.
         let mut cache = self.contexts.lock().unwrap_or_else(|p| p.into_inner());
-        // An id names one context: one sent again (its first reply was late) is not rebuilt.
-        if let Some(c) = cache.get(s.context_id) {
+        // An id names one context: one sent again (its first reply was late, or it was sent
+        // ahead and carried by a query too) is not rebuilt.
+        if let Some(c) = cache.get(id) {
             return Ok(Some(c));
         }
-        match &s.context {
+        match carried {
             Some(m) => {
                 let c = Arc::new(
                     scoring_context_from_msg(m, CorridorConfig::default().cap)
                         .map_err(|e| e.to_string())?,
                 );
-                cache.insert(s.context_id, c.clone());
+                cache.insert(id, c.clone());
                 Ok(Some(c))
             }
-            None => Ok(cache.get(s.context_id)),
+            None => Ok(None),
+        }
+    }
+
+    /// Keeps a context sent ahead of the queries that use it (its corridor's field built now,
+    /// between the client's cycles): the acknowledgement, or why it was refused.
+    pub fn hold_context(&self, up: &msg::ContextUpload) -> msg::ContextAck {
+        let error = match self.context_of(up.context_id, up.context.as_ref()) {
+            Ok(Some(_)) => String::new(),
+            Ok(None) => "no context in the upload".into(),
+            Err(e) => e,
+        };
+        msg::ContextAck {
+            header: Some(msg::Header {
+                stamp_ns: now_ns(),
+                seq: up.header.as_ref().map_or(0, |h| h.seq),
+                frame_id: String::new(),
+            }),
+            context_id: up.context_id,
+            error,
         }
     }
 
@@ -314,6 +345,8 @@ pub async fn serve_with(
         TypedQueryable::declare(node.session(), keys::model_rollout(&service.card.name)).await?;
     let infos: TypedQueryable<msg::Header> =
         TypedQueryable::declare(node.session(), keys::model_info(&service.card.name)).await?;
+    let uploads: TypedQueryable<msg::ContextUpload> =
+        TypedQueryable::declare(node.session(), keys::model_context(&service.card.name)).await?;
     tracing::info!(model = %service.card.name, "model server ready");
     let service = Arc::new(service);
     let queue = Arc::new(Mutex::new(Admission::new(limits)));
@@ -353,6 +386,26 @@ pub async fn serve_with(
                 if let Err(e) = q.reply(&service.info()).await {
                     tracing::warn!(error = %e, "could not send model info");
                 }
+            }
+            q = uploads.recv() => {
+                let Some(q) = q else { break Ok(()) };
+                // Building a corridor's field takes a core a few ms: off this loop, which
+                // admits the rollout queries.
+                let svc = service.clone();
+                tokio::spawn(async move {
+                    let held = tokio::task::spawn_blocking(move || (svc.hold_context(&q.request), q)).await;
+                    match held {
+                        Ok((ack, q)) => {
+                            if !ack.error.is_empty() {
+                                push_node::warn_every_second!(error = %ack.error, "scoring context refused");
+                            }
+                            if let Err(e) = q.reply(&ack).await {
+                                tracing::debug!(error = %e, "could not acknowledge a context");
+                            }
+                        }
+                        Err(_) => tracing::error!("holding a scoring context panicked"),
+                    }
+                });
             }
         }
     };
