@@ -191,6 +191,21 @@ pub fn rollout(
     out
 }
 
+/// Runs one rollout of `spec`'s size (zero controls, from rest) and drops it, so that the
+/// workers' buffers and the kernels' pages are in place before the first control cycle: a
+/// service's first cycle otherwise pays for their first touch inside its deadline.
+pub fn warm_up(predictor: &Predictor, spec: &RolloutSpec) {
+    let controls = vec![0.0f32; spec.samples * spec.horizon * 2];
+    let out = rollout(
+        predictor,
+        &RobotState::default(),
+        &ObjectState::default(),
+        &controls,
+        spec,
+    );
+    drop(out);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -224,6 +239,42 @@ mod tests {
             },
         };
         Predictor::new(&e, crate::inference::Precision::F32)
+    }
+
+    #[test]
+    fn a_warm_up_changes_no_later_rollout() {
+        let e = tiny_predictor();
+        let robot = RobotState {
+            pose: Pose2::new(-0.655, 0.0, 0.0),
+            v: 0.1,
+            omega: 0.0,
+        };
+        let object = ObjectState::at_rest(Pose2::new(0.0, 0.0, 0.0));
+        let spec = RolloutSpec {
+            samples: 96,
+            horizon: 6,
+            dt: 0.1,
+            substeps: 12,
+            limits: RobotLimits::default(),
+        };
+        let controls: Vec<f32> = (0..96 * 6)
+            .flat_map(|i| [0.3f32, ((i % 7) as f32 - 3.0) * 0.1])
+            .collect();
+        let before = rollout(&e, &robot, &object, &controls, &spec);
+        // Larger than the rollouts after it: the buffers it leaves are bigger than they need.
+        warm_up(
+            &e,
+            &RolloutSpec {
+                samples: 512,
+                horizon: 40,
+                ..spec
+            },
+        );
+        let after = rollout(&e, &robot, &object, &controls, &spec);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&before.object_mean), bits(&after.object_mean));
+        assert_eq!(bits(&before.object_var), bits(&after.object_var));
+        assert_eq!(bits(&before.robot), bits(&after.robot));
     }
 
     #[test]

@@ -895,6 +895,11 @@ pub async fn run(
     let event_pub: TypedPublisher<msg::EpisodeEvent> =
         TypedPublisher::declare(node.session(), node.key(Stream::Events), Qos::Reliable).await?;
     let mut core = ControlLoop::new(&cfg);
+    // The fallback's first rollout would otherwise touch its buffers inside a late cycle.
+    if let Some(p) = &predictor {
+        let spec = core.mppi().spec(cfg.substeps);
+        tokio::task::block_in_place(|| push_models::rollout::warm_up(p, &spec));
+    }
     let client = node.session().zid().to_string();
     let (mut cmd_seq, mut diag_seq, mut ev_seq) = (
         Sequencer::default(),

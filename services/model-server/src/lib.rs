@@ -40,6 +40,10 @@ use std::time::{Duration, Instant};
 /// Largest K × T a query may ask for (bounded memory: 2048 × 50).
 pub const MAX_SAMPLE_STEPS: u64 = 2048 * 50;
 
+/// The warm-up rollout's size: the default controller's K and T.
+const WARM_UP_SAMPLES: usize = 512;
+const WARM_UP_HORIZON: usize = 40;
+
 /// Scoring contexts a server keeps (the most recently sent; one or two per controller).
 pub const MAX_CONTEXTS: usize = 32;
 
@@ -297,6 +301,19 @@ impl ModelService {
         }
     }
 
+    /// One rollout of the default controller's size (K = 512, T = 40) in the default precision,
+    /// dropped: see [`push_models::rollout::warm_up`].
+    pub fn warm_up(&self) {
+        let spec = RolloutSpec {
+            samples: WARM_UP_SAMPLES,
+            horizon: WARM_UP_HORIZON,
+            dt: self.card.dt,
+            substeps: self.substeps,
+            limits: self.limits,
+        };
+        push_models::rollout::warm_up(self.predictor(0), &spec);
+    }
+
     /// The model's description on the wire.
     pub fn info(&self) -> msg::ModelInfo {
         msg::ModelInfo {
@@ -347,8 +364,16 @@ pub async fn serve_with(
         TypedQueryable::declare(node.session(), keys::model_info(&service.card.name)).await?;
     let uploads: TypedQueryable<msg::ContextUpload> =
         TypedQueryable::declare(node.session(), keys::model_context(&service.card.name)).await?;
-    tracing::info!(model = %service.card.name, "model server ready");
     let service = Arc::new(service);
+    // The first queries would otherwise pay for the workers' buffers and the kernels' pages.
+    let svc = service.clone();
+    if tokio::task::spawn_blocking(move || svc.warm_up())
+        .await
+        .is_err()
+    {
+        tracing::warn!("the warm-up rollout panicked; serving without it");
+    }
+    tracing::info!(model = %service.card.name, "model server ready");
     let queue = Arc::new(Mutex::new(Admission::new(limits)));
     let wake = Arc::new(tokio::sync::Notify::new());
     let worker = tokio::spawn(serve_batches(service.clone(), queue.clone(), wake.clone()));
