@@ -364,16 +364,8 @@ pub async fn serve_with(
         TypedQueryable::declare(node.session(), keys::model_info(&service.card.name)).await?;
     let uploads: TypedQueryable<msg::ContextUpload> =
         TypedQueryable::declare(node.session(), keys::model_context(&service.card.name)).await?;
-    let service = Arc::new(service);
-    // The first queries would otherwise pay for the workers' buffers and the kernels' pages.
-    let svc = service.clone();
-    if tokio::task::spawn_blocking(move || svc.warm_up())
-        .await
-        .is_err()
-    {
-        tracing::warn!("the warm-up rollout panicked; serving without it");
-    }
     tracing::info!(model = %service.card.name, "model server ready");
+    let service = Arc::new(service);
     let queue = Arc::new(Mutex::new(Admission::new(limits)));
     let wake = Arc::new(tokio::sync::Notify::new());
     let worker = tokio::spawn(serve_batches(service.clone(), queue.clone(), wake.clone()));
@@ -581,6 +573,15 @@ pub async fn run(mesh: &push_node::MeshArgs, args: &ServeArgs) -> anyhow::Result
         kernel = service.predictor(0).kernel_name(),
         precision = %args.precision,
         "inference kernels (requests may ask for f32 or bf16)"
+    );
+    // Before the node's liveliness token goes up: a controller that sees the server sends its
+    // first queries at once, and they would wait behind the warm-up (or, without it, pay for
+    // the workers' buffers and the kernels' pages themselves). Nothing else runs yet.
+    let warm = std::time::Instant::now();
+    service.warm_up();
+    tracing::info!(
+        ms = warm.elapsed().as_secs_f64() * 1e3,
+        "warmed up (one K = 512, T = 40 rollout)"
     );
     let node = Node::start(mesh, "model-server").await?;
     let result = serve(&node, service, push_node::shutdown_signal()).await;
