@@ -241,22 +241,32 @@ mod tests {
         Predictor::new(&e, crate::inference::Precision::F32)
     }
 
-    #[test]
-    fn a_warm_up_changes_no_later_rollout() {
-        let e = tiny_predictor();
+    /// The robot at the box's face, moving, and the box at rest at the origin.
+    fn pushing_start() -> (RobotState, ObjectState) {
         let robot = RobotState {
             pose: Pose2::new(-0.655, 0.0, 0.0),
             v: 0.1,
             omega: 0.0,
         };
-        let object = ObjectState::at_rest(Pose2::new(0.0, 0.0, 0.0));
-        let spec = RolloutSpec {
-            samples: 96,
-            horizon: 6,
+        (robot, ObjectState::at_rest(Pose2::new(0.0, 0.0, 0.0)))
+    }
+
+    /// K samples of T steps at the simulator's 0.1 s and 12 substeps.
+    fn spec_of(samples: usize, horizon: usize) -> RolloutSpec {
+        RolloutSpec {
+            samples,
+            horizon,
             dt: 0.1,
             substeps: 12,
             limits: RobotLimits::default(),
-        };
+        }
+    }
+
+    #[test]
+    fn a_warm_up_changes_no_later_rollout() {
+        let e = tiny_predictor();
+        let (robot, object) = pushing_start();
+        let spec = spec_of(96, 6);
         let controls: Vec<f32> = (0..96 * 6)
             .flat_map(|i| [0.3f32, ((i % 7) as f32 - 3.0) * 0.1])
             .collect();
@@ -280,23 +290,12 @@ mod tests {
     #[test]
     fn a_sample_does_not_depend_on_the_batch_it_is_in() {
         let e = tiny_predictor();
-        let robot = RobotState {
-            pose: Pose2::new(-0.655, 0.0, 0.0),
-            v: 0.1,
-            omega: 0.0,
-        };
-        let object = ObjectState::at_rest(Pose2::new(0.0, 0.0, 0.0));
+        let (robot, object) = pushing_start();
         let (k, t) = (200, 5);
         let controls: Vec<f32> = (0..k * t)
             .flat_map(|i| [0.05 + (i % 13) as f32 * 0.03, ((i % 5) as f32 - 2.0) * 0.1])
             .collect();
-        let spec = RolloutSpec {
-            samples: k,
-            horizon: t,
-            dt: 0.1,
-            substeps: 12,
-            limits: RobotLimits::default(),
-        };
+        let spec = spec_of(k, t);
         let all = rollout(&e, &robot, &object, &controls, &spec);
         for i in [0, 57, 199] {
             let one = rollout(

@@ -170,6 +170,21 @@ async fn remote_equals_local(
     }
 }
 
+/// Sends a scoring context ahead (`push/model/sim-box/context`): the server's acknowledgement.
+async fn send_ahead(
+    session: &push_node::zenoh::Session,
+    upload: &msg::ContextUpload,
+) -> msg::ContextAck {
+    query(
+        session,
+        &keys::model_context("sim-box"),
+        upload,
+        Duration::from_secs(20),
+    )
+    .await
+    .unwrap_or_else(|e| panic!("{e}"))
+}
+
 /// The controller's own query (its cycle's noise, not its controls; scored on the server against
 /// its scoring context, a corridor included) comes back with the scores the controller computes
 /// in-process from its own rollouts, bit for bit, at K = 1024, T = 20 in a reply of at most
@@ -243,14 +258,7 @@ async fn scored_remotely_equals_scored_in_process(
             context: Some(context.clone()),
             client: "test".into(),
         };
-        let ack: msg::ContextAck = query(
-            session,
-            &keys::model_context("sim-box"),
-            &upload,
-            Duration::from_secs(20),
-        )
-        .await
-        .unwrap_or_else(|e| panic!("{e}"));
+        let ack = send_ahead(session, &upload).await;
         assert_eq!((ack.context_id, ack.error.as_str()), (id, ""));
         core.context_held(id);
         // A context the server cannot build is refused with the reason, and not held.
@@ -258,18 +266,15 @@ async fn scored_remotely_equals_scored_in_process(
         if let Some(c) = bad.corridor.as_mut() {
             c.nearest.truncate(3);
         }
-        let refused: msg::ContextAck = query(
+        let refused = send_ahead(
             session,
-            &keys::model_context("sim-box"),
             &msg::ContextUpload {
                 context_id: id + 1,
                 context: Some(bad),
                 ..upload
             },
-            Duration::from_secs(20),
         )
-        .await
-        .unwrap_or_else(|e| panic!("{e}"));
+        .await;
         assert!(refused.error.contains("nearest"), "{}", refused.error);
     }
     for cycle in 0..2u64 {

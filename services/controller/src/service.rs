@@ -342,7 +342,7 @@ struct ScoringSession {
     base: u64,
     /// Contexts made so far.
     generation: u64,
-    /// The current one first, then the most recently made (at most [`KNOWN_CONTEXTS`]).
+    /// The most recently used or made first (at most [`KNOWN_CONTEXTS`]).
     known: std::collections::VecDeque<KnownContext>,
     /// The current context's id (0: none yet).
     current: u64,
@@ -383,19 +383,15 @@ impl ScoringSession {
         }
     }
 
-    /// A new context of `key`: its id (it goes second, behind the current one).
+    /// A new context of `key`, at the front (the oldest goes past [`KNOWN_CONTEXTS`]): its id.
     fn make(&mut self, key: ContextKey) -> u64 {
         self.generation += 1;
         let id = self.base.wrapping_add(self.generation);
-        let at = usize::from(!self.known.is_empty());
-        self.known.insert(
-            at,
-            KnownContext {
-                key,
-                id,
-                confirmed: false,
-            },
-        );
+        self.known.push_front(KnownContext {
+            key,
+            id,
+            confirmed: false,
+        });
         self.known.truncate(KNOWN_CONTEXTS);
         id
     }
@@ -405,15 +401,13 @@ impl ScoringSession {
     /// ahead is used under the id it was sent with).
     fn track(&mut self, corridor: Option<u64>, goal: [f64; 2]) {
         let key = Self::key(corridor, goal);
-        let i = match self.known.iter().position(|k| k.key == key) {
-            Some(i) => i,
-            None => {
-                self.make(key);
-                usize::from(self.known.len() > 1)
+        self.current = match self.known.iter().position(|k| k.key == key) {
+            Some(i) => {
+                self.bring_forward(i);
+                self.known.front().map_or(0, |k| k.id)
             }
+            None => self.make(key),
         };
-        self.bring_forward(i);
-        self.current = self.known.front().map_or(0, |k| k.id);
     }
 
     /// A context to send ahead for `corridor` and `goal`: its new id, or `None` when it is known
@@ -426,17 +420,10 @@ impl ScoringSession {
         Some(self.make(key))
     }
 
-    /// The server holds context `id`.
-    fn held(&mut self, id: u64) {
+    /// The server holds context `id` (`true`), or does not (restarted, or evicted it).
+    fn set_held(&mut self, id: u64, held: bool) {
         if let Some(k) = self.known.iter_mut().find(|k| k.id == id) {
-            k.confirmed = true;
-        }
-    }
-
-    /// The server does not hold context `id` (restarted, or evicted it).
-    fn lost(&mut self, id: u64) {
-        if let Some(k) = self.known.iter_mut().find(|k| k.id == id) {
-            k.confirmed = false;
+            k.confirmed = held;
         }
     }
 }
@@ -668,7 +655,7 @@ impl ControlLoop {
 
     /// The model server acknowledged holding context `id` (sent ahead).
     pub fn context_held(&mut self, id: u64) {
-        self.scoring.held(id);
+        self.scoring.set_held(id, true);
     }
 
     /// The model server did not answer in time (or answered what cannot be used) and `remaining`
@@ -704,7 +691,7 @@ impl ControlLoop {
     pub fn check_reply(&mut self, reply: msg::RolloutReply) -> Result<Scores, ReplyProblem> {
         if reply.context_unknown {
             let id = self.scoring.id();
-            self.scoring.lost(id);
+            self.scoring.set_held(id, false);
             return Err(ReplyProblem::ContextUnknown);
         }
         let k = self.mppi.samples();
@@ -731,7 +718,7 @@ impl ControlLoop {
         match checked {
             Ok(scores) => {
                 let id = self.scoring.id();
-                self.scoring.held(id);
+                self.scoring.set_held(id, true);
                 self.remote_failures = 0;
                 Ok(scores)
             }

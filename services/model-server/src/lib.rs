@@ -149,23 +149,28 @@ impl ModelService {
     ) -> Result<Option<Arc<ScoringContext>>, String> {
         // A poisoned lock only means another query panicked mid-insert; the cache is still a
         // list of whole entries.
-        let mut cache = self.contexts.lock().unwrap_or_else(|p| p.into_inner());
+        let cache = || self.contexts.lock().unwrap_or_else(|p| p.into_inner());
         // An id names one context: one sent again (its first reply was late, or it was sent
         // ahead and carried by a query too) is not rebuilt.
-        if let Some(c) = cache.get(id) {
+        if let Some(c) = cache().get(id) {
             return Ok(Some(c));
         }
-        match carried {
-            Some(m) => {
-                let c = Arc::new(
-                    scoring_context_from_msg(m, CorridorConfig::default().cap)
-                        .map_err(|e| e.to_string())?,
-                );
-                cache.insert(id, c.clone());
-                Ok(Some(c))
-            }
-            None => Ok(None),
+        let Some(m) = carried else {
+            return Ok(None);
+        };
+        // Built outside the lock: a corridor's field takes a core a few ms, and a query of a
+        // context already held does not wait for it.
+        let built = Arc::new(
+            scoring_context_from_msg(m, CorridorConfig::default().cap)
+                .map_err(|e| e.to_string())?,
+        );
+        let mut held = cache();
+        // The same id built meanwhile from its other copy (sent ahead and carried): keep one.
+        if let Some(c) = held.get(id) {
+            return Ok(Some(c));
         }
+        held.insert(id, built.clone());
+        Ok(Some(built))
     }
 
     /// Keeps a context sent ahead of the queries that use it (its corridor's field built now,
