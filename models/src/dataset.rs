@@ -189,6 +189,8 @@ pub fn input_features(
 
 /// [`input_features`] with the robot's and the object's headings already at hand (the rollout
 /// computes each once per step and shares it with the world update); the same values to the bit.
+/// The relative heading's sine and cosine come from the two headings' (the angle-difference
+/// identities, within 2e-16 of the functions of the wrapped difference).
 pub fn input_features_with(
     robot: &RobotState,
     object: &ObjectState,
@@ -197,6 +199,8 @@ pub fn input_features_with(
     object_heading: Heading,
 ) -> [f32; INPUT_DIM] {
     let r = robot_in_object_frame_with(robot, object, robot_heading, object_heading);
+    // sin and cos of r.theta, the wrapped θ_r − θ_o, from the two headings.
+    let relative = robot_heading.minus(object_heading);
     let (ovx, ovy, oomega) = object_velocity_in_object_frame_with(object, object_heading);
     let cmd = object_heading.world_to_frame(Vector2::new(
         command.v * robot_heading.cos,
@@ -205,8 +209,8 @@ pub fn input_features_with(
     [
         r.x as f32,
         r.y as f32,
-        r.theta.sin() as f32,
-        r.theta.cos() as f32,
+        relative.sin as f32,
+        relative.cos as f32,
         r.vx as f32,
         r.vy as f32,
         r.omega as f32,

@@ -1,7 +1,7 @@
 //! World <-> object frame transforms used to learn the object dynamics in the object frame
 //! (Eq 3.9–3.15).
 
-use crate::types::{wrap_angle, ObjectState, RobotState};
+use crate::types::{wrap_angle, wrap_angle_near, ObjectState, RobotState};
 use nalgebra::Vector2;
 
 /// The sine and cosine of a heading, computed once and shared by every rotation by it (a
@@ -20,6 +20,15 @@ impl Heading {
     pub fn of(theta: f64) -> Heading {
         let (sin, cos) = theta.sin_cos();
         Heading { sin, cos }
+    }
+
+    /// The sine and cosine of this heading less `other` (θ − θ'), by the angle-difference
+    /// identities: no library call, and no wrap needed.
+    pub fn minus(self, other: Heading) -> Heading {
+        Heading {
+            sin: self.sin * other.cos - self.cos * other.sin,
+            cos: self.cos * other.cos + self.sin * other.sin,
+        }
     }
 
     /// A world-frame vector in the frame of this heading (rows of Eq 3.10–3.12).
@@ -166,7 +175,8 @@ pub fn apply_world_delta(object: &ObjectState, d: &ObjectDelta) -> ObjectState {
     let mut next = *object;
     next.pose.x += d.dx;
     next.pose.y += d.dy;
-    next.pose.theta = wrap_angle(object.pose.theta + d.dtheta);
+    // A step's turn is small: the heading is at most a turn outside (−π, π].
+    next.pose.theta = wrap_angle_near(object.pose.theta + d.dtheta);
     next.vx += d.dvx;
     next.vy += d.dvy;
     next.omega += d.domega;
@@ -177,6 +187,16 @@ pub fn apply_world_delta(object: &ObjectState, d: &ObjectDelta) -> ObjectState {
 mod tests {
     use super::*;
     use crate::types::Pose2;
+
+    #[test]
+    fn a_heading_difference_is_the_sine_and_cosine_of_the_wrapped_difference() {
+        for i in 0..200 {
+            let (a, b) = (i as f64 * 0.731 - 70.0, i as f64 * -0.377 + 3.0);
+            let d = Heading::of(a).minus(Heading::of(b));
+            let w = wrap_angle(a - b);
+            assert!((d.sin - w.sin()).abs() < 1e-12 && (d.cos - w.cos()).abs() < 1e-12);
+        }
+    }
 
     #[test]
     fn robot_behind_object_is_at_negative_x() {

@@ -14,6 +14,26 @@ pub fn wrap_angle(a: f64) -> f64 {
     r
 }
 
+/// [`wrap_angle`] for an angle that is at most one turn outside (−π, π] (a heading plus one
+/// step's turn): a turn added or taken away, without the remainder's library call; any other
+/// angle goes through [`wrap_angle`].
+#[inline]
+pub fn wrap_angle_near(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let r = if a > PI {
+        a - TAU
+    } else if a <= -PI {
+        a + TAU
+    } else {
+        a
+    };
+    if r > PI || r <= -PI {
+        wrap_angle(a)
+    } else {
+        r
+    }
+}
+
 /// Planar pose (x, y, θ).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Pose2 {
@@ -167,6 +187,21 @@ pub fn parse_xy(s: &str) -> Result<[f64; 2], String> {
 mod tests {
     use super::*;
     use std::f64::consts::PI;
+
+    #[test]
+    fn the_near_wrap_is_the_wrap_within_a_turn_and_beyond() {
+        let mut worst: f64 = 0.0;
+        for i in -4000..=4000 {
+            // Up to a turn outside (−π, π], the edges themselves, and far outside.
+            let a = i as f64 * (2.0 * PI / 2000.0) + 1e-3;
+            for a in [a, PI, -PI, PI + 1e-12, -PI - 1e-12, 50.0 * a] {
+                let (near, full) = (wrap_angle_near(a), wrap_angle(a));
+                assert!(near > -PI && near <= PI, "{a}: {near}");
+                worst = worst.max((near - full).abs());
+            }
+        }
+        assert!(worst < 1e-12, "{worst}");
+    }
 
     #[test]
     fn wrap_angle_stays_in_range() {

@@ -3,7 +3,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use push_node::{query, wait_for_service, NodeError};
+use push_node::{query, send_query, wait_for_service, NodeError};
 use push_proto::keys;
 use push_proto::msg;
 use push_tests::{client, endpoint, listen_flags, Service};
@@ -326,7 +326,9 @@ async fn scored_remotely_equals_scored_in_process(
         if cycle == 1 {
             assert!(request.encoded_len() < 2_000, "{} B", request.encoded_len());
         }
-        let reply: msg::RolloutReply = query(
+        // As the controller's loop: the query goes first, the samples are drawn while the
+        // server computes.
+        let pending = send_query::<_, msg::RolloutReply>(
             session,
             &keys::model_rollout("sim-box"),
             &request,
@@ -334,6 +336,8 @@ async fn scored_remotely_equals_scored_in_process(
         )
         .await
         .unwrap_or_else(|e| panic!("{e}"));
+        core.draw();
+        let reply = pending.reply().await.unwrap_or_else(|e| panic!("{e}"));
         assert!(
             reply.encoded_len() <= 100_000,
             "reply of {} B",

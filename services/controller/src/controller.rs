@@ -296,6 +296,10 @@ pub struct Mppi {
     cycle_limits: RobotLimits,
     /// Samples the cycles draw now (at most `config.samples`; fewer when a deadline asks).
     samples: usize,
+    /// The cycle fixed by the last [`plan_sample`](Self::plan_sample) has been drawn.
+    drawn: bool,
+    /// Samples the last planned cycle draws.
+    planned: usize,
 }
 
 impl Mppi {
@@ -319,6 +323,8 @@ impl Mppi {
             corridor: None,
             cycle_limits: limits,
             samples: config.samples,
+            drawn: true,
+            planned: config.samples,
         }
     }
 
@@ -336,6 +342,7 @@ impl Mppi {
     /// Keeps only the first `k` of the samples just drawn for this cycle's rollout and update
     /// (a late cycle's fallback rolls out fewer; sample 0, the nominal sequence, always stays).
     pub fn truncate_cycle(&mut self, k: usize) {
+        self.draw_planned();
         self.samples = k.clamp(1, self.samples);
     }
 
@@ -428,9 +435,22 @@ impl Mppi {
     /// (K × T × 2, [v, ω]); the clamped noise and the limits are kept for
     /// [`update`](Self::update). The cycle's noise is fixed by the state of the
     /// controller's generator as the draw begins ([`noise`](Self::noise)), so a model server given
-    /// that state draws the same controls.
+    /// that state draws the same controls. [`plan_sample`](Self::plan_sample) then
+    /// [`draw`](Self::draw) is the same in two steps.
     pub fn sample(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) -> &[f32] {
-        let k = self.samples;
+        self.plan_sample(robot, object, goal);
+        self.draw()
+    }
+
+    /// Fixes the next cycle's noise and sampling limits ([`noise`](Self::noise),
+    /// [`nominal`](Self::nominal), [`cycle_limits`](Self::cycle_limits): all a model server needs
+    /// to draw the cycle's samples itself) without drawing them yet, so that a controller can
+    /// send its query first and draw while the server computes. The draw comes with the next
+    /// [`draw`](Self::draw), [`update`](Self::update), [`apply`](Self::apply) or
+    /// [`truncate_cycle`](Self::truncate_cycle) (a cycle planned and never drawn is drawn before
+    /// the next is planned, so the noise stream is the same either way).
+    pub fn plan_sample(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) {
+        self.draw_planned();
         self.cycle_limits = self.sampling_limits(robot, object, goal);
         self.cycle_noise = NoiseSpec {
             std: [
@@ -440,15 +460,31 @@ impl Mppi {
             correlation: self.config.noise_correlation,
             generator: self.rng.clone(),
         };
-        self.rng = perturbed_controls(
-            &self.nominal,
-            &self.cycle_noise,
-            &self.cycle_limits,
-            k,
-            &mut self.controls,
-            Some(&mut self.noise),
-        );
+        self.planned = self.samples;
+        self.drawn = false;
+    }
+
+    /// Draws the samples of the cycle fixed by [`plan_sample`](Self::plan_sample) (nothing when
+    /// they are drawn already) and returns them (K × T × 2).
+    pub fn draw(&mut self) -> &[f32] {
+        self.draw_planned();
         self.sampled()
+    }
+
+    /// Draws the planned cycle's samples if they are not drawn yet, as many as it was planned
+    /// with.
+    fn draw_planned(&mut self) {
+        if !self.drawn {
+            self.rng = perturbed_controls(
+                &self.nominal,
+                &self.cycle_noise,
+                &self.cycle_limits,
+                self.planned,
+                &mut self.controls,
+                Some(&mut self.noise),
+            );
+            self.drawn = true;
+        }
     }
 
     /// The noise of the last [`sample`](Self::sample).
@@ -491,8 +527,12 @@ impl Mppi {
         (self.samples / 8).max(1)
     }
 
-    /// The controls of the last [`sample`](Self::sample) (K × T × 2).
+    /// The controls of the last [`sample`](Self::sample) or [`draw`](Self::draw) (K × T × 2).
     pub fn sampled(&self) -> &[f32] {
+        debug_assert!(
+            self.drawn,
+            "a planned cycle's samples are read before its draw"
+        );
         &self.controls[..self.samples * self.config.horizon * 2]
     }
 
@@ -504,6 +544,7 @@ impl Mppi {
         rollout: &RolloutOutput,
         goal: [f64; 2],
     ) -> CycleReport {
+        self.draw_planned();
         let scores = self.score(start_object, rollout, goal);
         self.apply(scores)
     }
@@ -531,6 +572,7 @@ impl Mppi {
     /// cost subtracted), shifts it for the next cycle and returns the command to execute now.
     /// `scores` holds one cost per sample of this cycle.
     pub fn apply(&mut self, scores: Scores) -> CycleReport {
+        self.draw_planned();
         let (k, t) = (self.samples.min(scores.costs.len()), self.config.horizon);
         let min_cost = scores.min_cost();
         let lambda = self.config.lambda.max(1e-9);
@@ -977,5 +1019,54 @@ mod tests {
             half_way > 0.35 && half_way <= 0.4 + 1e-6,
             "0.9 m: half way between the speeds ({half_way})"
         );
+    }
+
+    #[test]
+    fn a_cycle_planned_then_drawn_is_the_cycle_sampled_at_once() {
+        let config = MppiConfig {
+            samples: 64,
+            horizon: 10,
+            ..MppiConfig::default()
+        };
+        let robot = RobotState::default();
+        let object = ObjectState {
+            pose: Pose2::new(0.3, 0.05, 0.1),
+            ..ObjectState::default()
+        };
+        let goal = [3.0, 1.0];
+        let scores = |m: &Mppi| Scores {
+            costs: (0..m.samples()).map(|i| (i % 7) as f64).collect(),
+            ..Scores::default()
+        };
+        let (mut at_once, mut planned, mut skipped) =
+            (mppi_with(config), mppi_with(config), mppi_with(config));
+        // K changes between cycles, as the deadline makes it (growing back is what a live
+        // controller does after a slow cycle).
+        for (cycle, k) in [64, 16, 48, 64].into_iter().enumerate() {
+            at_once.set_samples(k);
+            planned.set_samples(k);
+            let drawn = at_once.sample(&robot, &object, goal).to_vec();
+            planned.plan_sample(&robot, &object, goal);
+            // What the query carries is fixed before the draw.
+            assert_eq!(planned.noise().generator, at_once.noise().generator);
+            assert_eq!(planned.cycle_limits(), at_once.cycle_limits());
+            assert_eq!(planned.nominal(), at_once.nominal());
+            assert_eq!(planned.draw(), &drawn[..], "cycle {cycle}");
+            let (a, b) = (
+                at_once.apply(scores(&at_once)),
+                planned.apply(scores(&planned)),
+            );
+            assert_eq!(a.command, b.command);
+        }
+        // A cycle planned and never drawn is drawn before the next is planned, and one that is
+        // applied without an explicit draw draws on the way: the noise stream is the same.
+        skipped.plan_sample(&robot, &object, goal);
+        skipped.plan_sample(&robot, &object, goal);
+        let mut reference = mppi_with(config);
+        reference.sample(&robot, &object, goal);
+        let second = reference.sample(&robot, &object, goal).to_vec();
+        let applied = skipped.apply(scores(&skipped));
+        assert_eq!(skipped.sampled(), &second[..]);
+        assert_eq!(applied.command, reference.apply(scores(&reference)).command);
     }
 }

@@ -33,7 +33,9 @@ use push_node::convert::{
     command_to_msg, pose_to_msg, rollout_request_to_msg, sampling_to_msg, scores_from_reply,
     scoring_context_to_msg, trajectory_to_msg,
 };
-use push_node::{now_ns, query, Latest, Node, NodeError, Qos, Received, Sequencer, TypedPublisher};
+use push_node::{
+    now_ns, query, send_query, Latest, Node, NodeError, Qos, Received, Sequencer, TypedPublisher,
+};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
 use std::future::Future;
@@ -434,7 +436,7 @@ impl ScoringSession {
 /// has not confirmed holding it yet).
 #[allow(clippy::too_many_arguments)]
 pub fn scored_rollout_request(
-    mppi: &Mppi,
+    mppi: &mut Mppi,
     robot: &RobotState,
     object: &ObjectState,
     goal: [f64; 2],
@@ -453,7 +455,7 @@ pub fn scored_rollout_request(
     );
     match sampling_to_msg(mppi.nominal(), mppi.noise(), &mppi.cycle_limits()) {
         Some(s) => req.sampling = Some(s),
-        None => req.controls = mppi.sampled().to_vec(),
+        None => req.controls = mppi.draw().to_vec(),
     }
     req.scoring = Some(msg::ScoringRequest {
         context_id: context.0,
@@ -589,15 +591,27 @@ impl ControlLoop {
         };
         self.scoring.track(self.corridor_fingerprint, goal);
         self.mppi.set_samples(self.budget.samples());
-        self.mppi.sample(&robot, &object, goal);
+        let remote = self.cfg.remote_model.is_some()
+            && inputs.server_alive
+            && self.stats.cycles >= self.remote_down_until;
+        // A remote cycle's query needs only the noise and limits: the samples are drawn while
+        // the server computes ([`draw`](Self::draw)), off the cycle's critical path.
+        self.mppi.plan_sample(&robot, &object, goal);
+        if !remote {
+            self.mppi.draw();
+        }
         CycleStep::Rollout(RolloutJob {
             robot,
             object,
             goal,
-            remote: self.cfg.remote_model.is_some()
-                && inputs.server_alive
-                && self.stats.cycles >= self.remote_down_until,
+            remote,
         })
+    }
+
+    /// Draws this cycle's samples (a remote cycle's after its query is sent; nothing when they
+    /// are drawn already).
+    pub fn draw(&mut self) {
+        self.mppi.draw();
     }
 
     /// The rollout query of this cycle: the start state, the physics, the cycle's noise (the
@@ -614,7 +628,7 @@ impl ControlLoop {
             self.stats.contexts_in_queries += 1;
         }
         let mut req = scored_rollout_request(
-            &self.mppi,
+            &mut self.mppi,
             &job.robot,
             &job.object,
             job.goal,
@@ -976,13 +990,20 @@ pub async fn run(
             // has stopped waiting for it.
             req.client = client.clone();
             req.budget_ms = budget.as_secs_f64() * 1e3;
-            let reply = query::<_, msg::RolloutReply>(
+            let pending = send_query::<_, msg::RolloutReply>(
                 node.session(),
                 &keys::model_rollout(model),
                 &req,
                 budget,
             )
             .await;
+            // The server draws the same samples and rolls them out; this cycle's update needs
+            // them here too, and drawing them now costs the cycle nothing.
+            tokio::task::block_in_place(|| core.draw());
+            let reply = match pending {
+                Ok(pending) => pending.reply().await,
+                Err(e) => Err(e),
+            };
             let checked = match reply {
                 Ok(reply) => core.check_reply(reply),
                 Err(e) => Err(ReplyProblem::Late(e.to_string())),

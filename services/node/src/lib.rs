@@ -35,8 +35,8 @@ pub use error::NodeError;
 pub use liveliness::{list_alive, wait_for_service, AliveService, AliveWatch};
 pub use mesh::{MeshArgs, Node};
 pub use pubsub::{
-    query, CallbackSubscriber, Latest, Qos, Received, TypedPublisher, TypedQuery, TypedQueryable,
-    TypedSubscriber,
+    query, send_query, CallbackSubscriber, Latest, PendingReply, Qos, Received, TypedPublisher,
+    TypedQuery, TypedQueryable, TypedSubscriber,
 };
 pub use push_proto::{decode_checked, WireError};
 pub use ratelimit::RateLimited;

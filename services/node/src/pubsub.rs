@@ -423,6 +423,54 @@ where
     Req: prost::Message + Named,
     Rep: prost::Message + Default + Validate + Named,
 {
+    send_query(session, key, request, timeout)
+        .await?
+        .reply()
+        .await
+}
+
+/// A query sent and not answered yet ([`send_query`]): the caller can work while the answer is
+/// computed and then wait for it with [`reply`](Self::reply).
+pub struct PendingReply<Rep> {
+    replies: zenoh::handlers::FifoChannelHandler<zenoh::query::Reply>,
+    key: String,
+    timeout: Duration,
+    reply: std::marker::PhantomData<Rep>,
+}
+
+impl<Rep> PendingReply<Rep>
+where
+    Rep: prost::Message + Default + Validate + Named,
+{
+    /// Waits for the first reply (until the query's timeout, counted from when it was sent) and
+    /// decodes it.
+    pub async fn reply(self) -> Result<Rep, NodeError> {
+        let no_reply = || NodeError::NoReply {
+            key: self.key.clone(),
+            timeout_ms: self.timeout.as_millis() as u64,
+        };
+        let reply = self.replies.recv_async().await.map_err(|_| no_reply())?;
+        match reply.result() {
+            Ok(sample) => Ok(decode_checked::<Rep>(&sample.payload().to_bytes())?),
+            Err(err) => Err(NodeError::ReplyError {
+                key: self.key.clone(),
+                detail: String::from_utf8_lossy(&err.payload().to_bytes()).into_owned(),
+            }),
+        }
+    }
+}
+
+/// Sends one query; its first reply comes with [`PendingReply::reply`].
+pub async fn send_query<Req, Rep>(
+    session: &Session,
+    key: &str,
+    request: &Req,
+    timeout: Duration,
+) -> Result<PendingReply<Rep>, NodeError>
+where
+    Req: prost::Message + Named,
+    Rep: prost::Message + Default + Validate + Named,
+{
     let replies = session
         .get(key)
         .payload(request.encode_to_vec())
@@ -430,16 +478,10 @@ where
         .timeout(timeout)
         .await
         .map_err(zerr("get"))?;
-    let no_reply = || NodeError::NoReply {
+    Ok(PendingReply {
+        replies,
         key: key.to_string(),
-        timeout_ms: timeout.as_millis() as u64,
-    };
-    let reply = replies.recv_async().await.map_err(|_| no_reply())?;
-    match reply.result() {
-        Ok(sample) => Ok(decode_checked::<Rep>(&sample.payload().to_bytes())?),
-        Err(err) => Err(NodeError::ReplyError {
-            key: key.to_string(),
-            detail: String::from_utf8_lossy(&err.payload().to_bytes()).into_owned(),
-        }),
-    }
+        timeout,
+        reply: std::marker::PhantomData,
+    })
 }

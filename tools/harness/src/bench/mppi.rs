@@ -30,7 +30,7 @@ pub struct CycleSplit {
     pub t: usize,
     /// Precision of the network.
     pub precision: Precision,
-    /// The whole cycle.
+    /// The whole cycle, timed interleaved with its parts (so it can differ from the case's p50).
     pub cycle_ms: f64,
     /// Drawing the K × T perturbed controls.
     pub sampling_ms: f64,
@@ -194,14 +194,8 @@ pub async fn bench_mppi(
     bar.finish_and_clear();
     let mut splits = Vec::new();
     for &(k, t) in &grid {
-        for (precision, p) in &predictors {
-            let cycle = cases
-                .iter()
-                .find(|c| {
-                    c.k == k && c.t == t && c.mode == "in-process" && c.precision == *precision
-                })
-                .map_or(f64::NAN, |c| c.ms_p50);
-            splits.push(cycle_split(p, new_mppi(k, t), reps, substeps, cycle, goal));
+        for (_, p) in &predictors {
+            splits.push(cycle_split(p, new_mppi(k, t), reps, substeps, goal));
         }
     }
     let gemm = ks
@@ -238,9 +232,10 @@ async fn remote_cycle(
 ) -> Result<(usize, usize)> {
     use prost::Message;
     let (robot, object, _) = rollout_request(1, 1);
-    let controls = mppi.sample(&robot, &object, goal).to_vec();
     let timeout = Duration::from_secs(5);
     if mode == "remote" {
+        // As the controller: the query first, the samples drawn while the server computes.
+        mppi.plan_sample(&robot, &object, goal);
         let req = scored_rollout_request(
             mppi,
             &robot,
@@ -251,7 +246,9 @@ async fn remote_cycle(
             msg::Header::default(),
             (1, cycle == 0),
         );
-        let reply: msg::RolloutReply = push_node::query(client, key, &req, timeout).await?;
+        let pending = push_node::send_query(client, key, &req, timeout).await?;
+        mppi.draw();
+        let reply: msg::RolloutReply = pending.reply().await?;
         let sizes = (req.encoded_len(), reply.encoded_len());
         let t = mppi.config().horizon;
         let scores = push_node::convert::scores_from_reply(reply, t)?;
@@ -265,6 +262,7 @@ async fn remote_cycle(
         std::hint::black_box(mppi.apply(scores));
         return Ok(sizes);
     }
+    let controls = mppi.sample(&robot, &object, goal).to_vec();
     let req = push_node::convert::rollout_request_to_msg(
         msg::Header::default(),
         "",
@@ -281,33 +279,24 @@ async fn remote_cycle(
 }
 
 /// Times the parts of a cycle alone, on the data of a cycle (the samples the controller draws
-/// from the benchmark's start state), with the rollout's thread split.
+/// from the benchmark's start state), with the rollout's thread split, interleaved with whole
+/// cycles: each repetition times one cycle and then each part once, so that the parts and the
+/// cycle they are a share of are measured in the same minutes (this machine's speed drifts; parts
+/// timed after the cycles could read 10 % of the cycle off either way).
 fn cycle_split(
     predictor: &Predictor,
     mut mppi: Mppi,
     reps: usize,
     substeps: usize,
-    cycle_ms: f64,
     goal: [f64; 2],
 ) -> CycleSplit {
     let (robot, object, _) = rollout_request(1, 1);
     let spec = mppi.spec(substeps);
     let (k, t) = (spec.samples, spec.horizon);
     let rows = push_models::rollout::chunk_rows(k);
-    let time = |f: &mut dyn FnMut()| -> f64 {
-        f();
-        let times: Vec<f64> = (0..reps)
-            .map(|_| {
-                let s = Instant::now();
-                f();
-                s.elapsed().as_secs_f64() * 1e3
-            })
-            .collect();
-        p50_p99(times).0
-    };
-    let sampling_ms = time(&mut || {
-        std::hint::black_box(mppi.sample(&robot, &object, goal));
-    });
+    let mut cycler = mppi.clone();
+    let mut sampler = mppi.clone();
+    mppi.sample(&robot, &object, goal);
     let controls = mppi.sampled().to_vec();
     let out = push_models::rollout::rollout(predictor, &robot, &object, &controls, &spec);
     let inputs: Vec<f32> = (0..k)
@@ -321,52 +310,81 @@ fn cycle_split(
         })
         .collect();
     let chunks: Vec<&[f32]> = inputs.chunks(rows * INPUT_DIM).collect();
-    let network_ms = time(&mut || {
-        chunks.par_iter().for_each(|x| {
-            let n = x.len() / INPUT_DIM;
-            let mut buf = PredictorScratch::default();
-            let (mut m, mut v) = (Vec::new(), Vec::new());
-            for _ in 0..t {
-                predictor.predict_batch(x, n, 3, &mut buf, &mut m, &mut v);
-            }
-            std::hint::black_box((m, v));
-        })
-    });
     let control_chunks: Vec<&[f32]> = controls.chunks(rows * t * 2).collect();
-    let kinematics_ms = time(&mut || {
-        control_chunks.par_iter().for_each(|c| {
-            // As the rollout: all of the chunk's robots one step at a time.
-            let n = c.len() / (t * 2);
-            let mut robots = vec![robot; n];
-            let mut cmds = vec![UnicycleCommand::STOP; n];
-            for j in 0..t {
-                for (i, cmd) in cmds.iter_mut().enumerate() {
-                    let u = &c[(i * t + j) * 2..(i * t + j) * 2 + 2];
-                    *cmd = spec
-                        .limits
-                        .clamp_command(UnicycleCommand::new(u[0] as f64, u[1] as f64));
-                }
-                step_robots_period(&mut robots, &cmds, &spec.limits, spec.dt, spec.substeps);
-            }
-            std::hint::black_box(robots);
-        })
-    });
-    let features_ms = time(&mut || {
-        control_chunks.par_iter().for_each(|c| {
-            for seq in c.chunks_exact(t * 2) {
-                for u in seq.chunks_exact(2) {
-                    let cmd = UnicycleCommand::new(u[0] as f64, u[1] as f64);
-                    std::hint::black_box(input_features(&robot, &object, &cmd));
-                }
-            }
-        })
-    });
     // The controller whose last draw the rollout `out` is of.
     let scored = mppi.clone();
-    let costs_update_ms = time(&mut || {
-        let mut m = scored.clone();
-        std::hint::black_box(m.update(&object, &out, goal));
-    });
+    let mut parts: [Box<dyn FnMut() + '_>; 6] = [
+        Box::new(|| {
+            std::hint::black_box(plan_in_process(
+                &mut cycler,
+                predictor,
+                &robot,
+                &object,
+                goal,
+                substeps,
+            ));
+        }),
+        Box::new(|| {
+            std::hint::black_box(sampler.sample(&robot, &object, goal));
+        }),
+        Box::new(|| {
+            chunks.par_iter().for_each(|x| {
+                let n = x.len() / INPUT_DIM;
+                let mut buf = PredictorScratch::default();
+                let (mut m, mut v) = (Vec::new(), Vec::new());
+                for _ in 0..t {
+                    predictor.predict_batch(x, n, 3, &mut buf, &mut m, &mut v);
+                }
+                std::hint::black_box((m, v));
+            })
+        }),
+        Box::new(|| {
+            control_chunks.par_iter().for_each(|c| {
+                // As the rollout: all of the chunk's robots one step at a time.
+                let n = c.len() / (t * 2);
+                let mut robots = vec![robot; n];
+                let mut cmds = vec![UnicycleCommand::STOP; n];
+                for j in 0..t {
+                    for (i, cmd) in cmds.iter_mut().enumerate() {
+                        let u = &c[(i * t + j) * 2..(i * t + j) * 2 + 2];
+                        *cmd = spec
+                            .limits
+                            .clamp_command(UnicycleCommand::new(u[0] as f64, u[1] as f64));
+                    }
+                    step_robots_period(&mut robots, &cmds, &spec.limits, spec.dt, spec.substeps);
+                }
+                std::hint::black_box(robots);
+            })
+        }),
+        Box::new(|| {
+            control_chunks.par_iter().for_each(|c| {
+                for seq in c.chunks_exact(t * 2) {
+                    for u in seq.chunks_exact(2) {
+                        let cmd = UnicycleCommand::new(u[0] as f64, u[1] as f64);
+                        std::hint::black_box(input_features(&robot, &object, &cmd));
+                    }
+                }
+            })
+        }),
+        Box::new(|| {
+            let mut m = scored.clone();
+            std::hint::black_box(m.update(&object, &out, goal));
+        }),
+    ];
+    let mut times = vec![Vec::with_capacity(reps); parts.len()];
+    for rep in 0..=reps {
+        for (part, times) in parts.iter_mut().zip(&mut times) {
+            let s = Instant::now();
+            part();
+            // The first repetition warms up.
+            if rep > 0 {
+                times.push(s.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+    }
+    drop(parts);
+    let [cycle_ms, sampling_ms, network_ms, kinematics_ms, features_ms, costs_update_ms] =
+        [0, 1, 2, 3, 4, 5].map(|i| p50_p99(std::mem::take(&mut times[i])).0);
     let report = scored.clone().update(&object, &out, goal);
     let diag = |m: &Mppi| {
         push_controller::service::diagnostics(
@@ -378,9 +396,16 @@ fn cycle_split(
             push_controller::service::RolloutSource::Local,
         )
     };
-    let diagnostics_ms = time(&mut || {
-        std::hint::black_box(prost::Message::encode_to_vec(&diag(&scored)));
-    });
+    let diagnostics_ms = {
+        let times: Vec<f64> = (0..reps)
+            .map(|_| {
+                let s = Instant::now();
+                std::hint::black_box(prost::Message::encode_to_vec(&diag(&scored)));
+                s.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        p50_p99(times).0
+    };
     let diagnostics_bytes = prost::Message::encoded_len(&diag(&scored));
     let flops = 2.0
         * (predictor.ensemble().macs_per_sample_member()
@@ -439,7 +464,7 @@ pub fn markdown(b: &MppiBench) -> String {
             c.k, c.t, c.mode, c.precision, c.ms_p50, c.ms_p99
         );
     }
-    md += "\n## Where the cycle goes (p50 ms, each part timed alone)\n\n| K | T | precision | cycle | network | kinematics | features | sampling | costs + update | other | network GFLOP/s | GEMM GFLOP/s at the layer shape | not network | diagnostics ms | diagnostics KB |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    md += "\n## Where the cycle goes (p50 ms, each part timed alone, interleaved with whole cycles)\n\n| K | T | precision | cycle | network | kinematics | features | sampling | costs + update | other | network GFLOP/s | GEMM GFLOP/s at the layer shape | not network | diagnostics ms | diagnostics KB |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for s in &b.splits {
         let gemm = b
             .gemm_gflops_at_layer_shape

@@ -118,13 +118,14 @@ struct Controller {
 }
 
 impl Controller {
-    /// One cycle: sample, query, update. `Ok(batch size)` or the failure.
+    /// One cycle: query, sample, update. `Ok(batch size)` or the failure.
     async fn cycle(&mut self, key: &str, substeps: usize) -> Result<u32> {
         let (robot, object, _) = super::rollout_request(1, 1);
         let goal = [3.0, 0.0];
-        self.mppi.sample(&robot, &object, goal);
+        // As the controller: the query first, the samples drawn while the server computes.
+        self.mppi.plan_sample(&robot, &object, goal);
         let mut req = scored_rollout_request(
-            &self.mppi,
+            &mut self.mppi,
             &robot,
             &object,
             goal,
@@ -135,8 +136,9 @@ impl Controller {
         );
         req.client = self.client.clone();
         req.budget_ms = PERIOD.as_secs_f64() * 1e3 * 0.95;
-        let reply: msg::RolloutReply =
-            push_node::query(&self.session, key, &req, PERIOD.mul_f64(0.95)).await?;
+        let pending = push_node::send_query(&self.session, key, &req, PERIOD.mul_f64(0.95)).await?;
+        self.mppi.draw();
+        let reply: msg::RolloutReply = pending.reply().await?;
         let batch = reply.batch_size;
         let scores = push_node::convert::scores_from_reply(reply, self.mppi.config().horizon)?;
         self.first = false;
