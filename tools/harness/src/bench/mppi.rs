@@ -68,6 +68,9 @@ pub struct MppiBench {
     /// thread at once, matrixmultiply), the rate the network's GFLOP/s compares with.
     gemm_gflops_at_layer_shape: Vec<(usize, f64)>,
     cases: Vec<ModelCase>,
+    /// Per case (in `cases`' order), the p50 over all repetitions of its time less the
+    /// in-process f32 cycle of the same repetition, ms.
+    over_in_process_f32_ms: Vec<f64>,
     splits: Vec<CycleSplit>,
 }
 
@@ -128,42 +131,41 @@ pub async fn bench_mppi(
     let mut round_p50 = vec![Vec::new(); n_cases];
     let mut all = vec![Vec::new(); n_cases];
     let mut wire = vec![None; n_cases];
+    // Over in-process f32, per case: each repetition's time less that repetition's in-process
+    // f32 cycle, whose time it directly follows (the cases of a repetition run back to back).
+    let mut over = vec![Vec::new(); n_cases];
     for _ in 0..rounds {
         let mut c = 0;
         for &(k, t) in &grid {
-            for (_, p) in &predictors {
-                let mut mppi = new_mppi(k, t);
-                let _ = plan_in_process(&mut mppi, p, &robot, &object, goal, substeps);
-                let mut times = Vec::new();
-                for _ in 0..reps {
+            let mut local: Vec<Mppi> = predictors.iter().map(|_| new_mppi(k, t)).collect();
+            let mut distant: Vec<Mppi> = REMOTE_MODES.iter().map(|_| new_mppi(k, t)).collect();
+            let cases = local.len() + distant.len();
+            let mut times = vec![Vec::with_capacity(reps); cases];
+            // Repetition 0 warms up (and sends the scoring context).
+            for i in 0..=reps {
+                let mut rep = Vec::with_capacity(cases);
+                for (mppi, (_, p)) in local.iter_mut().zip(&predictors) {
                     let start = Instant::now();
-                    std::hint::black_box(plan_in_process(
-                        &mut mppi, p, &robot, &object, goal, substeps,
-                    ));
-                    times.push(start.elapsed().as_secs_f64() * 1e3);
+                    std::hint::black_box(plan_in_process(mppi, p, &robot, &object, goal, substeps));
+                    rep.push(start.elapsed().as_secs_f64() * 1e3);
                 }
-                round_p50[c].push(p50_p99(times.clone()).0);
-                all[c].extend(times);
-                c += 1;
-                bar.inc(1);
-            }
-            for mode in REMOTE_MODES {
-                let mut mppi = new_mppi(k, t);
-                let mut times = Vec::new();
-                let mut bytes = [0, 0];
-                for i in 0..=reps {
+                for (j, (mppi, mode)) in distant.iter_mut().zip(REMOTE_MODES).enumerate() {
                     let start = Instant::now();
                     let (request, reply) =
-                        remote_cycle(&remote.client, &key, &mut mppi, mode, i, goal, substeps)
-                            .await?;
-                    if i > 0 {
-                        times.push(start.elapsed().as_secs_f64() * 1e3);
-                        bytes = [request, reply];
+                        remote_cycle(&remote.client, &key, mppi, mode, i, goal, substeps).await?;
+                    rep.push(start.elapsed().as_secs_f64() * 1e3);
+                    wire[c + local.len() + j] = Some([request, reply]);
+                }
+                if i > 0 {
+                    for (j, ms) in rep.iter().enumerate() {
+                        times[j].push(*ms);
+                        over[c + j].push(ms - rep[0]);
                     }
                 }
+            }
+            for times in times {
                 round_p50[c].push(p50_p99(times.clone()).0);
                 all[c].extend(times);
-                wire[c] = Some(bytes);
                 c += 1;
                 bar.inc(1);
             }
@@ -171,6 +173,7 @@ pub async fn bench_mppi(
     }
     remote.stop().await;
     let mut cases = Vec::new();
+    let mut over_f32 = Vec::new();
     let mut c = 0;
     for &(k, t) in &grid {
         let modes = predictors
@@ -188,6 +191,7 @@ pub async fn bench_mppi(
                 ms_p99: p50_p99(std::mem::take(&mut all[c])).1,
                 wire_bytes: wire[c],
             });
+            over_f32.push(p50_p99(std::mem::take(&mut over[c])).0);
             c += 1;
         }
     }
@@ -206,11 +210,12 @@ pub async fn bench_mppi(
         })
         .collect();
     Ok(MppiBench {
-        note: "one full control cycle: sampling, rollout (in-process, or one query to a model server running f32: on loopback in this process, or the one --connect reaches), costs, weights, update; remote: the controller's query (the cycle's noise out, scored on the server, K costs back), remote-arrays: the K x T controls out and the K x T x 9 arrays back, scored here; p50 = median over rounds of each round's p50, p99 over all cycles",
+        note: "one full control cycle: sampling, rollout (in-process, or one query to a model server running f32: on loopback in this process, or the one --connect reaches), costs, weights, update; remote: the controller's query (the cycle's noise out, scored on the server, K costs back), remote-arrays: the K x T controls out and the K x T x 9 arrays back, scored here; each repetition runs every case of a K and T once, back to back; p50 = median over rounds of each round's p50, p99 over all cycles; over in-process f32 = p50 of each repetition's time less that repetition's in-process f32 cycle",
         rounds,
         kernels: predictors.iter().map(|(pr, p)| (*pr, p.kernel_name())).collect(),
         gemm_gflops_at_layer_shape: gemm,
         cases,
+        over_in_process_f32_ms: over_f32,
         splits,
     })
 }
@@ -434,7 +439,7 @@ fn cycle_split(
 /// The benchmark as a Markdown table.
 pub fn markdown(b: &MppiBench) -> String {
     let mut md = format!(
-        "# MPPI control cycle\n\n{}; {} rounds.\n\nKernels: {}.\n\n| K | T | mode | precision | p50 ms | p99 ms | over in-process f32, ms p50 | query B | reply B |\n|---|---|---|---|---|---|---|---|---|\n",
+        "# MPPI control cycle\n\n{}; {} rounds.\n\nKernels: {}.\n\n| K | T | mode | precision | p50 ms | p99 ms | over in-process f32 (paired), ms p50 | query B | reply B |\n|---|---|---|---|---|---|---|---|---|\n",
         b.note,
         b.rounds,
         b.kernels
@@ -443,20 +448,9 @@ pub fn markdown(b: &MppiBench) -> String {
             .collect::<Vec<_>>()
             .join(", ")
     );
-    for c in &b.cases {
-        let local = b
-            .cases
-            .iter()
-            .find(|l| {
-                l.k == c.k && l.t == c.t && l.mode == "in-process" && l.precision == Precision::F32
-            })
-            .map_or(f64::NAN, |l| l.ms_p50);
+    for (c, over) in b.cases.iter().zip(&b.over_in_process_f32_ms) {
         let (over, query, reply) = match c.wire_bytes {
-            Some([q, r]) => (
-                format!("{:+.2}", c.ms_p50 - local),
-                q.to_string(),
-                r.to_string(),
-            ),
+            Some([q, r]) => (format!("{over:+.2}"), q.to_string(), r.to_string()),
             None => Default::default(),
         };
         md += &format!(
