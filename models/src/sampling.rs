@@ -38,49 +38,109 @@ pub fn generator_state(g: &Pcg64Mcg) -> Option<u128> {
 /// the generator after the draw. Sample 0 is the nominal sequence itself
 /// (no noise, nothing drawn), so a good plan is never lost; each other sample draws its T × 2
 /// normals in step order, so the first `k` samples of a larger draw are the same.
+/// [`draw_noise`] then [`clamped_controls`] is the same in two steps.
 pub fn perturbed_controls(
     nominal: &[[f64; 2]],
     spec: &NoiseSpec,
     limits: &RobotLimits,
     k: usize,
     controls: &mut Vec<f32>,
-    mut noise: Option<&mut Vec<f64>>,
+    noise: Option<&mut Vec<f64>>,
 ) -> Pcg64Mcg {
-    let t = nominal.len();
-    controls.resize(k * t * 2, 0.0);
-    if let Some(n) = noise.as_deref_mut() {
-        n.resize(k * t * 2, 0.0);
+    let drawn = draw_noise(spec, k, nominal.len());
+    clamped_controls(nominal, &drawn, limits, controls, noise);
+    drawn.generator_after
+}
+
+/// A cycle's noise drawn ahead of its nominal sequence and limits ([`draw_noise`]): everything
+/// in Eq 4.4 that needs the generator, so that it can be drawn in the idle time before the cycle
+/// and only added and clamped within it ([`clamped_controls`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DrawnNoise {
+    /// The noise it was drawn for (its generator as the draw began).
+    pub spec: NoiseSpec,
+    /// Samples K drawn.
+    pub samples: usize,
+    /// Steps T a sample.
+    pub horizon: usize,
+    /// The perturbations Σ^½ ε before any clamping (K × T × 2 [k][t][v, ω]; sample 0 zero).
+    perturbations: Vec<f64>,
+    /// The generator after the draw.
+    pub generator_after: Pcg64Mcg,
+}
+
+impl DrawnNoise {
+    /// Whether this is the draw of `k` samples of `t` steps from `spec` (the same standard
+    /// deviations, correlation and generator state).
+    pub fn is_for(&self, spec: &NoiseSpec, k: usize, t: usize) -> bool {
+        self.samples == k && self.horizon == t && self.spec == *spec
     }
+}
+
+/// Draws the perturbations of `k` samples of `t` steps (Eq 4.4 before the nominal sequence and
+/// the limits): per sample, step by step, `ε_t = ρ ε_{t-1} + sqrt(1 − ρ²) n_t` with n_t standard
+/// normal (ε_0 = n_0), scaled by the standard deviations; sample 0 is zero and draws nothing.
+pub fn draw_noise(spec: &NoiseSpec, k: usize, t: usize) -> DrawnNoise {
     let rho = spec.correlation.clamp(0.0, 0.999);
     let fresh = (1.0 - rho * rho).sqrt();
     let std = [spec.std[0].max(0.0), spec.std[1].max(0.0)];
     let mut rng = spec.generator.clone();
-    for i in 0..k {
+    let mut perturbations = vec![0.0; k * t * 2];
+    for sample in perturbations.chunks_exact_mut(t * 2).skip(1) {
         let mut eps = [0.0f64; 2];
-        for (j, u0) in nominal.iter().enumerate() {
-            let o = (i * t + j) * 2;
-            let (dv, dw): (f64, f64) = if i == 0 {
-                (0.0, 0.0)
+        for (j, d) in sample.chunks_exact_mut(2).enumerate() {
+            let a: f64 = StandardNormal.sample(&mut rng);
+            let b: f64 = StandardNormal.sample(&mut rng);
+            eps = if j == 0 {
+                [a, b]
             } else {
-                let a: f64 = StandardNormal.sample(&mut rng);
-                let b: f64 = StandardNormal.sample(&mut rng);
-                eps = if j == 0 {
-                    [a, b]
-                } else {
-                    [rho * eps[0] + fresh * a, rho * eps[1] + fresh * b]
-                };
-                (std[0] * eps[0], std[1] * eps[1])
+                [rho * eps[0] + fresh * a, rho * eps[1] + fresh * b]
             };
-            let u = limits.clamp_command(UnicycleCommand::new(u0[0] + dv, u0[1] + dw));
-            if let Some(n) = noise.as_deref_mut() {
-                n[o] = u.v - u0[0];
-                n[o + 1] = u.omega - u0[1];
-            }
-            controls[o] = u.v as f32;
-            controls[o + 1] = u.omega as f32;
+            d[0] = std[0] * eps[0];
+            d[1] = std[1] * eps[1];
         }
     }
-    rng
+    DrawnNoise {
+        spec: spec.clone(),
+        samples: k,
+        horizon: t,
+        perturbations,
+        generator_after: rng,
+    }
+}
+
+/// The sampled controls of Eq 4.4 from noise drawn ahead: `nominal` (T × [v, ω]) plus each of
+/// `drawn`'s perturbations, clamped to `limits`, into `controls` (K × T × 2, f32) and, where
+/// given, `noise` (the clamped perturbation u − ū, f64), as [`perturbed_controls`] writes them.
+/// `drawn` must be a draw of `nominal.len()` steps ([`DrawnNoise::is_for`]).
+pub fn clamped_controls(
+    nominal: &[[f64; 2]],
+    drawn: &DrawnNoise,
+    limits: &RobotLimits,
+    controls: &mut Vec<f32>,
+    mut noise: Option<&mut Vec<f64>>,
+) {
+    let t = nominal.len();
+    let n = drawn.samples * t * 2;
+    controls.resize(n, 0.0);
+    if let Some(v) = noise.as_deref_mut() {
+        v.resize(n, 0.0);
+    }
+    debug_assert_eq!(t, drawn.horizon, "noise drawn for another horizon");
+    for (o, (d, u0)) in drawn
+        .perturbations
+        .chunks_exact(2)
+        .zip(nominal.iter().cycle())
+        .enumerate()
+    {
+        let u = limits.clamp_command(UnicycleCommand::new(u0[0] + d[0], u0[1] + d[1]));
+        if let Some(v) = noise.as_deref_mut() {
+            v[2 * o] = u.v - u0[0];
+            v[2 * o + 1] = u.omega - u0[1];
+        }
+        controls[2 * o] = u.v as f32;
+        controls[2 * o + 1] = u.omega as f32;
+    }
 }
 
 #[cfg(test)]
@@ -131,6 +191,34 @@ mod tests {
         let g2 = perturbed_controls(&nominal, &spec(), &limits, 50, &mut c2, Some(&mut n2));
         assert_eq!(c1, c3);
         assert_eq!(g1, g2);
+    }
+
+    #[test]
+    fn noise_drawn_ahead_serves_any_nominal_and_limits() {
+        // The draw needs only the generator: drawn once, before the cycle's nominal sequence
+        // and limits are known, it gives each the samples drawn with them at once.
+        let drawn = draw_noise(&spec(), 30, 10);
+        assert!(drawn.is_for(&spec(), 30, 10));
+        assert!(!drawn.is_for(&spec(), 29, 10) && !drawn.is_for(&spec(), 30, 11));
+        let mut moved = spec();
+        moved.generator = drawn.generator_after.clone();
+        assert!(!drawn.is_for(&moved, 30, 10));
+        let tight = RobotLimits {
+            v_max: 0.3,
+            omega_max: 0.5,
+            ..RobotLimits::default()
+        };
+        for (nominal, limits) in [
+            (vec![[0.2, 0.1]; 10], RobotLimits::default()),
+            ((0..10).map(|j| [0.05 * j as f64, -0.2]).collect(), tight),
+        ] {
+            let (mut c1, mut n1, mut c2, mut n2) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+            let g = perturbed_controls(&nominal, &spec(), &limits, 30, &mut c1, Some(&mut n1));
+            clamped_controls(&nominal, &drawn, &limits, &mut c2, Some(&mut n2));
+            assert_eq!(c1, c2);
+            assert_eq!(n1, n2);
+            assert_eq!(g, drawn.generator_after);
+        }
     }
 
     #[test]

@@ -277,7 +277,10 @@ async fn scored_remotely_equals_scored_in_process(
         .await;
         assert!(refused.error.contains("nearest"), "{}", refused.error);
     }
-    for cycle in 0..2u64 {
+    // Four cycles: the server draws each next cycle's noise ahead after its reply, and the
+    // controller draws its own ahead after cycles 0 and 2 (as its loop does in the idle time
+    // after a command) and not after 1: bit for bit the same either way.
+    for cycle in 0..4u64 {
         let robot = push_models::RobotState {
             pose: push_models::Pose2::new(-0.655 + 0.05 * cycle as f64, 0.02, 0.05),
             v: 0.2,
@@ -323,7 +326,7 @@ async fn scored_remotely_equals_scored_in_process(
             Some(cycle == 0 && !ahead),
             "the context goes once, and not at all when it went ahead"
         );
-        if cycle == 1 {
+        if cycle >= 1 {
             assert!(request.encoded_len() < 2_000, "{} B", request.encoded_len());
         }
         // As the controller's loop: the query goes first, the samples are drawn while the
@@ -371,6 +374,9 @@ async fn scored_remotely_equals_scored_in_process(
             .map_or(0.0, |t| t.max);
         assert!(corridor_term > 0.0);
         core.apply(remote);
+        if cycle % 2 == 0 {
+            core.draw_ahead();
+        }
     }
 }
 

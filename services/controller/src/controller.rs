@@ -7,7 +7,9 @@ use crate::costs::{CostWeights, PushGeometry};
 use push_models::corridor::CorridorField;
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{RolloutOutput, RolloutSpec};
-use push_models::sampling::{perturbed_controls, NoiseSpec};
+use push_models::sampling::{
+    clamped_controls, draw_noise, perturbed_controls, DrawnNoise, NoiseSpec,
+};
 pub use push_models::scoring::TermStats;
 use push_models::scoring::{score_rollouts, SampleTrajectory, Scores, ScoringContext};
 use push_models::{ObjectState, RobotState, UnicycleCommand};
@@ -300,6 +302,8 @@ pub struct Mppi {
     drawn: bool,
     /// Samples the last planned cycle draws.
     planned: usize,
+    /// The next cycle's noise, drawn ahead in idle time ([`draw_ahead`](Self::draw_ahead)).
+    ahead: Option<DrawnNoise>,
 }
 
 impl Mppi {
@@ -325,6 +329,7 @@ impl Mppi {
             samples: config.samples,
             drawn: true,
             planned: config.samples,
+            ahead: None,
         }
     }
 
@@ -452,16 +457,38 @@ impl Mppi {
     pub fn plan_sample(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) {
         self.draw_planned();
         self.cycle_limits = self.sampling_limits(robot, object, goal);
-        self.cycle_noise = NoiseSpec {
+        self.cycle_noise = self.next_noise();
+        self.planned = self.samples;
+        self.drawn = false;
+    }
+
+    /// The noise the next planned cycle will draw from (the generator as it is now).
+    fn next_noise(&self) -> NoiseSpec {
+        NoiseSpec {
             std: [
                 self.config.sigma[0].max(0.0).sqrt(),
                 self.config.sigma[1].max(0.0).sqrt(),
             ],
             correlation: self.config.noise_correlation,
             generator: self.rng.clone(),
-        };
-        self.planned = self.samples;
-        self.drawn = false;
+        }
+    }
+
+    /// Draws the next cycle's noise now, for K samples as [`samples`](Self::samples) says
+    /// (the generator's work of Eq 4.4, without the nominal sequence and the limits, which the
+    /// cycle's own state fixes), so that the cycle's draw only adds and clamps. Meant for the
+    /// idle time after a cycle's command is out: the samples are the same with or without it.
+    /// A draw ahead that no longer fits the next cycle (K changed, the noise restarted) is
+    /// dropped and that cycle draws as usual. Nothing happens while a planned cycle is not drawn.
+    pub fn draw_ahead(&mut self) {
+        if !self.drawn {
+            return;
+        }
+        let spec = self.next_noise();
+        let (k, t) = (self.samples, self.config.horizon);
+        if !self.ahead.as_ref().is_some_and(|a| a.is_for(&spec, k, t)) {
+            self.ahead = Some(draw_noise(&spec, k, t));
+        }
     }
 
     /// Draws the samples of the cycle fixed by [`plan_sample`](Self::plan_sample) (nothing when
@@ -474,17 +501,31 @@ impl Mppi {
     /// Draws the planned cycle's samples if they are not drawn yet, as many as it was planned
     /// with.
     fn draw_planned(&mut self) {
-        if !self.drawn {
-            self.rng = perturbed_controls(
+        if self.drawn {
+            return;
+        }
+        let (k, t) = (self.planned, self.config.horizon);
+        self.rng = match self.ahead.take() {
+            Some(a) if a.is_for(&self.cycle_noise, k, t) => {
+                clamped_controls(
+                    &self.nominal,
+                    &a,
+                    &self.cycle_limits,
+                    &mut self.controls,
+                    Some(&mut self.noise),
+                );
+                a.generator_after
+            }
+            _ => perturbed_controls(
                 &self.nominal,
                 &self.cycle_noise,
                 &self.cycle_limits,
-                self.planned,
+                k,
                 &mut self.controls,
                 Some(&mut self.noise),
-            );
-            self.drawn = true;
-        }
+            ),
+        };
+        self.drawn = true;
     }
 
     /// The noise of the last [`sample`](Self::sample).
@@ -676,6 +717,8 @@ impl Controller for MppiController<'_> {
             self.substeps,
         )
         .0;
+        // As the service after its command: the next cycle's noise in the idle time.
+        self.mppi.draw_ahead();
         let command = report.command;
         self.last = Some(report);
         command
@@ -1068,5 +1111,64 @@ mod tests {
         let applied = skipped.apply(scores(&skipped));
         assert_eq!(skipped.sampled(), &second[..]);
         assert_eq!(applied.command, reference.apply(scores(&reference)).command);
+    }
+
+    #[test]
+    fn noise_drawn_ahead_gives_the_samples_drawn_in_the_cycle() {
+        let config = MppiConfig {
+            samples: 64,
+            horizon: 12,
+            noise_correlation: 0.6,
+            ..MppiConfig::default()
+        };
+        let robot = RobotState {
+            v: 0.3,
+            ..RobotState::default()
+        };
+        let goal = [3.0, 1.0];
+        let scores = |m: &Mppi| Scores {
+            costs: (0..m.samples()).map(|i| ((i * 5) % 11) as f64).collect(),
+            ..Scores::default()
+        };
+        let (mut plain, mut ahead) = (mppi_with(config), mppi_with(config));
+        // The box moves, so the limits and the nominal change between cycles; K changes after
+        // a draw ahead (cycles 2, 4 and 7: drawn for the K before, the draw ahead is dropped);
+        // the episode restarts (cycle 6) after a draw ahead.
+        let ks = [64, 64, 20, 20, 40, 40, 40, 64];
+        for (cycle, &k) in ks.iter().enumerate() {
+            let object = ObjectState {
+                pose: Pose2::new(0.3 + 0.05 * cycle as f64, 0.02, 0.1),
+                ..ObjectState::default()
+            };
+            if cycle == 6 {
+                plain.reset();
+                ahead.reset();
+            }
+            plain.set_samples(k);
+            ahead.set_samples(k);
+            let drawn = plain.sample(&robot, &object, goal).to_vec();
+            let samples = ahead.sample(&robot, &object, goal).to_vec();
+            assert_eq!(samples, drawn, "cycle {cycle}");
+            let (a, b) = (plain.apply(scores(&plain)), ahead.apply(scores(&ahead)));
+            assert_eq!(a.command, b.command, "cycle {cycle}");
+            assert_eq!(plain.nominal(), ahead.nominal(), "cycle {cycle}");
+            // The controller's idle time: the next cycle's noise, for the K it draws now (cycle
+            // 3 draws ahead for 20 and cycle 4 then plans with 40).
+            ahead.draw_ahead();
+            let next = ahead.ahead.as_ref().expect("drawn ahead");
+            assert!(next.is_for(&ahead.next_noise(), k, 12));
+        }
+        // A draw ahead is used, not redrawn: drawing ahead twice keeps the first draw, and a
+        // planned cycle that is not drawn yet draws nothing ahead.
+        ahead.draw_ahead();
+        let first = ahead.ahead.clone();
+        ahead.draw_ahead();
+        assert_eq!(ahead.ahead, first);
+        ahead.plan_sample(&robot, &ObjectState::default(), goal);
+        ahead.draw_ahead();
+        assert!(ahead
+            .ahead
+            .as_ref()
+            .is_some_and(|a| a.is_for(ahead.noise(), 64, 12)));
     }
 }

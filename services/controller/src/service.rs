@@ -614,6 +614,15 @@ impl ControlLoop {
         self.mppi.draw();
     }
 
+    /// Draws the next cycle's noise ahead, for the K the deadline allows it
+    /// ([`Mppi::draw_ahead`]): for the idle time after a cycle's command is out, so that the next
+    /// cycle (and, remote, the controller's side of it while the server computes) only adds and
+    /// clamps.
+    pub fn draw_ahead(&mut self) {
+        self.mppi.set_samples(self.budget.samples());
+        self.mppi.draw_ahead();
+    }
+
     /// The rollout query of this cycle: the start state, the physics, the cycle's noise (the
     /// server draws the same samples) and the scoring (the context itself until the server has
     /// confirmed it).
@@ -1055,6 +1064,9 @@ pub async fn run(
             tolerance: core.cfg.rules.goal_tolerance,
         });
         diag_pub.put(&diagnostics).await?;
+        // The command is out: the rest of the period is idle, and the next cycle's noise is
+        // drawn now rather than on its way to the command.
+        tokio::task::block_in_place(|| core.draw_ahead());
     }
 }
 

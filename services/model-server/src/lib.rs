@@ -23,7 +23,9 @@ use push_models::envelope::Envelope;
 use push_models::inference::{Precision, Predictor};
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{rollout, RolloutSpec};
-use push_models::sampling::perturbed_controls;
+use push_models::sampling::{
+    clamped_controls, draw_noise, perturbed_controls, DrawnNoise, NoiseSpec,
+};
 use push_models::scoring::{score_rollouts, ScoringContext};
 use push_node::convert::{
     object_from_msg, robot_from_msg, rollout_spec_from_msg, sampling_from_msg, scores_to_reply,
@@ -80,6 +82,42 @@ impl ContextCache {
     }
 }
 
+/// Cycles' noise a server keeps drawn ahead (the next cycle of the last few clients that sent
+/// their noise).
+pub const MAX_NOISE_AHEAD: usize = 8;
+
+/// The noise of clients' next cycles: what to draw once the current replies are out, and what
+/// is drawn. A client that sends its cycle's noise ([`push_models::sampling`]) leaves its
+/// generator where the draw of that cycle ends, which is where its next cycle's draw begins; so
+/// the server draws that next cycle's noise between the client's queries, and the next query
+/// only adds and clamps. The draw is a pure function of the noise and K × T, so a draw ahead
+/// serves any query that asks for exactly it, and none other.
+#[derive(Debug, Default)]
+pub struct NoiseAhead {
+    /// To draw once the current replies are out: the noise, K and T.
+    planned: Vec<(NoiseSpec, usize, usize)>,
+    /// Drawn, the most recent first (bounded: [`MAX_NOISE_AHEAD`]).
+    drawn: VecDeque<DrawnNoise>,
+}
+
+impl NoiseAhead {
+    /// The draw ahead of `k` samples of `t` steps from `spec`, taken out, if there is one.
+    fn take(&mut self, spec: &NoiseSpec, k: usize, t: usize) -> Option<DrawnNoise> {
+        let i = self.drawn.iter().position(|d| d.is_for(spec, k, t))?;
+        self.drawn.remove(i)
+    }
+
+    /// Draws held.
+    pub fn len(&self) -> usize {
+        self.drawn.len()
+    }
+
+    /// No draw held.
+    pub fn is_empty(&self) -> bool {
+        self.drawn.is_empty()
+    }
+}
+
 /// A loaded model ready to serve.
 pub struct ModelService {
     /// The ensemble packed for inference in f32.
@@ -96,6 +134,8 @@ pub struct ModelService {
     pub limits: RobotLimits,
     /// Scoring contexts sent by clients.
     pub contexts: Mutex<ContextCache>,
+    /// The noise of clients' next cycles, drawn between their queries.
+    pub noise_ahead: Mutex<NoiseAhead>,
 }
 
 impl ModelService {
@@ -116,6 +156,7 @@ impl ModelService {
             substeps,
             limits,
             contexts: Mutex::new(ContextCache::default()),
+            noise_ahead: Mutex::new(NoiseAhead::default()),
         }
     }
 
@@ -246,8 +287,22 @@ impl ModelService {
             Some(sm) => {
                 let (nominal, noise, limits) =
                     sampling_from_msg(sm).ok_or("sampling without limits")?;
+                let (k, t) = (spec.samples, nominal.len());
                 let mut c = Vec::new();
-                perturbed_controls(&nominal, &noise, &limits, spec.samples, &mut c, None);
+                let ahead = lock(&self.noise_ahead).take(&noise, k, t);
+                let after = match ahead {
+                    Some(a) => {
+                        clamped_controls(&nominal, &a, &limits, &mut c, None);
+                        a.generator_after
+                    }
+                    None => perturbed_controls(&nominal, &noise, &limits, k, &mut c, None),
+                };
+                // The client's next cycle draws from where this one ends.
+                let next = NoiseSpec {
+                    generator: after,
+                    ..noise
+                };
+                lock(&self.noise_ahead).planned.push((next, k, t));
                 drawn = c;
                 &drawn[..]
             }
@@ -289,6 +344,25 @@ impl ModelService {
         scores_to_reply(&mut reply, &scores, &context.weights);
         reply.compute_ms = start.elapsed().as_secs_f64() * 1e3;
         Ok(reply)
+    }
+
+    /// Draws the noise of the next cycles of the clients served since the last call (for the
+    /// time between queries: [`NoiseAhead`]).
+    pub fn draw_noise_ahead(&self) {
+        let planned = std::mem::take(&mut lock(&self.noise_ahead).planned);
+        for (spec, k, t) in planned {
+            if lock(&self.noise_ahead)
+                .drawn
+                .iter()
+                .any(|d| d.is_for(&spec, k, t))
+            {
+                continue;
+            }
+            let drawn = draw_noise(&spec, k, t);
+            let mut held = lock(&self.noise_ahead);
+            held.drawn.push_front(drawn);
+            held.drawn.truncate(MAX_NOISE_AHEAD);
+        }
     }
 
     /// An empty reply to `req`.
@@ -488,31 +562,44 @@ async fn serve_batches(
                 }
                 let svc = service.clone();
                 let queue_ms = p.waited(Instant::now()).as_secs_f64() * 1e3;
-                let computed =
-                    tokio::task::spawn_blocking(move || (svc.handle(&p.item.request), p)).await;
-                let Ok((result, p)) = computed else {
-                    // The computation panicked: the query's channel went with it (its client
-                    // times out); the server goes on.
-                    tracing::error!("a rollout's computation panicked");
-                    continue;
-                };
-                let sent = match result {
-                    Ok(mut reply) => {
-                        reply.queue_ms = queue_ms;
-                        reply.batch_size = size;
-                        p.item.reply(&reply).await
-                    }
-                    Err(e) => {
+                // Computed, answered and followed by the draw of the client's next noise on one
+                // blocking thread: the reply leaves from where it was computed, without a hop
+                // back to the runtime first.
+                let served = tokio::task::spawn_blocking(move || {
+                    let served = match svc.handle(&p.item.request) {
+                        Ok(mut reply) => {
+                            reply.queue_ms = queue_ms;
+                            reply.batch_size = size;
+                            match p.item.reply_blocking(&reply) {
+                                Ok(()) => Served::Answered,
+                                Err(e) => Served::Unsent(e.to_string()),
+                            }
+                        }
+                        Err(why) => match p.item.reply_error_blocking(&why) {
+                            Ok(()) => Served::Refused(why),
+                            Err(e) => Served::Unsent(e.to_string()),
+                        },
+                    };
+                    // The reply is out: draw this client's next noise before the next query.
+                    svc.draw_noise_ahead();
+                    served
+                })
+                .await;
+                match served {
+                    Ok(Served::Answered) => {}
+                    Ok(Served::Refused(e)) => {
                         if let Some(n) = warn.due("bad query") {
                             tracing::warn!(error = %e, refused = n, "rollout queries refused");
                         }
-                        p.item.reply_error(&e).await
                     }
-                };
-                if let Err(e) = sent {
-                    if let Some(n) = warn.due("reply") {
-                        tracing::warn!(error = %e, failed = n, "could not send replies");
+                    Ok(Served::Unsent(e)) => {
+                        if let Some(n) = warn.due("reply") {
+                            tracing::warn!(error = %e, failed = n, "could not send replies");
+                        }
                     }
+                    // The computation panicked: the query's channel went with it (its client
+                    // times out); the server goes on.
+                    Err(_) => tracing::error!("a rollout's computation panicked"),
                 }
             }
             for p in &expired {
@@ -530,6 +617,16 @@ async fn serve_batches(
             }
         }
     }
+}
+
+/// How one query was served.
+enum Served {
+    /// Its reply is sent.
+    Answered,
+    /// It was refused (an error reply saying why is sent).
+    Refused(String),
+    /// Its reply or refusal could not be sent.
+    Unsent(String),
 }
 
 /// Returns the allocator's free memory to the system (glibc's `malloc_trim`; nothing elsewhere).
@@ -592,4 +689,90 @@ pub async fn run(mesh: &push_node::MeshArgs, args: &ServeArgs) -> anyhow::Result
     let result = serve(&node, service, push_node::shutdown_signal()).await;
     node.close().await?;
     Ok(result?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use push_models::kinematics::RobotLimits;
+    use push_models::{ObjectState, Pose2, RobotState};
+    use push_node::convert::{rollout_request_to_msg, sampling_to_msg};
+    use rand::SeedableRng;
+
+    fn service() -> ModelService {
+        let dir =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/trained/sim-box");
+        let (ensemble, card) = push_models::ensemble::load(&dir).unwrap();
+        ModelService::new(&ensemble, Precision::F32, card, 12, RobotLimits::default())
+    }
+
+    /// A query of `k` samples of `t` steps whose controls the server draws from `noise`.
+    fn sampled_request(noise: &NoiseSpec, k: usize, t: usize) -> msg::RolloutRequest {
+        let limits = RobotLimits::default();
+        let spec = RolloutSpec {
+            samples: k,
+            horizon: t,
+            dt: 0.1,
+            substeps: 12,
+            limits,
+        };
+        let robot = RobotState {
+            pose: Pose2::new(-0.655, 0.0, 0.0),
+            v: 0.2,
+            omega: 0.0,
+        };
+        let object = ObjectState::at_rest(Pose2::new(0.0, 0.0, 0.0));
+        let nominal: Vec<[f64; 2]> = (0..t).map(|j| [0.3, 0.02 * j as f64]).collect();
+        let mut req = rollout_request_to_msg(
+            msg::Header::default(),
+            "",
+            &robot,
+            &object,
+            &spec,
+            Vec::new(),
+        );
+        req.sampling = sampling_to_msg(&nominal, noise, &limits);
+        req
+    }
+
+    #[test]
+    fn a_clients_next_noise_is_drawn_between_its_queries_and_changes_no_reply() {
+        let (ahead, plain) = (service(), service());
+        let mut noise = NoiseSpec {
+            std: [0.3, 1.4],
+            correlation: 0.5,
+            generator: rand_pcg::Pcg64Mcg::seed_from_u64(3),
+        };
+        let (k, t) = (48, 10);
+        for cycle in 0..3 {
+            let req = sampled_request(&noise, k, t);
+            let (a, b) = (ahead.handle(&req).unwrap(), plain.handle(&req).unwrap());
+            assert_eq!(a.object_mean, b.object_mean, "cycle {cycle}");
+            assert_eq!(a.object_var, b.object_var, "cycle {cycle}");
+            assert_eq!(a.robot, b.robot, "cycle {cycle}");
+            // Served from the draw ahead from cycle 1 on: it is taken out.
+            assert!(lock(&ahead.noise_ahead).is_empty(), "cycle {cycle}");
+            // Between the queries: `ahead` draws the next cycle's noise, `plain` never does.
+            ahead.draw_noise_ahead();
+            assert_eq!(lock(&ahead.noise_ahead).len(), 1);
+            lock(&plain.noise_ahead).planned.clear();
+            // The client's generator after its draw of this cycle.
+            let mut c = Vec::new();
+            let limits = RobotLimits::default();
+            noise.generator =
+                perturbed_controls(&[[0.0, 0.0]; 10], &noise, &limits, k, &mut c, None);
+        }
+        // A query that asks for another K (the client's deadline cut it) is drawn as it asks,
+        // and the draw ahead for the old K is kept for no one but ages out.
+        let req = sampled_request(&noise, 20, t);
+        let (a, b) = (ahead.handle(&req).unwrap(), plain.handle(&req).unwrap());
+        assert_eq!(a.object_mean, b.object_mean);
+        assert_eq!(lock(&ahead.noise_ahead).len(), 1);
+        for _ in 0..MAX_NOISE_AHEAD + 2 {
+            ahead.draw_noise_ahead();
+            let next = sampled_request(&noise, 20, t);
+            ahead.handle(&next).unwrap();
+        }
+        assert!(lock(&ahead.noise_ahead).len() <= MAX_NOISE_AHEAD);
+    }
 }

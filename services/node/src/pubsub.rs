@@ -325,8 +325,29 @@ impl<Req> TypedQuery<Req> {
         self.query
             .reply(self.query.key_expr().clone(), reply.encode_to_vec())
             .encoding(encoding_of::<Rep>())
+            .express(true)
             .await
             .map_err(zerr("reply"))
+    }
+
+    /// Sends the reply from a thread outside the async runtime (one that computed it in
+    /// `spawn_blocking`, say), without a hop back to the runtime first.
+    pub fn reply_blocking<Rep: prost::Message + Named>(
+        &self,
+        reply: &Rep,
+    ) -> Result<(), NodeError> {
+        zenoh::Wait::wait(
+            self.query
+                .reply(self.query.key_expr().clone(), reply.encode_to_vec())
+                .encoding(encoding_of::<Rep>())
+                .express(true),
+        )
+        .map_err(zerr("reply"))
+    }
+
+    /// [`reply_error`](Self::reply_error) from a thread outside the async runtime.
+    pub fn reply_error_blocking(&self, detail: &str) -> Result<(), NodeError> {
+        zenoh::Wait::wait(self.query.reply_err(detail.to_string())).map_err(zerr("reply_err"))
     }
 
     /// Replies with an error text.
@@ -475,6 +496,7 @@ where
         .get(key)
         .payload(request.encode_to_vec())
         .encoding(encoding_of::<Req>())
+        .express(true)
         .timeout(timeout)
         .await
         .map_err(zerr("get"))?;

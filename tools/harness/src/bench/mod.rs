@@ -79,6 +79,11 @@ pub enum BenchKind {
         /// namespace, `scripts/bench-link.sh`) instead of one started in this process.
         #[arg(long)]
         connect: Vec<String>,
+        /// Idle time before each timed cycle, ms, as a controller's cycle follows the rest of its
+        /// period (0: cycles back to back, each meeting the threads and caches of the case
+        /// before it).
+        #[arg(long, default_value_t = 5.0)]
+        gap_ms: f64,
         /// Output folder for bench.json.
         #[arg(long, default_value = "out/bench/mppi")]
         out: PathBuf,
@@ -494,8 +499,12 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
             horizons,
             samples,
             connect,
+            gap_ms,
             out,
         } => {
+            if !(gap_ms.is_finite() && (0.0..=1000.0).contains(gap_ms)) {
+                anyhow::bail!("--gap-ms must be between 0 and 1000");
+            }
             if horizons.is_empty() || horizons.contains(&0) {
                 anyhow::bail!("--horizons needs values > 0");
             }
@@ -505,8 +514,9 @@ pub async fn run(mesh: &MeshArgs, args: &BenchArgs) -> Result<()> {
             if *rounds == 0 || *reps == 0 {
                 anyhow::bail!("--rounds and --reps must be > 0");
             }
+            let gap = std::time::Duration::from_secs_f64(gap_ms / 1e3);
             let result =
-                mppi::bench_mppi(model, *reps, *rounds, horizons, samples, connect).await?;
+                mppi::bench_mppi(model, *reps, *rounds, horizons, samples, connect, gap).await?;
             write_json(out, &result)?;
             let md = out.join("bench.md");
             std::fs::write(&md, mppi::markdown(&result))

@@ -32,8 +32,11 @@ pub struct CycleSplit {
     pub precision: Precision,
     /// The whole cycle, timed interleaved with its parts (so it can differ from the case's p50).
     pub cycle_ms: f64,
-    /// Drawing the K × T perturbed controls.
+    /// The cycle's sampling (Eq 4.4): the nominal sequence plus the noise drawn ahead, clamped.
     pub sampling_ms: f64,
+    /// Drawing the next cycle's K × T noise, in the idle time after a cycle's command (not part
+    /// of the cycle).
+    pub drawn_ahead_ms: f64,
     /// The ensemble's predictions (T batched calls per thread).
     pub network_ms: f64,
     /// The robot's kinematics (one period of substeps per sample and step).
@@ -56,12 +59,23 @@ pub struct CycleSplit {
     pub not_network_share: f64,
 }
 
+/// Where a remote cycle's wait for its reply goes, p50 ms over all repetitions.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct RemoteWait {
+    /// The server's own time on the query (its reply's `compute_ms`).
+    pub server_ms: f64,
+    /// The round trip (query sent to reply decoded) less the server's own time.
+    pub transport_ms: f64,
+}
+
 /// The benchmark's output.
 #[derive(Debug, Serialize)]
 pub struct MppiBench {
     note: &'static str,
     /// Rounds each case's p50 is the median of.
     rounds: usize,
+    /// The idle time before each timed cycle, ms.
+    gap_ms: f64,
     /// Kernels used per precision.
     kernels: Vec<(Precision, &'static str)>,
     /// f32 GEMM rate at the hidden layers' shape (K/threads × 128 by 128 × 128, one product per
@@ -71,6 +85,12 @@ pub struct MppiBench {
     /// Per case (in `cases`' order), the p50 over all repetitions of its time less the
     /// in-process f32 cycle of the same repetition, ms.
     over_in_process_f32_ms: Vec<f64>,
+    /// Per case (in `cases`' order; remote cases only), where a remote cycle's wait goes, p50 ms:
+    /// the server's own time on the query (`compute_ms` of its reply: the draw, the rollout and
+    /// the scoring) and the rest of the round trip from the query's send to its decoded reply
+    /// (the wire, both sides' encoding and decoding, the hops between threads, the server's
+    /// queue).
+    remote_wait: Vec<Option<RemoteWait>>,
     splits: Vec<CycleSplit>,
 }
 
@@ -87,6 +107,7 @@ pub async fn bench_mppi(
     horizons: &[usize],
     ks: &[usize],
     connect: &[String],
+    gap: Duration,
 ) -> Result<MppiBench> {
     let (ensemble, card) =
         push_models::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
@@ -134,6 +155,8 @@ pub async fn bench_mppi(
     // Over in-process f32, per case: each repetition's time less that repetition's in-process
     // f32 cycle, whose time it directly follows (the cases of a repetition run back to back).
     let mut over = vec![Vec::new(); n_cases];
+    // (case index) → each repetition's [server, round trip less server] ms (remote cases).
+    let mut waits = vec![Vec::new(); n_cases];
     for _ in 0..rounds {
         let mut c = 0;
         for &(k, t) in &grid {
@@ -145,16 +168,25 @@ pub async fn bench_mppi(
             for i in 0..=reps {
                 let mut rep = Vec::with_capacity(cases);
                 for (mppi, (_, p)) in local.iter_mut().zip(&predictors) {
+                    idle(gap).await;
                     let start = Instant::now();
                     std::hint::black_box(plan_in_process(mppi, p, &robot, &object, goal, substeps));
                     rep.push(start.elapsed().as_secs_f64() * 1e3);
+                    // The controller's idle time after the command, untimed.
+                    mppi.draw_ahead();
                 }
                 for (j, (mppi, mode)) in distant.iter_mut().zip(REMOTE_MODES).enumerate() {
+                    idle(gap).await;
                     let start = Instant::now();
-                    let (request, reply) =
+                    let r =
                         remote_cycle(&remote.client, &key, mppi, mode, i, goal, substeps).await?;
                     rep.push(start.elapsed().as_secs_f64() * 1e3);
-                    wire[c + local.len() + j] = Some([request, reply]);
+                    mppi.draw_ahead();
+                    wire[c + local.len() + j] = Some([r.query_bytes, r.reply_bytes]);
+                    if i > 0 {
+                        waits[c + local.len() + j]
+                            .push([r.server_ms, r.round_trip_ms - r.server_ms]);
+                    }
                 }
                 if i > 0 {
                     for (j, ms) in rep.iter().enumerate() {
@@ -174,6 +206,7 @@ pub async fn bench_mppi(
     remote.stop().await;
     let mut cases = Vec::new();
     let mut over_f32 = Vec::new();
+    let mut remote_wait = Vec::new();
     let mut c = 0;
     for &(k, t) in &grid {
         let modes = predictors
@@ -192,6 +225,11 @@ pub async fn bench_mppi(
                 wire_bytes: wire[c],
             });
             over_f32.push(p50_p99(std::mem::take(&mut over[c])).0);
+            let w = std::mem::take(&mut waits[c]);
+            remote_wait.push((!w.is_empty()).then(|| RemoteWait {
+                server_ms: p50_p99(w.iter().map(|w| w[0]).collect()).0,
+                transport_ms: p50_p99(w.iter().map(|w| w[1]).collect()).0,
+            }));
             c += 1;
         }
     }
@@ -210,22 +248,41 @@ pub async fn bench_mppi(
         })
         .collect();
     Ok(MppiBench {
-        note: "one full control cycle: sampling, rollout (in-process, or one query to a model server running f32: on loopback in this process, or the one --connect reaches), costs, weights, update; remote: the controller's query (the cycle's noise out, scored on the server, K costs back), remote-arrays: the K x T controls out and the K x T x 9 arrays back, scored here; each repetition runs every case of a K and T once, back to back; p50 = median over rounds of each round's p50, p99 over all cycles; over in-process f32 = p50 of each repetition's time less that repetition's in-process f32 cycle",
+        note: "one full control cycle: sampling, rollout (in-process, or one query to a model server running f32: on loopback in this process, or the one --connect reaches), costs, weights, update; remote: the controller's query (the cycle's noise out, scored on the server, K costs back), remote-arrays: the K x T controls out and the K x T x 9 arrays back, scored here; each repetition runs every case of a K and T once, back to back; p50 = median over rounds of each round's p50, p99 over all cycles; over in-process f32 = p50 of each repetition's time less that repetition's in-process f32 cycle; a cycle is timed from its start state to its command, and the next cycle's noise is drawn after it, untimed, as the controller draws it in the idle time after a command; each timed cycle follows an idle gap, as a controller's cycle follows the rest of its period (with none, a cycle meets the threads and caches the case before it left behind)",
         rounds,
+        gap_ms: gap.as_secs_f64() * 1e3,
         kernels: predictors.iter().map(|(pr, p)| (*pr, p.kernel_name())).collect(),
         gemm_gflops_at_layer_shape: gemm,
         cases,
         over_in_process_f32_ms: over_f32,
+        remote_wait,
         splits,
     })
+}
+
+/// The idle time before a cycle (none for a zero gap).
+async fn idle(gap: Duration) {
+    if !gap.is_zero() {
+        tokio::time::sleep(gap).await;
+    }
 }
 
 /// The remote cases: the controller's query, and the query that ships the arrays.
 const REMOTE_MODES: [&str; 2] = ["remote", "remote-arrays"];
 
-/// One remote cycle of `mppi` (sample, query, update) in `mode`; the bytes of the query and the
-/// reply. The scored query sends its scoring context on the first cycle only, as the controller
-/// does once the server has it.
+/// What one remote cycle measured besides its time.
+struct RemoteCycle {
+    query_bytes: usize,
+    reply_bytes: usize,
+    /// From the query's send to its decoded reply, ms.
+    round_trip_ms: f64,
+    /// The server's own time on it (the reply's `compute_ms`).
+    server_ms: f64,
+}
+
+/// One remote cycle of `mppi` (sample, query, update) in `mode`: the bytes of the query and the
+/// reply, the round trip and the server's time. The scored query sends its scoring context on
+/// the first cycle only, as the controller does once the server has it.
 async fn remote_cycle(
     client: &push_node::zenoh::Session,
     key: &str,
@@ -234,7 +291,7 @@ async fn remote_cycle(
     cycle: usize,
     goal: [f64; 2],
     substeps: usize,
-) -> Result<(usize, usize)> {
+) -> Result<RemoteCycle> {
     use prost::Message;
     let (robot, object, _) = rollout_request(1, 1);
     let timeout = Duration::from_secs(5);
@@ -251,10 +308,16 @@ async fn remote_cycle(
             msg::Header::default(),
             (1, cycle == 0),
         );
+        let sent = Instant::now();
         let pending = push_node::send_query(client, key, &req, timeout).await?;
         mppi.draw();
         let reply: msg::RolloutReply = pending.reply().await?;
-        let sizes = (req.encoded_len(), reply.encoded_len());
+        let measured = RemoteCycle {
+            query_bytes: req.encoded_len(),
+            reply_bytes: reply.encoded_len(),
+            round_trip_ms: sent.elapsed().as_secs_f64() * 1e3,
+            server_ms: reply.compute_ms,
+        };
         let t = mppi.config().horizon;
         let scores = push_node::convert::scores_from_reply(reply, t)?;
         if scores.costs.len() != mppi.samples() {
@@ -265,7 +328,7 @@ async fn remote_cycle(
             );
         }
         std::hint::black_box(mppi.apply(scores));
-        return Ok(sizes);
+        return Ok(measured);
     }
     let controls = mppi.sample(&robot, &object, goal).to_vec();
     let req = push_node::convert::rollout_request_to_msg(
@@ -276,11 +339,17 @@ async fn remote_cycle(
         &mppi.spec(substeps),
         controls,
     );
+    let sent = Instant::now();
     let reply: msg::RolloutReply = push_node::query(client, key, &req, timeout).await?;
-    let sizes = (req.encoded_len(), reply.encoded_len());
+    let measured = RemoteCycle {
+        query_bytes: req.encoded_len(),
+        reply_bytes: reply.encoded_len(),
+        round_trip_ms: sent.elapsed().as_secs_f64() * 1e3,
+        server_ms: reply.compute_ms,
+    };
     let out = push_node::convert::rollout_output_from_msg(reply);
     std::hint::black_box(mppi.update(&object, &out, goal));
-    Ok(sizes)
+    Ok(measured)
 }
 
 /// Times the parts of a cycle alone, on the data of a cycle (the samples the controller draws
@@ -300,7 +369,8 @@ fn cycle_split(
     let (k, t) = (spec.samples, spec.horizon);
     let rows = push_models::rollout::chunk_rows(k);
     let mut cycler = mppi.clone();
-    let mut sampler = mppi.clone();
+    // Drawn ahead by one part and sampled by the next.
+    let sampler = std::cell::RefCell::new(mppi.clone());
     mppi.sample(&robot, &object, goal);
     let controls = mppi.sampled().to_vec();
     let out = push_models::rollout::rollout(predictor, &robot, &object, &controls, &spec);
@@ -318,78 +388,107 @@ fn cycle_split(
     let control_chunks: Vec<&[f32]> = controls.chunks(rows * t * 2).collect();
     // The controller whose last draw the rollout `out` is of.
     let scored = mppi.clone();
-    let mut parts: [Box<dyn FnMut() + '_>; 6] = [
+    // Each part times itself (a part's own set-up, such as the idle-time draw ahead that comes
+    // after a cycle's command, is left out of its time).
+    let timed = |f: &mut dyn FnMut()| {
+        let s = Instant::now();
+        f();
+        s.elapsed()
+    };
+    let mut parts: [Box<dyn FnMut() -> Duration + '_>; 7] = [
         Box::new(|| {
-            std::hint::black_box(plan_in_process(
-                &mut cycler,
-                predictor,
-                &robot,
-                &object,
-                goal,
-                substeps,
-            ));
+            let d = timed(&mut || {
+                std::hint::black_box(plan_in_process(
+                    &mut cycler,
+                    predictor,
+                    &robot,
+                    &object,
+                    goal,
+                    substeps,
+                ));
+            });
+            cycler.draw_ahead();
+            d
         }),
+        // The next cycle's noise, drawn in the idle time after the command.
+        Box::new(|| timed(&mut || sampler.borrow_mut().draw_ahead())),
+        // The cycle's own sampling: the nominal sequence plus the noise drawn ahead, clamped.
         Box::new(|| {
-            std::hint::black_box(sampler.sample(&robot, &object, goal));
-        }),
-        Box::new(|| {
-            chunks.par_iter().for_each(|x| {
-                let n = x.len() / INPUT_DIM;
-                let mut buf = PredictorScratch::default();
-                let (mut m, mut v) = (Vec::new(), Vec::new());
-                for _ in 0..t {
-                    predictor.predict_batch(x, n, 3, &mut buf, &mut m, &mut v);
-                }
-                std::hint::black_box((m, v));
+            timed(&mut || {
+                std::hint::black_box(sampler.borrow_mut().sample(&robot, &object, goal).len());
             })
         }),
         Box::new(|| {
-            control_chunks.par_iter().for_each(|c| {
-                // As the rollout: all of the chunk's robots one step at a time.
-                let n = c.len() / (t * 2);
-                let mut robots = vec![robot; n];
-                let mut cmds = vec![UnicycleCommand::STOP; n];
-                for j in 0..t {
-                    for (i, cmd) in cmds.iter_mut().enumerate() {
-                        let u = &c[(i * t + j) * 2..(i * t + j) * 2 + 2];
-                        *cmd = spec
-                            .limits
-                            .clamp_command(UnicycleCommand::new(u[0] as f64, u[1] as f64));
+            timed(&mut || {
+                chunks.par_iter().for_each(|x| {
+                    let n = x.len() / INPUT_DIM;
+                    let mut buf = PredictorScratch::default();
+                    let (mut m, mut v) = (Vec::new(), Vec::new());
+                    for _ in 0..t {
+                        predictor.predict_batch(x, n, 3, &mut buf, &mut m, &mut v);
                     }
-                    step_robots_period(&mut robots, &cmds, &spec.limits, spec.dt, spec.substeps);
-                }
-                std::hint::black_box(robots);
+                    std::hint::black_box((m, v));
+                })
             })
         }),
         Box::new(|| {
-            control_chunks.par_iter().for_each(|c| {
-                for seq in c.chunks_exact(t * 2) {
-                    for u in seq.chunks_exact(2) {
-                        let cmd = UnicycleCommand::new(u[0] as f64, u[1] as f64);
-                        std::hint::black_box(input_features(&robot, &object, &cmd));
+            timed(&mut || {
+                control_chunks.par_iter().for_each(|c| {
+                    // As the rollout: all of the chunk's robots one step at a time.
+                    let n = c.len() / (t * 2);
+                    let mut robots = vec![robot; n];
+                    let mut cmds = vec![UnicycleCommand::STOP; n];
+                    for j in 0..t {
+                        for (i, cmd) in cmds.iter_mut().enumerate() {
+                            let u = &c[(i * t + j) * 2..(i * t + j) * 2 + 2];
+                            *cmd = spec
+                                .limits
+                                .clamp_command(UnicycleCommand::new(u[0] as f64, u[1] as f64));
+                        }
+                        step_robots_period(
+                            &mut robots,
+                            &cmds,
+                            &spec.limits,
+                            spec.dt,
+                            spec.substeps,
+                        );
                     }
-                }
+                    std::hint::black_box(robots);
+                })
+            })
+        }),
+        Box::new(|| {
+            timed(&mut || {
+                control_chunks.par_iter().for_each(|c| {
+                    for seq in c.chunks_exact(t * 2) {
+                        for u in seq.chunks_exact(2) {
+                            let cmd = UnicycleCommand::new(u[0] as f64, u[1] as f64);
+                            std::hint::black_box(input_features(&robot, &object, &cmd));
+                        }
+                    }
+                })
             })
         }),
         Box::new(|| {
             let mut m = scored.clone();
-            std::hint::black_box(m.update(&object, &out, goal));
+            timed(&mut || {
+                std::hint::black_box(m.update(&object, &out, goal));
+            })
         }),
     ];
     let mut times = vec![Vec::with_capacity(reps); parts.len()];
     for rep in 0..=reps {
         for (part, times) in parts.iter_mut().zip(&mut times) {
-            let s = Instant::now();
-            part();
+            let d = part();
             // The first repetition warms up.
             if rep > 0 {
-                times.push(s.elapsed().as_secs_f64() * 1e3);
+                times.push(d.as_secs_f64() * 1e3);
             }
         }
     }
     drop(parts);
-    let [cycle_ms, sampling_ms, network_ms, kinematics_ms, features_ms, costs_update_ms] =
-        [0, 1, 2, 3, 4, 5].map(|i| p50_p99(std::mem::take(&mut times[i])).0);
+    let [cycle_ms, drawn_ahead_ms, sampling_ms, network_ms, kinematics_ms, features_ms, costs_update_ms] =
+        [0, 1, 2, 3, 4, 5, 6].map(|i| p50_p99(std::mem::take(&mut times[i])).0);
     let report = scored.clone().update(&object, &out, goal);
     let diag = |m: &Mppi| {
         push_controller::service::diagnostics(
@@ -428,6 +527,7 @@ fn cycle_split(
         kinematics_ms,
         features_ms,
         costs_update_ms,
+        drawn_ahead_ms,
         diagnostics_ms,
         diagnostics_bytes,
         other_ms: (cycle_ms - parts).max(0.0),
@@ -439,26 +539,39 @@ fn cycle_split(
 /// The benchmark as a Markdown table.
 pub fn markdown(b: &MppiBench) -> String {
     let mut md = format!(
-        "# MPPI control cycle\n\n{}; {} rounds.\n\nKernels: {}.\n\n| K | T | mode | precision | p50 ms | p99 ms | over in-process f32 (paired), ms p50 | query B | reply B |\n|---|---|---|---|---|---|---|---|---|\n",
+        "# MPPI control cycle\n\n{}; {} rounds, {} ms idle before each cycle.\n\nKernels: {}.\n\n| K | T | mode | precision | p50 ms | p99 ms | over in-process f32 (paired), ms p50 | server ms p50 | round trip less server, ms p50 | query B | reply B |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
         b.note,
         b.rounds,
+        b.gap_ms,
         b.kernels
             .iter()
             .map(|(p, k)| format!("{p}: {k}"))
             .collect::<Vec<_>>()
             .join(", ")
     );
-    for (c, over) in b.cases.iter().zip(&b.over_in_process_f32_ms) {
+    for ((c, over), wait) in b
+        .cases
+        .iter()
+        .zip(&b.over_in_process_f32_ms)
+        .zip(&b.remote_wait)
+    {
         let (over, query, reply) = match c.wire_bytes {
             Some([q, r]) => (format!("{over:+.2}"), q.to_string(), r.to_string()),
             None => Default::default(),
         };
+        let (server, transport) = match wait {
+            Some(w) => (
+                format!("{:.2}", w.server_ms),
+                format!("{:.2}", w.transport_ms),
+            ),
+            None => Default::default(),
+        };
         md += &format!(
-            "| {} | {} | {} | {} | {:.2} | {:.2} | {over} | {query} | {reply} |\n",
+            "| {} | {} | {} | {} | {:.2} | {:.2} | {over} | {server} | {transport} | {query} | {reply} |\n",
             c.k, c.t, c.mode, c.precision, c.ms_p50, c.ms_p99
         );
     }
-    md += "\n## Where the cycle goes (p50 ms, each part timed alone, interleaved with whole cycles)\n\n| K | T | precision | cycle | network | kinematics | features | sampling | costs + update | other | network GFLOP/s | GEMM GFLOP/s at the layer shape | not network | diagnostics ms | diagnostics KB |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    md += "\n## Where the cycle goes (p50 ms, each part timed alone, interleaved with whole cycles)\n\n| K | T | precision | cycle | network | kinematics | features | sampling | costs + update | other | network GFLOP/s | GEMM GFLOP/s at the layer shape | not network | drawn ahead (idle time) | diagnostics ms | diagnostics KB |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for s in &b.splits {
         let gemm = b
             .gemm_gflops_at_layer_shape
@@ -466,7 +579,7 @@ pub fn markdown(b: &MppiBench) -> String {
             .find(|(k, _)| *k == s.k)
             .map_or(f64::NAN, |g| g.1);
         md += &format!(
-            "| {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} | {:.0} | {:.0} % | {:.3} | {:.1} |\n",
+            "| {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} | {:.0} | {:.0} % | {:.1} | {:.3} | {:.1} |\n",
             s.k,
             s.t,
             s.precision,
@@ -480,6 +593,7 @@ pub fn markdown(b: &MppiBench) -> String {
             s.network_gflops,
             gemm,
             100.0 * s.not_network_share,
+            s.drawn_ahead_ms,
             s.diagnostics_ms,
             s.diagnostics_bytes as f64 / 1e3
         );
