@@ -94,7 +94,8 @@ pub const MAX_NOISE_AHEAD: usize = 8;
 /// serves any query that asks for exactly it, and none other.
 #[derive(Debug, Default)]
 pub struct NoiseAhead {
-    /// To draw once the current replies are out: the noise, K and T.
+    /// To draw once the current replies are out: the noise, K and T (bounded:
+    /// [`MAX_NOISE_AHEAD`]).
     planned: Vec<(NoiseSpec, usize, usize)>,
     /// Drawn, the most recent first (bounded: [`MAX_NOISE_AHEAD`]).
     drawn: VecDeque<DrawnNoise>,
@@ -302,7 +303,13 @@ impl ModelService {
                     generator: after,
                     ..noise
                 };
-                lock(&self.noise_ahead).planned.push((next, k, t));
+                let mut held = lock(&self.noise_ahead);
+                held.planned.push((next, k, t));
+                // Bounded for a caller that never draws ahead: only the newest are worth it.
+                if held.planned.len() > MAX_NOISE_AHEAD {
+                    held.planned.remove(0);
+                }
+                drop(held);
                 drawn = c;
                 &drawn[..]
             }
@@ -774,5 +781,10 @@ mod tests {
             ahead.handle(&next).unwrap();
         }
         assert!(lock(&ahead.noise_ahead).len() <= MAX_NOISE_AHEAD);
+        // A caller that only ever handles queries and never draws ahead keeps a bounded list.
+        for _ in 0..MAX_NOISE_AHEAD + 3 {
+            plain.handle(&sampled_request(&noise, 20, t)).unwrap();
+        }
+        assert_eq!(lock(&plain.noise_ahead).planned.len(), MAX_NOISE_AHEAD);
     }
 }
