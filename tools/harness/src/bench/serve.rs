@@ -118,7 +118,8 @@ struct Controller {
 }
 
 impl Controller {
-    /// One cycle: query, sample, update. `Ok(batch size)` or the failure.
+    /// One cycle: query, sample (the noise drawn ahead after the last cycle, clamped), update.
+    /// `Ok(batch size)` or the failure.
     async fn cycle(&mut self, key: &str, substeps: usize) -> Result<u32> {
         let (robot, object, _) = super::rollout_request(1, 1);
         let goal = [3.0, 0.0];
@@ -178,6 +179,8 @@ async fn run_paced(
                         }
                         Err(e) => *failed.entry(failure_kind(&e)).or_insert(0) += 1,
                     }
+                    // As the controller after its command: the next cycle's noise, untimed.
+                    c.mppi.draw_ahead();
                 }
                 let mean_batch = batch as f64 / times.len().max(1) as f64;
                 (c, (times, failed, mean_batch))
