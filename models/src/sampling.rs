@@ -52,6 +52,28 @@ pub fn perturbed_controls(
     drawn.generator_after
 }
 
+/// [`perturbed_controls`] with noise that may have been drawn ahead: `ahead` is used when it is
+/// the draw of exactly this cycle ([`DrawnNoise::is_for`]: the same noise, K and T), so only
+/// the nominal sequence is added and the result clamped; otherwise the cycle draws now. Either
+/// way the controls, the noise and the returned generator are the same.
+pub fn perturbed_controls_with(
+    ahead: Option<DrawnNoise>,
+    nominal: &[[f64; 2]],
+    spec: &NoiseSpec,
+    limits: &RobotLimits,
+    k: usize,
+    controls: &mut Vec<f32>,
+    noise: Option<&mut Vec<f64>>,
+) -> Pcg64Mcg {
+    match ahead {
+        Some(a) if a.is_for(spec, k, nominal.len()) => {
+            clamped_controls(nominal, &a, limits, controls, noise);
+            a.generator_after
+        }
+        _ => perturbed_controls(nominal, spec, limits, k, controls, noise),
+    }
+}
+
 /// A cycle's noise drawn ahead of its nominal sequence and limits ([`draw_noise`]): everything
 /// in Eq 4.4 that needs the generator, so that it can be drawn in the idle time before the cycle
 /// and only added and clamped within it ([`clamped_controls`]).

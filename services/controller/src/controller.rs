@@ -7,9 +7,7 @@ use crate::costs::{CostWeights, PushGeometry};
 use push_models::corridor::CorridorField;
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{RolloutOutput, RolloutSpec};
-use push_models::sampling::{
-    clamped_controls, draw_noise, perturbed_controls, DrawnNoise, NoiseSpec,
-};
+use push_models::sampling::{draw_noise, perturbed_controls_with, DrawnNoise, NoiseSpec};
 pub use push_models::scoring::TermStats;
 use push_models::scoring::{score_rollouts, SampleTrajectory, Scores, ScoringContext};
 use push_models::{ObjectState, RobotState, UnicycleCommand};
@@ -504,27 +502,15 @@ impl Mppi {
         if self.drawn {
             return;
         }
-        let (k, t) = (self.planned, self.config.horizon);
-        self.rng = match self.ahead.take() {
-            Some(a) if a.is_for(&self.cycle_noise, k, t) => {
-                clamped_controls(
-                    &self.nominal,
-                    &a,
-                    &self.cycle_limits,
-                    &mut self.controls,
-                    Some(&mut self.noise),
-                );
-                a.generator_after
-            }
-            _ => perturbed_controls(
-                &self.nominal,
-                &self.cycle_noise,
-                &self.cycle_limits,
-                k,
-                &mut self.controls,
-                Some(&mut self.noise),
-            ),
-        };
+        self.rng = perturbed_controls_with(
+            self.ahead.take(),
+            &self.nominal,
+            &self.cycle_noise,
+            &self.cycle_limits,
+            self.planned,
+            &mut self.controls,
+            Some(&mut self.noise),
+        );
         self.drawn = true;
     }
 

@@ -23,9 +23,7 @@ use push_models::envelope::Envelope;
 use push_models::inference::{Precision, Predictor};
 use push_models::kinematics::RobotLimits;
 use push_models::rollout::{rollout, RolloutSpec};
-use push_models::sampling::{
-    clamped_controls, draw_noise, perturbed_controls, DrawnNoise, NoiseSpec,
-};
+use push_models::sampling::{draw_noise, perturbed_controls_with, DrawnNoise, NoiseSpec};
 use push_models::scoring::{score_rollouts, ScoringContext};
 use push_node::convert::{
     object_from_msg, robot_from_msg, rollout_spec_from_msg, sampling_from_msg, scores_to_reply,
@@ -291,13 +289,8 @@ impl ModelService {
                 let (k, t) = (spec.samples, nominal.len());
                 let mut c = Vec::new();
                 let ahead = lock(&self.noise_ahead).take(&noise, k, t);
-                let after = match ahead {
-                    Some(a) => {
-                        clamped_controls(&nominal, &a, &limits, &mut c, None);
-                        a.generator_after
-                    }
-                    None => perturbed_controls(&nominal, &noise, &limits, k, &mut c, None),
-                };
+                let after =
+                    perturbed_controls_with(ahead, &nominal, &noise, &limits, k, &mut c, None);
                 // The client's next cycle draws from where this one ends.
                 let next = NoiseSpec {
                     generator: after,
@@ -569,11 +562,10 @@ async fn serve_batches(
                 }
                 let svc = service.clone();
                 let queue_ms = p.waited(Instant::now()).as_secs_f64() * 1e3;
-                // Computed, answered and followed by the draw of the client's next noise on one
-                // blocking thread: the reply leaves from where it was computed, without a hop
-                // back to the runtime first.
-                let served = tokio::task::spawn_blocking(move || {
-                    let served = match svc.handle(&p.item.request) {
+                // Computed and answered on one blocking thread: the reply leaves from where it
+                // was computed, without a hop back to the runtime first.
+                let served =
+                    tokio::task::spawn_blocking(move || match svc.handle(&p.item.request) {
                         Ok(mut reply) => {
                             reply.queue_ms = queue_ms;
                             reply.batch_size = size;
@@ -586,12 +578,8 @@ async fn serve_batches(
                             Ok(()) => Served::Refused(why),
                             Err(e) => Served::Unsent(e.to_string()),
                         },
-                    };
-                    // The reply is out: draw this client's next noise before the next query.
-                    svc.draw_noise_ahead();
-                    served
-                })
-                .await;
+                    })
+                    .await;
                 match served {
                     Ok(Served::Answered) => {}
                     Ok(Served::Refused(e)) => {
@@ -620,6 +608,15 @@ async fn serve_batches(
                 let _ = p.item.reply_error(&text).await;
             }
             if size == 0 && expired.is_empty() {
+                // Nothing waits: the idle time draws the next noise of the clients just served
+                // (a query still queued is not held up by another client's draw).
+                let svc = service.clone();
+                if tokio::task::spawn_blocking(move || svc.draw_noise_ahead())
+                    .await
+                    .is_err()
+                {
+                    tracing::error!("drawing noise ahead panicked");
+                }
                 break;
             }
         }
@@ -702,6 +699,7 @@ pub async fn run(mesh: &push_node::MeshArgs, args: &ServeArgs) -> anyhow::Result
 mod tests {
     use super::*;
     use push_models::kinematics::RobotLimits;
+    use push_models::sampling::perturbed_controls;
     use push_models::{ObjectState, Pose2, RobotState};
     use push_node::convert::{rollout_request_to_msg, sampling_to_msg};
     use rand::SeedableRng;

@@ -320,14 +320,20 @@ pub struct TypedQuery<Req> {
 }
 
 impl<Req> TypedQuery<Req> {
-    /// Sends the reply.
-    pub async fn reply<Rep: prost::Message + Named>(&self, reply: &Rep) -> Result<(), NodeError> {
+    /// The reply's builder: the encoded message, sent at once (express), not batched.
+    fn reply_put<Rep: prost::Message + Named>(
+        &self,
+        reply: &Rep,
+    ) -> zenoh::query::ReplyBuilder<'_, 'static, zenoh::query::ReplyBuilderPut> {
         self.query
             .reply(self.query.key_expr().clone(), reply.encode_to_vec())
             .encoding(encoding_of::<Rep>())
             .express(true)
-            .await
-            .map_err(zerr("reply"))
+    }
+
+    /// Sends the reply.
+    pub async fn reply<Rep: prost::Message + Named>(&self, reply: &Rep) -> Result<(), NodeError> {
+        self.reply_put(reply).await.map_err(zerr("reply"))
     }
 
     /// Sends the reply from a thread outside the async runtime (one that computed it in
@@ -336,13 +342,7 @@ impl<Req> TypedQuery<Req> {
         &self,
         reply: &Rep,
     ) -> Result<(), NodeError> {
-        zenoh::Wait::wait(
-            self.query
-                .reply(self.query.key_expr().clone(), reply.encode_to_vec())
-                .encoding(encoding_of::<Rep>())
-                .express(true),
-        )
-        .map_err(zerr("reply"))
+        zenoh::Wait::wait(self.reply_put(reply)).map_err(zerr("reply"))
     }
 
     /// [`reply_error`](Self::reply_error) from a thread outside the async runtime.
