@@ -205,6 +205,20 @@ pub fn integrate_body_twist(pose: &Pose2, vx: f64, vy: f64, omega: f64, dt: f64)
     )
 }
 
+/// How near `goal` an object at `pose` comes when it only moves forward along its own x axis, m:
+/// the distance from the goal to that ray (a cylinder lying on its side, pushed from behind its
+/// −x face, rolls along it). With the goal behind the object, its distance from `pose`.
+pub fn closest_approach_along_heading(pose: &Pose2, goal: [f64; 2]) -> f64 {
+    let (s, c) = pose.theta.sin_cos();
+    let (dx, dy) = (goal[0] - pose.x, goal[1] - pose.y);
+    let ahead = dx * c + dy * s;
+    if ahead <= 0.0 {
+        dx.hypot(dy)
+    } else {
+        (dy * c - dx * s).abs()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -246,5 +260,19 @@ mod tests {
     fn twist_integration_matches_a_circle() {
         let p = integrate_body_twist(&Pose2::default(), 1.0, 0.0, 1.0, std::f64::consts::PI);
         assert!(p.x.abs() < 1e-12 && (p.y - 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_closest_approach_along_a_heading_is_to_the_ray_ahead() {
+        let p = Pose2::new(1.0, 1.0, std::f64::consts::FRAC_PI_4);
+        // On the ray, beside it, and behind the object.
+        assert!(closest_approach_along_heading(&p, [3.0, 3.0]).abs() < 1e-12);
+        let beside = closest_approach_along_heading(&p, [3.0, 1.0]);
+        assert!((beside - 2.0_f64.sqrt()).abs() < 1e-12, "{beside}");
+        let behind = closest_approach_along_heading(&p, [0.0, 1.0]);
+        assert!((behind - 1.0).abs() < 1e-12, "{behind}");
+        // 30° off a goal 3 m away: 1.5 m, as Table 4.2's widest start for (3, 0).
+        let tilted = Pose2::new(0.0, 0.0, 30f64.to_radians());
+        assert!((closest_approach_along_heading(&tilted, [3.0, 0.0]) - 1.5).abs() < 1e-12);
     }
 }

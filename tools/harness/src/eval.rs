@@ -14,9 +14,10 @@ use push_controller::krivic::{Krivic, KrivicConfig};
 use push_controller::sac::{SacAction, SacController};
 use push_controller::{Mppi, MppiConfig};
 use push_models::ensemble::load;
+use push_models::geometry::closest_approach_along_heading;
 use push_models::inference::{Precision, Predictor};
 use push_models::policy::load_policy;
-use push_models::world::WorldConfig;
+use push_models::world::{ObjectShape, WorldConfig};
 use push_models::{wrap_angle, Pose2, UnicycleCommand};
 use push_planner::PlannerConfig;
 use push_sim::physics::{robot_pose_in_contact, ContactStatus, SimEvent};
@@ -255,6 +256,19 @@ pub struct RunRecord {
     /// The controller's control cycles, in a real-time run (`--realtime`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cycles: Option<CycleStats>,
+    /// For an object that rolls (a cylinder): how near the goal the line it rolls along from
+    /// its start passes, m ([`closest_approach_along_heading`]); a push that only rolls it ends
+    /// no nearer.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rolling_line_m: Option<f64>,
+}
+
+/// [`RunRecord::rolling_line_m`] of a run in `world`: for a cylinder, how near the goal its
+/// start's rolling line passes; `None` for a box, which turns as it is pushed.
+pub fn rolling_line_of(world: &WorldConfig, run: &RunRecord) -> Option<f64> {
+    let start = run.object_path.first()?;
+    matches!(world.object.shape, ObjectShape::Cylinder)
+        .then(|| closest_approach_along_heading(start, run.goal))
 }
 
 /// How a run lost contact: the simulator's reason and the robot's pose relative to the box at
@@ -325,6 +339,10 @@ pub struct Aggregate {
     pub path_robot_m: Stat,
     /// Runs in which robot or box touched an obstacle.
     pub collisions: usize,
+    /// For an object that rolls: the share of runs whose start's rolling line passes within
+    /// each threshold ([`RunRecord::rolling_line_m`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rolling_line_within_at: Option<Vec<f64>>,
 }
 
 #[derive(Debug, Serialize)]
@@ -541,6 +559,7 @@ pub(crate) fn finish(
         corridor: Vec::new(),
         contact_loss: None,
         cycles: None,
+        rolling_line_m: None,
     }
 }
 
@@ -600,6 +619,18 @@ fn aggregate(suite: &Suite, goal: [f64; 2], method: &str, runs: &[&RunRecord]) -
         path_object_m: f(|r| r.path_object_m),
         path_robot_m: f(|r| r.path_robot_m),
         collisions: runs.iter().filter(|r| r.collision).count(),
+        rolling_line_within_at: runs
+            .iter()
+            .map(|r| r.rolling_line_m)
+            .collect::<Option<Vec<f64>>>()
+            .filter(|v| !v.is_empty())
+            .map(|lines| {
+                suite
+                    .thresholds
+                    .iter()
+                    .map(|t| lines.iter().filter(|d| *d < t).count() as f64 / n)
+                    .collect()
+            }),
     }
 }
 
@@ -780,7 +811,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         bar.finish_and_clear();
         runs
     };
-    let (mode, runs, lockstep_runs) = if args.mesh {
+    let (mode, mut runs, lockstep_runs) = if args.mesh {
         let predictor = predictor.as_ref().context("no model loaded")?;
         let bar = crate::progress::bar(jobs.len() as u64, "episodes over the mesh");
         let mut runs = Vec::new();
@@ -812,6 +843,10 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     } else {
         ("lockstep", in_process(&jobs, "episodes"), None)
     };
+    for r in &mut runs {
+        let gi = suite.goals.iter().position(|g| *g == r.goal).unwrap_or(0);
+        r.rolling_line_m = rolling_line_of(&worlds[gi], r);
+    }
     let mut results = Vec::new();
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -899,6 +934,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     )?;
     let mut md = markdown(&suite, &results);
     md += &endings_markdown(&args.methods, &suite.goals, &report.runs);
+    md += &rolling_line_markdown(&suite, &results, &report.runs);
     if let Some(l) = &lockstep {
         md += &realtime_markdown(&results, l, &report.runs);
     }
@@ -1084,6 +1120,58 @@ fn markdown(suite: &Suite, results: &[Aggregate]) -> String {
         );
     }
     md += "\nPlots: `<method>_<gx>_<gy>.png`, box paths of every run (red), robot paths (blue), box outlines of the first run (grey), goal (green), obstacles (black), the first run's first corridor (green circles).\n";
+    md
+}
+
+/// "Within reach of the rolling line" (an object that rolls): per goal and method, the share of
+/// runs whose start's rolling line passes within each threshold beside the success at it, and the
+/// runs that differ (within reach and failed: the controller's; beyond it and succeeded: the
+/// object was turned). Empty for a box.
+fn rolling_line_markdown(suite: &Suite, results: &[Aggregate], runs: &[RunRecord]) -> String {
+    if results.iter().all(|a| a.rolling_line_within_at.is_none()) {
+        return String::new();
+    }
+    let t = &suite.thresholds;
+    let mut md = String::from(
+        "\n## Within reach of the rolling line\n\nA cylinder pushed from behind rolls along its own x axis; turning it on its line contact costs the floor's friction, many times the rolling resistance a push meets. Per goal: the share of runs whose start's rolling line (forward) passes within each threshold of the goal, beside the success at that threshold; the runs (seed) that were within reach at the first threshold and failed, and those beyond it that succeeded.\n\n",
+    );
+    md += "| goal | method |";
+    for x in t {
+        md += &format!(" line within {x} m | success @{x} m |");
+    }
+    md += " within reach, failed | beyond, succeeded |\n|---|---|";
+    md += &"---|---|".repeat(t.len());
+    md += "---|---|\n";
+    for a in results {
+        let Some(within) = &a.rolling_line_within_at else {
+            continue;
+        };
+        md += &format!("| ({}, {}) | {} |", a.goal[0], a.goal[1], a.method);
+        for (w, s) in within.iter().zip(&a.success_rate_at) {
+            md += &format!(" {w:.2} | {s:.2} |");
+        }
+        let these = runs
+            .iter()
+            .filter(|r| r.goal == a.goal && r.method == a.method);
+        let list = |pick: &dyn Fn(&RunRecord) -> bool| {
+            let v: Vec<String> = these
+                .clone()
+                .filter(|r| pick(r))
+                .map(|r| r.seed.to_string())
+                .collect();
+            if v.is_empty() {
+                "none".to_string()
+            } else {
+                v.join(", ")
+            }
+        };
+        let reach = |r: &RunRecord| r.rolling_line_m.is_some_and(|d| d < t[0]);
+        md += &format!(
+            " {} | {} |\n",
+            list(&|r| reach(r) && !r.success),
+            list(&|r| !reach(r) && r.success)
+        );
+    }
     md
 }
 
@@ -1385,5 +1473,54 @@ mod tests {
         assert!((agg.accuracy_m.std - 0.5).abs() < 1e-12);
         let md = markdown(&suite, &[agg]);
         assert!(md.contains("| (1.5, 0) | krivic |"), "{md}");
+    }
+
+    #[test]
+    fn a_cylinders_runs_are_set_beside_their_rolling_line() {
+        let suite = load_suite("appendix-b1").unwrap();
+        let cylinder = WorldConfig::load_or_default(suite.world_of(0)).unwrap();
+        let goal = [3.0, 0.0];
+        // A start pointing at the goal, one 30° off (its line passes 1.5 m away) and one 10° off.
+        let run = |i: usize, theta_deg: f64, success: bool| {
+            let start = Pose2::new(0.0, 0.0, theta_deg.to_radians());
+            let mut r = finish(
+                &suite,
+                goal,
+                "mppi",
+                i,
+                i as u64,
+                if success { "stalled" } else { "timeout" }.into(),
+                ContactStatus::OnBumper,
+                vec![Pose2::default(); 2],
+                vec![start, Pose2::new(if success { 2.9 } else { 0.5 }, 0.0, 0.0)],
+                Vec::new(),
+                10.0,
+            );
+            r.rolling_line_m = rolling_line_of(&cylinder, &r);
+            r
+        };
+        let runs = [run(0, 0.0, true), run(1, 30.0, false), run(2, 10.0, false)];
+        let line = runs[1].rolling_line_m.unwrap();
+        assert!((line - 1.5).abs() < 1e-9, "{line}");
+        assert!(runs[0].rolling_line_m.unwrap() < 1e-12);
+        // A box turns as it is pushed: no line.
+        assert_eq!(
+            rolling_line_of(&WorldConfig::default_world(), &runs[0]),
+            None
+        );
+        let refs: Vec<&RunRecord> = runs.iter().collect();
+        let agg = aggregate(&suite, goal, "mppi", &refs);
+        // 3 sin 10° = 0.52 m: within 1 m, not within 0.2 m.
+        assert_eq!(agg.rolling_line_within_at, Some(vec![2.0 / 3.0, 1.0 / 3.0]));
+        let md = rolling_line_markdown(&suite, &[agg], &runs);
+        assert!(
+            md.contains("| (3, 0) | mppi | 0.67 | 0.33 | 0.33 | 0.33 | 2 | none |"),
+            "{md}"
+        );
+        let mut a_box = run(3, 0.0, true);
+        a_box.rolling_line_m = rolling_line_of(&WorldConfig::default_world(), &a_box);
+        let boxes = aggregate(&suite, goal, "mppi", &[&a_box]);
+        assert_eq!(boxes.rolling_line_within_at, None);
+        assert!(rolling_line_markdown(&suite, &[boxes], &[]).is_empty());
     }
 }
