@@ -211,3 +211,29 @@ proptest::proptest! {
         }
     }
 }
+
+#[test]
+fn pushed_at_the_end_of_its_face_for_three_metres_it_stays_on_its_rolling_line() {
+    // The bound App. B.1's results are set against (`eval`'s "Within reach of the rolling
+    // line"): however far off centre the bumper pushes, the cylinder rolls along the line it
+    // started on. Every seed draws other rolling resistance, floor and contact friction.
+    for seed in 0..8 {
+        for y_offset in [-0.21, 0.21] {
+            let mut sim = sim_with(cylinder(), seed, y_offset, 0.0);
+            for step in 0..100 {
+                sim.step(UnicycleCommand::new(0.3, 0.0));
+                assert_eq!(
+                    sim.snapshot().status,
+                    ContactStatus::OnBumper,
+                    "seed {seed}, offset {y_offset}, step {step}"
+                );
+            }
+            let o = sim.snapshot().object.pose;
+            assert!(o.x > 2.9, "seed {seed}: rolled {} m", o.x);
+            assert!(
+                o.theta.abs() < 0.5f64.to_radians() && o.y.abs() < 0.01,
+                "seed {seed}, offset {y_offset}: {o:?}"
+            );
+        }
+    }
+}
