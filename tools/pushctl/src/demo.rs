@@ -28,7 +28,8 @@ pub struct DemoArgs {
     /// Model directory.
     #[arg(long, default_value = "models/trained/sim-box")]
     pub model: PathBuf,
-    /// World: a built-in name (default, obstacles-1, obstacles-2) or a world file (TOML).
+    /// World: a built-in name (default, obstacles-1, obstacles-2, cylinder, plastic-box,
+    /// corridor-turn, strewn, dead-end, wall-goal) or a world file (TOML).
     /// Default: the default world.
     #[arg(long)]
     pub world: Option<PathBuf>,
@@ -366,8 +367,9 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         recording.display()
     );
     println!(
-        "{}: box at ({:.3}, {:.3}), {:.3} m from the goal after {:.1} s; result in {}",
+        "{}: {} at ({:.3}, {:.3}), {:.3} m from the goal after {:.1} s; result in {}",
         result.verdict,
+        world.object.shape.as_str(),
         last.x,
         last.y,
         accuracy,
