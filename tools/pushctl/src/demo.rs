@@ -25,9 +25,10 @@ pub struct DemoArgs {
     /// Seed of the episode (hidden friction parameters) and of the controller's sampling.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Model directory.
-    #[arg(long, default_value = "models/trained/sim-box")]
-    pub model: PathBuf,
+    /// Model directory. Default: the shipped model of the world's object (`sim-box` for a box,
+    /// `sim-cylinder` for a cylinder).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// World: a built-in name (default, obstacles-1, obstacles-2, cylinder, plastic-box,
     /// corridor-turn, strewn, dead-end, wall-goal) or a world file (TOML).
     /// Default: the default world.
@@ -130,7 +131,6 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         .secured(secure, mesh.secure_mode)
         .to_flags();
     let exe = std::env::current_exe().context("locating pushctl")?;
-    let model = args.model.display().to_string();
     let goal = format!("{},{}", args.goal[0], args.goal[1]);
     let seed = args.seed.to_string();
     let mut sim = ServiceSpec::new("sim", &["sim", "--clock", "realtime", "--seed", &seed]);
@@ -139,9 +139,14 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     }
     let world = push_models::world::WorldConfig::load_or_default(args.world.as_deref())
         .context("loading the world")?;
+    let model_dir = args
+        .model
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(shipped_model_of(world.object.shape)));
+    let model = model_dir.display().to_string();
     // The controller asks the model server by the model's name (its card's).
-    let model_name = push_models::ensemble::load(&args.model)
-        .with_context(|| format!("loading {}", args.model.display()))?
+    let model_name = push_models::ensemble::load(&model_dir)
+        .with_context(|| format!("loading {}", model_dir.display()))?
         .1
         .name;
     // The output folder only once the inputs are known to be good: a demo that cannot start
@@ -411,9 +416,40 @@ fn verdict(end: &str, contact_lost: u64, accuracy: f64, time_limit: f64) -> (boo
     (true, format!("success ({end}, within {THRESHOLD} m)"))
 }
 
+/// The shipped model trained on `shape` (found from any working directory by the model loader).
+fn shipped_model_of(shape: push_models::world::ObjectShape) -> &'static str {
+    match shape {
+        push_models::world::ObjectShape::Box => "models/trained/sim-box",
+        push_models::world::ObjectShape::Cylinder => "models/trained/sim-cylinder",
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_world_without_a_model_given_gets_the_model_of_its_object() {
+        use push_models::world::{ObjectShape, WorldConfig};
+        for (world, shape) in [
+            ("default", ObjectShape::Box),
+            ("plastic-box", ObjectShape::Box),
+            ("cylinder", ObjectShape::Cylinder),
+        ] {
+            let w = WorldConfig::load_or_default(Some(std::path::Path::new(world))).unwrap();
+            assert_eq!(w.object.shape, shape, "{world}");
+            let dir = PathBuf::from(shipped_model_of(w.object.shape));
+            let (_, card) = push_models::ensemble::load(&dir).unwrap();
+            // The card names the object it learned (the box's card predates the field).
+            let learned = card
+                .dataset
+                .get("object")
+                .and_then(|o| o.get("shape"))
+                .and_then(|s| s.as_str())
+                .unwrap_or("box");
+            assert_eq!(learned, shape.as_str(), "{world}: {}", card.name);
+        }
+    }
 
     #[test]
     fn the_verdict_names_what_decided_it() {
