@@ -124,7 +124,9 @@ pub struct Initial {
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
     /// A built-in suite (table-5.2: six goals in the default world; table-5.3: the two obstacle
-    /// worlds; smoke: one short goal) or a suite file (TOML).
+    /// worlds; clutter: four more obstacle worlds; appendix-b1: the rolling cylinder with its
+    /// model; appendix-b2: the box model pushing a box it never saw; smoke: one short goal) or a
+    /// suite file (TOML).
     #[arg(long, default_value = "table-5.2")]
     pub suite: String,
     /// Methods, comma separated (mppi, krivic, sac).
