@@ -47,9 +47,7 @@ pub fn perturbed_controls(
     controls: &mut Vec<f32>,
     noise: Option<&mut Vec<f64>>,
 ) -> Pcg64Mcg {
-    let drawn = draw_noise(spec, k, nominal.len());
-    clamped_controls(nominal, &drawn, limits, controls, noise);
-    drawn.generator_after
+    perturbed_controls_with(None, nominal, spec, limits, k, controls, noise)
 }
 
 /// [`perturbed_controls`] with noise that may have been drawn ahead: `ahead` is used when it is
@@ -65,13 +63,13 @@ pub fn perturbed_controls_with(
     controls: &mut Vec<f32>,
     noise: Option<&mut Vec<f64>>,
 ) -> Pcg64Mcg {
-    match ahead {
-        Some(a) if a.is_for(spec, k, nominal.len()) => {
-            clamped_controls(nominal, &a, limits, controls, noise);
-            a.generator_after
-        }
-        _ => perturbed_controls(nominal, spec, limits, k, controls, noise),
-    }
+    let t = nominal.len();
+    let drawn = match ahead {
+        Some(a) if a.is_for(spec, k, t) => a,
+        _ => draw_noise(spec, k, t),
+    };
+    clamped_controls(nominal, &drawn, limits, controls, noise);
+    drawn.generator_after
 }
 
 /// A cycle's noise drawn ahead of its nominal sequence and limits ([`draw_noise`]): everything
