@@ -209,13 +209,11 @@ pub fn integrate_body_twist(pose: &Pose2, vx: f64, vy: f64, omega: f64, dt: f64)
 /// the distance from the goal to that ray (a cylinder lying on its side, pushed from behind its
 /// −x face, rolls along it). With the goal behind the object, its distance from `pose`.
 pub fn closest_approach_along_heading(pose: &Pose2, goal: [f64; 2]) -> f64 {
-    let (s, c) = pose.theta.sin_cos();
-    let (dx, dy) = (goal[0] - pose.x, goal[1] - pose.y);
-    let ahead = dx * c + dy * s;
-    if ahead <= 0.0 {
-        dx.hypot(dy)
+    let local = pose.inverse_transform_point(Vector2::new(goal[0], goal[1]));
+    if local.x <= 0.0 {
+        local.x.hypot(local.y)
     } else {
-        (dy * c - dx * s).abs()
+        local.y.abs()
     }
 }
 
