@@ -163,18 +163,18 @@ pub fn pushed_object_twist(
 /// An ellipsoidal limit surface with its own resistance on each axis of the object frame:
 /// H(f) = (f_x / f_x,max)² + (f_y / f_y,max)² + (m / m_max)², so a wrench w moves the object
 /// with V ∝ ∇H = (f_x / f_x,max², f_y / f_y,max², m / m_max²). Only the ratios matter
-/// (quasi-static), so it is stored as the weights of ∇H relative to the y axis.
+/// (quasi-static), so it is stored as weights of ∇H relative to one reference force.
 ///
 /// The box's limit surface is the isotropic one, (1, 1, 1/c²) ([`LimitSurface::isotropic`]).
 /// A cylinder lying on its side rolls along its x axis at the cost of rolling resistance only,
 /// while sliding along its axis and yawing cost floor friction ([`LimitSurface::rolling`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LimitSurface {
-    /// f_y,max² / f_x,max².
+    /// f_ref² / f_x,max².
     pub wx: f64,
-    /// 1 (the reference axis).
+    /// f_ref² / f_y,max² (1 when y is the reference axis).
     pub wy: f64,
-    /// f_y,max² / m_max², 1/m².
+    /// f_ref² / m_max², 1/m².
     pub wm: f64,
 }
 
@@ -197,6 +197,16 @@ impl LimitSurface {
             wx: ratio * ratio,
             wy: 1.0,
             wm: 1.0 / (c * c),
+        }
+    }
+
+    /// The same surface with the object's x and y axes exchanged: a cylinder whose axis lies
+    /// along x rolls along y.
+    pub fn with_axes_swapped(self) -> Self {
+        LimitSurface {
+            wx: self.wy,
+            wy: self.wx,
+            wm: self.wm,
         }
     }
 
@@ -378,5 +388,28 @@ mod tests {
             cyl.omega.abs() < boxed.omega.abs() / 5.0,
             "{cyl:?} {boxed:?}"
         );
+    }
+
+    #[test]
+    fn a_cylinder_pushed_at_its_end_slides_on_and_rolls_sideways_with_the_pusher() {
+        // Axis along x: the push along it slides it (floor friction, as a box), and the pusher's
+        // sideways drift, which a box would resist as much, rolls it along with the contact.
+        let c = mean_distance_over_line(0.225, Vector2::zeros());
+        let ls = LimitSurface::rolling(0.02, 0.3, c).with_axes_swapped();
+        let r = Vector2::new(-0.225, 0.0);
+        let (tw, mode) = pushed_twist_on(&ls, r, Vector2::x(), 0.4, Vector2::new(0.3, 0.1));
+        assert_ne!(mode, ContactMode::Separating);
+        let v = tw.point_velocity(r);
+        assert!(
+            (v.x - 0.3).abs() < 1e-9 && (v.y - 0.1).abs() < 1e-9,
+            "{tw:?}"
+        );
+        assert!(
+            tw.vy > 0.095 && tw.omega.abs() < 0.01,
+            "it rolls, barely turning: {tw:?}"
+        );
+        // The same drift against a box slides the pusher along its face instead.
+        let (boxed, _) = pushed_object_twist(r, Vector2::x(), 0.4, Vector2::new(0.3, 0.1), C);
+        assert!(boxed.vy.abs() < tw.vy.abs(), "{boxed:?}");
     }
 }

@@ -14,11 +14,12 @@ pub const DEFAULT_WORLD_TOML: &str = include_str!("../worlds/default.toml");
 
 /// Worlds built into every binary, by name: `--world obstacles-1` needs no file. Each is the TOML
 /// in `worlds/<name>.toml`, overlaid on the default world.
-pub const BUILTIN_WORLDS: [(&str, &str); 9] = [
+pub const BUILTIN_WORLDS: [(&str, &str); 10] = [
     ("default", ""),
     ("obstacles-1", include_str!("../worlds/obstacles-1.toml")),
     ("obstacles-2", include_str!("../worlds/obstacles-2.toml")),
     ("cylinder", include_str!("../worlds/cylinder.toml")),
+    ("cylinder-end", include_str!("../worlds/cylinder-end.toml")),
     ("plastic-box", include_str!("../worlds/plastic-box.toml")),
     (
         "corridor-turn",
@@ -107,10 +108,25 @@ pub enum ObjectShape {
     /// A box sliding quasi-statically on the floor (the thesis's objects).
     #[default]
     Box,
-    /// A cylinder lying on its side, its axis along the object's y axis: it rolls along its x
-    /// axis (App. B.1), keeps rolling when the pusher stops and slides only when pushed along
-    /// its axis or turned.
+    /// A cylinder lying on its side (App. B.1), its axis along the object's y axis or its x
+    /// axis ([`CylinderAxis`]): it rolls across its axis, keeps rolling when the pusher stops
+    /// and slides only when pushed along its axis or turned.
     Cylinder,
+}
+
+/// Which way a lying cylinder's axis points in the object frame. The bumper pushes the object's
+/// −x face, so with `y` it meets the curved side and rolls the cylinder ahead of it; with `x` it
+/// meets a flat end and slides the cylinder along its axis, which rolls off sideways when the
+/// push is not along it (the thesis's App. B.1: "the cylinder can roll off the bumper (not only
+/// slide)").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CylinderAxis {
+    /// Across the push: the face the bumper meets is the curved side, `length` long.
+    #[default]
+    Y,
+    /// Along the push: the bumper meets an end, `length` (the diameter) across.
+    X,
 }
 
 impl ObjectShape {
@@ -131,9 +147,11 @@ pub struct ObjectParams {
     /// Box or cylinder.
     #[serde(default)]
     pub shape: ObjectShape,
-    /// Length of the pushed face (object y axis), m; a cylinder's axial length.
+    /// Length of the pushed face (object y axis), m; a cylinder's axial length when its axis
+    /// is along y, its diameter when along x.
     pub length: f64,
-    /// Depth along the push direction (object x axis), W_box, m; a cylinder's diameter.
+    /// Depth along the push direction (object x axis), W_box, m; a cylinder's diameter when its
+    /// axis is along y, its axial length when along x.
     pub width: f64,
     /// Height, m (for display); a cylinder's is its diameter.
     pub height: f64,
@@ -144,6 +162,9 @@ pub struct ObjectParams {
     /// it at μ_roll g / (1 + k).
     #[serde(default = "default_inertia_ratio")]
     pub inertia_ratio: f64,
+    /// A cylinder's axis in the object frame (`y`, the default, or `x`); unused for a box.
+    #[serde(default)]
+    pub axis: CylinderAxis,
 }
 
 fn default_inertia_ratio() -> f64 {
@@ -158,6 +179,26 @@ impl ObjectParams {
     /// Half extent along the object's y axis (the pushed face).
     pub fn half_y(&self) -> f64 {
         self.length / 2.0
+    }
+    /// A cylinder's half axial length: half the line it rests on the floor with.
+    pub fn half_axis(&self) -> f64 {
+        match self.axis {
+            CylinderAxis::Y => self.half_y(),
+            CylinderAxis::X => self.half_x(),
+        }
+    }
+    /// A cylinder's diameter: its extent across the axis.
+    pub fn diameter(&self) -> f64 {
+        match self.axis {
+            CylinderAxis::Y => self.width,
+            CylinderAxis::X => self.length,
+        }
+    }
+    /// Whether a push from behind rolls the object ahead along the push direction: a cylinder
+    /// with its axis across it (then the object moves only along its rolling line, see
+    /// [`crate::geometry::closest_approach_along_heading`]).
+    pub fn rolls_ahead(&self) -> bool {
+        self.shape == ObjectShape::Cylinder && self.axis == CylinderAxis::Y
     }
 }
 
@@ -483,13 +524,18 @@ impl WorldConfig {
             });
         }
         if self.object.shape == ObjectShape::Cylinder
-            && (self.object.height - self.object.width).abs() > 1e-9
+            && (self.object.height - self.object.diameter()).abs() > 1e-9
         {
+            let across = match self.object.axis {
+                CylinderAxis::Y => "width",
+                CylinderAxis::X => "length",
+            };
             return Err(WorldError::Invalid {
                 field: "object.height",
                 reason: format!(
-                    "a cylinder's height is its diameter, `width` ({}), got {}",
-                    self.object.width, self.object.height
+                    "a cylinder's height is its diameter, `{across}` ({}), got {}",
+                    self.object.diameter(),
+                    self.object.height
                 ),
             });
         }

@@ -22,8 +22,8 @@ pub use physics::{Simulator, Snapshot};
 /// Arguments of the simulator service (`push-sim` and `pushctl sim`).
 #[derive(Debug, Clone, clap::Args)]
 pub struct SimArgs {
-    /// World: a built-in name (default, obstacles-1, obstacles-2, cylinder, plastic-box,
-    /// corridor-turn, strewn, dead-end, wall-goal) or a world file (TOML, overlaid
+    /// World: a built-in name (default, obstacles-1, obstacles-2, cylinder, cylinder-end,
+    /// plastic-box, corridor-turn, strewn, dead-end, wall-goal) or a world file (TOML, overlaid
     /// on the default world). Default: the default world.
     #[arg(long)]
     pub world: Option<std::path::PathBuf>,

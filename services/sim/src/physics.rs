@@ -11,7 +11,7 @@ use push_models::quasistatic::{
     limit_surface_c, mean_distance_over_line, pushed_object_twist, pushed_twist_on, ContactMode,
     LimitSurface, ObjectTwist,
 };
-use push_models::world::{ObjectShape, WorldConfig};
+use push_models::world::{CylinderAxis, ObjectShape, WorldConfig};
 use push_models::{wrap_angle, ObjectState, Pose2, RobotState, UnicycleCommand};
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -67,8 +67,16 @@ impl EpisodeParams {
                 0.0,
             ),
             // Drawn after the box's parameters, so a box's episodes are what they always were.
+            // The line runs along the axis: the centre of friction in the line's own frame.
             ObjectShape::Cylinder => (
-                c_scale * mean_distance_over_line(world.object.half_y(), cof),
+                c_scale
+                    * mean_distance_over_line(
+                        world.object.half_axis(),
+                        match world.object.axis {
+                            CylinderAxis::Y => cof,
+                            CylinderAxis::X => Vector2::new(cof.y, cof.x),
+                        },
+                    ),
                 uniform(&mut rng, v.rolling_resistance),
             ),
         };
@@ -84,9 +92,13 @@ impl EpisodeParams {
         }
     }
 
-    /// The cylinder's limit surface this episode (rolling along x, sliding along its axis).
-    fn rolling_surface(&self) -> LimitSurface {
-        LimitSurface::rolling(self.rolling_resistance, self.floor_friction, self.c)
+    /// The cylinder's limit surface this episode (rolling across its axis, sliding along it).
+    fn rolling_surface(&self, axis: CylinderAxis) -> LimitSurface {
+        let ls = LimitSurface::rolling(self.rolling_resistance, self.floor_friction, self.c);
+        match axis {
+            CylinderAxis::Y => ls,
+            CylinderAxis::X => ls.with_axes_swapped(),
+        }
     }
 }
 
@@ -490,7 +502,7 @@ impl Simulator {
         mode
     }
 
-    /// One substep of the cylinder on its side. Free, it rolls on along its x axis, slowed by
+    /// One substep of the cylinder on its side. Free, it rolls on across its axis, slowed by
     /// rolling resistance ([`coast`]); sliding along its axis and yawing stop at once, as the
     /// box's motion does (floor friction is 8-23 times the rolling resistance). When the bumper
     /// catches up with it, the push relative to that free roll moves it quasi-statically on its
@@ -504,18 +516,26 @@ impl Simulator {
             self.params.rolling_resistance,
             self.world.object.inertia_ratio,
         );
+        let axis = self.world.object.axis;
         let free = coast(self.rolling_speed, decel, dt);
-        let free_twist = ObjectTwist {
-            vx: free,
-            vy: 0.0,
-            omega: 0.0,
+        let free_twist = match axis {
+            CylinderAxis::Y => ObjectTwist {
+                vx: free,
+                vy: 0.0,
+                omega: 0.0,
+            },
+            CylinderAxis::X => ObjectTwist {
+                vx: 0.0,
+                vy: free,
+                omega: 0.0,
+            },
         };
         let mut mode = ContactMode::Separating;
         let mut twist = free_twist;
         if let Some((r, n, v_p)) = self.contact_motion(before, after, dt) {
             let v_rel = v_p - free_twist.point_velocity(r);
             let (tw, m) = pushed_twist_on(
-                &self.params.rolling_surface(),
+                &self.params.rolling_surface(axis),
                 r,
                 n,
                 self.params.contact_friction,
@@ -528,12 +548,16 @@ impl Simulator {
                 twist.omega += tw.omega;
             }
         }
-        self.rolling_speed = twist.vx;
+        self.rolling_speed = match axis {
+            CylinderAxis::Y => twist.vx,
+            CylinderAxis::X => twist.vy,
+        };
         self.move_object(twist, dt);
         mode
     }
 
-    /// A cylinder's rolling speed along its own x axis, m/s (0 for a box).
+    /// A cylinder's rolling speed across its axis (along its own x axis when the axis is y, y
+    /// when it is x), m/s (0 for a box).
     pub fn rolling_speed(&self) -> f64 {
         self.rolling_speed
     }

@@ -1,9 +1,10 @@
-//! The rolling cylinder of App. B.1 (world `cylinder`): the physics tests of the box, and what
-//! only a cylinder does: it rolls on when the robot stops and can roll off the bumper.
+//! The rolling cylinder of App. B.1, lying across the push (world `cylinder`) and with its end to
+//! the bumper (world `cylinder-end`): the physics tests of the box, and what only a cylinder
+//! does: it rolls on when the robot stops and can roll off the bumper.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use push_models::world::{ObjectShape, WorldConfig};
+use push_models::world::{CylinderAxis, ObjectShape, WorldConfig};
 use push_models::{Pose2, UnicycleCommand};
 use push_sim::physics::{
     coast, robot_pose_in_contact, rolling_deceleration, ContactStatus, SimEvent,
@@ -234,6 +235,159 @@ fn pushed_at_the_end_of_its_face_for_three_metres_it_stays_on_its_rolling_line()
                 o.theta.abs() < 0.5f64.to_radians() && o.y.abs() < 0.01,
                 "seed {seed}, offset {y_offset}: {o:?}"
             );
+        }
+    }
+}
+
+// The cylinder pushed at its end (world `cylinder-end`, axis along the push), as the thesis's
+// robot met it: it slides along its axis like a box and rolls sideways off the bumper.
+
+fn cylinder_end() -> WorldConfig {
+    WorldConfig::load(std::path::Path::new("cylinder-end")).unwrap()
+}
+
+#[test]
+fn pushed_at_its_end_it_slides_along_its_axis_and_stops_with_the_robot() {
+    let world = cylinder_end().nominal();
+    assert_eq!(world.object.axis, CylinderAxis::X);
+    let mut sim = sim_with(world, 1, 0.0, 0.0);
+    assert_eq!(sim.snapshot().status, ContactStatus::OnBumper);
+    for step in 0..30 {
+        sim.step(UnicycleCommand::new(0.3, 0.0));
+        let s = sim.snapshot();
+        assert!(s.object.pose.y.abs() < 1e-6, "drift at step {step}");
+        assert!(s.object.pose.theta.abs() < 1e-9, "yaw at step {step}");
+        assert_eq!(s.status, ContactStatus::OnBumper, "step {step}");
+    }
+    assert_eq!(
+        sim.rolling_speed(),
+        0.0,
+        "sliding along its axis, it does not roll"
+    );
+    let x0 = sim.snapshot().object.pose.x;
+    assert!(x0 > 0.8, "slid {x0} m");
+    for _ in 0..20 {
+        sim.step(UnicycleCommand::STOP);
+    }
+    // Only the robot's own braking distance (0.045 m at 1 m/s²) after the stop, as a box.
+    let slid = sim.snapshot().object.pose.x - x0;
+    assert!(slid < 0.05, "slid {slid} m after the stop");
+}
+
+#[test]
+fn at_its_end_it_follows_a_turning_bumper_where_a_box_and_its_side_slide_off() {
+    // A turning bumper moves the contact sideways, which the cylinder's end meets with only
+    // rolling resistance: it rolls across with the bumper and turns with the robot. The box
+    // resists the sideways part with floor friction and slides off; the cylinder on its side
+    // rolls on along its line.
+    let turn = |world: WorldConfig| {
+        let mut sim = sim_with(world, 3, 0.0, 0.0);
+        let mut lost = None;
+        for step in 0..60 {
+            let events = sim.step(UnicycleCommand::new(0.3, 0.4));
+            if lost.is_none()
+                && events
+                    .iter()
+                    .any(|e| matches!(e, SimEvent::ContactLost { .. }))
+            {
+                lost = Some(step);
+            }
+        }
+        (lost, sim.snapshot().object.pose.theta)
+    };
+    let (end_lost, end_theta) = turn(cylinder_end().nominal());
+    assert_eq!(end_lost, None, "the end left the turning bumper");
+    assert!(
+        end_theta > 2.0,
+        "turned {end_theta} rad with the robot's 2.4"
+    );
+    assert!(turn(WorldConfig::default_world().nominal()).0.is_some());
+    assert!(turn(cylinder().nominal()).0.is_some());
+}
+
+#[test]
+fn pushed_sideways_at_its_end_it_rolls_across_and_rolls_on_after_the_stop() {
+    // The robot 0.2 rad off the axis: the sideways part of its motion rolls the cylinder across
+    // its axis without turning it, farther than it drags the box. When the robot stops, the
+    // cylinder rolls on sideways, losing energy to rolling resistance.
+    let push = |world: WorldConfig| {
+        let mut sim = sim_with(world, 4, 0.0, 0.2);
+        for _ in 0..40 {
+            sim.step(UnicycleCommand::new(0.3, 0.0));
+        }
+        sim
+    };
+    let world = cylinder_end().nominal();
+    let mut sim = push(world.clone());
+    let boxed = push(WorldConfig::default_world().nominal())
+        .snapshot()
+        .object
+        .pose;
+    let o = sim.snapshot().object.pose;
+    assert!(o.theta.abs() < 1e-3, "it rolled without turning: {o:?}");
+    assert!(o.y > boxed.y, "{o:?} against the box's {boxed:?}");
+    let u0 = sim.rolling_speed();
+    // The bumper's sideways speed, 0.3 sin 0.2.
+    assert!((u0 - 0.3 * 0.2f64.sin()).abs() < 0.01, "rolling at {u0}");
+    let y0 = o.y;
+    let decel = rolling_deceleration(sim.params().rolling_resistance, world.object.inertia_ratio);
+    let mut energy = rolling_energy(&world, u0);
+    let mut events = Vec::new();
+    for _ in 0..60 {
+        events.extend(sim.step(UnicycleCommand::STOP));
+        let e = rolling_energy(&world, sim.rolling_speed());
+        assert!(e <= energy + 1e-12, "energy rose from {energy} to {e}");
+        energy = e;
+    }
+    assert!(sim.rolling_speed().abs() < 1e-9, "{}", sim.rolling_speed());
+    // Across its axis, which is 0.0 heading: along world y.
+    let rolled = sim.snapshot().object.pose.y - y0;
+    let expected = u0 * u0 / (2.0 * decel);
+    assert!(
+        (rolled - expected).abs() < 0.02,
+        "rolled {rolled:.3} m after the stop, rolling resistance says {expected:.3}"
+    );
+}
+
+#[test]
+fn an_off_centre_push_at_its_end_yaws_it_the_way_a_box_turns() {
+    // Its line contact lies along the push, so its yaw resists less than the box's footprint
+    // and more than rolling: it turns the same way as the box, about half as much.
+    let push = |world: WorldConfig| {
+        let mut sim = sim_with(world, 5, 0.1, 0.0);
+        for _ in 0..60 {
+            sim.step(UnicycleCommand::new(0.3, 0.0));
+        }
+        assert_eq!(sim.snapshot().status, ContactStatus::OnBumper);
+        sim.snapshot().object.pose
+    };
+    let end = push(cylinder_end().nominal());
+    let boxed = push(WorldConfig::default_world().nominal());
+    assert!(
+        end.theta < -0.1 && boxed.theta < end.theta,
+        "{end:?} {boxed:?}"
+    );
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+    /// Whatever it is sent, the cylinder at its end stays finite and never rolls faster than
+    /// the robot's top speed.
+    #[test]
+    fn the_cylinder_at_its_end_stays_physical(
+        y in -0.14..0.14f64,
+        theta in -0.3..0.3f64,
+        commands in proptest::collection::vec((-1.0..1.0f64, -1.0..1.0f64), 1..80),
+    ) {
+        let world = cylinder_end();
+        let v_max = world.robot.limits.v_max;
+        let mut sim = sim_with(world, 6, y, theta);
+        for (v, w) in commands {
+            sim.step(UnicycleCommand::new(v, w));
+            let s = sim.snapshot();
+            let values = [s.object.pose.x, s.object.pose.y, s.object.pose.theta, s.object.vx, s.object.vy, s.object.omega];
+            proptest::prop_assert!(values.iter().all(|x| x.is_finite()), "{:?}", s);
+            proptest::prop_assert!(sim.rolling_speed().abs() <= v_max * 1.5 + 1e-9, "rolling at {}", sim.rolling_speed());
         }
     }
 }

@@ -203,36 +203,44 @@ pub fn yaw(theta: f64) -> Quaternion {
     }
 }
 
-/// A cylinder lying on its side on the floor, its axis along the object's y axis (heading
-/// `theta`): the primitive's own axis (z) turned onto y by a quarter turn about x, after the yaw.
+/// A cylinder lying on its side on the floor, its axis along the object's y or x axis (heading
+/// `theta`): the primitive's own axis (z) turned onto y by a quarter turn about x, or onto x by a
+/// quarter turn about y, after the yaw.
 pub fn lying_cylinder(
     x: f64,
     y: f64,
     theta: f64,
     object: &push_models::world::ObjectParams,
 ) -> CylinderPrimitive {
+    use push_models::world::CylinderAxis;
     let (s, c) = (0.5 * theta).sin_cos();
     let q = std::f64::consts::FRAC_1_SQRT_2;
-    // yaw(θ) ⊗ (a quarter turn about x).
-    let orientation = Quaternion {
-        w: c * q,
-        x: c * q,
-        y: s * q,
-        z: s * q,
+    let orientation = match object.axis {
+        // yaw(θ) ⊗ (a quarter turn about x).
+        CylinderAxis::Y => Quaternion {
+            w: c * q,
+            x: c * q,
+            y: s * q,
+            z: s * q,
+        },
+        // yaw(θ) ⊗ (a quarter turn about y).
+        CylinderAxis::X => Quaternion {
+            w: c * q,
+            x: -s * q,
+            y: c * q,
+            z: s * q,
+        },
     };
+    let d = object.diameter();
     CylinderPrimitive {
         pose: Some(Pose {
-            position: Some(Vector3 {
-                x,
-                y,
-                z: object.width / 2.0,
-            }),
+            position: Some(Vector3 { x, y, z: d / 2.0 }),
             orientation: Some(orientation),
         }),
         size: Some(Vector3 {
-            x: object.width,
-            y: object.width,
-            z: object.length,
+            x: d,
+            y: d,
+            z: 2.0 * object.half_axis(),
         }),
         bottom_scale: 1.0,
         top_scale: 1.0,
@@ -1042,6 +1050,31 @@ mod tests {
             1.0 - 2.0 * (q.x * q.x + q.y * q.y),
         ];
         let want = [-(0.25f64).sin(), (0.25f64).cos(), 0.0];
+        let dot: f64 = axis.iter().zip(want).map(|(a, w)| a * w).sum();
+        assert!(
+            (dot.abs() - 1.0).abs() < 1e-12,
+            "{axis:?} against ±{want:?}"
+        );
+    }
+
+    #[test]
+    fn a_cylinder_with_its_axis_along_x_is_drawn_with_its_end_to_the_bumper() {
+        let world = WorldConfig::load(std::path::Path::new("cylinder-end")).unwrap();
+        let mut b = SceneBuilder::new(SceneConfig::for_robot("husky0"), world.clone());
+        let out = b.convert(&StreamMessage::State(state(1_000_000_000, 1, 2.0, 2.2)));
+        let c = &entities(&out[0])[0].cylinders[0];
+        let size = c.size.unwrap();
+        assert_eq!((size.x, size.y, size.z), (0.30, 0.30, 0.45));
+        let pose = c.pose.unwrap();
+        assert_eq!(pose.position.unwrap().z, 0.15, "resting on the floor");
+        // Heading 0.25 rad: the axis is (cos 0.25, sin 0.25, 0).
+        let q = pose.orientation.unwrap();
+        let axis = [
+            2.0 * (q.x * q.z + q.w * q.y),
+            2.0 * (q.y * q.z - q.w * q.x),
+            1.0 - 2.0 * (q.x * q.x + q.y * q.y),
+        ];
+        let want = [(0.25f64).cos(), (0.25f64).sin(), 0.0];
         let dot: f64 = axis.iter().zip(want).map(|(a, w)| a * w).sum();
         assert!(
             (dot.abs() - 1.0).abs() < 1e-12,
