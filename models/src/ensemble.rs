@@ -405,7 +405,7 @@ pub fn train(
             "members and batch_size must be positive".into(),
         ));
     }
-    let input_norm = Normalizer::fit(
+    let input_norm = Normalizer::fit_inputs(
         &x.iter().map(|r| r.as_slice()).collect::<Vec<_>>(),
         INPUT_DIM,
     );

@@ -30,6 +30,9 @@ pub struct Member {
     pub min_logvar: Vec<f32>,
 }
 
+/// Below this spread a network input is left unscaled ([`Normalizer::fit_inputs`]).
+pub const INPUT_SPREAD_FLOOR: f32 = 1e-3;
+
 /// Per-feature affine normaliser x' = (x − mean) / std (std guarded against zero).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Normalizer {
@@ -69,6 +72,24 @@ impl Normalizer {
             mean: mean.into_iter().map(|m| m as f32).collect(),
             std,
         }
+    }
+
+    /// [`Normalizer::fit`] for a network's inputs: a feature that barely varies in the data
+    /// (std below [`INPUT_SPREAD_FLOOR`], 1 mm, 1 mrad or 1 mm/s in its own units) is left
+    /// unscaled (std 1) as one with no spread is. Such a feature carries nothing the network can
+    /// learn from, and scaled up to unit variance it makes the network's response to it
+    /// arbitrary: a rollout's own drift in it then drives the prediction off. (The robot's x in
+    /// the frame of a flat face its round bumper touches is one: 0.18 mm of spread over the 48 k
+    /// samples of the cylinder pushed at its end, which took that model's 20-step error to
+    /// 3·10¹¹ mm; left unscaled, 4 mm.)
+    pub fn fit_inputs(rows: &[&[f32]], dim: usize) -> Self {
+        let mut n = Self::fit(rows, dim);
+        for s in n.std.iter_mut() {
+            if *s < INPUT_SPREAD_FLOOR {
+                *s = 1.0;
+            }
+        }
+        n
     }
 
     /// Normalises in place.
@@ -183,5 +204,32 @@ fn matmul_rows(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]
             n as isize,
             1,
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_input_that_barely_varies_is_left_unscaled_and_the_rest_are_standardised() {
+        // A contact distance constant to 0.1 mm, and a velocity that varies.
+        let rows: Vec<[f32; 2]> = (0..100)
+            .map(|i| {
+                let s = if i % 2 == 0 { 1.0 } else { -1.0 };
+                [-0.72 + 1e-4 * s, 0.3 * s]
+            })
+            .collect();
+        let refs: Vec<&[f32]> = rows.iter().map(|r| r.as_slice()).collect();
+        let fitted = Normalizer::fit(&refs, 2);
+        assert!((fitted.std[0] - 1e-4).abs() < 1e-6, "{fitted:?}");
+        let inputs = Normalizer::fit_inputs(&refs, 2);
+        assert_eq!(inputs.std[0], 1.0);
+        assert!((inputs.std[1] - 0.3).abs() < 1e-6, "{inputs:?}");
+        assert_eq!(inputs.mean, fitted.mean);
+        // Its drift then stays the size it is, where the fitted scale blows it up 10⁴ times.
+        let mut drifted = [-0.72 + 0.01, 0.0];
+        inputs.apply(&mut drifted);
+        assert!(drifted[0].abs() < 0.02, "{drifted:?}");
     }
 }

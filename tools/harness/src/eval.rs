@@ -17,7 +17,7 @@ use push_models::ensemble::load;
 use push_models::geometry::closest_approach_along_heading;
 use push_models::inference::{Precision, Predictor};
 use push_models::policy::load_policy;
-use push_models::world::{ObjectShape, WorldConfig};
+use push_models::world::WorldConfig;
 use push_models::{wrap_angle, Pose2, UnicycleCommand};
 use push_planner::PlannerConfig;
 use push_sim::physics::{robot_pose_in_contact, ContactStatus, SimEvent};
@@ -34,6 +34,10 @@ const BUILTIN: &[(&str, &str)] = &[
     ("smoke", include_str!("../suites/smoke.toml")),
     ("clutter", include_str!("../suites/clutter.toml")),
     ("appendix-b1", include_str!("../suites/appendix-b1.toml")),
+    (
+        "appendix-b1-side",
+        include_str!("../suites/appendix-b1-side.toml"),
+    ),
     ("appendix-b2", include_str!("../suites/appendix-b2.toml")),
 ];
 
@@ -124,9 +128,10 @@ pub struct Initial {
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
     /// A built-in suite (table-5.2: six goals in the default world; table-5.3: the two obstacle
-    /// worlds; clutter: four more obstacle worlds; appendix-b1: the rolling cylinder with its
-    /// model; appendix-b2: the box model pushing a box it never saw; smoke: one short goal) or a
-    /// suite file (TOML).
+    /// worlds; clutter: four more obstacle worlds; appendix-b1: the cylinder pushed at its end
+    /// with its model; appendix-b1-side: the cylinder lying across the push, rolled ahead;
+    /// appendix-b2: the box model pushing a box it never saw; smoke: one short goal) or a suite
+    /// file (TOML).
     #[arg(long, default_value = "table-5.2")]
     pub suite: String,
     /// Methods, comma separated (mppi, krivic, sac).
@@ -269,7 +274,9 @@ pub struct RunRecord {
 /// start's rolling line passes; `None` for a box, which turns as it is pushed.
 pub fn rolling_line_of(world: &WorldConfig, run: &RunRecord) -> Option<f64> {
     let start = run.object_path.first()?;
-    matches!(world.object.shape, ObjectShape::Cylinder)
+    world
+        .object
+        .rolls_ahead()
         .then(|| closest_approach_along_heading(start, run.goal))
 }
 
@@ -1320,13 +1327,19 @@ mod tests {
         assert_eq!(t53.goals, vec![[7.5, 3.5], [5.5, 0.0]]);
         assert_eq!(t53.world_of(1), Some(Path::new("obstacles-2")));
         assert_eq!(t53.time_limit, 90.0);
-        // The box suites end a run only near the goal; App. B.1's cylinder wherever it comes to
-        // rest within the headline threshold.
-        for name in ["table-5.2", "table-5.3", "appendix-b2", "clutter"] {
+        // The suites of objects that stop with the robot end a run only near the goal; the
+        // cylinder rolled ahead wherever it comes to rest within the headline threshold.
+        for name in [
+            "table-5.2",
+            "table-5.3",
+            "appendix-b1",
+            "appendix-b2",
+            "clutter",
+        ] {
             assert_eq!(load_suite(name).unwrap().stall_radius, 0.15, "{name}");
         }
-        let b1 = load_suite("appendix-b1").unwrap();
-        assert_eq!(b1.stall_radius, b1.thresholds[0]);
+        let side = load_suite("appendix-b1-side").unwrap();
+        assert_eq!(side.stall_radius, side.thresholds[0]);
     }
 
     #[test]
@@ -1362,7 +1375,6 @@ mod tests {
 
     #[test]
     fn a_suites_mppi_settings_keep_up_with_its_object() {
-        use push_models::world::ObjectShape;
         for (name, _) in BUILTIN {
             let suite = load_suite(name).unwrap();
             let file = push_controller::model_mppi_settings(&suite.model_dir());
@@ -1370,11 +1382,12 @@ mod tests {
                 push_controller::read_settings(file.as_deref(), "MPPI settings").unwrap();
             for g in 0..suite.goals.len() {
                 let world = WorldConfig::load_or_default(suite.world_of(g)).unwrap();
-                match world.object.shape {
-                    // A box stops with the robot: no approach limit.
-                    ObjectShape::Box => assert_eq!(cfg.approach_deceleration, 0.0, "{name}"),
+                match world.object.rolls_ahead() {
+                    // A box, or a cylinder pushed at its end, stops with the robot: no approach
+                    // limit.
+                    false => assert_eq!(cfg.approach_deceleration, 0.0, "{name}"),
                     // The robot may not slow faster than the slowest-rolling cylinder does.
-                    ObjectShape::Cylinder => {
+                    true => {
                         let slowest = push_sim::physics::rolling_deceleration(
                             world.variability.rolling_resistance[0],
                             world.object.inertia_ratio,
@@ -1479,7 +1492,7 @@ mod tests {
 
     #[test]
     fn a_cylinders_runs_are_set_beside_their_rolling_line() {
-        let suite = load_suite("appendix-b1").unwrap();
+        let suite = load_suite("appendix-b1-side").unwrap();
         let cylinder = WorldConfig::load_or_default(suite.world_of(0)).unwrap();
         let goal = [3.0, 0.0];
         // A start pointing at the goal, one 30° off (its line passes 1.5 m away) and one 10° off.

@@ -26,11 +26,11 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Model directory. Default: the shipped model of the world's object (`sim-box` for a box,
-    /// `sim-cylinder` for a cylinder).
+    /// `sim-cylinder` for a cylinder, `sim-cylinder-end` for one pushed at its end).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// World: a built-in name (default, obstacles-1, obstacles-2, cylinder, plastic-box,
-    /// corridor-turn, strewn, dead-end, wall-goal) or a world file (TOML).
+    /// World: a built-in name (default, obstacles-1, obstacles-2, cylinder, cylinder-end,
+    /// plastic-box, corridor-turn, strewn, dead-end, wall-goal) or a world file (TOML).
     /// Default: the default world.
     #[arg(long)]
     pub world: Option<PathBuf>,
@@ -142,7 +142,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     let model_dir = args
         .model
         .clone()
-        .unwrap_or_else(|| PathBuf::from(shipped_model_of(world.object.shape)));
+        .unwrap_or_else(|| PathBuf::from(shipped_model_of(&world.object)));
     let model = model_dir.display().to_string();
     // The controller asks the model server by the model's name (its card's).
     let model_name = push_models::ensemble::load(&model_dir)
@@ -416,11 +416,13 @@ fn verdict(end: &str, contact_lost: u64, accuracy: f64, time_limit: f64) -> (boo
     (true, format!("success ({end}, within {THRESHOLD} m)"))
 }
 
-/// The shipped model trained on `shape` (found from any working directory by the model loader).
-fn shipped_model_of(shape: push_models::world::ObjectShape) -> &'static str {
-    match shape {
-        push_models::world::ObjectShape::Box => "models/trained/sim-box",
-        push_models::world::ObjectShape::Cylinder => "models/trained/sim-cylinder",
+/// The shipped model trained on `object` (found from any working directory by the model loader).
+fn shipped_model_of(object: &push_models::world::ObjectParams) -> &'static str {
+    use push_models::world::{CylinderAxis, ObjectShape};
+    match (object.shape, object.axis) {
+        (ObjectShape::Box, _) => "models/trained/sim-box",
+        (ObjectShape::Cylinder, CylinderAxis::Y) => "models/trained/sim-cylinder",
+        (ObjectShape::Cylinder, CylinderAxis::X) => "models/trained/sim-cylinder-end",
     }
 }
 
@@ -435,10 +437,11 @@ mod tests {
             ("default", ObjectShape::Box),
             ("plastic-box", ObjectShape::Box),
             ("cylinder", ObjectShape::Cylinder),
+            ("cylinder-end", ObjectShape::Cylinder),
         ] {
             let w = WorldConfig::load_or_default(Some(std::path::Path::new(world))).unwrap();
             assert_eq!(w.object.shape, shape, "{world}");
-            let dir = PathBuf::from(shipped_model_of(w.object.shape));
+            let dir = PathBuf::from(shipped_model_of(&w.object));
             let (_, card) = push_models::ensemble::load(&dir).unwrap();
             // The card names the object it learned (the box's card predates the field).
             let learned = card
@@ -448,6 +451,17 @@ mod tests {
                 .and_then(|s| s.as_str())
                 .unwrap_or("box");
             assert_eq!(learned, shape.as_str(), "{world}: {}", card.name);
+            // And which way a cylinder lay (cards before the field: across the push).
+            if shape == ObjectShape::Cylinder {
+                let axis = card
+                    .dataset
+                    .get("object")
+                    .and_then(|o| o.get("axis"))
+                    .and_then(|s| s.as_str())
+                    .unwrap_or("y");
+                let want = serde_json::to_value(w.object.axis).unwrap();
+                assert_eq!(Some(axis), want.as_str(), "{world}: {}", card.name);
+            }
         }
     }
 

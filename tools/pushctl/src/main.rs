@@ -67,8 +67,8 @@ enum Command {
     /// The model: evaluate it open-loop (`model eval`), or serve it on the mesh (`model serve`).
     #[command(subcommand)]
     Model(model::ModelCommand),
-    /// Run an evaluation suite (table-5.2, table-5.3, clutter, appendix-b1, appendix-b2, smoke or
-    /// a file) for one or more methods: lockstep on all cores, or over the mesh, or in real time.
+    /// Run an evaluation suite (table-5.2, table-5.3, clutter, appendix-b1, appendix-b1-side,
+    /// appendix-b2, smoke or a file) for one or more methods: lockstep on all cores, or over the mesh, or in real time.
     Eval(eval::EvalArgs),
     /// Benchmarks: the MPPI cycle, the model server, the planner, the simulator, mesh latency,
     /// the logger, mocap, the bridge (each writes bench.json, most a bench.md).
