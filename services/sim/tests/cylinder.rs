@@ -23,6 +23,24 @@ fn sim_with(world: WorldConfig, seed: u64, y_offset: f64, robot_theta: f64) -> S
     sim
 }
 
+/// Pushes from a centred contact while turning (0.3 m/s, 0.4 rad/s) for 6 s: the step the
+/// object left the bumper, if it did, and its heading at the end.
+fn turn(world: WorldConfig) -> (Option<usize>, f64) {
+    let mut sim = sim_with(world, 3, 0.0, 0.0);
+    let mut lost = None;
+    for step in 0..60 {
+        let events = sim.step(UnicycleCommand::new(0.3, 0.4));
+        if lost.is_none()
+            && events
+                .iter()
+                .any(|e| matches!(e, SimEvent::ContactLost { .. }))
+        {
+            lost = Some(step);
+        }
+    }
+    (lost, sim.snapshot().object.pose.theta)
+}
+
 /// ½ m (1 + k) u²: a rolling cylinder's kinetic energy, J.
 fn rolling_energy(world: &WorldConfig, speed: f64) -> f64 {
     0.5 * world.object.mass * (1.0 + world.object.inertia_ratio) * speed * speed
@@ -101,21 +119,6 @@ fn coasting_never_reverses() {
 fn turning_against_it_rolls_it_off_the_bumper() {
     // The robot turns while pushing: the cylinder keeps rolling along its own axis of motion,
     // the bumper slides along it, and it leaves the bumper, where a box turns with the robot.
-    let turn = |world: WorldConfig| {
-        let mut sim = sim_with(world, 3, 0.0, 0.0);
-        let mut lost = None;
-        for step in 0..60 {
-            let events = sim.step(UnicycleCommand::new(0.3, 0.4));
-            if lost.is_none()
-                && events
-                    .iter()
-                    .any(|e| matches!(e, SimEvent::ContactLost { .. }))
-            {
-                lost = Some(step);
-            }
-        }
-        (lost, sim.snapshot().object.pose.theta)
-    };
     let (cyl_lost, cyl_theta) = turn(cylinder().nominal());
     let (box_lost, box_theta) = turn(WorldConfig::default_world().nominal());
     assert!(
@@ -280,21 +283,6 @@ fn at_its_end_it_follows_a_turning_bumper_where_a_box_and_its_side_slide_off() {
     // rolling resistance: it rolls across with the bumper and turns with the robot. The box
     // resists the sideways part with floor friction and slides off; the cylinder on its side
     // rolls on along its line.
-    let turn = |world: WorldConfig| {
-        let mut sim = sim_with(world, 3, 0.0, 0.0);
-        let mut lost = None;
-        for step in 0..60 {
-            let events = sim.step(UnicycleCommand::new(0.3, 0.4));
-            if lost.is_none()
-                && events
-                    .iter()
-                    .any(|e| matches!(e, SimEvent::ContactLost { .. }))
-            {
-                lost = Some(step);
-            }
-        }
-        (lost, sim.snapshot().object.pose.theta)
-    };
     let (end_lost, end_theta) = turn(cylinder_end().nominal());
     assert_eq!(end_lost, None, "the end left the turning bumper");
     assert!(

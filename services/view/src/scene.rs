@@ -1029,6 +1029,20 @@ mod tests {
         assert_eq!(tf.transforms[1].child_frame_id, "husky0/box");
     }
 
+    /// The primitive's axis (z) turned by `q` lies along ±`want`.
+    fn assert_axis(q: Quaternion, want: [f64; 3]) {
+        let axis = [
+            2.0 * (q.x * q.z + q.w * q.y),
+            2.0 * (q.y * q.z - q.w * q.x),
+            1.0 - 2.0 * (q.x * q.x + q.y * q.y),
+        ];
+        let dot: f64 = axis.iter().zip(want).map(|(a, w)| a * w).sum();
+        assert!(
+            (dot.abs() - 1.0).abs() < 1e-12,
+            "{axis:?} against ±{want:?}"
+        );
+    }
+
     #[test]
     fn a_cylinder_is_drawn_lying_with_its_axis_along_the_objects_y() {
         let world = WorldConfig::load(std::path::Path::new("cylinder")).unwrap();
@@ -1043,18 +1057,8 @@ mod tests {
         assert_eq!(pose.position.unwrap().z, 0.15, "resting on the floor");
         // The primitive's axis (z) turned by the orientation lies along the object's y axis:
         // heading 0.25 rad, so (-sin 0.25, cos 0.25, 0).
-        let q = pose.orientation.unwrap();
-        let axis = [
-            2.0 * (q.x * q.z + q.w * q.y),
-            2.0 * (q.y * q.z - q.w * q.x),
-            1.0 - 2.0 * (q.x * q.x + q.y * q.y),
-        ];
         let want = [-(0.25f64).sin(), (0.25f64).cos(), 0.0];
-        let dot: f64 = axis.iter().zip(want).map(|(a, w)| a * w).sum();
-        assert!(
-            (dot.abs() - 1.0).abs() < 1e-12,
-            "{axis:?} against ±{want:?}"
-        );
+        assert_axis(pose.orientation.unwrap(), want);
     }
 
     #[test]
@@ -1068,18 +1072,8 @@ mod tests {
         let pose = c.pose.unwrap();
         assert_eq!(pose.position.unwrap().z, 0.15, "resting on the floor");
         // Heading 0.25 rad: the axis is (cos 0.25, sin 0.25, 0).
-        let q = pose.orientation.unwrap();
-        let axis = [
-            2.0 * (q.x * q.z + q.w * q.y),
-            2.0 * (q.y * q.z - q.w * q.x),
-            1.0 - 2.0 * (q.x * q.x + q.y * q.y),
-        ];
         let want = [(0.25f64).cos(), (0.25f64).sin(), 0.0];
-        let dot: f64 = axis.iter().zip(want).map(|(a, w)| a * w).sum();
-        assert!(
-            (dot.abs() - 1.0).abs() < 1e-12,
-            "{axis:?} against ±{want:?}"
-        );
+        assert_axis(pose.orientation.unwrap(), want);
     }
 
     #[test]

@@ -444,23 +444,20 @@ mod tests {
             let dir = PathBuf::from(shipped_model_of(&w.object));
             let (_, card) = push_models::ensemble::load(&dir).unwrap();
             // The card names the object it learned (the box's card predates the field).
-            let learned = card
-                .dataset
-                .get("object")
-                .and_then(|o| o.get("shape"))
-                .and_then(|s| s.as_str())
-                .unwrap_or("box");
+            let learned_object = |field: &str| {
+                card.dataset
+                    .get("object")
+                    .and_then(|o| o.get(field))
+                    .and_then(|s| s.as_str())
+                    .map(str::to_owned)
+            };
+            let learned = learned_object("shape").unwrap_or_else(|| "box".into());
             assert_eq!(learned, shape.as_str(), "{world}: {}", card.name);
             // And which way a cylinder lay (cards before the field: across the push).
             if shape == ObjectShape::Cylinder {
-                let axis = card
-                    .dataset
-                    .get("object")
-                    .and_then(|o| o.get("axis"))
-                    .and_then(|s| s.as_str())
-                    .unwrap_or("y");
+                let axis = learned_object("axis").unwrap_or_else(|| "y".into());
                 let want = serde_json::to_value(w.object.axis).unwrap();
-                assert_eq!(Some(axis), want.as_str(), "{world}: {}", card.name);
+                assert_eq!(Some(axis.as_str()), want.as_str(), "{world}: {}", card.name);
             }
         }
     }
