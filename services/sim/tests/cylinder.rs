@@ -193,6 +193,30 @@ fn the_box_draws_no_rolling_resistance_and_never_rolls() {
     assert_eq!(sim.rolling_speed(), 0.0);
 }
 
+/// Drives `commands` from a contact at `y`, `theta`: the object stays finite and never rolls
+/// faster than the robot's top speed (a push gives it at most the pusher's speed; rolling
+/// resistance only slows it).
+fn stays_physical(
+    world: WorldConfig,
+    seed: u64,
+    y: f64,
+    theta: f64,
+    commands: Vec<(f64, f64)>,
+) -> Result<(), proptest::test_runner::TestCaseError> {
+    let v_max = world.robot.limits.v_max;
+    let mut sim = sim_with(world, seed, y, theta);
+    for (v, w) in commands {
+        sim.step(UnicycleCommand::new(v, w));
+        let s = sim.snapshot();
+        let o = s.object;
+        let values = [o.pose.x, o.pose.y, o.pose.theta, o.vx, o.vy, o.omega];
+        proptest::prop_assert!(values.iter().all(|x| x.is_finite()), "{:?}", s);
+        let u = sim.rolling_speed();
+        proptest::prop_assert!(u.abs() <= v_max * 1.5 + 1e-9, "rolling at {}", u);
+    }
+    Ok(())
+}
+
 proptest::proptest! {
     #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
     /// Whatever it is sent, the cylinder stays finite and never rolls faster than the robot's
@@ -204,15 +228,7 @@ proptest::proptest! {
         commands in proptest::collection::vec((-1.0..1.0f64, -1.0..1.0f64), 1..80),
     ) {
         let world = cylinder();
-        let v_max = world.robot.limits.v_max;
-        let mut sim = sim_with(world, 5, y, theta);
-        for (v, w) in commands {
-            sim.step(UnicycleCommand::new(v, w));
-            let s = sim.snapshot();
-            let values = [s.object.pose.x, s.object.pose.y, s.object.pose.theta, s.object.vx, s.object.vy, s.object.omega];
-            proptest::prop_assert!(values.iter().all(|x| x.is_finite()), "{:?}", s);
-            proptest::prop_assert!(sim.rolling_speed().abs() <= v_max * 1.5 + 1e-9, "rolling at {}", sim.rolling_speed());
-        }
+        stays_physical(world, 5, y, theta, commands)?;
     }
 }
 
@@ -368,14 +384,6 @@ proptest::proptest! {
         commands in proptest::collection::vec((-1.0..1.0f64, -1.0..1.0f64), 1..80),
     ) {
         let world = cylinder_end();
-        let v_max = world.robot.limits.v_max;
-        let mut sim = sim_with(world, 6, y, theta);
-        for (v, w) in commands {
-            sim.step(UnicycleCommand::new(v, w));
-            let s = sim.snapshot();
-            let values = [s.object.pose.x, s.object.pose.y, s.object.pose.theta, s.object.vx, s.object.vy, s.object.omega];
-            proptest::prop_assert!(values.iter().all(|x| x.is_finite()), "{:?}", s);
-            proptest::prop_assert!(sim.rolling_speed().abs() <= v_max * 1.5 + 1e-9, "rolling at {}", sim.rolling_speed());
-        }
+        stays_physical(world, 6, y, theta, commands)?;
     }
 }
