@@ -185,6 +185,24 @@ pub struct TrajectoryPlot<'a> {
     pub extra_robots: &'a [Vec<push_models::Pose2>],
 }
 
+/// The largest font size up to `max` (px) at which `title` fits in `width` pixels of `root`, as
+/// the embedded font sets it; no smaller than 10 px (a long title then runs off the edges).
+fn caption_size<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    max: f64,
+    width: u32,
+) -> f64 {
+    let mut size = max;
+    while size > 10.0 {
+        match root.estimate_text_size(title, &(FONT_FAMILY, size).into_text_style(root)) {
+            Ok((w, _)) if w > width => size -= 1.0,
+            _ => break,
+        }
+    }
+    size
+}
+
 /// Draws a [`TrajectoryPlot`] to a PNG at `path` and, for zooming in, the same figure as an SVG
 /// beside it (`path` with the extension `svg`).
 pub fn trajectory_plot(path: &Path, p: &TrajectoryPlot) -> Result<()> {
@@ -229,9 +247,10 @@ fn draw_trajectory<DB: DrawingBackend>(
     let half_y = half * h as f64 / w as f64;
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| format!("{e:?}");
     root.fill(&WHITE).map_err(e)?;
+    let title_size = caption_size(&root, p.title, 20.0, w.saturating_sub(24));
     let mut chart = ChartBuilder::on(&root)
         .margin(12)
-        .caption(p.title, (FONT_FAMILY, 20))
+        .caption(p.title, (FONT_FAMILY, title_size))
         .x_label_area_size(45)
         .y_label_area_size(55)
         .build_cartesian_2d(cx - half..cx + half, cy - half_y..cy + half_y)
@@ -453,6 +472,29 @@ mod tests {
         .unwrap();
         let svg = std::fs::read_to_string(rolled.with_extension("svg")).unwrap();
         assert!(svg.contains("cylinder path") && !svg.contains("box path"));
+        // A long title (the demo's) is set smaller to fit the width: no ink at the edges, in full.
+        let title = "demo: cylinder to (5.5, 2) in the cylinder-end world, success (stalled, \
+                     within 0.2 m): 0.132 m from the goal after 20.0 s";
+        let long = dir.join("long.png");
+        trajectory_plot(
+            &long,
+            &TrajectoryPlot {
+                title,
+                object_name: "cylinder",
+                box_half: [0.15, 0.225],
+                ..boxed
+            },
+        )
+        .unwrap();
+        let img = image::open(&long).unwrap().to_rgb8();
+        let edge_ink = (0..35)
+            .flat_map(|y| {
+                [0, 1, 2, img.width() - 3, img.width() - 2, img.width() - 1].map(|x| (x, y))
+            })
+            .filter(|&(x, y)| img.get_pixel(x, y).0.iter().all(|c| *c < 100))
+            .count();
+        assert_eq!(edge_ink, 0, "the title runs off the edges");
+        assert!(ink(&long, 0..35) > 100);
         if std::env::var_os("PUSH_KEEP_PLOTS").is_none() {
             let _ = std::fs::remove_dir_all(&dir);
         }
