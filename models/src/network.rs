@@ -45,6 +45,23 @@ pub struct Normalizer {
 impl Normalizer {
     /// Fits mean and std of the rows; a feature with (near) zero spread gets std 1.
     pub fn fit(rows: &[&[f32]], dim: usize) -> Self {
+        Self::fit_with_floor(rows, dim, 1e-6)
+    }
+
+    /// [`Normalizer::fit`] for a network's inputs: a feature that barely varies in the data
+    /// (std below [`INPUT_SPREAD_FLOOR`], 1 mm, 1 mrad or 1 mm/s in its own units) is left
+    /// unscaled (std 1) as one with no spread is. Such a feature carries nothing the network can
+    /// learn from, and scaled up to unit variance it makes the network's response to it
+    /// arbitrary: a rollout's own drift in it then drives the prediction off. (The robot's x in
+    /// the frame of a flat face its round bumper touches is one: 0.18 mm of spread over the 48 k
+    /// samples of the cylinder pushed at its end, which took that model's 20-step error to
+    /// 3·10¹¹ mm; left unscaled, 4 mm.)
+    pub fn fit_inputs(rows: &[&[f32]], dim: usize) -> Self {
+        Self::fit_with_floor(rows, dim, INPUT_SPREAD_FLOOR as f64)
+    }
+
+    /// Mean and std of the rows; a feature whose std is below `floor` gets std 1 (unscaled).
+    fn fit_with_floor(rows: &[&[f32]], dim: usize, floor: f64) -> Self {
         let n = rows.len().max(1) as f64;
         let mut mean = vec![0.0f64; dim];
         for r in rows {
@@ -61,7 +78,7 @@ impl Normalizer {
         let std = var
             .iter()
             .map(|v| {
-                if v.sqrt() < 1e-6 {
+                if v.sqrt() < floor {
                     1.0
                 } else {
                     v.sqrt() as f32
@@ -72,24 +89,6 @@ impl Normalizer {
             mean: mean.into_iter().map(|m| m as f32).collect(),
             std,
         }
-    }
-
-    /// [`Normalizer::fit`] for a network's inputs: a feature that barely varies in the data
-    /// (std below [`INPUT_SPREAD_FLOOR`], 1 mm, 1 mrad or 1 mm/s in its own units) is left
-    /// unscaled (std 1) as one with no spread is. Such a feature carries nothing the network can
-    /// learn from, and scaled up to unit variance it makes the network's response to it
-    /// arbitrary: a rollout's own drift in it then drives the prediction off. (The robot's x in
-    /// the frame of a flat face its round bumper touches is one: 0.18 mm of spread over the 48 k
-    /// samples of the cylinder pushed at its end, which took that model's 20-step error to
-    /// 3·10¹¹ mm; left unscaled, 4 mm.)
-    pub fn fit_inputs(rows: &[&[f32]], dim: usize) -> Self {
-        let mut n = Self::fit(rows, dim);
-        for s in n.std.iter_mut() {
-            if *s < INPUT_SPREAD_FLOOR {
-                *s = 1.0;
-            }
-        }
-        n
     }
 
     /// Normalises in place.

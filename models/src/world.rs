@@ -116,9 +116,8 @@ pub enum ObjectShape {
 
 /// Which way a lying cylinder's axis points in the object frame. The bumper pushes the object's
 /// −x face, so with `y` it meets the curved side and rolls the cylinder ahead of it; with `x` it
-/// meets a flat end and slides the cylinder along its axis, which rolls off sideways when the
-/// push is not along it (the thesis's App. B.1: "the cylinder can roll off the bumper (not only
-/// slide)").
+/// meets a flat end and slides the cylinder along its axis, and the sideways part of a push rolls
+/// it across (the thesis's App. B.1: "the cylinder can roll off the bumper (not only slide)").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum CylinderAxis {
@@ -127,6 +126,23 @@ pub enum CylinderAxis {
     Y,
     /// Along the push: the bumper meets an end, `length` (the diameter) across.
     X,
+}
+
+impl CylinderAxis {
+    /// `v` of the object frame in the frame of the line the cylinder rests on, where the line
+    /// runs along y and the cylinder rolls along x (the frame of an axis along y); the map is its
+    /// own inverse.
+    pub fn to_line_frame(self, v: nalgebra::Vector2<f64>) -> nalgebra::Vector2<f64> {
+        match self {
+            CylinderAxis::Y => v,
+            CylinderAxis::X => nalgebra::Vector2::new(v.y, v.x),
+        }
+    }
+
+    /// The unit direction it rolls along in the object frame: across its axis.
+    pub fn rolling_direction(self) -> nalgebra::Vector2<f64> {
+        self.to_line_frame(nalgebra::Vector2::x())
+    }
 }
 
 impl ObjectShape {

@@ -72,10 +72,7 @@ impl EpisodeParams {
                 c_scale
                     * mean_distance_over_line(
                         world.object.half_axis(),
-                        match world.object.axis {
-                            CylinderAxis::Y => cof,
-                            CylinderAxis::X => Vector2::new(cof.y, cof.x),
-                        },
+                        world.object.axis.to_line_frame(cof),
                     ),
                 uniform(&mut rng, v.rolling_resistance),
             ),
@@ -517,18 +514,12 @@ impl Simulator {
             self.world.object.inertia_ratio,
         );
         let axis = self.world.object.axis;
+        let across = axis.rolling_direction();
         let free = coast(self.rolling_speed, decel, dt);
-        let free_twist = match axis {
-            CylinderAxis::Y => ObjectTwist {
-                vx: free,
-                vy: 0.0,
-                omega: 0.0,
-            },
-            CylinderAxis::X => ObjectTwist {
-                vx: 0.0,
-                vy: free,
-                omega: 0.0,
-            },
+        let free_twist = ObjectTwist {
+            vx: free * across.x,
+            vy: free * across.y,
+            omega: 0.0,
         };
         let mut mode = ContactMode::Separating;
         let mut twist = free_twist;
@@ -548,10 +539,7 @@ impl Simulator {
                 twist.omega += tw.omega;
             }
         }
-        self.rolling_speed = match axis {
-            CylinderAxis::Y => twist.vx,
-            CylinderAxis::X => twist.vy,
-        };
+        self.rolling_speed = Vector2::new(twist.vx, twist.vy).dot(&across);
         self.move_object(twist, dt);
         mode
     }

@@ -41,6 +41,18 @@ fn turn(world: WorldConfig) -> (Option<usize>, f64) {
     (lost, sim.snapshot().object.pose.theta)
 }
 
+/// Pushes straight ahead at 0.3 m/s for `steps`, checking at every step that the object neither
+/// drifts sideways nor turns and stays on the bumper.
+fn push_straight_on_centre(sim: &mut Simulator, steps: usize) {
+    for step in 0..steps {
+        sim.step(UnicycleCommand::new(0.3, 0.0));
+        let s = sim.snapshot();
+        assert!(s.object.pose.y.abs() < 1e-6, "drift at step {step}");
+        assert!(s.object.pose.theta.abs() < 1e-9, "yaw at step {step}");
+        assert_eq!(s.status, ContactStatus::OnBumper, "step {step}");
+    }
+}
+
 /// ½ m (1 + k) u²: a rolling cylinder's kinetic energy, J.
 fn rolling_energy(world: &WorldConfig, speed: f64) -> f64 {
     0.5 * world.object.mass * (1.0 + world.object.inertia_ratio) * speed * speed
@@ -52,13 +64,7 @@ fn a_centred_push_rolls_it_straight() {
     assert_eq!(world.object.shape, ObjectShape::Cylinder);
     let mut sim = sim_with(world, 1, 0.0, 0.0);
     assert_eq!(sim.snapshot().status, ContactStatus::OnBumper);
-    for step in 0..60 {
-        sim.step(UnicycleCommand::new(0.3, 0.0));
-        let s = sim.snapshot();
-        assert!(s.object.pose.y.abs() < 1e-6, "drift at step {step}");
-        assert!(s.object.pose.theta.abs() < 1e-9, "yaw at step {step}");
-        assert_eq!(s.status, ContactStatus::OnBumper, "step {step}");
-    }
+    push_straight_on_centre(&mut sim, 60);
     let s = sim.snapshot();
     assert!(s.object.pose.x > 1.5, "rolled {} m", s.object.pose.x);
     assert!((sim.rolling_speed() - 0.3).abs() < 1e-6);
@@ -259,7 +265,7 @@ fn pushed_at_the_end_of_its_face_for_three_metres_it_stays_on_its_rolling_line()
 }
 
 // The cylinder pushed at its end (world `cylinder-end`, axis along the push), as the thesis's
-// robot met it: it slides along its axis like a box and rolls sideways off the bumper.
+// robot met it: it slides along its axis like a box and rolls sideways with the bumper.
 
 fn cylinder_end() -> WorldConfig {
     WorldConfig::load(std::path::Path::new("cylinder-end")).unwrap()
@@ -271,13 +277,7 @@ fn pushed_at_its_end_it_slides_along_its_axis_and_stops_with_the_robot() {
     assert_eq!(world.object.axis, CylinderAxis::X);
     let mut sim = sim_with(world, 1, 0.0, 0.0);
     assert_eq!(sim.snapshot().status, ContactStatus::OnBumper);
-    for step in 0..30 {
-        sim.step(UnicycleCommand::new(0.3, 0.0));
-        let s = sim.snapshot();
-        assert!(s.object.pose.y.abs() < 1e-6, "drift at step {step}");
-        assert!(s.object.pose.theta.abs() < 1e-9, "yaw at step {step}");
-        assert_eq!(s.status, ContactStatus::OnBumper, "step {step}");
-    }
+    push_straight_on_centre(&mut sim, 30);
     assert_eq!(
         sim.rolling_speed(),
         0.0,

@@ -1382,19 +1382,18 @@ mod tests {
                 push_controller::read_settings(file.as_deref(), "MPPI settings").unwrap();
             for g in 0..suite.goals.len() {
                 let world = WorldConfig::load_or_default(suite.world_of(g)).unwrap();
-                match world.object.rolls_ahead() {
+                if world.object.rolls_ahead() {
+                    // The robot may not slow faster than the slowest-rolling cylinder does.
+                    let slowest = push_sim::physics::rolling_deceleration(
+                        world.variability.rolling_resistance[0],
+                        world.object.inertia_ratio,
+                    );
+                    let a = cfg.approach_deceleration;
+                    assert!(a > 0.0 && a <= slowest, "{name}: {a} against {slowest}");
+                } else {
                     // A box, or a cylinder pushed at its end, stops with the robot: no approach
                     // limit.
-                    false => assert_eq!(cfg.approach_deceleration, 0.0, "{name}"),
-                    // The robot may not slow faster than the slowest-rolling cylinder does.
-                    true => {
-                        let slowest = push_sim::physics::rolling_deceleration(
-                            world.variability.rolling_resistance[0],
-                            world.object.inertia_ratio,
-                        );
-                        let a = cfg.approach_deceleration;
-                        assert!(a > 0.0 && a <= slowest, "{name}: {a} against {slowest}");
-                    }
+                    assert_eq!(cfg.approach_deceleration, 0.0, "{name}");
                 }
             }
         }
