@@ -402,6 +402,7 @@ fn every_message_round_trips() {
         sample_count: 512,
         horizon: 40,
         fallbacks: 2,
+        phase_shifts: 3,
         goal: Some(Goal {
             header: header(),
             x: 3.0,

@@ -4,6 +4,12 @@
 //! predicts fits, nor beyond the configured K. A late remote reply's fallback gets the K that fits
 //! the time left instead of repeating the whole cycle's work. (Extension: the thesis runs a fixed
 //! K.)
+//!
+//! [`PhaseYield`]: controllers that share one model server and tick in phase (one clock, one
+//! launch script) queue behind each other every period, however the server batches them: their
+//! work is the same on the same cores. A reply that waited behind other clients' queries delays
+//! this controller's next cycle by that wait, once, so the controllers spread themselves over the
+//! period and each is served as if alone. (Extension.)
 
 use serde::{Deserialize, Serialize};
 
@@ -24,6 +30,8 @@ pub struct DeadlineConfig {
     pub grow_after: u32,
     /// Factor K grows by.
     pub grow_factor: f64,
+    /// Move the cycle out of the way of other clients of the model server ([`PhaseYield`]).
+    pub yield_phase: bool,
 }
 
 impl Default for DeadlineConfig {
@@ -35,6 +43,7 @@ impl Default for DeadlineConfig {
             granularity: 32,
             grow_after: 5,
             grow_factor: 1.25,
+            yield_phase: true,
         }
     }
 }
@@ -188,6 +197,72 @@ impl SampleBudget {
     }
 }
 
+/// A reply that waited less than this in the server's queue does not move the cycle, ms (a query
+/// arriving while the server draws another client's noise, or the jitter of clients already
+/// spread).
+pub const YIELD_MIN_WAIT_MS: f64 = 1.0;
+
+/// Nor one that waited less than this share of its own computation.
+pub const YIELD_MIN_SHARE: f64 = 0.2;
+
+/// A shift is at most this share of the control period (one period of at most 1.5 times its
+/// length).
+pub const YIELD_MAX_SHIFT_SHARE: f64 = 0.5;
+
+/// Cycles after a shift before the next may shift (the spread takes one period; more clients
+/// than the period holds keep rotating, but not every cycle).
+pub const YIELD_COOLDOWN: u32 = 5;
+
+/// Moves a controller's cycle out of other clients' way on a shared model server: see the
+/// module's doc.
+#[derive(Debug, Clone, Default)]
+pub struct PhaseYield {
+    enabled: bool,
+    cooldown: u32,
+    shifts: u64,
+}
+
+impl PhaseYield {
+    /// Yields when `enabled` (off: never moves the cycle).
+    pub fn new(enabled: bool) -> Self {
+        PhaseYield {
+            enabled,
+            ..PhaseYield::default()
+        }
+    }
+
+    /// Times the cycle was moved so far.
+    pub fn shifts(&self) -> u64 {
+        self.shifts
+    }
+
+    /// A served reply waited `queue_ms` in the server's queue and took `compute_ms` to compute
+    /// (both as the server reports them: anything not finite or negative counts as 0): how much
+    /// later than its period says the next cycle should start, if at all.
+    pub fn after_reply(
+        &mut self,
+        queue_ms: f64,
+        compute_ms: f64,
+        period: std::time::Duration,
+    ) -> Option<std::time::Duration> {
+        let sane = |ms: f64| if ms.is_finite() && ms > 0.0 { ms } else { 0.0 };
+        let (queue_ms, compute_ms) = (sane(queue_ms), sane(compute_ms));
+        if self.cooldown > 0 {
+            self.cooldown -= 1;
+            return None;
+        }
+        if !self.enabled || queue_ms < YIELD_MIN_WAIT_MS.max(YIELD_MIN_SHARE * compute_ms) {
+            return None;
+        }
+        let max_ms = period.as_secs_f64() * 1e3 * YIELD_MAX_SHIFT_SHARE;
+        self.cooldown = YIELD_COOLDOWN;
+        self.shifts += 1;
+        Some(std::time::Duration::from_secs_f64(
+            queue_ms.min(max_ms) * 1e-3,
+        ))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -329,5 +404,53 @@ mod tests {
         );
         fixed.late(512);
         assert_eq!(fixed.samples(), 512);
+    }
+
+    const PERIOD: std::time::Duration = std::time::Duration::from_millis(100);
+
+    #[test]
+    fn a_reply_that_queued_behind_others_delays_the_next_cycle_by_its_wait_once() {
+        let mut y = PhaseYield::new(true);
+        // Third in line behind two 15 ms queries: 30 ms later next time, then it is alone.
+        assert_eq!(
+            y.after_reply(30.0, 15.0, PERIOD),
+            Some(std::time::Duration::from_millis(30))
+        );
+        assert_eq!(y.shifts(), 1);
+        // Within the cooldown nothing moves, even a long wait.
+        for _ in 0..YIELD_COOLDOWN {
+            assert_eq!(y.after_reply(30.0, 15.0, PERIOD), None);
+        }
+        assert_eq!(
+            y.after_reply(30.0, 15.0, PERIOD),
+            Some(std::time::Duration::from_millis(30))
+        );
+        assert_eq!(y.shifts(), 2);
+    }
+
+    #[test]
+    fn short_waits_bad_numbers_and_a_disabled_yield_never_move_the_cycle() {
+        let mut y = PhaseYield::new(true);
+        // Under 1 ms, or under a fifth of its own compute (jitter of spread clients).
+        assert_eq!(y.after_reply(0.8, 0.5, PERIOD), None);
+        assert_eq!(y.after_reply(2.5, 15.0, PERIOD), None);
+        for bad in [f64::NAN, f64::INFINITY, -5.0] {
+            assert_eq!(y.after_reply(bad, 15.0, PERIOD), None);
+        }
+        assert_eq!(y.shifts(), 0);
+        // A non-finite compute time counts as 0: the wait alone decides.
+        assert!(y.after_reply(5.0, f64::NAN, PERIOD).is_some());
+        let mut off = PhaseYield::new(false);
+        assert_eq!(off.after_reply(40.0, 15.0, PERIOD), None);
+        assert_eq!(off.shifts(), 0);
+    }
+
+    #[test]
+    fn a_shift_is_at_most_half_the_period() {
+        let mut y = PhaseYield::new(true);
+        assert_eq!(
+            y.after_reply(500.0, 15.0, PERIOD),
+            Some(std::time::Duration::from_millis(50))
+        );
     }
 }

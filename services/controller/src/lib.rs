@@ -78,6 +78,11 @@ pub struct MppiArgs {
     /// Every cycle draws the configured K, whatever it costs (no anytime MPPI).
     #[arg(long)]
     pub fixed_samples: bool,
+    /// Keep the cycle's phase when its query queued behind other clients' on the model server
+    /// (by default the next cycle moves later by that wait, so controllers sharing a server
+    /// spread themselves over the period).
+    #[arg(long)]
+    pub no_phase_yield: bool,
 }
 
 /// Parses "X,Y".
@@ -154,6 +159,7 @@ pub async fn run_service(
         adaptive: !args.fixed_samples,
         budget_share: args.cycle_budget,
         min_samples: args.min_samples,
+        yield_phase: !args.no_phase_yield,
         ..deadline::DeadlineConfig::default()
     };
     deadline

@@ -16,7 +16,7 @@
 //! stands still rather than push blind.
 
 use crate::controller::{CycleReport, Mppi};
-use crate::deadline::{DeadlineConfig, SampleBudget};
+use crate::deadline::{DeadlineConfig, PhaseYield, SampleBudget};
 use crate::episode::{EpisodeEnd, EpisodeRules};
 use crate::gate::{EpisodeGate, Gate, GateClient};
 use crate::MppiConfig;
@@ -104,6 +104,9 @@ pub struct ServiceStats {
     /// Rollout queries that carried their scoring context (the server had not confirmed it yet:
     /// the first cycle in open space, or a context sent ahead and not yet acknowledged).
     pub contexts_in_queries: u64,
+    /// Times a cycle was moved later because its query had queued behind other clients' on the
+    /// model server ([`PhaseYield`]).
+    pub phase_shifts: u64,
 }
 
 /// The diagnostics of a cycle as they go on the wire (`push/<robot>/mppi/diag`): the shown
@@ -147,6 +150,7 @@ pub fn diagnostics(
         cycle_ms,
         missed_deadlines: stats.missed_deadlines,
         fallbacks: stats.fallbacks,
+        phase_shifts: stats.phase_shifts,
         min_cost: report.min_cost,
         effective_samples: report.effective_samples,
         v_max: report.v_max,
@@ -301,6 +305,10 @@ pub struct ControlLoop {
     fell_back: bool,
     /// The scoring context the model server scores against.
     scoring: ScoringSession,
+    /// Moves the cycles out of other clients' way on the model server.
+    phase: PhaseYield,
+    /// How much later the next cycle should start (taken by the driver).
+    phase_shift: Option<Duration>,
 }
 
 /// What the gate does to MPPI: a restart drops the warm start, a corridor switches the corridor
@@ -521,6 +529,8 @@ impl ControlLoop {
             budget: SampleBudget::new(cfg.deadline, cfg.mppi.samples),
             fell_back: false,
             scoring: ScoringSession::new(),
+            phase: PhaseYield::new(cfg.deadline.yield_phase),
+            phase_shift: None,
         }
     }
 
@@ -551,6 +561,12 @@ impl ControlLoop {
         self.period().mul_f64(self.cfg.deadline.budget_share)
     }
 
+    /// How much later than its period the next cycle should start, once: this cycle's query
+    /// queued behind other clients' on the model server ([`PhaseYield`]).
+    pub fn take_phase_shift(&mut self) -> Option<Duration> {
+        self.phase_shift.take()
+    }
+
     /// The control period.
     pub fn period(&self) -> Duration {
         Duration::from_secs_f64(self.cfg.mppi.dt)
@@ -560,6 +576,7 @@ impl ControlLoop {
     pub fn stats(&self) -> ServiceStats {
         ServiceStats {
             samples_cut: self.budget.shrinks(),
+            phase_shifts: self.phase.shifts(),
             stale_stops: self.gate.stale_stops(),
             refused_inputs: self.gate.refused_inputs(),
             ..self.stats
@@ -734,6 +751,7 @@ impl ControlLoop {
         } else {
             None
         };
+        let (queue_ms, compute_ms) = (reply.queue_ms, reply.compute_ms);
         let checked = match problem {
             Some(e) => Err(bad(e)),
             None => scores_from_reply(reply, self.cfg.mppi.horizon).map_err(|e| bad(e.to_string())),
@@ -743,6 +761,7 @@ impl ControlLoop {
                 let id = self.scoring.id();
                 self.scoring.set_held(id, true);
                 self.remote_failures = 0;
+                self.phase_shift = self.phase.after_reply(queue_ms, compute_ms, self.period());
                 Ok(scores)
             }
             Err(e) => {
@@ -798,7 +817,8 @@ impl ControlLoop {
                 self.budget().as_secs_f64() * 1e3,
             );
         }
-        diagnostics(report, &self.mppi, header, cycle_ms, &self.stats, source)
+        let stats = self.stats();
+        diagnostics(report, &self.mppi, header, cycle_ms, &stats, source)
     }
 }
 
@@ -958,6 +978,7 @@ pub async fn run(
             core.context_held(id);
         }
         let start = Instant::now();
+        let ticked = tokio::time::Instant::now();
         let inputs = LoopInputs {
             now_ns: now_ns(),
             state: states.get(),
@@ -1064,6 +1085,12 @@ pub async fn run(
             tolerance: core.cfg.rules.goal_tolerance,
         });
         diag_pub.put(&diagnostics).await?;
+        // Queued behind another client on the model server: the next cycles start that much
+        // later, out of its way.
+        if let Some(shift) = core.take_phase_shift() {
+            tracing::debug!(shift_ms = shift.as_secs_f64() * 1e3, "cycle moved later");
+            ticker.reset_at(ticked + period + shift);
+        }
         // The command is out: the rest of the period is idle, and the next cycle's noise is
         // drawn now rather than on its way to the command.
         tokio::task::block_in_place(|| core.draw_ahead());
@@ -1469,6 +1496,44 @@ pub(crate) mod tests {
         };
         let (new_id, sent) = carries(&mut core, &job);
         assert!(sent && new_id != id);
+    }
+
+    #[test]
+    fn a_reply_that_queued_behind_other_clients_moves_the_next_cycle_later_once() {
+        let queued = |core: &ControlLoop, queue_ms: f64| msg::RolloutReply {
+            queue_ms,
+            compute_ms: 12.0,
+            ..scored(core)
+        };
+        let mut core = ControlLoop::new(&config(true));
+        rollout_job(&mut core, 1);
+        // Served at once: the cycle stays where it is.
+        assert!(core.check_reply(queued(&core, 0.3)).is_ok());
+        assert_eq!(core.take_phase_shift(), None);
+        // Third in line behind two 12 ms queries: the next cycle 24 ms later, once.
+        rollout_job(&mut core, 2);
+        assert!(core.check_reply(queued(&core, 24.0)).is_ok());
+        assert_eq!(core.take_phase_shift(), Some(Duration::from_millis(24)));
+        assert_eq!(core.take_phase_shift(), None, "taken once");
+        assert_eq!(core.stats().phase_shifts, 1);
+        let job = rollout_job(&mut core, 3);
+        let (_, d) = end_cycle(&mut core, &job, RolloutSource::Remote, 20);
+        assert_eq!(d.phase_shifts, 1);
+        // A reply the cycle cannot use moves nothing, however long it waited.
+        let mut core = ControlLoop::new(&config(true));
+        rollout_job(&mut core, 1);
+        let mut bad = queued(&core, 40.0);
+        bad.costs.pop();
+        assert!(core.check_reply(bad).is_err());
+        assert_eq!(core.take_phase_shift(), None);
+        // Nor with yielding off.
+        let mut cfg = config(true);
+        cfg.deadline.yield_phase = false;
+        let mut core = ControlLoop::new(&cfg);
+        rollout_job(&mut core, 1);
+        assert!(core.check_reply(queued(&core, 40.0)).is_ok());
+        assert_eq!(core.take_phase_shift(), None);
+        assert_eq!(core.stats().phase_shifts, 0);
     }
 
     #[test]

@@ -14,6 +14,7 @@ pub struct CycleLog {
     remote: u64,
     missed: u64,
     fallbacks: u64,
+    phase_shifts: u64,
     samples: SampleWindow,
     horizon: u32,
 }
@@ -36,6 +37,9 @@ pub struct CycleStats {
     /// Cycles served in-process because the model server was late or its reply refused, as
     /// the controller counted them.
     pub fallbacks: u64,
+    /// Cycles moved later because their query had queued behind other clients' on the model
+    /// server, as the controller counted them.
+    pub phase_shifts: u64,
     /// Samples K the cycles used (the deadline may cut it): fewest, median, most.
     pub samples_min: u32,
     /// Median K.
@@ -55,6 +59,7 @@ impl Default for CycleLog {
             remote: 0,
             missed: 0,
             fallbacks: 0,
+            phase_shifts: 0,
             samples: SampleWindow::new(100_000),
             horizon: 0,
         }
@@ -65,7 +70,7 @@ impl CycleStats {
     /// The summary as one line.
     pub fn line(&self) -> String {
         format!(
-            "{} cycles at K = {}..{} (median {}), T = {}: {} missed the period, {} remote / {} in-process ({} fallbacks), cycle {:.1} ms p50 / {:.1} ms p99",
+            "{} cycles at K = {}..{} (median {}), T = {}: {} missed the period, {} remote / {} in-process ({} fallbacks), {} phase shifts, cycle {:.1} ms p50 / {:.1} ms p99",
             self.cycles,
             self.samples_min,
             self.samples_max,
@@ -75,6 +80,7 @@ impl CycleStats {
             self.remote,
             self.local,
             self.fallbacks,
+            self.phase_shifts,
             self.cycle_ms_p50,
             self.cycle_ms_p99
         )
@@ -92,6 +98,7 @@ impl CycleLog {
         }
         self.missed = self.missed.max(d.missed_deadlines);
         self.fallbacks = self.fallbacks.max(d.fallbacks);
+        self.phase_shifts = self.phase_shifts.max(d.phase_shifts);
         self.samples.push(d.sample_count as f64);
         self.horizon = d.horizon;
     }
@@ -106,6 +113,7 @@ impl CycleLog {
             cycle_ms_p50: self.cycle_ms.percentile(0.5).unwrap_or(0.0),
             cycle_ms_p99: self.cycle_ms.percentile(0.99).unwrap_or(0.0),
             fallbacks: self.fallbacks,
+            phase_shifts: self.phase_shifts,
             samples_min: self.samples.percentile(0.0).unwrap_or(0.0) as u32,
             samples_p50: self.samples.percentile(0.5).unwrap_or(0.0) as u32,
             samples_max: self.samples.percentile(1.0).unwrap_or(0.0) as u32,
@@ -123,6 +131,7 @@ mod tests {
             cycle_ms: ms,
             missed_deadlines: missed,
             fallbacks: missed,
+            phase_shifts: 2 * missed,
             rollout_source: source.into(),
             sample_count: if source == "local" { 256 } else { 512 },
             horizon: 40,
@@ -147,7 +156,7 @@ mod tests {
             (s.samples_min, s.samples_p50, s.samples_max, s.horizon),
             (256, 512, 512, 40)
         );
-        assert_eq!(s.fallbacks, 1);
+        assert_eq!((s.fallbacks, s.phase_shifts), (1, 2));
         assert!(
             s.cycle_ms_p50 > 44.0 && s.cycle_ms_p50 < 46.0,
             "{}",

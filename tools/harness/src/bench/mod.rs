@@ -89,7 +89,8 @@ pub enum BenchKind {
         out: PathBuf,
     },
     /// The model server under load, as its own process: one controller alone, several at the
-    /// control period (phases spread, and all in phase), and one under a flood of concurrent
+    /// control period (phases spread; all in phase, held there and yielding), and one under a
+    /// flood of concurrent
     /// queries from another client (its cycle, the refusals, the server's memory).
     Serve {
         /// Model directory.

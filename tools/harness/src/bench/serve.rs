@@ -4,7 +4,9 @@
 //! - one controller alone;
 //! - N controllers at the control period with their phases spread over it (as independent
 //!   controllers run);
-//! - N controllers in phase (every query at once: one cross-client batch each period);
+//! - N controllers in phase (every query at once: one cross-client batch each period), once
+//!   held there and once yielding as the controller does ([`PhaseYield`]: a query that queued
+//!   behind other clients' moves its controller's next cycle later by that wait);
 //! - one controller while another client floods the server with concurrent queries (fairness,
 //!   refusals at once, and the server's memory before, during and after the burst).
 //!
@@ -12,6 +14,7 @@
 
 use super::p50_p99;
 use anyhow::{Context, Result};
+use push_controller::deadline::PhaseYield;
 use push_controller::service::scored_rollout_request;
 use push_controller::{Mppi, MppiConfig};
 use push_models::inference::Precision;
@@ -49,6 +52,8 @@ pub struct ClientTimes {
     pub p50_vs_alone: f64,
     /// Mean queries in the batch this controller's queries were served in.
     pub mean_batch: f64,
+    /// Times this controller moved its cycle later, out of other clients' way.
+    pub phase_shifts: u64,
 }
 
 /// The flood scenario.
@@ -115,12 +120,21 @@ struct Controller {
     mppi: Mppi,
     client: String,
     first: bool,
+    /// Moves the cycle out of other clients' way (as the controller's loop does).
+    phase: PhaseYield,
+}
+
+/// A served cycle: the batch its query was served in, and how much later the next cycle should
+/// start.
+struct Served {
+    batch: u32,
+    shift: Option<Duration>,
 }
 
 impl Controller {
     /// One cycle: query, sample (the noise drawn ahead after the last cycle, clamped), update.
-    /// `Ok(batch size)` or the failure.
-    async fn cycle(&mut self, key: &str, substeps: usize) -> Result<u32> {
+    /// The batch it was served in and the phase shift, or the failure.
+    async fn cycle(&mut self, key: &str, substeps: usize) -> Result<Served> {
         let (robot, object, _) = super::rollout_request(1, 1);
         let goal = [3.0, 0.0];
         // As the controller: the query first, the samples drawn while the server computes.
@@ -140,22 +154,25 @@ impl Controller {
         let pending = push_node::send_query(&self.session, key, &req, PERIOD.mul_f64(0.95)).await?;
         self.mppi.draw();
         let reply: msg::RolloutReply = pending.reply().await?;
-        let batch = reply.batch_size;
+        let (batch, queue_ms, compute_ms) = (reply.batch_size, reply.queue_ms, reply.compute_ms);
         let scores = push_node::convert::scores_from_reply(reply, self.mppi.config().horizon)?;
         self.first = false;
         std::hint::black_box(self.mppi.apply(scores));
-        Ok(batch)
+        let shift = self.phase.after_reply(queue_ms, compute_ms, PERIOD);
+        Ok(Served { batch, shift })
     }
 }
 
 /// Runs the controllers paced at [`PERIOD`] for `cycles` cycles each, the i-th starting
-/// `offset(i)` into the first period; the controllers back, and their times.
+/// `offset(i)` into the first period, each moving its cycles out of the others' way when
+/// `yielding`; the controllers back, and their times.
 async fn run_paced(
     ctls: Vec<Controller>,
     key: &str,
     substeps: usize,
     cycles: usize,
     offset: impl Fn(usize) -> Duration,
+    yielding: bool,
 ) -> (Vec<Controller>, Vec<Outcome>) {
     let start = tokio::time::Instant::now() + PERIOD;
     let tasks: Vec<_> = ctls
@@ -164,18 +181,22 @@ async fn run_paced(
         .map(|(i, mut c)| {
             let key = key.to_string();
             let at = start + offset(i);
+            c.phase = PhaseYield::new(yielding);
             tokio::spawn(async move {
                 let mut ticker = tokio::time::interval_at(at, PERIOD);
                 ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
                 let (mut times, mut failed, mut batch) =
                     (Vec::new(), std::collections::BTreeMap::new(), 0u64);
                 for _ in 0..cycles {
-                    ticker.tick().await;
+                    let ticked = ticker.tick().await;
                     let s = Instant::now();
                     match c.cycle(&key, substeps).await {
-                        Ok(b) => {
+                        Ok(served) => {
                             times.push(s.elapsed().as_secs_f64() * 1e3);
-                            batch += b as u64;
+                            batch += served.batch as u64;
+                            if let Some(shift) = served.shift {
+                                ticker.reset_at(ticked + PERIOD + shift);
+                            }
                         }
                         Err(e) => *failed.entry(failure_kind(&e)).or_insert(0) += 1,
                     }
@@ -183,7 +204,8 @@ async fn run_paced(
                     c.mppi.draw_ahead();
                 }
                 let mean_batch = batch as f64 / times.len().max(1) as f64;
-                (c, (times, failed, mean_batch))
+                let shifts = c.phase.shifts();
+                (c, (times, failed, mean_batch, shifts))
             })
         })
         .collect();
@@ -198,11 +220,12 @@ async fn run_paced(
     (back, results)
 }
 
-/// One controller's cycle times, failures by kind, mean batch size.
+/// One controller's cycle times, failures by kind, mean batch size, phase shifts.
 type Outcome = (
     Vec<f64>,
     std::collections::BTreeMap<&'static str, usize>,
     f64,
+    u64,
 );
 
 /// The kind of a failed cycle.
@@ -224,7 +247,7 @@ fn times_of(scenario: &str, results: Vec<Outcome>, alone_p50: Option<f64>) -> Ve
     results
         .into_iter()
         .enumerate()
-        .map(|(i, (times, failed, mean_batch))| {
+        .map(|(i, (times, failed, mean_batch, phase_shifts))| {
             let served = times.len();
             let (p50, p99) = if times.is_empty() {
                 (f64::NAN, f64::NAN)
@@ -241,6 +264,7 @@ fn times_of(scenario: &str, results: Vec<Outcome>, alone_p50: Option<f64>) -> Ve
                 p99_ms: p99,
                 p50_vs_alone: alone_p50.map_or(1.0, |a| p50 / a),
                 mean_batch,
+                phase_shifts,
             }
         })
         .collect()
@@ -299,6 +323,7 @@ pub async fn bench_serve(
             mppi,
             client: format!("controller-{i}"),
             first: true,
+            phase: PhaseYield::new(false),
         });
     }
     // Up: the first controller's query is answered.
@@ -316,22 +341,34 @@ pub async fn bench_serve(
     for c in ctls.iter_mut().skip(1) {
         let _ = c.cycle(&key, substeps).await;
     }
-    let bar = crate::progress::bar(4, "serve bench");
+    let bar = crate::progress::bar(5, "serve bench");
     let rest = ctls.split_off(1);
-    let (first, alone) = run_paced(ctls, &key, substeps, cycles, |_| Duration::ZERO).await;
+    let (first, alone) = run_paced(ctls, &key, substeps, cycles, |_| Duration::ZERO, false).await;
     let mut ctls: Vec<Controller> = first.into_iter().chain(rest).collect();
     let mut times = times_of("alone", alone, None);
     let alone_p50 = times[0].p50_ms;
     bar.inc(1);
     let n = ctls.len() as u32;
-    let (back, spread) = run_paced(ctls, &key, substeps, cycles, |i| PERIOD * i as u32 / n).await;
+    let (back, spread) = run_paced(
+        ctls,
+        &key,
+        substeps,
+        cycles,
+        |i| PERIOD * i as u32 / n,
+        false,
+    )
+    .await;
     ctls = back;
     times.extend(times_of("spread", spread, Some(alone_p50)));
     bar.inc(1);
-    let (back, aligned) = run_paced(ctls, &key, substeps, cycles, |_| Duration::ZERO).await;
+    let (back, aligned) = run_paced(ctls, &key, substeps, cycles, |_| Duration::ZERO, false).await;
     ctls = back;
     let controllers = ctls.len();
     times.extend(times_of("in phase", aligned, Some(alone_p50)));
+    bar.inc(1);
+    let (back, yielding) = run_paced(ctls, &key, substeps, cycles, |_| Duration::ZERO, true).await;
+    ctls = back;
+    times.extend(times_of("in phase, yielding", yielding, Some(alone_p50)));
     bar.inc(1);
 
     // The flood: waves of `wave` concurrent K = 512, T = 40 queries with their controls (the
@@ -415,7 +452,7 @@ pub async fn bench_serve(
     });
     tokio::time::sleep(Duration::from_millis(200)).await;
     ctls.truncate(1);
-    let (_, under_flood) = run_paced(ctls, &key, substeps, cycles, |_| Duration::ZERO).await;
+    let (_, under_flood) = run_paced(ctls, &key, substeps, cycles, |_| Duration::ZERO, false).await;
     times.extend(times_of("under flood", under_flood, Some(alone_p50)));
     stop.store(true, Ordering::Relaxed);
     let _ = flood.await;
@@ -425,7 +462,7 @@ pub async fn bench_serve(
     bar.finish_and_clear();
     drop(server);
     Ok(ServeBench {
-        note: "controllers paced at 100 ms, each cycle sample + scored query + update against one model server process on loopback; spread: phases spread over the period; in phase: all queries at once; under flood: one controller while another client sends waves of concurrent K=512 T=40 queries with their controls and no budget; p50_vs_alone: the scenario's p50 over the alone p50",
+        note: "controllers paced at 100 ms, each cycle sample + scored query + update against one model server process on loopback; spread: phases spread over the period; in phase: all queries at once, held in phase; in phase, yielding: all start at once and each moves its next cycle later by its query's wait behind other clients (at most half a period, then 5 cycles without moving), as the controller does; under flood: one controller while another client sends waves of concurrent K=512 T=40 queries with their controls and no budget; p50_vs_alone: the scenario's p50 over the alone p50",
         k,
         t,
         precision,
@@ -448,12 +485,12 @@ pub async fn bench_serve(
 /// The benchmark as a Markdown table.
 pub fn markdown(b: &ServeBench) -> String {
     let mut s = format!(
-        "# Model server under load (K = {}, T = {}, {})\n\n| scenario | controller | served | failed (why) | p50 ms | p99 ms | p50 / alone | mean batch |\n|---|---|---|---|---|---|---|---|\n",
+        "# Model server under load (K = {}, T = {}, {})\n\n| scenario | controller | served | failed (why) | p50 ms | p99 ms | p50 / alone | mean batch | phase shifts |\n|---|---|---|---|---|---|---|---|---|\n",
         b.k, b.t, b.precision
     );
     for t in &b.times {
         s += &format!(
-            "| {} | {} | {} | {} {:?} | {:.1} | {:.1} | {:.2} | {:.2} |\n",
+            "| {} | {} | {} | {} {:?} | {:.1} | {:.1} | {:.2} | {:.2} | {} |\n",
             t.scenario,
             t.client,
             t.served,
@@ -462,7 +499,8 @@ pub fn markdown(b: &ServeBench) -> String {
             t.p50_ms,
             t.p99_ms,
             t.p50_vs_alone,
-            t.mean_batch
+            t.mean_batch,
+            t.phase_shifts
         );
     }
     let f = &b.flood;
