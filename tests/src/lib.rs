@@ -125,3 +125,70 @@ pub fn wait_for_episode_end(
     }
     false
 }
+
+/// The shipped box model (`models/trained/sim-box`).
+pub const SIM_BOX_MODEL_DIR: &str =
+    concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
+
+/// A rollout query of K samples and T steps with its controls (a steady push that weaves), from
+/// the robot behind the box at the origin. No physics: rolled out with the server's own world, as
+/// an older client's request is.
+pub fn rollout_query(k: u32, t: u32) -> push_proto::msg::RolloutRequest {
+    use push_proto::msg;
+    let h = Some(msg::Header::default());
+    msg::RolloutRequest {
+        header: h.clone(),
+        model: "sim-box".into(),
+        robot: Some(msg::RobotState {
+            header: h.clone(),
+            x: -0.655,
+            y: 0.0,
+            theta: 0.0,
+            v: 0.2,
+            omega: 0.0,
+            covariance: vec![],
+        }),
+        object: Some(msg::ObjectState {
+            header: h,
+            x: 0.0,
+            y: 0.0,
+            theta: 0.0,
+            vx: 0.2,
+            vy: 0.0,
+            omega: 0.0,
+            covariance: vec![],
+        }),
+        samples: k,
+        horizon: t,
+        dt: 0.1,
+        controls: (0..k * t)
+            .flat_map(|i| [0.3f32, if i % 2 == 0 { 0.1 } else { -0.1 }])
+            .collect(),
+        substeps: 0,
+        limits: None,
+        sampling: None,
+        scoring: None,
+        ..Default::default()
+    }
+}
+
+/// `pushctl model serve` of the shipped box model (with `flags`) on a fresh loopback endpoint
+/// of robot `husky0`, and a client session that has seen it come up.
+pub async fn start_model_server(flags: &[&str]) -> (Service, Session) {
+    let ep = endpoint();
+    let mut args = vec![
+        "model".to_string(),
+        "serve".into(),
+        SIM_BOX_MODEL_DIR.into(),
+    ];
+    args.extend(flags.iter().map(|f| f.to_string()));
+    args.extend(listen_flags("husky0", &ep));
+    let server = Service::start(&args);
+    let session = client("husky0", &ep).await;
+    assert!(
+        push_node::wait_for_service(&session, "husky0", "model-server", Duration::from_secs(20))
+            .await,
+        "model server never came up"
+    );
+    (server, session)
+}

@@ -3,73 +3,11 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use push_node::{query, send_query, wait_for_service, NodeError};
+use push_node::{query, send_query, NodeError};
 use push_proto::keys;
 use push_proto::msg;
-use push_tests::{client, endpoint, listen_flags, Service};
+use push_tests::{rollout_query, start_model_server, SIM_BOX_MODEL_DIR};
 use std::time::Duration;
-
-fn request(k: u32, t: u32) -> msg::RolloutRequest {
-    let h = Some(msg::Header::default());
-    msg::RolloutRequest {
-        header: h.clone(),
-        model: "sim-box".into(),
-        robot: Some(msg::RobotState {
-            header: h.clone(),
-            x: -0.655,
-            y: 0.0,
-            theta: 0.0,
-            v: 0.2,
-            omega: 0.0,
-            covariance: vec![],
-        }),
-        object: Some(msg::ObjectState {
-            header: h,
-            x: 0.0,
-            y: 0.0,
-            theta: 0.0,
-            vx: 0.2,
-            vy: 0.0,
-            omega: 0.0,
-            covariance: vec![],
-        }),
-        samples: k,
-        horizon: t,
-        dt: 0.1,
-        controls: (0..k * t)
-            .flat_map(|i| [0.3f32, if i % 2 == 0 { 0.1 } else { -0.1 }])
-            .collect(),
-        // No physics: rolled out with the server's own world, as an older client's request is.
-        substeps: 0,
-        limits: None,
-        sampling: None,
-        scoring: None,
-        ..Default::default()
-    }
-}
-
-const MODEL_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
-
-/// `pushctl model serve` of the shipped model on a fresh loopback endpoint, and a client session
-/// that has seen it come up.
-async fn start_model_server() -> (Service, push_node::zenoh::Session) {
-    start_model_server_with(&[]).await
-}
-
-/// [`start_model_server`] with extra flags.
-async fn start_model_server_with(flags: &[&str]) -> (Service, push_node::zenoh::Session) {
-    let ep = endpoint();
-    let mut args = vec!["model".to_string(), "serve".into(), MODEL_DIR.into()];
-    args.extend(flags.iter().map(|f| f.to_string()));
-    args.extend(listen_flags("husky0", &ep));
-    let server = Service::start(&args);
-    let session = client("husky0", &ep).await;
-    assert!(
-        wait_for_service(&session, "husky0", "model-server", Duration::from_secs(20)).await,
-        "model server never came up"
-    );
-    (server, session)
-}
 
 /// A remote rollout is the in-process one, bit for bit, in f32 and in bf16 (on this CPU's
 /// kernels for each: the request names its precision, and one server serves both), also when
@@ -78,10 +16,10 @@ async fn start_model_server_with(flags: &[&str]) -> (Service, push_node::zenoh::
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn remote_rollout_equals_the_in_process_one_bit_for_bit() {
     use push_models::inference::{Precision, Predictor};
-    let (ensemble, _) = push_models::ensemble::load(std::path::Path::new(MODEL_DIR))
+    let (ensemble, _) = push_models::ensemble::load(std::path::Path::new(SIM_BOX_MODEL_DIR))
         .unwrap_or_else(|e| panic!("{e}"));
     // The server's own world is the default one (12 substeps, 0.5 m/s), its precision bf16.
-    let (_server, session) = start_model_server().await;
+    let (_server, session) = start_model_server(&[]).await;
     for precision in [Precision::F32, Precision::Bf16] {
         let predictor = Predictor::new(&ensemble, precision);
         remote_equals_local(&predictor, &session).await;
@@ -382,10 +320,10 @@ async fn scored_remotely_equals_scored_in_process(
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn model_server_serves_rollouts_across_processes() {
-    let (_server, session) = start_model_server().await;
+    let (_server, session) = start_model_server(&[]).await;
     let key = keys::model_rollout("sim-box");
 
-    let good = request(8, 20);
+    let good = rollout_query(8, 20);
     let reply: msg::RolloutReply = query(&session, &key, &good, Duration::from_secs(5))
         .await
         .unwrap_or_else(|e| panic!("{e}"));
@@ -401,7 +339,7 @@ async fn model_server_serves_rollouts_across_processes() {
     assert!(reply.object_var.iter().all(|v| *v >= 0.0));
 
     // Wrong sizes: the server says so.
-    let mut bad = request(8, 20);
+    let mut bad = rollout_query(8, 20);
     bad.controls.truncate(10);
     match query::<_, msg::RolloutReply>(&session, &key, &bad, Duration::from_secs(5)).await {
         Err(NodeError::ReplyError { detail, .. }) => {
@@ -410,7 +348,7 @@ async fn model_server_serves_rollouts_across_processes() {
         other => panic!("expected an error reply, got {other:?}"),
     }
     // A finite but absurd start state: an error that names it, not infinities.
-    let mut absurd = request(2, 5);
+    let mut absurd = rollout_query(2, 5);
     if let Some(r) = absurd.robot.as_mut() {
         r.x = 1e300;
     }
@@ -421,7 +359,7 @@ async fn model_server_serves_rollouts_across_processes() {
         other => panic!("expected an error reply, got {other:?}"),
     }
     // Wrong model name and NaN controls.
-    let mut wrong = request(2, 5);
+    let mut wrong = rollout_query(2, 5);
     wrong.model = "other".into();
     match query::<_, msg::RolloutReply>(&session, &key, &wrong, Duration::from_secs(5)).await {
         Err(NodeError::ReplyError { detail, .. }) => {
@@ -429,7 +367,7 @@ async fn model_server_serves_rollouts_across_processes() {
         }
         other => panic!("expected an error reply, got {other:?}"),
     }
-    let mut nan = request(2, 5);
+    let mut nan = rollout_query(2, 5);
     nan.controls[3] = f32::NAN;
     assert!(matches!(
         query::<_, msg::RolloutReply>(&session, &key, &nan, Duration::from_secs(5)).await,
@@ -461,9 +399,9 @@ async fn model_server_serves_rollouts_across_processes() {
 /// normally after.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_flood_from_one_client_is_refused_while_another_is_served() {
-    let (_server, session) = start_model_server().await;
+    let (_server, session) = start_model_server(&[]).await;
     let key = keys::model_rollout("sim-box");
-    let mut flood_query = request(512, 40);
+    let mut flood_query = rollout_query(512, 40);
     flood_query.client = "flood".into();
     let flood_query = std::sync::Arc::new(flood_query);
     let flood: Vec<_> = (0..200)
@@ -478,7 +416,7 @@ async fn a_flood_from_one_client_is_refused_while_another_is_served() {
         })
         .collect();
     // The controller: 5 queries one after another while the flood is queued.
-    let mut ctl = request(64, 20);
+    let mut ctl = rollout_query(64, 20);
     ctl.client = "controller".into();
     for i in 0..5 {
         let reply: Result<msg::RolloutReply, _> =
@@ -488,7 +426,7 @@ async fn a_flood_from_one_client_is_refused_while_another_is_served() {
         assert!(reply.batch_size >= 1);
     }
     // A query with a budget of 1 ms behind the flood's queries in flight: dropped, not served.
-    let mut hurried = request(64, 20);
+    let mut hurried = rollout_query(64, 20);
     hurried.client = "hurried".into();
     hurried.budget_ms = 1.0;
     let flood_again: Vec<_> = (0..2)
