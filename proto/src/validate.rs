@@ -464,7 +464,10 @@ impl Validate for RobotLimits {
 impl Validate for RolloutReply {
     fn validate(&self) -> Result<(), ValidationError> {
         header(&self.header)?;
-        all_finite64("compute_ms/queue_ms", &[self.compute_ms, self.queue_ms])?;
+        all_finite64(
+            "compute_ms/queue_ms/queued_behind_ms",
+            &[self.compute_ms, self.queue_ms, self.queued_behind_ms],
+        )?;
         if !self.error.is_empty() || self.context_unknown {
             return Ok(());
         }

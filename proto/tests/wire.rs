@@ -131,6 +131,12 @@ fn a_rollout_request_names_its_client_budget_and_precision_within_bounds() {
     assert!(reply.validate().is_ok());
     reply.queue_ms = f64::NAN;
     assert!(reply.validate().is_err(), "a NaN queue time");
+    reply.queue_ms = 3.0;
+    reply.queued_behind_ms = f64::INFINITY;
+    assert!(
+        reply.validate().is_err(),
+        "an infinite wait behind other queries"
+    );
 }
 
 #[test]

@@ -337,6 +337,8 @@ async fn model_server_serves_rollouts_across_processes() {
         "box x {x_end}, robot moved {robot_dx}"
     );
     assert!(reply.object_var.iter().all(|v| *v >= 0.0));
+    // The only client, one query at a time: it never waits behind another query.
+    assert_eq!(reply.queued_behind_ms, 0.0);
 
     // Wrong sizes: the server says so.
     let mut bad = rollout_query(8, 20);
@@ -418,13 +420,22 @@ async fn a_flood_from_one_client_is_refused_while_another_is_served() {
     // The controller: 5 queries one after another while the flood is queued.
     let mut ctl = rollout_query(64, 20);
     ctl.client = "controller".into();
+    let mut behind = Vec::new();
     for i in 0..5 {
         let reply: Result<msg::RolloutReply, _> =
             query(&session, &key, &ctl, Duration::from_secs(20)).await;
         let reply = reply.unwrap_or_else(|e| panic!("controller query {i}: {e}"));
         assert_eq!(reply.object_mean.len(), 64 * 20 * 3);
         assert!(reply.batch_size >= 1);
+        assert!((0.0..=reply.queue_ms).contains(&reply.queued_behind_ms));
+        behind.push(reply.queued_behind_ms);
     }
+    // The server computes the flood's queries one at a time, each tens of ms: the controller's
+    // queries wait behind them, and the server says how long.
+    assert!(
+        behind.iter().any(|&b| b > 1.0),
+        "waits behind the flood: {behind:?}"
+    );
     // A query with a budget of 1 ms behind the flood's queries in flight: dropped, not served.
     let mut hurried = rollout_query(64, 20);
     hurried.client = "hurried".into();

@@ -1,6 +1,6 @@
 //! Two controllers that share one model server (its own process, on loopback) and tick in phase:
 //! held in phase, the one served second waits for the other's query every period; yielding as the
-//! controller does ([`PhaseYield`] fed by the server's own `queue_ms`), they spread themselves
+//! controller does ([`PhaseYield`] fed by the server's own `queued_behind_ms`), they spread themselves
 //! over the period and each query is served without waiting.
 //!
 //! Its own test binary: no other test's server competes for the cores while it runs.
@@ -15,9 +15,10 @@ use std::time::Duration;
 const PERIOD: Duration = Duration::from_millis(100);
 const CYCLES: usize = 24;
 
-/// One client's served cycles: the server's queue wait and compute time, ms, and its shifts.
+/// One client's served cycles: its wait behind other queries in the server's queue and its
+/// compute time, ms, and its shifts.
 struct Run {
-    queue_ms: Vec<f64>,
+    behind_ms: Vec<f64>,
     compute_ms: Vec<f64>,
     shifts: u64,
 }
@@ -38,7 +39,7 @@ async fn two_clients_in_phase(session: &push_node::zenoh::Session, yielding: boo
                 let mut ticker = tokio::time::interval_at(start, PERIOD);
                 ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
                 let mut run = Run {
-                    queue_ms: Vec::new(),
+                    behind_ms: Vec::new(),
                     compute_ms: Vec::new(),
                     shifts: 0,
                 };
@@ -49,10 +50,16 @@ async fn two_clients_in_phase(session: &push_node::zenoh::Session, yielding: boo
                             .await
                             .unwrap_or_else(|e| panic!("client {name}, cycle {i}: {e}"));
                     assert_eq!(reply.object_mean.len(), 256 * 20 * 3);
-                    run.queue_ms.push(reply.queue_ms);
+                    assert!(
+                        (0.0..=reply.queue_ms).contains(&reply.queued_behind_ms),
+                        "client {name}, cycle {i}: {} ms behind others of {} ms queued",
+                        reply.queued_behind_ms,
+                        reply.queue_ms
+                    );
+                    run.behind_ms.push(reply.queued_behind_ms);
                     run.compute_ms.push(reply.compute_ms);
-                    if let Some(shift) = phase.after_reply(reply.queue_ms, reply.compute_ms, PERIOD)
-                    {
+                    let behind = reply.queued_behind_ms;
+                    if let Some(shift) = phase.after_reply(behind, reply.compute_ms, PERIOD) {
                         ticker.reset_at(ticked + PERIOD + shift);
                     }
                 }
@@ -73,10 +80,11 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// The longer of the two clients' waits, cycle by cycle, over the last half of the run.
+/// The longer of the two clients' waits behind the other, cycle by cycle, over the last half of
+/// the run.
 fn longer_waits(runs: &[Run]) -> Vec<f64> {
     (CYCLES / 2..CYCLES)
-        .map(|i| runs[0].queue_ms[i].max(runs[1].queue_ms[i]))
+        .map(|i| runs[0].behind_ms[i].max(runs[1].behind_ms[i]))
         .collect()
 }
 

@@ -197,9 +197,8 @@ impl SampleBudget {
     }
 }
 
-/// A reply that waited less than this in the server's queue does not move the cycle, ms (a query
-/// arriving while the server draws another client's noise, or the jitter of clients already
-/// spread).
+/// A reply that waited less than this behind other queries does not move the cycle, ms (the
+/// jitter of clients already spread).
 pub const YIELD_MIN_WAIT_MS: f64 = 1.0;
 
 /// Nor one that waited less than this share of its own computation.
@@ -236,29 +235,31 @@ impl PhaseYield {
         self.shifts
     }
 
-    /// A served reply waited `queue_ms` in the server's queue and took `compute_ms` to compute
-    /// (both as the server reports them: anything not finite or negative counts as 0): how much
-    /// later than its period says the next cycle should start, if at all.
+    /// A served reply waited `behind_ms` in the server's queue while the server computed other
+    /// queries (its `queued_behind_ms`; the time the server took to pick it up, a busy machine
+    /// rather than another client, is not in it) and took `compute_ms` to compute (both as the
+    /// server reports them: anything not finite or negative counts as 0): how much later than
+    /// its period says the next cycle should start, if at all.
     pub fn after_reply(
         &mut self,
-        queue_ms: f64,
+        behind_ms: f64,
         compute_ms: f64,
         period: std::time::Duration,
     ) -> Option<std::time::Duration> {
         let sane = |ms: f64| if ms.is_finite() && ms > 0.0 { ms } else { 0.0 };
-        let (queue_ms, compute_ms) = (sane(queue_ms), sane(compute_ms));
+        let (behind_ms, compute_ms) = (sane(behind_ms), sane(compute_ms));
         if self.cooldown > 0 {
             self.cooldown -= 1;
             return None;
         }
-        if !self.enabled || queue_ms < YIELD_MIN_WAIT_MS.max(YIELD_MIN_SHARE * compute_ms) {
+        if !self.enabled || behind_ms < YIELD_MIN_WAIT_MS.max(YIELD_MIN_SHARE * compute_ms) {
             return None;
         }
         let max_ms = period.as_secs_f64() * 1e3 * YIELD_MAX_SHIFT_SHARE;
         self.cooldown = YIELD_COOLDOWN;
         self.shifts += 1;
         Some(std::time::Duration::from_secs_f64(
-            queue_ms.min(max_ms) * 1e-3,
+            behind_ms.min(max_ms) * 1e-3,
         ))
     }
 }

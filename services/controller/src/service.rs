@@ -751,7 +751,7 @@ impl ControlLoop {
         } else {
             None
         };
-        let (queue_ms, compute_ms) = (reply.queue_ms, reply.compute_ms);
+        let (behind_ms, compute_ms) = (reply.queued_behind_ms, reply.compute_ms);
         let checked = match problem {
             Some(e) => Err(bad(e)),
             None => scores_from_reply(reply, self.cfg.mppi.horizon).map_err(|e| bad(e.to_string())),
@@ -761,7 +761,7 @@ impl ControlLoop {
                 let id = self.scoring.id();
                 self.scoring.set_held(id, true);
                 self.remote_failures = 0;
-                self.phase_shift = self.phase.after_reply(queue_ms, compute_ms, self.period());
+                self.phase_shift = self.phase.after_reply(behind_ms, compute_ms, self.period());
                 Ok(scores)
             }
             Err(e) => {
@@ -1500,8 +1500,9 @@ pub(crate) mod tests {
 
     #[test]
     fn a_reply_that_queued_behind_other_clients_moves_the_next_cycle_later_once() {
-        let queued = |core: &ControlLoop, queue_ms: f64| msg::RolloutReply {
-            queue_ms,
+        let queued = |core: &ControlLoop, behind_ms: f64| msg::RolloutReply {
+            queue_ms: behind_ms + 0.2,
+            queued_behind_ms: behind_ms,
             compute_ms: 12.0,
             ..scored(core)
         };
@@ -1510,13 +1511,22 @@ pub(crate) mod tests {
         // Served at once: the cycle stays where it is.
         assert!(core.check_reply(queued(&core, 0.3)).is_ok());
         assert_eq!(core.take_phase_shift(), None);
-        // Third in line behind two 12 ms queries: the next cycle 24 ms later, once.
+        // Picked up late by a busy server, but behind no other query: the machine's wait, and
+        // moving the phase would not help.
         rollout_job(&mut core, 2);
+        let late = msg::RolloutReply {
+            queue_ms: 24.0,
+            ..queued(&core, 0.0)
+        };
+        assert!(core.check_reply(late).is_ok());
+        assert_eq!(core.take_phase_shift(), None);
+        // Third in line behind two 12 ms queries: the next cycle 24 ms later, once.
+        rollout_job(&mut core, 3);
         assert!(core.check_reply(queued(&core, 24.0)).is_ok());
         assert_eq!(core.take_phase_shift(), Some(Duration::from_millis(24)));
         assert_eq!(core.take_phase_shift(), None, "taken once");
         assert_eq!(core.stats().phase_shifts, 1);
-        let job = rollout_job(&mut core, 3);
+        let job = rollout_job(&mut core, 4);
         let (_, d) = end_cycle(&mut core, &job, RolloutSource::Remote, 20);
         assert_eq!(d.phase_shifts, 1);
         // A reply the cycle cannot use moves nothing, however long it waited.

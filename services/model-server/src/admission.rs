@@ -60,6 +60,9 @@ pub struct Pending<T> {
     pub arrived: Instant,
     /// How long its client waits for the reply (`None`: no limit).
     pub budget: Option<Duration>,
+    /// The server's compute clock when it arrived (µs the server had spent computing queries):
+    /// how far the clock moves until its turn is its wait behind other queries.
+    pub work_at_arrival_us: u64,
 }
 
 impl<T> Pending<T> {
@@ -300,6 +303,7 @@ mod tests {
             sample_steps: steps,
             arrived: at,
             budget: None,
+            work_at_arrival_us: 0,
         }
     }
 

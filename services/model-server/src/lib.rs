@@ -34,6 +34,7 @@ use push_proto::keys;
 use push_proto::msg;
 use std::collections::VecDeque;
 use std::future::Future;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -447,7 +448,13 @@ pub async fn serve_with(
     let service = Arc::new(service);
     let queue = Arc::new(Mutex::new(Admission::new(limits)));
     let wake = Arc::new(tokio::sync::Notify::new());
-    let worker = tokio::spawn(serve_batches(service.clone(), queue.clone(), wake.clone()));
+    let clock = WorkClock::default();
+    let worker = tokio::spawn(serve_batches(
+        service.clone(),
+        queue.clone(),
+        wake.clone(),
+        clock.clone(),
+    ));
     let warn = push_node::RateLimited::default();
     tokio::pin!(shutdown);
     let result = loop {
@@ -461,6 +468,7 @@ pub async fn serve_with(
                     sample_steps: r.samples as u64 * r.horizon as u64,
                     arrived: Instant::now(),
                     budget: (r.budget_ms > 0.0).then(|| Duration::from_secs_f64(r.budget_ms / 1e3)),
+                    work_at_arrival_us: clock.now_us(),
                     item: q,
                 };
                 let admitted = lock(&queue).admit(pending);
@@ -523,6 +531,32 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
+/// The server's compute clock: the time its worker has spent serving queries, µs. A query's
+/// wait behind other queries is how far the clock moved between its arrival and its turn; the
+/// rest of its queue time is the server picking it up (a busy machine, not another client).
+#[derive(Clone, Default)]
+struct WorkClock(Arc<AtomicU64>);
+
+impl WorkClock {
+    /// The time spent serving so far, µs.
+    fn now_us(&self) -> u64 {
+        self.0.load(Ordering::Relaxed)
+    }
+
+    /// One more query served in `spent`.
+    fn advance(&self, spent: Duration) {
+        let us = u64::try_from(spent.as_micros()).unwrap_or(u64::MAX);
+        self.0.fetch_add(us, Ordering::Relaxed);
+    }
+
+    /// Of a wait of `waited_ms` that began at clock reading `since_us`, the part spent behind
+    /// other queries, ms (at most the wait: the query served when it arrived counts whole).
+    fn behind_ms(&self, since_us: u64, waited_ms: f64) -> f64 {
+        let behind = self.now_us().saturating_sub(since_us) as f64 / 1e3;
+        behind.min(waited_ms.max(0.0))
+    }
+}
+
 /// The worker: takes the next batch whenever there is one and serves its queries one after
 /// another in the batch's order, each on all cores (the rollout is parallel inside; a batch's
 /// queries computed side by side would all finish as late as the largest), replying to each as
@@ -532,6 +566,7 @@ async fn serve_batches(
     service: Arc<ModelService>,
     queue: Arc<Mutex<Admission<TypedQuery<msg::RolloutRequest>>>>,
     wake: Arc<tokio::sync::Notify>,
+    clock: WorkClock,
 ) {
     let warn = push_node::RateLimited::default();
     // Served anything since memory was last handed back.
@@ -561,13 +596,21 @@ async fn serve_batches(
                     continue;
                 }
                 let svc = service.clone();
-                let queue_ms = p.waited(Instant::now()).as_secs_f64() * 1e3;
+                let turn = Instant::now();
+                let queue_ms = p.waited(turn).as_secs_f64() * 1e3;
+                let behind_ms = clock.behind_ms(p.work_at_arrival_us, queue_ms);
                 // Computed and answered on one blocking thread: the reply leaves from where it
-                // was computed, without a hop back to the runtime first.
-                let served =
-                    tokio::task::spawn_blocking(move || match svc.handle(&p.item.request) {
+                // was computed, without a hop back to the runtime first. The compute clock
+                // moves before the reply leaves: a client's next query, sent on receipt, has
+                // not waited behind this one.
+                let on_clock = clock.clone();
+                let served = tokio::task::spawn_blocking(move || {
+                    let computed = svc.handle(&p.item.request);
+                    on_clock.advance(turn.elapsed());
+                    match computed {
                         Ok(mut reply) => {
                             reply.queue_ms = queue_ms;
+                            reply.queued_behind_ms = behind_ms;
                             reply.batch_size = size;
                             match p.item.reply_blocking(&reply) {
                                 Ok(()) => Served::Answered,
@@ -578,8 +621,9 @@ async fn serve_batches(
                             Ok(()) => Served::Refused(why),
                             Err(e) => Served::Unsent(e.to_string()),
                         },
-                    })
-                    .await;
+                    }
+                })
+                .await;
                 match served {
                     Ok(Served::Answered) => {}
                     Ok(Served::Refused(e)) => {
@@ -593,8 +637,11 @@ async fn serve_batches(
                         }
                     }
                     // The computation panicked: the query's channel went with it (its client
-                    // times out); the server goes on.
-                    Err(_) => tracing::error!("a rollout's computation panicked"),
+                    // times out); the server goes on, its time on the clock.
+                    Err(_) => {
+                        clock.advance(turn.elapsed());
+                        tracing::error!("a rollout's computation panicked");
+                    }
                 }
             }
             for p in &expired {
@@ -709,6 +756,22 @@ mod tests {
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/trained/sim-box");
         let (ensemble, card) = push_models::ensemble::load(&dir).unwrap();
         ModelService::new(&ensemble, Precision::F32, card, 12, RobotLimits::default())
+    }
+
+    #[test]
+    fn a_querys_wait_behind_others_is_the_serving_done_since_it_arrived_and_at_most_its_wait() {
+        let clock = WorkClock::default();
+        clock.advance(Duration::from_millis(40));
+        // Arrived now: whatever was served before does not count.
+        let arrival = clock.now_us();
+        assert_eq!(clock.behind_ms(arrival, 5.0), 0.0, "only picked up late");
+        // Two other queries served while it waited 30 ms.
+        clock.advance(Duration::from_millis(12));
+        clock.advance(Duration::from_micros(12_500));
+        assert_eq!(clock.behind_ms(arrival, 30.0), 24.5);
+        // The query in progress when it arrived counts whole, so the wait caps it.
+        assert_eq!(clock.behind_ms(arrival, 20.0), 20.0);
+        assert_eq!(clock.behind_ms(arrival, -1.0), 0.0);
     }
 
     /// A query of `k` samples of `t` steps whose controls the server draws from `noise`.

@@ -154,11 +154,12 @@ impl Controller {
         let pending = push_node::send_query(&self.session, key, &req, PERIOD.mul_f64(0.95)).await?;
         self.mppi.draw();
         let reply: msg::RolloutReply = pending.reply().await?;
-        let (batch, queue_ms, compute_ms) = (reply.batch_size, reply.queue_ms, reply.compute_ms);
+        let (batch, behind_ms, compute_ms) =
+            (reply.batch_size, reply.queued_behind_ms, reply.compute_ms);
         let scores = push_node::convert::scores_from_reply(reply, self.mppi.config().horizon)?;
         self.first = false;
         std::hint::black_box(self.mppi.apply(scores));
-        let shift = self.phase.after_reply(queue_ms, compute_ms, PERIOD);
+        let shift = self.phase.after_reply(behind_ms, compute_ms, PERIOD);
         Ok(Served { batch, shift })
     }
 }
