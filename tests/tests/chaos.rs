@@ -11,7 +11,7 @@ use push_node::MeshArgs;
 use push_tests::{endpoint, wait_for_episode_end, Service};
 use std::time::{Duration, Instant};
 
-const MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
+const MODEL: &str = push_tests::SIM_BOX_MODEL_DIR;
 const WORLD: &str = "obstacles-1";
 const GOAL: &str = "7.5,3.5";
 

@@ -17,7 +17,7 @@ fn connect_flags(robot: &str, ep: &str) -> Vec<String> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn controller_falls_back_when_the_model_server_dies() {
     let robot = "loopbot";
-    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box").to_string();
+    let model = push_tests::SIM_BOX_MODEL_DIR.to_string();
     let ep = endpoint();
     let mut sim_args = vec![
         "sim".to_string(),

@@ -15,7 +15,7 @@ fn mppi_pushes_round_the_obstacle_to_the_goal_without_collision() {
     let text = "name = \"clutter-test\"\nruns = 1\nseed = 1\ntime_limit = 60.0\nthresholds = [0.2]\ngoals = [[7.5, 3.5]]\ngoal_worlds = [\"obstacles-1\"]\n\n\
         [initial]\nobject = [0.0, 0.0]\ntheta_o_deg = [-30.0, 30.0]\ntheta_r_deg = [-5.0, 5.0]\ny_r = [-0.24, 0.24]\n";
     std::fs::write(&suite, text).unwrap_or_else(|e| panic!("{e}"));
-    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
+    let model = push_tests::SIM_BOX_MODEL_DIR;
     let out = dir.join("out");
     let status = std::process::Command::new(pushctl())
         .args(["eval", "--methods", "mppi", "--model", model, "--suite"])

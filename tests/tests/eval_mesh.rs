@@ -8,7 +8,7 @@ use push_tests::pushctl;
 use std::path::Path;
 
 fn eval(suite: &Path, out: &Path, mesh: bool) -> serde_json::Value {
-    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
+    let model = push_tests::SIM_BOX_MODEL_DIR;
     let mut cmd = std::process::Command::new(pushctl());
     cmd.args(["eval", "--suite"])
         .arg(suite)

@@ -10,7 +10,7 @@ use push_tests::pushctl;
 #[test]
 fn a_realtime_evaluation_pushes_with_every_service_its_own_process() {
     let out = std::env::temp_dir().join(format!("push-eval-rt-{}", std::process::id()));
-    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
+    let model = push_tests::SIM_BOX_MODEL_DIR;
     let status = std::process::Command::new(pushctl())
         .args([
             "eval",

@@ -8,7 +8,7 @@ use push_tests::pushctl;
 #[test]
 fn eval_writes_results_for_every_method() {
     let out = std::env::temp_dir().join(format!("push-eval-{}", std::process::id()));
-    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
+    let model = push_tests::SIM_BOX_MODEL_DIR;
     let status = std::process::Command::new(pushctl())
         .args([
             "eval",

@@ -211,7 +211,7 @@ fn lab_push(secure: Option<&std::path::Path>) {
     let dir = std::env::temp_dir().join(format!("push-lab-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
     let recording = dir.join("lab.mcap");
-    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
+    let model = push_tests::SIM_BOX_MODEL_DIR;
     let mut lab = Lab::new();
     lab.secure = secure.map(std::path::Path::to_path_buf);
     let scheme = if secure.is_some() { "tls" } else { "tcp" };

@@ -58,8 +58,8 @@ async fn two_clients_in_phase(session: &push_node::zenoh::Session, yielding: boo
                     );
                     run.behind_ms.push(reply.queued_behind_ms);
                     run.compute_ms.push(reply.compute_ms);
-                    let behind = reply.queued_behind_ms;
-                    if let Some(shift) = phase.after_reply(behind, reply.compute_ms, PERIOD) {
+                    let shift = phase.after_reply(reply.queued_behind_ms, reply.compute_ms, PERIOD);
+                    if let Some(shift) = shift {
                         ticker.reset_at(ticked + PERIOD + shift);
                     }
                 }
@@ -70,7 +70,7 @@ async fn two_clients_in_phase(session: &push_node::zenoh::Session, yielding: boo
         .collect();
     let mut runs = Vec::new();
     for t in tasks {
-        runs.push(t.await.unwrap());
+        runs.push(t.await.unwrap_or_else(|e| panic!("a client's task: {e}")));
     }
     runs
 }
@@ -100,7 +100,7 @@ async fn controllers_in_phase_spread_themselves_when_they_yield() {
             Duration::from_secs(10),
         )
         .await
-        .unwrap();
+        .unwrap_or_else(|e| panic!("warm-up query: {e}"));
     }
 
     let held = two_clients_in_phase(&session, false).await;

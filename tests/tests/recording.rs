@@ -182,7 +182,7 @@ fn the_demo_records_itself_and_its_recording_trains_a_model() {
         String::from_utf8_lossy(&out.stdout).to_string()
     };
     let d = dir.display().to_string();
-    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
+    let model = push_tests::SIM_BOX_MODEL_DIR;
     let stdout = run(&["demo", "--goal", "1.5,0", "--model", model, "--out", &d]);
     let recording = dir.join("recording.mcap");
     assert!(

@@ -10,7 +10,7 @@ use push_proto::msg;
 use push_tests::{client, endpoint, listen_flags, Service};
 use std::time::{Duration, Instant};
 
-const MODEL_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box");
+const MODEL_DIR: &str = push_tests::SIM_BOX_MODEL_DIR;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_absurd_goal_stops_the_robot_with_a_reason_and_a_sane_one_moves_it_again() {

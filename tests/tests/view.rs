@@ -209,7 +209,7 @@ fn rss_kib(pid: u32) -> u64 {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_view_serves_the_live_scene_and_keeps_serving_through_bad_clients() {
     let robot = "viewbot";
-    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/trained/sim-box").to_string();
+    let model = push_tests::SIM_BOX_MODEL_DIR.to_string();
     let ep = endpoint();
     let mut sim_args = vec!["sim".to_string(), "--clock".into(), "realtime".into()];
     sim_args.extend(listen_flags(robot, &ep));
