@@ -14,7 +14,7 @@ pub const DEFAULT_WORLD_TOML: &str = include_str!("../worlds/default.toml");
 
 /// Worlds built into every binary, by name: `--world obstacles-1` needs no file. Each is the TOML
 /// in `worlds/<name>.toml`, overlaid on the default world.
-pub const BUILTIN_WORLDS: [(&str, &str); 10] = [
+pub const BUILTIN_WORLDS: [(&str, &str); 16] = [
     ("default", ""),
     ("obstacles-1", include_str!("../worlds/obstacles-1.toml")),
     ("obstacles-2", include_str!("../worlds/obstacles-2.toml")),
@@ -28,6 +28,18 @@ pub const BUILTIN_WORLDS: [(&str, &str); 10] = [
     ("strewn", include_str!("../worlds/strewn.toml")),
     ("dead-end", include_str!("../worlds/dead-end.toml")),
     ("wall-goal", include_str!("../worlds/wall-goal.toml")),
+    ("slalom-a", include_str!("../worlds/slalom-a.toml")),
+    ("door-a", include_str!("../worlds/door-a.toml")),
+    ("gaps-a", include_str!("../worlds/gaps-a.toml")),
+    ("slalom-b", include_str!("../worlds/slalom-b.toml")),
+    ("door-b", include_str!("../worlds/door-b.toml")),
+    ("gaps-b", include_str!("../worlds/gaps-b.toml")),
+];
+
+/// The passage suites' worlds (issue 51): `-a` are the tuning half (suite `passages`), `-b` the
+/// held-out half (suite `passages-heldout`).
+pub const PASSAGE_WORLDS: [&str; 6] = [
+    "slalom-a", "door-a", "gaps-a", "slalom-b", "door-b", "gaps-b",
 ];
 
 /// The clutter suite's worlds: the obstacle layouts a lab meets beyond Table 5.3's two.

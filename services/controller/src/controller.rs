@@ -84,7 +84,12 @@ pub struct MppiConfig {
     /// goal is well off its heading travels past the goal before it has turned, and forward-only
     /// pushing cannot bring it back (App. B.2's slicker box at (2, 1), seeds 4 and 9: it passed
     /// 0.21–0.37 m beside the goal at 0.5 m/s and stood there). 0: off (the thesis samples up
-    /// to the robot's limit).
+    /// to the robot's limit), the default: with C7's margin it made large turns fail (issue 51:
+    /// a goal 90–150° off the start heading got a top speed of 0.3–0.375 m/s from the start, at
+    /// which no 4 s horizon shows a turn that pays, so the robot stood still, or it passed
+    /// beside the goal at 0.3 m/s all the same; suite `turns` 29 of 32 with it at 0.3 rad/s, 32
+    /// of 32 off), while App. B.2's (2, 1) reads 29 of 30 either way since the exact-heading
+    /// kinematics and the margin.
     pub open_turn_rate: f64,
     /// The slowest top speed the open-space turn limit sets, m/s.
     pub open_turn_v_min: f64,
@@ -175,7 +180,7 @@ impl Default for MppiConfig {
             corridor_speed_window: [1.0, 1.5],
             corridor_turn_rate: 0.3,
             approach_deceleration: 0.0,
-            open_turn_rate: 0.3,
+            open_turn_rate: 0.0,
             open_turn_v_min: 0.3,
         }
     }
@@ -860,6 +865,7 @@ mod tests {
     fn open_space_samples_slow_down_while_the_goal_is_off_the_box_heading() {
         let mut mppi = mppi_with(MppiConfig {
             samples: 64,
+            open_turn_rate: 0.3,
             ..MppiConfig::default()
         });
         let box_at = |theta: f64| ObjectState {

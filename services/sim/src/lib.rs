@@ -23,8 +23,8 @@ pub use physics::{Simulator, Snapshot};
 #[derive(Debug, Clone, clap::Args)]
 pub struct SimArgs {
     /// World: a built-in name (default, obstacles-1, obstacles-2, cylinder, cylinder-end,
-    /// plastic-box, corridor-turn, strewn, dead-end, wall-goal) or a world file (TOML, overlaid
-    /// on the default world). Default: the default world.
+    /// plastic-box, corridor-turn, strewn, dead-end, wall-goal, slalom-a/b, door-a/b, gaps-a/b) or
+    /// a world file (TOML, overlaid on the default world). Default: the default world.
     #[arg(long)]
     pub world: Option<std::path::PathBuf>,
     /// Seed of the first episode (friction, pressure distribution, sensor noise).

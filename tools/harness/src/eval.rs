@@ -39,6 +39,16 @@ const BUILTIN: &[(&str, &str)] = &[
         include_str!("../suites/appendix-b1-side.toml"),
     ),
     ("appendix-b2", include_str!("../suites/appendix-b2.toml")),
+    ("turns", include_str!("../suites/turns.toml")),
+    (
+        "turns-heldout",
+        include_str!("../suites/turns-heldout.toml"),
+    ),
+    ("passages", include_str!("../suites/passages.toml")),
+    (
+        "passages-heldout",
+        include_str!("../suites/passages-heldout.toml"),
+    ),
 ];
 
 /// A suite file.
@@ -130,8 +140,10 @@ pub struct EvalArgs {
     /// A built-in suite (table-5.2: six goals in the default world; table-5.3: the two obstacle
     /// worlds; clutter: four more obstacle worlds; appendix-b1: the cylinder pushed at its end
     /// with its model; appendix-b1-side: the cylinder lying across the push, rolled ahead;
-    /// appendix-b2: the box model pushing a box it never saw; smoke: one short goal) or a suite
-    /// file (TOML).
+    /// appendix-b2: the box model pushing a box it never saw; turns and turns-heldout: goals
+    /// 90-150° off the start heading; passages and passages-heldout: a slalom, a door and offset
+    /// gaps (tune on the first of each pair, judge by the held-out one); smoke: one short goal)
+    /// or a suite file (TOML).
     #[arg(long, default_value = "table-5.2")]
     pub suite: String,
     /// Methods, comma separated (mppi, krivic, sac).

@@ -30,7 +30,8 @@ pub struct DemoArgs {
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// World: a built-in name (default, obstacles-1, obstacles-2, cylinder, cylinder-end,
-    /// plastic-box, corridor-turn, strewn, dead-end, wall-goal) or a world file (TOML).
+    /// plastic-box, corridor-turn, strewn, dead-end, wall-goal, slalom-a/b, door-a/b, gaps-a/b)
+    /// or a world file (TOML).
     /// Default: the default world.
     #[arg(long)]
     pub world: Option<PathBuf>,

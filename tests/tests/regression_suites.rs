@@ -1,0 +1,79 @@
+//! The guard of issue 51: short versions of the suites beside the thesis's tables, so that a
+//! default that helps Table 5.2, 5.3 and the clutter suite but hurts the cases beside them cannot
+//! land unseen again. `pushctl eval` in lockstep, in-process, seeded:
+//!
+//! - large turns (goals 90–150° off the start heading, both halves of the suite): every run of
+//!   the first three a goal within 0.2 m. With the open-space turn limit on by default (main at
+//!   `d9a2cfc`), run 2 timed out at two goals of `turns` (0.27 m beside (0, 2.5), and 1.75 m from
+//!   (-2.165, -1.25) after standing still for 45 s);
+//! - passages (a slalom, a door, offset gaps): no run touches an obstacle, and no fewer of the
+//!   first two runs a world reach the goal than today.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use push_tests::pushctl;
+use serde_json::Value;
+
+/// Runs `pushctl eval --suite SUITE --runs RUNS` and returns its results.json.
+fn eval(suite: &str, runs: usize) -> Value {
+    let dir = std::env::temp_dir().join(format!("push-guard-{suite}-{}", std::process::id()));
+    let out = dir.join("out");
+    let status = std::process::Command::new(pushctl())
+        .args(["eval", "--methods", "mppi", "--suite", suite, "--runs"])
+        .arg(runs.to_string())
+        .arg("--out")
+        .arg(&out)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(status.success(), "pushctl eval --suite {suite} failed");
+    let text = std::fs::read_to_string(out.join("results.json")).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    serde_json::from_str(&text).unwrap()
+}
+
+/// The runs of a results.json.
+fn runs(r: &Value) -> &Vec<Value> {
+    r["runs"].as_array().expect("runs")
+}
+
+/// One line per run that did not succeed.
+fn failures(r: &Value) -> Vec<String> {
+    runs(r)
+        .iter()
+        .filter(|x| x["success"] != true)
+        .map(|x| {
+            format!(
+                "goal {} run {}: {} at {:.2} m",
+                x["goal"], x["run"], x["outcome"], x["accuracy_m"]
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn large_turns_reach_every_goal() {
+    for suite in ["turns", "turns-heldout"] {
+        let r = eval(suite, 3);
+        assert_eq!(runs(&r).len(), 12, "{suite}: 4 goals, 3 runs each");
+        let failed = failures(&r);
+        assert!(failed.is_empty(), "{suite}: {failed:#?}");
+    }
+}
+
+#[test]
+fn passages_are_pushed_through_without_a_collision() {
+    for (suite, least) in [("passages", 4), ("passages-heldout", 4)] {
+        let r = eval(suite, 2);
+        let all = runs(&r);
+        assert_eq!(all.len(), 6, "{suite}: 3 worlds, 2 runs each");
+        let hits: Vec<&Value> = all.iter().filter(|x| x["collision"] == true).collect();
+        assert!(hits.is_empty(), "{suite}: collisions {hits:#?}");
+        let reached = all.iter().filter(|x| x["success"] == true).count();
+        assert!(
+            reached >= least,
+            "{suite}: {reached} of 6 within 0.2 m, at least {least} before: {:#?}",
+            failures(&r)
+        );
+    }
+}
