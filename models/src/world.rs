@@ -695,7 +695,9 @@ mod tests {
                 .unwrap_or_else(|e| panic!("built-in world {name}: {e}"));
             assert_eq!(
                 b.obstacles.is_empty(),
-                !name.starts_with("obstacles") && !CLUTTER_WORLDS.contains(&name),
+                !name.starts_with("obstacles")
+                    && !CLUTTER_WORLDS.contains(&name)
+                    && !PASSAGE_WORLDS.contains(&name),
                 "{name}"
             );
         }
