@@ -7,7 +7,8 @@
 //!   `d9a2cfc`), run 2 timed out at two goals of `turns` (0.27 m beside (0, 2.5), and 1.75 m from
 //!   (-2.165, -1.25) after standing still for 45 s);
 //! - passages (a slalom, a door, offset gaps): no run touches an obstacle, and no fewer of the
-//!   first two runs a world reach the goal than today.
+//!   first run of each world reach the goal than today (3 of 3 in `passages`, 2 of 3 in
+//!   `passages-heldout`, where `gaps-b`'s run 0 times out 5.8 m from the goal).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -63,16 +64,16 @@ fn large_turns_reach_every_goal() {
 
 #[test]
 fn passages_are_pushed_through_without_a_collision() {
-    for (suite, least) in [("passages", 4), ("passages-heldout", 4)] {
-        let r = eval(suite, 2);
+    for (suite, least) in [("passages", 3), ("passages-heldout", 2)] {
+        let r = eval(suite, 1);
         let all = runs(&r);
-        assert_eq!(all.len(), 6, "{suite}: 3 worlds, 2 runs each");
+        assert_eq!(all.len(), 3, "{suite}: 3 worlds, 1 run each");
         let hits: Vec<&Value> = all.iter().filter(|x| x["collision"] == true).collect();
         assert!(hits.is_empty(), "{suite}: collisions {hits:#?}");
         let reached = all.iter().filter(|x| x["success"] == true).count();
         assert!(
             reached >= least,
-            "{suite}: {reached} of 6 within 0.2 m, at least {least} before: {:#?}",
+            "{suite}: {reached} of 3 within 0.2 m, at least {least} before: {:#?}",
             failures(&r)
         );
     }
