@@ -275,21 +275,26 @@ fn read(path: &Path) -> Result<Read> {
     })
 }
 
-/// The rate a channel runs at while it runs: one over the median gap between consecutive
-/// messages, Hz (0 for fewer than two). The median, not the span: a dataset's episodes are
-/// 1000 s apart on its clock, and a recording may pause, but the stream's rate is what it was.
+/// A gap between two messages of one channel longer than this is a pause (a recording's break, a
+/// dataset's episodes 1000 s apart on its clock), not part of the stream's running time, ns.
+const PAUSE_NS: u64 = 1_000_000_000;
+
+/// The rate a channel runs at while it runs, Hz (0 for fewer than two messages): the messages
+/// over the span they cover, with the pauses ([`PAUSE_NS`]) left out of both. Not the median
+/// gap: a stream that publishes in bursts (the simulator's 12 states of a control step sent
+/// together) has a median gap far below its period, and read 136.4 Hz for 1185 messages in
+/// 10.0 s.
 pub fn rate_between_messages(mut times: Vec<u64>) -> f64 {
     times.sort_unstable();
-    let mut gaps: Vec<u64> = times.windows(2).map(|w| w[1] - w[0]).collect();
-    if gaps.is_empty() {
-        return 0.0;
-    }
-    gaps.sort_unstable();
-    let median = gaps[gaps.len() / 2];
-    if median == 0 {
+    let (count, span) = times
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|gap| *gap <= PAUSE_NS)
+        .fold((0u64, 0u64), |(n, total), gap| (n + 1, total + gap));
+    if span == 0 {
         0.0
     } else {
-        1e9 / median as f64
+        count as f64 * 1e9 / span as f64
     }
 }
 
@@ -738,6 +743,24 @@ mod tests {
         times.extend((0..20).map(|i| 1_000_000_000_000 + i * 100_000_000));
         assert!((rate_between_messages(times) - 10.0).abs() < 1e-9);
         assert_eq!(rate_between_messages(vec![5]), 0.0);
+    }
+
+    #[test]
+    fn a_channel_that_publishes_in_bursts_reads_its_count_over_its_span() {
+        // 120 Hz in bursts: the 12 states of each 0.1 s control step 1 ms apart, for 10 s. The
+        // median gap (1 ms) read 1000 Hz; the count over the span reads the stream's 120.
+        let times: Vec<u64> = (0..100u64)
+            .flat_map(|step| (0..12u64).map(move |i| step * 100_000_000 + i * 1_000_000))
+            .collect();
+        let span_s = (times[times.len() - 1] - times[0]) as f64 * 1e-9;
+        let rate = rate_between_messages(times.clone());
+        assert!(
+            (rate - (times.len() - 1) as f64 / span_s).abs() < 1e-9,
+            "{rate}"
+        );
+        assert!((rate - 121.0).abs() < 0.1, "{rate}");
+        // All at one instant: no span, no rate.
+        assert_eq!(rate_between_messages(vec![7, 7, 7]), 0.0);
     }
 
     #[test]
