@@ -383,6 +383,11 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         args.out.display()
     );
     println!("controller: {}", result.controller.line());
+    // A failed push is a failed job: the exit status says so (result.json and the plot are
+    // written all the same).
+    if !result.success {
+        bail!("the push failed: {}", result.verdict);
+    }
     Ok(())
 }
 

@@ -1,0 +1,31 @@
+//! `pushctl demo` tells a failed push by its exit status (issue 45): a push that runs out of
+//! time exits non-zero with its reason on stderr, and still writes its result.json.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+#[test]
+fn a_demo_whose_push_fails_exits_non_zero_with_the_reason() {
+    let dir = std::env::temp_dir().join(format!("push-demo-fail-{}", std::process::id()));
+    // 1 s is too short for any push to 3 m: the episode ends with a timeout.
+    let out = std::process::Command::new(push_tests::pushctl())
+        .args(["demo", "--goal", "3,0", "--time-limit", "1", "--model"])
+        .arg(push_tests::SIM_BOX_MODEL_DIR)
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "a failed push exited 0: {stderr}");
+    assert!(stderr.contains("the push failed"), "{stderr}");
+    let result: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    assert_eq!(result["success"], false, "{result}");
+    assert!(
+        result["verdict"]
+            .as_str()
+            .unwrap_or("")
+            .starts_with("failure"),
+        "{result}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
