@@ -1,5 +1,6 @@
-//! `pushctl demo` tells a failed push by its exit status (issue 45): a push that runs out of
-//! time exits non-zero with its reason on stderr, and still writes its result.json.
+//! `pushctl demo` is honest about its job (issue 45): a push that runs out of time exits non-zero
+//! with its reason on stderr and still writes its result.json; a goal the push cannot have (inside
+//! an obstacle, outside the physical envelope) is refused in one line before anything starts.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -28,4 +29,30 @@ fn a_demo_whose_push_fails_exits_non_zero_with_the_reason() {
         "{result}"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_demo_goal_inside_an_obstacle_or_outside_the_envelope_is_refused_before_anything_starts() {
+    for (args, why) in [
+        (&["--world", "obstacles-2"][..], "inside an obstacle"),
+        (&["--goal", "2000,0"][..], "outside the envelope"),
+        (&["--goal", "1e308,0"][..], "outside the envelope"),
+    ] {
+        let dir = std::env::temp_dir().join(format!("push-demo-goal-{}", std::process::id()));
+        let started = std::time::Instant::now();
+        let out = std::process::Command::new(push_tests::pushctl())
+            .arg("demo")
+            .args(args)
+            .arg("--out")
+            .arg(&dir)
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {stderr}");
+        assert!(stderr.contains(why), "{args:?}: {stderr}");
+        assert_eq!(stderr.trim().lines().count(), 1, "one line: {stderr}");
+        assert!(!dir.join("logs").exists(), "{args:?}: services started");
+        assert!(started.elapsed().as_secs_f64() < 5.0, "{args:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

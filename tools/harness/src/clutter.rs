@@ -24,6 +24,30 @@ pub fn scan_rays<'a>(scan: &'a Scan, world: &WorldConfig) -> ScanRays<'a> {
     }
 }
 
+/// Why `goal` cannot be a push's goal in `world`, checked before anything starts: outside the
+/// physical envelope every service enforces (the controller would refuse every cycle and the
+/// robot never move), or where the box cannot lie (its footprint touches an obstacle at every
+/// heading, e.g. obstacles-2's block at (3, 0)). `None`: a goal the box fits at.
+pub fn goal_problem(world: &WorldConfig, goal: [f64; 2]) -> Option<String> {
+    if let Err(e) = push_models::envelope::Envelope::default().check_goal(goal) {
+        return Some(e.to_string());
+    }
+    let obstacles = obstacle_rects(world);
+    let fits = (0..8).any(|k| {
+        let theta = k as f64 * std::f64::consts::PI / 8.0;
+        let at = object_rect(world, Pose2::new(goal[0], goal[1], theta));
+        !obstacles.iter().any(|o| o.overlaps(&at))
+    });
+    (!fits).then(|| {
+        format!(
+            "goal ({:?}, {:?}) is inside an obstacle: the {} touches one there at every heading",
+            goal[0],
+            goal[1],
+            world.object.shape.as_str()
+        )
+    })
+}
+
 /// The pushed box's footprint at `pose`.
 pub fn object_rect(world: &WorldConfig, pose: Pose2) -> OrientedRect {
     OrientedRect::new(pose, world.object.half_x(), world.object.half_y())
@@ -69,5 +93,25 @@ impl EpisodePlanner {
             Some(self.goal),
         );
         matches!(outcome, Replan::Planned { .. })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn a_goal_outside_the_envelope_or_inside_an_obstacle_is_refused_with_the_reason() {
+        let open = WorldConfig::load_or_default(None).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(goal_problem(&open, [3.0, 0.0]), None);
+        for far in [[2000.0, 0.0], [1e308, 0.0], [0.0, f64::NAN]] {
+            let why = goal_problem(&open, far).unwrap_or_default();
+            assert!(why.contains("envelope") || why.contains("finite"), "{why}");
+        }
+        let block = WorldConfig::load(Path::new("obstacles-2")).unwrap_or_else(|e| panic!("{e}"));
+        let why = goal_problem(&block, [3.0, 0.0]).unwrap_or_default();
+        assert!(why.contains("inside an obstacle"), "{why}");
+        assert_eq!(goal_problem(&block, [5.5, 0.0]), None, "Table 5.3's goal");
     }
 }

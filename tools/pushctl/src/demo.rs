@@ -89,6 +89,12 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
             args.time_limit
         );
     }
+    // The goal is checked before anything starts: one line, exit 1.
+    let world = push_models::world::WorldConfig::load_or_default(args.world.as_deref())
+        .context("loading the world")?;
+    if let Some(why) = push_harness::clutter::goal_problem(&world, args.goal) {
+        bail!("{why}");
+    }
     // On the secure mesh (`--secure DIR`) every link is mutual TLS (or passwords) and the demo's
     // router enforces the policy; a directory that does not exist yet is made first.
     let secure = mesh.secure.as_deref();
@@ -138,8 +144,6 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     if let Some(w) = &args.world {
         sim = sim.arg("--world").arg(w.display().to_string());
     }
-    let world = push_models::world::WorldConfig::load_or_default(args.world.as_deref())
-        .context("loading the world")?;
     let model_dir = args
         .model
         .clone()
