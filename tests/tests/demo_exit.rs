@@ -18,8 +18,10 @@ fn a_demo_whose_push_fails_exits_non_zero_with_the_reason() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "a failed push exited 0: {stderr}");
     assert!(stderr.contains("the push failed"), "{stderr}");
+    let path = dir.join("result.json");
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let result: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     assert_eq!(result["success"], false, "{result}");
     assert!(
         result["verdict"]

@@ -3,8 +3,8 @@
 //! land unseen again. `pushctl eval` in lockstep, in-process, seeded:
 //!
 //! - large turns (goals 90–150° off the start heading, both halves of the suite): every one of
-//!   the first three runs a goal of `turns` and the first two of `turns-heldout` within 0.2 m. With the open-space turn limit on by default (main at
-//!   `d9a2cfc`), run 2 timed out at two goals of `turns` (0.27 m beside (0, 2.5), and 1.75 m from
+//!   the first three runs a goal of `turns` and the first two of `turns-heldout` within 0.2 m.
+//!   With the open-space turn limit on by default (main at `d9a2cfc`), run 2 timed out at two goals of `turns` (0.27 m beside (0, 2.5), and 1.75 m from
 //!   (-2.165, -1.25) after standing still for 45 s);
 //! - passages (a slalom, a door, offset gaps): no run touches an obstacle, and no fewer of the
 //!   first run of each world reach the goal than today (3 of 3 in `passages`, 2 of 3 in
@@ -28,14 +28,17 @@ fn eval(suite: &str, runs: usize) -> Value {
         .status()
         .unwrap_or_else(|e| panic!("{e}"));
     assert!(status.success(), "pushctl eval --suite {suite} failed");
-    let text = std::fs::read_to_string(out.join("results.json")).unwrap();
+    let path = out.join("results.json");
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let _ = std::fs::remove_dir_all(&dir);
-    serde_json::from_str(&text).unwrap()
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 /// The runs of a results.json.
 fn runs(r: &Value) -> &Vec<Value> {
-    r["runs"].as_array().expect("runs")
+    r["runs"]
+        .as_array()
+        .unwrap_or_else(|| panic!("results.json without runs: {r}"))
 }
 
 /// One line per run that did not succeed.

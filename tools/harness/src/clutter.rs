@@ -32,12 +32,7 @@ pub fn goal_problem(world: &WorldConfig, goal: [f64; 2]) -> Option<String> {
     if let Err(e) = push_models::envelope::Envelope::default().check_goal(goal) {
         return Some(e.to_string());
     }
-    let obstacles = obstacle_rects(world);
-    let fits = (0..8).any(|k| {
-        let theta = k as f64 * std::f64::consts::PI / 8.0;
-        let at = object_rect(world, Pose2::new(goal[0], goal[1], theta));
-        !obstacles.iter().any(|o| o.overlaps(&at))
-    });
+    let fits = goal_headings().any(|theta| !object_touches_obstacle(world, goal, theta));
     (!fits).then(|| {
         format!(
             "goal ({:?}, {:?}) is inside an obstacle: the {} touches one there at every heading",
@@ -46,6 +41,17 @@ pub fn goal_problem(world: &WorldConfig, goal: [f64; 2]) -> Option<String> {
             world.object.shape.as_str()
         )
     })
+}
+
+/// The headings a goal is tried at: every eighth of a half turn (a rectangle repeats after one).
+pub fn goal_headings() -> impl Iterator<Item = f64> {
+    (0..8).map(|k| k as f64 * std::f64::consts::PI / 8.0)
+}
+
+/// Whether the pushed object's footprint at `position` with heading `theta` touches an obstacle.
+pub fn object_touches_obstacle(world: &WorldConfig, position: [f64; 2], theta: f64) -> bool {
+    let at = object_rect(world, Pose2::new(position[0], position[1], theta));
+    world.obstacles.iter().any(|o| o.rect().overlaps(&at))
 }
 
 /// The pushed box's footprint at `pose`.

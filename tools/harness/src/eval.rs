@@ -1365,12 +1365,9 @@ mod tests {
                 let sim = Simulator::new(world.clone(), 0);
                 // The goal leaves room for the box: its footprint there, at any heading,
                 // touches no obstacle.
-                for k in 0..8 {
-                    let theta = k as f64 * std::f64::consts::PI / 8.0;
-                    let at =
-                        crate::clutter::object_rect(&world, Pose2::new(goal[0], goal[1], theta));
+                for theta in crate::clutter::goal_headings() {
                     assert!(
-                        !world.obstacles.iter().any(|o| o.rect().overlaps(&at)),
+                        !crate::clutter::object_touches_obstacle(&world, *goal, theta),
                         "{name}: the box at the goal {goal:?} (heading {theta:.2}) touches an obstacle"
                     );
                 }
