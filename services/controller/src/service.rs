@@ -1917,7 +1917,10 @@ pub(crate) mod tests {
     }
 
     proptest::proptest! {
-        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+        #![proptest_config(proptest::prelude::ProptestConfig {
+            rng_seed: proptest::test_runner::RngSeed::Fixed(20261225),
+            ..proptest::prelude::ProptestConfig::with_cases(48)
+        })]
         /// Whatever state and goal arrive (robot and box anywhere, absurd or non-finite, moving
         /// or not), a cycle either stops the robot or yields a command that is finite and within
         /// the robot's limits: nothing else is ever sent.

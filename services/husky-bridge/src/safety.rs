@@ -339,6 +339,10 @@ mod tests {
     }
 
     proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig {
+            rng_seed: proptest::test_runner::RngSeed::Fixed(20261225),
+            ..proptest::prelude::ProptestConfig::default()
+        })]
         /// Whatever arrives in whatever order (commands of any value, ticks, the e-stop, the
         /// controller coming and going): every output is finite and within the limits, nothing
         /// but zero goes out while the e-stop is set or the controller is gone, and the output

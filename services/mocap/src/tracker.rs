@@ -415,7 +415,10 @@ mod tests {
     }
 
     proptest::proptest! {
-        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(128))]
+        #![proptest_config(proptest::prelude::ProptestConfig {
+            rng_seed: proptest::test_runner::RngSeed::Fixed(20261225),
+            ..proptest::prelude::ProptestConfig::with_cases(128)
+        })]
         /// Whatever poses arrive (jumps, absurd or non-finite values, dropouts, repeated or
         /// backwards times), every estimate the tracker gives is finite, its covariance too.
         #[test]

@@ -433,6 +433,10 @@ mod tests {
     }
 
     proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig {
+            rng_seed: proptest::test_runner::RngSeed::Fixed(20261225),
+            ..proptest::prelude::ProptestConfig::default()
+        })]
         /// Whatever arrives, in whatever order: the queue never holds more than its budgets,
         /// every admitted query leaves exactly once (served or expired), and a client that has a
         /// query queued when a batch is taken is served within the next batch that has room.

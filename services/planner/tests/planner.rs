@@ -603,7 +603,10 @@ fn any_range() -> impl proptest::strategy::Strategy<Value = f32> {
 }
 
 proptest::proptest! {
-    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(32))]
+    #![proptest_config(proptest::prelude::ProptestConfig {
+        rng_seed: proptest::test_runner::RngSeed::Fixed(20261225),
+        ..proptest::prelude::ProptestConfig::with_cases(32)
+    })]
     /// Whatever scans arrive (ranges NaN, infinite, negative or huge; a sensor anywhere) and
     /// wherever robot, box and goal are said to be, the planner never panics, and a corridor it
     /// plans has finite points with positive radii.

@@ -111,6 +111,16 @@ pub fn coast(speed: f64, deceleration: f64, dt: f64) -> f64 {
     speed.signum() * (speed.abs() - deceleration * dt).max(0.0)
 }
 
+/// The rolling speed a cylinder keeps after a substep whose twist rolled it at `roll`: at most
+/// `bound`, the faster of its free roll and the bumper's contact point along the rolling
+/// direction. Within a substep the quasi-static push may yaw it so that its centre rolls faster
+/// than the contact point (the lever of an off-centre push); the yaw stops at once against the
+/// floor, and with it that lever, so carrying the centre's speed over would let a bumper spinning
+/// in place pump the roll up substep by substep beyond anything it pushes at.
+pub fn carried_roll(roll: f64, bound: f64) -> f64 {
+    roll.clamp(-bound, bound)
+}
+
 /// Where the bumper touches the box, and how.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Contact {
@@ -523,6 +533,7 @@ impl Simulator {
         };
         let mut mode = ContactMode::Separating;
         let mut twist = free_twist;
+        let mut roll_bound = free.abs();
         if let Some((r, n, v_p)) = self.contact_motion(before, after, dt) {
             let v_rel = v_p - free_twist.point_velocity(r);
             let (tw, m) = pushed_twist_on(
@@ -537,9 +548,11 @@ impl Simulator {
                 twist.vx += tw.vx;
                 twist.vy += tw.vy;
                 twist.omega += tw.omega;
+                roll_bound = roll_bound.max(v_p.dot(&across).abs());
             }
         }
-        self.rolling_speed = Vector2::new(twist.vx, twist.vy).dot(&across);
+        self.rolling_speed =
+            carried_roll(Vector2::new(twist.vx, twist.vy).dot(&across), roll_bound);
         self.move_object(twist, dt);
         mode
     }

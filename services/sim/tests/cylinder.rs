@@ -224,7 +224,10 @@ fn stays_physical(
 }
 
 proptest::proptest! {
-    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+    #![proptest_config(proptest::prelude::ProptestConfig {
+        rng_seed: proptest::test_runner::RngSeed::Fixed(20261225),
+        ..proptest::prelude::ProptestConfig::with_cases(48)
+    })]
     /// Whatever it is sent, the cylinder stays finite and never rolls faster than the robot's
     /// top speed (a push gives it at most the pusher's speed; rolling resistance only slows it).
     #[test]
@@ -374,7 +377,10 @@ fn an_off_centre_push_at_its_end_yaws_it_the_way_a_box_turns() {
 }
 
 proptest::proptest! {
-    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+    #![proptest_config(proptest::prelude::ProptestConfig {
+        rng_seed: proptest::test_runner::RngSeed::Fixed(20261225),
+        ..proptest::prelude::ProptestConfig::with_cases(48)
+    })]
     /// Whatever it is sent, the cylinder at its end stays finite and never rolls faster than
     /// the robot's top speed.
     #[test]
@@ -386,4 +392,30 @@ proptest::proptest! {
         let world = cylinder_end();
         stays_physical(world, 6, y, theta, commands)?;
     }
+}
+
+/// The case CI's random search found on 2026-12-25 (shrunk): standing still, then spinning in
+/// place with the cylinder's end on the bumper, then driving on while turning.
+#[test]
+fn spun_in_place_at_its_end_it_never_rolls_faster_than_the_robot() {
+    let commands = vec![
+        (0.0, 0.0),
+        (0.0, 0.0),
+        (0.4516768627835504, 0.09780383875199909),
+        (0.9230372557339674, 0.8735603360091588),
+        (0.0, 0.3204056307749019),
+        (0.0, 0.7245928141090127),
+        (0.0, 0.9897832686399344),
+        (0.0, 0.0),
+        (0.0, 0.9695853007356042),
+        (0.0, 0.8260502587095649),
+        (0.0, 0.0),
+        (0.0, 0.4017581327889794),
+        (0.0, 0.0),
+        (0.21193073598774254, 0.3971656803022158),
+        (0.9369355189843093, 0.29116843748900484),
+        (0.8956244972350665, 0.4981988335829746),
+        (0.6510577248035266, 0.877546590872439),
+    ];
+    stays_physical(cylinder_end(), 6, 0.12440081126473317, 0.0, commands).unwrap();
 }

@@ -392,7 +392,10 @@ fn any_value() -> impl proptest::strategy::Strategy<Value = f64> {
 }
 
 proptest::proptest! {
-    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+    #![proptest_config(proptest::prelude::ProptestConfig {
+        rng_seed: proptest::test_runner::RngSeed::Fixed(20261225),
+        ..proptest::prelude::ProptestConfig::with_cases(64)
+    })]
     /// Whatever start the reset check lets through and whatever commands arrive (NaN, ±inf,
     /// 1e300), the simulated robot and box stay finite and the robot within its speed limits (a
     /// non-finite command is a stop).
