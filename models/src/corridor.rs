@@ -316,6 +316,32 @@ impl CorridorField {
         )
     }
 
+    /// [`clearance_at`](Self::clearance_at) interpolated bilinearly between the centres of the
+    /// four cells around (x, y), so that it changes with every millimetre a body moves, not
+    /// cell by cell (a distance grid is 1-Lipschitz, and so is its interpolation). `None` when the
+    /// field has no clearance, 0 outside the grid.
+    pub fn clearance_interpolated(&self, x: f64, y: f64) -> Option<f64> {
+        if self.clearance.is_empty() {
+            return None;
+        }
+        let g = &self.geometry;
+        let fi = (x - g.origin[0]) / g.resolution - 0.5;
+        let fj = (y - g.origin[1]) / g.resolution - 0.5;
+        if !(fi.is_finite() && fj.is_finite()) || g.cell_of(x, y).is_none() {
+            return Some(0.0);
+        }
+        let (i0, j0) = (fi.floor(), fj.floor());
+        let (ti, tj) = (fi - i0, fj - j0);
+        let at = |i: f64, j: f64| -> f64 {
+            let i = (i.max(0.0) as usize).min(g.width - 1);
+            let j = (j.max(0.0) as usize).min(g.height - 1);
+            self.clearance.get(g.index(i, j)).map_or(0.0, |v| *v as f64)
+        };
+        let bottom = at(i0, j0) * (1.0 - ti) + at(i0 + 1.0, j0) * ti;
+        let top = at(i0, j0 + 1.0) * (1.0 - ti) + at(i0 + 1.0, j0 + 1.0) * ti;
+        Some(bottom * (1.0 - tj) + top * tj)
+    }
+
     /// M and the nearest path point at a world position (outside the grid: the cap, no point).
     pub fn sample(&self, x: f64, y: f64) -> CorridorSample {
         match self.geometry.index_of(x, y) {
@@ -496,5 +522,29 @@ mod tests {
         assert!((distance_to_go_via_segment([0.4, 0.0], &a, &b) - 1.2).abs() < 1e-12);
         // A segment of no length is its point.
         assert!((distance_to_go_via_segment([0.3, 0.4], &a, &a) - 1.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_interpolated_clearance_follows_a_distance_field_between_cell_centres() {
+        let f = l_corridor();
+        let g = f.geometry;
+        // Clearance = distance to the line x = 2 (cell centres), 0 beyond it.
+        let clearance: Vec<f32> = (0..g.len())
+            .map(|k| {
+                let (i, j) = g.coords(k);
+                (2.0 - g.center(i, j)[0]).max(0.0) as f32
+            })
+            .collect();
+        let f = f.with_clearance(clearance).unwrap();
+        for x in [0.0, 0.512, 1.0013, 1.9] {
+            let c = f.clearance_interpolated(x, 0.3).unwrap();
+            assert!((c - (2.0 - x)).abs() < 1e-5, "{x}: {c}");
+            // The cell lookup is off by up to half a cell.
+            let cell = f.clearance_at(x, 0.3).unwrap();
+            assert!((cell - (2.0 - x)).abs() <= 0.025 + 1e-6, "{x}: {cell}");
+        }
+        assert_eq!(f.clearance_interpolated(-5.0, 0.0), Some(0.0));
+        assert_eq!(f.clearance_interpolated(f64::NAN, 0.0), Some(0.0));
+        assert_eq!(l_corridor().clearance_interpolated(0.0, 0.0), None);
     }
 }

@@ -175,6 +175,17 @@ pub fn model_info(model: &str) -> String {
     format!("{ROOT}/model/{model}/info")
 }
 
+/// Every key a model server serves for `model` (and a controller queries): rollouts, contexts,
+/// the description. The secure mesh's policy is built from this list, so a queryable added here
+/// is allowed there.
+pub fn model_keys(model: &str) -> [String; 3] {
+    [
+        model_rollout(model),
+        model_context(model),
+        model_info(model),
+    ]
+}
+
 /// Parses a liveliness key `push/<robot>/alive/<service>[/<session>]` into `(robot, service)`.
 pub fn parse_alive(key: &str) -> Option<(&str, &str)> {
     parse_alive_token(key).map(|(r, s, _)| (r, s))

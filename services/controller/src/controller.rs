@@ -3,6 +3,7 @@
 //! minimum cost subtracted before exponentiating), warm start by shifting, clamping to the limits
 //! with the clamped noise used in the update. Deterministic for a seed.
 
+use crate::collision_guard::{CollisionGuard, GuardVerdict};
 use crate::costs::{CostWeights, PushGeometry};
 use push_models::corridor::CorridorField;
 use push_models::kinematics::RobotLimits;
@@ -93,6 +94,14 @@ pub struct MppiConfig {
     pub open_turn_rate: f64,
     /// The slowest top speed the open-space turn limit sets, m/s.
     pub open_turn_v_min: f64,
+    /// Extension: check every command against the planner's map before it goes out
+    /// ([`crate::collision_guard`]): the command's own path (one period held, then braking) must
+    /// keep `guard_clearance` from every obstacle, robot and box, else the best sample's first
+    /// control goes out, or a stop. Applies only with a corridor that carries its clearance
+    /// grid. `false`: MPPI's command goes out as it is (the thesis).
+    pub collision_guard: bool,
+    /// The least clearance the guard keeps, m: one cell of the planner's 5 cm map.
+    pub guard_clearance: f64,
 }
 
 /// The top speed from which an object that rolls on by itself, slowing at `deceleration` (m/s²),
@@ -182,6 +191,8 @@ impl Default for MppiConfig {
             approach_deceleration: 0.0,
             open_turn_rate: 0.0,
             open_turn_v_min: 0.3,
+            collision_guard: true,
+            guard_clearance: 0.05,
         }
     }
 }
@@ -221,6 +232,12 @@ impl MppiConfig {
             return Err(format!(
                 "corridor_radius_narrow_open {:?} must be finite with 0 <= narrow <= open",
                 self.corridor_radius_narrow_open
+            ));
+        }
+        if !(self.guard_clearance.is_finite() && self.guard_clearance >= 0.0) {
+            return Err(format!(
+                "guard_clearance ({}) must be finite and >= 0",
+                self.guard_clearance
             ));
         }
         if !(self.corridor_turn_rate.is_finite() && self.corridor_turn_rate >= 0.0) {
@@ -282,6 +299,8 @@ pub struct CycleReport {
     pub v_max: f64,
     /// The trajectories the diagnostics show: every K/8-th sample, the lowest-cost one last.
     pub trajectories: Vec<SampleTrajectory>,
+    /// Whether the collision guard let the sequence's command through or replaced it.
+    pub guard: GuardVerdict,
 }
 
 /// The controller state between cycles.
@@ -307,6 +326,9 @@ pub struct Mppi {
     planned: usize,
     /// The next cycle's noise, drawn ahead in idle time ([`draw_ahead`](Self::draw_ahead)).
     ahead: Option<DrawnNoise>,
+    /// The robot and the box the last planned cycle starts from (what the collision guard
+    /// checks the command from).
+    cycle_start: Option<(RobotState, ObjectState)>,
 }
 
 impl Mppi {
@@ -333,6 +355,7 @@ impl Mppi {
             drawn: true,
             planned: config.samples,
             ahead: None,
+            cycle_start: None,
         }
     }
 
@@ -460,6 +483,7 @@ impl Mppi {
     pub fn plan_sample(&mut self, robot: &RobotState, object: &ObjectState, goal: [f64; 2]) {
         self.draw_planned();
         self.cycle_limits = self.sampling_limits(robot, object, goal);
+        self.cycle_start = Some((*robot, *object));
         self.cycle_noise = self.next_noise();
         self.planned = self.samples;
         self.drawn = false;
@@ -628,7 +652,8 @@ impl Mppi {
             ));
             self.nominal[j] = [u.v, u.omega];
         }
-        let command = UnicycleCommand::new(self.nominal[0][0], self.nominal[0][1]);
+        let sequence_command = UnicycleCommand::new(self.nominal[0][0], self.nominal[0][1]);
+        let (command, guard) = self.guarded(sequence_command, scores.best);
         // Warm start: shift by one step, repeat the last control.
         self.nominal.rotate_left(1);
         if let Some(last) = self.nominal.len().checked_sub(2).map(|i| self.nominal[i]) {
@@ -644,7 +669,34 @@ impl Mppi {
             best_sample: scores.best,
             v_max: limits.v_max,
             trajectories: scores.trajectories,
+            guard,
         }
+    }
+
+    /// `command` as the collision guard lets it out from the cycle's start
+    /// ([`crate::collision_guard`]), with the first control of sample `best` as the fallback; as
+    /// it is where there is no corridor with a clearance grid.
+    fn guarded(&self, command: UnicycleCommand, best: usize) -> (UnicycleCommand, GuardVerdict) {
+        let (Some(field), Some((robot, object))) = (self.corridor.as_deref(), self.cycle_start)
+        else {
+            return (command, GuardVerdict::Clear);
+        };
+        if !self.config.collision_guard || field.clearance.is_empty() {
+            return (command, GuardVerdict::Clear);
+        }
+        let i = best * self.config.horizon * 2;
+        let fallback = match self.controls.get(i..i + 2) {
+            Some(u) => UnicycleCommand::new(u[0] as f64, u[1] as f64),
+            None => UnicycleCommand::STOP,
+        };
+        let guard = CollisionGuard {
+            field,
+            geometry: &self.geometry,
+            limits: &self.limits,
+            dt: self.config.dt,
+            clearance: self.config.guard_clearance,
+        };
+        guard.choose(&robot, &object, command, fallback)
     }
 }
 

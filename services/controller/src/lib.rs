@@ -4,6 +4,7 @@
 //!
 //! - [`costs`]: the cost terms Eq 4.8–4.15, one function each (from `push_models`).
 //! - [`controller`]: sampling, importance weighting, warm start.
+//! - [`collision_guard`]: the last check of a command against the planner's map.
 //! - [`krivic`]: the Krivic et al. baseline behind the same [`controller::Controller`] trait.
 //! - [`sac`]: the SAC baseline (Sec 4.2.2): a trained policy behind the same trait.
 //! - [`deadline`]: anytime MPPI, the samples K a live cycle can afford.
@@ -12,6 +13,7 @@
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
+pub mod collision_guard;
 pub mod controller;
 /// The cost terms (Eq 4.8–4.18): they live in `push_models` so that a model server scores rollouts
 /// with the code a controller scores them with.

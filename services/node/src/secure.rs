@@ -74,7 +74,7 @@ fn s(robot_streams: &[Stream]) -> Vec<String> {
 pub fn roles() -> Vec<Role> {
     use Stream::*;
     let everything = vec![keys::everything()];
-    let model = vec![keys::model_rollout("*"), keys::model_info("*")];
+    let model = keys::model_keys("*").to_vec();
     vec![
         Role {
             identity: "router",
@@ -416,6 +416,20 @@ pub fn check_dir(dir: &Path, identity: &str, mode: SecureMode) -> Result<(), Nod
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The model server's own queryables (the context queryable was once left out: the secure
+    /// demo's router denied it and half the cycles ran in-process).
+    #[test]
+    fn the_model_server_may_serve_and_the_controller_query_every_model_key() {
+        let roles = roles();
+        let role = |id: &str| roles.iter().find(|r| r.identity == id).unwrap();
+        for key in keys::model_keys("*") {
+            assert!(role("model-server").serve.contains(&key), "{key}");
+            assert!(role("mppi").query.contains(&key), "{key}");
+        }
+        let rules = access_policy()["rules"].to_string();
+        assert!(rules.contains(&keys::model_context("*")), "{rules}");
+    }
 
     #[test]
     fn the_policy_is_default_deny_and_only_the_controller_may_put_commands() {

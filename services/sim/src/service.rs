@@ -142,7 +142,7 @@ impl Outputs {
                         sim,
                         msg::EventKind::ContactLost,
                         reason,
-                        format!("contact lost: {reason}"),
+                        contact_loss_detail(reason).to_string(),
                     )
                     .await?
                 }
@@ -336,5 +336,14 @@ async fn run_realtime(
                 ticker.reset();
             }
         }
+    }
+}
+
+/// What a contact-loss reason of the simulator means, in words (the event's detail).
+fn contact_loss_detail(reason: &str) -> &'static str {
+    match reason {
+        "off_bumper" => "the box touches the robot outside the bumper's arc",
+        "separated" => "the box is no longer touching the robot",
+        _ => "the box left the bumper",
     }
 }

@@ -791,13 +791,7 @@ impl SceneBuilder {
             | msg::EventKind::CommandStale => log::Level::Warning,
             _ => log::Level::Info,
         };
-        let mut text = format!("episode {}: {}", m.episode, event_name(kind));
-        for part in [&m.reason, &m.detail] {
-            if !part.is_empty() {
-                text.push_str(": ");
-                text.push_str(part);
-            }
-        }
+        let text = event_text(m.episode, kind, &m.reason, &m.detail);
         let mut out = vec![Output {
             topic: self.topic("events"),
             stamp_ns: stamp,
@@ -840,6 +834,19 @@ enum Skip {
 }
 
 /// Words for an event kind ("goal reached").
+/// An event as one line: "episode N: <kind>: <detail>", the machine-readable reason in the
+/// detail's place when there is no detail (said once: a detail already spells out its reason).
+pub fn event_text(episode: u64, kind: msg::EventKind, reason: &str, detail: &str) -> String {
+    let name = event_name(kind);
+    let said = if detail.is_empty() { reason } else { detail };
+    if said.is_empty() || said == name {
+        format!("episode {episode}: {name}")
+    } else {
+        format!("episode {episode}: {name}: {said}")
+    }
+}
+
+/// A kind of event in words.
 pub fn event_name(kind: msg::EventKind) -> &'static str {
     match kind {
         msg::EventKind::Unspecified => "event",
@@ -1253,9 +1260,15 @@ mod tests {
             panic!("no log")
         };
         assert_eq!(l.level, log::Level::Error as i32);
+        assert_eq!(l.message, "episode 4: collision: robot hit obstacle 2");
+        let kind = msg::EventKind::ContactLost;
         assert_eq!(
-            l.message,
-            "episode 4: collision: collision: robot hit obstacle 2"
+            event_text(2, kind, "off_bumper", ""),
+            "episode 2: contact lost: off_bumper"
+        );
+        assert_eq!(
+            event_text(2, msg::EventKind::Timeout, "timeout", ""),
+            "episode 2: timeout"
         );
         let start = msg::EpisodeEvent {
             kind: msg::EventKind::EpisodeStart as i32,

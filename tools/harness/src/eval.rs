@@ -7,6 +7,7 @@ use crate::clutter::EpisodePlanner;
 use crate::cycles::CycleStats;
 use crate::plot::{trajectory_plot, TrajectoryPlot};
 use anyhow::{bail, Context, Result};
+use push_controller::collision_guard::GuardVerdict;
 use push_controller::controller::{Controller, MppiController};
 use push_controller::costs::TERMS;
 use push_controller::episode::{EpisodeRules, EpisodeTracker};
@@ -243,6 +244,10 @@ pub struct RunRecord {
     pub collision: bool,
     /// Corridors planned (0 in open space).
     pub plans: usize,
+    /// Control cycles whose command the collision guard replaced (by the best sample's or a
+    /// stop); left out of the results when 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub guarded_cycles: usize,
     /// Final distance of the object to the goal, m.
     pub accuracy_m: f64,
     /// Time to the end, s.
@@ -280,6 +285,10 @@ pub struct RunRecord {
     /// no nearer.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rolling_line_m: Option<f64>,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// [`RunRecord::rolling_line_m`] of a run in `world`: for a cylinder, how near the goal its
@@ -460,6 +469,7 @@ pub fn run_episode(
     let mut commands = Vec::new();
     let mut costs = Vec::new();
     let mut contact_loss = None;
+    let mut guarded_cycles = 0;
     let outcome;
     loop {
         let s = sim.snapshot();
@@ -482,6 +492,7 @@ pub fn run_episode(
         let command = controller.command(&s.robot, &s.object, goal);
         commands.push(command);
         if let Some(r) = controller.last_report() {
+            guarded_cycles += usize::from(r.guard != GuardVerdict::Clear);
             // The lowest sample cost is the best sample's total.
             costs.push((
                 r.v_max,
@@ -529,6 +540,7 @@ pub fn run_episode(
     );
     rec.collision = collision;
     rec.plans = clutter.as_ref().map_or(0, |p| p.replanner.plans);
+    rec.guarded_cycles = guarded_cycles;
     rec.corridor = first_corridor;
     rec.costs = costs;
     rec.contact_loss = contact_loss;
@@ -568,6 +580,7 @@ pub(crate) fn finish(
         outcome,
         collision: false,
         plans: 0,
+        guarded_cycles: 0,
         accuracy_m: accuracy,
         time_s: time,
         path_object_m: push_models::path_length(&object_path),

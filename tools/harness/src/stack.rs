@@ -36,6 +36,38 @@ impl ServiceSpec {
     }
 }
 
+/// The environment variable that tells a service started by a stack which process started it:
+/// the service stops when that process dies, however it dies ([`stop_with_parent`]).
+pub const PARENT_ENV: &str = "PUSH_STOP_WITH_PARENT";
+
+/// Marks `cmd` as a child that stops with this process (see [`stop_with_parent`]).
+pub fn child_of_this_process(cmd: &mut tokio::process::Command) {
+    cmd.env(PARENT_ENV, std::process::id().to_string());
+}
+
+/// In a service a stack started ([`PARENT_ENV`] set): asks the kernel to send SIGTERM when the
+/// parent dies (`PR_SET_PDEATHSIG`), so a `kill -9` of `pushctl demo` or `launch` never leaves its
+/// services running (SIGTERM lets them close what they hold: the logger its recording); exits at
+/// once if the parent is already gone. A no-op elsewhere.
+pub fn stop_with_parent() {
+    let Some(parent) = std::env::var(PARENT_ENV)
+        .ok()
+        .and_then(|v| v.parse::<i32>().ok())
+    else {
+        return;
+    };
+    #[cfg(target_os = "linux")]
+    {
+        if let Err(e) = nix::sys::prctl::set_pdeathsig(Signal::SIGTERM) {
+            tracing::warn!(error = %e, "cannot ask to stop with the parent process");
+        }
+        if nix::unistd::getppid() != Pid::from_raw(parent) {
+            eprintln!("the process that started this service ({parent}) is gone: not starting");
+            std::process::exit(1);
+        }
+    }
+}
+
 /// Running services, each its own process. Dropping the stack kills what is still running;
 /// [`Stack::stop`] asks them to stop first.
 pub struct Stack {
@@ -74,6 +106,7 @@ impl Stack {
                 .args(mesh_flags)
                 .stdin(Stdio::null())
                 .kill_on_drop(true);
+            child_of_this_process(&mut cmd);
             if let Some(dir) = logs {
                 let path = log_path(dir, &s.name);
                 let file = std::fs::File::create(&path)

@@ -77,6 +77,37 @@ struct DemoResult {
     recording: String,
     /// The controller's control cycles (from its diagnostics).
     controller: CycleStats,
+    /// The events that stopped or refused something during the push (command stale, no path,
+    /// input refused, contact lost, collision), at most [`MAX_EVENTS`] of them, in order.
+    events: Vec<DemoEvent>,
+}
+
+/// One event of the push, as `result.json` keeps it.
+#[derive(Debug, Clone, Serialize)]
+struct DemoEvent {
+    /// Seconds since the services came up.
+    t_s: f64,
+    kind: String,
+    reason: String,
+    detail: String,
+}
+
+/// Events kept in `result.json`.
+const MAX_EVENTS: usize = 200;
+
+/// The same kind and reason of event is printed at most once in this many seconds.
+const EVENT_PRINT_PERIOD_S: f64 = 5.0;
+
+/// Whether an event of this kind stops the robot, refuses an input or loses the box: what the
+/// terminal shows and `result.json` keeps.
+fn event_matters(kind: msg::EventKind) -> bool {
+    matches!(
+        kind,
+        msg::EventKind::CommandStale
+            | msg::EventKind::Refused
+            | msg::EventKind::ContactLost
+            | msg::EventKind::Collision
+    )
 }
 
 /// `pushctl demo`
@@ -211,6 +242,9 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         }
         services.insert(0, view);
     }
+    // SIGTERM and SIGINT (Ctrl-C) stop every service and wait for it (the logger closes its
+    // recording); from here on they are this process's to handle.
+    let mut shutdown = Box::pin(push_node::shutdown_signal());
     // Each service's log goes to logs/<service>.log: the terminal shows the demo's own progress.
     let mut stack = Stack::spawn(&exe, &services, &child_flags, Some(&logs))?;
     let started: Vec<String> = stack
@@ -229,9 +263,15 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
             args.view_listen
         );
     }
-    stack
-        .wait_until_up(&router, &robot, Duration::from_secs(20))
-        .await?;
+    let up = tokio::select! {
+        up = stack.wait_until_up(&router, &robot, Duration::from_secs(20)) => up,
+        _ = &mut shutdown => Err(anyhow::anyhow!("interrupted before the push began")),
+    };
+    if let Err(e) = up {
+        stack.stop().await;
+        let _ = router.close().await;
+        return Err(e.context("every service was stopped"));
+    }
     let states: TypedSubscriber<msg::PushState> =
         TypedSubscriber::declare(&router, keys::stream(&robot, Stream::State)).await?;
     let events: TypedSubscriber<msg::EpisodeEvent> =
@@ -254,6 +294,8 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     let mut end = "timeout".to_string();
     let mut end_pose: Option<Pose2> = None;
     let mut last_print = -1.0;
+    let mut kept_events: Vec<DemoEvent> = Vec::new();
+    let mut printed: std::collections::HashMap<(i32, String), f64> = Default::default();
     println!(
         "{:>6} {:>8} {:>8} {:>8} {:>9}",
         "t [s]", "box x", "box y", "box θ", "to goal"
@@ -269,17 +311,38 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
             }
         }
         while let Some(e) = events.try_recv() {
-            match msg::EventKind::try_from(e.msg.kind) {
-                Ok(msg::EventKind::ContactLost) => {
-                    lost += 1;
-                    println!("       event: contact lost ({})", e.msg.reason);
+            let kind = msg::EventKind::try_from(e.msg.kind).unwrap_or(msg::EventKind::Unspecified);
+            if event_matters(kind) {
+                let t = start.elapsed().as_secs_f64();
+                if kept_events.len() < MAX_EVENTS {
+                    kept_events.push(DemoEvent {
+                        t_s: t,
+                        kind: push_view::scene::event_name(kind).to_string(),
+                        reason: e.msg.reason.clone(),
+                        detail: e.msg.detail.clone(),
+                    });
                 }
-                Ok(msg::EventKind::Collision) => {
-                    println!("       event: collision ({})", e.msg.reason);
+                let last = printed
+                    .entry((e.msg.kind, e.msg.reason.clone()))
+                    .or_insert(-1e9);
+                if t - *last >= EVENT_PRINT_PERIOD_S {
+                    *last = t;
+                    let text = push_view::scene::event_text(
+                        e.msg.episode,
+                        kind,
+                        &e.msg.reason,
+                        &e.msg.detail,
+                    );
+                    println!("{t:>6.1} event: {text}");
+                }
+            }
+            match kind {
+                msg::EventKind::ContactLost => lost += 1,
+                msg::EventKind::Collision => {
                     end = "collision".into();
                     break 'outer;
                 }
-                Ok(msg::EventKind::GoalReached) | Ok(msg::EventKind::Timeout) => {
+                msg::EventKind::GoalReached | msg::EventKind::Timeout => {
                     println!("       event: {} ({})", e.msg.reason, e.msg.detail);
                     end = e.msg.reason.clone();
                     // The end is where the controller judged it: the event's box pose.
@@ -302,7 +365,14 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
                 last_print = t;
             }
         }
-        tokio::time::sleep(Duration::from_millis(20)).await;
+        tokio::select! {
+            _ = tokio::time::sleep(Duration::from_millis(20)) => {}
+            _ = &mut shutdown => {
+                println!("       interrupted: stopping every service");
+                end = "interrupted".into();
+                break 'outer;
+            }
+        }
     }
     let elapsed = start.elapsed().as_secs_f64();
     stack.stop().await;
@@ -311,6 +381,9 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         object_path.first().copied(),
         end_pose.or(object_path.last().copied()),
     ) else {
+        if end == "interrupted" {
+            bail!("interrupted by a signal before any state arrived: every service was stopped");
+        }
         bail!("no state received")
     };
     let accuracy = (last.x - args.goal[0]).hypot(last.y - args.goal[1]);
@@ -338,6 +411,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
             .lock()
             .map(|c| c.stats())
             .unwrap_or_else(|_| CycleLog::default().stats()),
+        events: kept_events,
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -408,6 +482,9 @@ fn verdict(end: &str, contact_lost: u64, accuracy: f64, time_limit: f64) -> (boo
     }
     if end == "collision" {
         return (false, "failure (collision)".into());
+    }
+    if end == "interrupted" {
+        return (false, "failure (interrupted by a signal)".into());
     }
     if contact_lost > 0 {
         return (

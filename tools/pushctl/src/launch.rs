@@ -127,6 +127,7 @@ pub async fn run(cli_mesh: &MeshArgs, args: &LaunchArgs) -> Result<()> {
         cmd.args(&s.command)
             .args(child_mesh.to_flags())
             .kill_on_drop(true);
+        push_harness::stack::child_of_this_process(&mut cmd);
         let child = cmd
             .spawn()
             .with_context(|| format!("starting service {}", s.name))?;

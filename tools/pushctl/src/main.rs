@@ -119,6 +119,7 @@ enum MocapSub {
 async fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     init_tracing_verbose(cli.verbose);
+    push_harness::stack::stop_with_parent();
     match run(cli).await {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
