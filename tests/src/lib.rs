@@ -29,6 +29,27 @@ pub fn pushctl() -> PathBuf {
     bin
 }
 
+/// Runs `pushctl eval --methods mppi <args> --out <a temporary folder>` in lockstep and returns
+/// its results.json; `name` names the folder (one per test). Panics, naming the suite, when the
+/// command fails or its results cannot be read.
+pub fn eval(name: &str, args: &[&str]) -> serde_json::Value {
+    let dir = std::env::temp_dir().join(format!("push-eval-{name}-{}", std::process::id()));
+    let out = dir.join("out");
+    let status = Command::new(pushctl())
+        .args(["eval", "--methods", "mppi"])
+        .args(args)
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(status.success(), "pushctl eval {args:?} failed");
+    let path = out.join("results.json");
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let _ = std::fs::remove_dir_all(&dir);
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
 /// A child process that is killed when dropped.
 pub struct Service {
     /// The process.

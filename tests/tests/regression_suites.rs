@@ -12,26 +12,11 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use push_tests::pushctl;
 use serde_json::Value;
 
 /// Runs `pushctl eval --suite SUITE --runs RUNS` and returns its results.json.
 fn eval(suite: &str, runs: usize) -> Value {
-    let dir = std::env::temp_dir().join(format!("push-guard-{suite}-{}", std::process::id()));
-    let out = dir.join("out");
-    let status = std::process::Command::new(pushctl())
-        .args(["eval", "--methods", "mppi", "--suite", suite, "--runs"])
-        .arg(runs.to_string())
-        .arg("--out")
-        .arg(&out)
-        .stdout(std::process::Stdio::null())
-        .status()
-        .unwrap_or_else(|e| panic!("{e}"));
-    assert!(status.success(), "pushctl eval --suite {suite} failed");
-    let path = out.join("results.json");
-    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let _ = std::fs::remove_dir_all(&dir);
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+    push_tests::eval(suite, &["--suite", suite, "--runs", &runs.to_string()])
 }
 
 /// The runs of a results.json.
