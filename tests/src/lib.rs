@@ -3,6 +3,8 @@
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
+pub mod mcap_spec;
+
 use push_node::zenoh::Session;
 use push_node::{free_loopback_endpoint, MeshArgs};
 use std::path::PathBuf;

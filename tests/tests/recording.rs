@@ -142,6 +142,9 @@ async fn a_killed_logger_loses_at_most_about_one_second() {
     let killed = Instant::now();
     logger.kill9();
     let bytes = std::fs::read(&file).unwrap_or_else(|e| panic!("{e}"));
+    // What a reader written from the MCAP spec finds: whole records only, no placeholder.
+    let spec = push_tests::mcap_spec::read(&bytes);
+    assert_eq!((&spec.error, spec.cut_at), (&None, None), "{spec:?}");
     let rec = recover_messages(&bytes);
     let recovered: Vec<u64> = rec
         .messages
@@ -154,6 +157,17 @@ async fn a_killed_logger_loses_at_most_about_one_second() {
         recovered,
         (0..recovered.len() as u64).collect::<Vec<_>>(),
         "a prefix, in order"
+    );
+    let spec_goals: usize = spec
+        .topics
+        .iter()
+        .filter(|(t, _)| t.ends_with("/goal"))
+        .map(|(_, n)| n)
+        .sum();
+    assert_eq!(
+        spec_goals,
+        recovered.len(),
+        "both readers read the same messages"
     );
     let older = sent
         .iter()

@@ -55,9 +55,14 @@ impl McapRecorder<BufWriter<File>> {
 impl<W: Write + Seek> McapRecorder<W> {
     /// Wraps a writer; `name` is used in error messages.
     pub fn new(w: W, name: String) -> Result<Self, RecordError> {
+        // Each chunk is built in memory and reaches the writer whole, as one record, when it
+        // ends: with seeking (the crate's default) a chunk starts as a placeholder header whose
+        // length (!0) is patched at its end, and a file read or cut before then (a live
+        // recording, a killed logger) is one that Foxglove's readers refuse from that chunk on.
         let writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .profile("")
+            .disable_seeking(true)
             .create(w)
             .map_err(|e| RecordError::Mcap {
                 path: name.clone(),
