@@ -215,6 +215,35 @@ pub fn trajectory_plot(path: &Path, p: &TrajectoryPlot) -> Result<()> {
     draw_trajectory(svg, p, (w, h)).map_err(|e| anyhow!("plot {}: {e}", svg_path.display()))
 }
 
+/// Coordinates beyond this many metres from the origin are left out of a map's window: no lab is
+/// 10 km across, and a window of 1e308 m is one plotters cannot lay its axes out on.
+const MAP_EXTENT_M: f64 = 1e4;
+
+/// The square window (centre x, centre y, half width; m) that holds every finite point within
+/// [`MAP_EXTENT_M`] of the origin with 0.6 m to spare, at least 1 m either side of the centre; a
+/// 10 m window on the origin when no point qualifies.
+pub fn map_window(points: impl Iterator<Item = (f64, f64)>) -> (f64, f64, f64) {
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for (x, y) in points.filter(|(x, y)| x.abs() <= MAP_EXTENT_M && y.abs() <= MAP_EXTENT_M) {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if x0 > x1 {
+        return (0.0, 0.0, 5.0);
+    }
+    let pad = 0.6;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let half = ((x1 - x0).max((y1 - y0) * 1.6) / 2.0 + pad).max(1.0);
+    (cx, cy, half)
+}
+
 /// The trajectory figure on any plotters backend.
 fn draw_trajectory<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
@@ -229,21 +258,7 @@ fn draw_trajectory<DB: DrawingBackend>(
         .chain(p.extra_robots.iter().flatten())
         .map(|q| (q.x, q.y))
         .chain(std::iter::once((p.goal[0], p.goal[1])));
-    let (mut x0, mut x1, mut y0, mut y1) = (
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    );
-    for (x, y) in pts {
-        x0 = x0.min(x);
-        x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
-    }
-    let pad = 0.6;
-    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
-    let half = ((x1 - x0).max((y1 - y0) * 1.6) / 2.0 + pad).max(1.0);
+    let (cx, cy, half) = map_window(pts);
     let half_y = half * h as f64 / w as f64;
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| format!("{e:?}");
     root.fill(&WHITE).map_err(e)?;
@@ -498,5 +513,47 @@ mod tests {
         if std::env::var_os("PUSH_KEEP_PLOTS").is_none() {
             let _ = std::fs::remove_dir_all(&dir);
         }
+    }
+
+    #[test]
+    fn the_map_window_leaves_out_what_no_lab_holds() {
+        let pts = [(0.0, 0.0), (3.0, 1.0)];
+        let (cx, cy, half) = map_window(pts.into_iter());
+        assert_eq!((cx, cy), (1.5, 0.5));
+        assert!((half - 2.1).abs() < 1e-12, "{half}");
+        // A goal at 1e308 m, or NaN and infinite points, do not move the window.
+        let odd = [(1e308, 0.0), (f64::NAN, 1.0), (0.0, f64::INFINITY)];
+        assert_eq!(
+            map_window(pts.into_iter().chain(odd)),
+            (cx, cy, half),
+            "the window of the finite points"
+        );
+        assert_eq!(map_window(odd.into_iter()), (0.0, 0.0, 5.0));
+    }
+
+    /// A push to a goal at 1e308 m (once the demo's hang, in plotters' key points) draws.
+    #[test]
+    fn a_plot_with_a_goal_far_beyond_the_map_is_drawn() {
+        let dir = std::env::temp_dir().join(format!("push-plot-far-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("far.png");
+        use push_models::Pose2;
+        let poses = [Pose2::new(0.0, 0.0, 0.0), Pose2::new(1.0, 0.1, 0.1)];
+        let plot = TrajectoryPlot {
+            title: "box to (1e308, 0)",
+            robot: &poses,
+            object: &poses,
+            object_name: "box",
+            goal: [1e308, 0.0],
+            box_half: [0.25, 0.3],
+            outline_every: 1,
+            obstacles: &[],
+            corridor: &[],
+            extra_objects: &[],
+            extra_robots: &[],
+        };
+        trajectory_plot(&path, &plot).unwrap();
+        assert!(path.exists() && path.with_extension("svg").exists());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
