@@ -211,6 +211,22 @@ fn the_demo_records_itself_and_its_recording_trains_a_model() {
     ]))
     .unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(info["has_summary"], true);
+    // The whole episode: its start event and the simulator's states from the first on.
+    let rec = push_node::record::read_recording(&recording).unwrap_or_else(|e| panic!("{e}"));
+    let first_state = rec
+        .messages
+        .iter()
+        .find(|m| m.topic == "push/husky0/state")
+        .and_then(|m| <msg::PushState as prost::Message>::decode(m.data.as_slice()).ok())
+        .and_then(|s| s.header)
+        .map(|h| h.seq);
+    assert_eq!(first_state, Some(0), "the recording starts late");
+    let started = rec.messages.iter().any(|m| {
+        m.topic == "push/husky0/events"
+            && <msg::EpisodeEvent as prost::Message>::decode(m.data.as_slice())
+                .is_ok_and(|e| e.kind == msg::EventKind::EpisodeStart as i32)
+    });
+    assert!(started, "no EPISODE_START in the recording");
     let channels = info["channels"].as_array().cloned().unwrap_or_default();
     for (topic, schema) in [
         ("push/husky0/state", "push.v1.PushState"),

@@ -249,7 +249,8 @@ fn writer_loop(
 }
 
 /// Records until `shutdown` resolves, then drains the queue, writes the summary and returns what
-/// it did. `ready` is called once the subscribers are declared.
+/// it did. Once the subscribers are declared the node's liveliness token goes up (a node started
+/// with [`Node::start_unannounced`] counts as up only from then on) and `ready` is called.
 pub async fn run(
     node: &Node,
     cfg: LoggerConfig,
@@ -302,6 +303,7 @@ pub async fn run(
         subscribers.push(sub);
     }
     drop(tx);
+    node.announce().await?;
     ready();
     shutdown.await;
     // Undeclaring drops the callbacks and with them the last senders: the writer drains and ends.
@@ -384,7 +386,9 @@ pub async fn run_service(
     mesh: &push_node::MeshArgs,
     args: &LoggerArgs,
 ) -> anyhow::Result<LoggerStats> {
-    let node = Node::start(mesh, "logger").await?;
+    // Up (its token on the mesh) only once it subscribes: what the demo waits for before it
+    // starts the episode.
+    let node = Node::start_unannounced(mesh, "logger").await?;
     let cfg = args.config(node.robot())?;
     let stats = run(
         &node,

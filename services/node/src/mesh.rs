@@ -273,7 +273,8 @@ pub struct Node {
     service: String,
     /// The identity it shows on the secure mesh (`None`: a plain mesh).
     secure_identity: Option<String>,
-    _token: zenoh::liveliness::LivelinessToken,
+    /// Its liveliness token, once declared ([`Node::announce`]).
+    token: std::sync::Mutex<Option<zenoh::liveliness::LivelinessToken>>,
 }
 
 /// How long a service waits at start for the endpoints it connects to.
@@ -282,20 +283,20 @@ pub const SERVICE_START_WAIT: Duration = Duration::from_secs(30);
 impl Node {
     /// Opens the session and declares `push/<robot>/alive/<service>/<zid>`.
     pub async fn start(mesh: &MeshArgs, service: &str) -> Result<Node, NodeError> {
+        let node = Node::start_unannounced(mesh, service).await?;
+        node.announce().await?;
+        Ok(node)
+    }
+
+    /// Opens the session without its liveliness token: for a service that counts as up only once
+    /// it is ready ([`Node::announce`] declares the token then), such as a logger whose
+    /// subscriptions must be live before an episode starts.
+    pub async fn start_unannounced(mesh: &MeshArgs, service: &str) -> Result<Node, NodeError> {
         keys::check_name("service", service)?;
         let mesh = &mesh.for_service(service);
         // A service started before the router it connects to (or while that router restarts)
         // waits for it instead of exiting.
         let session = mesh.open_with_retry(SERVICE_START_WAIT).await?;
-        let token = session
-            .liveliness()
-            .declare_token(keys::alive_token(
-                &mesh.robot,
-                service,
-                &session.zid().to_string(),
-            ))
-            .await
-            .map_err(zerr("declare liveliness token"))?;
         match mesh.secure_profile() {
             Some(p) => {
                 tracing::info!(robot = %mesh.robot, service, zid = %session.zid(), identity = %p.identity, mode = ?p.mode, "node started on the secure mesh")
@@ -315,8 +316,29 @@ impl Node {
             robot: mesh.robot.clone(),
             service: service.to_string(),
             secure_identity: mesh.secure_profile().map(|p| p.identity),
-            _token: token,
+            token: std::sync::Mutex::new(None),
         })
+    }
+
+    /// Declares `push/<robot>/alive/<service>/<zid>` (once; later calls do nothing).
+    pub async fn announce(&self) -> Result<(), NodeError> {
+        if self.token.lock().map(|t| t.is_some()).unwrap_or(true) {
+            return Ok(());
+        }
+        let token = self
+            .session
+            .liveliness()
+            .declare_token(keys::alive_token(
+                &self.robot,
+                &self.service,
+                &self.session.zid().to_string(),
+            ))
+            .await
+            .map_err(zerr("declare liveliness token"))?;
+        if let Ok(mut slot) = self.token.lock() {
+            *slot = Some(token);
+        }
+        Ok(())
     }
 
     /// The Zenoh session.

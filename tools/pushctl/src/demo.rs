@@ -215,9 +215,9 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         // come from the same world as the simulator's.
         mppi = mppi.arg("--world-limits").arg(w.display().to_string());
     }
+    let logger = ServiceSpec::new("logger", &["log", "record", "--out"])
+        .arg(recording.display().to_string());
     let mut services = vec![
-        ServiceSpec::new("logger", &["log", "record", "--out"])
-            .arg(recording.display().to_string()),
         ServiceSpec::new(
             "model-server",
             &["model", "serve", &model, "--precision", &precision],
@@ -228,7 +228,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     if !world.obstacles.is_empty() {
         let size = format!("{},{}", world.object.width, world.object.length);
         services.insert(
-            2,
+            1,
             ServiceSpec::new(
                 "planner",
                 &["planner", "--goal", &goal, "--object-size", &size],
@@ -246,10 +246,29 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     // recording); from here on they are this process's to handle.
     let mut shutdown = Box::pin(push_node::shutdown_signal());
     // Each service's log goes to logs/<service>.log: the terminal shows the demo's own progress.
-    let mut stack = Stack::spawn(&exe, &services, &child_flags, Some(&logs))?;
-    let started: Vec<String> = stack
+    // The logger first, the rest once it is up (its token goes up once it subscribes): the
+    // recording holds the episode from its first state and its start event.
+    let mut recorder = Stack::spawn(&exe, &[logger], &child_flags, Some(&logs))?;
+    let logger_up = tokio::select! {
+        up = recorder.wait_until_up(&router, &robot, Duration::from_secs(20)) => up,
+        _ = &mut shutdown => Err(anyhow::anyhow!("interrupted before the push began")),
+    };
+    if let Err(e) = logger_up {
+        recorder.stop().await;
+        let _ = router.close().await;
+        return Err(e.context("the logger was stopped"));
+    }
+    let mut stack = match Stack::spawn(&exe, &services, &child_flags, Some(&logs)) {
+        Ok(stack) => stack,
+        Err(e) => {
+            recorder.stop().await;
+            return Err(e);
+        }
+    };
+    let started: Vec<String> = recorder
         .pids()
-        .iter()
+        .into_iter()
+        .chain(stack.pids())
         .map(|(name, pid)| format!("{name} ({pid})"))
         .collect();
     println!(
@@ -269,6 +288,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     };
     if let Err(e) = up {
         stack.stop().await;
+        recorder.stop().await;
         let _ = router.close().await;
         return Err(e.context("every service was stopped"));
     }
@@ -375,7 +395,9 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         }
     }
     let elapsed = start.elapsed().as_secs_f64();
+    // The logger last: it records the others' last messages, then closes the file.
     stack.stop().await;
+    recorder.stop().await;
     let _ = router.close().await;
     let (Some(first), Some(last)) = (
         object_path.first().copied(),
