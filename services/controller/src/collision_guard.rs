@@ -120,7 +120,36 @@ pub struct CollisionGuard<'a> {
     pub clearance: f64,
 }
 
+/// The outlines of the robot and the box in their own frames, points one map cell apart.
+struct Outlines {
+    robot: Vec<[f64; 2]>,
+    object: Vec<[f64; 2]>,
+}
+
 impl CollisionGuard<'_> {
+    fn outlines(&self) -> Outlines {
+        let (g, spacing) = (self.geometry, self.field.geometry.resolution);
+        Outlines {
+            robot: outline_points(g.robot_length / 2.0, g.robot_width / 2.0, spacing),
+            object: outline_points(g.object_size[0] / 2.0, g.object_size[1] / 2.0, spacing),
+        }
+    }
+
+    /// The least clearance (m) of the two outlines with the robot at `robot` and the box at
+    /// `object`.
+    fn bodies_clearance(&self, outlines: &Outlines, robot: &Pose2, object: &Pose2) -> f64 {
+        least_clearance(self.field, robot, &outlines.robot).min(least_clearance(
+            self.field,
+            object,
+            &outlines.object,
+        ))
+    }
+
+    /// The least clearance (m) of the robot's and the box's outlines where they are now.
+    pub fn clearance_now(&self, robot: &RobotState, object: &ObjectState) -> f64 {
+        self.bodies_clearance(&self.outlines(), &robot.pose, &object.pose)
+    }
+
     /// The least clearance (m) of the robot's and the box's outlines along the path of `cmd`
     /// from `robot` and `object` ([`braking_path`]); infinite where the map says nothing.
     pub fn path_clearance(
@@ -130,55 +159,40 @@ impl CollisionGuard<'_> {
         cmd: UnicycleCommand,
     ) -> f64 {
         let g = self.geometry;
-        let spacing = self.field.geometry.resolution;
-        let robot_points = outline_points(g.robot_length / 2.0, g.robot_width / 2.0, spacing);
+        let outlines = self.outlines();
         let half = [g.object_size[0] / 2.0, g.object_size[1] / 2.0];
-        let box_points = outline_points(half[0], half[1], spacing);
         let path = braking_path(robot, cmd, self.limits, self.dt);
         // The bumper reaches the box within this path: it is carried along it.
         let travel: f64 = path.windows(2).map(|w| w[0].distance(&w[1])).sum();
-        let reach = g.robot_length / 2.0 + travel + spacing;
+        let reach = g.robot_length / 2.0 + travel + self.field.geometry.resolution;
         let carried = distance_to_box(&robot.pose, &object.pose, half) <= reach;
-        let start = robot.pose;
-        let in_robot_frame = Pose2::new(
-            start.inverse_transform_point(object.pose.position()).x,
-            start.inverse_transform_point(object.pose.position()).y,
-            object.pose.theta - start.theta,
-        );
+        let offset = robot.pose.inverse_transform_point(object.pose.position());
+        let turn = object.pose.theta - robot.pose.theta;
         path.iter()
             .map(|pose| {
                 let body = if carried {
-                    let p = pose.transform_point(in_robot_frame.position());
-                    Pose2::new(p.x, p.y, pose.theta + in_robot_frame.theta)
+                    let p = pose.transform_point(offset);
+                    Pose2::new(p.x, p.y, pose.theta + turn)
                 } else {
                     object.pose
                 };
-                least_clearance(self.field, pose, &robot_points).min(least_clearance(
-                    self.field,
-                    &body,
-                    &box_points,
-                ))
+                self.bodies_clearance(&outlines, pose, &body)
             })
             .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Whether a path of clearance `along` may go out from bodies of clearance `now` (computed
+    /// only when needed): it keeps `clearance`, or comes no closer to an obstacle than the
+    /// bodies are now (moving away from a wall they are already near).
+    fn passes(&self, along: f64, now: &mut impl FnMut() -> f64) -> bool {
+        along >= self.clearance || along >= now()
     }
 
     /// Whether `cmd` may go out: its path keeps `clearance`, or comes no closer to an obstacle
     /// than the robot and the box are now (moving away from a wall they are already near).
     pub fn allows(&self, robot: &RobotState, object: &ObjectState, cmd: UnicycleCommand) -> bool {
         let along = self.path_clearance(robot, object, cmd);
-        if along >= self.clearance {
-            return true;
-        }
-        let now = self.path_clearance(
-            &RobotState {
-                v: 0.0,
-                omega: 0.0,
-                ..*robot
-            },
-            object,
-            UnicycleCommand::STOP,
-        );
-        along >= now
+        self.passes(along, &mut || self.clearance_now(robot, object))
     }
 
     /// The command to send: `cmd` when it is allowed, else `fallback` when that is, else a stop.
@@ -189,9 +203,11 @@ impl CollisionGuard<'_> {
         cmd: UnicycleCommand,
         fallback: UnicycleCommand,
     ) -> (UnicycleCommand, GuardVerdict) {
-        if self.allows(robot, object, cmd) {
+        let mut known = None;
+        let mut now = || *known.get_or_insert_with(|| self.clearance_now(robot, object));
+        if self.passes(self.path_clearance(robot, object, cmd), &mut now) {
             (cmd, GuardVerdict::Clear)
-        } else if self.allows(robot, object, fallback) {
+        } else if self.passes(self.path_clearance(robot, object, fallback), &mut now) {
             (fallback, GuardVerdict::BestSample)
         } else {
             (UnicycleCommand::STOP, GuardVerdict::Stop)
@@ -215,9 +231,8 @@ mod tests {
             origin: [-5.0, -3.0],
         };
         let mut clearance = Vec::with_capacity(geometry.len());
-        for j in 0..geometry.height {
+        for _row in 0..geometry.height {
             for i in 0..geometry.width {
-                let _ = j;
                 let x = geometry.origin[0] + (i as f64 + 0.5) * geometry.resolution;
                 let d = if x < wall {
                     wall - x
