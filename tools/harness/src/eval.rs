@@ -46,6 +46,7 @@ const BUILTIN: &[(&str, &str)] = &[
         include_str!("../suites/turns-heldout.toml"),
     ),
     ("passages", include_str!("../suites/passages.toml")),
+    ("table-5.5", include_str!("../suites/table-5.5.toml")),
     (
         "passages-heldout",
         include_str!("../suites/passages-heldout.toml"),
@@ -207,6 +208,15 @@ pub struct EvalArgs {
     /// in-process, and results.md sets the two side by side.
     #[arg(long, conflicts_with = "mesh")]
     pub realtime: bool,
+    /// Run every MPPI episode through the lab's loop in the twin, in real time: the world's
+    /// simulator, an OptiTrack Motive stand-in and a Husky A200 stand-in on one side, the lab's
+    /// mocap service (NatNet + UKF), bridge, planner, model server and controller on the other;
+    /// scored on the simulator's truth. The same episodes also run in lockstep, side by side.
+    #[arg(long, conflicts_with_all = ["mesh", "realtime"])]
+    pub twin: bool,
+    /// The twin file of `--twin` (the stand-ins' imperfections; their defaults when absent).
+    #[arg(long, requires = "twin")]
+    pub twin_config: Option<PathBuf>,
     /// Precision of the network's products: f32, or bf16 where the CPU has AVX512-BF16.
     #[arg(long, default_value = "f32")]
     pub precision: Precision,
@@ -796,9 +806,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 .flat_map(move |g| (0..suite.runs).map(move |r| (m.clone(), g, r)))
         })
         .collect();
-    if args.mesh || args.realtime {
+    if args.mesh || args.realtime || args.twin {
         if let Some(m) = args.methods.iter().find(|m| *m != "mppi") {
-            bail!("--mesh and --realtime drive the MPPI service only, not {m:?}");
+            bail!("--mesh, --realtime and --twin drive the MPPI service only, not {m:?}");
         }
     }
     if args.mesh && worlds.iter().any(|w| !w.obstacles.is_empty()) {
@@ -867,10 +877,10 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
         bar.finish_and_clear();
         ("mesh", runs, None)
-    } else if args.realtime {
+    } else if args.realtime || args.twin {
         let runs = realtime_runs(args, &suite, &worlds, &jobs, &base, &model_name)?;
         (
-            "realtime",
+            if args.twin { "twin" } else { "realtime" },
             runs,
             Some(in_process(&jobs, "the same episodes in lockstep")),
         )
@@ -978,9 +988,10 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     Ok(())
 }
 
-/// `--realtime`: every MPPI episode of `jobs` with the services as processes on the real-time
-/// clock, one at a time. Each finished run is appended to `OUT/realtime/runs.jsonl` at once, so an
-/// evaluation stopped part-way keeps what it measured.
+/// `--realtime` and `--twin`: every MPPI episode of `jobs` with the services as processes on the
+/// real-time clock (in the twin, through the lab's loop), one at a time. Each finished run is
+/// appended to `OUT/<mode>/runs.jsonl` at once, so an evaluation stopped part-way keeps what it
+/// measured.
 fn realtime_runs(
     args: &EvalArgs,
     suite: &Suite,
@@ -990,7 +1001,7 @@ fn realtime_runs(
     model_name: &str,
 ) -> Result<Vec<RunRecord>> {
     use std::io::Write;
-    let dir = args.out.join("realtime");
+    let dir = args.out.join(if args.twin { "twin" } else { "realtime" });
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let mppi_config = dir.join("mppi.toml");
     std::fs::write(&mppi_config, toml::to_string(base)?)
@@ -1008,21 +1019,31 @@ fn realtime_runs(
     let jsonl_path = dir.join("runs.jsonl");
     let mut jsonl = std::fs::File::create(&jsonl_path)
         .with_context(|| format!("creating {}", jsonl_path.display()))?;
-    let bar = crate::progress::bar(jobs.len() as u64, "episodes in real time");
+    let twin = crate::eval_twin::TwinStack {
+        realtime: stack.clone(),
+        twin_config: args.twin_config.clone(),
+    };
+    let label = if args.twin {
+        "episodes in the twin"
+    } else {
+        "episodes in real time"
+    };
+    let bar = crate::progress::bar(jobs.len() as u64, label);
     let mut runs = Vec::new();
     for (_, gi, r) in jobs {
         let g = suite.goals[*gi];
+        let (world_arg, world) = (suite.world_of(*gi), &worlds[*gi]);
         let rec = tokio::task::block_in_place(|| {
-            tokio::runtime::Handle::current().block_on(crate::eval_mesh::run_episode_realtime(
-                &stack,
-                suite.world_of(*gi),
-                &worlds[*gi],
-                suite,
-                g,
-                *r,
-            ))
+            tokio::runtime::Handle::current().block_on(async {
+                if args.twin {
+                    crate::eval_twin::run_episode_twin(&twin, world_arg, world, suite, g, *r).await
+                } else {
+                    crate::eval_mesh::run_episode_realtime(&stack, world_arg, world, suite, g, *r)
+                        .await
+                }
+            })
         })
-        .with_context(|| format!("run {r} to ({}, {}) in real time", g[0], g[1]))?;
+        .with_context(|| format!("run {r} to ({}, {}) ({label})", g[0], g[1]))?;
         writeln!(jsonl, "{}", serde_json::to_string(&rec)?)
             .with_context(|| format!("writing {}", jsonl_path.display()))?;
         bar.inc(1);

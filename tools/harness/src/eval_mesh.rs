@@ -108,6 +108,7 @@ pub async fn run_episode_mesh(
     let harness = join.open_with_retry(Duration::from_secs(5)).await?;
     let result = drive(
         &harness,
+        Sides::ONE,
         world,
         suite,
         goal,
@@ -178,6 +179,7 @@ pub async fn run_episode_realtime(
             Ok(()) => {
                 drive(
                     &router,
+                    Sides::ONE,
                     world,
                     suite,
                     goal,
@@ -202,7 +204,7 @@ pub async fn run_episode_realtime(
 }
 
 /// The services of a real-time episode, in the order they start.
-fn realtime_services(
+pub(crate) fn realtime_services(
     stack: &RealtimeStack,
     world_arg: Option<&Path>,
     world: &WorldConfig,
@@ -264,14 +266,73 @@ fn realtime_services(
 }
 
 /// What [`drive`] saw of an episode.
-struct Driven {
-    record: RunRecord,
-    cycles: crate::cycles::CycleStats,
+pub(crate) struct Driven {
+    /// The run.
+    pub record: RunRecord,
+    /// The controller's cycles.
+    pub cycles: crate::cycles::CycleStats,
+}
+
+/// Whose keys an episode is driven and scored on: the same robot for the simulator's own
+/// stack; in the twin the world (truth, reset, the simulator's events) and the lab stack (goal,
+/// commands, corridors, diagnostics, the controller's events) apart.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Sides<'a> {
+    /// The world's robot name.
+    pub world: &'a str,
+    /// The lab stack's.
+    pub lab: &'a str,
+}
+
+impl Sides<'_> {
+    /// The simulator's own stack: one robot.
+    pub(crate) const ONE: Sides<'static> = Sides {
+        world: ROBOT,
+        lab: ROBOT,
+    };
+
+    fn twin(&self) -> bool {
+        self.world != self.lab
+    }
+}
+
+/// How far the lab's estimate may be from the start it was reset to before the goal goes out, m.
+const ESTIMATE_SETTLED_M: f64 = 0.02;
+
+/// Waits until the lab's state (the mocap service's estimate) has both bodies within
+/// [`ESTIMATE_SETTLED_M`] of the start: the filter has followed the reset's jump.
+async fn wait_for_estimate(
+    session: &push_node::zenoh::Session,
+    lab: &str,
+    start: (Pose2, Pose2),
+) -> Result<()> {
+    let states: TypedSubscriber<msg::PushState> =
+        TypedSubscriber::declare(session, keys::stream(lab, Stream::State)).await?;
+    let until = tokio::time::Instant::now() + Duration::from_secs(10);
+    let near = |a: Pose2, b: Pose2| (a.x - b.x).hypot(a.y - b.y) < ESTIMATE_SETTLED_M;
+    let mut settled = 0;
+    while tokio::time::Instant::now() < until {
+        let Some(s) = states.recv_timeout(Duration::from_millis(500)).await else {
+            continue;
+        };
+        if let Some((r, o)) = push_state_from_msg(&s.msg) {
+            settled = if near(r.pose, start.0) && near(o.pose, start.1) {
+                settled + 1
+            } else {
+                0
+            };
+            if settled >= 3 {
+                return Ok(());
+            }
+        }
+    }
+    bail!("the lab's state estimate never settled at the start pose (is the mocap stream up?)")
 }
 
 #[allow(clippy::too_many_arguments)]
-async fn drive(
+pub(crate) async fn drive(
     session: &push_node::zenoh::Session,
+    sides: Sides<'_>,
     world: &WorldConfig,
     suite: &Suite,
     goal: [f64; 2],
@@ -281,19 +342,19 @@ async fn drive(
     await_services: &[&str],
 ) -> Result<Driven> {
     for service in await_services {
-        if !wait_for_service(session, ROBOT, service, Duration::from_secs(10)).await {
+        if !wait_for_service(session, sides.lab, service, Duration::from_secs(10)).await {
             bail!("{service} did not come up on the loopback mesh");
         }
     }
     let states: TypedSubscriber<msg::PushState> =
-        TypedSubscriber::declare(session, keys::stream(ROBOT, Stream::State)).await?;
+        TypedSubscriber::declare(session, keys::stream(sides.world, Stream::State)).await?;
     let corridors: TypedSubscriber<msg::Corridor> =
-        TypedSubscriber::declare(session, keys::stream(ROBOT, Stream::Corridor)).await?;
+        TypedSubscriber::declare(session, keys::stream(sides.lab, Stream::Corridor)).await?;
     let cycles = Arc::new(Mutex::new(CycleLog::default()));
     let sink = cycles.clone();
     let _diagnostics = CallbackSubscriber::declare(
         session,
-        keys::stream(ROBOT, Stream::MppiDiag),
+        keys::stream(sides.lab, Stream::MppiDiag),
         move |d: Received<msg::ControllerDiagnostics>| {
             if let Ok(mut log) = sink.lock() {
                 log.observe(&d.msg);
@@ -302,14 +363,28 @@ async fn drive(
     )
     .await?;
     let events: TypedSubscriber<msg::EpisodeEvent> =
-        TypedSubscriber::declare(session, keys::stream(ROBOT, Stream::Events)).await?;
+        TypedSubscriber::declare(session, keys::stream(sides.world, Stream::Events)).await?;
+    // In the twin the controller's verdicts come on the lab's keys (and name no episode of the
+    // world's): a second subscriber, which never fires otherwise.
+    let lab_events: TypedSubscriber<msg::EpisodeEvent> = TypedSubscriber::declare(
+        session,
+        keys::stream(
+            if sides.twin() { sides.lab } else { "none" },
+            Stream::Events,
+        ),
+    )
+    .await?;
     // The controller's commands, for the traces: each state is paired with the newest command
     // heard before it (the one in effect, give or take the way over the mesh).
     let commands: TypedSubscriber<msg::VelocityCommand> =
-        TypedSubscriber::declare(session, keys::stream(ROBOT, Stream::CmdVel)).await?;
+        TypedSubscriber::declare(session, keys::stream(sides.lab, Stream::CmdVel)).await?;
     let mut command = push_models::UnicycleCommand::default();
-    let goal_pub: TypedPublisher<msg::Goal> =
-        TypedPublisher::declare(session, keys::stream(ROBOT, Stream::Goal), Qos::Reliable).await?;
+    let goal_pub: TypedPublisher<msg::Goal> = TypedPublisher::declare(
+        session,
+        keys::stream(sides.lab, Stream::Goal),
+        Qos::Reliable,
+    )
+    .await?;
     let pose = |p: Pose2| {
         Some(msg::Pose2D {
             x: p.x,
@@ -331,7 +406,7 @@ async fn drive(
     let reply: msg::ResetReply = loop {
         match query(
             session,
-            &keys::stream(ROBOT, Stream::SimReset),
+            &keys::stream(sides.world, Stream::SimReset),
             &reset,
             Duration::from_secs(5),
         )
@@ -350,7 +425,18 @@ async fn drive(
         bail!("reset refused: {}", reply.error);
     }
     let episode = reply.episode;
-    let reset_ns = reply.header.as_ref().map_or(0, |h| h.stamp_ns);
+    let mut reset_ns = reply.header.as_ref().map_or(0, |h| h.stamp_ns);
+    if sides.twin() {
+        // The lab knows only what the mocap stream tells it: the goal goes out once its estimate
+        // has followed the reset, and the episode's clock starts then.
+        wait_for_estimate(session, sides.lab, start).await?;
+        reset_ns = states
+            .recv_timeout(Duration::from_secs(2))
+            .await
+            .and_then(|s| s.msg.header.map(|h| h.stamp_ns))
+            .context("the world's state stream stopped")?;
+        while states.try_recv().is_some() {}
+    }
     goal_pub
         .put(&msg::Goal {
             header: Some(seq.header(0, "world")),
@@ -386,11 +472,16 @@ async fn drive(
                 if e.msg.episode != episode {
                     continue;
                 }
-                match msg::EventKind::try_from(e.msg.kind).unwrap_or(msg::EventKind::Unspecified) {
-                    msg::EventKind::GoalReached | msg::EventKind::Timeout => break (e.msg.reason.clone(), e.msg.object),
-                    msg::EventKind::ContactLost => break ("contact_lost".to_string(), e.msg.object),
-                    msg::EventKind::Collision => break ("collision".to_string(), e.msg.object),
-                    _ => {}
+                if let Some(end) = episode_end(&e.msg) {
+                    break end;
+                }
+            }
+            e = lab_events.recv() => {
+                let Some(e) = e else { bail!("event stream closed") };
+                if let Some((outcome, _)) = episode_end(&e.msg) {
+                    // The controller ended the episode on its estimate: the run ends on the
+                    // world's newest state.
+                    break (outcome, steps.last().map(|s| pose_msg(s.object)));
                 }
             }
             _ = tokio::time::sleep_until(deadline) => bail!("run {run}: no end of episode within {:?}", wall_limit(suite)),
@@ -459,6 +550,24 @@ async fn drive(
         .map(|c| c.stats())
         .unwrap_or_else(|_| CycleLog::default().stats());
     Ok(Driven { record, cycles })
+}
+
+/// The outcome and the object's pose of an event that ends an episode.
+fn episode_end(e: &msg::EpisodeEvent) -> Option<(String, Option<msg::Pose2D>)> {
+    match msg::EventKind::try_from(e.kind).unwrap_or(msg::EventKind::Unspecified) {
+        msg::EventKind::GoalReached | msg::EventKind::Timeout => Some((e.reason.clone(), e.object)),
+        msg::EventKind::ContactLost => Some(("contact_lost".to_string(), e.object)),
+        msg::EventKind::Collision => Some(("collision".to_string(), e.object)),
+        _ => None,
+    }
+}
+
+fn pose_msg(p: Pose2) -> msg::Pose2D {
+    msg::Pose2D {
+        x: p.x,
+        y: p.y,
+        theta: p.theta,
+    }
 }
 
 /// The corridors the planner published: how many different ones (it re-sends an unchanged

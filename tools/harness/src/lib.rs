@@ -4,6 +4,7 @@
 //! - [`eval`]: the benchmark suites (Table 5.2, 5.3), the episode runner, per-run records,
 //!   aggregates and reports; lockstep, in-process, on all cores.
 //! - [`eval_mesh`]: the same episodes through the services over a loopback mesh.
+//! - [`eval_twin`]: the same episodes through the lab's loop in the twin (`--twin`).
 //! - [`cycles`]: the controller's cycle statistics of a live run, from its diagnostics.
 //! - [`clutter`]: the planner in the loop of an in-process episode (scan → replan → corridor).
 //! - [`bench`]: benchmarks (simulator, mesh, model, MPPI, planner, logger, mocap, bridge).
@@ -15,6 +16,7 @@
 //! - [`sac`]: the SAC baseline trained on the simulator (Sec 4.2.2): environment, replay buffer,
 //!   learner, learning curve.
 //! - [`playback`]: recordings: inspect, recover, and play back into the mesh.
+//! - [`twin`]: the lab's hardware played by the simulator (OptiTrack and A200 stand-ins).
 //! - [`plot`]: the figures the reports carry; [`progress`]: progress bars.
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
@@ -27,6 +29,7 @@ pub mod datagen;
 pub mod dataset;
 pub mod eval;
 pub mod eval_mesh;
+pub mod eval_twin;
 pub mod mocap_truth;
 pub mod natnet_server;
 pub mod playback;
@@ -37,3 +40,4 @@ pub mod sac;
 pub mod secure;
 pub mod stack;
 pub mod training;
+pub mod twin;

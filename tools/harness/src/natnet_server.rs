@@ -28,6 +28,8 @@ pub struct ServerCounters {
 #[derive(Debug, Clone)]
 pub struct TestServer {
     socket: Arc<UdpSocket>,
+    app_name: Arc<str>,
+    clock_hz: u64,
     version: Version,
     model: Arc<ModelDef>,
     client_data_port: u16,
@@ -45,9 +47,32 @@ impl TestServer {
         model: ModelDef,
         client_data_port: u16,
     ) -> std::io::Result<TestServer> {
+        Self::start_as(
+            "push-mocap test server",
+            addr,
+            version,
+            model,
+            client_data_port,
+            10_000_000,
+        )
+        .await
+    }
+
+    /// [`TestServer::start`] with the application name and the high-resolution clock's rate
+    /// (ticks per second) its description announces.
+    pub async fn start_as(
+        app_name: &str,
+        addr: SocketAddr,
+        version: Version,
+        model: ModelDef,
+        client_data_port: u16,
+        clock_hz: u64,
+    ) -> std::io::Result<TestServer> {
         let socket = Arc::new(UdpSocket::bind(addr).await?);
         let server = TestServer {
             socket,
+            app_name: app_name.into(),
+            clock_hz,
             version,
             model: Arc::new(model),
             client_data_port,
@@ -71,11 +96,11 @@ impl TestServer {
 
     fn info(&self) -> ServerInfo {
         ServerInfo {
-            app_name: "push-mocap test server".into(),
+            app_name: self.app_name.to_string(),
             app_version: [3, 1, 0, 0],
             natnet_version: [self.version.major, self.version.minor, 0, 0],
             connection: Some(ConnectionInfo {
-                clock_hz: 10_000_000,
+                clock_hz: self.clock_hz,
                 data_port: self.client_data_port,
                 multicast: false,
                 multicast_group: natnet::MULTICAST_GROUP,

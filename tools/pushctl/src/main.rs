@@ -44,6 +44,10 @@ enum Command {
     Mocap(MocapCommand),
     /// The Husky ROS 2 bridge (rmw_zenoh or zenoh-bridge-ros2dds), and its encode/decode/drive tools.
     Bridge(push_husky_bridge::BridgeArgs),
+    /// The lab's hardware played by the simulator: the OptiTrack Motive stand-in (`twin
+    /// motive`) and the Husky A200 stand-in on ROS 2 (`twin base`), run under `<robot>_world`.
+    #[command(subcommand)]
+    Twin(push_harness::twin::cli::TwinCommand),
     /// The live view: serve the mesh to Foxglove (WebSocket, default ws://127.0.0.1:8765) as a 3D
     /// scene: robot, box, goal, MPPI rollouts, corridor, LiDAR, mocap, events.
     View(push_view::ViewArgs),
@@ -204,6 +208,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             result
         }
         Command::Mesh(cmd) => push_harness::secure::run(&cmd),
+        Command::Twin(cmd) => push_harness::twin::cli::run(&cli.mesh, &cmd).await,
         Command::Bridge(args) => push_husky_bridge::cli::run(&cli.mesh, &args).await,
         Command::Launch(args) => launch::run(&cli.mesh, &args).await,
         Command::Topics(args) => topics::run(&cli.mesh, &args).await,
