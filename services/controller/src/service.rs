@@ -157,6 +157,9 @@ pub fn diagnostics(
         sample_count: k as u32,
         horizon: t as u32,
         command: Some(command_to_msg(&report.command, header)),
+        // Set by the driver, which knows when the cycle started and on what state.
+        state_age_ms: 0.0,
+        cycle_start_ns: 0,
         // Set by the driver, which knows the cycle's goal.
         goal: None,
         rollout_source: match source {
@@ -822,7 +825,15 @@ impl ControlLoop {
     }
 }
 
-/// The event of an episode's end (the header is the publisher's).
+/// Age of a state stamped `stamp_ns` at `now_ns`, ms; 0 when the stamp is not on this machine's
+/// clock (ahead of it, or more than a minute behind: the lockstep simulator's time from 0).
+pub fn state_age_ms(now_ns: u64, stamp_ns: u64) -> f64 {
+    match now_ns.checked_sub(stamp_ns) {
+        Some(age) if stamp_ns > 0 && age < 60_000_000_000 => age as f64 * 1e-6,
+        _ => 0.0,
+    }
+}
+
 /// The event that stops the robot for `what` (an input, a command) outside the envelope: once
 /// per cause until a good cycle clears `last`, with a rate-limited warning.
 pub(crate) fn refusal_event(
@@ -979,9 +990,15 @@ pub async fn run(
         }
         let start = Instant::now();
         let ticked = tokio::time::Instant::now();
+        let cycle_start_ns = now_ns();
+        let state = states.get();
+        let state_age_ms = state
+            .as_ref()
+            .and_then(|s| s.msg.header.as_ref())
+            .map_or(0.0, |h| state_age_ms(cycle_start_ns, h.stamp_ns));
         let inputs = LoopInputs {
-            now_ns: now_ns(),
-            state: states.get(),
+            now_ns: cycle_start_ns,
+            state,
             goal: goals.get(),
             corridor: corridors.versioned(),
             server_alive: server.alive(),
@@ -1078,6 +1095,8 @@ pub async fn run(
             start.elapsed(),
             diag_seq.header(now_ns(), "world"),
         );
+        diagnostics.state_age_ms = state_age_ms;
+        diagnostics.cycle_start_ns = cycle_start_ns;
         diagnostics.goal = Some(msg::Goal {
             header: diagnostics.header.clone(),
             x: job.goal[0],

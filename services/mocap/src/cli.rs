@@ -43,6 +43,10 @@ pub struct MocapArgs {
     /// Write every body's filtered state to this CSV.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Rate of `push/<robot>/state`, Hz, overriding the file (0: every frame, so a controller
+    /// cycle starts on a state at most a frame old).
+    #[arg(long)]
+    pub state_rate: Option<f64>,
     /// The world whose object is pushed (a world file or a built-in name): without a settings
     /// file, the object's rigid body is the one named after its shape (`box`, `cylinder`).
     #[arg(long)]
@@ -72,6 +76,9 @@ impl MocapArgs {
         }
         if let Some(p) = self.command_port {
             cfg.natnet.command_port = p;
+        }
+        if let Some(r) = self.state_rate {
+            cfg.publish.state_rate = r;
         }
         cfg.validate()?;
         Ok(cfg)

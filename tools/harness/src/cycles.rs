@@ -1,5 +1,7 @@
 //! The controller's cycle statistics of a live run, gathered from its diagnostics
-//! (`push/<robot>/mppi/diag`): what a demo or a real-time run reports beside its result.
+//! (`push/<robot>/mppi/diag`): what a demo or a real-time run reports beside its result. With the
+//! commands heard on the mesh and on the robot's ROS side, the latency chain of each cycle: the
+//! age of the state it planned on, its time, and the time until its command is on the ROS side.
 
 use push_models::stats::SampleWindow;
 use push_proto::msg;
@@ -17,7 +19,15 @@ pub struct CycleLog {
     phase_shifts: u64,
     samples: SampleWindow,
     horizon: u32,
+    state_age_ms: SampleWindow,
+    /// Cycle starts, commands on the mesh and on the ROS side, ns (each at most [`KEPT`]).
+    cycle_starts: Vec<u64>,
+    mesh_commands: Vec<u64>,
+    ros_commands: Vec<u64>,
 }
+
+/// Times kept of each link of the chain.
+const KEPT: usize = 100_000;
 
 /// The summary of a run's control cycles.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -48,6 +58,20 @@ pub struct CycleStats {
     pub samples_max: u32,
     /// Horizon T of the last cycle.
     pub horizon: u32,
+    /// Age of the state a cycle planned on when it started, ms, median (`None`: no state on this
+    /// machine's clock).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub state_age_ms_p50: Option<f64>,
+    /// The same, 99th percentile.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub state_age_ms_p99: Option<f64>,
+    /// Cycle start to the cycle's command on the robot's ROS side, ms, median (`None`: the ROS
+    /// side was not observed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub to_ros_ms_p50: Option<f64>,
+    /// The same, 99th percentile.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub to_ros_ms_p99: Option<f64>,
 }
 
 impl Default for CycleLog {
@@ -62,11 +86,23 @@ impl Default for CycleLog {
             phase_shifts: 0,
             samples: SampleWindow::new(100_000),
             horizon: 0,
+            state_age_ms: SampleWindow::new(KEPT),
+            cycle_starts: Vec::new(),
+            mesh_commands: Vec::new(),
+            ros_commands: Vec::new(),
         }
     }
 }
 
 impl CycleStats {
+    /// With the percentiles of the cycles' times to the ROS side.
+    fn with_chain(mut self, to_ros: &[f64]) -> Self {
+        let mut v = to_ros.to_vec();
+        self.to_ros_ms_p50 = push_models::stats::percentile(&mut v, 0.5);
+        self.to_ros_ms_p99 = push_models::stats::percentile(&mut v, 0.99);
+        self
+    }
+
     /// The summary as one line.
     pub fn line(&self) -> String {
         format!(
@@ -83,8 +119,50 @@ impl CycleStats {
             self.phase_shifts,
             self.cycle_ms_p50,
             self.cycle_ms_p99
-        )
+        ) + &self.chain_line()
     }
+
+    /// The latency chain as a clause of [`CycleStats::line`] (empty where it was not measured).
+    fn chain_line(&self) -> String {
+        let mut out = String::new();
+        if let (Some(a), Some(b)) = (self.state_age_ms_p50, self.state_age_ms_p99) {
+            out += &format!(", state age {a:.1} / {b:.1} ms");
+        }
+        if let (Some(a), Some(b)) = (self.to_ros_ms_p50, self.to_ros_ms_p99) {
+            out += &format!(", cycle start to ROS {a:.1} / {b:.1} ms");
+        }
+        out
+    }
+}
+
+/// Pushes `v` unless `list` holds [`KEPT`] already.
+fn keep(list: &mut Vec<u64>, v: u64) {
+    if list.len() < KEPT {
+        list.push(v);
+    }
+}
+
+/// The first of the sorted `list` at or after `t`.
+fn first_at_or_after(list: &[u64], t: u64) -> Option<u64> {
+    list.get(list.partition_point(|&x| x < t)).copied()
+}
+
+/// Each cycle's time from its start to its command on the ROS side, ms: its command is the first
+/// one on the mesh at or after its start, and that one is on the ROS side with the first ROS
+/// command heard at or after it. A cycle without both within a second has none.
+pub fn to_ros_ms(cycle_starts: &[u64], mesh: &[u64], ros: &[u64]) -> Vec<f64> {
+    let (mut mesh, mut ros) = (mesh.to_vec(), ros.to_vec());
+    mesh.sort_unstable();
+    ros.sort_unstable();
+    cycle_starts
+        .iter()
+        .filter_map(|&s| {
+            let c = first_at_or_after(&mesh, s)?;
+            let r = first_at_or_after(&ros, c)?;
+            let ms = (r - s) as f64 * 1e-6;
+            (ms < 1000.0).then_some(ms)
+        })
+        .collect()
 }
 
 impl CycleLog {
@@ -101,6 +179,22 @@ impl CycleLog {
         self.phase_shifts = self.phase_shifts.max(d.phase_shifts);
         self.samples.push(d.sample_count as f64);
         self.horizon = d.horizon;
+        if d.state_age_ms > 0.0 {
+            self.state_age_ms.push(d.state_age_ms);
+        }
+        if d.cycle_start_ns > 0 {
+            keep(&mut self.cycle_starts, d.cycle_start_ns);
+        }
+    }
+
+    /// A controller command was on the mesh, stamped `stamp_ns` (its publisher's clock).
+    pub fn observe_mesh_command(&mut self, stamp_ns: u64) {
+        keep(&mut self.mesh_commands, stamp_ns);
+    }
+
+    /// A command arrived on the robot's ROS side at `at_ns` (this machine's clock).
+    pub fn observe_ros_command(&mut self, at_ns: u64) {
+        keep(&mut self.ros_commands, at_ns);
     }
 
     /// The summary so far (zeros before the first cycle).
@@ -118,7 +212,16 @@ impl CycleLog {
             samples_p50: self.samples.percentile(0.5).unwrap_or(0.0) as u32,
             samples_max: self.samples.percentile(1.0).unwrap_or(0.0) as u32,
             horizon: self.horizon,
+            state_age_ms_p50: self.state_age_ms.percentile(0.5),
+            state_age_ms_p99: self.state_age_ms.percentile(0.99),
+            to_ros_ms_p50: None,
+            to_ros_ms_p99: None,
         }
+        .with_chain(&to_ros_ms(
+            &self.cycle_starts,
+            &self.mesh_commands,
+            &self.ros_commands,
+        ))
     }
 }
 
@@ -163,5 +266,37 @@ mod tests {
             s.cycle_ms_p50
         );
         assert!(s.cycle_ms_p99 >= 49.0, "{}", s.cycle_ms_p99);
+        assert_eq!((s.state_age_ms_p50, s.to_ros_ms_p50), (None, None));
+    }
+
+    #[test]
+    fn each_cycle_is_timed_to_its_command_on_the_ros_side() {
+        let ms = 1_000_000u64;
+        // Cycles at 0, 100, 200 ms; their commands 40 ms later; the bridge's steady 20 Hz resends
+        // in between arrive too; the last cycle's command never reaches ROS.
+        let starts = [1000 * ms, 1100 * ms, 1200 * ms];
+        let mesh = [1040 * ms, 1145 * ms, 1240 * ms];
+        let ros = [1020 * ms, 1041 * ms, 1091 * ms, 1146 * ms];
+        let t = to_ros_ms(&starts, &mesh, &ros);
+        assert_eq!(t.len(), 2);
+        assert!(
+            (t[0] - 41.0).abs() < 1e-9 && (t[1] - 46.0).abs() < 1e-9,
+            "{t:?}"
+        );
+        let mut log = CycleLog::default();
+        let mut d = diag(40.0, 0, "remote");
+        d.state_age_ms = 7.5;
+        d.cycle_start_ns = starts[0];
+        log.observe(&d);
+        log.observe_mesh_command(mesh[0]);
+        log.observe_ros_command(ros[1]);
+        let s = log.stats();
+        assert_eq!(s.state_age_ms_p50, Some(7.5));
+        assert_eq!(s.to_ros_ms_p99, Some(41.0));
+        assert!(
+            s.line().contains("cycle start to ROS 41.0 / 41.0 ms"),
+            "{}",
+            s.line()
+        );
     }
 }

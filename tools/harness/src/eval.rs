@@ -981,6 +981,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     md += &rolling_line_markdown(&suite, &results, &report.runs);
     if let Some(l) = &lockstep {
         md += &realtime_markdown(&results, l, &report.runs);
+        md += &latency_markdown(&results, &report.runs, args.twin);
     }
     std::fs::write(args.out.join("results.md"), &md)?;
     println!("{md}");
@@ -1104,6 +1105,47 @@ fn realtime_markdown(realtime: &[Aggregate], lockstep: &[Aggregate], runs: &[Run
         );
     }
     md += "\nCycle p50 / p99: the largest of the runs' own percentiles. Remote: the share of cycles the model server served within the deadline.\n";
+    md
+}
+
+/// The latency chain per goal: the age of the state each cycle planned on, the cycle's time,
+/// and (in the twin) the time from the cycle's start to its command on the robot's ROS side;
+/// each the largest of the runs' own percentiles.
+fn latency_markdown(results: &[Aggregate], runs: &[RunRecord], twin: bool) -> String {
+    let mut md = format!(
+        "\n## The latency chain{}\n\n| goal | state age p50 / p99 [ms] | cycle p50 / p99 [ms] | cycle start to command on ROS p50 / p99 [ms] |\n|---|---|---|---|\n",
+        if twin {
+            " (state: from the mocap frame's mid-exposure; ROS: the A200's cmd_vel)"
+        } else {
+            ""
+        }
+    );
+    let worst = |v: &mut dyn Iterator<Item = Option<f64>>| {
+        v.flatten()
+            .fold(None, |m: Option<f64>, x| Some(m.map_or(x, |m| m.max(x))))
+    };
+    let pair = |a: Option<f64>, b: Option<f64>| match (a, b) {
+        (Some(a), Some(b)) => format!("{a:.1} / {b:.1}"),
+        _ => "–".to_string(),
+    };
+    for r in results {
+        let cycles: Vec<&crate::cycles::CycleStats> = runs
+            .iter()
+            .filter(|x| x.goal == r.goal && x.method == r.method)
+            .filter_map(|x| x.cycles.as_ref())
+            .collect();
+        let get = |f: fn(&crate::cycles::CycleStats) -> Option<f64>| {
+            worst(&mut cycles.iter().map(|c| f(c)))
+        };
+        md += &format!(
+            "| ({}, {}) | {} | {} | {} |\n",
+            r.goal[0],
+            r.goal[1],
+            pair(get(|c| c.state_age_ms_p50), get(|c| c.state_age_ms_p99)),
+            pair(get(|c| Some(c.cycle_ms_p50)), get(|c| Some(c.cycle_ms_p99))),
+            pair(get(|c| c.to_ros_ms_p50), get(|c| c.to_ros_ms_p99)),
+        );
+    }
     md
 }
 

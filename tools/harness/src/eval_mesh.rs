@@ -362,6 +362,11 @@ pub(crate) async fn drive(
         },
     )
     .await?;
+    let _chain = if sides.twin() {
+        Some(crate::eval_twin::listen_to_the_chain(session, sides.lab, cycles.clone()).await?)
+    } else {
+        None
+    };
     let events: TypedSubscriber<msg::EpisodeEvent> =
         TypedSubscriber::declare(session, keys::stream(sides.world, Stream::Events)).await?;
     // In the twin the controller's verdicts come on the lab's keys (and name no episode of the

@@ -13,7 +13,11 @@ use crate::twin::world_robot;
 use anyhow::{Context, Result};
 use push_models::world::WorldConfig;
 use push_node::{free_loopback_endpoint, MeshArgs};
+use push_node::{CallbackSubscriber, Received};
+use push_proto::keys::{self, Stream};
+use push_proto::msg;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// The lab's robot name in a twin run.
@@ -28,6 +32,26 @@ pub struct TwinStack {
     pub twin_config: Option<PathBuf>,
 }
 
+/// The UDP ports the NatNet link of a twin uses on loopback: the stand-in's command port and
+/// the mocap service's data port.
+#[derive(Debug, Clone, Copy)]
+pub struct NatNetPorts {
+    /// The Motive stand-in's command port.
+    pub command: u16,
+    /// The port frames go to on the mocap service's side.
+    pub data: u16,
+}
+
+impl NatNetPorts {
+    /// Two free ports.
+    pub fn free() -> Result<NatNetPorts> {
+        Ok(NatNetPorts {
+            command: free_udp_port()?,
+            data: free_udp_port()?,
+        })
+    }
+}
+
 fn free_udp_port() -> Result<u16> {
     Ok(std::net::UdpSocket::bind("127.0.0.1:0")
         .and_then(|s| s.local_addr())
@@ -35,21 +59,65 @@ fn free_udp_port() -> Result<u16> {
         .port())
 }
 
-/// The world's services of a twin run: the simulator and the two stand-ins.
-fn world_services(
-    stack: &TwinStack,
+/// Listeners that time the latency chain's last link into `log`: the controller's commands on
+/// the lab's mesh (`push/<lab>/cmd_vel`, their stamps) and their arrival on the robot's ROS side
+/// (the A200's `cmd_vel`, as `ros2 topic echo` would hear it). Dropping them stops listening.
+pub struct ChainListeners {
+    _mesh: CallbackSubscriber,
+    _ros: push_node::zenoh::pubsub::Subscriber<()>,
+}
+
+/// Starts the [`ChainListeners`] on `session`.
+pub async fn listen_to_the_chain(
+    session: &push_node::zenoh::Session,
+    lab: &str,
+    log: Arc<Mutex<crate::cycles::CycleLog>>,
+) -> Result<ChainListeners> {
+    let sink = log.clone();
+    let mesh = CallbackSubscriber::declare(
+        session,
+        keys::stream(lab, Stream::CmdVel),
+        move |c: Received<msg::VelocityCommand>| {
+            if let (Ok(mut l), Some(h)) = (sink.lock(), c.msg.header.as_ref()) {
+                l.observe_mesh_command(h.stamp_ns);
+            }
+        },
+    )
+    .await?;
+    let key = push_husky_bridge::BridgeConfig::default()
+        .naming()
+        .subscribe_key("cmd_vel", "geometry_msgs/msg/TwistStamped")?;
+    let ros = session
+        .declare_subscriber(key)
+        .callback(move |_| {
+            if let Ok(mut l) = log.lock() {
+                l.observe_ros_command(push_node::now_ns());
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("listening on the ROS side: {e}"))?;
+    Ok(ChainListeners {
+        _mesh: mesh,
+        _ros: ros,
+    })
+}
+
+/// The world's services of a twin: the simulator on its real-time clock and the two stand-ins,
+/// reading the twin file `twin_config` (their defaults when absent).
+pub fn world_services(
+    twin_config: Option<&Path>,
     world_arg: Option<&Path>,
     seed: u64,
-    command_port: u16,
-    data_port: u16,
+    ports: NatNetPorts,
 ) -> Vec<ServiceSpec> {
+    let (command_port, data_port) = (ports.command, ports.data);
     let seed = seed.to_string();
     let with = |s: ServiceSpec, flag: &str, v: Option<String>| match v {
         Some(v) => s.arg(flag).arg(v),
         None => s,
     };
     let world = world_arg.map(|w| w.display().to_string());
-    let twin = stack.twin_config.as_ref().map(|p| p.display().to_string());
+    let twin = twin_config.map(|p| p.display().to_string());
     vec![
         with(
             ServiceSpec::new("sim", &["sim", "--clock", "realtime", "--seed", &seed]),
@@ -91,14 +159,19 @@ fn lab_services(
     world: &WorldConfig,
     suite: &Suite,
     seed: u64,
-    command_port: u16,
-    data_port: u16,
+    ports: NatNetPorts,
 ) -> Vec<ServiceSpec> {
-    let mut services: Vec<ServiceSpec> =
-        realtime_services(&stack.realtime, world_arg, world, suite, seed)
-            .into_iter()
-            .filter(|s| s.name != "sim")
-            .collect();
+    realtime_services(&stack.realtime, world_arg, world, suite, seed)
+        .into_iter()
+        .filter(|s| s.name != "sim")
+        .chain(lab_io_services(world_arg, ports))
+        .collect()
+}
+
+/// The lab's links to the hardware: the mocap service (NatNet client on loopback, every frame
+/// published) and the Husky bridge (the A200 on Jazzy at `/a200_0000`).
+pub fn lab_io_services(world_arg: Option<&Path>, ports: NatNetPorts) -> Vec<ServiceSpec> {
+    let (command_port, data_port) = (ports.command, ports.data);
     let mut mocap = ServiceSpec::new(
         "mocap",
         &[
@@ -110,17 +183,21 @@ fn lab_services(
             &command_port.to_string(),
             "--data-port",
             &data_port.to_string(),
+            // Every frame: a cycle starts on a state at most a frame old.
+            "--state-rate",
+            "0",
         ],
     );
     if let Some(w) = world_arg {
         mocap = mocap.arg("--world").arg(w.display().to_string());
     }
-    services.push(mocap);
-    services.push(ServiceSpec::new(
-        "bridge",
-        &["bridge", "--namespace", "/a200_0000", "--distro", "jazzy"],
-    ));
-    services
+    vec![
+        mocap,
+        ServiceSpec::new(
+            "bridge",
+            &["bridge", "--namespace", "/a200_0000", "--distro", "jazzy"],
+        ),
+    ]
 }
 
 /// One episode through the twin. Runs must be sequential (each starts its own services).
@@ -143,7 +220,7 @@ pub async fn run_episode_twin(
     let client = |robot: &str| {
         MeshArgs::loopback(robot, "client", &[], std::slice::from_ref(&endpoint)).to_flags()
     };
-    let (command_port, data_port) = (free_udp_port()?, free_udp_port()?);
+    let ports = NatNetPorts::free()?;
     let logs = stack
         .realtime
         .logs
@@ -151,21 +228,13 @@ pub async fn run_episode_twin(
     let result = async {
         let mut world_side = Stack::spawn(
             &stack.realtime.exe,
-            &world_services(stack, world_arg, seed, command_port, data_port),
+            &world_services(stack.twin_config.as_deref(), world_arg, seed, ports),
             &client(&world_name),
             Some(&logs),
         )?;
         let mut lab_side = Stack::spawn(
             &stack.realtime.exe,
-            &lab_services(
-                stack,
-                world_arg,
-                world,
-                suite,
-                seed,
-                command_port,
-                data_port,
-            ),
+            &lab_services(stack, world_arg, world, suite, seed, ports),
             &client(LAB),
             Some(&logs),
         )?;

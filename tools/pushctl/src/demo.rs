@@ -54,6 +54,15 @@ pub struct DemoArgs {
     /// Where the live view listens, HOST:PORT (0.0.0.0:8765 opens it to the lab network).
     #[arg(long, default_value = "127.0.0.1:8765", requires = "view")]
     pub view_listen: String,
+    /// Rehearse the lab: the simulator plays the world behind an OptiTrack Motive stand-in and
+    /// a Husky A200 stand-in (run as `<robot>_world`), and the lab stack runs against them, each
+    /// service its own process: the mocap service (NatNet + UKF) in place of the simulator's
+    /// state, the Husky bridge in place of its commands. The push is judged on the world's truth.
+    #[arg(long)]
+    pub twin: bool,
+    /// The twin file (the stand-ins' imperfections; their defaults when absent).
+    #[arg(long, requires = "twin")]
+    pub twin_config: Option<PathBuf>,
 }
 
 #[derive(Debug, Serialize)]
@@ -129,6 +138,18 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     // On the secure mesh (`--secure DIR`) every link is mutual TLS (or passwords) and the demo's
     // router enforces the policy; a directory that does not exist yet is made first.
     let secure = mesh.secure.as_deref();
+    if args.twin && secure.is_some() {
+        bail!("--twin runs on the plain loopback mesh: the stand-ins have no identities of the secure mesh");
+    }
+    if let Some(c) = &args.twin_config {
+        push_harness::twin::TwinConfig::load(Some(c))?;
+    }
+    // In the twin the world's services run under their own name; the lab's never see it.
+    let truth = if args.twin {
+        push_harness::twin::world_robot(&robot)
+    } else {
+        robot.clone()
+    };
     if let Some(dir) = secure {
         if !dir.exists() {
             push_harness::secure::make_certs(&push_harness::secure::CertsArgs {
@@ -223,8 +244,25 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
             &["model", "serve", &model, "--precision", &precision],
         ),
         mppi,
-        sim,
     ];
+    let ports = push_harness::eval_twin::NatNetPorts::free()?;
+    let world_services = if args.twin {
+        services.extend(push_harness::eval_twin::lab_io_services(
+            args.world.as_deref(),
+            ports,
+        ));
+        push_harness::eval_twin::world_services(
+            args.twin_config.as_deref(),
+            args.world.as_deref(),
+            args.seed,
+            ports,
+        )
+    } else {
+        services.push(sim);
+        Vec::new()
+    };
+    let world_flags =
+        MeshArgs::loopback(&truth, "client", &[], std::slice::from_ref(&endpoint)).to_flags();
     if !world.obstacles.is_empty() {
         let size = format!("{},{}", world.object.width, world.object.length);
         services.insert(
@@ -258,9 +296,17 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         let _ = router.close().await;
         return Err(e.context("the logger was stopped"));
     }
+    let mut world_side = match Stack::spawn(&exe, &world_services, &world_flags, Some(&logs)) {
+        Ok(stack) => stack,
+        Err(e) => {
+            recorder.stop().await;
+            return Err(e);
+        }
+    };
     let mut stack = match Stack::spawn(&exe, &services, &child_flags, Some(&logs)) {
         Ok(stack) => stack,
         Err(e) => {
+            world_side.stop().await;
             recorder.stop().await;
             return Err(e);
         }
@@ -268,6 +314,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     let started: Vec<String> = recorder
         .pids()
         .into_iter()
+        .chain(world_side.pids())
         .chain(stack.pids())
         .map(|(name, pid)| format!("{name} ({pid})"))
         .collect();
@@ -282,20 +329,36 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
             args.view_listen
         );
     }
+    let all_up = async {
+        world_side
+            .wait_until_up(&router, &truth, Duration::from_secs(20))
+            .await?;
+        stack
+            .wait_until_up(&router, &robot, Duration::from_secs(20))
+            .await
+    };
     let up = tokio::select! {
-        up = stack.wait_until_up(&router, &robot, Duration::from_secs(20)) => up,
+        up = all_up => up,
         _ = &mut shutdown => Err(anyhow::anyhow!("interrupted before the push began")),
     };
     if let Err(e) = up {
         stack.stop().await;
+        world_side.stop().await;
         recorder.stop().await;
         let _ = router.close().await;
         return Err(e.context("every service was stopped"));
     }
+    // The push as the world had it (in the twin: the truth, not the lab's estimate).
     let states: TypedSubscriber<msg::PushState> =
-        TypedSubscriber::declare(&router, keys::stream(&robot, Stream::State)).await?;
+        TypedSubscriber::declare(&router, keys::stream(&truth, Stream::State)).await?;
     let events: TypedSubscriber<msg::EpisodeEvent> =
-        TypedSubscriber::declare(&router, keys::stream(&robot, Stream::Events)).await?;
+        TypedSubscriber::declare(&router, keys::stream(&truth, Stream::Events)).await?;
+    // In the twin the controller's verdicts come on the lab's keys.
+    let lab_events: Option<TypedSubscriber<msg::EpisodeEvent>> = if args.twin {
+        Some(TypedSubscriber::declare(&router, keys::stream(&robot, Stream::Events)).await?)
+    } else {
+        None
+    };
     let cycles = std::sync::Arc::new(std::sync::Mutex::new(CycleLog::default()));
     let sink = cycles.clone();
     let _diagnostics = CallbackSubscriber::declare(
@@ -308,6 +371,11 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         },
     )
     .await?;
+    let _chain = if args.twin {
+        Some(push_harness::eval_twin::listen_to_the_chain(&router, &robot, cycles.clone()).await?)
+    } else {
+        None
+    };
     let start = Instant::now();
     let (mut robot_path, mut object_path) = (Vec::<Pose2>::new(), Vec::<Pose2>::new());
     let (mut lost, mut n_states) = (0u64, 0u64);
@@ -330,7 +398,10 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
                 }
             }
         }
-        while let Some(e) = events.try_recv() {
+        while let Some(e) = events
+            .try_recv()
+            .or_else(|| lab_events.as_ref().and_then(|l| l.try_recv()))
+        {
             let kind = msg::EventKind::try_from(e.msg.kind).unwrap_or(msg::EventKind::Unspecified);
             if event_matters(kind) {
                 let t = start.elapsed().as_secs_f64();
@@ -365,8 +436,11 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
                 msg::EventKind::GoalReached | msg::EventKind::Timeout => {
                     println!("       event: {} ({})", e.msg.reason, e.msg.detail);
                     end = e.msg.reason.clone();
-                    // The end is where the controller judged it: the event's box pose.
-                    end_pose = e.msg.object.as_ref().map(|p| Pose2::new(p.x, p.y, p.theta));
+                    // The end is where the controller judged it: the event's box pose (in the
+                    // twin that is the lab's estimate: the world's last state judges).
+                    if !args.twin {
+                        end_pose = e.msg.object.as_ref().map(|p| Pose2::new(p.x, p.y, p.theta));
+                    }
                     break 'outer;
                 }
                 _ => {}
@@ -397,6 +471,7 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
     let elapsed = start.elapsed().as_secs_f64();
     // The logger last: it records the others' last messages, then closes the file.
     stack.stop().await;
+    world_side.stop().await;
     recorder.stop().await;
     let _ = router.close().await;
     let (Some(first), Some(last)) = (
