@@ -409,6 +409,8 @@ fn every_message_round_trips() {
         horizon: 40,
         fallbacks: 2,
         phase_shifts: 3,
+        state_age_ms: 7.5,
+        cycle_start_ns: 1_766_000_000_000_000_000,
         goal: Some(Goal {
             header: header(),
             x: 3.0,
