@@ -788,7 +788,8 @@ impl SceneBuilder {
             msg::EventKind::Collision | msg::EventKind::Refused => log::Level::Error,
             msg::EventKind::ContactLost
             | msg::EventKind::Timeout
-            | msg::EventKind::CommandStale => log::Level::Warning,
+            | msg::EventKind::CommandStale
+            | msg::EventKind::Fault => log::Level::Warning,
             _ => log::Level::Info,
         };
         let text = event_text(m.episode, kind, &m.reason, &m.detail);
@@ -859,6 +860,7 @@ pub fn event_name(kind: msg::EventKind) -> &'static str {
         msg::EventKind::EpisodeEnd => "episode end",
         msg::EventKind::CommandStale => "command stale",
         msg::EventKind::Refused => "refused",
+        msg::EventKind::Fault => "twin fault",
     }
 }
 

@@ -47,7 +47,7 @@ pub enum Body {
 pub struct Occlusion {
     /// The hidden body.
     pub body: Body,
-    /// Start, s after the stream's first frame.
+    /// Start, s after the world's episode began (its first frame; a reset starts it over).
     pub start_s: f64,
     /// Length, s.
     pub duration_s: f64,
@@ -76,8 +76,8 @@ pub struct MotiveConfig {
     pub clock_offset_s: f64,
     /// Spans in which a body is not tracked.
     pub occlusions: Vec<Occlusion>,
-    /// The stream stops for good at this time after its first frame, s (a fault: Motive closed
-    /// or the cable pulled); none by default.
+    /// The stream stops at this time after the episode began, s (a fault: Motive closed or the
+    /// cable pulled; until the next episode); none by default.
     pub stop_after_s: Option<f64>,
     /// NatNet version streamed.
     pub natnet_version: String,

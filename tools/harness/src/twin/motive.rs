@@ -61,6 +61,30 @@ pub struct OutgoingFrame {
     pub latency_s: f64,
 }
 
+/// A fault starting or ending at a frame, for the world's event stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FaultChange {
+    /// A body stopped being tracked.
+    Occluded(Body),
+    /// It is tracked again.
+    Tracked(Body),
+    /// The stream stopped for good.
+    StreamStopped,
+}
+
+impl FaultChange {
+    /// The event's reason.
+    pub fn reason(self) -> &'static str {
+        match self {
+            FaultChange::Occluded(Body::Robot) => "robot_occluded",
+            FaultChange::Occluded(Body::Object) => "object_occluded",
+            FaultChange::Tracked(Body::Robot) => "robot_tracked",
+            FaultChange::Tracked(Body::Object) => "object_tracked",
+            FaultChange::StreamStopped => "stream_stopped",
+        }
+    }
+}
+
 /// The stand-in's state between frames.
 #[derive(Debug, Clone)]
 pub struct MotiveStandIn {
@@ -69,7 +93,13 @@ pub struct MotiveStandIn {
     object_height: f64,
     rng: Pcg64,
     frame_number: i32,
-    first_t: Option<f64>,
+    /// The world's episode and its first frame's time: the faults' clock starts there.
+    first_t: Option<(u64, f64)>,
+    /// Whether the robot and the box were hidden at the last frame, and whether it had stopped.
+    hidden_then: (bool, bool),
+    stopped: bool,
+    /// Fault changes since the driver last took them.
+    changes: Vec<FaultChange>,
     /// Frames made, lost and sent so far.
     pub stats: MotiveStats,
 }
@@ -100,7 +130,24 @@ impl MotiveStandIn {
             rng,
             frame_number: 0,
             first_t: None,
+            hidden_then: (false, false),
+            stopped: false,
+            changes: Vec::new(),
             stats: MotiveStats::default(),
+        }
+    }
+
+    /// The faults that started or ended since the last call, in order.
+    pub fn take_changes(&mut self) -> Vec<FaultChange> {
+        std::mem::take(&mut self.changes)
+    }
+
+    /// Notes a body's tracking turning on or off.
+    fn note(&mut self, body: Body, hidden: bool, was: bool) {
+        match (was, hidden) {
+            (false, true) => self.changes.push(FaultChange::Occluded(body)),
+            (true, false) => self.changes.push(FaultChange::Tracked(body)),
+            _ => {}
         }
     }
 
@@ -128,30 +175,50 @@ impl MotiveStandIn {
         Pose2::new(p.x + draw(sp), p.y + draw(sp), p.theta + draw(sy))
     }
 
-    /// The frame of the world's poses at truth time `t` (s, the simulator's clock) taken when the
-    /// lab machine's clock read `host_s` (s): `None` when the frame is lost or the stream has
-    /// stopped. Frame numbers count every exposure, lost ones too, as Motive's do.
+    /// The frame of the world's poses at truth time `t` (s, the simulator's clock) of its
+    /// `episode`, taken when the lab machine's clock read `host_s` (s): `None` when the frame is
+    /// lost or the stream has stopped. The faults' times count from the episode's first frame (a
+    /// reset starts them over). Frame numbers count every exposure, lost ones too, as Motive's do.
     pub fn frame(
         &mut self,
         t: f64,
+        episode: u64,
         robot: Pose2,
         object: Pose2,
         host_s: f64,
     ) -> Option<OutgoingFrame> {
-        let first = *self.first_t.get_or_insert(t);
+        let first = match self.first_t {
+            Some((e, t0)) if e == episode => t0,
+            _ => {
+                self.first_t = Some((episode, t));
+                self.stopped = false;
+                t
+            }
+        };
         let since = t - first;
         self.frame_number = self.frame_number.wrapping_add(1);
         if self.cfg.stop_after_s.is_some_and(|s| since >= s) {
+            if !self.stopped {
+                self.stopped = true;
+                self.changes.push(FaultChange::StreamStopped);
+            }
             self.stats.after_stop += 1;
             return None;
         }
+        let hidden = (
+            self.hidden(Body::Robot, since),
+            self.hidden(Body::Object, since),
+        );
+        let was = self.hidden_then;
+        self.note(Body::Robot, hidden.0, was.0);
+        self.note(Body::Object, hidden.1, was.1);
+        self.hidden_then = hidden;
         self.stats.frames += 1;
         if self.cfg.drop_rate > 0.0 && self.rng.random::<f64>() < self.cfg.drop_rate {
             self.stats.dropped += 1;
             return None;
         }
-        let robot_seen = !self.hidden(Body::Robot, since);
-        let object_seen = !self.hidden(Body::Object, since);
+        let (robot_seen, object_seen) = (!hidden.0, !hidden.1);
         if !(robot_seen && object_seen) {
             self.stats.occluded += 1;
         }
@@ -225,6 +292,7 @@ mod tests {
         let f = s
             .frame(
                 0.0,
+                0,
                 Pose2::new(0.0, 0.0, 0.0),
                 Pose2::new(1.0, 0.0, 0.0),
                 50.0,
@@ -252,7 +320,7 @@ mod tests {
         let mut s = MotiveStandIn::new(cfg, 0.32);
         let p = Pose2::new(0.0, 0.0, 0.0);
         let tracked = |s: &mut MotiveStandIn, t: f64| {
-            s.frame(t, p, p, t).map(|f| {
+            s.frame(t, 0, p, p, t).map(|f| {
                 f.frame
                     .rigid_bodies
                     .iter()
@@ -266,6 +334,14 @@ mod tests {
         assert_eq!(tracked(&mut s, 3.0), None);
         assert_eq!(s.stats.occluded, 1);
         assert_eq!(s.stats.after_stop, 1);
+        assert_eq!(
+            s.take_changes(),
+            vec![
+                FaultChange::Occluded(Body::Object),
+                FaultChange::Tracked(Body::Object),
+                FaultChange::StreamStopped
+            ]
+        );
     }
 
     #[test]
@@ -279,7 +355,7 @@ mod tests {
         let mut last = 0;
         let mut gaps = 0;
         for i in 0..10_000 {
-            if let Some(f) = s.frame(i as f64 / 120.0, p, p, 0.0) {
+            if let Some(f) = s.frame(i as f64 / 120.0, 0, p, p, 0.0) {
                 if f.frame.frame_number != last + 1 {
                     gaps += 1;
                 }

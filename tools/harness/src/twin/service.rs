@@ -58,6 +58,7 @@ pub async fn run_motive(
     .with_context(|| format!("binding the NatNet command socket {command}"))?;
     let truth: TypedSubscriber<msg::PushState> =
         TypedSubscriber::declare(node.session(), node.key(Stream::State)).await?;
+    let faults = FaultEvents::declare(node).await?;
     // Frames wait out their latency in order on their own task.
     let (tx, mut rx) = tokio::sync::mpsc::channel::<(Instant, FrameOfData)>(1024);
     let sender = tokio::spawn({
@@ -79,7 +80,12 @@ pub async fn run_motive(
                 let Some((robot, object)) = push_state_from_msg(&s.msg) else { continue };
                 let t = s.msg.header.as_ref().map_or(0, |h| h.stamp_ns) as f64 * 1e-9;
                 let host = now_ns() as f64 * 1e-9;
-                if let Some(out) = standin.frame(t, robot.pose, object.pose, host) {
+                let frame = standin.frame(t, s.msg.episode, robot.pose, object.pose, host);
+                for change in standin.take_changes() {
+                    tracing::info!(fault = change.reason(), "twin fault");
+                    faults.put(change.reason(), &s.msg).await?;
+                }
+                if let Some(out) = frame {
                     let due = Instant::now() + Duration::from_secs_f64(out.latency_s);
                     if tx.try_send((due, out.frame)).is_err() {
                         push_node::warn_every_second!("NatNet send queue full: frame lost");
@@ -92,6 +98,59 @@ pub async fn run_motive(
     let _ = sender.await;
     tracing::info!(stats = ?standin.stats, "Motive stand-in stopped");
     Ok(standin.stats)
+}
+
+/// The stand-ins' fault events on the world's event stream (`EVENT_KIND_FAULT`).
+struct FaultEvents {
+    publisher: TypedPublisher<msg::EpisodeEvent>,
+    seq: std::sync::Mutex<Sequencer>,
+}
+
+impl FaultEvents {
+    async fn declare(node: &Node) -> Result<FaultEvents> {
+        Ok(FaultEvents {
+            publisher: TypedPublisher::declare(
+                node.session(),
+                node.key(Stream::Events),
+                Qos::Reliable,
+            )
+            .await?,
+            seq: std::sync::Mutex::new(Sequencer::default()),
+        })
+    }
+
+    /// Publishes fault `reason` at the world's state `at` (its episode and poses).
+    async fn put(&self, reason: &str, at: &msg::PushState) -> Result<()> {
+        let header = self
+            .seq
+            .lock()
+            .map(|mut s| s.header(now_ns(), "world"))
+            .map_err(|_| anyhow::anyhow!("fault sequence poisoned"))?;
+        let pose = |p: Option<&msg::RobotState>| {
+            p.map(|r| msg::Pose2D {
+                x: r.x,
+                y: r.y,
+                theta: r.theta,
+            })
+        };
+        let object = at.object.as_ref().map(|o| msg::Pose2D {
+            x: o.x,
+            y: o.y,
+            theta: o.theta,
+        });
+        self.publisher
+            .put(&msg::EpisodeEvent {
+                header: Some(header),
+                kind: msg::EventKind::Fault as i32,
+                episode: at.episode,
+                reason: reason.into(),
+                detail: format!("the twin's hardware: {}", reason.replace('_', " ")),
+                robot: pose(at.robot.as_ref()),
+                object,
+            })
+            .await?;
+        Ok(())
+    }
 }
 
 /// One ROS publisher of the base: its key, rmw_zenoh's GID and sequence.
@@ -281,6 +340,8 @@ pub async fn run_base(
         TypedPublisher::declare(ros, node.key(Stream::CmdVel), Qos::Control).await?;
     let truth: TypedSubscriber<msg::PushState> =
         TypedSubscriber::declare(ros, node.key(Stream::State)).await?;
+    let faults = FaultEvents::declare(node).await?;
+    let mut last_truth = msg::PushState::default();
     let scans: TypedSubscriber<msg::LaserScan> =
         TypedSubscriber::declare(ros, node.key(Stream::Scan)).await?;
 
@@ -304,6 +365,7 @@ pub async fn run_base(
                 if cfg.estop_after_s.is_some_and(|s| now >= s) && !lp.estop() {
                     tracing::warn!("e-stop pressed");
                     lp.set_estop(true);
+                    faults.put("estop_pressed", &last_truth).await?;
                 }
                 let wheel = lp.tick(now, dt);
                 let stamp = now_ns();
@@ -340,6 +402,7 @@ pub async fn run_base(
                     let t = s.msg.header.as_ref().map_or(0, |h| h.stamp_ns) as f64 * 1e-9;
                     odo.observe(t, robot.v, robot.omega);
                 }
+                last_truth = s.msg;
             }
             s = scans.recv() => {
                 let Some(s) = s else { break };
