@@ -14,7 +14,7 @@ pub const DEFAULT_WORLD_TOML: &str = include_str!("../worlds/default.toml");
 
 /// Worlds built into every binary, by name: `--world obstacles-1` needs no file. Each is the TOML
 /// in `worlds/<name>.toml`, overlaid on the default world.
-pub const BUILTIN_WORLDS: [(&str, &str); 17] = [
+pub const BUILTIN_WORLDS: [(&str, &str); 18] = [
     ("default", ""),
     ("obstacles-1", include_str!("../worlds/obstacles-1.toml")),
     ("obstacles-2", include_str!("../worlds/obstacles-2.toml")),
@@ -35,6 +35,7 @@ pub const BUILTIN_WORLDS: [(&str, &str); 17] = [
     ("door-b", include_str!("../worlds/door-b.toml")),
     ("gaps-b", include_str!("../worlds/gaps-b.toml")),
     ("lab", include_str!("../worlds/lab.toml")),
+    ("mocap-room", include_str!("../worlds/mocap-room.toml")),
 ];
 
 /// The passage suites' worlds (issue 51): `-a` are the tuning half (suite `passages`), `-b` the

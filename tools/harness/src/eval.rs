@@ -47,6 +47,7 @@ const BUILTIN: &[(&str, &str)] = &[
     ),
     ("passages", include_str!("../suites/passages.toml")),
     ("table-5.5", include_str!("../suites/table-5.5.toml")),
+    ("table-5.6", include_str!("../suites/table-5.6.toml")),
     (
         "passages-heldout",
         include_str!("../suites/passages-heldout.toml"),
