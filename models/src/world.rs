@@ -699,7 +699,8 @@ mod tests {
                 b.obstacles.is_empty(),
                 !name.starts_with("obstacles")
                     && !CLUTTER_WORLDS.contains(&name)
-                    && !PASSAGE_WORLDS.contains(&name),
+                    && !PASSAGE_WORLDS.contains(&name)
+                    && name != "mocap-room",
                 "{name}"
             );
         }
