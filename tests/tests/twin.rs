@@ -94,7 +94,7 @@ async fn the_lab_loop_rides_out_occlusions_and_stops_when_the_mocap_stream_does(
     let twin = dir.join("twin.toml");
     std::fs::write(
         &twin,
-        "[motive]\nocclusions = [{ body = \"object\", start_s = 4.0, duration_s = 0.5 }, { body = \"robot\", start_s = 7.0, duration_s = 1.0 }]\nstop_after_s = 11.0\n",
+        "[motive]\nocclusions = [{ body = \"object\", start_s = 5.0, duration_s = 0.5 }, { body = \"robot\", start_s = 8.0, duration_s = 1.0 }]\nstop_after_s = 12.0\n",
     )
     .unwrap();
     let endpoint = free_loopback_endpoint().unwrap();
@@ -155,12 +155,7 @@ async fn the_lab_loop_rides_out_occlusions_and_stops_when_the_mocap_stream_does(
         ],
     )];
     lab_side.extend(lab_io_services(Some(world_arg), ports));
-    let mut lab_stack = Stack::spawn(&exe, &lab_side, &flags(lab), Some(&logs)).unwrap();
-    lab_stack
-        .wait_until_up(&router, lab, Duration::from_secs(30))
-        .await
-        .unwrap();
-    // The world last: its episode (and the faults' clock) starts with the lab listening.
+    // The world first (its episode, and the faults' clock, starts now), the lab against it.
     let mut world_stack = Stack::spawn(
         &exe,
         &world_services(Some(&twin), Some(world_arg), 3, ports),
@@ -170,6 +165,11 @@ async fn the_lab_loop_rides_out_occlusions_and_stops_when_the_mocap_stream_does(
     .unwrap();
     world_stack
         .wait_until_up(&router, &world, Duration::from_secs(30))
+        .await
+        .unwrap();
+    let mut lab_stack = Stack::spawn(&exe, &lab_side, &flags(lab), Some(&logs)).unwrap();
+    lab_stack
+        .wait_until_up(&router, lab, Duration::from_secs(30))
         .await
         .unwrap();
 

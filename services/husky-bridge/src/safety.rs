@@ -198,6 +198,14 @@ impl Gate {
         }
         self.target = self.limits.clamp(v, omega);
         self.last_command = now;
+        if (v, omega) == (0.0, 0.0) && self.stopped.is_none() {
+            // A stop (the controller's own, not a command clamped to zero) passes at once, as the gate's own stops do: braking is always allowed, and
+            // the base brakes within its own limits (the A200's controller: 3 m/s²). Ramped, a
+            // stop from 0.3 m/s reached the robot 0.3 s later (the twin's stream-stop fault).
+            self.output = (0.0, 0.0);
+            self.last_output = now;
+            return Action::Publish(0.0, 0.0);
+        }
         if self.stopped.is_some() {
             // Start the ramp from rest, one period ago, so the first step is a full period's worth.
             self.stopped = None;
@@ -272,6 +280,21 @@ mod tests {
             "no reversing, ramped down: {:?}",
             g.output()
         );
+    }
+
+    #[test]
+    fn a_stop_command_passes_at_once() {
+        let mut g = gate();
+        let mut t = 0.0;
+        for _ in 0..10 {
+            t += 0.05;
+            g.command(t, 0.3, 0.2);
+        }
+        assert!(g.output().0 > 0.2);
+        assert_eq!(g.command(t + 0.05, 0.0, 0.0), Action::Publish(0.0, 0.0));
+        assert_eq!(g.output(), (0.0, 0.0));
+        // From there the next command ramps up again, one period's worth.
+        assert_eq!(g.command(t + 0.1, 0.3, 0.0), Action::Publish(0.05, 0.0));
     }
 
     #[test]

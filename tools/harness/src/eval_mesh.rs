@@ -301,10 +301,13 @@ const ESTIMATE_SETTLED_M: f64 = 0.02;
 
 /// Waits until the lab's state (the mocap service's estimate) has both bodies within
 /// [`ESTIMATE_SETTLED_M`] of the start: the filter has followed the reset's jump.
+/// `world_states` is drained meanwhile: a subscriber's queue that fills up holds up the router
+/// (this process) and with it every stream of the mesh.
 async fn wait_for_estimate(
     session: &push_node::zenoh::Session,
     lab: &str,
     start: (Pose2, Pose2),
+    world_states: &TypedSubscriber<msg::PushState>,
 ) -> Result<()> {
     let states: TypedSubscriber<msg::PushState> =
         TypedSubscriber::declare(session, keys::stream(lab, Stream::State)).await?;
@@ -312,6 +315,7 @@ async fn wait_for_estimate(
     let near = |a: Pose2, b: Pose2| (a.x - b.x).hypot(a.y - b.y) < ESTIMATE_SETTLED_M;
     let mut settled = 0;
     while tokio::time::Instant::now() < until {
+        while world_states.try_recv().is_some() {}
         let Some(s) = states.recv_timeout(Duration::from_millis(500)).await else {
             continue;
         };
@@ -434,7 +438,7 @@ pub(crate) async fn drive(
     if sides.twin() {
         // The lab knows only what the mocap stream tells it: the goal goes out once its estimate
         // has followed the reset, and the episode's clock starts then.
-        wait_for_estimate(session, sides.lab, start).await?;
+        wait_for_estimate(session, sides.lab, start, &states).await?;
         reset_ns = states
             .recv_timeout(Duration::from_secs(2))
             .await

@@ -226,27 +226,35 @@ pub async fn run_episode_twin(
         .logs
         .join(format!("{}_{}_{}", goal[0], goal[1], run));
     let result = async {
+        // The world first: the mocap service's first CONNECT finds the stand-in listening.
         let mut world_side = Stack::spawn(
             &stack.realtime.exe,
             &world_services(stack.twin_config.as_deref(), world_arg, seed, ports),
             &client(&world_name),
             Some(&logs),
         )?;
-        let mut lab_side = Stack::spawn(
-            &stack.realtime.exe,
-            &lab_services(stack, world_arg, world, suite, seed, ports),
-            &client(LAB),
-            Some(&logs),
-        )?;
-        let up = async {
-            world_side
-                .wait_until_up(&router, &world_name, Duration::from_secs(30))
-                .await?;
-            lab_side
-                .wait_until_up(&router, LAB, Duration::from_secs(30))
-                .await
-        }
-        .await;
+        let world_up = world_side
+            .wait_until_up(&router, &world_name, Duration::from_secs(30))
+            .await;
+        let spawned = match world_up {
+            Ok(()) => Stack::spawn(
+                &stack.realtime.exe,
+                &lab_services(stack, world_arg, world, suite, seed, ports),
+                &client(LAB),
+                Some(&logs),
+            ),
+            Err(e) => Err(e),
+        };
+        let mut lab_side = match spawned {
+            Ok(s) => s,
+            Err(e) => {
+                world_side.stop().await;
+                return Err(e);
+            }
+        };
+        let up = lab_side
+            .wait_until_up(&router, LAB, Duration::from_secs(30))
+            .await;
         let sides = Sides {
             world: &world_name,
             lab: LAB,

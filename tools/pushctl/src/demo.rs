@@ -303,6 +303,17 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
             return Err(e);
         }
     };
+    // In the twin the world first: the lab's mocap service finds the Motive stand-in listening.
+    let world_up = tokio::select! {
+        up = world_side.wait_until_up(&router, &truth, Duration::from_secs(20)) => up,
+        _ = &mut shutdown => Err(anyhow::anyhow!("interrupted before the push began")),
+    };
+    if let Err(e) = world_up {
+        world_side.stop().await;
+        recorder.stop().await;
+        let _ = router.close().await;
+        return Err(e.context("every service was stopped"));
+    }
     let mut stack = match Stack::spawn(&exe, &services, &child_flags, Some(&logs)) {
         Ok(stack) => stack,
         Err(e) => {
@@ -329,16 +340,8 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
             args.view_listen
         );
     }
-    let all_up = async {
-        world_side
-            .wait_until_up(&router, &truth, Duration::from_secs(20))
-            .await?;
-        stack
-            .wait_until_up(&router, &robot, Duration::from_secs(20))
-            .await
-    };
     let up = tokio::select! {
-        up = all_up => up,
+        up = stack.wait_until_up(&router, &robot, Duration::from_secs(20)) => up,
         _ = &mut shutdown => Err(anyhow::anyhow!("interrupted before the push began")),
     };
     if let Err(e) = up {

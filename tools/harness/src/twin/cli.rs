@@ -57,7 +57,8 @@ pub async fn run(mesh: &MeshArgs, cmd: &TwinCommand) -> Result<()> {
             let twin = TwinConfig::load(a.config.as_deref())?;
             let world = push_models::world::WorldConfig::load_or_default(a.world.as_deref())
                 .context("the twin's world")?;
-            let node = Node::start(mesh, "motive").await?;
+            // On the mesh once its socket is bound (run_motive announces it).
+            let node = Node::start_unannounced(mesh, "motive").await?;
             let result = run_motive(
                 &node,
                 twin.motive,
@@ -77,7 +78,7 @@ pub async fn run(mesh: &MeshArgs, cmd: &TwinCommand) -> Result<()> {
                 Some(p) => push_husky_bridge::BridgeConfig::load(p)?,
                 None => push_husky_bridge::BridgeConfig::default(),
             };
-            let node = Node::start(mesh, "a200").await?;
+            let node = Node::start_unannounced(mesh, "a200").await?;
             let result = run_base(&node, twin.base, &ros, push_node::shutdown_signal()).await;
             node.close().await?;
             result.map(|_| ())

@@ -34,7 +34,8 @@ use std::time::Duration;
 use tokio::time::Instant;
 
 /// Runs the Motive stand-in until `shutdown`: its command socket on `command`, frames to each
-/// connected client's `client_data_port`. `object_name` and `object_height` are the box's rigid
+/// connected client's `client_data_port`. The node's liveliness token goes up once the socket is
+/// bound (`Node::announce`): a client that saw it can connect. `object_name` and `object_height` are the box's rigid
 /// body name (`box`) and height, m.
 pub async fn run_motive(
     node: &Node,
@@ -70,6 +71,7 @@ pub async fn run_motive(
             }
         }
     });
+    node.announce().await?;
     tracing::info!(%command, client_data_port, "Motive stand-in streaming");
     tokio::pin!(shutdown);
     loop {
@@ -355,6 +357,7 @@ pub async fn run_base(
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut ticks: u64 = 0;
     let mut bad_payloads: u64 = 0;
+    node.announce().await?;
     tracing::info!(namespace = %ros_side.namespace, "A200 stand-in up");
     tokio::pin!(shutdown);
     loop {
