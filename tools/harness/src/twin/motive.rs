@@ -95,6 +95,8 @@ pub struct MotiveStandIn {
     frame_number: i32,
     /// The world's episode and its first frame's time: the faults' clock starts there.
     first_t: Option<(u64, f64)>,
+    /// The stream's first frame's time: Motive's timestamps count from it, across episodes.
+    stream_t0: Option<f64>,
     /// Whether the robot and the box were hidden at the last frame, and whether it had stopped.
     hidden_then: (bool, bool),
     stopped: bool,
@@ -130,6 +132,7 @@ impl MotiveStandIn {
             rng,
             frame_number: 0,
             first_t: None,
+            stream_t0: None,
             hidden_then: (false, false),
             stopped: false,
             changes: Vec::new(),
@@ -196,6 +199,7 @@ impl MotiveStandIn {
             }
         };
         let since = t - first;
+        let streaming = t - *self.stream_t0.get_or_insert(t);
         self.frame_number = self.frame_number.wrapping_add(1);
         if self.cfg.stop_after_s.is_some_and(|s| since >= s) {
             if !self.stopped {
@@ -239,8 +243,9 @@ impl MotiveStandIn {
                 y_up_rigid_body(ROBOT_ID, r, ROBOT_HEIGHT, robot_seen),
                 y_up_rigid_body(OBJECT_ID, o, self.object_height / 2.0, object_seen),
             ],
-            // Seconds since streaming began, on Motive's clock.
-            timestamp: since + 1.0,
+            // Seconds since streaming began, on Motive's clock: it runs on through the world's
+            // resets (a timestamp that went back would make the client's filter step backwards).
+            timestamp: streaming.max(0.0) + 1.0,
             stamp_camera_mid_exposure: mid,
             stamp_data_received: mid + ticks(latency_s * 0.5),
             stamp_transmit: mid + ticks(latency_s),
@@ -332,8 +337,17 @@ mod tests {
         assert_eq!(tracked(&mut s, 1.2), Some(vec![true, false]));
         assert_eq!(tracked(&mut s, 1.6), Some(vec![true, true]));
         assert_eq!(tracked(&mut s, 3.0), None);
+        // A new episode starts the faults' clock over; Motive's timestamps run on.
+        let before = s.frame(3.5, 0, p, p, 3.5);
+        assert!(before.is_none(), "stopped");
+        let f = s.frame(4.0, 1, p, p, 4.0).unwrap();
+        assert!(
+            (f.frame.timestamp - 5.0).abs() < 1e-9,
+            "{}",
+            f.frame.timestamp
+        );
         assert_eq!(s.stats.occluded, 1);
-        assert_eq!(s.stats.after_stop, 1);
+        assert_eq!(s.stats.after_stop, 2);
         assert_eq!(
             s.take_changes(),
             vec![
