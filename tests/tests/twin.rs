@@ -20,12 +20,16 @@ use push_node::{free_loopback_endpoint, now_ns, MeshArgs, TypedSubscriber};
 use push_proto::keys::{self, Stream};
 use push_proto::msg;
 use push_tests::pushctl;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+/// One twin at a time: each runs eight processes, and the faults' timing is what is tested.
+static ONE_TWIN: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 #[test]
 fn a_push_through_the_lab_loop_reaches_the_goal_on_the_worlds_truth() {
+    let _one = ONE_TWIN.blocking_lock();
     let dir = std::env::temp_dir().join(format!("push-twin-suite-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let suite = dir.join("twin.toml");
@@ -85,18 +89,15 @@ fn millis(n: u64) -> u64 {
     n * 1_000_000
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_lab_loop_rides_out_occlusions_and_stops_when_the_mocap_stream_does() {
-    let lab = "twinfault";
+/// Runs the twin (a push to (5, 0) in the lab world) with the stand-ins' settings `twin_toml`
+/// until 2 s after the fault `last_fault`; returns what the observers heard and where the
+/// services' logs are.
+async fn run_twin_until(lab: &str, twin_toml: &str, last_fault: &str) -> (Heard, PathBuf) {
     let world = world_robot(lab);
-    let dir = std::env::temp_dir().join(format!("push-twin-faults-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("push-twin-{lab}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let twin = dir.join("twin.toml");
-    std::fs::write(
-        &twin,
-        "[motive]\nocclusions = [{ body = \"object\", start_s = 5.0, duration_s = 0.5 }, { body = \"robot\", start_s = 8.0, duration_s = 1.0 }]\nstop_after_s = 12.0\n",
-    )
-    .unwrap();
+    std::fs::write(&twin, twin_toml).unwrap();
     let endpoint = free_loopback_endpoint().unwrap();
     let router = MeshArgs::loopback(lab, "router", std::slice::from_ref(&endpoint), &[])
         .open()
@@ -180,7 +181,7 @@ async fn the_lab_loop_rides_out_occlusions_and_stops_when_the_mocap_stream_does(
             e = events.recv() => {
                 let e = e.unwrap();
                 if e.msg.kind == msg::EventKind::Fault as i32 {
-                    if e.msg.reason == "stream_stopped" {
+                    if e.msg.reason == last_fault {
                         stopped_at = Some(Instant::now());
                     }
                     heard.lock().unwrap().faults.push((now_ns(), e.msg.reason.clone()));
@@ -200,8 +201,20 @@ async fn the_lab_loop_rides_out_occlusions_and_stops_when_the_mocap_stream_does(
     lab_stack.stop().await;
     world_stack.stop().await;
     let _ = router.close().await;
-    let h = heard.lock().unwrap();
-    let logs_said = format!("service logs in {}", logs.display());
+    let h = std::mem::take(&mut *heard.lock().unwrap());
+    (h, dir)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_lab_loop_rides_out_occlusions_and_stops_when_the_mocap_stream_does() {
+    let _one = ONE_TWIN.lock().await;
+    let (h, dir) = run_twin_until(
+        "twinfault",
+        "[motive]\nocclusions = [{ body = \"object\", start_s = 5.0, duration_s = 0.5 }, { body = \"robot\", start_s = 8.0, duration_s = 1.0 }]\nstop_after_s = 12.0\n",
+        "stream_stopped",
+    )
+    .await;
+    let logs_said = format!("service logs in {}", dir.join("logs").display());
 
     // The box hidden for 0.5 s: the push goes on (the ROS side keeps getting forward commands and
     // the robot keeps moving).
@@ -262,6 +275,53 @@ async fn the_lab_loop_rides_out_occlusions_and_stops_when_the_mocap_stream_does(
             .iter()
             .all(|c| c.1 == 0.0 && c.2 == 0.0),
         "the robot moved again with no mocap"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_e_stop_stops_the_robot_and_holds_it() {
+    let _one = ONE_TWIN.lock().await;
+    let (h, dir) = run_twin_until(
+        "twinestop",
+        "[base]\nestop_after_s = 8.0\n",
+        "estop_pressed",
+    )
+    .await;
+    let logs_said = format!("service logs in {}", dir.join("logs").display());
+    let pressed = fault_at(&h, "estop_pressed");
+    assert!(
+        h.robot.iter().any(|r| r.0 < pressed && r.2 > 0.1),
+        "the robot never pushed before the e-stop; {logs_said}"
+    );
+    // The bridge hears the A200's e-stop (10 Hz) and sends zeros; nothing else after them.
+    let first_zero = ros_between(&h, pressed, pressed + millis(1000))
+        .iter()
+        .find(|c| c.1 == 0.0 && c.2 == 0.0)
+        .map(|c| c.0)
+        .unwrap_or_else(|| panic!("no zero command after the e-stop; {logs_said}"));
+    assert!(
+        ros_between(&h, first_zero, u64::MAX)
+            .iter()
+            .all(|c| c.1 == 0.0 && c.2 == 0.0),
+        "a command moved the robot under the e-stop"
+    );
+    // The base holds the wheels: the world's robot is still within 0.5 s and stays so.
+    let after: Vec<f64> = h
+        .robot
+        .iter()
+        .filter(|r| r.0 > pressed + millis(500))
+        .map(|r| r.2.abs())
+        .collect();
+    assert!(!after.is_empty(), "no world state after the e-stop");
+    let fastest = after.iter().cloned().fold(0.0, f64::max);
+    assert!(
+        fastest < 0.01,
+        "the robot moved at {fastest} m/s under the e-stop; {logs_said}"
+    );
+    eprintln!(
+        "e-stop: first zero on ROS {:.0} ms after it",
+        (first_zero - pressed) as f64 * 1e-6
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
