@@ -306,4 +306,10 @@ mod tests {
         }
         TwinConfig::ideal().validate().unwrap();
     }
+
+    #[test]
+    fn the_shipped_ideal_twin_file_is_the_ideal_twin() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("settings/twin-ideal.toml");
+        assert_eq!(TwinConfig::load(Some(&path)).unwrap(), TwinConfig::ideal());
+    }
 }
