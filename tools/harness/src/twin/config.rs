@@ -115,10 +115,12 @@ pub struct BaseConfig {
     /// First-order response of the wheels' velocity loop, s. Not published either; 0.1 s is
     /// assumed (the wheels of a 50 kg platform reach a new speed in a few tenths of a second).
     pub time_constant_s: f64,
-    /// Linear acceleration limit of the controller, m/s²: husky_control's control.yaml sets
-    /// linear.x max_acceleration 3.0.
+    /// Linear acceleration limit of the controller, m/s²: 3.0, husky_control's control.yaml's
+    /// linear.x max_acceleration as we remember it (not re-checked against the file: set your
+    /// robot's).
     pub accel_max: f64,
-    /// Angular acceleration limit, rad/s²: control.yaml's angular.z max_acceleration 6.0.
+    /// Angular acceleration limit, rad/s²: 6.0, its angular.z max_acceleration, likewise from
+    /// memory.
     pub alpha_max: f64,
     /// The platform stops when no command came for this long, s: control.yaml's
     /// cmd_vel_timeout 0.25.
