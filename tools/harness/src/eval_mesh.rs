@@ -374,15 +374,18 @@ pub(crate) async fn drive(
     let events: TypedSubscriber<msg::EpisodeEvent> =
         TypedSubscriber::declare(session, keys::stream(sides.world, Stream::Events)).await?;
     // In the twin the controller's verdicts come on the lab's keys (and name no episode of the
-    // world's): a second subscriber, which never fires otherwise.
-    let lab_events: TypedSubscriber<msg::EpisodeEvent> = TypedSubscriber::declare(
-        session,
-        keys::stream(
-            if sides.twin() { sides.lab } else { "none" },
-            Stream::Events,
-        ),
-    )
-    .await?;
+    // world's).
+    let lab_events: Option<TypedSubscriber<msg::EpisodeEvent>> = if sides.twin() {
+        Some(TypedSubscriber::declare(session, keys::stream(sides.lab, Stream::Events)).await?)
+    } else {
+        None
+    };
+    let lab_event = || async {
+        match &lab_events {
+            Some(l) => l.recv().await,
+            None => std::future::pending().await,
+        }
+    };
     // The controller's commands, for the traces: each state is paired with the newest command
     // heard before it (the one in effect, give or take the way over the mesh).
     let commands: TypedSubscriber<msg::VelocityCommand> =
@@ -485,7 +488,7 @@ pub(crate) async fn drive(
                     break end;
                 }
             }
-            e = lab_events.recv() => {
+            e = lab_event() => {
                 let Some(e) = e else { bail!("event stream closed") };
                 if let Some((outcome, _)) = episode_end(&e.msg) {
                     // The controller ended the episode on its estimate: the run ends on the

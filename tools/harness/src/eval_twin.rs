@@ -52,7 +52,8 @@ impl NatNetPorts {
     }
 }
 
-fn free_udp_port() -> Result<u16> {
+/// A UDP port on loopback that was free a moment ago.
+pub fn free_udp_port() -> Result<u16> {
     Ok(std::net::UdpSocket::bind("127.0.0.1:0")
         .and_then(|s| s.local_addr())
         .context("finding a free UDP port")?

@@ -245,8 +245,8 @@ pub async fn run(mesh: &MeshArgs, args: &DemoArgs) -> Result<()> {
         ),
         mppi,
     ];
-    let ports = push_harness::eval_twin::NatNetPorts::free()?;
     let world_services = if args.twin {
+        let ports = push_harness::eval_twin::NatNetPorts::free()?;
         services.extend(push_harness::eval_twin::lab_io_services(
             args.world.as_deref(),
             ports,
